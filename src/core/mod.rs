@@ -1,0 +1,17 @@
+//! Numerics and image logic: safe Rust, no raw pointers, no host types.
+//!
+//! Data flows one way: [`frame`] validates and converts the passes, [`diffuse`] (and later
+//! the reflection module) reconstructs per-id [`environments`], and [`recomposite`] turns
+//! environments plus an edited normal buffer back into an image.
+
+pub mod camera;
+pub mod diffuse;
+pub mod environments;
+pub mod error;
+pub mod frame;
+pub mod image;
+pub mod qp;
+pub mod recomposite;
+pub mod sh;
+
+pub use error::{Error, Result};

@@ -1,0 +1,1 @@
+//! EXR and PNG input/output, channel presets.
