@@ -1,1 +1,424 @@
-//! (being written)
+//! The frame model: one rendered frame's passes as validated, strided views.
+//!
+//! All buffers are linear, scene-referred `f32` and cover the same `width × height` pixels
+//! (row 0 at the top, see [`super::image`]). Normals may be world or camera space; they are
+//! rotated into camera space (x right, y up, camera looking down −z) and renormalized when
+//! read, because antialiased edge pixels hold pixel-averaged, shorter normals.
+//!
+//! Validation is one step, [`FrameInputs::validate`]: sizes and channel counts must agree,
+//! a world-space normal buffer needs a camera. Bad *values* do not fail the frame: a pixel
+//! whose normal is zero, NaN or infinite, or whose shading or id is not finite, is masked —
+//! left exactly as rendered — and counted in a [`MaskReport`], never silently used.
+
+use super::camera::{Camera, ViewVectors};
+use super::error::{Error, Result};
+use super::image::ImageView;
+use glam::{Mat3, Vec3};
+
+/// Space the normal buffers are expressed in.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum NormalSpace {
+    /// Already camera space (x right, y up, z toward the viewer).
+    #[default]
+    Camera,
+    /// World space; the camera's pose rotates them into camera space.
+    World,
+}
+
+/// A shading term (diffuse or reflection) as the renderer gave it.
+#[derive(Debug, Clone, Copy)]
+pub enum ShadingInput<'a> {
+    /// The term's total contribution to the beauty (for example D0), optionally with the
+    /// colour (albedo, specular colour) it includes: lighting is then reconstructed on
+    /// `shading / colour` and multiplied back.
+    Total { shading: ImageView<'a>, color: Option<ImageView<'a>> },
+    /// Light and colour given separately (Cycles: DiffDir+DiffInd and DiffCol): the term is
+    /// `light · colour` and lighting is reconstructed on `light` directly, with no division.
+    Split { light: ImageView<'a>, color: ImageView<'a> },
+}
+
+/// Colours below this (per channel) carry no information about the lighting: such pixels
+/// are left out of the fit when the lighting must be found by division.
+pub const MIN_COLOR_FOR_DIVISION: f32 = 1e-3;
+
+impl<'a> ShadingInput<'a> {
+    /// The term's contribution to the beauty at `(x, y)` (RGB).
+    #[inline]
+    pub fn total_at(&self, x: usize, y: usize) -> Vec3 {
+        match self {
+            ShadingInput::Total { shading, .. } => rgb(shading.pixel(x, y)),
+            ShadingInput::Split { light, color } => rgb(light.pixel(x, y)) * rgb(color.pixel(x, y)),
+        }
+    }
+
+    /// The colour the lighting is multiplied by at `(x, y)` (white when none is given).
+    #[inline]
+    pub fn color_at(&self, x: usize, y: usize) -> Vec3 {
+        match self {
+            ShadingInput::Total { color: None, .. } => Vec3::ONE,
+            ShadingInput::Total { color: Some(c), .. } | ShadingInput::Split { color: c, .. } => rgb(c.pixel(x, y)),
+        }
+    }
+
+    /// The albedo-free lighting at `(x, y)`, or `None` where it cannot be known (a colour
+    /// too dark to divide by, or a non-finite value).
+    #[inline]
+    pub fn light_at(&self, x: usize, y: usize) -> Option<Vec3> {
+        let l = match self {
+            ShadingInput::Total { shading, color: None } => rgb(shading.pixel(x, y)),
+            ShadingInput::Total { shading, color: Some(c) } => {
+                let c = rgb(c.pixel(x, y));
+                if c.min_element() < MIN_COLOR_FOR_DIVISION {
+                    return None;
+                }
+                rgb(shading.pixel(x, y)) / c
+            }
+            ShadingInput::Split { light, .. } => rgb(light.pixel(x, y)),
+        };
+        l.is_finite().then_some(l)
+    }
+
+    fn views(&self) -> Vec<(&'static str, &ImageView<'a>)> {
+        match self {
+            ShadingInput::Total { shading, color } => {
+                let mut v = vec![("shading", shading)];
+                if let Some(c) = color {
+                    v.push(("colour", c));
+                }
+                v
+            }
+            ShadingInput::Split { light, color } => vec![("light", light), ("colour", color)],
+        }
+    }
+}
+
+#[inline]
+fn rgb(p: &[f32]) -> Vec3 {
+    Vec3::new(p[0], p[1], p[2])
+}
+
+/// One frame's passes. Optional buffers default as DESIGN.md says: no ids = one object
+/// (id 0), no AO / reflection occlusion = 1 (unoccluded), no alpha = 1 on every valid pixel,
+/// no reflection pass = no reflection term.
+#[derive(Debug, Clone, Copy)]
+pub struct FrameInputs<'a> {
+    /// The image to edit, RGB or RGBA (channels beyond RGB are passed through).
+    pub beauty: ImageView<'a>,
+    pub diffuse: ShadingInput<'a>,
+    pub reflection: Option<ShadingInput<'a>>,
+    /// Normals n, xyz in the first three channels.
+    pub normal: ImageView<'a>,
+    pub normal_space: NormalSpace,
+    /// Surface ids, first channel; one reconstruction per distinct value.
+    pub id: Option<ImageView<'a>>,
+    /// Ambient occlusion αD, first channel (1 = unoccluded).
+    pub ao: Option<ImageView<'a>>,
+    /// Reflection occlusion αR, first channel (1 = reflected rays reach the environment).
+    pub reflection_occlusion: Option<ImageView<'a>>,
+    /// Coverage α, first channel.
+    pub alpha: Option<ImageView<'a>>,
+    /// The camera; `None` means orthographic with normals taken as camera space.
+    pub camera: Option<Camera>,
+}
+
+impl<'a> FrameInputs<'a> {
+    /// A frame with only the required buffers; set the optional fields afterwards.
+    pub fn new(beauty: ImageView<'a>, diffuse: ShadingInput<'a>, normal: ImageView<'a>) -> Self {
+        FrameInputs {
+            beauty,
+            diffuse,
+            reflection: None,
+            normal,
+            normal_space: NormalSpace::Camera,
+            id: None,
+            ao: None,
+            reflection_occlusion: None,
+            alpha: None,
+            camera: None,
+        }
+    }
+
+    pub fn width(&self) -> usize {
+        self.beauty.width()
+    }
+    pub fn height(&self) -> usize {
+        self.beauty.height()
+    }
+
+    /// Checks that every buffer covers the frame with enough channels and that the camera
+    /// can serve the normal space. Values are checked per pixel later (and masked).
+    pub fn validate(&self) -> Result<()> {
+        let (w, h) = (self.width(), self.height());
+        let check = |name: &str, view: &ImageView, needed: usize| -> Result<()> {
+            if (view.width(), view.height()) != (w, h) {
+                return Err(Error::SizeMismatch {
+                    buffer: name.to_string(),
+                    expected: (w, h),
+                    found: (view.width(), view.height()),
+                });
+            }
+            if view.channels() < needed {
+                return Err(Error::TooFewChannels { buffer: name.to_string(), needed, found: view.channels() });
+            }
+            Ok(())
+        };
+        check("beauty", &self.beauty, 3)?;
+        check("normal", &self.normal, 3)?;
+        for (part, view) in self.diffuse.views() {
+            check(&format!("diffuse {part}"), view, 3)?;
+        }
+        if let Some(r) = &self.reflection {
+            for (part, view) in r.views() {
+                check(&format!("reflection {part}"), view, 3)?;
+            }
+        }
+        for (name, view) in [
+            ("id", &self.id),
+            ("ao", &self.ao),
+            ("reflection occlusion", &self.reflection_occlusion),
+            ("alpha", &self.alpha),
+        ] {
+            if let Some(v) = view {
+                check(name, v, 1)?;
+            }
+        }
+        match (&self.camera, self.normal_space) {
+            (None, NormalSpace::World) => {
+                return Err(Error::Camera(
+                    "world-space normals need a camera (its pose rotates them into camera space)".into(),
+                ))
+            }
+            (Some(c), _) => {
+                let frame_aspect = w as f64 / h as f64;
+                let cam_aspect = c.width as f64 / c.height as f64;
+                if (frame_aspect / cam_aspect - 1.0).abs() > 0.01 {
+                    return Err(Error::Camera(format!(
+                        "camera is {}x{} but the frame is {w}x{h}: aspect ratios differ",
+                        c.width, c.height
+                    )));
+                }
+            }
+            _ => {}
+        }
+        Ok(())
+    }
+
+    /// Reads normals into camera space (see [`NormalDecoder`]).
+    pub fn normal_decoder(&self) -> NormalDecoder {
+        let rotation = match (self.normal_space, &self.camera) {
+            (NormalSpace::World, Some(c)) if !c.is_identity_rotation() => Some(c.world_to_camera()),
+            _ => None,
+        };
+        NormalDecoder { rotation }
+    }
+
+    /// Per-pixel view vectors of this frame's camera (orthographic when there is none).
+    pub fn view_vectors(&self) -> ViewVectors {
+        match &self.camera {
+            Some(c) => c.view_vectors(self.width(), self.height()),
+            None => ViewVectors::Constant,
+        }
+    }
+
+    /// The surface id at `(x, y)` as a lookup key, or `None` if it is not finite.
+    #[inline]
+    pub fn id_at(&self, x: usize, y: usize) -> Option<f32> {
+        match &self.id {
+            None => Some(0.0),
+            Some(v) => canonical_id(v.pixel(x, y)[0]),
+        }
+    }
+
+    /// First channel of an optional scalar buffer at `(x, y)`, clamped to [0, 1]; 1 when the
+    /// buffer is absent, 0 when the value is not finite.
+    #[inline]
+    pub fn weight_at(view: &Option<ImageView>, x: usize, y: usize) -> f32 {
+        match view {
+            None => 1.0,
+            Some(v) => {
+                let a = v.pixel(x, y)[0];
+                if a.is_finite() {
+                    a.clamp(0.0, 1.0)
+                } else {
+                    0.0
+                }
+            }
+        }
+    }
+}
+
+/// Maps an id value to the key used to group pixels: `-0` and `0` are the same surface;
+/// non-finite ids are no surface.
+#[inline]
+pub fn canonical_id(v: f32) -> Option<f32> {
+    if v.is_finite() {
+        Some(if v == 0.0 { 0.0 } else { v })
+    } else {
+        None
+    }
+}
+
+/// Turns stored normals into unit camera-space normals.
+#[derive(Debug, Clone, Copy)]
+pub struct NormalDecoder {
+    rotation: Option<Mat3>,
+}
+
+/// Squared length below which a stored normal counts as "no normal" (background).
+pub const MIN_NORMAL_LENGTH_SQUARED: f32 = 1e-8;
+
+/// Why a pixel's normal could not be used.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum NormalDefect {
+    /// Zero length: no surface (the background in most renderers).
+    Zero,
+    /// A NaN or infinite component.
+    NonFinite,
+}
+
+impl NormalDecoder {
+    /// The unit camera-space normal and the stored length (coverage at antialiased edges).
+    #[inline]
+    pub fn decode(&self, p: &[f32]) -> std::result::Result<(Vec3, f32), NormalDefect> {
+        let n = Vec3::new(p[0], p[1], p[2]);
+        if !n.is_finite() {
+            return Err(NormalDefect::NonFinite);
+        }
+        let len2 = n.length_squared();
+        if !(len2 > MIN_NORMAL_LENGTH_SQUARED) {
+            return Err(NormalDefect::Zero);
+        }
+        let len = len2.sqrt();
+        let n = n / len;
+        let n = match self.rotation {
+            Some(m) => (m * n).normalize(),
+            None => n,
+        };
+        Ok((n, len))
+    }
+}
+
+/// Pixels left out of an operation, by reason. Masked pixels are output exactly as rendered.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct MaskReport {
+    /// Pixels in the frame.
+    pub pixels: usize,
+    /// Pixels with a zero-length normal (no surface).
+    pub no_surface: usize,
+    pub nonfinite_normal: usize,
+    pub nonfinite_id: usize,
+    /// Pixels whose shading is not finite, or whose colour is too dark to divide by.
+    pub unusable_shading: usize,
+    /// Antialiased edge pixels (stored normal shorter than the fit threshold): recomposited,
+    /// but not used to fit environments.
+    pub edge_pixels_not_fitted: usize,
+}
+
+impl MaskReport {
+    pub fn merge(&mut self, o: &MaskReport) {
+        self.pixels += o.pixels;
+        self.no_surface += o.no_surface;
+        self.nonfinite_normal += o.nonfinite_normal;
+        self.nonfinite_id += o.nonfinite_id;
+        self.unusable_shading += o.unusable_shading;
+        self.edge_pixels_not_fitted += o.edge_pixels_not_fitted;
+    }
+
+    /// Pixels masked because a value was bad (not merely background or edge).
+    pub fn bad_values(&self) -> usize {
+        self.nonfinite_normal + self.nonfinite_id + self.unusable_shading
+    }
+}
+
+impl std::fmt::Display for MaskReport {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(
+            f,
+            "{} pixels: {} without surface, {} with non-finite normal, {} with non-finite id, {} with unusable shading, {} edge pixels not fitted",
+            self.pixels, self.no_surface, self.nonfinite_normal, self.nonfinite_id, self.unusable_shading, self.edge_pixels_not_fitted
+        )
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::core::camera::Camera;
+    use crate::core::image::Image;
+    use glam::DMat4;
+
+    fn frame_images(w: usize, h: usize) -> (Image, Image, Image) {
+        (Image::filled(w, h, 4, 0.5), Image::filled(w, h, 3, 0.25), Image::filled(w, h, 3, 0.0))
+    }
+
+    #[test]
+    fn size_and_channel_mismatches_name_the_buffer() {
+        let (beauty, diffuse, normal) = frame_images(4, 3);
+        let small = Image::filled(4, 2, 3, 0.0);
+        let f = FrameInputs::new(
+            beauty.view(),
+            ShadingInput::Total { shading: diffuse.view(), color: None },
+            small.view(),
+        );
+        let e = f.validate().unwrap_err();
+        assert!(e.to_string().contains("'normal' is 4x2 but the frame is 4x3"), "{e}");
+        let one = Image::filled(4, 3, 1, 0.0);
+        let mut f = FrameInputs::new(
+            beauty.view(),
+            ShadingInput::Total { shading: diffuse.view(), color: None },
+            normal.view(),
+        );
+        f.alpha = Some(one.view());
+        f.validate().unwrap();
+        f.normal = one.view();
+        let e = f.validate().unwrap_err();
+        assert!(e.to_string().contains("'normal' has 1 channel(s), needs at least 3"), "{e}");
+    }
+
+    #[test]
+    fn world_normals_need_a_camera_and_are_rotated() {
+        let (beauty, diffuse, normal) = frame_images(2, 2);
+        let mut f = FrameInputs::new(
+            beauty.view(),
+            ShadingInput::Total { shading: diffuse.view(), color: None },
+            normal.view(),
+        );
+        f.normal_space = NormalSpace::World;
+        assert!(matches!(f.validate(), Err(Error::Camera(_))));
+        // Camera looking along world +y with world +z up.
+        let pose = DMat4::from_cols_array(&[1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, -1.0, 0.0, 0.0, 0.0, -5.0, 1.0, 1.0]);
+        f.camera = Some(Camera::new(super::super::camera::Projection::Perspective { fov_x: 1.0 }, pose, 2, 2).unwrap());
+        f.validate().unwrap();
+        let d = f.normal_decoder();
+        // A world normal facing the camera (world −y), stored at half length (edge pixel).
+        let (n, len) = d.decode(&[0.0, -0.5, 0.0]).unwrap();
+        assert!((n - Vec3::Z).length() < 1e-6, "{n}");
+        assert!((len - 0.5).abs() < 1e-6);
+        assert_eq!(d.decode(&[0.0, 0.0, 0.0]), Err(NormalDefect::Zero));
+        assert_eq!(d.decode(&[f32::NAN, 0.0, 1.0]), Err(NormalDefect::NonFinite));
+        assert_eq!(d.decode(&[f32::INFINITY, 0.0, 1.0]), Err(NormalDefect::NonFinite));
+    }
+
+    #[test]
+    fn shading_forms_agree_and_dark_colours_are_not_divided() {
+        let mut light = Image::filled(1, 1, 3, 0.0);
+        light.pixel_mut(0, 0).copy_from_slice(&[2.0, 1.0, 0.5]);
+        let mut col = Image::filled(1, 1, 3, 0.0);
+        col.pixel_mut(0, 0).copy_from_slice(&[0.5, 0.25, 0.8]);
+        let split = ShadingInput::Split { light: light.view(), color: col.view() };
+        let total_img = Image::from_vec("d", split.total_at(0, 0).to_array().to_vec(), 1, 1, 3).unwrap();
+        let total = ShadingInput::Total { shading: total_img.view(), color: Some(col.view()) };
+        assert_eq!(split.total_at(0, 0), Vec3::new(1.0, 0.25, 0.4));
+        assert!((total.light_at(0, 0).unwrap() - Vec3::new(2.0, 1.0, 0.5)).length() < 1e-6);
+        let black = Image::filled(1, 1, 3, 0.0);
+        let t = ShadingInput::Total { shading: total_img.view(), color: Some(black.view()) };
+        assert_eq!(t.light_at(0, 0), None);
+    }
+
+    #[test]
+    fn ids_are_canonical() {
+        assert_eq!(canonical_id(-0.0).map(f32::to_bits), Some(0));
+        assert_eq!(canonical_id(f32::NAN), None);
+        assert_eq!(canonical_id(3.0), Some(3.0));
+    }
+}
