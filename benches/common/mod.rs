@@ -1,0 +1,40 @@
+//! Shared helpers of the bench binaries: a median timer and synthetic 1080p frames.
+#![allow(dead_code)]
+
+use std::time::Instant;
+
+/// Median and minimum wall time of `runs` calls of `f` (after one warm-up call), in ms.
+pub fn time_ms<F: FnMut()>(runs: usize, mut f: F) -> (f64, f64) {
+    f();
+    let mut t: Vec<f64> = (0..runs)
+        .map(|_| {
+            let s = Instant::now();
+            f();
+            s.elapsed().as_secs_f64() * 1e3
+        })
+        .collect();
+    t.sort_by(f64::total_cmp);
+    (t[t.len() / 2], t[0])
+}
+
+/// A small deterministic generator (xorshift64*), so benches need no extra crate.
+pub struct Rng(pub u64);
+
+impl Rng {
+    pub fn next_f32(&mut self) -> f32 {
+        self.0 ^= self.0 >> 12;
+        self.0 ^= self.0 << 25;
+        self.0 ^= self.0 >> 27;
+        ((self.0.wrapping_mul(0x2545_f491_4f6c_dd1d) >> 40) as f32) / (1u64 << 24) as f32
+    }
+}
+
+/// The machine, for the tables.
+pub fn machine() -> String {
+    let threads = rayon::current_num_threads();
+    let cpu = std::fs::read_to_string("/proc/cpuinfo")
+        .ok()
+        .and_then(|s| s.lines().find(|l| l.starts_with("model name")).map(|l| l.split(':').nth(1).unwrap_or("").trim().to_string()))
+        .unwrap_or_else(|| "unknown CPU".into());
+    format!("{cpu}, {threads} threads")
+}

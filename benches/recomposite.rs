@@ -1,0 +1,151 @@
+//! Recompositing a 1920×1080 frame with 10 objects, against a memory-streaming floor that
+//! reads the same input bytes and writes the same output bytes, measured in the same run.
+//!
+//! Run: `cargo bench --bench recomposite`. Prints markdown table rows for BENCHMARKS.md.
+
+mod common;
+
+use common::{machine, time_ms, Rng};
+use glam::Vec3;
+use rayon::prelude::*;
+use shapecomp::core::environments::{Environments, FitStats, ObjectEnvironment};
+use shapecomp::core::frame::{FrameInputs, NormalSpace, ShadingInput};
+use shapecomp::core::image::Image;
+use shapecomp::core::recomposite::{recomposite, RecompositeParams};
+use shapecomp::core::sh::ShRgb;
+
+const W: usize = 1920;
+const H: usize = 1080;
+const OBJECTS: usize = 10;
+
+struct Passes {
+    beauty: Image,
+    diffuse_light: Image,
+    diffuse_color: Image,
+    glossy_light: Image,
+    glossy_color: Image,
+    normal: Image,
+    modified: Image,
+    id: Image,
+    ao: Image,
+    refl_occ: Image,
+    alpha: Image,
+}
+
+fn passes() -> Passes {
+    let mut rng = Rng(0x5eed);
+    let mut img = |c: usize, lo: f32, hi: f32| {
+        let mut i = Image::filled(W, H, c, 0.0);
+        i.data.iter_mut().for_each(|v| *v = lo + (hi - lo) * rng.next_f32());
+        i
+    };
+    let beauty = img(4, 0.0, 2.0);
+    let diffuse_light = img(3, 0.0, 2.0);
+    let diffuse_color = img(3, 0.1, 0.9);
+    let glossy_light = img(3, 0.0, 2.0);
+    let glossy_color = img(3, 0.0, 0.5);
+    let ao = img(1, 0.5, 1.0);
+    let refl_occ = img(1, 0.5, 1.0);
+    let alpha = Image::filled(W, H, 1, 1.0);
+    let mut normal = Image::filled(W, H, 3, 0.0);
+    let mut modified = Image::filled(W, H, 3, 0.0);
+    let mut id = Image::filled(W, H, 1, 0.0);
+    for y in 0..H {
+        for x in 0..W {
+            // A sphere-like normal field, bumped everywhere (the worst case: every pixel reshaded).
+            let u = (x as f32 / W as f32) * 2.0 - 1.0;
+            let v = 1.0 - (y as f32 / H as f32) * 2.0;
+            let n = Vec3::new(u * 0.7, v * 0.7, 1.0).normalize();
+            let m = (n + 0.2 * Vec3::new((x as f32 * 0.3).sin(), (y as f32 * 0.2).cos(), 0.0)).normalize();
+            normal.pixel_mut(x, y).copy_from_slice(&n.to_array());
+            modified.pixel_mut(x, y).copy_from_slice(&m.to_array());
+            id.pixel_mut(x, y)[0] = (1 + (x * OBJECTS) / W) as f32;
+        }
+    }
+    Passes { beauty, diffuse_light, diffuse_color, glossy_light, glossy_color, normal, modified, id, ao, refl_occ, alpha }
+}
+
+fn environments() -> Environments {
+    let mut rng = Rng(7);
+    let objects = (1..=OBJECTS)
+        .map(|i| {
+            let coeffs: Vec<[f32; 3]> = (0..9).map(|_| [rng.next_f32(), rng.next_f32(), rng.next_f32()]).collect();
+            ObjectEnvironment { id: i as f32, diffuse: ShRgb { order: 2, coeffs }, stats: FitStats::default() }
+        })
+        .collect();
+    Environments::new(objects)
+}
+
+/// Reads every input sample once and writes 4 floats per pixel: the memory floor.
+fn streaming_floor(p: &Passes, out: &mut Image) {
+    let inputs: [&Image; 11] = [
+        &p.beauty,
+        &p.diffuse_light,
+        &p.diffuse_color,
+        &p.glossy_light,
+        &p.glossy_color,
+        &p.normal,
+        &p.modified,
+        &p.id,
+        &p.ao,
+        &p.refl_occ,
+        &p.alpha,
+    ];
+    out.data.par_chunks_mut(W * 4).enumerate().for_each(|(y, row)| {
+        for x in 0..W {
+            let mut s = 0.0f32;
+            for img in &inputs {
+                let c = img.channels;
+                let i = (y * W + x) * c;
+                for v in &img.data[i..i + c] {
+                    s += v;
+                }
+            }
+            row[x * 4..x * 4 + 4].fill(s);
+        }
+    });
+}
+
+fn main() {
+    let p = passes();
+    let envs = environments();
+    let mut frame = FrameInputs::new(
+        p.beauty.view(),
+        ShadingInput::Split { light: p.diffuse_light.view(), color: p.diffuse_color.view() },
+        p.normal.view(),
+    );
+    frame.reflection = Some(ShadingInput::Split { light: p.glossy_light.view(), color: p.glossy_color.view() });
+    frame.normal_space = NormalSpace::Camera;
+    frame.id = Some(p.id.view());
+    frame.ao = Some(p.ao.view());
+    frame.reflection_occlusion = Some(p.refl_occ.view());
+    frame.alpha = Some(p.alpha.view());
+    let modified = p.modified.view();
+    let params = RecompositeParams::default();
+    let mut out = Image::filled(W, H, 4, 0.0);
+    let mut floor_out = Image::filled(W, H, 4, 0.0);
+
+    let runs = 31;
+    let mut floor = Vec::new();
+    let mut ours = Vec::new();
+    // Interleave the two measurements so both see the same machine state.
+    for _ in 0..3 {
+        floor.push(time_ms(runs, || streaming_floor(&p, &mut floor_out)).0);
+        ours.push(
+            time_ms(runs, || {
+                recomposite(&frame, &modified, &envs, &params, &mut out.view_mut()).expect("recomposite");
+            })
+            .0,
+        );
+    }
+    floor.sort_by(f64::total_cmp);
+    ours.sort_by(f64::total_cmp);
+    let (f, o) = (floor[1], ours[1]);
+    let floats_in: usize = 4 + 3 + 3 + 3 + 3 + 3 + 3 + 1 + 1 + 1 + 1;
+    let mb = (W * H * (floats_in + 4) * 4) as f64 / 1e6;
+    println!("machine: {}", machine());
+    println!("| kernel (1920x1080, {OBJECTS} objects, every pixel reshaded) | median ms | GB/s | ratio to floor |");
+    println!("|---|---:|---:|---:|");
+    println!("| streaming floor (read {floats_in} + write 4 floats/pixel) | {f:.2} | {:.1} | 1.00 |", mb / f);
+    println!("| recomposite, linear, diffuse reshaded, reflection unchanged | {o:.2} | {:.1} | {:.2} |", mb / o, o / f);
+}

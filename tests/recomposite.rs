@@ -1,0 +1,249 @@
+//! Recompositing on analytic frames: the identity property (ñ = n gives the beauty bit for
+//! bit), reshading against the analytic answer, gains, the gamma form, masking, and
+//! determinism across thread counts.
+
+use glam::Vec3;
+use shapecomp::core::environments::Environments;
+use shapecomp::core::frame::{FrameInputs, ShadingInput};
+use shapecomp::core::image::{Image, ImageViewMut};
+use shapecomp::core::reconstruct::{reconstruct, IdSelection, ReconstructOptions};
+use shapecomp::core::recomposite::{recomposite, Composition, RecompositeParams};
+use shapecomp::core::sh::ShRgb;
+
+const W: usize = 96;
+const H: usize = 72;
+
+/// A known, positive order-2 lighting environment (albedo-free irradiance).
+fn lighting() -> ShRgb {
+    let mut coeffs = vec![[0.0f32; 3]; 9];
+    coeffs[0] = [2.0, 1.8, 1.6];
+    coeffs[1] = [0.3, 0.2, 0.1];
+    coeffs[2] = [0.5, 0.6, 0.4];
+    coeffs[3] = [-0.2, 0.1, 0.3];
+    coeffs[4] = [0.05, -0.04, 0.02];
+    coeffs[6] = [0.1, 0.08, 0.12];
+    coeffs[8] = [-0.06, 0.03, 0.0];
+    ShRgb { order: 2, coeffs }
+}
+
+/// Two spheres side by side (ids 1 and 2) on a background without normals, orthographic.
+struct Scene {
+    beauty: Image,
+    light: Image,
+    color: Image,
+    reflection: Image,
+    normal: Image,
+    id: Image,
+    ao: Image,
+    alpha: Image,
+}
+
+fn sphere_normal(x: usize, y: usize) -> Option<(usize, Vec3)> {
+    let half = W / 2;
+    let (cx, obj) = if x < half { (half as f32 * 0.5, 1) } else { (half as f32 * 1.5, 2) };
+    let r = H as f32 * 0.45;
+    let u = (x as f32 + 0.5 - cx) / r;
+    let v = (H as f32 * 0.5 - (y as f32 + 0.5)) / r;
+    let d = 1.0 - u * u - v * v;
+    (d > 0.0).then(|| (obj, Vec3::new(u, v, d.sqrt())))
+}
+
+fn scene() -> Scene {
+    let env = lighting();
+    let mut s = Scene {
+        beauty: Image::filled(W, H, 4, 0.0),
+        light: Image::filled(W, H, 3, 0.0),
+        color: Image::filled(W, H, 3, 0.0),
+        reflection: Image::filled(W, H, 3, 0.0),
+        normal: Image::filled(W, H, 3, 0.0),
+        id: Image::filled(W, H, 1, 0.0),
+        ao: Image::filled(W, H, 1, 1.0),
+        alpha: Image::filled(W, H, 1, 0.0),
+    };
+    for y in 0..H {
+        for x in 0..W {
+            let b = s.beauty.pixel_mut(x, y);
+            // Background: an environment colour the passes do not carry.
+            b.copy_from_slice(&[0.2, 0.3, 0.5, 1.0]);
+            let Some((obj, n)) = sphere_normal(x, y) else { continue };
+            let albedo = if obj == 1 { Vec3::new(0.8, 0.5, 0.3) } else { Vec3::new(0.3, 0.6, 0.9) };
+            let light = env.eval(n);
+            let refl = Vec3::splat(0.05 + 0.02 * ((x + 2 * y) % 5) as f32);
+            let emission = Vec3::new(0.01, 0.0, 0.02);
+            let beauty = light * albedo + refl + emission;
+            s.beauty.pixel_mut(x, y).copy_from_slice(&[beauty.x, beauty.y, beauty.z, 1.0]);
+            s.light.pixel_mut(x, y).copy_from_slice(&light.to_array());
+            s.color.pixel_mut(x, y).copy_from_slice(&albedo.to_array());
+            s.reflection.pixel_mut(x, y).copy_from_slice(&refl.to_array());
+            s.normal.pixel_mut(x, y).copy_from_slice(&n.to_array());
+            s.id.pixel_mut(x, y)[0] = obj as f32;
+            s.ao.pixel_mut(x, y)[0] = 0.6 + 0.4 * ((x * 7 + y * 3) % 11) as f32 / 10.0;
+            s.alpha.pixel_mut(x, y)[0] = 1.0;
+        }
+    }
+    s
+}
+
+fn frame(s: &Scene) -> FrameInputs<'_> {
+    let mut f = FrameInputs::new(
+        s.beauty.view(),
+        ShadingInput::Split { light: s.light.view(), color: s.color.view() },
+        s.normal.view(),
+    );
+    f.reflection = Some(ShadingInput::Total { shading: s.reflection.view(), color: None });
+    f.id = Some(s.id.view());
+    f.ao = Some(s.ao.view());
+    f.alpha = Some(s.alpha.view());
+    f
+}
+
+/// Tilts the normals of sphere 1 inside a square: the edited region.
+fn bumped(s: &Scene) -> Image {
+    let mut m = s.normal.clone();
+    for y in H / 4..H / 2 {
+        for x in W / 8..W / 3 {
+            if sphere_normal(x, y).is_some_and(|(o, _)| o == 1) {
+                let n = Vec3::from_slice(m.pixel(x, y));
+                let t = (n + Vec3::new(0.3 * (x as f32 * 0.7).sin(), 0.2, 0.0)).normalize();
+                m.pixel_mut(x, y).copy_from_slice(&t.to_array());
+            }
+        }
+    }
+    m
+}
+
+fn all_ids() -> ReconstructOptions {
+    ReconstructOptions { ids: IdSelection::All, ..Default::default() }
+}
+
+fn run(f: &FrameInputs, m: &Image, envs: &Environments, p: &RecompositeParams) -> Image {
+    let mut out = Image::filled(W, H, 4, -1.0);
+    recomposite(f, &m.view(), envs, p, &mut out.view_mut()).unwrap();
+    out
+}
+
+fn bits(img: &Image) -> Vec<u32> {
+    img.data.iter().map(|v| v.to_bits()).collect()
+}
+
+#[test]
+fn identity_gives_the_beauty_bit_for_bit() {
+    let s = scene();
+    let f = frame(&s);
+    let (envs, _) = reconstruct(&f, None, &all_ids(), &mut |_, _| {}).unwrap();
+    assert_eq!(envs.ids(), vec![1.0, 2.0]);
+    let out = run(&f, &s.normal, &envs, &RecompositeParams::default());
+    assert_eq!(bits(&out), bits(&s.beauty));
+
+    // Into a bottom-up (negative stride), padded output buffer.
+    let stride = W * 4 + 3;
+    let mut buf = vec![7.0f32; stride * H];
+    let mut view = ImageViewMut::new("output", &mut buf, W, H, 4, -(stride as isize)).unwrap();
+    recomposite(&f, &s.normal.view(), &envs, &RecompositeParams::default(), &mut view).unwrap();
+    for y in 0..H {
+        let mem_row = H - 1 - y;
+        let row = &buf[mem_row * stride..mem_row * stride + W * 4];
+        assert_eq!(row.iter().map(|v| v.to_bits()).collect::<Vec<_>>(), bits(&s.beauty)[y * W * 4..(y + 1) * W * 4]);
+        assert_eq!(buf[mem_row * stride + W * 4], 7.0, "padding must stay untouched");
+    }
+}
+
+#[test]
+fn reshading_matches_the_analytic_answer() {
+    let s = scene();
+    let f = frame(&s);
+    let m = bumped(&s);
+    let (envs, report) = reconstruct(&f, Some(&m.view()), &ReconstructOptions::default(), &mut |_, _| {}).unwrap();
+    // Only sphere 1 was edited, so only it is reconstructed.
+    assert_eq!(envs.ids(), vec![1.0]);
+    assert!(report.skipped_ids.contains(&2.0));
+    let mut out = Image::filled(W, H, 4, 0.0);
+    let rep = recomposite(&f, &m.view(), &envs, &RecompositeParams::default(), &mut out.view_mut()).unwrap();
+    assert!(rep.reshaded > 100, "{rep:?}");
+    let env = lighting();
+    let mut worst = 0.0f32;
+    for y in 0..H {
+        for x in 0..W {
+            let (n, nt) = (Vec3::from_slice(s.normal.pixel(x, y)), Vec3::from_slice(m.pixel(x, y)));
+            if n == nt {
+                assert_eq!(out.pixel(x, y), s.beauty.pixel(x, y), "unedited pixel ({x}, {y}) changed");
+                continue;
+            }
+            // No occlusion residual in this scene, so D~ = D(ñ)·albedo up to the AO blend.
+            let albedo = Vec3::from_slice(s.color.pixel(x, y));
+            let d0 = env.eval(n) * albedo;
+            let a_d = s.ao.pixel(x, y)[0];
+            let d_tilde = d0 + a_d * (env.eval(nt) * albedo - d0);
+            let expected = Vec3::from_slice(&s.beauty.pixel(x, y)[..3]) - d0 + d_tilde;
+            let got = Vec3::from_slice(&out.pixel(x, y)[..3]);
+            worst = worst.max(((got - expected) / expected).abs().max_element());
+        }
+    }
+    assert!(worst < 1e-4, "worst relative error {worst}");
+}
+
+#[test]
+fn gains_and_gamma_form_follow_their_equations() {
+    let s = scene();
+    let f = frame(&s);
+    let (envs, _) = reconstruct(&f, None, &all_ids(), &mut |_, _| {}).unwrap();
+    let half = RecompositeParams { k_diffuse: 0.5, k_reflection: 2.0, ..Default::default() };
+    let out = run(&f, &s.normal, &envs, &half);
+    let gamma = RecompositeParams { composition: Composition::Gamma(2.2), ..Default::default() };
+    let out_g = run(&f, &s.normal, &envs, &gamma);
+    let (x, y) = (W / 4, H / 2);
+    let d0 = Vec3::from_slice(s.light.pixel(x, y)) * Vec3::from_slice(s.color.pixel(x, y));
+    let r0 = Vec3::from_slice(s.reflection.pixel(x, y));
+    let i = Vec3::from_slice(&s.beauty.pixel(x, y)[..3]);
+    let expected = i - 0.5 * d0 + r0;
+    assert!((Vec3::from_slice(&out.pixel(x, y)[..3]) - expected).abs().max_element() < 1e-6);
+    let expected_g = (d0 + r0).powf(1.0 / 2.2);
+    assert!((Vec3::from_slice(&out_g.pixel(x, y)[..3]) - expected_g).abs().max_element() < 1e-6);
+    // Background pixels are never touched.
+    assert_eq!(out.pixel(0, 0), s.beauty.pixel(0, 0));
+    assert_eq!(out_g.pixel(0, 0), s.beauty.pixel(0, 0));
+    let bad = RecompositeParams { composition: Composition::Gamma(f32::NAN), ..Default::default() };
+    let mut o = Image::filled(W, H, 4, 0.0);
+    let e = recomposite(&f, &s.normal.view(), &envs, &bad, &mut o.view_mut()).unwrap_err();
+    assert!(e.to_string().contains("gamma"), "{e}");
+}
+
+#[test]
+fn bad_values_are_masked_and_counted_never_propagated() {
+    let mut s = scene();
+    let (x, y) = (W / 4, H / 2);
+    s.normal.pixel_mut(x, y)[1] = f32::NAN;
+    s.light.pixel_mut(x + 1, y)[0] = f32::INFINITY;
+    let f = frame(&s);
+    let mut m = bumped(&s);
+    m.pixel_mut(x + 2, y).copy_from_slice(&[0.0, 0.0, 0.0]);
+    m.pixel_mut(x + 3, y)[2] = f32::NAN;
+    let (envs, report) = reconstruct(&f, None, &all_ids(), &mut |_, _| {}).unwrap();
+    assert_eq!(report.masks.nonfinite_normal, 1);
+    assert_eq!(report.masks.unusable_shading, 1);
+    let mut out = Image::filled(W, H, 4, 0.0);
+    let rep = recomposite(&f, &m.view(), &envs, &RecompositeParams::default(), &mut out.view_mut()).unwrap();
+    assert_eq!(rep.invalid_modified_normal, 2);
+    assert_eq!(rep.masked, 1);
+    assert!(out.data.iter().all(|v| v.is_finite()));
+    assert_eq!(out.pixel(x, y), s.beauty.pixel(x, y));
+    assert_eq!(out.pixel(x + 1, y), s.beauty.pixel(x + 1, y));
+}
+
+#[test]
+fn same_bytes_whatever_the_thread_count() {
+    let s = scene();
+    let f = frame(&s);
+    let m = bumped(&s);
+    let go = |threads: usize| {
+        let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
+        pool.install(|| {
+            let (envs, _) = reconstruct(&f, Some(&m.view()), &all_ids(), &mut |_, _| {}).unwrap();
+            (envs.clone(), run(&f, &m, &envs, &RecompositeParams::default()))
+        })
+    };
+    let (e1, o1) = go(1);
+    let (e4, o4) = go(4);
+    assert_eq!(e1, e4);
+    assert_eq!(bits(&o1), bits(&o4));
+}
