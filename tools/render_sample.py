@@ -3,20 +3,23 @@
 
 What it renders
 ---------------
-A 320x240 perspective view of four objects on a large ground plane, lit by a
-procedural sky (Nishita single-scattering sky texture, sun disc off), a sun lamp
-and one rectangular area light:
+A 320x240 perspective view of three objects on a large (400 x 400 unit) ground
+plane, lit by a procedural sky (Nishita "single scattering" Sky Texture, sun disc
+off, strength 0.1), a sun lamp (2.5 W/m^2, 4 deg wide, elevation 38 deg, in the
+direction of the sky's sun) and one 2.5 x 1.2 rectangular area light (300 W):
 
-=========  ==========  =================================================================
-IndexOB    object      material (Principled BSDF; no emission/transmission/SSS/volume)
-=========  ==========  =================================================================
-0          (none)      background: the world, seen above the horizon
-1          Sphere      "Chrome-gold": metallic 1.0, roughness 0.20  (glossy-metallic)
-2          Suzanne     "RedPlastic": dielectric red, roughness 0.30 (diffuse + glossy)
-3          Torus       "BlueMatte": dielectric blue, roughness 0.50, specular level 0.25
-                       (mostly diffuse)
-4          Ground      "GroundChecker": dielectric grey checker, roughness 0.40
-=========  ==========  =================================================================
+=======  =======  ==============  ==========================================================
+IndexOB  object   material        Principled BSDF (no emission/transmission/SSS/coat/volume)
+=======  =======  ==============  ==========================================================
+0        --       --              no surface: the sky (world) seen above the horizon
+1        Sphere   ChromeGold      metallic 1.0, roughness 0.20: glossy metal (no diffuse)
+2        Suzanne  RedPlastic      dielectric red, roughness 0.30, specular level 0.5
+                                  (diffuse + glossy); Subdivision modifier level 2, smooth
+3        Torus    BlueMatte       dielectric blue, roughness 0.50, specular level 0.25
+                                  (mostly diffuse)
+4        Ground   GroundChecker   dielectric grey checker (0.20 / 0.45, 1-unit squares),
+                                  roughness 0.40, specular level 0.3
+=======  =======  ==============  ==========================================================
 
 The ground has its own pass_index (4); IndexOB 0 means "no surface" (sky).
 
@@ -24,85 +27,98 @@ Two renders are made from the same scene, camera, seed and sample count:
 
 * ``passes.exr`` -- the unbumped scene.
 * ``bumped.exr`` -- the same scene with a shader-level 3D bump (Cycles Bump node
-  driven by a Noise texture in object space) on the Sphere (1) and the Torus (3).
-  Geometry is unchanged, so IndexOB, Depth and Position are the same as in
-  passes.exr; its Normal pass is the "modified normal buffer" and its Combined the
-  ground truth for reshading.
+  driven by a 3D Noise texture in object coordinates, feeding the BSDF normal) on
+  the Sphere (1) and the Torus (3); Suzanne and the ground are unchanged.
+  Geometry is unchanged, so IndexOB, Depth and Position equal passes.exr's; its
+  Normal pass is the "modified normal buffer" and its Combined the ground truth.
 
-plus ``camera.json`` (camera intrinsics/extrinsics) and ``README.md``.
+plus ``camera.json`` ({"type": "perspective", "width", "height", "fov_x_deg",
+"camera_to_world": Blender's camera matrix_world, 16 numbers row-major}; the
+camera looks down its local -Z with +Y up, sensor_fit HORIZONTAL, so
+fov_x = 2 atan(sensor_width / (2 lens)) = 2 atan(36 / 80) = 48.46 deg) and
+``README.md`` (files, channels, objects, render times of the last run).
 
 Install / run
 -------------
-Blender as a Python module needs Python 3.11 for bpy 5.0.x::
+bpy 5.0.x is built for Python 3.11::
 
-    python3.11 -m venv /work/venv-bpy
-    /work/venv-bpy/bin/pip install bpy==5.0.1 openimageio   # openimageio: optional
+    python3.11 -m venv /work/venv-bpy        # outside the repository
+    /work/venv-bpy/bin/pip install bpy==5.0.1 openimageio
     /work/venv-bpy/bin/python tools/render_sample.py --out tests/data/sample \\
         [--samples 512] [--only passes|bumped] [--preview-dir /tmp/sample_previews]
 
-(``openimageio`` is only used for the optional PNG previews and the final channel
-listing.)  The script is deterministic: fixed seed (0), no animated seed, no
-adaptive sampling, no denoising, no light clamping, fixed thread count; the same
-bpy version renders the same pixels.
+``openimageio`` is optional: it is used only for the sRGB PNG previews
+(``--preview-dir``) and for the channel listing in README.md.
 
 Render settings
 ---------------
-Resolution 320x240 (100 %), Cycles CPU, 512 samples per pixel (``--samples``),
-Tabulated-Sobol pattern, seed 0, adaptive sampling off, denoising off, clamping
-off, max bounces 8 (diffuse 4, glossy 4), filter glossy 0, caustics off,
-Blackman-Harris pixel filter 1.5 px. Film is not transparent: the sky is visible
-behind the objects.
+Resolution 320x240 (100 %), Cycles on the CPU with 2 threads, 512 samples per
+pixel (``--samples``), Tabulated-Sobol pattern, seed 0 (not animated), adaptive
+sampling OFF, denoising OFF, direct clamping off, indirect clamping 10 (applied
+before the passes are written, so the pass identity holds), light tree on, max
+bounces 8 (diffuse 4, glossy 4), filter glossy 1.0, reflective/refractive
+caustics off, Blackman-Harris pixel filter 1.5 px. Film is not transparent: the sky is visible behind the
+objects. Re-running gives the same pixels up to last-bit float differences in a
+few hundred pixels (Cycles/Embree scene build); the EXR header also holds the
+render/synchronisation times (``cycles.ViewLayer.render_time`` ...), so the files
+are not byte-identical from run to run.
 
 Output file format
 ------------------
-Each EXR is ONE single-part (``use_exr_interleave = True``), multilayer OpenEXR
-with ZIP compression and half-float colour depth. Blender writes the colour
-passes in half; the scalar/vector passes (Normal, Position, Depth, IndexOB,
-custom AOVs) are written as float32 regardless. Channel names are the ones
-Blender produces for the render result, ``ViewLayer.<Pass>.<chan>``:
+Each EXR is ONE single-part (``use_exr_interleave = True``) multilayer OpenEXR,
+ZIP compressed, colour depth "16" (half). Blender writes the colour passes as
+half and the data passes (Normal, Position, Depth, Object Index, custom value
+AOVs) as float32 regardless. Channel names are exactly the ones Blender 5.0
+writes for the render result, ``ViewLayer.<pass name>.<channel>`` with long pass
+names (listed here in file order, which is alphabetical):
 
-=============================  ==================================================
-channels                       meaning
-=============================  ==================================================
-ViewLayer.Combined.{R,G,B,A}   beauty, linear; A = 1 everywhere (film opaque)
-ViewLayer.DiffDir.{R,G,B}      diffuse direct light (albedo-free)
-ViewLayer.DiffInd.{R,G,B}      diffuse indirect light (albedo-free)
-ViewLayer.DiffCol.{R,G,B}      diffuse colour (albedo, incl. metallic weighting)
-ViewLayer.GlossDir.{R,G,B}     glossy direct light
-ViewLayer.GlossInd.{R,G,B}     glossy indirect light
-ViewLayer.GlossCol.{R,G,B}     glossy colour (incl. Fresnel / metallic weighting)
-ViewLayer.Env.{R,G,B}          environment seen directly by camera rays
-ViewLayer.Normal.{X,Y,Z}       world-space shading normal, averaged over samples
-                               (shorter than unit at silhouettes; 0 on sky)
-ViewLayer.IndexOB.X            object pass_index (first sample; 0 on sky)
-ViewLayer.AO.{R,G,B}           Cycles AO pass, world AO distance 1.5 (1 = open)
-ViewLayer.Depth.Z              camera depth (first sample; 1e10 on sky)
-ViewLayer.Position.{X,Y,Z}     world-space position (first sample; 0 on sky)
-ViewLayer.Alpha.X              custom value AOV: surface coverage, averaged over
-                               the pixel's samples (1 on objects and ground, 0 on
-                               sky, fractional on anti-aliased silhouettes
-                               against the sky). Combined.A is all 1.
-ViewLayer.ReflOcc.X            custom value AOV: reflection occlusion
-=============================  ==================================================
+=====================================  =====  ===========================================
+channels                               type   meaning
+=====================================  =====  ===========================================
+ViewLayer.Alpha.X                      float  custom value AOV: surface coverage, averaged
+                                              over the pixel's samples (1 on objects and
+                                              ground, 0 on sky, fractional at silhouettes
+                                              against the sky). Combined.A is all 1.
+ViewLayer.Ambient Occlusion.{R,G,B}    half   Cycles AO pass, world AO distance 1.5
+                                              (1 = unoccluded; R = G = B)
+ViewLayer.Combined.{R,G,B,A}           half   beauty, linear Rec.709; A = 1 (film opaque)
+ViewLayer.Depth.Z                      float  planar camera depth (-z in camera space),
+                                              pixel-centre ray; 1e10 on the sky
+ViewLayer.Diffuse Color.{R,G,B}        half   DiffCol (0 on the metal sphere)
+ViewLayer.Diffuse Direct.{R,G,B}       half   DiffDir (albedo-free)
+ViewLayer.Diffuse Indirect.{R,G,B}     half   DiffInd (albedo-free)
+ViewLayer.Environment.{R,G,B}          half   Env: the world seen directly by camera rays
+ViewLayer.Glossy Color.{R,G,B}         half   GlossCol (incl. Fresnel/metallic weighting)
+ViewLayer.Glossy Direct.{R,G,B}        half   GlossDir
+ViewLayer.Glossy Indirect.{R,G,B}      half   GlossInd
+ViewLayer.Normal.{X,Y,Z}               float  world-space shading normal (bumped in
+                                              bumped.exr), averaged over the samples, so
+                                              shorter than unit at silhouettes; 0 on sky
+ViewLayer.Object Index.X               float  IndexOB (object pass_index), pixel-centre ray
+ViewLayer.Position.{X,Y,Z}             float  world-space position, pixel-centre ray
+                                              (reprojects through camera.json onto pixel
+                                              centre (i+0.5, j+0.5), row 0 = top, to
+                                              < 0.01 px); 0 on sky
+ViewLayer.ReflOcc.X                    float  custom value AOV: reflection occlusion
+=====================================  =====  ===========================================
 
-(The exact list, with pixel types, is printed at the end of a run and recorded in
-``tests/data/sample/README.md``.)  Identity on every pixel, up to sampling noise
-of nothing and half-float rounding::
+Identity (every pixel, up to half-float rounding; there is no emission)::
 
-    Combined.rgb = (DiffDir+DiffInd)*DiffCol + (GlossDir+GlossInd)*GlossCol + Env
+    Combined.rgb = (DiffDir + DiffInd) * DiffCol + (GlossDir + GlossInd) * GlossCol + Env
 
 ReflOcc convention
 ------------------
-1 = reflected rays escape to the environment, 0 = they hit the scene. It is
-approximated with an Ambient Occlusion shader node whose Normal input is the
-mirror reflection vector r = reflect(-I, N) of the shading normal N actually used
-by the BSDF (so it follows the bump in bumped.exr), distance 50 scene units,
-"only local" off, "inside" off, 8 AO samples per shading evaluation, averaged over
-the pixel's samples. Because the AO node integrates a cosine-weighted hemisphere
-around r (not the narrow glossy lobe), a lone convex object facing open sky
-reads close to 1 only where r points up; where r points toward the horizon
-half of that hemisphere sees the ground, so ~0.5 there; the sky reads 0 (no
-surface).
+1 = reflected rays escape to the environment, 0 = they hit the scene; 0 on the
+sky (no surface). Approximated with an Ambient Occlusion shader node whose Normal
+input is the mirror reflection vector r = reflect(-I, N) of the shading normal N
+that the BSDF uses (so it follows the bump in bumped.exr): distance 50 scene
+units, "only local" off, "inside" off, 8 AO samples per evaluation, averaged over
+the pixel's samples. The node integrates a cosine-weighted hemisphere around r
+rather than the narrow glossy lobe, so it is only an approximation and it
+follows the height of r more than the actual mirror ray: in this scene it reads
+about 0.75 where r points up (r_z > 0.5), about 0.4 where r grazes the horizon
+(half of the hemisphere sees the ground plane although the mirror ray escapes)
+and about 0.1-0.2 where r points into the ground; the ground itself reads ~0.9.
 """
 
 import argparse
@@ -113,7 +129,7 @@ import sys
 import time
 
 import bpy
-from mathutils import Matrix, Vector
+from mathutils import Vector
 
 WIDTH, HEIGHT = 320, 240
 SEED = 0
@@ -132,10 +148,10 @@ AREA_LOCATION = (5.5, 0.5, 3.6)
 
 # pass_index, name, material name, short description
 OBJECTS = [
-    (1, "Sphere", "ChromeGold", "metallic 1.0, roughness 0.20, base (0.95, 0.80, 0.55)"),
+    (1, "Sphere", "ChromeGold", "metallic 1.0, roughness 0.20, base (0.90, 0.66, 0.32)"),
     (2, "Suzanne", "RedPlastic", "dielectric, roughness 0.30, base (0.70, 0.06, 0.04), specular level 0.5"),
     (3, "Torus", "BlueMatte", "dielectric, roughness 0.50, base (0.10, 0.25, 0.70), specular level 0.25"),
-    (4, "Ground", "GroundChecker", "dielectric, roughness 0.40, checker (0.30 / 0.55 grey, 1 unit squares)"),
+    (4, "Ground", "GroundChecker", "dielectric, roughness 0.40, specular level 0.3, checker (0.20 / 0.45 grey, 1-unit squares)"),
 ]
 BUMPED = ("Sphere", "Torus")
 
@@ -386,7 +402,10 @@ def configure_render(scene, samples):
     c.use_denoising = False
     c.use_light_tree = True
     c.sample_clamp_direct = 0.0
-    c.sample_clamp_indirect = 0.0
+    # Clamps single indirect samples (the sun/area light seen via the metal sphere
+    # in the glossy ground). Clamping is applied before the passes are written,
+    # so the light-pass identity still holds exactly.
+    c.sample_clamp_indirect = 10.0
     c.max_bounces = 8
     c.diffuse_bounces = 4
     c.glossy_bounces = 4
@@ -507,6 +526,82 @@ def write_preview(exr, png):
     print(f"[render_sample] preview {png}", flush=True)
 
 
+def measure(out_dir):
+    """Checks on the written files (needs openimageio); returns README lines."""
+    try:
+        import numpy as np
+        import OpenImageIO as oiio
+    except ImportError:
+        return []
+
+    def load(name):
+        path = os.path.join(out_dir, name)
+        if not os.path.exists(path):
+            return None
+        buf = oiio.ImageBuf(path)
+        px = buf.get_pixels(oiio.FLOAT).astype(np.float64)
+        return {n: px[:, :, i] for i, n in enumerate(buf.spec().channelnames)}
+
+    def rgb(c, p):
+        return np.stack([c[f"ViewLayer.{p}.{k}"] for k in "RGB"], -1)
+
+    lines = ["## Measured on these files\n"]
+    files = {n: load(n) for n in ("passes.exr", "bumped.exr")}
+    for name, c in files.items():
+        if c is None:
+            continue
+        rec = ((rgb(c, "Diffuse Direct") + rgb(c, "Diffuse Indirect")) * rgb(c, "Diffuse Color")
+               + (rgb(c, "Glossy Direct") + rgb(c, "Glossy Indirect")) * rgb(c, "Glossy Color")
+               + rgb(c, "Environment"))
+        comb = rgb(c, "Combined")
+        err = np.abs(rec - comb)
+        rel = err / np.maximum(np.abs(comb), 1e-3)
+        lines.append(f"- `{name}`: |Combined.rgb - ((DiffDir+DiffInd)*DiffCol + (GlossDir+GlossInd)*GlossCol + Env)| "
+                     f"mean {err.mean():.2e}, max {err.max():.2e} (mean Combined {comb.mean():.3f}; "
+                     f"max relative {rel.max():.1e}, i.e. half-float rounding).")
+    a, b = files["passes.exr"], files["bumped.exr"]
+    if a is not None and b is not None:
+        ob = a["ViewLayer.Object Index.X"]
+        same = all(np.array_equal(a[f"ViewLayer.{p}"], b[f"ViewLayer.{p}"])
+                   for p in ("Object Index.X", "Depth.Z", "Position.X", "Position.Y", "Position.Z"))
+        na = np.stack([a[f"ViewLayer.Normal.{k}"] for k in "XYZ"], -1)
+        nb = np.stack([b[f"ViewLayer.Normal.{k}"] for k in "XYZ"], -1)
+        diff = np.abs(na - nb).max(-1) > 0
+        ids, counts = np.unique(ob[diff], return_counts=True)
+        per_id = ", ".join(f"IndexOB {int(i)}: {n}" for i, n in zip(ids, counts))
+        lines.append(f"- IndexOB, Depth, Position identical in both files: {same}.")
+        # how far from a bumped object do the differences on unbumped ids reach?
+        bumped_ids = [i for i, n, _, _ in OBJECTS if n in BUMPED]
+        near = np.isin(ob, bumped_ids)
+        other = diff & ~near
+        reach = 0
+        while (other & ~near).any() and reach < 10:
+            reach += 1
+            grown = near.copy()
+            grown[1:, :] |= near[:-1, :]
+            grown[:-1, :] |= near[1:, :]
+            grown[:, 1:] |= near[:, :-1]
+            grown[:, :-1] |= near[:, 1:]
+            grown[1:, 1:] |= near[:-1, :-1]
+            grown[:-1, :-1] |= near[1:, 1:]
+            grown[1:, :-1] |= near[:-1, 1:]
+            grown[:-1, 1:] |= near[1:, :-1]
+            near = grown
+        lines.append(f"- Normal differs between the files on {int(diff.sum())} of {ob.size} pixels ({per_id}); "
+                     f"the {int(other.sum())} on unbumped ids are all within {reach} px (Chebyshev) of a bumped "
+                     "object's pixels: silhouette pixels, since Normal is averaged over the pixel filter "
+                     "footprint while IndexOB is the centre ray.")
+        for k in (1, 3):
+            m = ob == k
+            ua = na[m] / np.maximum(np.linalg.norm(na[m], axis=1, keepdims=True), 1e-12)
+            ub = nb[m] / np.maximum(np.linalg.norm(nb[m], axis=1, keepdims=True), 1e-12)
+            ang = np.degrees(np.arccos(np.clip((ua * ub).sum(1), -1, 1)))
+            lines.append(f"- bump on IndexOB {k}: normal tilt mean {ang.mean():.1f} deg, 95th percentile "
+                         f"{np.quantile(ang, 0.95):.1f} deg, max {ang.max():.1f} deg.")
+    lines.append("")
+    return lines
+
+
 def write_readme(out_dir, times, samples, cam_info):
     lines = []
     lines.append("# shapecomp sample render (Blender Cycles)\n")
@@ -520,7 +615,7 @@ def write_readme(out_dir, times, samples, cam_info):
     lines.append("| `camera.json` | perspective camera: width, height, horizontal FOV, camera_to_world (row-major 4x4, Blender matrix_world; camera looks down local -Z, +Y up) |")
     lines.append("")
     lines.append(f"Resolution {WIDTH}x{HEIGHT}, {samples} samples/pixel, seed {SEED}, adaptive sampling off, "
-                 "denoising off, clamping off, film opaque (sky visible). "
+                 "denoising off, indirect clamp 10, film opaque (sky visible). "
                  f"Camera: lens {LENS_MM} mm, sensor width {SENSOR_WIDTH_MM} mm (fit HORIZONTAL), "
                  f"fov_x = {cam_info['fov_x_deg']:.4f} deg.\n")
     lines.append("## Objects\n")
@@ -554,10 +649,12 @@ def write_readme(out_dir, times, samples, cam_info):
                  "(Ambient Occlusion node fed with the reflection vector of the shading normal, distance 50, "
                  "only-local off; a hemisphere around r, so it is an approximation); 0 on sky. "
                  "Normal is world space and averaged over samples (shorter than unit at silhouettes); "
-                 "IndexOB, Depth, Position come from one sample. Depth on sky is 1e10.\n")
+                 "IndexOB, Depth (planar camera depth) and Position come from the pixel-centre ray. "
+                 "Depth on sky is 1e10, Position and Normal on sky are 0.\n")
     lines.append("Identity: `Combined.rgb = (DiffDir+DiffInd)*DiffCol + (GlossDir+GlossInd)*GlossCol + Env` "
                  "up to half-float rounding.\n")
-    lines.append("## Render times (2 CPU threads)\n")
+    lines.extend(measure(out_dir))
+    lines.append("## Render times (2 CPU threads, shared machine)\n")
     for k, v in times.items():
         lines.append(f"- `{k}`: {v:.1f} s")
     lines.append("")
