@@ -70,7 +70,7 @@ fn environments() -> Environments {
     let objects = (1..=OBJECTS)
         .map(|i| {
             let coeffs: Vec<[f32; 3]> = (0..9).map(|_| [rng.next_f32(), rng.next_f32(), rng.next_f32()]).collect();
-            ObjectEnvironment { id: i as f32, diffuse: ShRgb { order: 2, coeffs }, stats: FitStats::default() }
+            ObjectEnvironment { id: i as f32, diffuse: ShRgb::from_coeffs(2, coeffs).expect("coefficients"), stats: FitStats::default() }
         })
         .collect();
     Environments::new(objects)

@@ -23,7 +23,7 @@ fn lighting() -> ShRgb {
     coeffs[4] = [0.05, -0.04, 0.02];
     coeffs[6] = [0.1, 0.08, 0.12];
     coeffs[8] = [-0.06, 0.03, 0.0];
-    ShRgb { order: 2, coeffs }
+    ShRgb::from_coeffs(2, coeffs).unwrap()
 }
 
 /// Two spheres side by side (ids 1 and 2) on a background without normals, orthographic.

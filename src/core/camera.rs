@@ -104,7 +104,8 @@ impl Camera {
                 }
             }
             "orthographic" | "ortho" => Projection::Orthographic {
-                scale: num("ortho_scale").ok_or_else(|| Error::Camera("an orthographic camera needs 'ortho_scale'".into()))?,
+                scale: num("ortho_scale")
+                    .ok_or_else(|| Error::Camera("an orthographic camera needs 'ortho_scale'".into()))?,
             },
             other => return Err(Error::Camera(format!("unknown type '{other}' (perspective or orthographic)"))),
         };
@@ -112,11 +113,9 @@ impl Camera {
             .get("camera_to_world")
             .ok_or_else(|| Error::Camera("missing 'camera_to_world' (16 numbers, row-major)".into()))?;
         let flat: Vec<f64> = match m {
-            Value::Array(rows) if rows.len() == 4 && rows.iter().all(Value::is_array) => rows
-                .iter()
-                .flat_map(|r| r.as_array().into_iter().flatten())
-                .filter_map(Value::as_f64)
-                .collect(),
+            Value::Array(rows) if rows.len() == 4 && rows.iter().all(Value::is_array) => {
+                rows.iter().flat_map(|r| r.as_array().into_iter().flatten()).filter_map(Value::as_f64).collect()
+            }
             Value::Array(items) => items.iter().filter_map(Value::as_f64).collect(),
             _ => Vec::new(),
         };
@@ -236,8 +235,10 @@ mod tests {
     fn rejects_incomplete_cameras_with_a_reason() {
         let e = Camera::from_json(r#"{"width":10,"height":10,"camera_to_world":[1,0,0,0]}"#).unwrap_err();
         assert!(e.to_string().contains("fov_x_deg"), "{e}");
-        let e = Camera::from_json(r#"{"type":"orthographic","width":10,"height":10,"ortho_scale":2,"camera_to_world":[1,0,0]}"#)
-            .unwrap_err();
+        let e = Camera::from_json(
+            r#"{"type":"orthographic","width":10,"height":10,"ortho_scale":2,"camera_to_world":[1,0,0]}"#,
+        )
+        .unwrap_err();
         assert!(e.to_string().contains("16 numbers"), "{e}");
         let e = Camera::from_json(r#"{"type":"fisheye","width":1,"height":1}"#).unwrap_err();
         assert!(e.to_string().contains("fisheye"), "{e}");

@@ -1,1 +1,195 @@
-//! (being written)
+//! Per-object diffuse environment fit (thesis 5.1.1, Eq. 5.1 and the QP below it).
+//!
+//! Given the camera-space unit normals `n(x)` and the diffuse shading `D0(x)` (linear RGB:
+//! the diffuse light of the object, `D0` or `D0 / albedo`) of one object's pixels, find the
+//! real-SH environment `D(n) = Σ_i c_i Y_i(n)` ([`crate::core::sh`] convention, order 2 by
+//! default) that is as close as possible to the pixels while lying *above* all of them:
+//!
+//! ```text
+//!   min_c  Σ_x ‖D0(x) − D(n(x))‖² + Σ_i reg_i c_i²    s.t.  D(n(x)) ≥ D0(x) − tol  ∀x
+//! ```
+//!
+//! so that the residual `D0 − D(n) ≤ 0` reads as occlusion. Each colour channel is an
+//! independent QP sharing one design (the SH basis of the normals), solved exactly by
+//! [`crate::core::qp::fit_upper_envelope_rows`]; the basis rows are generated on the fly
+//! from the normals in every pass (no N×9 design matrix is stored: the passes read 24 bytes
+//! per pixel instead of 60).
+//!
+//! **Regulariser**: `reg_i = λ · trace(AᵀA)/k · w_i / w_max` with `w_i = l²(l+1)²` the
+//! Laplacian-squared weight of the coefficient's band ([`sh::smoothness_weight`]); for unit
+//! normals `trace(AᵀA)/k = N/(4π)` exactly (Unsöld's theorem), so the regulariser scales
+//! with the pixel count like the data term and `λ` is independent of the object's size.
+//! It only matters where the normals do not determine the fit (small caps of the sphere:
+//! near-flat objects, few pixels); `λ = 1e-5` (the default) keeps such fits bounded while
+//! biasing well-covered fits by < 1e-5 relative — see `tests/qp_hard_cases.rs`.
+//!
+//! **Tolerance**: relative to each channel's largest `|D0|`; default `1e-5`, two orders above
+//! the `f32` rounding of the stored coefficients, far below any visible difference.
+
+use super::error::{Error, Result};
+use super::qp::{self, Block, EnvelopeFit, EnvelopeOptions, EnvelopeRows, BLOCK};
+use super::sh::{self, ShRgb};
+use glam::Vec3;
+
+/// Grid cells per axis of the candidate grid over the normals' (x, y), per hemisphere.
+const CELL_GRID: u32 = 16;
+
+/// Options of the diffuse fit.
+#[derive(Debug, Clone, PartialEq)]
+pub struct DiffuseOptions {
+    /// SH order (0..=4); the thesis and the product use 2 (9 coefficients per channel).
+    pub order: usize,
+    /// Smoothness regularisation `λ` (see module docs); 0 disables it.
+    pub regularization: f64,
+    /// Relative feasibility tolerance (see module docs).
+    pub tolerance: f64,
+}
+
+impl Default for DiffuseOptions {
+    fn default() -> Self {
+        DiffuseOptions { order: 2, regularization: 1e-5, tolerance: 1e-5 }
+    }
+}
+
+/// A reconstructed diffuse environment and its fit statistics.
+#[derive(Debug, Clone, PartialEq)]
+pub struct DiffuseFit {
+    /// The environment `D(n)`.
+    pub sh: ShRgb,
+    /// Pixels used.
+    pub pixels: usize,
+    /// Per channel: constraints active at the solution (0 for least squares).
+    pub active_constraints: [usize; 3],
+    /// Largest `D0 − D(n)` over all pixels and channels (f64 evaluation of the fit).
+    pub max_violation: f32,
+    /// Per channel: root-mean-square of `D0 − D(n)`.
+    pub rms_residual: [f32; 3],
+    /// Full scans of the pixels the constrained solve needed (1 for least squares).
+    pub outer_iterations: usize,
+}
+
+/// SH basis rows generated from normals, targets from the shading, cells from a grid over
+/// the normals' (x, y) per hemisphere.
+struct ShRows<'a> {
+    normals: &'a [Vec3],
+    shading: &'a [[f32; 3]],
+    order: usize,
+}
+
+impl EnvelopeRows for ShRows<'_> {
+    fn rows(&self) -> usize {
+        self.normals.len()
+    }
+    fn cols(&self) -> usize {
+        sh::num_coeffs(self.order)
+    }
+    fn targets(&self) -> usize {
+        3
+    }
+    fn label(&self) -> &str {
+        "normal/diffuse"
+    }
+    #[inline]
+    fn fill_block(&self, start: usize, len: usize, block: &mut Block) {
+        let normals = &self.normals[start..start + len];
+        let shading = &self.shading[start..start + len];
+        debug_assert!(len <= BLOCK);
+        if self.order == 2 {
+            for (r, n) in normals.iter().enumerate() {
+                let y = sh::basis2_f32(*n);
+                for j in 0..9 {
+                    block.basis[j][r] = y[j];
+                }
+            }
+        } else {
+            let k = self.cols();
+            let mut y = [0.0f32; 25];
+            for (r, n) in normals.iter().enumerate() {
+                sh::eval_basis_f32(self.order, *n, &mut y);
+                for j in 0..k {
+                    block.basis[j][r] = y[j];
+                }
+            }
+        }
+        for (r, s) in shading.iter().enumerate() {
+            for c in 0..3 {
+                block.targets[c][r] = s[c];
+            }
+        }
+        let g = CELL_GRID as f32;
+        for (r, n) in normals.iter().enumerate() {
+            // Saturating float→int casts: NaN maps to 0 (NaN is reported by the Gram pass).
+            let ix = (((n.x * 0.5 + 0.5) * g) as u32).min(CELL_GRID - 1);
+            let iy = (((n.y * 0.5 + 0.5) * g) as u32).min(CELL_GRID - 1);
+            let hemi = u32::from(n.z < 0.0);
+            block.cells[r] = (hemi * CELL_GRID + iy) * CELL_GRID + ix;
+        }
+    }
+}
+
+fn rows<'a>(normals: &'a [Vec3], shading: &'a [[f32; 3]], opts: &DiffuseOptions) -> Result<ShRows<'a>> {
+    if opts.order > sh::MAX_ORDER {
+        return Err(Error::invalid_parameter("order", format!("SH order {} exceeds {}", opts.order, sh::MAX_ORDER)));
+    }
+    if !(opts.regularization.is_finite() && opts.regularization >= 0.0) {
+        return Err(Error::invalid_parameter("regularization", format!("{} (must be finite, ≥ 0)", opts.regularization)));
+    }
+    if !(opts.tolerance.is_finite() && opts.tolerance >= 0.0) {
+        return Err(Error::invalid_parameter("tolerance", format!("{} (must be finite, ≥ 0)", opts.tolerance)));
+    }
+    if normals.is_empty() {
+        return Err(Error::invalid_parameter("normal", "the object has no pixels"));
+    }
+    if normals.len() != shading.len() {
+        return Err(Error::invalid_parameter(
+            "diffuse",
+            format!("{} shading samples for {} normals", shading.len(), normals.len()),
+        ));
+    }
+    Ok(ShRows { normals, shading, order: opts.order })
+}
+
+/// The regulariser diagonal for `pixels` unit normals (see module docs).
+#[must_use]
+pub fn regularizer(order: usize, pixels: usize, lambda: f64) -> Vec<f64> {
+    let k = sh::num_coeffs(order.min(sh::MAX_ORDER));
+    let w_max = sh::smoothness_weight(k - 1);
+    let scale = if w_max > 0.0 { lambda * pixels as f64 / (4.0 * std::f64::consts::PI) / w_max } else { 0.0 };
+    (0..k).map(|i| scale * sh::smoothness_weight(i)).collect()
+}
+
+fn to_fit(order: usize, pixels: usize, fits: &[EnvelopeFit]) -> Result<DiffuseFit> {
+    if fits.len() != 3 {
+        return Err(Error::Solver(format!("expected 3 channel fits, got {}", fits.len())));
+    }
+    let sh = ShRgb::from_channels(order, [&fits[0].coeffs, &fits[1].coeffs, &fits[2].coeffs])?;
+    Ok(DiffuseFit {
+        sh,
+        pixels,
+        active_constraints: [0, 1, 2].map(|c| fits[c].active_constraints),
+        max_violation: fits.iter().map(|f| f.max_violation).fold(f64::NEG_INFINITY, f64::max) as f32,
+        rms_residual: [0, 1, 2].map(|c| fits[c].rms_residual as f32),
+        outer_iterations: fits.iter().map(|f| f.outer_iterations).max().unwrap_or(0),
+    })
+}
+
+/// Fits the diffuse environment of one object: the exact QP of thesis 5.1.1.
+///
+/// `normals`: unit camera-space normals of the object's pixels; `shading`: their diffuse
+/// light (linear RGB), same length. Errors name non-finite inputs by pixel index.
+pub fn fit_diffuse(normals: &[Vec3], shading: &[[f32; 3]], opts: &DiffuseOptions) -> Result<DiffuseFit> {
+    let src = rows(normals, shading, opts)?;
+    let reg = regularizer(opts.order, normals.len(), opts.regularization);
+    let eopts = EnvelopeOptions { tolerance: opts.tolerance, ..EnvelopeOptions::default() };
+    let fits = qp::fit_upper_envelope_rows(&src, &reg, &eopts)?;
+    to_fit(opts.order, normals.len(), &fits)
+}
+
+/// The unconstrained (regularised) least-squares fit: the baseline of the thesis' figure 5.2.
+/// `opts.tolerance` is unused; `max_violation` reports the largest positive residual.
+pub fn fit_least_squares(normals: &[Vec3], shading: &[[f32; 3]], opts: &DiffuseOptions) -> Result<DiffuseFit> {
+    let src = rows(normals, shading, opts)?;
+    let reg = regularizer(opts.order, normals.len(), opts.regularization);
+    let fits = qp::fit_least_squares_rows(&src, &reg)?;
+    to_fit(opts.order, normals.len(), &fits)
+}

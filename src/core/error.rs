@@ -53,15 +53,12 @@ impl fmt::Display for Error {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         match self {
             Error::InvalidBuffer { buffer, reason } => write!(f, "buffer '{buffer}': {reason}"),
-            Error::SizeMismatch { buffer, expected, found } => write!(
-                f,
-                "buffer '{buffer}' is {}x{} but the frame is {}x{}",
-                found.0, found.1, expected.0, expected.1
-            ),
-            Error::TooFewChannels { buffer, needed, found } => write!(
-                f,
-                "buffer '{buffer}' has {found} channel(s), needs at least {needed}"
-            ),
+            Error::SizeMismatch { buffer, expected, found } => {
+                write!(f, "buffer '{buffer}' is {}x{} but the frame is {}x{}", found.0, found.1, expected.0, expected.1)
+            }
+            Error::TooFewChannels { buffer, needed, found } => {
+                write!(f, "buffer '{buffer}' has {found} channel(s), needs at least {needed}")
+            }
             Error::MissingBuffer { buffer, hint } => {
                 write!(f, "missing buffer '{buffer}'")?;
                 if !hint.is_empty() {
@@ -69,10 +66,9 @@ impl fmt::Display for Error {
                 }
                 Ok(())
             }
-            Error::NonFinite { buffer, x, y, channel } => write!(
-                f,
-                "buffer '{buffer}' holds a non-finite value at pixel ({x}, {y}), channel {channel}"
-            ),
+            Error::NonFinite { buffer, x, y, channel } => {
+                write!(f, "buffer '{buffer}' holds a non-finite value at pixel ({x}, {y}), channel {channel}")
+            }
             Error::InvalidParameter { name, reason } => write!(f, "parameter '{name}': {reason}"),
             Error::Camera(m) => write!(f, "camera: {m}"),
             Error::Solver(m) => write!(f, "solver: {m}"),

@@ -355,11 +355,8 @@ mod tests {
     fn size_and_channel_mismatches_name_the_buffer() {
         let (beauty, diffuse, normal) = frame_images(4, 3);
         let small = Image::filled(4, 2, 3, 0.0);
-        let f = FrameInputs::new(
-            beauty.view(),
-            ShadingInput::Total { shading: diffuse.view(), color: None },
-            small.view(),
-        );
+        let f =
+            FrameInputs::new(beauty.view(), ShadingInput::Total { shading: diffuse.view(), color: None }, small.view());
         let e = f.validate().unwrap_err();
         assert!(e.to_string().contains("'normal' is 4x2 but the frame is 4x3"), "{e}");
         let one = Image::filled(4, 3, 1, 0.0);
@@ -386,7 +383,8 @@ mod tests {
         f.normal_space = NormalSpace::World;
         assert!(matches!(f.validate(), Err(Error::Camera(_))));
         // Camera looking along world +y with world +z up.
-        let pose = DMat4::from_cols_array(&[1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, -1.0, 0.0, 0.0, 0.0, -5.0, 1.0, 1.0]);
+        let pose =
+            DMat4::from_cols_array(&[1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, -1.0, 0.0, 0.0, 0.0, -5.0, 1.0, 1.0]);
         f.camera = Some(Camera::new(super::super::camera::Projection::Perspective { fov_x: 1.0 }, pose, 2, 2).unwrap());
         f.validate().unwrap();
         let d = f.normal_decoder();

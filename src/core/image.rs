@@ -155,7 +155,14 @@ pub struct ImageViewMut<'a> {
 
 impl<'a> ImageViewMut<'a> {
     /// A mutable view; `row_stride` may be negative (then row 0 is the last row in memory).
-    pub fn new(buffer: &str, data: &'a mut [f32], width: usize, height: usize, channels: usize, row_stride: isize) -> Result<Self> {
+    pub fn new(
+        buffer: &str,
+        data: &'a mut [f32],
+        width: usize,
+        height: usize,
+        channels: usize,
+        row_stride: isize,
+    ) -> Result<Self> {
         let first_row = if row_stride < 0 { (height.saturating_sub(1)) * row_stride.unsigned_abs() } else { 0 };
         let layout = Layout { width, height, channels, row_stride, first_row };
         layout.validate(buffer, data.len())?;

@@ -12,6 +12,7 @@ pub mod frame;
 pub mod image;
 pub mod qp;
 pub mod recomposite;
+pub mod reconstruct;
 pub mod sh;
 
 pub use error::{Error, Result};

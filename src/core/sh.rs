@@ -1,1 +1,483 @@
-//! (being written)
+//! Real spherical harmonics up to order 4 (bands l = 0..=4, 25 coefficients).
+//!
+//! # Convention (fixed for the whole crate)
+//!
+//! - **Index**: coefficient `i = l(l+1) + m` for band `l` and `-l <= m <= l`; an order-`L`
+//!   expansion holds `(L+1)²` coefficients (order 2: 9).
+//! - **Normalisation**: real, orthonormal over the unit sphere, `∫ Y_i Y_j dω = δ_ij`
+//!   (dω the solid angle, total 4π).
+//! - **Sign**: *no* Condon–Shortley phase — the form of Ramamoorthi & Hanrahan (2001) and of
+//!   the real-SH tables in most graphics texts: `Y_{1,-1} ∝ y`, `Y_{1,0} ∝ z`, `Y_{1,1} ∝ x`;
+//!   `m > 0` varies as `cos(mφ)`, `m < 0` as `sin(|m|φ)`, all with positive constants.
+//! - **Directions** are *unit* vectors in camera space (x right, y up, z toward the viewer).
+//!   The polynomials below use `x² + y² + z² = 1`; a non-unit direction gives a value that
+//!   is not the harmonic of its normalised direction (callers normalise once, upstream).
+//!
+//! Units: coefficients carry the units of the function expanded (linear, scene-referred
+//! radiance or irradiance). Fits and projections run in `f64`; [`ShRgb`] stores `f32`
+//! coefficients for per-pixel streaming.
+//!
+//! Irradiance from radiance (Ramamoorthi & Hanrahan 2001): `E_lm = Â_l · L_lm` with `Â_l`
+//! the clamped-cosine convolution factors of [`clamped_cosine_zonal`].
+
+use super::error::{Error, Result};
+use glam::{DVec3, Vec3};
+
+/// Highest supported SH order (band index).
+pub const MAX_ORDER: usize = 4;
+
+/// Number of coefficients of an order-`order` expansion, `(order+1)²`.
+#[must_use]
+pub const fn num_coeffs(order: usize) -> usize {
+    (order + 1) * (order + 1)
+}
+
+/// Band `l` of coefficient index `i` (`i = l(l+1)+m`).
+#[must_use]
+pub fn band_of(i: usize) -> usize {
+    let mut l = 0;
+    while (l + 1) * (l + 1) <= i {
+        l += 1;
+    }
+    l
+}
+
+/// Laplacian-squared energy weight of coefficient `i`: `l²(l+1)²`.
+///
+/// `Δ Y_lm = -l(l+1) Y_lm` on the unit sphere, so `∫ (ΔD)² dω = Σ_i smoothness_weight(i)·c_i²`.
+/// Band 0 (the mean) is free; the regulariser built on this weight prefers the smoothest
+/// extrapolation where the data does not constrain the fit.
+#[must_use]
+pub fn smoothness_weight(i: usize) -> f64 {
+    let l = band_of(i) as f64;
+    l * l * (l + 1.0) * (l + 1.0)
+}
+
+/// `Â_l`: the SH convolution factor of the clamped cosine `max(0, cos θ)`, i.e. the number
+/// that turns radiance coefficients of band `l` into irradiance coefficients:
+/// π, 2π/3, π/4, 0, −π/24, … (zero for odd `l > 1`).
+///
+/// The zonal coefficient of `max(0, cos θ)` itself is `Â_l · sqrt((2l+1)/(4π))`.
+#[must_use]
+pub fn clamped_cosine_zonal(l: usize) -> f64 {
+    use std::f64::consts::PI;
+    match l {
+        0 => PI,
+        1 => 2.0 * PI / 3.0,
+        _ if l % 2 == 1 => 0.0,
+        _ => {
+            // 2π (−1)^(l/2 − 1) / ((l+2)(l−1)) · l! / (2^l ((l/2)!)²)
+            let half = l / 2;
+            let mut ratio = 1.0; // l! / (2^l (l/2)!²) computed as a product to stay finite
+            for j in 1..=half {
+                ratio *= (half + j) as f64 / (4.0 * j as f64);
+            }
+            let sign = if half % 2 == 1 { 1.0 } else { -1.0 };
+            2.0 * PI * sign / (((l + 2) * (l - 1)) as f64) * ratio
+        }
+    }
+}
+
+/// Convolves radiance coefficients with the clamped cosine: the irradiance (diffuse
+/// environment for a white Lambertian surface is this divided by π) of the same order.
+#[must_use]
+pub fn radiance_to_irradiance(radiance: &[f64]) -> Vec<f64> {
+    radiance.iter().enumerate().map(|(i, c)| c * clamped_cosine_zonal(band_of(i))).collect()
+}
+
+// Normalisation constants (no Condon–Shortley phase). Names: K<l><m>, `N` for negative m.
+const K00: f64 = 0.282_094_791_773_878_14; // 1/(2√π)
+const K1: f64 = 0.488_602_511_902_919_9; // √(3/(4π))
+const K2N2: f64 = 1.092_548_430_592_079_2; // ½√(15/π)
+const K20: f64 = 0.315_391_565_252_520_05; // ¼√(5/π)
+const K22: f64 = 0.546_274_215_296_039_6; // ¼√(15/π)
+const K33: f64 = 0.590_043_589_926_643_5; // ¼√(35/(2π))
+const K32N: f64 = 2.890_611_442_640_554; // ½√(105/π)
+const K31: f64 = 0.457_045_799_464_465_8; // ¼√(21/(2π))
+const K30: f64 = 0.373_176_332_590_115_4; // ¼√(7/π)
+const K32: f64 = 1.445_305_721_320_277; // ¼√(105/π)
+const K44: f64 = 2.503_342_941_796_704_5; // ¾√(35/π)
+const K43: f64 = 1.770_130_769_779_930_5; // ¾√(35/(2π))
+const K42: f64 = 0.946_174_695_757_560_1; // ¾√(5/π)
+const K41: f64 = 0.669_046_543_557_289_2; // ¾√(5/(2π))
+const K40: f64 = 0.105_785_546_915_204_31; // (3/16)√(1/π)
+const K42P: f64 = 0.473_087_347_878_780_1; // (3/8)√(5/π)
+const K44P: f64 = 0.625_835_735_449_176_1; // (3/16)√(35/π)
+
+/// Writes the basis of one unit direction for bands `0..=order`, band by band. One macro
+/// body serves the `f64` (fits) and `f32` (streaming) versions so they cannot drift apart.
+macro_rules! basis_body {
+    ($t:ty, $order:expr, $d:expr, $out:expr) => {{
+        let (x, y, z) = ($d.x, $d.y, $d.z);
+        let order = $order.min(MAX_ORDER);
+        let n = num_coeffs(order).min($out.len());
+        let mut v = [0.0 as $t; 25];
+        v[0] = K00 as $t;
+        if order >= 1 {
+            v[1] = K1 as $t * y;
+            v[2] = K1 as $t * z;
+            v[3] = K1 as $t * x;
+        }
+        if order >= 2 {
+            v[4] = K2N2 as $t * x * y;
+            v[5] = K2N2 as $t * y * z;
+            v[6] = K20 as $t * (3.0 * z * z - 1.0);
+            v[7] = K2N2 as $t * x * z;
+            v[8] = K22 as $t * (x * x - y * y);
+        }
+        if order >= 3 {
+            let (x2, y2, z2) = (x * x, y * y, z * z);
+            v[9] = K33 as $t * (3.0 * x2 - y2) * y;
+            v[10] = K32N as $t * x * y * z;
+            v[11] = K31 as $t * y * (5.0 * z2 - 1.0);
+            v[12] = K30 as $t * z * (5.0 * z2 - 3.0);
+            v[13] = K31 as $t * x * (5.0 * z2 - 1.0);
+            v[14] = K32 as $t * (x2 - y2) * z;
+            v[15] = K33 as $t * (x2 - 3.0 * y2) * x;
+            if order >= 4 {
+                v[16] = K44 as $t * x * y * (x2 - y2);
+                v[17] = K43 as $t * (3.0 * x2 - y2) * y * z;
+                v[18] = K42 as $t * x * y * (7.0 * z2 - 1.0);
+                v[19] = K41 as $t * y * z * (7.0 * z2 - 3.0);
+                v[20] = K40 as $t * (35.0 * z2 * z2 - 30.0 * z2 + 3.0);
+                v[21] = K41 as $t * x * z * (7.0 * z2 - 3.0);
+                v[22] = K42P as $t * (x2 - y2) * (7.0 * z2 - 1.0);
+                v[23] = K43 as $t * (x2 - 3.0 * y2) * x * z;
+                v[24] = K44P as $t * (x2 * (x2 - 3.0 * y2) - y2 * (3.0 * x2 - y2));
+            }
+        }
+        $out[..n].copy_from_slice(&v[..n]);
+    }};
+}
+
+/// Evaluates the real SH basis of bands `0..=order` at the unit direction `dir` (f64).
+///
+/// Writes `min(num_coeffs(order), out.len())` values; orders above [`MAX_ORDER`] are
+/// evaluated as [`MAX_ORDER`]. Closed-form polynomials: no trigonometry, no allocation.
+pub fn eval_basis(order: usize, dir: DVec3, out: &mut [f64]) {
+    basis_body!(f64, order, dir, out)
+}
+
+/// `f32` version of [`eval_basis`] for per-pixel streaming (same polynomials).
+pub fn eval_basis_f32(order: usize, dir: Vec3, out: &mut [f32]) {
+    basis_body!(f32, order, dir, out)
+}
+
+/// Order-2 basis in `f32`, straight-line (the hot path of fits and recompositing).
+#[inline(always)]
+#[must_use]
+pub fn basis2_f32(d: Vec3) -> [f32; 9] {
+    let (x, y, z) = (d.x, d.y, d.z);
+    [
+        K00 as f32,
+        K1 as f32 * y,
+        K1 as f32 * z,
+        K1 as f32 * x,
+        K2N2 as f32 * x * y,
+        K2N2 as f32 * y * z,
+        K20 as f32 * (3.0 * z * z - 1.0),
+        K2N2 as f32 * x * z,
+        K22 as f32 * (x * x - y * y),
+    ]
+}
+
+/// Gauss–Legendre nodes and weights on [-1, 1] (Newton on P_n; exact for degree ≤ 2n−1).
+#[must_use]
+pub fn gauss_legendre(n: usize) -> Vec<(f64, f64)> {
+    use std::f64::consts::PI;
+    let mut nodes = Vec::with_capacity(n);
+    for i in 0..n {
+        let mut x = (PI * (i as f64 + 0.75) / (n as f64 + 0.5)).cos();
+        let mut dp = 1.0;
+        for _ in 0..100 {
+            // P_n(x) and P_n'(x) by the three-term recurrence.
+            let (mut p0, mut p1) = (1.0, x);
+            for k in 2..=n {
+                let p2 = ((2 * k - 1) as f64 * x * p1 - (k - 1) as f64 * p0) / k as f64;
+                p0 = p1;
+                p1 = p2;
+            }
+            let pn = if n == 0 { 1.0 } else if n == 1 { x } else { p1 };
+            let pn1 = if n <= 1 { 1.0 } else { p0 };
+            dp = n as f64 * (x * pn - pn1) / (x * x - 1.0);
+            let dx = pn / dp;
+            x -= dx;
+            if dx.abs() < 1e-16 {
+                break;
+            }
+        }
+        let w = 2.0 / ((1.0 - x * x) * dp * dp);
+        nodes.push((x, w));
+    }
+    nodes
+}
+
+/// Projects `f` onto the SH basis of bands `0..=order` (clamped to [`MAX_ORDER`]):
+/// `c_i = ∫ f(ω) Y_i(ω) dω`.
+///
+/// Quadrature: `quadrature` Gauss–Legendre nodes in `z = cos θ` times `2·quadrature`
+/// uniform nodes in `φ` — exact for band-limited integrands of degree ≤ 2·quadrature − 1
+/// (so `quadrature ≥ order + 1` is exact for products of two order-`order` harmonics).
+/// Non-smooth `f` (e.g. a clamped cosine) converges more slowly: use a larger `quadrature`.
+#[must_use]
+pub fn project(order: usize, f: impl Fn(DVec3) -> f64, quadrature: usize) -> Vec<f64> {
+    let order = order.min(MAX_ORDER);
+    let n = num_coeffs(order);
+    let mut acc = vec![0.0; n];
+    let mut y = [0.0; 25];
+    let nphi = 2 * quadrature.max(1);
+    let dphi = 2.0 * std::f64::consts::PI / nphi as f64;
+    for (z, w) in gauss_legendre(quadrature.max(1)) {
+        let s = (1.0 - z * z).max(0.0).sqrt();
+        for j in 0..nphi {
+            let phi = (j as f64 + 0.5) * dphi;
+            let d = DVec3::new(s * phi.cos(), s * phi.sin(), z);
+            let fw = f(d) * w * dphi;
+            eval_basis(order, d, &mut y);
+            for (a, yi) in acc.iter_mut().zip(&y[..n]) {
+                *a += fw * yi;
+            }
+        }
+    }
+    acc
+}
+
+/// An RGB function on the sphere in real SH (`f32` coefficients, one `[r, g, b]` per index).
+///
+/// Invariant (kept by the constructors): `order <= MAX_ORDER` and
+/// `coeffs.len() == num_coeffs(order)`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ShRgb {
+    order: usize,
+    coeffs: Vec<[f32; 3]>,
+}
+
+impl ShRgb {
+    /// All-zero expansion of `order` (≤ [`MAX_ORDER`]).
+    pub fn zero(order: usize) -> Result<Self> {
+        check_order(order)?;
+        Ok(ShRgb { order, coeffs: vec![[0.0; 3]; num_coeffs(order)] })
+    }
+
+    /// From per-index RGB coefficients; `coeffs.len()` must be `num_coeffs(order)`.
+    pub fn from_coeffs(order: usize, coeffs: Vec<[f32; 3]>) -> Result<Self> {
+        check_order(order)?;
+        if coeffs.len() != num_coeffs(order) {
+            return Err(Error::invalid_parameter(
+                "coeffs",
+                format!("order {order} needs {} coefficients, got {}", num_coeffs(order), coeffs.len()),
+            ));
+        }
+        Ok(ShRgb { order, coeffs })
+    }
+
+    /// From three `f64` channels (r, g, b), each `num_coeffs(order)` long (rounded to f32).
+    pub fn from_channels(order: usize, channels: [&[f64]; 3]) -> Result<Self> {
+        check_order(order)?;
+        let n = num_coeffs(order);
+        if let Some(bad) = channels.iter().position(|c| c.len() != n) {
+            return Err(Error::invalid_parameter(
+                "channels",
+                format!("channel {bad} has {} coefficients, order {order} needs {n}", channels[bad].len()),
+            ));
+        }
+        let coeffs = (0..n)
+            .map(|i| [channels[0][i] as f32, channels[1][i] as f32, channels[2][i] as f32])
+            .collect();
+        Ok(ShRgb { order, coeffs })
+    }
+
+    /// SH order (bands `0..=order`).
+    #[must_use]
+    pub fn order(&self) -> usize {
+        self.order
+    }
+
+    /// Coefficients, index `i = l(l+1)+m`, each `[r, g, b]`.
+    #[must_use]
+    pub fn coeffs(&self) -> &[[f32; 3]] {
+        &self.coeffs
+    }
+
+    /// Mutable coefficients (the length, fixed by the order, cannot change).
+    pub fn coeffs_mut(&mut self) -> &mut [[f32; 3]] {
+        &mut self.coeffs
+    }
+
+    /// One channel as `f64` (0 = r, 1 = g, 2 = b; others give zeros).
+    #[must_use]
+    pub fn channel(&self, c: usize) -> Vec<f64> {
+        self.coeffs.iter().map(|v| v.get(c).map_or(0.0, |&x| f64::from(x))).collect()
+    }
+
+    /// Evaluates the RGB function at the unit direction `dir`.
+    ///
+    /// Order 2 (the product default) is straight-line code on fixed-size arrays; other
+    /// orders go through [`eval_basis_f32`].
+    #[inline]
+    #[must_use]
+    pub fn eval(&self, dir: Vec3) -> Vec3 {
+        if let Ok(c) = <&[[f32; 3]; 9]>::try_from(self.coeffs.as_slice()) {
+            let y = basis2_f32(dir);
+            let (mut r, mut g, mut b) = (0.0, 0.0, 0.0);
+            for i in 0..9 {
+                r += c[i][0] * y[i];
+                g += c[i][1] * y[i];
+                b += c[i][2] * y[i];
+            }
+            return Vec3::new(r, g, b);
+        }
+        let mut y = [0.0f32; 25];
+        eval_basis_f32(self.order, dir, &mut y);
+        let mut acc = Vec3::ZERO;
+        for (ci, yi) in self.coeffs.iter().zip(y.iter()) {
+            acc += Vec3::from_array(*ci) * *yi;
+        }
+        acc
+    }
+}
+
+fn check_order(order: usize) -> Result<()> {
+    if order > MAX_ORDER {
+        return Err(Error::invalid_parameter("order", format!("SH order {order} exceeds {MAX_ORDER}")));
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::f64::consts::PI;
+
+    #[test]
+    fn orthonormal_by_quadrature_all_pairs_to_order_4() {
+        // 6 GL nodes × 12 φ nodes integrate degree-8 products exactly.
+        let n = num_coeffs(MAX_ORDER);
+        let mut gram = vec![0.0; n * n];
+        let mut y = [0.0; 25];
+        let nphi = 12;
+        for (z, w) in gauss_legendre(6) {
+            let s = (1.0 - z * z).sqrt();
+            for j in 0..nphi {
+                let phi = (j as f64 + 0.5) * 2.0 * PI / nphi as f64;
+                eval_basis(4, DVec3::new(s * phi.cos(), s * phi.sin(), z), &mut y);
+                for a in 0..n {
+                    for b in 0..n {
+                        gram[a * n + b] += w * 2.0 * PI / nphi as f64 * y[a] * y[b];
+                    }
+                }
+            }
+        }
+        for a in 0..n {
+            for b in 0..n {
+                let want = if a == b { 1.0 } else { 0.0 };
+                assert!((gram[a * n + b] - want).abs() < 1e-10, "<Y{a},Y{b}> = {}", gram[a * n + b]);
+            }
+        }
+    }
+
+    #[test]
+    fn sign_convention_no_condon_shortley() {
+        let mut y = [0.0; 25];
+        eval_basis(4, DVec3::X, &mut y);
+        assert!(y[3] > 0.0 && y[8] > 0.0 && y[15] > 0.0 && y[24] > 0.0); // cos(mφ) terms at φ=0
+        eval_basis(1, DVec3::Y, &mut y);
+        assert!(y[1] > 0.0);
+        eval_basis(1, DVec3::Z, &mut y);
+        assert!(y[2] > 0.0);
+        let d = DVec3::new(1.0, 1.0, 1.0).normalize();
+        eval_basis(4, d, &mut y);
+        assert!(y[4] > 0.0 && y[5] > 0.0 && y[7] > 0.0 && y[10] > 0.0);
+    }
+
+    #[test]
+    fn constant_projects_onto_y00_only() {
+        let c = project(4, |_| 1.5, 8);
+        assert!((c[0] - 2.0 * PI.sqrt() * 1.5).abs() < 1e-12);
+        assert!(c[1..].iter().all(|v| v.abs() < 1e-12), "{c:?}");
+    }
+
+    #[test]
+    fn clamped_cosine_projects_onto_zonal_coefficients() {
+        // The kink at z = 0 limits GL convergence to O(n⁻²): 1000 nodes give ~1e-7.
+        let c = project(4, |d| d.z.max(0.0), 1000);
+        for l in 0..=4 {
+            for m in -(l as i64)..=(l as i64) {
+                let i = (l * (l + 1)) as i64 + m;
+                let want = if m == 0 { clamped_cosine_zonal(l) * ((2 * l + 1) as f64 / (4.0 * PI)).sqrt() } else { 0.0 };
+                assert!((c[i as usize] - want).abs() < 1e-5, "l={l} m={m}: {} vs {want}", c[i as usize]);
+            }
+        }
+        assert!((clamped_cosine_zonal(2) - PI / 4.0).abs() < 1e-15);
+        assert!((clamped_cosine_zonal(4) + PI / 24.0).abs() < 1e-15);
+        assert_eq!(clamped_cosine_zonal(3), 0.0);
+    }
+
+    #[test]
+    fn directional_light_irradiance_matches_cosine_law_for_order_2_terms() {
+        // A unit directional light along d has radiance coefficients Y_i(d); its irradiance
+        // E(n) = Σ Â_l Y_i(d) Y_i(n) equals the order-4 truncation of max(0, n·d); check the
+        // closed form at n = d: Σ_l Â_l (2l+1)/(4π) (addition theorem).
+        let d = DVec3::new(0.3, -0.5, 0.8).normalize();
+        let mut y = [0.0; 25];
+        eval_basis(4, d, &mut y);
+        let e = radiance_to_irradiance(&y);
+        let at_d: f64 = e.iter().zip(&y).map(|(a, b)| a * b).sum();
+        let want: f64 = (0..=4).map(|l| clamped_cosine_zonal(l) * (2 * l + 1) as f64 / (4.0 * PI)).sum();
+        assert!((at_d - want).abs() < 1e-12);
+    }
+
+    #[test]
+    fn f32_basis_agrees_with_f64() {
+        let mut y64 = [0.0; 25];
+        let mut y32 = [0.0f32; 25];
+        for k in 0..500 {
+            let t = k as f64 * 0.618_033_988_75;
+            let z = 1.0 - 2.0 * ((k as f64 + 0.5) / 500.0);
+            let s = (1.0 - z * z).sqrt();
+            let d = DVec3::new(s * (t * 2.0 * PI).cos(), s * (t * 2.0 * PI).sin(), z);
+            eval_basis(4, d, &mut y64);
+            eval_basis_f32(4, d.as_vec3(), &mut y32);
+            for i in 0..25 {
+                assert!((f64::from(y32[i]) - y64[i]).abs() < 2e-6, "i={i}");
+            }
+            let b2 = basis2_f32(d.as_vec3());
+            for i in 0..9 {
+                assert_eq!(b2[i], y32[i]);
+            }
+        }
+    }
+
+    #[test]
+    fn shrgb_eval_matches_generic_evaluation_for_all_orders() {
+        for order in 0..=MAX_ORDER {
+            let n = num_coeffs(order);
+            let ch: Vec<Vec<f64>> =
+                (0..3).map(|c| (0..n).map(|i| ((i * 7 + c * 3) % 11) as f64 * 0.1 - 0.4).collect()).collect();
+            let sh = ShRgb::from_channels(order, [&ch[0], &ch[1], &ch[2]]).unwrap();
+            let mut y = [0.0; 25];
+            for k in 0..200 {
+                let d = DVec3::new((k as f64 * 0.37).sin(), (k as f64 * 0.91).cos(), (k as f64 * 0.13).sin() - 0.2)
+                    .normalize();
+                eval_basis(order, d, &mut y);
+                let got = sh.eval(d.as_vec3());
+                for c in 0..3 {
+                    let want: f64 = (0..n).map(|i| ch[c][i] * y[i]).sum();
+                    assert!((f64::from(got[c]) - want).abs() < 1e-5, "order {order} c {c}");
+                }
+            }
+        }
+        assert!(ShRgb::zero(5).is_err());
+        assert!(ShRgb::from_coeffs(2, vec![[0.0; 3]; 4]).is_err());
+    }
+
+    #[test]
+    fn smoothness_weights_by_band() {
+        assert_eq!(smoothness_weight(0), 0.0);
+        assert_eq!(smoothness_weight(3), 4.0);
+        assert_eq!(smoothness_weight(8), 36.0);
+        assert_eq!(smoothness_weight(24), 400.0);
+        assert_eq!(band_of(15), 3);
+        assert_eq!(band_of(16), 4);
+    }
+}

@@ -1,0 +1,248 @@
+//! Per-id reconstruction of a frame's environments (thesis 5.1).
+//!
+//! Gathers each selected id's valid pixels (unit camera-space normal, albedo-free diffuse
+//! lighting) and fits its diffuse environment with [`super::diffuse::fit_diffuse`]. Only ids
+//! whose normals were edited are reconstructed unless all (or a list) are asked for:
+//! reconstruction is the expensive step and an unedited object comes back as rendered
+//! without it.
+//!
+//! Gathering runs over rows in parallel and concatenates per-row results in row order, so
+//! every object's samples are in the same order whatever the thread count, and so are the
+//! fitted coefficients.
+
+use super::diffuse::{fit_diffuse, DiffuseOptions};
+use super::environments::{Environments, FitStats, ObjectEnvironment};
+use super::error::{Error, Result};
+use super::frame::{FrameInputs, MaskReport, NormalDefect};
+use super::image::ImageView;
+use glam::Vec3;
+use rayon::prelude::*;
+use std::collections::{BTreeMap, BTreeSet};
+
+/// Which ids to reconstruct.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub enum IdSelection {
+    /// Ids with at least one pixel whose modified normal differs from the original.
+    #[default]
+    Edited,
+    /// Every id present in the frame.
+    All,
+    /// These ids (those absent from the frame are reported, not an error).
+    List(Vec<f32>),
+}
+
+/// Options of [`reconstruct`].
+#[derive(Debug, Clone, PartialEq)]
+pub struct ReconstructOptions {
+    pub diffuse: DiffuseOptions,
+    pub ids: IdSelection,
+    /// Pixels whose stored normal is shorter than this are antialiased edges mixing the
+    /// object with what lies behind it: they are recomposited but not fitted.
+    pub min_fit_normal_length: f32,
+}
+
+impl Default for ReconstructOptions {
+    fn default() -> Self {
+        ReconstructOptions { diffuse: DiffuseOptions::default(), ids: IdSelection::Edited, min_fit_normal_length: 0.9 }
+    }
+}
+
+/// What reconstruction did for one id.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ObjectReport {
+    pub id: f32,
+    /// Pixels of the id with a valid normal.
+    pub pixels: usize,
+    pub stats: FitStats,
+}
+
+/// What reconstruction did for a frame.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct ReconstructReport {
+    pub masks: MaskReport,
+    pub objects: Vec<ObjectReport>,
+    /// Ids present in the frame but not reconstructed (not edited, or not in the list).
+    pub skipped_ids: Vec<f32>,
+    /// Ids asked for in a list but absent from the frame.
+    pub missing_ids: Vec<f32>,
+}
+
+/// Ids whose modified normal differs (in any of xyz, compared as stored) from the original
+/// normal on at least one pixel with a valid original normal.
+pub fn edited_ids(frame: &FrameInputs, modified: &ImageView) -> Result<Vec<f32>> {
+    check_modified(frame, modified)?;
+    let decoder = frame.normal_decoder();
+    let sets: Vec<BTreeSet<u32>> = (0..frame.height())
+        .into_par_iter()
+        .map(|y| {
+            let mut set = BTreeSet::new();
+            let (n_row, m_row) = (frame.normal.row(y), modified.row(y));
+            let (nc, mc) = (frame.normal.channels(), modified.channels());
+            for x in 0..frame.width() {
+                let n = &n_row[x * nc..x * nc + 3];
+                if n == &m_row[x * mc..x * mc + 3] || decoder.decode(n).is_err() {
+                    continue;
+                }
+                if let Some(id) = frame.id_at(x, y) {
+                    set.insert(id.to_bits());
+                }
+            }
+            set
+        })
+        .collect();
+    let mut all = BTreeSet::new();
+    sets.into_iter().for_each(|s| all.extend(s));
+    let mut ids: Vec<f32> = all.into_iter().map(f32::from_bits).collect();
+    ids.sort_by(f32::total_cmp);
+    Ok(ids)
+}
+
+pub(crate) fn check_modified(frame: &FrameInputs, modified: &ImageView) -> Result<()> {
+    if (modified.width(), modified.height()) != (frame.width(), frame.height()) {
+        return Err(Error::SizeMismatch {
+            buffer: "modified normal".into(),
+            expected: (frame.width(), frame.height()),
+            found: (modified.width(), modified.height()),
+        });
+    }
+    if modified.channels() < 3 {
+        return Err(Error::TooFewChannels { buffer: "modified normal".into(), needed: 3, found: modified.channels() });
+    }
+    Ok(())
+}
+
+/// One object's fit samples.
+#[derive(Default)]
+struct Samples {
+    pixels: usize,
+    normals: Vec<Vec3>,
+    light: Vec<[f32; 3]>,
+}
+
+/// Reconstructs the environments of the selected ids. `modified` is needed to find edited
+/// ids with [`IdSelection::Edited`]. `progress(done, total)` is called after each object.
+pub fn reconstruct(
+    frame: &FrameInputs,
+    modified: Option<&ImageView>,
+    opts: &ReconstructOptions,
+    progress: &mut dyn FnMut(usize, usize),
+) -> Result<(Environments, ReconstructReport)> {
+    frame.validate()?;
+    if !(opts.min_fit_normal_length.is_finite() && (0.0..=1.0).contains(&opts.min_fit_normal_length)) {
+        return Err(Error::invalid_parameter("min_fit_normal_length", "must be in [0, 1]"));
+    }
+    let wanted: Option<BTreeSet<u32>> = match &opts.ids {
+        IdSelection::All => None,
+        IdSelection::List(ids) => {
+            Some(ids.iter().filter_map(|&v| super::frame::canonical_id(v)).map(f32::to_bits).collect())
+        }
+        IdSelection::Edited => {
+            let m = modified.ok_or_else(|| {
+                Error::missing("modified normal", "needed to find which ids were edited (or ask for all ids)")
+            })?;
+            Some(edited_ids(frame, m)?.into_iter().map(f32::to_bits).collect())
+        }
+    };
+
+    let decoder = frame.normal_decoder();
+    let min_len = opts.min_fit_normal_length;
+    type Row = (MaskReport, Vec<(u32, Option<(Vec3, [f32; 3])>)>);
+    let rows: Vec<Row> = (0..frame.height())
+        .into_par_iter()
+        .map(|y| {
+            let mut masks = MaskReport { pixels: frame.width(), ..Default::default() };
+            let mut out = Vec::new();
+            for x in 0..frame.width() {
+                let (n, len) = match decoder.decode(frame.normal.pixel(x, y)) {
+                    Ok(v) => v,
+                    Err(NormalDefect::Zero) => {
+                        masks.no_surface += 1;
+                        continue;
+                    }
+                    Err(NormalDefect::NonFinite) => {
+                        masks.nonfinite_normal += 1;
+                        continue;
+                    }
+                };
+                let Some(id) = frame.id_at(x, y) else {
+                    masks.nonfinite_id += 1;
+                    continue;
+                };
+                let key = id.to_bits();
+                let selected = wanted.as_ref().is_none_or(|w| w.contains(&key));
+                if !selected {
+                    out.push((key, None));
+                    continue;
+                }
+                if len < min_len {
+                    masks.edge_pixels_not_fitted += 1;
+                    out.push((key, None));
+                    continue;
+                }
+                match frame.diffuse.light_at(x, y) {
+                    Some(l) => out.push((key, Some((n, l.to_array())))),
+                    None => {
+                        masks.unusable_shading += 1;
+                        out.push((key, None));
+                    }
+                }
+            }
+            (masks, out)
+        })
+        .collect();
+
+    let mut masks = MaskReport::default();
+    let mut objects: BTreeMap<u32, Samples> = BTreeMap::new();
+    let mut present: BTreeSet<u32> = BTreeSet::new();
+    for (m, samples) in rows {
+        masks.merge(&m);
+        for (key, sample) in samples {
+            present.insert(key);
+            if wanted.as_ref().is_some_and(|w| !w.contains(&key)) {
+                continue;
+            }
+            let s = objects.entry(key).or_default();
+            s.pixels += 1;
+            if let Some((n, l)) = sample {
+                s.normals.push(n);
+                s.light.push(l);
+            }
+        }
+    }
+
+    let mut report = ReconstructReport { masks, ..Default::default() };
+    let total = objects.len();
+    let mut envs = Vec::with_capacity(total);
+    for (done, (key, s)) in objects.into_iter().enumerate() {
+        let id = f32::from_bits(key);
+        if s.normals.is_empty() {
+            // Every pixel of the id was an edge or had unusable shading: nothing to fit.
+            report.skipped_ids.push(id);
+            progress(done + 1, total);
+            continue;
+        }
+        let fit = fit_diffuse(&s.normals, &s.light, &opts.diffuse).map_err(|e| match e {
+            Error::Solver(m) => Error::Solver(format!("id {id}: {m}")),
+            other => other,
+        })?;
+        let stats = FitStats {
+            pixels: fit.pixels,
+            active_constraints: fit.active_constraints,
+            max_violation: fit.max_violation,
+            rms_residual: fit.rms_residual,
+        };
+        report.objects.push(ObjectReport { id, pixels: s.pixels, stats });
+        envs.push(ObjectEnvironment { id, diffuse: fit.sh, stats });
+        progress(done + 1, total);
+    }
+    let reconstructed: BTreeSet<u32> = envs.iter().map(|e| e.id.to_bits()).collect();
+    report.skipped_ids.extend(present.iter().filter(|k| !reconstructed.contains(k)).map(|&k| f32::from_bits(k)));
+    report.skipped_ids.sort_by(f32::total_cmp);
+    report.skipped_ids.dedup_by(|a, b| a.to_bits() == b.to_bits());
+    if let Some(w) = &wanted {
+        if matches!(opts.ids, IdSelection::List(_)) {
+            report.missing_ids = w.iter().filter(|k| !present.contains(k)).map(|&k| f32::from_bits(k)).collect();
+        }
+    }
+    Ok((Environments::new(envs), report))
+}
