@@ -92,16 +92,13 @@ fn streaming_floor(p: &Passes, out: &mut Image) {
         &p.alpha,
     ];
     out.data.par_chunks_mut(W * 4).enumerate().for_each(|(y, row)| {
-        for x in 0..W {
-            let mut s = 0.0f32;
-            for img in &inputs {
-                let c = img.channels;
-                let i = (y * W + x) * c;
-                for v in &img.data[i..i + c] {
-                    s += v;
-                }
+        row.fill(0.0);
+        for img in &inputs {
+            let c = img.channels;
+            let src = &img.data[y * W * c..(y + 1) * W * c];
+            for (o, px) in row.chunks_exact_mut(4).zip(src.chunks_exact(c)) {
+                o[0] += px.iter().sum::<f32>();
             }
-            row[x * 4..x * 4 + 4].fill(s);
         }
     });
 }

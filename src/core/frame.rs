@@ -42,40 +42,38 @@ pub enum ShadingInput<'a> {
 pub const MIN_COLOR_FOR_DIVISION: f32 = 1e-3;
 
 impl<'a> ShadingInput<'a> {
+    /// Row `y` of the term, for per-pixel loops.
+    #[inline]
+    pub fn row(&self, y: usize) -> ShadingRow<'a> {
+        match self {
+            ShadingInput::Total { shading, color } => ShadingRow {
+                first: Channels::of(shading, y),
+                color: color.as_ref().map(|c| Channels::of(c, y)),
+                split: false,
+            },
+            ShadingInput::Split { light, color } => {
+                ShadingRow { first: Channels::of(light, y), color: Some(Channels::of(color, y)), split: true }
+            }
+        }
+    }
+
     /// The term's contribution to the beauty at `(x, y)` (RGB).
     #[inline]
     pub fn total_at(&self, x: usize, y: usize) -> Vec3 {
-        match self {
-            ShadingInput::Total { shading, .. } => rgb(shading.pixel(x, y)),
-            ShadingInput::Split { light, color } => rgb(light.pixel(x, y)) * rgb(color.pixel(x, y)),
-        }
+        self.row(y).total(x)
     }
 
     /// The colour the lighting is multiplied by at `(x, y)` (white when none is given).
     #[inline]
     pub fn color_at(&self, x: usize, y: usize) -> Vec3 {
-        match self {
-            ShadingInput::Total { color: None, .. } => Vec3::ONE,
-            ShadingInput::Total { color: Some(c), .. } | ShadingInput::Split { color: c, .. } => rgb(c.pixel(x, y)),
-        }
+        self.row(y).color(x)
     }
 
     /// The albedo-free lighting at `(x, y)`, or `None` where it cannot be known (a colour
     /// too dark to divide by, or a non-finite value).
     #[inline]
     pub fn light_at(&self, x: usize, y: usize) -> Option<Vec3> {
-        let l = match self {
-            ShadingInput::Total { shading, color: None } => rgb(shading.pixel(x, y)),
-            ShadingInput::Total { shading, color: Some(c) } => {
-                let c = rgb(c.pixel(x, y));
-                if c.min_element() < MIN_COLOR_FOR_DIVISION {
-                    return None;
-                }
-                rgb(shading.pixel(x, y)) / c
-            }
-            ShadingInput::Split { light, .. } => rgb(light.pixel(x, y)),
-        };
-        l.is_finite().then_some(l)
+        self.row(y).light(x)
     }
 
     fn views(&self) -> Vec<(&'static str, &ImageView<'a>)> {
@@ -92,9 +90,129 @@ impl<'a> ShadingInput<'a> {
     }
 }
 
-#[inline]
-fn rgb(p: &[f32]) -> Vec3 {
-    Vec3::new(p[0], p[1], p[2])
+/// One row of one buffer, with its channel count.
+#[derive(Debug, Clone, Copy)]
+pub struct Channels<'a> {
+    row: &'a [f32],
+    channels: usize,
+}
+
+impl<'a> Channels<'a> {
+    #[inline]
+    pub fn of(view: &ImageView<'a>, y: usize) -> Self {
+        Channels { row: view.row(y), channels: view.channels() }
+    }
+
+    /// The first three channels of pixel `x`.
+    #[inline]
+    pub fn rgb(&self, x: usize) -> Vec3 {
+        let i = x * self.channels;
+        Vec3::new(self.row[i], self.row[i + 1], self.row[i + 2])
+    }
+
+    /// The first three channels of pixel `x`, as stored.
+    #[inline]
+    pub fn xyz(&self, x: usize) -> &'a [f32] {
+        let i = x * self.channels;
+        &self.row[i..i + 3]
+    }
+
+    /// The first channel of pixel `x`.
+    #[inline]
+    pub fn first(&self, x: usize) -> f32 {
+        self.row[x * self.channels]
+    }
+
+    /// All channels of pixel `x`.
+    #[inline]
+    pub fn pixel(&self, x: usize) -> &'a [f32] {
+        let i = x * self.channels;
+        &self.row[i..i + self.channels]
+    }
+}
+
+/// One row of a shading term (see [`ShadingInput`]).
+#[derive(Debug, Clone, Copy)]
+pub struct ShadingRow<'a> {
+    /// The shading (total form) or the light (split form).
+    first: Channels<'a>,
+    color: Option<Channels<'a>>,
+    split: bool,
+}
+
+impl ShadingRow<'_> {
+    /// The term's contribution to the beauty at pixel `x`.
+    #[inline]
+    pub fn total(&self, x: usize) -> Vec3 {
+        match (&self.color, self.split) {
+            (Some(c), true) => self.first.rgb(x) * c.rgb(x),
+            _ => self.first.rgb(x),
+        }
+    }
+
+    /// The colour the lighting is multiplied by at pixel `x` (white when none is given).
+    #[inline]
+    pub fn color(&self, x: usize) -> Vec3 {
+        self.color.map_or(Vec3::ONE, |c| c.rgb(x))
+    }
+
+    /// The albedo-free lighting at pixel `x`, or `None` where it cannot be known.
+    #[inline]
+    pub fn light(&self, x: usize) -> Option<Vec3> {
+        let l = match (&self.color, self.split) {
+            (Some(c), false) => {
+                let c = c.rgb(x);
+                if c.min_element() < MIN_COLOR_FOR_DIVISION {
+                    return None;
+                }
+                self.first.rgb(x) / c
+            }
+            _ => self.first.rgb(x),
+        };
+        l.is_finite().then_some(l)
+    }
+}
+
+/// One row of an optional scalar buffer (occlusion, coverage): 1 where absent.
+#[derive(Debug, Clone, Copy)]
+pub struct WeightRow<'a>(Option<Channels<'a>>);
+
+impl<'a> WeightRow<'a> {
+    #[inline]
+    pub fn of(view: &Option<ImageView<'a>>, y: usize) -> Self {
+        WeightRow(view.as_ref().map(|v| Channels::of(v, y)))
+    }
+
+    /// The value at pixel `x` clamped to [0, 1]; 1 when the buffer is absent, 0 when the
+    /// value is not finite.
+    #[inline]
+    pub fn at(&self, x: usize) -> f32 {
+        match &self.0 {
+            None => 1.0,
+            Some(c) => {
+                let a = c.first(x);
+                if a.is_finite() {
+                    a.clamp(0.0, 1.0)
+                } else {
+                    0.0
+                }
+            }
+        }
+    }
+}
+
+/// One row of the id buffer: canonical ids (see [`canonical_id`]), 0 where absent.
+#[derive(Debug, Clone, Copy)]
+pub struct IdRow<'a>(Option<Channels<'a>>);
+
+impl IdRow<'_> {
+    #[inline]
+    pub fn at(&self, x: usize) -> Option<f32> {
+        match &self.0 {
+            None => Some(0.0),
+            Some(c) => canonical_id(c.first(x)),
+        }
+    }
 }
 
 /// One frame's passes. Optional buffers default as DESIGN.md says: no ids = one object
@@ -220,30 +338,16 @@ impl<'a> FrameInputs<'a> {
         }
     }
 
+    /// Row `y` of the id buffer.
+    #[inline]
+    pub fn id_row(&self, y: usize) -> IdRow<'a> {
+        IdRow(self.id.as_ref().map(|v| Channels::of(v, y)))
+    }
+
     /// The surface id at `(x, y)` as a lookup key, or `None` if it is not finite.
     #[inline]
     pub fn id_at(&self, x: usize, y: usize) -> Option<f32> {
-        match &self.id {
-            None => Some(0.0),
-            Some(v) => canonical_id(v.pixel(x, y)[0]),
-        }
-    }
-
-    /// First channel of an optional scalar buffer at `(x, y)`, clamped to [0, 1]; 1 when the
-    /// buffer is absent, 0 when the value is not finite.
-    #[inline]
-    pub fn weight_at(view: &Option<ImageView>, x: usize, y: usize) -> f32 {
-        match view {
-            None => 1.0,
-            Some(v) => {
-                let a = v.pixel(x, y)[0];
-                if a.is_finite() {
-                    a.clamp(0.0, 1.0)
-                } else {
-                    0.0
-                }
-            }
-        }
+        self.id_row(y).at(x)
     }
 }
 

@@ -21,7 +21,7 @@
 
 use super::environments::{Environments, ObjectEnvironment};
 use super::error::{Error, Result};
-use super::frame::FrameInputs;
+use super::frame::{Channels, FrameInputs, NormalDecoder, WeightRow};
 use super::image::{ImageView, ImageViewMut};
 use super::reconstruct::check_modified;
 use glam::Vec3;
@@ -113,81 +113,7 @@ pub fn recomposite(
     let decoder = frame.normal_decoder();
     let oc = out.channels();
     out.par_rows_mut(|y, out_row| {
-        let mut local = [0usize; 5];
-        let beauty = frame.beauty.row(y);
-        let bc = frame.beauty.channels();
-        let (n_row, nc) = (frame.normal.row(y), frame.normal.channels());
-        let (m_row, mc) = (modified.row(y), modified.channels());
-        let mut cached: Option<(u32, Option<&ObjectEnvironment>)> = None;
-        for x in 0..frame.width() {
-            let i = &beauty[x * bc..x * bc + bc];
-            let o = &mut out_row[x * oc..x * oc + oc];
-            o[..3].copy_from_slice(&i[..3]);
-            for c in 3..oc {
-                o[c] = if c < bc { i[c] } else { 1.0 };
-            }
-            let Some(id) = frame.id_at(x, y) else { continue };
-            let env = match cached {
-                Some((k, e)) if k == id.to_bits() => e,
-                _ => {
-                    let e = envs.get(id);
-                    cached = Some((id.to_bits(), e));
-                    e
-                }
-            };
-            let n_raw = &n_row[x * nc..x * nc + 3];
-            let m_raw = &m_row[x * mc..x * mc + 3];
-            let edited = n_raw != m_raw;
-            let Some(env) = env else {
-                if edited && decoder.decode(n_raw).is_ok() {
-                    local[2] += 1;
-                }
-                continue;
-            };
-            let Ok((n, _)) = decoder.decode(n_raw) else { continue };
-            let d0 = frame.diffuse.total_at(x, y);
-            if !d0.is_finite() {
-                local[4] += 1;
-                continue;
-            }
-            local[0] += 1;
-            let mut d_tilde = d0;
-            if edited {
-                match decoder.decode(m_raw) {
-                    Ok((m, _)) => {
-                        local[1] += 1;
-                        let rho = frame.diffuse.color_at(x, y);
-                        let delta = (env.diffuse.eval(m) - env.diffuse.eval(n)) * rho;
-                        let a_d = FrameInputs::weight_at(&frame.ao, x, y);
-                        d_tilde = d0 + a_d * ((d0 + delta).max(Vec3::ZERO) - d0);
-                    }
-                    Err(_) => local[3] += 1,
-                }
-            }
-            let r0 = match &frame.reflection {
-                Some(r) => r.total_at(x, y),
-                None => Vec3::ZERO,
-            };
-            let r_tilde = r0;
-            let alpha = FrameInputs::weight_at(&frame.alpha, x, y);
-            let iv = Vec3::new(i[0], i[1], i[2]);
-            let result = match params.composition {
-                Composition::Linear => {
-                    iv + alpha * ((params.k_diffuse * d_tilde - d0) + (params.k_reflection * r_tilde - r0))
-                }
-                Composition::Gamma(g) => {
-                    let lin = (params.k_diffuse * d_tilde + params.k_reflection * r_tilde).max(Vec3::ZERO);
-                    alpha * lin.powf(1.0 / g) + (1.0 - alpha) * iv
-                }
-            };
-            if result.is_finite() {
-                o[..3].copy_from_slice(&result.to_array());
-            } else {
-                // Only reachable with a non-finite beauty or reflection pass: keep the pixel.
-                local[0] -= 1;
-                local[4] += 1;
-            }
-        }
+        let local = recomposite_row(frame, modified, envs, params, &decoder, y, out_row, oc);
         for (c, v) in counters.iter().zip(local) {
             c.fetch_add(v, Relaxed);
         }
@@ -200,4 +126,93 @@ pub fn recomposite(
         invalid_modified_normal: d,
         masked: e,
     })
+}
+
+/// Recomposites row `y` into `out_row` (`oc` channels per pixel); returns the report's
+/// counters in field order.
+#[allow(clippy::too_many_arguments)]
+#[inline]
+fn recomposite_row(
+    frame: &FrameInputs,
+    modified: &ImageView,
+    envs: &Environments,
+    params: &RecompositeParams,
+    decoder: &NormalDecoder,
+    y: usize,
+    out_row: &mut [f32],
+    oc: usize,
+) -> [usize; 5] {
+    let mut local = [0usize; 5];
+    let beauty = Channels::of(&frame.beauty, y);
+    let bc = frame.beauty.channels();
+    let normal = Channels::of(&frame.normal, y);
+    let modified = Channels::of(modified, y);
+    let ids = frame.id_row(y);
+    let diffuse = frame.diffuse.row(y);
+    let reflection = frame.reflection.as_ref().map(|r| r.row(y));
+    let ao = WeightRow::of(&frame.ao, y);
+    let alpha = WeightRow::of(&frame.alpha, y);
+    let mut cached: Option<(u32, Option<&ObjectEnvironment>)> = None;
+    for x in 0..frame.width() {
+        let i = beauty.pixel(x);
+        let o = &mut out_row[x * oc..x * oc + oc];
+        o[..3].copy_from_slice(&i[..3]);
+        for c in 3..oc {
+            o[c] = if c < bc { i[c] } else { 1.0 };
+        }
+        let Some(id) = ids.at(x) else { continue };
+        let env = match cached {
+            Some((k, e)) if k == id.to_bits() => e,
+            _ => {
+                let e = envs.get(id);
+                cached = Some((id.to_bits(), e));
+                e
+            }
+        };
+        let (n_raw, m_raw) = (normal.xyz(x), modified.xyz(x));
+        let edited = n_raw != m_raw;
+        let Some(env) = env else {
+            if edited && decoder.decode(n_raw).is_ok() {
+                local[2] += 1;
+            }
+            continue;
+        };
+        let Ok((n, _)) = decoder.decode(n_raw) else { continue };
+        let d0 = diffuse.total(x);
+        if !d0.is_finite() {
+            local[4] += 1;
+            continue;
+        }
+        local[0] += 1;
+        let mut d_tilde = d0;
+        if edited {
+            match decoder.decode(m_raw) {
+                Ok((m, _)) => {
+                    local[1] += 1;
+                    let delta = (env.diffuse.eval(m) - env.diffuse.eval(n)) * diffuse.color(x);
+                    d_tilde = d0 + ao.at(x) * ((d0 + delta).max(Vec3::ZERO) - d0);
+                }
+                Err(_) => local[3] += 1,
+            }
+        }
+        let r0 = reflection.as_ref().map_or(Vec3::ZERO, |r| r.total(x));
+        let r_tilde = r0;
+        let a = alpha.at(x);
+        let iv = Vec3::new(i[0], i[1], i[2]);
+        let result = match params.composition {
+            Composition::Linear => iv + a * ((params.k_diffuse * d_tilde - d0) + (params.k_reflection * r_tilde - r0)),
+            Composition::Gamma(g) => {
+                let lin = (params.k_diffuse * d_tilde + params.k_reflection * r_tilde).max(Vec3::ZERO);
+                a * lin.powf(1.0 / g) + (1.0 - a) * iv
+            }
+        };
+        if result.is_finite() {
+            o[..3].copy_from_slice(&result.to_array());
+        } else {
+            // Only reachable with a non-finite beauty or reflection pass: keep the pixel.
+            local[0] -= 1;
+            local[4] += 1;
+        }
+    }
+    local
 }
