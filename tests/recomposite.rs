@@ -6,8 +6,8 @@ use glam::Vec3;
 use shapecomp::core::environments::Environments;
 use shapecomp::core::frame::{FrameInputs, ShadingInput};
 use shapecomp::core::image::{Image, ImageViewMut};
-use shapecomp::core::reconstruct::{reconstruct, IdSelection, ReconstructOptions};
 use shapecomp::core::recomposite::{recomposite, Composition, RecompositeParams};
+use shapecomp::core::reconstruct::{reconstruct, IdSelection, ReconstructOptions};
 use shapecomp::core::sh::ShRgb;
 
 const W: usize = 96;
@@ -71,7 +71,9 @@ fn scene() -> Scene {
             let refl = Vec3::splat(0.05 + 0.02 * ((x + 2 * y) % 5) as f32);
             let emission = Vec3::new(0.01, 0.0, 0.02);
             let beauty = light * albedo + refl + emission;
-            s.beauty.pixel_mut(x, y).copy_from_slice(&[beauty.x, beauty.y, beauty.z, 1.0]);
+            // A negative zero in the beauty must survive the identity too.
+            let g = if x >= W / 2 && (x + y) % 13 == 0 { -0.0 } else { beauty.y };
+            s.beauty.pixel_mut(x, y).copy_from_slice(&[beauty.x, g, beauty.z, 1.0]);
             s.light.pixel_mut(x, y).copy_from_slice(&light.to_array());
             s.color.pixel_mut(x, y).copy_from_slice(&albedo.to_array());
             s.reflection.pixel_mut(x, y).copy_from_slice(&refl.to_array());

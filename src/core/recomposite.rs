@@ -200,7 +200,11 @@ fn recomposite_row(
         let a = alpha.at(x);
         let iv = Vec3::new(i[0], i[1], i[2]);
         let result = match params.composition {
-            Composition::Linear => iv + a * ((params.k_diffuse * d_tilde - d0) + (params.k_reflection * r_tilde - r0)),
+            Composition::Linear => {
+                let delta = a * ((params.k_diffuse * d_tilde - d0) + (params.k_reflection * r_tilde - r0));
+                // `I + 0` would turn a −0 sample into +0: keep I itself where nothing changes.
+                Vec3::select(delta.cmpeq(Vec3::ZERO), iv, iv + delta)
+            }
             Composition::Gamma(g) => {
                 let lin = (params.k_diffuse * d_tilde + params.k_reflection * r_tilde).max(Vec3::ZERO);
                 a * lin.powf(1.0 / g) + (1.0 - a) * iv

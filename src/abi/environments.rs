@@ -1,0 +1,363 @@
+//! Reconstruction and the `ShapecompEnvironments` handle.
+//!
+//! `shapecomp_reconstruct` fits, per selected surface id, a diffuse environment (real
+//! spherical harmonics in camera space) to the frame's passes and returns them as one
+//! immutable, thread-safe handle. The handle is read by `shapecomp_recomposite` any number
+//! of times, from any thread, and released with `shapecomp_environments_free`.
+//!
+//! Objects in a handle are sorted by id; index `i` in `0..count` addresses them.
+//!
+//! SH convention of the coefficients (fixed, see `core::sh`): real, orthonormal over the
+//! sphere (∫ Y_i Y_j dω = δ_ij), no Condon–Shortley phase, index `i = l(l+1) + m`;
+//! directions are unit camera-space vectors (x right, y up, z toward the viewer); values are
+//! the albedo-free diffuse light, linear.
+
+use super::boundary::ffi_boundary;
+use super::error::{AbiError, AbiResult};
+use super::frame::{check_view, Frame, ShapecompFrame};
+use super::handle::{read_versioned, try_opt_ref, ArcHandle, Out, Versioned};
+use super::image::{Region, ShapecompImage};
+use super::status::ShapecompStatus;
+use crate::core::diffuse::DiffuseOptions;
+use crate::core::environments::{Environments, ObjectEnvironment};
+use crate::core::image::ImageView;
+use crate::core::reconstruct::{reconstruct, IdSelection, ReconstructOptions};
+use std::sync::Arc;
+
+/// Which surface ids to reconstruct (one of the `SHAPECOMP_IDS_*` values).
+pub type ShapecompIdSelection = u32;
+
+/// Ids with at least one pixel whose modified normal differs from the original (needs the
+/// modified normal buffer). The default: unedited objects come back as rendered anyway.
+pub const SHAPECOMP_IDS_EDITED: ShapecompIdSelection = 0;
+/// Every id present in the frame.
+pub const SHAPECOMP_IDS_ALL: ShapecompIdSelection = 1;
+/// The `id_count` ids at `ids` (ids absent from the frame are skipped, not an error).
+pub const SHAPECOMP_IDS_LIST: ShapecompIdSelection = 2;
+
+/// Options of `shapecomp_reconstruct`. Initialize with
+/// `shapecomp_reconstruct_options_default`, then change fields.
+#[repr(C)]
+#[derive(Debug, Clone, Copy)]
+pub struct ShapecompReconstructOptions {
+    /// `sizeof(ShapecompReconstructOptions)`, set by the `_default` function.
+    pub struct_size: u32,
+    /// SH order of the diffuse environments, 0 to 4 (default 2: 9 coefficients per channel).
+    pub sh_order: u32,
+    /// Smoothness regularization λ, ≥ 0 (0 disables it); it keeps fits to objects whose
+    /// normals cover a small part of the sphere bounded.
+    pub regularization: f64,
+    /// Relative feasibility tolerance of the constrained fit, ≥ 0.
+    pub tolerance: f64,
+    /// Pixels whose stored normal is shorter than this (antialiased edges) are
+    /// recomposited but not fitted; in [0, 1].
+    pub min_fit_normal_length: f32,
+    /// A `SHAPECOMP_IDS_*` value.
+    pub id_selection: ShapecompIdSelection,
+    /// The ids for `SHAPECOMP_IDS_LIST` (ignored otherwise); may be NULL if `id_count` is 0.
+    pub ids: *const f32,
+    /// Number of floats at `ids`.
+    pub id_count: usize,
+}
+
+// SAFETY: repr(C), first field `u32 struct_size`, numbers and raw pointers only.
+unsafe impl Versioned for ShapecompReconstructOptions {
+    const NAME: &'static str = "ShapecompReconstructOptions";
+    const DEFAULT_FN: &'static str = "shapecomp_reconstruct_options_default";
+}
+
+impl Default for ShapecompReconstructOptions {
+    /// The library's defaults ([`ReconstructOptions::default`]).
+    fn default() -> Self {
+        let d = ReconstructOptions::default();
+        ShapecompReconstructOptions {
+            struct_size: std::mem::size_of::<ShapecompReconstructOptions>() as u32,
+            sh_order: d.diffuse.order as u32,
+            regularization: d.diffuse.regularization,
+            tolerance: d.diffuse.tolerance,
+            min_fit_normal_length: d.min_fit_normal_length,
+            id_selection: SHAPECOMP_IDS_EDITED,
+            ids: std::ptr::null(),
+            id_count: 0,
+        }
+    }
+}
+
+impl ShapecompReconstructOptions {
+    /// The library options.
+    ///
+    /// # Safety
+    /// For `SHAPECOMP_IDS_LIST`, `ids` must point to `id_count` readable floats.
+    pub unsafe fn to_options(&self) -> AbiResult<ReconstructOptions> {
+        let ids = match self.id_selection {
+            SHAPECOMP_IDS_EDITED => IdSelection::Edited,
+            SHAPECOMP_IDS_ALL => IdSelection::All,
+            SHAPECOMP_IDS_LIST if self.id_count == 0 => IdSelection::List(Vec::new()),
+            SHAPECOMP_IDS_LIST => {
+                if self.ids.is_null() {
+                    return Err(AbiError::NullArgument { name: "options.ids" });
+                }
+                if !self.ids.is_aligned() {
+                    return Err(AbiError::invalid_parameter("options.ids", "pointer is misaligned"));
+                }
+                if self.id_count > isize::MAX as usize / std::mem::size_of::<f32>() {
+                    return Err(AbiError::invalid_parameter(
+                        "options.id_count",
+                        format!("{} floats overflow the address space", self.id_count),
+                    ));
+                }
+                // SAFETY: non-NULL, aligned, extent fits; readability is the contract.
+                IdSelection::List(unsafe { std::slice::from_raw_parts(self.ids, self.id_count) }.to_vec())
+            }
+            other => {
+                return Err(AbiError::UnknownEnum {
+                    name: "options.id_selection".into(),
+                    value: other,
+                    expected: "SHAPECOMP_IDS_EDITED = 0, SHAPECOMP_IDS_ALL = 1 or SHAPECOMP_IDS_LIST = 2",
+                })
+            }
+        };
+        Ok(ReconstructOptions {
+            diffuse: DiffuseOptions {
+                order: self.sh_order as usize,
+                regularization: self.regularization,
+                tolerance: self.tolerance,
+            },
+            ids,
+            min_fit_normal_length: self.min_fit_normal_length,
+        })
+    }
+}
+
+/// The reconstructed environments of one frame (opaque; immutable and thread-safe).
+pub struct ShapecompEnvironments {
+    _private: [u8; 0],
+}
+
+impl ArcHandle for ShapecompEnvironments {
+    type Rust = Environments;
+}
+
+/// Fit statistics of one reconstructed object.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct ShapecompObjectInfo {
+    /// The id value, as found in the id buffer (0 when the frame has no id buffer).
+    pub id: f32,
+    /// SH order of its diffuse environment; it has `3 * (sh_order + 1)^2` coefficients.
+    pub sh_order: u32,
+    /// Pixels used in the fit.
+    pub pixels: u64,
+    /// Per channel (RGB): constraints D(n) = D0 active at the solution.
+    pub active_constraints: [u64; 3],
+    /// Largest D0 − D(n) over the object's pixels.
+    pub max_violation: f32,
+    /// Per channel: root mean square of D0 − D(n).
+    pub rms_residual: [f32; 3],
+}
+
+/// Writes the default reconstruction options to `out`.
+///
+/// # Safety
+/// `out` must be NULL (→ `SHAPECOMP_STATUS_NULL_ARGUMENT`) or point to a writable
+/// `ShapecompReconstructOptions`.
+#[no_mangle]
+pub unsafe extern "C" fn shapecomp_reconstruct_options_default(
+    out: *mut ShapecompReconstructOptions,
+) -> ShapecompStatus {
+    ffi_boundary(|| {
+        let out = Out::required(out, "out")?;
+        // SAFETY: checked non-NULL and aligned; writable per the contract.
+        unsafe { out.write(ShapecompReconstructOptions::default()) };
+        Ok(())
+    })
+}
+
+/// Reconstructs the environments of the selected ids of `frame` and writes a new handle
+/// to `*out` (only on success; free it with `shapecomp_environments_free`).
+///
+/// `modified_normal` (same space, size and ≥ 3 channels as `normal`) is needed with
+/// `SHAPECOMP_IDS_EDITED` to find the edited ids, and validated if given otherwise; NULL or
+/// an all-zero descriptor means absent. `options` NULL means the defaults. Ids with no
+/// usable pixel are left out of the handle (their pixels recomposite as rendered).
+///
+/// # Safety
+/// `frame` must point to a readable `ShapecompFrame` whose image descriptors describe
+/// readable memory; `modified_normal` and `options` must be NULL or readable (with
+/// `options->ids` readable for `options->id_count` floats); `out` must be NULL or point to
+/// a writable pointer. No buffer may be written by another thread during the call.
+#[no_mangle]
+pub unsafe extern "C" fn shapecomp_reconstruct(
+    frame: *const ShapecompFrame,
+    modified_normal: *const ShapecompImage,
+    options: *const ShapecompReconstructOptions,
+    out: *mut *mut ShapecompEnvironments,
+) -> ShapecompStatus {
+    ffi_boundary(|| {
+        let out = Out::required(out, "out")?;
+        // SAFETY (all below): the caller's contract for each argument.
+        let frame = unsafe { Frame::from_ptr(frame) }?;
+        let modified = unsafe { modified_view(modified_normal, &frame) }?;
+        let opts = match unsafe { read_versioned(options, "options") }? {
+            Some(o) => unsafe { o.to_options() }?,
+            None => ReconstructOptions::default(),
+        };
+        let modified = modified.map(|(view, _)| view);
+        let (envs, _report) = reconstruct(&frame.inputs, modified.as_ref(), &opts, &mut |_, _| {})?;
+        let handle = ShapecompEnvironments::into_handle(Arc::new(envs));
+        // SAFETY: checked non-NULL and aligned; writable per the contract.
+        unsafe { out.write(handle) };
+        Ok(())
+    })
+}
+
+/// Views an optional modified-normal descriptor, checked against the frame.
+///
+/// # Safety
+/// `ptr` must be NULL or point to a readable descriptor of readable memory.
+pub unsafe fn modified_view<'a>(
+    ptr: *const ShapecompImage,
+    frame: &Frame,
+) -> AbiResult<Option<(ImageView<'a>, Region)>> {
+    // SAFETY: forwarded contract.
+    let Some(desc) = (unsafe { try_opt_ref(ptr, "modified_normal") })? else { return Ok(None) };
+    // SAFETY: forwarded contract.
+    let Some((view, region)) = (unsafe { desc.view("modified_normal") })? else { return Ok(None) };
+    check_view("modified_normal", &view, frame.size(), 3)?;
+    Ok(Some((view, region)))
+}
+
+/// Borrows an object of a handle by index.
+fn object(envs: &Environments, index: usize) -> AbiResult<&ObjectEnvironment> {
+    envs.objects().get(index).ok_or_else(|| {
+        AbiError::invalid_parameter(
+            "index",
+            format!("{index} is out of range (the handle holds {} object(s))", envs.len()),
+        )
+    })
+}
+
+/// Writes the number of reconstructed objects to `*out`.
+///
+/// # Safety
+/// `envs` must be NULL or a live handle; `out` must be NULL or point to a writable `size_t`.
+#[no_mangle]
+pub unsafe extern "C" fn shapecomp_environments_count(
+    envs: *const ShapecompEnvironments,
+    out: *mut usize,
+) -> ShapecompStatus {
+    ffi_boundary(|| {
+        // SAFETY: the caller's contract.
+        let envs = unsafe { ShapecompEnvironments::try_borrow(envs, "envs") }?;
+        let out = Out::required(out, "out")?;
+        // SAFETY: checked non-NULL and aligned; writable per the contract.
+        unsafe { out.write(envs.len()) };
+        Ok(())
+    })
+}
+
+/// Writes the id of object `index` (0-based, in increasing id order) to `*out`.
+///
+/// # Safety
+/// `envs` must be NULL or a live handle; `out` must be NULL or point to a writable `float`.
+#[no_mangle]
+pub unsafe extern "C" fn shapecomp_environments_id(
+    envs: *const ShapecompEnvironments,
+    index: usize,
+    out: *mut f32,
+) -> ShapecompStatus {
+    ffi_boundary(|| {
+        // SAFETY: the caller's contract.
+        let envs = unsafe { ShapecompEnvironments::try_borrow(envs, "envs") }?;
+        let out = Out::required(out, "out")?;
+        let id = object(envs, index)?.id;
+        // SAFETY: checked non-NULL and aligned; writable per the contract.
+        unsafe { out.write(id) };
+        Ok(())
+    })
+}
+
+/// Writes the fit statistics of object `index` to `*out`.
+///
+/// # Safety
+/// `envs` must be NULL or a live handle; `out` must be NULL or point to a writable
+/// `ShapecompObjectInfo`.
+#[no_mangle]
+pub unsafe extern "C" fn shapecomp_environments_object_info(
+    envs: *const ShapecompEnvironments,
+    index: usize,
+    out: *mut ShapecompObjectInfo,
+) -> ShapecompStatus {
+    ffi_boundary(|| {
+        // SAFETY: the caller's contract.
+        let envs = unsafe { ShapecompEnvironments::try_borrow(envs, "envs") }?;
+        let out = Out::required(out, "out")?;
+        let o = object(envs, index)?;
+        let info = ShapecompObjectInfo {
+            id: o.id,
+            sh_order: o.diffuse.order() as u32,
+            pixels: o.stats.pixels as u64,
+            active_constraints: o.stats.active_constraints.map(|n| n as u64),
+            max_violation: o.stats.max_violation,
+            rms_residual: o.stats.rms_residual,
+        };
+        // SAFETY: checked non-NULL and aligned; writable per the contract.
+        unsafe { out.write(info) };
+        Ok(())
+    })
+}
+
+/// Copies the diffuse SH coefficients of object `index` into `coeffs`: `needed` floats,
+/// `coeffs[3 * i + c]` for SH index `i = l(l+1) + m` and channel `c` (R, G, B).
+///
+/// `needed`, if not NULL, receives the number of floats (`3 * (sh_order + 1)^2`) both on
+/// success and on `SHAPECOMP_STATUS_BUFFER_TOO_SMALL` (when `len` is smaller; `coeffs` is
+/// then untouched). `coeffs` may be NULL when `len` is 0, to query the size.
+///
+/// # Safety
+/// `envs` must be NULL or a live handle; `coeffs` must be NULL or valid for writes of `len`
+/// floats; `needed` must be NULL or point to a writable `size_t`.
+#[no_mangle]
+pub unsafe extern "C" fn shapecomp_environments_diffuse_sh(
+    envs: *const ShapecompEnvironments,
+    index: usize,
+    coeffs: *mut f32,
+    len: usize,
+    needed: *mut usize,
+) -> ShapecompStatus {
+    ffi_boundary(|| {
+        // SAFETY: the caller's contract.
+        let envs = unsafe { ShapecompEnvironments::try_borrow(envs, "envs") }?;
+        let needed = Out::optional(needed, "needed")?;
+        let o = object(envs, index)?;
+        let flat: Vec<f32> = o.diffuse.coeffs().iter().flatten().copied().collect();
+        if let Some(n) = needed {
+            // SAFETY: checked non-NULL and aligned; writable per the contract.
+            unsafe { n.write(flat.len()) };
+        }
+        if len < flat.len() {
+            return Err(AbiError::BufferTooSmall { name: "coeffs", needed: flat.len(), given: len, unit: "float(s)" });
+        }
+        if coeffs.is_null() {
+            return Err(AbiError::NullArgument { name: "coeffs" });
+        }
+        if !coeffs.is_aligned() {
+            return Err(AbiError::invalid_parameter("coeffs", "pointer is misaligned"));
+        }
+        // SAFETY: `coeffs` is non-NULL, aligned and valid for `len >= flat.len()` floats;
+        // `flat` is a separate Rust allocation.
+        unsafe { std::ptr::copy_nonoverlapping(flat.as_ptr(), coeffs, flat.len()) };
+        Ok(())
+    })
+}
+
+/// Releases a handle. NULL is a no-op. Recomposite calls running on other threads with
+/// the same handle must have returned.
+///
+/// # Safety
+/// `envs` must be NULL or a live handle from `shapecomp_reconstruct`, not used afterwards.
+#[no_mangle]
+pub unsafe extern "C" fn shapecomp_environments_free(envs: *mut ShapecompEnvironments) {
+    // SAFETY: the caller's contract.
+    super::boundary::ffi_guard((), || unsafe { ShapecompEnvironments::free(envs) })
+}

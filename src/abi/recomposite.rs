@@ -1,0 +1,189 @@
+//! Recompositing: reshade an edited normal buffer with a frame's environments, into the
+//! caller's image.
+//!
+//! With kD = kR = 1 and the modified normals equal to the originals, the output equals the
+//! beauty bit for bit (linear composition); only pixels of reconstructed ids are changed,
+//! every other pixel is copied from the beauty. Reflection is not reconstructed in this
+//! version: the reflection term is kept as rendered (R~ = R0).
+
+use super::boundary::ffi_boundary;
+use super::environments::{modified_view, ShapecompEnvironments};
+use super::error::{AbiError, AbiResult};
+use super::frame::{check_geometry, Frame, ShapecompFrame};
+use super::handle::{read_versioned, try_ref, ArcHandle, Out, Versioned};
+use super::image::{ShapecompImage, ShapecompMutImage};
+use super::status::ShapecompStatus;
+use crate::core::recomposite::{recomposite, Composition, RecompositeParams};
+use crate::Error;
+
+/// How reshaded terms are combined with the beauty (one of the `SHAPECOMP_COMPOSITION_*`
+/// values).
+pub type ShapecompComposition = u32;
+
+/// `out = I + α·((kD·D~ − D0) + (kR·R~ − R0))`: linear, scene-referred beauty (default).
+pub const SHAPECOMP_COMPOSITION_LINEAR: ShapecompComposition = 0;
+/// `out = α·(kD·D~ + kR·R~)^(1/γ) + (1 − α)·I`: the thesis' form for a display-encoded
+/// beauty.
+pub const SHAPECOMP_COMPOSITION_GAMMA: ShapecompComposition = 1;
+
+/// Parameters of `shapecomp_recomposite`. Initialize with
+/// `shapecomp_recomposite_params_default`, then change fields.
+#[repr(C)]
+#[derive(Debug, Clone, Copy)]
+pub struct ShapecompRecompositeParams {
+    /// `sizeof(ShapecompRecompositeParams)`, set by the `_default` function.
+    pub struct_size: u32,
+    /// Gain kD on the diffuse term, finite and ≥ 0 (1 = as rendered).
+    pub k_diffuse: f32,
+    /// Gain kR on the reflection term, finite and ≥ 0 (1 = as rendered).
+    pub k_reflection: f32,
+    /// A `SHAPECOMP_COMPOSITION_*` value.
+    pub composition: ShapecompComposition,
+    /// γ of `SHAPECOMP_COMPOSITION_GAMMA`, finite and > 0 (default 2.2); read only for that
+    /// composition.
+    pub gamma: f32,
+}
+
+// SAFETY: repr(C), first field `u32 struct_size`, numbers only.
+unsafe impl Versioned for ShapecompRecompositeParams {
+    const NAME: &'static str = "ShapecompRecompositeParams";
+    const DEFAULT_FN: &'static str = "shapecomp_recomposite_params_default";
+}
+
+/// γ of the thesis' display-encoded form.
+const DEFAULT_GAMMA: f32 = 2.2;
+
+impl Default for ShapecompRecompositeParams {
+    /// The library's defaults ([`RecompositeParams::default`]), γ = 2.2 for GAMMA.
+    fn default() -> Self {
+        let d = RecompositeParams::default();
+        let (composition, gamma) = match d.composition {
+            Composition::Linear => (SHAPECOMP_COMPOSITION_LINEAR, DEFAULT_GAMMA),
+            Composition::Gamma(g) => (SHAPECOMP_COMPOSITION_GAMMA, g),
+        };
+        ShapecompRecompositeParams {
+            struct_size: std::mem::size_of::<ShapecompRecompositeParams>() as u32,
+            k_diffuse: d.k_diffuse,
+            k_reflection: d.k_reflection,
+            composition,
+            gamma,
+        }
+    }
+}
+
+impl ShapecompRecompositeParams {
+    /// The library parameters (validated).
+    pub fn to_params(&self) -> AbiResult<RecompositeParams> {
+        let composition = match self.composition {
+            SHAPECOMP_COMPOSITION_LINEAR => Composition::Linear,
+            SHAPECOMP_COMPOSITION_GAMMA => Composition::Gamma(self.gamma),
+            other => {
+                return Err(AbiError::UnknownEnum {
+                    name: "params.composition".into(),
+                    value: other,
+                    expected: "SHAPECOMP_COMPOSITION_LINEAR = 0 or SHAPECOMP_COMPOSITION_GAMMA = 1",
+                })
+            }
+        };
+        let p = RecompositeParams { k_diffuse: self.k_diffuse, k_reflection: self.k_reflection, composition };
+        p.validate()?;
+        Ok(p)
+    }
+}
+
+/// What `shapecomp_recomposite` did, in pixels.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct ShapecompRecompositeReport {
+    /// Pixels of reconstructed ids (the ones recomposited).
+    pub recomposited: u64,
+    /// Of those, pixels whose modified normal differs from the original.
+    pub reshaded: u64,
+    /// Pixels whose modified normal differs but whose id has no environment (left as
+    /// rendered: reconstruct that id to reshade them).
+    pub edited_without_environment: u64,
+    /// Pixels of reconstructed ids with a zero or non-finite modified normal (treated as
+    /// unedited).
+    pub invalid_modified_normal: u64,
+    /// Pixels of reconstructed ids whose original normal or shading is not finite (left as
+    /// rendered).
+    pub masked: u64,
+}
+
+/// Writes the default recomposite parameters (kD = kR = 1, linear, γ = 2.2) to `out`.
+///
+/// # Safety
+/// `out` must be NULL (→ `SHAPECOMP_STATUS_NULL_ARGUMENT`) or point to a writable
+/// `ShapecompRecompositeParams`.
+#[no_mangle]
+pub unsafe extern "C" fn shapecomp_recomposite_params_default(out: *mut ShapecompRecompositeParams) -> ShapecompStatus {
+    ffi_boundary(|| {
+        let out = Out::required(out, "out")?;
+        // SAFETY: checked non-NULL and aligned; writable per the contract.
+        unsafe { out.write(ShapecompRecompositeParams::default()) };
+        Ok(())
+    })
+}
+
+/// Recomposites `frame` with the modified normals into `out`.
+///
+/// `out` must be the frame's size with at least 3 channels; it may have its own row stride
+/// (negative for bottom-up) and must not overlap any input buffer in memory
+/// (→ `SHAPECOMP_STATUS_ALIASED_BUFFER`). Channels past RGB are copied from the beauty, or
+/// set to 1 where the beauty has none. `params` NULL means the defaults; `report_out` may
+/// be NULL. Every argument is validated before `out` is written: on any failure except
+/// `SHAPECOMP_STATUS_PANIC` the output is untouched (after a panic its content is
+/// unspecified). Runs in parallel on the library's thread pool; the result does not
+/// depend on the thread count.
+///
+/// # Safety
+/// `envs` must be NULL or a live handle; `frame` and `modified_normal` must point to
+/// readable descriptors of readable memory; `params` and `report_out` must be NULL or
+/// point to a readable (writable) struct; `out` must point to a readable descriptor of
+/// memory that is writable for its whole extent. No buffer may be accessed by another
+/// thread during the call except for reading the inputs.
+#[no_mangle]
+pub unsafe extern "C" fn shapecomp_recomposite(
+    envs: *const ShapecompEnvironments,
+    frame: *const ShapecompFrame,
+    modified_normal: *const ShapecompImage,
+    params: *const ShapecompRecompositeParams,
+    out: *const ShapecompMutImage,
+    report_out: *mut ShapecompRecompositeReport,
+) -> ShapecompStatus {
+    ffi_boundary(|| {
+        // SAFETY (all below): the caller's contract for each argument.
+        let envs = unsafe { ShapecompEnvironments::try_borrow(envs, "envs") }?;
+        let out_desc = unsafe { try_ref(out, "out") }?;
+        let report_out = Out::optional(report_out, "report_out")?;
+        let params = match unsafe { read_versioned(params, "params") }? {
+            Some(p) => p.to_params()?,
+            None => RecompositeParams::default(),
+        };
+        let frame = unsafe { Frame::from_ptr(frame) }?;
+        if modified_normal.is_null() {
+            return Err(AbiError::NullArgument { name: "modified_normal" });
+        }
+        let (modified, modified_region) = unsafe { modified_view(modified_normal, &frame) }?
+            .ok_or_else(|| Error::missing("modified_normal", "the edited normals to reshade"))?;
+        let mut inputs = frame.regions.clone();
+        inputs.push(("modified_normal", modified_region));
+        let mut view = unsafe { out_desc.view_mut("out", &inputs) }?;
+        check_geometry("out", (view.width(), view.height()), view.channels(), frame.size(), 3)?;
+        let report = recomposite(&frame.inputs, &modified, envs, &params, &mut view)?;
+        if let Some(r) = report_out {
+            let c = |n: usize| n as u64;
+            // SAFETY: checked non-NULL and aligned; writable per the contract.
+            unsafe {
+                r.write(ShapecompRecompositeReport {
+                    recomposited: c(report.recomposited),
+                    reshaded: c(report.reshaded),
+                    edited_without_environment: c(report.edited_without_environment),
+                    invalid_modified_normal: c(report.invalid_modified_normal),
+                    masked: c(report.masked),
+                })
+            };
+        }
+        Ok(())
+    })
+}
