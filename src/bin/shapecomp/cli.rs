@@ -1,0 +1,225 @@
+//! Command-line syntax (clap derive). Semantics live in the command modules.
+
+use clap::{Args, Parser, Subcommand, ValueEnum};
+use shapecomp::io::presets::MapSpec;
+use std::path::PathBuf;
+
+const ROLES_HELP: &str = "Roles for --map: beauty, diffuse_direct, diffuse_indirect, diffuse_color, diffuse (total), \
+glossy_direct, glossy_indirect, glossy_color, reflection (total), normal, id, ao, reflection_occlusion, alpha, depth, \
+position. A target is a layer (matched with any view-layer prefix: `MyAOV` finds `ViewLayer.MyAOV.X`), a \
+comma-separated channel list (`Foo.R,Foo.G,Foo.B`), a single channel for one-channel roles, or `none`.";
+
+const SEQUENCE_HELP: &str = "Frame sequences: put #### (or %04d) in the input and output paths and give --frames \
+(1-10, 1-10x2, 1,3,5). Exit status: 0 ok, 1 error, 2 usage.";
+
+#[derive(Debug, Parser)]
+#[command(
+    name = "shapecomp",
+    version,
+    about = "Change the apparent shape of rendered objects: reconstruct per-object lighting from render passes and \
+             reshade an edited normal buffer.",
+    after_help = SEQUENCE_HELP
+)]
+pub struct Cli {
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+#[derive(Debug, Subcommand)]
+pub enum Command {
+    /// Show a file's size, layers and channels, and how the channel preset maps them.
+    Info(InfoArgs),
+    /// Reconstruct per-id diffuse environments and save them (EXR with metadata).
+    Reconstruct(ReconstructArgs),
+    /// Reshade modified normals and recombine with the passes into a new beauty.
+    Recomposite(RecompositeArgs),
+    /// Run the embedded sample scene (Blender Cycles render) end to end and write previews.
+    Demo(DemoArgs),
+}
+
+#[derive(Debug, Args)]
+#[command(after_help = ROLES_HELP)]
+pub struct InfoArgs {
+    /// An EXR file (any layout).
+    pub file: PathBuf,
+    #[command(flatten)]
+    pub mapping: MappingArgs,
+}
+
+/// How channels map onto the inputs.
+#[derive(Debug, Args, Clone, Default)]
+pub struct MappingArgs {
+    /// Map a role onto a layer or channels: ROLE=LAYER, ROLE=CH1,CH2,CH3 or ROLE=none
+    /// (repeatable; overrides the preset).
+    #[arg(long = "map", value_name = "ROLE=TARGET")]
+    pub map: Vec<MapSpec>,
+    /// Channel preset (blender, arnold); detected from the channel names by default.
+    #[arg(long, value_name = "NAME")]
+    pub preset: Option<String>,
+}
+
+#[derive(Debug, Args, Clone, Default)]
+pub struct FrameArgs {
+    /// Frames to process when paths hold a #### or %04d pattern: 1-10, 1-10x2, 1,3,5.
+    #[arg(long, value_name = "LIST")]
+    pub frames: Option<String>,
+    /// Skip frames whose input files are missing (default: stop with an error).
+    #[arg(long)]
+    pub skip_missing: bool,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum CameraType {
+    Perspective,
+    Orthographic,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum Space {
+    World,
+    Camera,
+}
+
+#[derive(Debug, Args, Clone, Default)]
+pub struct CameraArgs {
+    /// Camera JSON ({"type", "width", "height", "fov_x_deg" | "focal_mm"+"sensor_width_mm" |
+    /// "ortho_scale", "camera_to_world": 16 numbers row-major}); may hold a frame pattern.
+    #[arg(long, value_name = "CAM.json", conflicts_with_all = ["camera_type", "fov_x", "focal_mm", "ortho_scale"])]
+    pub camera: Option<String>,
+    /// Camera type when given by flags.
+    #[arg(long, value_enum)]
+    pub camera_type: Option<CameraType>,
+    /// Horizontal field of view in degrees (perspective).
+    #[arg(long, value_name = "DEG", conflicts_with = "focal_mm")]
+    pub fov_x: Option<f64>,
+    /// Focal length in mm (perspective, with --sensor-width-mm).
+    #[arg(long, value_name = "MM")]
+    pub focal_mm: Option<f64>,
+    /// Sensor width in mm (with --focal-mm; default 36).
+    #[arg(long, value_name = "MM", requires = "focal_mm")]
+    pub sensor_width_mm: Option<f64>,
+    /// View width in world units (orthographic).
+    #[arg(long, value_name = "S")]
+    pub ortho_scale: Option<f64>,
+    /// Camera pose: 16 numbers, row-major 4x4, translation in the last column
+    /// (space- or comma-separated). Default: identity.
+    #[arg(long, value_name = "M", num_args = 1..=16, value_delimiter = ',', allow_negative_numbers = true)]
+    pub camera_to_world: Option<Vec<f64>>,
+    /// Space of the normal buffers. Default: world with a camera (Blender), camera without.
+    #[arg(long, value_enum)]
+    pub normal_space: Option<Space>,
+}
+
+#[derive(Debug, Args, Clone, Default)]
+pub struct ModifiedArgs {
+    /// EXR holding the modified normals (its normal pass, or --modified-layer); may hold a
+    /// frame pattern.
+    #[arg(long, value_name = "NORMALS.exr")]
+    pub modified: Option<String>,
+    /// Layer (or channels) holding the modified normals: in --modified if given, else in
+    /// the passes file.
+    #[arg(long, value_name = "LAYER")]
+    pub modified_layer: Option<String>,
+}
+
+#[derive(Debug, Args, Clone)]
+pub struct FitArgs {
+    /// Reconstruct every id in the frame (default: the ids whose normals were edited).
+    #[arg(long, conflicts_with = "ids")]
+    pub all_ids: bool,
+    /// Reconstruct these ids (comma-separated values of the id pass).
+    #[arg(long, value_name = "ID,...", value_delimiter = ',', allow_negative_numbers = true)]
+    pub ids: Vec<f32>,
+    /// SH order of the diffuse environments (0..=4).
+    #[arg(long, default_value_t = 2, value_name = "L")]
+    pub order: usize,
+    /// Smoothness regularization lambda (default: the library's).
+    #[arg(long, value_name = "LAMBDA")]
+    pub regularization: Option<f64>,
+    /// Relative feasibility tolerance of the fit (default: the library's).
+    #[arg(long, value_name = "TOL")]
+    pub tolerance: Option<f64>,
+}
+
+#[derive(Debug, Args)]
+#[command(after_help = ROLES_HELP)]
+pub struct ReconstructArgs {
+    /// Passes EXR (may hold a frame pattern).
+    pub passes: String,
+    /// Output environments EXR (frame pattern with --frames).
+    #[arg(short, long, value_name = "ENV.exr")]
+    pub output: String,
+    #[command(flatten)]
+    pub modified: ModifiedArgs,
+    #[command(flatten)]
+    pub fit: FitArgs,
+    #[command(flatten)]
+    pub camera: CameraArgs,
+    #[command(flatten)]
+    pub mapping: MappingArgs,
+    #[command(flatten)]
+    pub frames: FrameArgs,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum, Default)]
+pub enum OutPrecision {
+    Half,
+    #[default]
+    Float,
+}
+
+#[derive(Debug, Args)]
+#[command(after_help = ROLES_HELP)]
+pub struct RecompositeArgs {
+    /// Passes EXR (may hold a frame pattern).
+    pub passes: String,
+    /// Output EXR: RGBA at the top level (frame pattern with --frames).
+    #[arg(short, long, value_name = "OUT.exr")]
+    pub output: String,
+    #[command(flatten)]
+    pub modified: ModifiedArgs,
+    /// Environments from `reconstruct` (default: reconstruct the edited ids first).
+    #[arg(long, value_name = "ENV.exr")]
+    pub environments: Option<String>,
+    /// Also write an sRGB PNG preview of the result.
+    #[arg(long, value_name = "OUT.png")]
+    pub preview: Option<String>,
+    /// Exposure of the preview in stops.
+    #[arg(long, default_value_t = 0.0, value_name = "STOPS", allow_negative_numbers = true)]
+    pub exposure: f32,
+    /// Gain on the diffuse term.
+    #[arg(long, default_value_t = 1.0, value_name = "K")]
+    pub kd: f32,
+    /// Gain on the reflection term.
+    #[arg(long, default_value_t = 1.0, value_name = "K")]
+    pub kr: f32,
+    /// Use the thesis' gamma form out = a*(kD*D~ + kR*R~)^(1/gamma) + (1-a)*I (for a
+    /// display-encoded beauty) instead of the linear delta form.
+    #[arg(long, value_name = "GAMMA")]
+    pub gamma: Option<f32>,
+    /// Sample precision of the output EXR.
+    #[arg(long, value_enum, default_value_t = OutPrecision::Float)]
+    pub precision: OutPrecision,
+    #[command(flatten)]
+    pub fit: FitArgs,
+    #[command(flatten)]
+    pub camera: CameraArgs,
+    #[command(flatten)]
+    pub mapping: MappingArgs,
+    #[command(flatten)]
+    pub frames: FrameArgs,
+}
+
+#[derive(Debug, Args)]
+pub struct DemoArgs {
+    /// Directory to write the results into (created if needed).
+    #[arg(long, default_value = "shapecomp-demo", value_name = "DIR")]
+    pub out: PathBuf,
+    /// Read passes.exr, bumped.exr and camera.json from this directory instead of the copy
+    /// embedded in the binary.
+    #[arg(long, value_name = "DIR")]
+    pub from: Option<PathBuf>,
+    /// Exposure of the PNG previews in stops.
+    #[arg(long, default_value_t = 0.0, value_name = "STOPS", allow_negative_numbers = true)]
+    pub exposure: f32,
+}

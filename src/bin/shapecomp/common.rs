@@ -1,0 +1,348 @@
+//! What the commands share: errors with context, cameras from flags, frame sequences,
+//! progress, loading passes and modified normals.
+
+use crate::cli::{CameraArgs, CameraType, FitArgs, FrameArgs, MappingArgs, ModifiedArgs, Space};
+use glam::DMat4;
+use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
+use shapecomp::core::camera::{Camera, Projection};
+use shapecomp::core::diffuse::DiffuseOptions;
+use shapecomp::core::frame::NormalSpace;
+use shapecomp::core::image::Image;
+use shapecomp::core::reconstruct::{IdSelection, ReconstructOptions};
+use shapecomp::io::exr::ChannelSet;
+use shapecomp::io::passes::{modified_normals, MappingOptions, PassSet};
+use shapecomp::io::sequence::{frame_path, has_pattern, parse_frames};
+use std::fmt;
+use std::io::IsTerminal;
+use std::path::Path;
+
+/// A failure, as the one line printed after `shapecomp: error: `.
+#[derive(Debug)]
+pub struct CliError(pub String);
+
+impl fmt::Display for CliError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(&self.0)
+    }
+}
+
+impl From<shapecomp::Error> for CliError {
+    fn from(e: shapecomp::Error) -> Self {
+        CliError(e.to_string())
+    }
+}
+
+impl From<String> for CliError {
+    fn from(s: String) -> Self {
+        CliError(s)
+    }
+}
+
+pub type CliResult<T> = Result<T, CliError>;
+
+/// Prefixes an error with the file it concerns, unless the message already names it.
+pub fn in_file<T>(path: &str, r: shapecomp::Result<T>) -> CliResult<T> {
+    r.map_err(|e| {
+        let m = e.to_string();
+        if m.contains(path) {
+            CliError(m)
+        } else {
+            CliError(format!("{path}: {m}"))
+        }
+    })
+}
+
+pub fn warn(msg: &str) {
+    eprintln!("shapecomp: warning: {msg}");
+}
+
+pub fn note(msg: &str) {
+    eprintln!("shapecomp: note: {msg}");
+}
+
+impl MappingArgs {
+    pub fn options(&self) -> MappingOptions {
+        MappingOptions { preset: self.preset.clone(), overrides: self.map.clone() }
+    }
+}
+
+/// Reads a passes file: its channels (kept for `--modified-layer`) and the mapped passes.
+pub fn load_passes(path: &str, mapping: &MappingArgs) -> CliResult<(ChannelSet, PassSet)> {
+    let set = ChannelSet::read(path)?;
+    let m = in_file(path, mapping.options().resolve(&set))?;
+    let passes = in_file(path, PassSet::from_channels(&set, &m))?;
+    Ok((set, passes))
+}
+
+/// The modified normals of a frame, or `None` if none were asked for.
+pub fn load_modified(
+    args: &ModifiedArgs,
+    frame: Option<u32>,
+    passes_file: &ChannelSet,
+    preset: Option<&str>,
+) -> CliResult<Option<Image>> {
+    match (&args.modified, &args.modified_layer) {
+        (None, None) => Ok(None),
+        (None, Some(layer)) => {
+            Ok(Some(in_file(&passes_file.source, modified_normals(passes_file, Some(layer), preset))?))
+        }
+        (Some(pattern), layer) => {
+            let path = at(pattern, frame)?;
+            let set = ChannelSet::read(&path)?;
+            let img = in_file(&path, modified_normals(&set, layer.as_deref(), preset))?;
+            if (img.width, img.height) != (passes_file.width, passes_file.height) {
+                return Err(CliError(format!(
+                    "{path}: the modified normals are {}x{} but {} is {}x{}",
+                    img.width, img.height, passes_file.source, passes_file.width, passes_file.height
+                )));
+            }
+            Ok(Some(img))
+        }
+    }
+}
+
+impl FitArgs {
+    /// Reconstruction options; `has_modified` picks the default id selection.
+    pub fn options(&self, has_modified: bool) -> CliResult<ReconstructOptions> {
+        let d = DiffuseOptions::default();
+        let diffuse = DiffuseOptions {
+            order: self.order,
+            regularization: self.regularization.unwrap_or(d.regularization),
+            tolerance: self.tolerance.unwrap_or(d.tolerance),
+        };
+        let ids = if self.all_ids {
+            IdSelection::All
+        } else if !self.ids.is_empty() {
+            IdSelection::List(self.ids.clone())
+        } else if has_modified {
+            IdSelection::Edited
+        } else {
+            IdSelection::All
+        };
+        Ok(ReconstructOptions { diffuse, ids, ..ReconstructOptions::default() })
+    }
+}
+
+impl CameraArgs {
+    fn has_flags(&self) -> bool {
+        self.camera_type.is_some()
+            || self.fov_x.is_some()
+            || self.focal_mm.is_some()
+            || self.ortho_scale.is_some()
+            || self.camera_to_world.is_some()
+    }
+
+    /// The normal space the frames are read in.
+    pub fn space(&self) -> NormalSpace {
+        match self.normal_space {
+            Some(Space::World) => NormalSpace::World,
+            Some(Space::Camera) => NormalSpace::Camera,
+            None if self.camera.is_some() || self.has_flags() => NormalSpace::World,
+            None => NormalSpace::Camera,
+        }
+    }
+
+    /// Checks the flags once and tells the user what is assumed.
+    pub fn announce(&self) -> CliResult<()> {
+        if self.camera.is_none() && !self.has_flags() {
+            if self.space() == NormalSpace::World {
+                return Err(CliError(
+                    "world-space normals need a camera: give --camera CAM.json or camera flags (--camera-type, \
+                     --fov-x, --camera-to-world ...)"
+                        .into(),
+                ));
+            }
+            note("no camera given: normals are taken as camera space and the camera as orthographic (view vector +z)");
+        }
+        Ok(())
+    }
+
+    /// The camera of a frame of `width × height` pixels (`None` without camera options).
+    pub fn camera(&self, frame: Option<u32>, width: usize, height: usize) -> CliResult<Option<Camera>> {
+        if let Some(pattern) = &self.camera {
+            let path = at(pattern, frame)?;
+            let text = std::fs::read_to_string(&path).map_err(|e| CliError(format!("{path}: {e}")))?;
+            return Ok(Some(in_file(&path, Camera::from_json(&text))?));
+        }
+        if !self.has_flags() {
+            return Ok(None);
+        }
+        let kind = match self.camera_type {
+            Some(t) => t,
+            None if self.ortho_scale.is_some() => CameraType::Orthographic,
+            None if self.fov_x.is_some() || self.focal_mm.is_some() => CameraType::Perspective,
+            None => {
+                return Err(CliError(
+                    "camera flags: give --camera-type with --fov-x / --focal-mm (perspective) or --ortho-scale".into(),
+                ))
+            }
+        };
+        let projection = match kind {
+            CameraType::Perspective => {
+                let fov = match (self.fov_x, self.focal_mm) {
+                    (Some(f), _) => f.to_radians(),
+                    (None, Some(focal)) => {
+                        let sensor = self.sensor_width_mm.unwrap_or(36.0);
+                        if !(focal > 0.0 && sensor > 0.0) {
+                            return Err(CliError("--focal-mm and --sensor-width-mm must be positive".into()));
+                        }
+                        2.0 * (0.5 * sensor / focal).atan()
+                    }
+                    (None, None) => {
+                        return Err(CliError("a perspective camera needs --fov-x or --focal-mm".into()));
+                    }
+                };
+                Projection::Perspective { fov_x: fov }
+            }
+            CameraType::Orthographic => Projection::Orthographic {
+                scale: self.ortho_scale.ok_or_else(|| CliError("an orthographic camera needs --ortho-scale".into()))?,
+            },
+        };
+        let pose = match &self.camera_to_world {
+            None => DMat4::IDENTITY,
+            Some(v) if v.len() == 16 => {
+                let mut cols = [0.0; 16];
+                for r in 0..4 {
+                    for c in 0..4 {
+                        cols[c * 4 + r] = v[r * 4 + c];
+                    }
+                }
+                DMat4::from_cols_array(&cols)
+            }
+            Some(v) => {
+                return Err(CliError(format!("--camera-to-world needs 16 numbers (row-major 4x4), got {}", v.len())))
+            }
+        };
+        Ok(Some(Camera::new(projection, pose, width, height)?))
+    }
+}
+
+/// A path of a sequence at `frame` (the path itself for a single frame).
+pub fn at(pattern: &str, frame: Option<u32>) -> CliResult<String> {
+    match frame {
+        Some(f) if has_pattern(pattern) => Ok(frame_path(pattern, f)?),
+        _ => Ok(pattern.to_string()),
+    }
+}
+
+/// The frames to process: `[None]` for single files, else the `--frames` list. `inputs`
+/// must hold a pattern with `--frames`; `outputs` too when there is more than one frame.
+pub fn plan_frames(args: &FrameArgs, inputs: &[&str], outputs: &[(&str, &str)]) -> CliResult<Vec<Option<u32>>> {
+    let main = inputs.first().copied().unwrap_or_default();
+    let Some(spec) = &args.frames else {
+        if let Some(p) = inputs.iter().chain(outputs.iter().map(|(_, p)| p)).find(|p| has_pattern(p)) {
+            return Err(CliError(format!("'{p}' holds a frame pattern: give --frames (e.g. --frames 1-10)")));
+        }
+        return Ok(vec![None]);
+    };
+    if !has_pattern(main) {
+        return Err(CliError(format!("--frames given but '{main}' has no frame pattern (#### or %04d)")));
+    }
+    let frames = parse_frames(spec)?;
+    if frames.len() > 1 {
+        for (flag, p) in outputs {
+            if !has_pattern(p) {
+                return Err(CliError(format!(
+                    "{flag} '{p}' has no frame pattern: every frame would overwrite it (use #### or %04d)"
+                )));
+            }
+        }
+    }
+    Ok(frames.into_iter().map(Some).collect())
+}
+
+/// Whether a frame's inputs exist; with `--skip-missing` a missing frame is skipped (and
+/// said so), otherwise it is an error naming the file.
+pub fn frame_present(args: &FrameArgs, frame: Option<u32>, paths: &[String]) -> CliResult<bool> {
+    for p in paths {
+        if !Path::new(p).exists() {
+            let which = frame.map_or(String::new(), |f| format!("frame {f}: "));
+            if args.skip_missing && frame.is_some() {
+                warn(&format!("{which}{p} does not exist; skipped"));
+                return Ok(false);
+            }
+            let hint = if frame.is_some() { " (--skip-missing skips missing frames)" } else { "" };
+            return Err(CliError(format!("{which}{p}: no such file{hint}")));
+        }
+    }
+    Ok(true)
+}
+
+/// A progress bar over frames, drawn on stderr only when it is a terminal and there is
+/// more than one frame.
+pub struct Progress {
+    bar: ProgressBar,
+}
+
+impl Progress {
+    pub fn new(frames: usize) -> Progress {
+        let bar = if frames > 1 && std::io::stderr().is_terminal() {
+            let b = ProgressBar::with_draw_target(Some(frames as u64), ProgressDrawTarget::stderr());
+            if let Ok(style) = ProgressStyle::with_template("{bar:30} {pos}/{len} frames {elapsed} {msg}") {
+                b.set_style(style);
+            }
+            b
+        } else {
+            ProgressBar::hidden()
+        };
+        Progress { bar }
+    }
+
+    /// Prints to stdout without tearing the bar.
+    pub fn print(&self, text: &str) {
+        self.bar.suspend(|| print!("{text}"));
+    }
+
+    pub fn inc(&self) {
+        self.bar.inc(1);
+    }
+
+    pub fn finish(&self) {
+        self.bar.finish_and_clear();
+    }
+}
+
+/// One frame's inputs, loaded.
+pub struct Frame {
+    pub passes_path: String,
+    pub passes: PassSet,
+    pub modified: Option<Image>,
+    pub camera: Option<Camera>,
+}
+
+/// Loads a frame: passes, modified normals (if asked for) and camera. Mapping warnings
+/// are printed when `verbose` (the first frame of a sequence).
+pub fn load_frame(
+    passes_pattern: &str,
+    modified: &ModifiedArgs,
+    camera: &CameraArgs,
+    mapping: &MappingArgs,
+    frame: Option<u32>,
+    verbose: bool,
+) -> CliResult<Frame> {
+    let passes_path = at(passes_pattern, frame)?;
+    let (channels, passes) = load_passes(&passes_path, mapping)?;
+    if verbose {
+        for w in &passes.warnings {
+            warn(&format!("{passes_path}: {w}"));
+        }
+    }
+    let preset = passes.mapping.preset;
+    let modified = load_modified(modified, frame, &channels, preset)?;
+    let camera = camera.camera(frame, passes.width, passes.height)?;
+    Ok(Frame { passes_path, passes, modified, camera })
+}
+
+/// The input files of a frame that must exist.
+pub fn frame_inputs(
+    passes: &str,
+    modified: &ModifiedArgs,
+    extra: &[&Option<String>],
+    frame: Option<u32>,
+) -> CliResult<Vec<String>> {
+    let mut v = vec![at(passes, frame)?];
+    for p in std::iter::once(&modified.modified).chain(extra.iter().copied()).flatten() {
+        v.push(at(p, frame)?);
+    }
+    Ok(v)
+}

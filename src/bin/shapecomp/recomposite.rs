@@ -1,0 +1,100 @@
+//! `shapecomp recomposite`: reshade the modified normals and write the new beauty.
+
+use crate::cli::{OutPrecision, RecompositeArgs};
+use crate::common::{at, frame_inputs, frame_present, in_file, load_frame, plan_frames, CliError, CliResult, Progress};
+use crate::report;
+use shapecomp::core::image::Image;
+use shapecomp::core::recomposite::{recomposite, Composition, RecompositeParams};
+use shapecomp::core::reconstruct::reconstruct;
+use shapecomp::io::envfile;
+use shapecomp::io::exr::{write_layers, OutputLayer, Precision};
+use shapecomp::io::png::Rgb8;
+use std::fmt::Write;
+
+pub fn run(args: &RecompositeArgs) -> CliResult<()> {
+    let mut outputs = vec![("-o", args.output.as_str())];
+    if let Some(p) = &args.preview {
+        outputs.push(("--preview", p));
+    }
+    let frames = plan_frames(&args.frames, &[&args.passes], &outputs)?;
+    args.camera.announce()?;
+    params(args).validate()?;
+    let progress = Progress::new(frames.len());
+    let mut processed = 0;
+    for frame in &frames {
+        let frame = *frame;
+        let inputs = frame_inputs(&args.passes, &args.modified, &[&args.camera.camera, &args.environments], frame)?;
+        if !frame_present(&args.frames, frame, &inputs)? {
+            progress.inc();
+            continue;
+        }
+        let text = one_frame(args, frame, processed == 0)?;
+        progress.print(&text);
+        progress.inc();
+        processed += 1;
+    }
+    progress.finish();
+    if processed == 0 {
+        return Err(CliError("no frame was processed: every input was missing".into()));
+    }
+    Ok(())
+}
+
+fn params(args: &RecompositeArgs) -> RecompositeParams {
+    RecompositeParams {
+        k_diffuse: args.kd,
+        k_reflection: args.kr,
+        composition: args.gamma.map_or(Composition::Linear, Composition::Gamma),
+    }
+}
+
+fn one_frame(args: &RecompositeArgs, frame: Option<u32>, verbose: bool) -> CliResult<String> {
+    let f = load_frame(&args.passes, &args.modified, &args.camera, &args.mapping, frame, verbose)?;
+    let modified = f.modified.as_ref().ok_or_else(|| {
+        CliError("recomposite needs modified normals: --modified NORMALS.exr or --modified-layer LAYER".into())
+    })?;
+    let inputs = f.passes.frame_inputs(f.camera, args.camera.space());
+    let mut out = String::new();
+    let label = frame.map_or(String::new(), |n| format!("frame {n}: "));
+    let _ = writeln!(out, "{label}{}", f.passes_path);
+    report::passes(&mut out, &f.passes);
+    let envs = match &args.environments {
+        Some(pattern) => {
+            let path = at(pattern, frame)?;
+            let envs = envfile::load(&path)?;
+            report::environments(&mut out, &envs, &path);
+            envs
+        }
+        None => {
+            let opts = args.fit.options(true)?;
+            let (envs, rep) =
+                in_file(&f.passes_path, reconstruct(&inputs, Some(&modified.view()), &opts, &mut |_, _| {}))?;
+            report::reconstruction(&mut out, &rep);
+            envs
+        }
+    };
+    let (w, h) = (f.passes.width, f.passes.height);
+    let mut result = Image::filled(w, h, 4, 0.0);
+    let rep =
+        in_file(&f.passes_path, recomposite(&inputs, &modified.view(), &envs, &params(args), &mut result.view_mut()))?;
+    report::recomposite(&mut out, &rep);
+    let out_path = at(&args.output, frame)?;
+    let precision = match args.precision {
+        OutPrecision::Half => Precision::Half,
+        OutPrecision::Float => Precision::Float,
+    };
+    write_layers(
+        &out_path,
+        w,
+        h,
+        &[OutputLayer { name: "", image: &result, channels: &["R", "G", "B", "A"] }],
+        precision,
+    )?;
+    let _ = writeln!(out, "  wrote {out_path}");
+    if let Some(p) = &args.preview {
+        let p = at(p, frame)?;
+        Rgb8::from_linear(&result, args.exposure).write(&p)?;
+        let _ = writeln!(out, "  wrote {p}");
+    }
+    Ok(out)
+}

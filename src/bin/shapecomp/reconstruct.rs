@@ -1,0 +1,55 @@
+//! `shapecomp reconstruct`: per-id diffuse environments of each frame, saved as EXR.
+
+use crate::cli::ReconstructArgs;
+use crate::common::{
+    at, frame_inputs, frame_present, in_file, load_frame, note, plan_frames, CliError, CliResult, Progress,
+};
+use crate::report;
+use shapecomp::core::reconstruct::reconstruct;
+use shapecomp::io::envfile;
+use std::fmt::Write;
+
+pub fn run(args: &ReconstructArgs) -> CliResult<()> {
+    let frames = plan_frames(&args.frames, &[&args.passes], &[("-o", &args.output)])?;
+    args.camera.announce()?;
+    let no_edit = args.modified.modified.is_none() && args.modified.modified_layer.is_none();
+    if no_edit && !args.fit.all_ids && args.fit.ids.is_empty() {
+        note("no modified normals given: reconstructing every id (--ids selects some)");
+    }
+    let progress = Progress::new(frames.len());
+    let mut processed = 0;
+    for frame in &frames {
+        let frame = *frame;
+        let inputs = frame_inputs(&args.passes, &args.modified, &[&args.camera.camera], frame)?;
+        if !frame_present(&args.frames, frame, &inputs)? {
+            progress.inc();
+            continue;
+        }
+        let text = one_frame(args, frame, processed == 0)?;
+        progress.print(&text);
+        progress.inc();
+        processed += 1;
+    }
+    progress.finish();
+    if processed == 0 {
+        return Err(CliError("no frame was processed: every input was missing".into()));
+    }
+    Ok(())
+}
+
+fn one_frame(args: &ReconstructArgs, frame: Option<u32>, verbose: bool) -> CliResult<String> {
+    let f = load_frame(&args.passes, &args.modified, &args.camera, &args.mapping, frame, verbose)?;
+    let inputs = f.passes.frame_inputs(f.camera, args.camera.space());
+    let opts = args.fit.options(f.modified.is_some())?;
+    let modified = f.modified.as_ref().map(|m| m.view());
+    let (envs, rep) = in_file(&f.passes_path, reconstruct(&inputs, modified.as_ref(), &opts, &mut |_, _| {}))?;
+    let out_path = at(&args.output, frame)?;
+    envfile::save(&out_path, &envs)?;
+    let mut out = String::new();
+    let label = frame.map_or(String::new(), |n| format!("frame {n}: "));
+    let _ = writeln!(out, "{label}{}", f.passes_path);
+    report::passes(&mut out, &f.passes);
+    report::reconstruction(&mut out, &rep);
+    let _ = writeln!(out, "  wrote {out_path} ({} id(s), SH order {})", envs.len(), opts.diffuse.order);
+    Ok(out)
+}

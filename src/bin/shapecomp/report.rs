@@ -1,0 +1,101 @@
+//! Human-readable reports (stdout).
+
+use shapecomp::core::environments::{Environments, REFLECTION_STATUS};
+use shapecomp::core::recomposite::RecompositeReport;
+use shapecomp::core::reconstruct::ReconstructReport;
+use shapecomp::io::passes::PassSet;
+use std::fmt::Write;
+
+/// An id value as people write it: `3` for integral values, else the shortest float.
+pub fn fmt_id(id: f32) -> String {
+    if id.fract() == 0.0 && id.abs() < 1e9 {
+        format!("{}", id as i64)
+    } else {
+        format!("{id}")
+    }
+}
+
+pub fn fmt_ids(ids: &[f32]) -> String {
+    ids.iter().map(|&i| fmt_id(i)).collect::<Vec<_>>().join(", ")
+}
+
+/// Which passes the frame was read with.
+pub fn passes(out: &mut String, p: &PassSet) {
+    let _ = writeln!(out, "  size: {}x{}", p.width, p.height);
+    let _ = writeln!(out, "  preset: {}", p.mapping.preset.unwrap_or("none"));
+    let _ = writeln!(out, "  diffuse: {}", p.diffuse.form());
+    let _ = writeln!(out, "  reflection pass: {}", p.reflection.as_ref().map_or("none", |r| r.form()));
+    let optional = [
+        ("id", p.id.is_some()),
+        ("ao", p.ao.is_some()),
+        ("reflection occlusion", p.reflection_occlusion.is_some()),
+        ("alpha", p.alpha.is_some()),
+    ];
+    let have: Vec<&str> = optional.iter().filter(|o| o.1).map(|o| o.0).collect();
+    let lack: Vec<&str> = optional.iter().filter(|o| !o.1).map(|o| o.0).collect();
+    let _ = writeln!(
+        out,
+        "  optional passes: {}{}",
+        if have.is_empty() { "none".to_string() } else { have.join(", ") },
+        if lack.is_empty() { String::new() } else { format!(" (absent: {}, defaults used)", lack.join(", ")) }
+    );
+}
+
+/// Per-id fit results and masks.
+pub fn reconstruction(out: &mut String, r: &ReconstructReport) {
+    let _ = writeln!(out, "  masks: {}", r.masks);
+    if r.objects.is_empty() {
+        let _ = writeln!(out, "  reconstructed: none");
+    }
+    for o in &r.objects {
+        let s = &o.stats;
+        let _ = writeln!(
+            out,
+            "  id {}: {} pixels, {} fitted; active constraints r/g/b {}/{}/{}; rms residual {:.3e} {:.3e} {:.3e}; \
+             max violation {:.3e}",
+            fmt_id(o.id),
+            o.pixels,
+            s.pixels,
+            s.active_constraints[0],
+            s.active_constraints[1],
+            s.active_constraints[2],
+            s.rms_residual[0],
+            s.rms_residual[1],
+            s.rms_residual[2],
+            s.max_violation
+        );
+    }
+    if !r.skipped_ids.is_empty() {
+        let _ = writeln!(
+            out,
+            "  not reconstructed (not edited / not asked for / no usable pixel): {}",
+            fmt_ids(&r.skipped_ids)
+        );
+    }
+    if !r.missing_ids.is_empty() {
+        let _ = writeln!(out, "  asked for but absent from the frame: {}", fmt_ids(&r.missing_ids));
+    }
+    let _ = writeln!(out, "  {REFLECTION_STATUS}");
+}
+
+/// Loaded environments (when not reconstructed here).
+pub fn environments(out: &mut String, e: &Environments, path: &str) {
+    let order = e.objects().first().map_or(0, |o| o.diffuse.order());
+    let _ = writeln!(out, "  environments: {path}: {} id(s) [{}], SH order {order}", e.len(), fmt_ids(&e.ids()));
+    let _ = writeln!(out, "  {REFLECTION_STATUS}");
+}
+
+pub fn recomposite(out: &mut String, r: &RecompositeReport) {
+    let _ = writeln!(
+        out,
+        "  recomposited {} pixels, {} reshaded; {} invalid modified normals (kept), {} masked (kept)",
+        r.recomposited, r.reshaded, r.invalid_modified_normal, r.masked
+    );
+    if r.edited_without_environment > 0 {
+        let _ = writeln!(
+            out,
+            "  warning: {} edited pixels belong to ids without an environment and were left as rendered",
+            r.edited_without_environment
+        );
+    }
+}

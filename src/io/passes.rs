@@ -1,0 +1,254 @@
+//! One frame's passes as owned images, one per role, built from a [`ChannelSet`] and a
+//! [`Mapping`], and handed to the core as [`FrameInputs`].
+//!
+//! The diffuse term takes the *split* form when the file has light and colour separately
+//! (Cycles: light = DiffDir + DiffInd, colour = DiffCol — no division), else the *total*
+//! form (a pass that is already the full contribution, with an optional colour to divide
+//! out). The reflection term is built the same way from the glossy passes, and is absent
+//! when the file has none. A total pass mapped explicitly by the user wins over a split
+//! pair found by the preset, and the other way round.
+//!
+//! All images are linear `f32`, packed, the frame's size; scalar roles have one channel.
+
+use super::exr::ChannelSet;
+use super::presets::{resolve, Binding, MapSpec, Mapping, Origin, Role};
+use crate::core::camera::Camera;
+use crate::core::error::{Error, Result};
+use crate::core::frame::{FrameInputs, NormalSpace, ShadingInput};
+use crate::core::image::Image;
+use std::path::Path;
+
+/// A shading term's passes.
+#[derive(Debug, Clone, PartialEq)]
+pub enum ShadingPasses {
+    /// Albedo-free light (direct + indirect summed) and colour: the term is `light · colour`.
+    Split { light: Image, color: Image },
+    /// The full contribution, with the colour it includes if known.
+    Total { shading: Image, color: Option<Image> },
+}
+
+impl ShadingPasses {
+    /// The core view of these passes.
+    pub fn input(&self) -> ShadingInput<'_> {
+        match self {
+            ShadingPasses::Split { light, color } => ShadingInput::Split { light: light.view(), color: color.view() },
+            ShadingPasses::Total { shading, color } => {
+                ShadingInput::Total { shading: shading.view(), color: color.as_ref().map(Image::view) }
+            }
+        }
+    }
+
+    /// `"split"` or `"total"` (with or without colour), for reports.
+    pub fn form(&self) -> &'static str {
+        match self {
+            ShadingPasses::Split { .. } => "split (light + colour)",
+            ShadingPasses::Total { color: Some(_), .. } => "total (divided by colour)",
+            ShadingPasses::Total { color: None, .. } => "total (no colour)",
+        }
+    }
+}
+
+/// How channels are mapped onto roles: a preset (detected when `None`) and overrides.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct MappingOptions {
+    pub preset: Option<String>,
+    pub overrides: Vec<MapSpec>,
+}
+
+impl MappingOptions {
+    /// Resolves the mapping of a file's channels.
+    pub fn resolve(&self, set: &ChannelSet) -> Result<Mapping> {
+        resolve(set, self.preset.as_deref(), &self.overrides)
+    }
+}
+
+/// One frame's passes, owned, per role.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PassSet {
+    pub width: usize,
+    pub height: usize,
+    /// The file the passes came from.
+    pub source: String,
+    /// RGB or RGBA.
+    pub beauty: Image,
+    pub diffuse: ShadingPasses,
+    pub reflection: Option<ShadingPasses>,
+    /// xyz.
+    pub normal: Image,
+    pub id: Option<Image>,
+    pub ao: Option<Image>,
+    pub reflection_occlusion: Option<Image>,
+    pub alpha: Option<Image>,
+    pub depth: Option<Image>,
+    /// xyz.
+    pub position: Option<Image>,
+    /// The mapping the images were taken by.
+    pub mapping: Mapping,
+    /// Things worth telling the user (a missing indirect pass, ...).
+    pub warnings: Vec<String>,
+}
+
+fn missing(set: &ChannelSet, m: &Mapping, role: Role, extra: &str) -> Error {
+    Error::missing(
+        role.key(),
+        format!(
+            "{} has no {role} pass ({}; {}){extra}; layers in the file: {}; map one with --map {}=LAYER",
+            set.source,
+            role.description(),
+            m.looked_for(role),
+            set.layer_summary(),
+            role.key()
+        ),
+    )
+}
+
+fn take(set: &ChannelSet, b: &Binding) -> Result<Image> {
+    let names: Vec<&str> = b.channels.iter().map(String::as_str).collect();
+    set.image(b.role.key(), &names)
+}
+
+fn take_opt(set: &ChannelSet, m: &Mapping, role: Role) -> Result<Option<Image>> {
+    m.get(role).map(|b| take(set, b)).transpose()
+}
+
+fn sum(a: Option<Image>, b: Option<Image>) -> Option<Image> {
+    match (a, b) {
+        (Some(mut a), Some(b)) => {
+            a.data.iter_mut().zip(&b.data).for_each(|(x, y)| *x += *y);
+            Some(a)
+        }
+        (a, b) => a.or(b),
+    }
+}
+
+/// Builds one shading term from its roles. `None` when nothing of it is present.
+fn shading(
+    set: &ChannelSet,
+    m: &Mapping,
+    (direct, indirect, color, total): (Role, Role, Role, Role),
+    term: &str,
+    warnings: &mut Vec<String>,
+) -> Result<Option<ShadingPasses>> {
+    let has = |r| m.get(r).is_some();
+    let split_ok = (has(direct) || has(indirect)) && has(color);
+    let user = |r| m.get(r).is_some_and(|b| b.origin == Origin::User);
+    let use_total = has(total) && (!split_ok || (user(total) && !user(direct) && !user(indirect)));
+    if use_total {
+        let shading = take(set, m.get(total).ok_or_else(|| missing(set, m, total, ""))?)?;
+        return Ok(Some(ShadingPasses::Total { shading, color: take_opt(set, m, color)? }));
+    }
+    if split_ok {
+        for (r, other) in [(direct, indirect), (indirect, direct)] {
+            if !has(r) {
+                warnings.push(format!("no {r} pass: the {term} light is {other} alone ({})", m.looked_for(r)));
+            }
+        }
+        let light =
+            sum(take_opt(set, m, direct)?, take_opt(set, m, indirect)?).ok_or_else(|| missing(set, m, direct, ""))?;
+        let color = take(set, m.get(color).ok_or_else(|| missing(set, m, color, ""))?)?;
+        return Ok(Some(ShadingPasses::Split { light, color }));
+    }
+    if has(direct) || has(indirect) {
+        return Err(missing(
+            set,
+            m,
+            color,
+            &format!(" to go with the {term} light passes (or map a total pass with --map {total}=LAYER)"),
+        ));
+    }
+    Ok(None)
+}
+
+impl PassSet {
+    /// Reads a file and maps its channels.
+    pub fn read(path: impl AsRef<Path>, opts: &MappingOptions) -> Result<PassSet> {
+        let set = ChannelSet::read(path)?;
+        PassSet::from_channels(&set, &opts.resolve(&set)?)
+    }
+
+    /// Takes the mapped channels out of a channel set.
+    pub fn from_channels(set: &ChannelSet, m: &Mapping) -> Result<PassSet> {
+        let mut warnings = m.notes.clone();
+        let beauty = take(set, m.get(Role::Beauty).ok_or_else(|| missing(set, m, Role::Beauty, ""))?)?;
+        let normal = take(set, m.get(Role::Normal).ok_or_else(|| missing(set, m, Role::Normal, ""))?)?;
+        let diffuse_roles = (Role::DiffuseDirect, Role::DiffuseIndirect, Role::DiffuseColor, Role::DiffuseTotal);
+        let diffuse = shading(set, m, diffuse_roles, "diffuse", &mut warnings)?.ok_or_else(|| {
+            Error::missing(
+                "diffuse",
+                format!(
+                    "{} has no diffuse passes: need diffuse light (diffuse_direct/diffuse_indirect: {}; {}) with a \
+                     colour (diffuse_color: {}), or a total diffuse pass (--map diffuse=LAYER); layers in the file: {}",
+                    set.source,
+                    m.looked_for(Role::DiffuseDirect),
+                    m.looked_for(Role::DiffuseIndirect),
+                    m.looked_for(Role::DiffuseColor),
+                    set.layer_summary()
+                ),
+            )
+        })?;
+        let glossy_roles = (Role::GlossyDirect, Role::GlossyIndirect, Role::GlossyColor, Role::ReflectionTotal);
+        let reflection = shading(set, m, glossy_roles, "glossy", &mut warnings)?;
+        let id = take_opt(set, m, Role::Id)?;
+        if id.is_none() {
+            warnings.push(format!("no id pass ({}): the whole frame is one object, id 0", m.looked_for(Role::Id)));
+        }
+        Ok(PassSet {
+            width: set.width,
+            height: set.height,
+            source: set.source.clone(),
+            beauty,
+            diffuse,
+            reflection,
+            normal,
+            id,
+            ao: take_opt(set, m, Role::Ao)?,
+            reflection_occlusion: take_opt(set, m, Role::ReflectionOcclusion)?,
+            alpha: take_opt(set, m, Role::Alpha)?,
+            depth: take_opt(set, m, Role::Depth)?,
+            position: take_opt(set, m, Role::Position)?,
+            mapping: m.clone(),
+            warnings,
+        })
+    }
+
+    /// The core view of the frame. `camera: None` means orthographic with camera-space
+    /// normals (then `space` should be [`NormalSpace::Camera`]; validation says so if not).
+    pub fn frame_inputs(&self, camera: Option<Camera>, space: NormalSpace) -> FrameInputs<'_> {
+        let mut f = FrameInputs::new(self.beauty.view(), self.diffuse.input(), self.normal.view());
+        f.reflection = self.reflection.as_ref().map(ShadingPasses::input);
+        f.normal_space = space;
+        f.id = self.id.as_ref().map(Image::view);
+        f.ao = self.ao.as_ref().map(Image::view);
+        f.reflection_occlusion = self.reflection_occlusion.as_ref().map(Image::view);
+        f.alpha = self.alpha.as_ref().map(Image::view);
+        f.camera = camera;
+        f
+    }
+}
+
+/// Reads a modified-normal buffer from a channel set: the named layer (or channel list)
+/// when `layer` is given, else the file's normal pass by the preset (detected when `None`).
+pub fn modified_normals(set: &ChannelSet, layer: Option<&str>, preset: Option<&str>) -> Result<Image> {
+    let b = match layer {
+        Some(l) => super::presets::resolve_target(set, Role::Normal, l, None).map_err(|e| match e {
+            Error::MissingBuffer { hint, .. } => Error::missing("modified normal", hint),
+            other => other,
+        })?,
+        None => {
+            let m = resolve(set, preset, &[])?;
+            m.get(Role::Normal).cloned().ok_or_else(|| {
+                Error::missing(
+                    "modified normal",
+                    format!(
+                        "{} has no normal pass ({}); layers in the file: {}; name one with --modified-layer",
+                        set.source,
+                        m.looked_for(Role::Normal),
+                        set.layer_summary()
+                    ),
+                )
+            })?
+        }
+    };
+    let names: Vec<&str> = b.channels.iter().map(String::as_str).collect();
+    set.image("modified normal", &names)
+}

@@ -1,0 +1,150 @@
+//! 8-bit sRGB PNG previews of linear images.
+//!
+//! Colour: the first three channels are linear Rec.709 RGB, encoded with the sRGB OETF
+//! (linear segment below 0.0031308) after clamping to [0, 1]; NaN reads as 0. A one-channel
+//! image is shown as grey. Alpha is ignored: EXR colour is premultiplied, so the RGB as
+//! stored already is the image composited over black. Files carry the sRGB chunk.
+//!
+//! Normals ([`write_normals_png`]) are shown the usual way, `(n + 1) / 2` per component,
+//! without the OETF; zero normals (no surface) are black.
+
+use crate::core::error::{Error, Result};
+use crate::core::image::Image;
+use std::io::BufWriter;
+use std::path::Path;
+
+/// The sRGB OETF of a linear value, clamped, quantized to 8 bits (round to nearest).
+#[inline]
+pub fn linear_to_srgb8(v: f32) -> u8 {
+    let v = if v.is_nan() { 0.0 } else { v.clamp(0.0, 1.0) };
+    let e = if v <= 0.003_130_8 { 12.92 * v } else { 1.055 * v.powf(1.0 / 2.4) - 0.055 };
+    (e * 255.0 + 0.5).clamp(0.0, 255.0) as u8
+}
+
+/// An 8-bit RGB raster: `width × height × 3` bytes, row 0 at the top.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Rgb8 {
+    pub width: usize,
+    pub height: usize,
+    pub data: Vec<u8>,
+}
+
+impl Rgb8 {
+    /// A linear image encoded to sRGB, `exposure` stops applied first.
+    pub fn from_linear(image: &Image, exposure: f32) -> Rgb8 {
+        let gain = exposure.exp2();
+        let c = image.channels.max(1);
+        let mut data = Vec::with_capacity(image.width * image.height * 3);
+        for px in image.data.chunks_exact(c) {
+            for k in 0..3 {
+                let v = if c >= 3 { px[k] } else { px[0] };
+                data.push(linear_to_srgb8(v * gain));
+            }
+        }
+        Rgb8 { width: image.width, height: image.height, data }
+    }
+
+    /// Normals `(n + 1) / 2` (first three channels), no OETF; zero vectors black.
+    pub fn from_normals(image: &Image) -> Rgb8 {
+        let c = image.channels.max(1);
+        let mut data = Vec::with_capacity(image.width * image.height * 3);
+        for px in image.data.chunks_exact(c) {
+            let n = [px[0], *px.get(1).unwrap_or(&0.0), *px.get(2).unwrap_or(&0.0)];
+            let zero = n.iter().all(|v| *v == 0.0 || !v.is_finite());
+            for v in n {
+                let e = if zero { 0.0 } else { (v.clamp(-1.0, 1.0) + 1.0) * 0.5 };
+                data.push((e * 255.0 + 0.5) as u8);
+            }
+        }
+        Rgb8 { width: image.width, height: image.height, data }
+    }
+
+    /// Several rasters next to each other, left to right, separated by `gap` black columns;
+    /// shorter ones are padded with black at the bottom.
+    pub fn side_by_side(parts: &[&Rgb8], gap: usize) -> Rgb8 {
+        let height = parts.iter().map(|p| p.height).max().unwrap_or(0);
+        let width = parts.iter().map(|p| p.width).sum::<usize>() + gap * parts.len().saturating_sub(1);
+        let mut data = vec![0u8; width * height * 3];
+        let mut x0 = 0;
+        for p in parts {
+            for y in 0..p.height {
+                // A raster whose data is shorter than its size (fields are public) is
+                // drawn as far as it goes.
+                let Some(src) = p.data.get(y * p.width * 3..(y + 1) * p.width * 3) else { break };
+                let dst = (y * width + x0) * 3;
+                data[dst..dst + src.len()].copy_from_slice(src);
+            }
+            x0 += p.width + gap;
+        }
+        Rgb8 { width, height, data }
+    }
+
+    /// Writes the raster as an 8-bit RGB PNG tagged sRGB.
+    pub fn write(&self, path: impl AsRef<Path>) -> Result<()> {
+        let path = path.as_ref();
+        let err = |e: &dyn std::fmt::Display| Error::io(path.display(), format!("writing PNG failed: {e}"));
+        let (w, h) =
+            (u32::try_from(self.width).map_err(|e| err(&e))?, u32::try_from(self.height).map_err(|e| err(&e))?);
+        if w == 0 || h == 0 {
+            return Err(err(&"empty image"));
+        }
+        if self.data.len() != self.width * self.height * 3 {
+            return Err(err(&format!("{} bytes for a {}x{} RGB image", self.data.len(), self.width, self.height)));
+        }
+        let file = std::fs::File::create(path).map_err(|e| Error::io(path.display(), e))?;
+        let mut enc = ::png::Encoder::new(BufWriter::new(file), w, h);
+        enc.set_color(::png::ColorType::Rgb);
+        enc.set_depth(::png::BitDepth::Eight);
+        enc.set_source_srgb(::png::SrgbRenderingIntent::Perceptual);
+        let mut writer = enc.write_header().map_err(|e| err(&e))?;
+        writer.write_image_data(&self.data).map_err(|e| err(&e))?;
+        writer.finish().map_err(|e| err(&e))
+    }
+}
+
+/// Writes an sRGB preview of a linear image.
+pub fn write_png(path: impl AsRef<Path>, image: &Image) -> Result<()> {
+    Rgb8::from_linear(image, 0.0).write(path)
+}
+
+/// Writes a normal buffer as a `(n + 1) / 2` preview.
+pub fn write_normals_png(path: impl AsRef<Path>, normals: &Image) -> Result<()> {
+    Rgb8::from_normals(normals).write(path)
+}
+
+/// Writes `before | after` side by side (4 black columns between).
+pub fn write_before_after(path: impl AsRef<Path>, before: &Image, after: &Image) -> Result<()> {
+    let (a, b) = (Rgb8::from_linear(before, 0.0), Rgb8::from_linear(after, 0.0));
+    Rgb8::side_by_side(&[&a, &b], 4).write(path)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn srgb_oetf_known_values() {
+        assert_eq!(linear_to_srgb8(0.0), 0);
+        assert_eq!(linear_to_srgb8(1.0), 255);
+        assert_eq!(linear_to_srgb8(7.0), 255);
+        assert_eq!(linear_to_srgb8(-1.0), 0);
+        assert_eq!(linear_to_srgb8(f32::NAN), 0);
+        // 18% grey encodes to about 118 (0.4614).
+        assert_eq!(linear_to_srgb8(0.18), 118);
+        // Linear segment: 0.002 * 12.92 * 255 = 6.59.
+        assert_eq!(linear_to_srgb8(0.002), 7);
+        assert_eq!(linear_to_srgb8(0.5), 188);
+    }
+
+    #[test]
+    fn side_by_side_places_parts_with_a_gap() {
+        let a = Rgb8 { width: 1, height: 2, data: vec![10; 6] };
+        let b = Rgb8 { width: 2, height: 1, data: vec![20; 6] };
+        let s = Rgb8::side_by_side(&[&a, &b], 1);
+        assert_eq!((s.width, s.height), (4, 2));
+        assert_eq!(&s.data[0..3], &[10, 10, 10]);
+        assert_eq!(&s.data[3..6], &[0, 0, 0]);
+        assert_eq!(&s.data[6..12], &[20; 6]);
+        assert_eq!(&s.data[12 + 6..24], &[0; 6]);
+    }
+}

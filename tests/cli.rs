@@ -1,0 +1,713 @@
+//! End-to-end tests of the `shapecomp` binary on synthetic multilayer EXRs.
+//!
+//! The scene: two spheres seen by an orthographic camera (camera-space normals, no
+//! antialiasing), ids 1 and 2, lit by a known order-2 SH environment per object, with
+//! Cycles-style split passes (DiffDir + DiffInd = light, DiffCol = albedo), a glossy term and
+//! a grey background. Bumping sphere 1's normals and re-evaluating the same environment gives
+//! the ground truth of the edit, so reconstruct + recomposite can be checked against it.
+
+use shapecomp::core::sh::ShRgb;
+use shapecomp::io::exr::{write_channels, ChannelSet, Precision, SampleKind};
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+const W: usize = 50;
+const H: usize = 40;
+
+fn bin() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_shapecomp"))
+}
+
+fn run(args: &[&str]) -> Output {
+    bin().args(args).output().expect("the binary runs")
+}
+
+fn stdout(o: &Output) -> String {
+    String::from_utf8_lossy(&o.stdout).into_owned()
+}
+
+fn stderr(o: &Output) -> String {
+    String::from_utf8_lossy(&o.stderr).into_owned()
+}
+
+fn ok(args: &[&str]) -> Output {
+    let o = run(args);
+    assert!(o.status.success(), "shapecomp {args:?} failed:\n{}\n{}", stdout(&o), stderr(&o));
+    o
+}
+
+/// A fresh, empty directory for one test.
+fn tmp(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("shapecomp-cli-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+fn s(p: &Path) -> &str {
+    p.to_str().unwrap()
+}
+
+/// How the passes are named.
+#[derive(Clone, Copy, PartialEq)]
+enum Naming {
+    /// `ViewLayer.DiffDir.R`
+    Prefixed,
+    /// `DiffDir.R`
+    Bare,
+    /// `ViewLayer.Diffuse Direct.R`
+    Long,
+    /// Arnold-style totals: `diffuse`, `diffuse_albedo`, `specular`, `N`, `ID`, `RGBA`.
+    ArnoldTotals,
+}
+
+/// The analytic scene. `gain` scales the lighting (frames of a sequence differ by it).
+struct Scene {
+    gain: f32,
+    ids: [f32; 2],
+}
+
+impl Default for Scene {
+    fn default() -> Self {
+        Scene { gain: 1.0, ids: [1.0, 2.0] }
+    }
+}
+
+struct Pixel {
+    id: f32,
+    n: [f32; 3],
+}
+
+impl Scene {
+    fn light(&self, k: usize) -> ShRgb {
+        let mut c = vec![[0.0f32; 3]; 9];
+        c[0] = [1.6, 1.3, 1.1];
+        c[1] = [0.3, 0.2, 0.25];
+        c[2] = [0.6, 0.5, 0.4];
+        c[3] = [0.25, -0.1, 0.05];
+        c[4] = [0.05, 0.02, 0.0];
+        c[6] = [-0.1, -0.05, -0.08];
+        c[8] = [0.04, 0.03, 0.02];
+        if k == 1 {
+            c[3] = [-0.3, -0.2, -0.1];
+        }
+        for v in &mut c {
+            for x in v.iter_mut() {
+                *x *= self.gain;
+            }
+        }
+        ShRgb::from_coeffs(2, c).unwrap()
+    }
+
+    fn albedo(k: usize) -> [f32; 3] {
+        [[0.8, 0.5, 0.3], [0.2, 0.6, 0.9]][k]
+    }
+
+    /// Object index (0 or 1) and geometry of pixel (x, y), if it is on a sphere.
+    fn pixel(&self, x: usize, y: usize, bumped: bool) -> Option<(usize, Pixel)> {
+        let spheres = [(14.0f32, 20.0f32, 11.0f32), (36.0, 20.0, 10.0)];
+        for (k, (cx, cy, r)) in spheres.iter().enumerate() {
+            let dx = (x as f32 + 0.5 - cx) / r;
+            let dy = -(y as f32 + 0.5 - cy) / r;
+            let d2 = dx * dx + dy * dy;
+            if d2 < 0.95 {
+                let mut n = [dx, dy, (1.0 - d2).sqrt()];
+                if bumped && k == 0 {
+                    let b = 0.35;
+                    n[0] += b * (x as f32 * 0.9).sin();
+                    n[1] += b * (y as f32 * 0.7).cos();
+                    let l = (n[0] * n[0] + n[1] * n[1] + n[2] * n[2]).sqrt();
+                    n = [n[0] / l, n[1] / l, n[2] / l];
+                }
+                return Some((k, Pixel { id: self.ids[k], n }));
+            }
+        }
+        None
+    }
+
+    /// The frame's channels under a naming; `bumped` renders with sphere 1's bumped normals.
+    /// `extra_bumped_layer` adds the bumped normals as layer `Bumped` too.
+    fn channels(&self, naming: Naming, bumped: bool, extra_bumped_layer: bool) -> ChannelSet {
+        let mut planes: Vec<(String, Vec<f32>)> = Vec::new();
+        let mut add = |name: String, f: &dyn Fn(usize, usize) -> f32| {
+            let mut v = vec![0.0; W * H];
+            for y in 0..H {
+                for x in 0..W {
+                    v[y * W + x] = f(x, y);
+                }
+            }
+            planes.push((name, v));
+        };
+        let (pre, dd, di, dc, gd, gi, gc, nn, id, comb) = match naming {
+            Naming::Prefixed => (
+                "ViewLayer.",
+                "DiffDir",
+                "DiffInd",
+                "DiffCol",
+                "GlossDir",
+                "GlossInd",
+                "GlossCol",
+                "Normal",
+                "IndexOB",
+                "Combined",
+            ),
+            Naming::Bare => (
+                "", "DiffDir", "DiffInd", "DiffCol", "GlossDir", "GlossInd", "GlossCol", "Normal", "IndexOB",
+                "Combined",
+            ),
+            Naming::Long => (
+                "ViewLayer.",
+                "Diffuse Direct",
+                "Diffuse Indirect",
+                "Diffuse Color",
+                "Glossy Direct",
+                "Glossy Indirect",
+                "Glossy Color",
+                "Normal",
+                "Object Index",
+                "Combined",
+            ),
+            Naming::ArnoldTotals => ("", "", "", "diffuse_albedo", "", "", "", "N", "ID", "RGBA"),
+        };
+        let rgb = ["R", "G", "B"];
+        let light = |x: usize, y: usize, c: usize| -> f32 {
+            self.pixel(x, y, bumped).map_or(0.0, |(k, p)| self.light(k).eval(glam::Vec3::from_array(p.n))[c])
+        };
+        let albedo = |x: usize, y: usize, c: usize| self.pixel(x, y, false).map_or(0.0, |(k, _)| Scene::albedo(k)[c]);
+        let gloss = |x: usize, y: usize, c: usize| self.pixel(x, y, false).map_or(0.0, |_| 0.05 + 0.01 * c as f32);
+        let gloss_col = 0.5f32;
+        let background = |x: usize, y: usize| if self.pixel(x, y, false).is_none() { 0.2 } else { 0.0 };
+        let beauty = |x: usize, y: usize, c: usize| {
+            light(x, y, c) * albedo(x, y, c) + gloss(x, y, c) * gloss_col + background(x, y)
+        };
+        if naming == Naming::ArnoldTotals {
+            for (c, ch) in rgb.iter().enumerate() {
+                add(format!("diffuse.{ch}"), &|x, y| light(x, y, c) * albedo(x, y, c));
+                add(format!("diffuse_albedo.{ch}"), &|x, y| albedo(x, y, c));
+                add(format!("specular.{ch}"), &|x, y| gloss(x, y, c) * gloss_col);
+            }
+        } else {
+            for (c, ch) in rgb.iter().enumerate() {
+                // Direct + indirect split 70/30 (their sum is the light up to rounding).
+                add(format!("{pre}{dd}.{ch}"), &|x, y| 0.7 * light(x, y, c));
+                add(format!("{pre}{di}.{ch}"), &|x, y| light(x, y, c) - 0.7 * light(x, y, c));
+                add(format!("{pre}{dc}.{ch}"), &|x, y| albedo(x, y, c));
+                add(format!("{pre}{gd}.{ch}"), &|x, y| gloss(x, y, c));
+                add(format!("{pre}{gi}.{ch}"), &|_, _| 0.0);
+                add(format!("{pre}{gc}.{ch}"), &|_, _| gloss_col);
+            }
+        }
+        for (c, ch) in rgb.iter().enumerate() {
+            // The beauty from the same sums the library forms (light = direct + indirect).
+            add(format!("{pre}{comb}.{ch}"), &|x, y| beauty(x, y, c));
+        }
+        add(format!("{pre}{comb}.A"), &|_, _| 1.0);
+        for (c, ch) in ["X", "Y", "Z"].iter().enumerate() {
+            add(format!("{pre}{nn}.{ch}"), &|x, y| self.pixel(x, y, bumped).map_or(0.0, |(_, p)| p.n[c]));
+            if extra_bumped_layer {
+                add(format!("{pre}Bumped.{ch}"), &|x, y| self.pixel(x, y, true).map_or(0.0, |(_, p)| p.n[c]));
+            }
+        }
+        add(format!("{pre}{id}.X"), &|x, y| self.pixel(x, y, false).map_or(0.0, |(_, p)| p.id));
+        let mut set = ChannelSet::new(W, H, "synthetic");
+        for (name, v) in planes {
+            set.insert(name, v, SampleKind::Float).unwrap();
+        }
+        set
+    }
+
+    fn write(&self, path: &Path, naming: Naming, bumped: bool) {
+        write_channels(path, &self.channels(naming, bumped, false), Precision::Float).unwrap();
+    }
+
+    /// The beauty of the bumped render, computed from the analytic light (RGB per pixel).
+    fn truth(&self) -> Vec<[f32; 3]> {
+        let set = self.channels(Naming::Bare, true, false);
+        (0..W * H)
+            .map(|i| [0, 1, 2].map(|c| set.get(["Combined.R", "Combined.G", "Combined.B"][c]).unwrap()[i]))
+            .collect()
+    }
+
+    fn edited(&self) -> Vec<bool> {
+        (0..W * H)
+            .map(|i| {
+                let (x, y) = (i % W, i / W);
+                matches!(self.pixel(x, y, false), Some((0, _)))
+            })
+            .collect()
+    }
+}
+
+fn read_rgba(path: &Path) -> ChannelSet {
+    ChannelSet::read(path).unwrap()
+}
+
+/// Whether two files hold the same channels with the same bits.
+fn same_pixels(a: &ChannelSet, b: &ChannelSet) -> bool {
+    let bits = |s: &ChannelSet| {
+        s.names()
+            .map(|n| (n.to_string(), s.get(n).unwrap().iter().map(|v| v.to_bits()).collect::<Vec<_>>()))
+            .collect::<Vec<_>>()
+    };
+    bits(a) == bits(b)
+}
+
+fn max_err_on(out: &ChannelSet, truth: &[[f32; 3]], mask: &[bool]) -> f32 {
+    let mut e = 0.0f32;
+    for (c, ch) in ["R", "G", "B"].iter().enumerate() {
+        let p = out.get(ch).unwrap();
+        for i in 0..W * H {
+            if mask[i] {
+                e = e.max((p[i] - truth[i][c]).abs());
+            }
+        }
+    }
+    e
+}
+
+/// Writes passes.exr and bumped.exr of the default scene into `dir`.
+fn scene_files(dir: &Path, naming: Naming) -> (PathBuf, PathBuf) {
+    let scene = Scene::default();
+    let (p, b) = (dir.join("passes.exr"), dir.join("bumped.exr"));
+    scene.write(&p, naming, false);
+    scene.write(&b, naming, true);
+    (p, b)
+}
+
+#[test]
+fn info_lists_channels_and_the_preset_for_every_naming() {
+    let d = tmp("info");
+    for (naming, normal, dd) in [
+        (Naming::Prefixed, "ViewLayer.Normal", "ViewLayer.DiffDir.{R,G,B}"),
+        (Naming::Bare, "Normal", "DiffDir.{R,G,B}"),
+        (Naming::Long, "ViewLayer.Normal", "ViewLayer.Diffuse Direct.{R,G,B}"),
+    ] {
+        let p = d.join("f.exr");
+        Scene::default().write(&p, naming, false);
+        let o = ok(&["info", s(&p)]);
+        let out = stdout(&o);
+        assert!(out.contains(&format!("{}: {W}x{H}", s(&p))), "{out}");
+        assert!(out.contains("preset: blender (detected"), "{out}");
+        assert!(out.contains(&format!("{normal}  ")) || out.contains(&format!("{normal} ")), "{out}");
+        assert!(out.contains(&format!("diffuse_direct        {dd}")), "{out}");
+        assert!(out.contains("X,Y,Z"), "{out}");
+        assert!(out.contains("usable: yes") && out.contains("diffuse: split"), "{out}");
+        // No AO / reflection occlusion in these files: listed as missing.
+        assert!(out.contains("missing:") && out.contains("reflection_occlusion") && out.contains("ReflOcc"), "{out}");
+    }
+    let p = d.join("arnold.exr");
+    Scene::default().write(&p, Naming::ArnoldTotals, false);
+    let out = stdout(&ok(&["info", s(&p)]));
+    assert!(out.contains("preset: arnold") && out.contains("diffuse: total (divided by colour)"), "{out}");
+}
+
+#[test]
+fn reconstruct_and_recomposite_reproduce_the_analytic_edit() {
+    let d = tmp("roundtrip");
+    let (p, b) = scene_files(&d, Naming::Prefixed);
+    let env = d.join("env.exr");
+    let o = ok(&["reconstruct", s(&p), "--modified", s(&b), "-o", s(&env)]);
+    let out = stdout(&o);
+    assert!(out.contains("id 1:") && !out.contains("id 2:"), "only the edited id is reconstructed:\n{out}");
+    assert!(out.contains("reflection: unchanged"), "{out}");
+    assert!(out.contains("masks:") && out.contains("without surface"), "{out}");
+    assert!(stderr(&o).contains("no camera given"), "{}", stderr(&o));
+
+    let out_exr = d.join("out.exr");
+    let png = d.join("out.png");
+    let o = ok(&[
+        "recomposite",
+        s(&p),
+        "--modified",
+        s(&b),
+        "--environments",
+        s(&env),
+        "-o",
+        s(&out_exr),
+        "--preview",
+        s(&png),
+    ]);
+    assert!(stdout(&o).contains("reshaded"), "{}", stdout(&o));
+    assert!(png.exists());
+    let scene = Scene::default();
+    let result = read_rgba(&out_exr);
+    let truth = scene.truth();
+    let edited = scene.edited();
+    let err = max_err_on(&result, &truth, &edited);
+    let before = read_rgba(&p);
+    let before_err = {
+        let mut e = 0.0f32;
+        for (c, ch) in ["ViewLayer.Combined.R", "ViewLayer.Combined.G", "ViewLayer.Combined.B"].iter().enumerate() {
+            for i in 0..W * H {
+                if edited[i] {
+                    e = e.max((before.get(ch).unwrap()[i] - truth[i][c]).abs());
+                }
+            }
+        }
+        e
+    };
+    assert!(before_err > 0.05, "the bump must change the image ({before_err})");
+    assert!(err < 5e-3, "result vs analytic truth: {err} (before: {before_err})");
+    // Unedited pixels come back as rendered, bit for bit.
+    for (ch, src) in [("R", "ViewLayer.Combined.R"), ("G", "ViewLayer.Combined.G"), ("B", "ViewLayer.Combined.B")] {
+        let (a, b) = (result.get(ch).unwrap(), before.get(src).unwrap());
+        for i in 0..W * H {
+            if !edited[i] {
+                assert_eq!(a[i].to_bits(), b[i].to_bits(), "pixel {i} channel {ch}");
+            }
+        }
+    }
+    assert!(result.get("A").unwrap().iter().all(|a| *a == 1.0));
+
+    // Without --environments the edited ids are reconstructed on the fly: same bytes.
+    let out2 = d.join("out2.exr");
+    ok(&["recomposite", s(&p), "--modified", s(&b), "-o", s(&out2)]);
+    assert!(same_pixels(&read_rgba(&out2), &result));
+}
+
+#[test]
+fn identity_unedited_normals_give_the_beauty_bit_for_bit() {
+    let d = tmp("identity");
+    let (p, _) = scene_files(&d, Naming::Long);
+    let env = d.join("env.exr");
+    let o = ok(&["reconstruct", s(&p), "--all-ids", "-o", s(&env)]);
+    assert!(stdout(&o).contains("id 1:") && stdout(&o).contains("id 2:"), "{}", stdout(&o));
+    let out = d.join("out.exr");
+    // Every object pixel goes through the recompositing arithmetic (ids 1 and 2 have
+    // environments) with modified normals = the normals.
+    let o = ok(&["recomposite", s(&p), "--environments", s(&env), "--modified-layer", "Normal", "-o", s(&out)]);
+    assert!(stdout(&o).contains(", 0 reshaded"), "{}", stdout(&o));
+    assert!(!stdout(&o).contains("recomposited 0 pixels"), "{}", stdout(&o));
+    let result = read_rgba(&out);
+    let src = read_rgba(&p);
+    for c in ["R", "G", "B", "A"] {
+        let a = result.get(c).unwrap();
+        let b = src.get(&format!("ViewLayer.Combined.{c}")).unwrap();
+        assert!(a.iter().zip(b).all(|(x, y)| x.to_bits() == y.to_bits()), "channel {c} differs");
+        assert_eq!(result.kind(c), Some(SampleKind::Float));
+    }
+}
+
+#[test]
+fn missing_channel_error_names_it_and_lists_the_layers() {
+    let d = tmp("missing");
+    let scene = Scene::default();
+    let mut set = scene.channels(Naming::Prefixed, false, false);
+    let mut without = ChannelSet::new(W, H, "x");
+    for name in set.names().map(str::to_string).collect::<Vec<_>>() {
+        if !name.contains("Normal") {
+            without.insert(name.clone(), set.get(&name).unwrap().to_vec(), SampleKind::Float).unwrap();
+        }
+    }
+    set = without;
+    let p = d.join("nonormal.exr");
+    write_channels(&p, &set, Precision::Float).unwrap();
+    let o = run(&["reconstruct", s(&p), "-o", s(&d.join("env.exr"))]);
+    assert_eq!(o.status.code(), Some(1));
+    let err = stderr(&o);
+    let lines: Vec<&str> = err.lines().filter(|l| l.starts_with("shapecomp: error:")).collect();
+    assert_eq!(lines.len(), 1, "{err}");
+    let line = lines[0];
+    assert!(line.contains("'normal'") && line.contains(s(&p)), "{line}");
+    assert!(line.contains("looked for Normal"), "{line}");
+    assert!(line.contains("ViewLayer.DiffDir (R,G,B)") && line.contains("ViewLayer.IndexOB (X)"), "{line}");
+    assert!(line.contains("--map normal=LAYER"), "{line}");
+
+    // A file that does not exist: exit 1 naming it.
+    let o = run(&["info", s(&d.join("nope.exr"))]);
+    assert_eq!(o.status.code(), Some(1));
+    assert!(stderr(&o).contains("nope.exr"), "{}", stderr(&o));
+}
+
+#[test]
+fn explicit_map_overrides_the_preset() {
+    let d = tmp("map");
+    let scene = Scene::default();
+    let src = scene.channels(Naming::Prefixed, false, true);
+    // Rename the normals to a custom layer and add a custom reflection-occlusion AOV.
+    let mut set = ChannelSet::new(W, H, "x");
+    for name in src.names() {
+        let new = name.replace("ViewLayer.Normal.", "ViewLayer.MyN.");
+        set.insert(new, src.get(name).unwrap().to_vec(), SampleKind::Float).unwrap();
+    }
+    set.insert("ViewLayer.MyAOV.X", vec![1.0; W * H], SampleKind::Float).unwrap();
+    let p = d.join("custom.exr");
+    write_channels(&p, &set, Precision::Float).unwrap();
+    let env = d.join("env.exr");
+    let o = run(&["reconstruct", s(&p), "--all-ids", "-o", s(&env)]);
+    assert_eq!(o.status.code(), Some(1), "no normal pass without --map");
+    assert!(stderr(&o).contains("ViewLayer.MyN (X,Y,Z)"), "{}", stderr(&o));
+
+    let maps = ["--map", "normal=MyN", "--map", "reflection_occlusion=MyAOV.X"];
+    let info = stdout(&ok(&[&["info", s(&p)][..], &maps[..]].concat()));
+    assert!(info.contains("normal                ViewLayer.MyN.{X,Y,Z}  (--map)"), "{info}");
+    assert!(info.contains("reflection_occlusion  ViewLayer.MyAOV.X  (--map)"), "{info}");
+    assert!(info.contains("usable: yes"), "{info}");
+
+    let out = d.join("out.exr");
+    let o = ok(&[&["recomposite", s(&p), "--modified-layer", "Bumped", "-o", s(&out)][..], &maps[..]].concat());
+    assert!(stdout(&o).contains("id 1:"), "{}", stdout(&o));
+    let err = max_err_on(&read_rgba(&out), &scene.truth(), &scene.edited());
+    assert!(err < 5e-3, "{err}");
+
+    // Channel lists work too, and a bad role is a usage error (exit 2).
+    let o = ok(&["info", s(&p), "--map", "normal=MyN.X,MyN.Y,MyN.Z"]);
+    assert!(stdout(&o).contains("ViewLayer.MyN.{X,Y,Z}"), "{}", stdout(&o));
+    assert_eq!(run(&["info", s(&p), "--map", "nonsense=MyN"]).status.code(), Some(2));
+}
+
+#[test]
+fn arnold_style_total_passes_recomposite() {
+    let d = tmp("arnold");
+    let scene = Scene::default();
+    let (p, b) = (d.join("p.exr"), d.join("b.exr"));
+    scene.write(&p, Naming::ArnoldTotals, false);
+    scene.write(&b, Naming::ArnoldTotals, true);
+    let out = d.join("out.exr");
+    let o = ok(&["recomposite", s(&p), "--modified", s(&b), "-o", s(&out)]);
+    assert!(stdout(&o).contains("diffuse: total (divided by colour)"), "{}", stdout(&o));
+    let err = max_err_on(&read_rgba(&out), &scene.truth(), &scene.edited());
+    assert!(err < 5e-3, "{err}");
+}
+
+#[test]
+fn frame_sequence_with_a_pattern() {
+    let d = tmp("seq");
+    let gains = [0.8f32, 1.0, 1.3];
+    for (k, g) in gains.iter().enumerate() {
+        let scene = Scene { gain: *g, ..Scene::default() };
+        scene.write(&d.join(format!("passes.{:04}.exr", k + 1)), Naming::Bare, false);
+        scene.write(&d.join(format!("bumped.{:04}.exr", k + 1)), Naming::Bare, true);
+    }
+    let (pp, bp, op) = (d.join("passes.####.exr"), d.join("bumped.%04d.exr"), d.join("out.####.exr"));
+    let o = ok(&["recomposite", s(&pp), "--modified", s(&bp), "-o", s(&op), "--frames", "1-3"]);
+    let text = stdout(&o);
+    for f in 1..=3 {
+        assert!(text.contains(&format!("frame {f}: ")), "{text}");
+    }
+    for (k, g) in gains.iter().enumerate() {
+        let scene = Scene { gain: *g, ..Scene::default() };
+        let out = read_rgba(&d.join(format!("out.{:04}.exr", k + 1)));
+        let err = max_err_on(&out, &scene.truth(), &scene.edited());
+        assert!(err < 5e-3, "frame {}: {err}", k + 1);
+    }
+    // Environments per frame, then recomposite from them with a step list.
+    let ep = d.join("env.####.exr");
+    ok(&["reconstruct", s(&pp), "--modified", s(&bp), "-o", s(&ep), "--frames", "1,3"]);
+    assert!(d.join("env.0001.exr").exists() && d.join("env.0003.exr").exists() && !d.join("env.0002.exr").exists());
+
+    // A missing frame is an error naming the file, or skipped on request.
+    let o = run(&["recomposite", s(&pp), "--modified", s(&bp), "-o", s(&op), "--frames", "2-4"]);
+    assert_eq!(o.status.code(), Some(1));
+    assert!(stderr(&o).contains("passes.0004.exr") && stderr(&o).contains("--skip-missing"), "{}", stderr(&o));
+    let o = ok(&["recomposite", s(&pp), "--modified", s(&bp), "-o", s(&op), "--frames", "1-5x2", "--skip-missing"]);
+    assert!(stderr(&o).contains("frame 5") && stderr(&o).contains("skipped"), "{}", stderr(&o));
+    // A pattern without --frames, and several frames into one output, are refused.
+    let o = run(&["reconstruct", s(&pp), "-o", s(&ep)]);
+    assert_eq!(o.status.code(), Some(1));
+    assert!(stderr(&o).contains("give --frames"), "{}", stderr(&o));
+    let o = run(&["recomposite", s(&pp), "--modified", s(&bp), "-o", s(&d.join("one.exr")), "--frames", "1-2"]);
+    assert_eq!(o.status.code(), Some(1));
+    assert!(stderr(&o).contains("no frame pattern"), "{}", stderr(&o));
+}
+
+#[test]
+fn environments_file_round_trips_ids_and_coefficients() {
+    let d = tmp("envfile");
+    // Ids that are not small integers must come back with the same bits.
+    let scene = Scene { ids: [0.1, 7.25e-3], ..Scene::default() };
+    let p = d.join("p.exr");
+    scene.write(&p, Naming::Prefixed, false);
+    let env = d.join("env.exr");
+    ok(&["reconstruct", s(&p), "--all-ids", "--order", "3", "-o", s(&env)]);
+    let envs = shapecomp::io::envfile::load(&env).unwrap();
+    let mut want = scene.ids.to_vec();
+    want.sort_by(f32::total_cmp);
+    assert_eq!(
+        envs.ids().iter().map(|v| v.to_bits()).collect::<Vec<_>>(),
+        want.iter().map(|v| v.to_bits()).collect::<Vec<_>>()
+    );
+    assert!(envs.objects().iter().all(|o| o.diffuse.order() == 3 && o.stats.pixels > 100));
+    // Re-saving gives an identical object set.
+    let env2 = d.join("env2.exr");
+    shapecomp::io::envfile::save(&env2, &envs).unwrap();
+    assert_eq!(shapecomp::io::envfile::load(&env2).unwrap(), envs);
+    // The recovered environment is the analytic one (an order-2 light fitted at order 3),
+    // checked where the object has normals.
+    let fitted = &envs.objects()[1].diffuse; // id 0.1 = sphere 1
+    let truth = scene.light(0);
+    let mut worst = 0.0f32;
+    for y in 0..H {
+        for x in 0..W {
+            if let Some((0, px)) = scene.pixel(x, y, false) {
+                let n = glam::Vec3::from_array(px.n);
+                worst = worst.max((fitted.eval(n) - truth.eval(n)).abs().max_element());
+            }
+        }
+    }
+    assert!(worst < 1e-2, "fitted vs analytic environment: {worst}");
+    // Selecting ids that are absent is reported.
+    let o = ok(&["reconstruct", s(&p), "--ids", "0.1,42", "-o", s(&env)]);
+    assert!(stdout(&o).contains("absent from the frame: 42"), "{}", stdout(&o));
+}
+
+#[test]
+fn world_space_normals_with_a_camera_match_camera_space() {
+    let d = tmp("camera");
+    let scene = Scene::default();
+    // Camera rotated 90° about world x: camera y = world z, camera z = world -y.
+    let pose = [1.0f32, 0.0, 0.0, 0.0, 0.0, 0.0, -1.0, 0.0, 0.0, 1.0, 0.0, 3.0, 0.0, 0.0, 0.0, 1.0];
+    let to_world = |n: [f32; 3]| [n[0], -n[2], n[1]];
+    let mut files = Vec::new();
+    for bumped in [false, true] {
+        let mut set = scene.channels(Naming::Prefixed, bumped, false);
+        let names = ["X", "Y", "Z"].map(|c| format!("ViewLayer.Normal.{c}"));
+        let n: Vec<Vec<f32>> = names.iter().map(|c| set.get(c).unwrap().to_vec()).collect();
+        let mut world = vec![vec![0.0f32; W * H]; 3];
+        for i in 0..W * H {
+            let w = to_world([n[0][i], n[1][i], n[2][i]]);
+            for c in 0..3 {
+                world[c][i] = w[c];
+            }
+        }
+        for (name, plane) in names.iter().zip(world) {
+            set.insert(name.clone(), plane, SampleKind::Float).unwrap();
+        }
+        let f = d.join(format!("world{}.exr", bumped as u8));
+        write_channels(&f, &set, Precision::Float).unwrap();
+        files.push(f);
+    }
+    let cam = d.join("cam.json");
+    let flat: Vec<String> = pose.iter().map(|v| v.to_string()).collect();
+    std::fs::write(
+        &cam,
+        format!(
+            r#"{{"type":"orthographic","width":{W},"height":{H},"ortho_scale":2,"camera_to_world":[{}]}}"#,
+            flat.join(",")
+        ),
+    )
+    .unwrap();
+    let out = d.join("out.exr");
+    let o = ok(&["recomposite", s(&files[0]), "--modified", s(&files[1]), "--camera", s(&cam), "-o", s(&out)]);
+    assert!(!stderr(&o).contains("no camera given"), "{}", stderr(&o));
+    let err = max_err_on(&read_rgba(&out), &scene.truth(), &scene.edited());
+    assert!(err < 5e-3, "--camera: {err}");
+    // The same camera from flags.
+    let joined = flat.join(",");
+    let with_flags = |out: &Path, extra: &[&str]| {
+        let mut args = vec!["recomposite", s(&files[0]), "--modified", s(&files[1])];
+        args.extend(["--camera-type", "orthographic", "--ortho-scale", "2", "--camera-to-world", &joined]);
+        args.extend(extra);
+        ok(&[&args[..], &["-o", s(out)]].concat());
+    };
+    let out2 = d.join("out2.exr");
+    with_flags(&out2, &[]);
+    assert!(same_pixels(&read_rgba(&out2), &read_rgba(&out)));
+    // Environments are stored in camera space: with the rotation they are the analytic
+    // (camera-space) light; read as camera space, the world normals give a rotated one.
+    let fit_error = |extra: &[&str]| {
+        let env = d.join("env.exr");
+        ok(&[&["reconstruct", s(&files[0]), "--all-ids", "--camera", s(&cam), "-o", s(&env)][..], extra].concat());
+        let envs = shapecomp::io::envfile::load(&env).unwrap();
+        let fitted = envs.get(1.0).unwrap().diffuse.clone();
+        let truth = scene.light(0);
+        let mut worst = 0.0f32;
+        for y in 0..H {
+            for x in 0..W {
+                if let Some((0, px)) = scene.pixel(x, y, false) {
+                    let n = glam::Vec3::from_array(px.n);
+                    worst = worst.max((fitted.eval(n) - truth.eval(n)).abs().max_element());
+                }
+            }
+        }
+        worst
+    };
+    let right = fit_error(&[]);
+    let wrong = fit_error(&["--normal-space", "camera"]);
+    assert!(right < 1e-2 && wrong > 0.05, "world {right}, camera {wrong}");
+    // World normals without a camera: a clear error.
+    let o = run(&["reconstruct", s(&files[0]), "--normal-space", "world", "-o", s(&d.join("e.exr"))]);
+    assert_eq!(o.status.code(), Some(1));
+    assert!(stderr(&o).contains("need a camera"), "{}", stderr(&o));
+}
+
+#[test]
+fn gains_gamma_and_half_output() {
+    let d = tmp("options");
+    let (p, b) = scene_files(&d, Naming::Bare);
+    let out = d.join("half.exr");
+    ok(&["recomposite", s(&p), "--modified", s(&b), "-o", s(&out), "--precision", "half"]);
+    assert_eq!(read_rgba(&out).kind("R"), Some(SampleKind::Half));
+    // kD = 0 removes the diffuse term on reconstructed ids: the pixel keeps only gloss.
+    let out0 = d.join("kd0.exr");
+    ok(&["recomposite", s(&p), "--modified", s(&b), "-o", s(&out0), "--kd", "0"]);
+    let r = read_rgba(&out0);
+    let scene = Scene::default();
+    let i = (20 * W) + 14; // centre of sphere 1
+    assert!(scene.edited()[i]);
+    assert!((r.get("R").unwrap()[i] - 0.05 * 0.5).abs() < 1e-5, "{}", r.get("R").unwrap()[i]);
+    let (outl, outg) = (d.join("linear.exr"), d.join("gamma.exr"));
+    ok(&["recomposite", s(&p), "--modified", s(&b), "-o", s(&outl)]);
+    ok(&["recomposite", s(&p), "--modified", s(&b), "-o", s(&outg), "--gamma", "2.2"]);
+    let (lin, gam, src) = (read_rgba(&outl), read_rgba(&outg), read_rgba(&p));
+    let (l, g) = (lin.get("R").unwrap()[i], gam.get("R").unwrap()[i]);
+    assert!((g - l.powf(1.0 / 2.2)).abs() < 1e-3 && (g - l).abs() > 1e-2, "gamma {g} vs linear {l}");
+    // Sphere 2 was not edited, so not reconstructed: as rendered in both forms.
+    let j = (20 * W) + 36;
+    assert_eq!(gam.get("G").unwrap()[j].to_bits(), src.get("Combined.G").unwrap()[j].to_bits());
+    // Out-of-range parameters: exit 1 with the parameter named.
+    let o = run(&["recomposite", s(&p), "--modified", s(&b), "-o", s(&outg), "--kd=-1"]);
+    assert_eq!(o.status.code(), Some(1));
+    assert!(stderr(&o).contains("k_diffuse"), "{}", stderr(&o));
+}
+
+#[test]
+fn usage_errors_exit_2() {
+    assert_eq!(run(&[]).status.code(), Some(2));
+    assert_eq!(run(&["reconstruct"]).status.code(), Some(2));
+    assert_eq!(run(&["recomposite", "a.exr", "-o", "b.exr"]).status.code(), Some(2));
+    assert_eq!(run(&["frobnicate"]).status.code(), Some(2));
+    let help = stdout(&ok(&["--help"]));
+    for cmd in ["info", "reconstruct", "recomposite", "demo"] {
+        assert!(help.contains(cmd), "{help}");
+    }
+}
+
+#[test]
+fn demo_runs_on_a_sample_directory_and_on_the_embedded_sample() {
+    let d = tmp("demo");
+    let sample = d.join("sample");
+    std::fs::create_dir_all(&sample).unwrap();
+    scene_files(&sample, Naming::Long);
+    std::fs::write(
+        sample.join("camera.json"),
+        format!(r#"{{"type":"orthographic","width":{W},"height":{H},"ortho_scale":2,"camera_to_world":[1,0,0,0,0,1,0,0,0,0,1,0,0,0,0,1]}}"#),
+    )
+    .unwrap();
+    let out = d.join("out");
+    let o = ok(&["demo", "--from", s(&sample), "--out", s(&out)]);
+    let text = stdout(&o);
+    for f in [
+        "result.exr",
+        "before.png",
+        "after.png",
+        "before_after.png",
+        "ground_truth.png",
+        "modified_normals.png",
+        "environments.exr",
+    ] {
+        assert!(out.join(f).exists(), "{f} missing");
+        assert!(text.contains(f), "{text}");
+    }
+    // On the analytic scene the result is near the ground truth, far better than before.
+    let grab = |label: &str| -> f64 {
+        let line = text.lines().find(|l| l.contains(label)).unwrap_or_else(|| panic!("{label} in {text}"));
+        line.split_whitespace().last().unwrap().parse().unwrap()
+    };
+    let (after, before) = (grab("result (shapecomp):"), grab("before (do nothing):"));
+    assert!(after < 2e-3 && before > 0.01, "after {after}, before {before}");
+
+    let out = d.join("embedded");
+    let o = ok(&["demo", "--out", s(&out)]);
+    assert!(stdout(&o).contains("embedded sample") && out.join("before_after.png").exists(), "{}", stdout(&o));
+}

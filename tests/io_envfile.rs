@@ -1,0 +1,148 @@
+//! Environments files: bit-exact round trip over a grid of ids and orders, the documented
+//! header layout, and validation of foreign or damaged files.
+
+use shapecomp::core::environments::{Environments, FitStats, ObjectEnvironment};
+use shapecomp::core::sh::{num_coeffs, ShRgb};
+use shapecomp::io::envfile::{decode, encode, load, save, FORMAT, SH_CONVENTION, VERSION};
+use shapecomp::io::exr::{encode_channels, ChannelSet, Precision};
+
+fn envs(order: usize, ids: &[f32]) -> Environments {
+    let n = num_coeffs(order);
+    Environments::new(
+        ids.iter()
+            .enumerate()
+            .map(|(k, &id)| ObjectEnvironment {
+                id,
+                diffuse: ShRgb::from_coeffs(
+                    order,
+                    (0..n)
+                        .map(|i| {
+                            let t = (k * 31 + i * 7) as f32;
+                            [t.sin() * 1e3, f32::from_bits(0x0000_0001 + i as u32), -t.cos() / 7.0]
+                        })
+                        .collect(),
+                )
+                .unwrap(),
+                stats: FitStats {
+                    pixels: k * 1000 + 1,
+                    active_constraints: [k, k + 1, 9],
+                    max_violation: 1e-6,
+                    rms_residual: [0.25, 0.5, 0.75],
+                },
+            })
+            .collect(),
+    )
+}
+
+#[test]
+fn round_trip_is_bit_exact_over_ids_and_orders() {
+    let dir = std::env::temp_dir().join(format!("shapecomp-io-env-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let ids = [0.0f32, 1.0, 2.0, 0.1, -7.5, 16_777_217.0, f32::MIN_POSITIVE, 1e-40, 3.402_823e38];
+    for order in 0..=4 {
+        let e = envs(order, &ids);
+        let p = dir.join(format!("env{order}.exr"));
+        save(&p, &e).unwrap();
+        let back = load(&p).unwrap();
+        assert_eq!(back.len(), ids.len());
+        for (a, b) in e.objects().iter().zip(back.objects()) {
+            assert_eq!(a.id.to_bits(), b.id.to_bits());
+            assert_eq!(a.stats, b.stats);
+            let bits = |s: &ShRgb| s.coeffs().iter().flatten().map(|v| v.to_bits()).collect::<Vec<_>>();
+            assert_eq!(bits(&a.diffuse), bits(&b.diffuse), "order {order} id {}", a.id);
+        }
+        // Lookup by id works on the loaded set.
+        assert!(back.get(16_777_217.0).is_some() && back.get(0.1).is_some());
+    }
+}
+
+#[test]
+fn header_holds_the_documented_attributes() {
+    let e = envs(2, &[3.0, 1.5]);
+    let bytes = encode(&e, "mem.exr").unwrap();
+    let set = ChannelSet::from_bytes(&bytes, "mem.exr").unwrap();
+    assert_eq!((set.width, set.height), (9, 2));
+    let text = |k: &str| match set.attributes.get(k) {
+        Some(exr::prelude::AttributeValue::Text(t)) => t.to_string(),
+        other => panic!("{k}: {other:?}"),
+    };
+    let int = |k: &str| match set.attributes.get(k) {
+        Some(exr::prelude::AttributeValue::I32(v)) => *v,
+        other => panic!("{k}: {other:?}"),
+    };
+    assert_eq!(text("shapecomp.format"), FORMAT);
+    assert_eq!(int("shapecomp.version"), VERSION);
+    assert_eq!(int("shapecomp.shOrder"), 2);
+    assert_eq!(int("shapecomp.objectCount"), 2);
+    assert_eq!(text("shapecomp.shConvention"), SH_CONVENTION);
+    // Rows sorted by id: 1.5 then 3.
+    assert_eq!(text("shapecomp.ids"), "3fc00000 40400000");
+    assert_eq!(text("shapecomp.idValues"), "1.5 3");
+    assert!(text("shapecomp.fitStats").starts_with("[{"));
+    // Pixel (i, k) = coefficient i of row k.
+    let row1 = &e.objects()[1].diffuse.coeffs()[4];
+    assert_eq!(set.get("G").unwrap()[9 + 4].to_bits(), row1[1].to_bits());
+}
+
+#[test]
+fn damaged_files_are_refused_with_the_reason() {
+    let good = ChannelSet::from_bytes(&encode(&envs(2, &[1.0, 2.0]), "g.exr").unwrap(), "g.exr").unwrap();
+    let check = |edit: &dyn Fn(&mut ChannelSet), want: &str| {
+        let mut s = good.clone();
+        edit(&mut s);
+        let bytes = encode_channels("bad.exr", &s, Precision::Float).unwrap();
+        let e = decode(&bytes, "bad.exr").unwrap_err().to_string();
+        assert!(e.contains("bad.exr") && e.contains(want), "want '{want}' in: {e}");
+    };
+    let text = |s: &str| exr::prelude::AttributeValue::Text(exr::prelude::Text::from(s));
+    check(
+        &|s| {
+            s.attributes.insert("shapecomp.version".into(), exr::prelude::AttributeValue::I32(99));
+        },
+        "version 99",
+    );
+    check(
+        &|s| {
+            s.attributes.insert("shapecomp.shOrder".into(), exr::prelude::AttributeValue::I32(3));
+        },
+        "16 coefficients",
+    );
+    check(
+        &|s| {
+            s.attributes.insert("shapecomp.ids".into(), text("3f800000 zz"));
+        },
+        "'zz'",
+    );
+    check(
+        &|s| {
+            s.attributes.insert("shapecomp.ids".into(), text("3f800000 3f800000"));
+        },
+        "twice",
+    );
+    check(
+        &|s| {
+            s.attributes.insert("shapecomp.shConvention".into(), text("complex SH"));
+        },
+        "convention",
+    );
+    check(
+        &|s| {
+            s.attributes.remove("shapecomp.fitStats");
+        },
+        "shapecomp.fitStats",
+    );
+    check(
+        &|s| {
+            s.attributes.insert("shapecomp.fitStats".into(), text("[1,2]"));
+        },
+        "malformed",
+    );
+    check(
+        &|s| {
+            let mut r = s.get("R").unwrap().to_vec();
+            r[3] = f32::NAN;
+            s.insert("R", r, shapecomp::io::exr::SampleKind::Float).unwrap();
+        },
+        "not finite",
+    );
+}
