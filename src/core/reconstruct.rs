@@ -53,6 +53,10 @@ pub struct ObjectReport {
     pub id: f32,
     /// Pixels of the id with a valid normal.
     pub pixels: usize,
+    /// Fraction of the sphere of directions the fitted normals cover (see [`normal_coverage`]).
+    pub coverage: f64,
+    /// The smoothness regularization used (the option scaled by the coverage gain).
+    pub regularization: f64,
     pub stats: FitStats,
 }
 
@@ -221,7 +225,12 @@ pub fn reconstruct(
             progress(done + 1, total);
             continue;
         }
-        let fit = fit_diffuse(&s.normals, &s.light, &opts.diffuse).map_err(|e| match e {
+        let coverage = normal_coverage(&s.normals);
+        let diffuse_opts = DiffuseOptions {
+            regularization: opts.diffuse.regularization * coverage_regularization_gain(coverage),
+            ..opts.diffuse.clone()
+        };
+        let fit = fit_diffuse(&s.normals, &s.light, &diffuse_opts).map_err(|e| match e {
             Error::Solver(m) => Error::Solver(format!("id {id}: {m}")),
             other => other,
         })?;
@@ -231,7 +240,13 @@ pub fn reconstruct(
             max_violation: fit.max_violation,
             rms_residual: fit.rms_residual,
         };
-        report.objects.push(ObjectReport { id, pixels: s.pixels, stats });
+        report.objects.push(ObjectReport {
+            id,
+            pixels: s.pixels,
+            coverage,
+            regularization: diffuse_opts.regularization,
+            stats,
+        });
         envs.push(ObjectEnvironment { id, diffuse: fit.sh, stats });
         progress(done + 1, total);
     }
@@ -245,4 +260,77 @@ pub fn reconstruct(
         }
     }
     Ok((Environments::new(envs), report))
+}
+
+/// Cells per side of the octahedral grid over the sphere used to measure coverage.
+const COVERAGE_GRID: usize = 16;
+
+/// Fraction of the sphere of directions that an object's normals cover: the share of cells
+/// of a 16×16 octahedral grid holding at least 0.1 % of the pixels (and at least one).
+/// A cell fed only by a thin tail of stray normals — antialiased pixels at the object's
+/// border, which blend its normal with a neighbour's — does not count.
+pub fn normal_coverage(normals: &[Vec3]) -> f64 {
+    let g = COVERAGE_GRID;
+    let mut counts = vec![0usize; g * g];
+    for n in normals {
+        let l1 = n.x.abs() + n.y.abs() + n.z.abs();
+        if !(l1 > 0.0) {
+            continue;
+        }
+        let (mut u, mut v) = (n.x / l1, n.y / l1);
+        if n.z < 0.0 {
+            let (au, av) = (u.abs(), v.abs());
+            u = (1.0 - av) * u.signum();
+            v = (1.0 - au) * v.signum();
+        }
+        let cell = |t: f32| (((t + 1.0) * 0.5 * g as f32) as usize).min(g - 1);
+        counts[cell(v) * g + cell(u)] += 1;
+    }
+    let min_count = ((normals.len() as f64) * 1e-3).ceil().max(1.0) as usize;
+    counts.iter().filter(|&&c| c >= min_count).count() as f64 / (g * g) as f64
+}
+
+/// Coverage at and above which the regularization is used as given: about what the visible
+/// half of a sphere or a torus covers.
+pub const FULL_COVERAGE: f64 = 0.25;
+
+/// How much to strengthen the smoothness regularization of an object whose normals cover
+/// `coverage` of the sphere: `(FULL_COVERAGE / coverage)²`, at least 1. A near-flat object
+/// pins its environment at a few directions only; without this its fitted gradient follows
+/// the noise and the stray border normals, and a small tilt of ñ swings D(ñ) far off.
+pub fn coverage_regularization_gain(coverage: f64) -> f64 {
+    let c = coverage.max(1.0 / (COVERAGE_GRID * COVERAGE_GRID) as f64);
+    (FULL_COVERAGE / c).powi(2).max(1.0)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn coverage_tells_a_plane_from_a_sphere_and_ignores_stray_normals() {
+        // A plane facing the camera, with 0.05 % stray border normals spread over 20°.
+        let mut plane = vec![Vec3::new(0.1, 0.3, 1.0).normalize(); 20_000];
+        for i in 0..10 {
+            plane.push(Vec3::new(0.1 + 0.03 * i as f32, 0.3, 1.0).normalize());
+        }
+        let c_plane = normal_coverage(&plane);
+        assert!(c_plane <= 2.0 / 256.0, "{c_plane}");
+        // The visible hemisphere of a sphere.
+        let mut sphere = Vec::new();
+        for j in 0..200 {
+            for i in 0..200 {
+                let (u, v) = (i as f32 / 100.0 - 1.0, j as f32 / 100.0 - 1.0);
+                let d = 1.0 - u * u - v * v;
+                if d > 0.0 {
+                    sphere.push(Vec3::new(u, v, d.sqrt()));
+                }
+            }
+        }
+        let c_sphere = normal_coverage(&sphere);
+        assert!(c_sphere >= FULL_COVERAGE, "{c_sphere}");
+        assert_eq!(coverage_regularization_gain(c_sphere), 1.0);
+        assert!(coverage_regularization_gain(c_plane) > 500.0);
+        assert!(coverage_regularization_gain(0.0).is_finite());
+    }
 }
