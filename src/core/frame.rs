@@ -389,7 +389,8 @@ impl NormalDecoder {
             return Err(NormalDefect::NonFinite);
         }
         let len2 = n.length_squared();
-        if !(len2 > MIN_NORMAL_LENGTH_SQUARED) {
+        // Written so that a NaN length also counts as "no normal".
+        if len2.is_nan() || len2 <= MIN_NORMAL_LENGTH_SQUARED {
             return Err(NormalDefect::Zero);
         }
         let len = len2.sqrt();

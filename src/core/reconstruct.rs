@@ -274,7 +274,7 @@ pub fn normal_coverage(normals: &[Vec3]) -> f64 {
     let mut counts = vec![0usize; g * g];
     for n in normals {
         let l1 = n.x.abs() + n.y.abs() + n.z.abs();
-        if !(l1 > 0.0) {
+        if l1.is_nan() || l1 <= 0.0 {
             continue;
         }
         let (mut u, mut v) = (n.x / l1, n.y / l1);
