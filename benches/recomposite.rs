@@ -62,7 +62,19 @@ fn passes() -> Passes {
             id.pixel_mut(x, y)[0] = (1 + (x * OBJECTS) / W) as f32;
         }
     }
-    Passes { beauty, diffuse_light, diffuse_color, glossy_light, glossy_color, normal, modified, id, ao, refl_occ, alpha }
+    Passes {
+        beauty,
+        diffuse_light,
+        diffuse_color,
+        glossy_light,
+        glossy_color,
+        normal,
+        modified,
+        id,
+        ao,
+        refl_occ,
+        alpha,
+    }
 }
 
 fn environments() -> Environments {
@@ -70,7 +82,11 @@ fn environments() -> Environments {
     let objects = (1..=OBJECTS)
         .map(|i| {
             let coeffs: Vec<[f32; 3]> = (0..9).map(|_| [rng.next_f32(), rng.next_f32(), rng.next_f32()]).collect();
-            ObjectEnvironment { id: i as f32, diffuse: ShRgb::from_coeffs(2, coeffs).expect("coefficients"), stats: FitStats::default() }
+            ObjectEnvironment {
+                id: i as f32,
+                diffuse: ShRgb::from_coeffs(2, coeffs).expect("coefficients"),
+                stats: FitStats::default(),
+            }
         })
         .collect();
     Environments::new(objects)

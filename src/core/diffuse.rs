@@ -20,11 +20,19 @@
 //! normals `trace(AᵀA)/k = N/(4π)` exactly (Unsöld's theorem), so the regulariser scales
 //! with the pixel count like the data term and `λ` is independent of the object's size.
 //! It only matters where the normals do not determine the fit (small caps of the sphere:
-//! near-flat objects, few pixels); `λ = 1e-5` (the default) keeps such fits bounded while
-//! biasing well-covered fits by < 1e-5 relative — see `tests/qp_hard_cases.rs`.
+//! near-flat objects, few pixels). The default `λ = 1e-6` comes from the calibration in
+//! `tests/qp_hard_cases.rs` (`calibrate_regularization`): on a 2° cap of normals with
+//! ±0.1 % render noise, λ = 0 extrapolates to 86–170x the data maximum, every λ ≥ 1e-6
+//! stays within 1.5x (λ = 1e-7 already lets ±1 % noise reach 2.5x); on well-covered
+//! objects λ = 1e-6 moves the fit by ~1e-5 of the coefficients and ~2e-6 of the values
+//! (the visible hemisphere of a sphere); on a 45° cap of exact data the extrapolation over
+//! the whole sphere moves by 1.1e-3 of the data maximum at 1e-6 and 5e-3 at 1e-5.
 //!
 //! **Tolerance**: relative to each channel's largest `|D0|`; default `1e-5`, two orders above
 //! the `f32` rounding of the stored coefficients, far below any visible difference.
+
+// Index loops over several arrays in lockstep read like the equations they implement.
+#![allow(clippy::needless_range_loop)]
 
 use super::error::{Error, Result};
 use super::qp::{self, Block, EnvelopeFit, EnvelopeOptions, EnvelopeRows, BLOCK};
@@ -47,7 +55,7 @@ pub struct DiffuseOptions {
 
 impl Default for DiffuseOptions {
     fn default() -> Self {
-        DiffuseOptions { order: 2, regularization: 1e-5, tolerance: 1e-5 }
+        DiffuseOptions { order: 2, regularization: 1e-6, tolerance: 1e-5 }
     }
 }
 
@@ -98,7 +106,7 @@ impl EnvelopeRows for ShRows<'_> {
             for (r, n) in normals.iter().enumerate() {
                 let y = sh::basis2_f32(*n);
                 for j in 0..9 {
-                    block.basis[j][r] = y[j];
+                    block.basis[j][r] = f64::from(y[j]);
                 }
             }
         } else {
@@ -107,23 +115,24 @@ impl EnvelopeRows for ShRows<'_> {
             for (r, n) in normals.iter().enumerate() {
                 sh::eval_basis_f32(self.order, *n, &mut y);
                 for j in 0..k {
-                    block.basis[j][r] = y[j];
+                    block.basis[j][r] = f64::from(y[j]);
                 }
             }
         }
         for (r, s) in shading.iter().enumerate() {
             for c in 0..3 {
-                block.targets[c][r] = s[c];
+                block.targets[c][r] = f64::from(s[c]);
             }
         }
+    }
+    fn cell(&self, row: usize) -> u32 {
+        let Some(n) = self.normals.get(row) else { return qp::NO_CELL };
         let g = CELL_GRID as f32;
-        for (r, n) in normals.iter().enumerate() {
-            // Saturating float→int casts: NaN maps to 0 (NaN is reported by the Gram pass).
-            let ix = (((n.x * 0.5 + 0.5) * g) as u32).min(CELL_GRID - 1);
-            let iy = (((n.y * 0.5 + 0.5) * g) as u32).min(CELL_GRID - 1);
-            let hemi = u32::from(n.z < 0.0);
-            block.cells[r] = (hemi * CELL_GRID + iy) * CELL_GRID + ix;
-        }
+        // Saturating float→int casts: NaN maps to 0 (NaN is reported by the Gram pass).
+        let ix = (((n.x * 0.5 + 0.5) * g) as u32).min(CELL_GRID - 1);
+        let iy = (((n.y * 0.5 + 0.5) * g) as u32).min(CELL_GRID - 1);
+        let hemi = u32::from(n.z < 0.0);
+        (hemi * CELL_GRID + iy) * CELL_GRID + ix
     }
 }
 
@@ -132,7 +141,10 @@ fn rows<'a>(normals: &'a [Vec3], shading: &'a [[f32; 3]], opts: &DiffuseOptions)
         return Err(Error::invalid_parameter("order", format!("SH order {} exceeds {}", opts.order, sh::MAX_ORDER)));
     }
     if !(opts.regularization.is_finite() && opts.regularization >= 0.0) {
-        return Err(Error::invalid_parameter("regularization", format!("{} (must be finite, ≥ 0)", opts.regularization)));
+        return Err(Error::invalid_parameter(
+            "regularization",
+            format!("{} (must be finite, ≥ 0)", opts.regularization),
+        ));
     }
     if !(opts.tolerance.is_finite() && opts.tolerance >= 0.0) {
         return Err(Error::invalid_parameter("tolerance", format!("{} (must be finite, ≥ 0)", opts.tolerance)));

@@ -22,7 +22,7 @@
 //! `A_i c ≥ b_i` for *all* N rows (N in the millions), exactly, by constraint screening:
 //!
 //! 1. one parallel pass builds `AᵀA` and `Aᵀb` (the whole objective) and picks candidate
-//!    rows: per block of [`BLOCK`] rows the largest target, then per *cell* (an optional
+//!    rows: per 256 consecutive rows the largest target, then per *cell* (an optional
 //!    per-row label given by the row source, e.g. a grid over the normals) the largest of
 //!    those. Rows without cells start from an empty working set.
 //! 2. the dense GI solve runs with the full objective and the working-set constraints only;
@@ -35,18 +35,25 @@
 //! multipliers, the result satisfies the KKT conditions of the full problem.
 //!
 //! **Tolerance**: [`EnvelopeOptions::tolerance`] is relative: target `t` uses
-//! `tol_t = tolerance · max_i |b_ti|`. The same `f64` arithmetic (same summation order)
-//! evaluates `A_i c` in the GI solver and in the scans, so a row the solver accepts is
-//! never re-flagged by a scan.
+//! `tol_t = tolerance · max_i |b_ti|`; a row is violated when `b_i − A_i c > tol_t`. The GI
+//! solves enforce the working set to `tol_t / 2`, so a row the solver accepted is never
+//! re-flagged by a scan (both also evaluate `A_i c` with the same f64 operations), and the
+//! final scan's `max_violation ≤ tol_t` holds for every row.
 //!
 //! **Determinism**: chunks of [`CHUNK_ROWS`] rows are fixed by the row count only; sums are
 //! reduced in chunk order and selections use total orders, so results are bit-identical
 //! whatever the number of threads.
 //!
-//! **Accumulation**: products are summed in `f32` over one block of 64 rows (8 lanes of 8
-//! products, exact enough: relative error ~8 ulp of a block sum), then in `f64` across blocks
-//! and chunks. Against an all-`f64` accumulation this keeps the normal equations within
-//! ~1e-7 relative and runs the Gram pass on 4-wide SIMD instead of 2-wide.
+//! **Accumulation**: rows are handed over as `f64` copies of `f32` values, so every product
+//! of two of them is exact in `f64`, and sums are `f64`. An `f32` accumulation (products
+//! rounded to 24 bits) was tried first and rejected: its rounding, ~6e-8·|AᵀA| and partly
+//! systematic (a constant column rounds the same way in every row), is as large as the
+//! smoothness regulariser in the directions that only the regulariser determines (a fit
+//! of one pixel moved by 1.5e-3 of its value). The k = 9 kernel keeps its accumulators in
+//! registers (`gram_block_9`); the arithmetic, not memory, bounds the passes.
+
+// Index loops over several arrays in lockstep read like the equations they implement.
+#![allow(clippy::needless_range_loop)]
 
 use super::error::{Error, Result};
 use rayon::prelude::*;
@@ -62,6 +69,9 @@ pub const BLOCK: usize = 64;
 pub const CHUNK_ROWS: usize = BLOCK * 128;
 /// Relative threshold for linear dependence of a constraint normal (see module docs).
 pub const DEPENDENCE_EPS: f64 = 1e-12;
+/// Blocks per candidate group: the Gram pass proposes, per target, the row with the largest
+/// target of every `WINNER_BLOCKS · BLOCK` consecutive rows (then the best per cell).
+const WINNER_BLOCKS: usize = 4;
 /// Cell label meaning "no hint" for a row.
 pub const NO_CELL: u32 = u32::MAX;
 
@@ -107,7 +117,7 @@ impl GoldfarbIdnani {
             for k in 0..j {
                 dj -= l[j * n + k] * l[j * n + k];
             }
-            if !(dj > 64.0 * f64::EPSILON * g[j * n + j].abs()) {
+            if dj.is_nan() || dj <= 64.0 * f64::EPSILON * g[j * n + j].abs() {
                 return Err(Error::Solver(format!(
                     "G is not positive definite: Cholesky pivot {j} is {dj:e} for a diagonal of {:e} \
                      (the data does not determine every coefficient: add regularization)",
@@ -378,22 +388,20 @@ fn norm(a: &[f64]) -> f64 {
 
 /// One block of rows in structure-of-arrays form, filled by an [`EnvelopeRows`] source.
 /// Only entries `[..len]` of each array are meaningful; the driver zeroes the rest.
+///
+/// Values are `f64` holding `f32` data (design rows and targets are `f32` quantities):
+/// products of two of them are exact in `f64`, and converting once at fill time saves the
+/// kernels a conversion per product (a third of the Gram kernel's instructions).
 pub struct Block {
     /// `basis[j][r]`: design value of column `j` for row `start + r`.
-    pub basis: [[f32; BLOCK]; MAX_UNKNOWNS],
+    pub basis: [[f64; BLOCK]; MAX_UNKNOWNS],
     /// `targets[t][r]`: target `t` of row `start + r`.
-    pub targets: [[f32; BLOCK]; MAX_TARGETS],
-    /// Candidate-cell label of each row ([`NO_CELL`]: none).
-    pub cells: [u32; BLOCK],
+    pub targets: [[f64; BLOCK]; MAX_TARGETS],
 }
 
 impl Block {
-    fn zeroed() -> Self {
-        Block {
-            basis: [[0.0; BLOCK]; MAX_UNKNOWNS],
-            targets: [[0.0; BLOCK]; MAX_TARGETS],
-            cells: [NO_CELL; BLOCK],
-        }
+    fn boxed() -> Box<Self> {
+        Box::new(Block { basis: [[0.0; BLOCK]; MAX_UNKNOWNS], targets: [[0.0; BLOCK]; MAX_TARGETS] })
     }
 }
 
@@ -408,6 +416,11 @@ pub trait EnvelopeRows: Sync {
     fn targets(&self) -> usize;
     /// Fills rows `start..start + len` (`len ≤ BLOCK`) into `block[..len]`.
     fn fill_block(&self, start: usize, len: usize, block: &mut Block);
+    /// Candidate-cell label of a row ([`NO_CELL`]: no hint). Asked only for a few rows
+    /// (block winners and violators), so it may cost more than a row fill.
+    fn cell(&self, _row: usize) -> u32 {
+        NO_CELL
+    }
     /// Name of the input for error messages.
     fn label(&self) -> &str {
         "rows"
@@ -478,7 +491,7 @@ impl<'a> DesignRows<'a> {
                 format!("target {t} has {} rows, target 0 has {n}", targets[t].len()),
             ));
         }
-        if design.len() != n.checked_mul(k).unwrap_or(usize::MAX) {
+        if design.len() != n.saturating_mul(k) {
             return Err(Error::invalid_parameter(
                 "design",
                 format!("{} values for {n} rows x {k} columns", design.len()),
@@ -510,16 +523,17 @@ impl EnvelopeRows for DesignRows<'_> {
         let k = self.k;
         for (r, row) in self.design[start * k..(start + len) * k].chunks_exact(k).enumerate() {
             for (j, v) in row.iter().enumerate() {
-                block.basis[j][r] = *v;
+                block.basis[j][r] = f64::from(*v);
             }
         }
         for (t, tg) in self.targets.iter().enumerate() {
-            block.targets[t][..len].copy_from_slice(&tg[start..start + len]);
+            for (d, v) in block.targets[t][..len].iter_mut().zip(&tg[start..start + len]) {
+                *d = f64::from(*v);
+            }
         }
-        match self.cells {
-            Some(c) => block.cells[..len].copy_from_slice(&c[start..start + len]),
-            None => block.cells[..len].fill(NO_CELL),
-        }
+    }
+    fn cell(&self, row: usize) -> u32 {
+        self.cells.and_then(|c| c.get(row).copied()).unwrap_or(NO_CELL)
     }
 }
 
@@ -563,18 +577,19 @@ struct ChunkSums {
     bsum: [f64; MAX_TARGETS],
     bmax: [f64; MAX_TARGETS],
     /// (cell, target, value, row) of each block's largest target.
-    winners: Vec<(u32, u8, f32, u32)>,
+    winners: Vec<(u32, u8, f64, u32)>,
 }
 
+/// Dot product of two block columns (f64 products of the f32 values are exact).
 #[inline(always)]
-fn dot_block(a: &[f32; BLOCK], b: &[f32; BLOCK]) -> f32 {
-    let mut acc = [0.0f32; 8];
-    for (ca, cb) in a.chunks_exact(8).zip(b.chunks_exact(8)) {
-        for l in 0..8 {
-            acc[l] += ca[l] * cb[l];
+fn dot_block(a: &[f64; BLOCK], b: &[f64; BLOCK]) -> f64 {
+    let mut acc = [0.0f64; 4];
+    for r in (0..BLOCK).step_by(4) {
+        for l in 0..4 {
+            acc[l] += a[r + l] * b[r + l];
         }
     }
-    ((acc[0] + acc[4]) + (acc[1] + acc[5])) + ((acc[2] + acc[6]) + (acc[3] + acc[7]))
+    (acc[0] + acc[2]) + (acc[1] + acc[3])
 }
 
 /// Any k: one dot product per needed entry (upper triangle of AᵀA, then Aᵀb).
@@ -582,35 +597,34 @@ fn gram_block_generic(b: &Block, k: usize, nt: usize, gram: &mut [f64], atb: &mu
     let mut idx = 0;
     for i in 0..k {
         for j in i..k {
-            gram[idx] += f64::from(dot_block(&b.basis[i], &b.basis[j]));
+            gram[idx] += dot_block(&b.basis[i], &b.basis[j]);
             idx += 1;
         }
     }
     for t in 0..nt {
         for j in 0..k {
-            atb[t][j] += f64::from(dot_block(&b.targets[t], &b.basis[j]));
+            atb[t][j] += dot_block(&b.targets[t], &b.basis[j]);
         }
     }
 }
 
-/// Dot products of `a` with columns `LO..K` in one sweep over the block: `K − LO`
-/// accumulators of 4 lanes stay in registers, so each loaded value of `a` serves every
-/// column (≈1.8x faster than one dot product at a time for k = 9).
+/// Dot products of `a` with columns `LO..K` in one sweep over the block: the `K − LO`
+/// two-lane accumulators stay in registers and each loaded value of `a` serves every
+/// column (compile-time trip counts).
 #[inline(always)]
-fn dots_from<const LO: usize, const K: usize>(a: &[f32; BLOCK], cols: &[[f32; BLOCK]], out: &mut [f64]) {
-    let mut acc = [[0.0f32; 4]; K];
+fn dots_from<const LO: usize, const K: usize>(a: &[f64; BLOCK], cols: &[[f64; BLOCK]], out: &mut [f64]) {
+    let mut acc = [[0.0f64; 2]; K];
     let cols = &cols[..K];
-    for r in (0..BLOCK).step_by(4) {
-        let mut av = [0.0f32; 4];
-        av.copy_from_slice(&a[r..r + 4]);
+    for r in (0..BLOCK).step_by(2) {
+        let av = [a[r], a[r + 1]];
         for j in LO..K {
-            for l in 0..4 {
+            for l in 0..2 {
                 acc[j][l] += av[l] * cols[j][r + l];
             }
         }
     }
     for j in LO..K {
-        out[j - LO] += f64::from((acc[j][0] + acc[j][2]) + (acc[j][1] + acc[j][3]));
+        out[j - LO] += acc[j][0] + acc[j][1];
     }
 }
 
@@ -648,7 +662,6 @@ fn for_blocks<R: EnvelopeRows>(rows: &R, chunk: usize, block: &mut Block, mut f:
             for col in block.basis.iter_mut().chain(block.targets.iter_mut()) {
                 col[len..].fill(0.0);
             }
-            block.cells[len..].fill(NO_CELL);
         }
         f(start, len, block);
         start += len;
@@ -659,13 +672,26 @@ fn normal_equations<R: EnvelopeRows>(rows: &R) -> Result<Normal> {
     let (k, nt, n) = (rows.cols(), rows.targets(), rows.rows());
     let sums: Vec<ChunkSums> = (0..chunk_count(n))
         .into_par_iter()
-        .map_init(Block::zeroed, |block, chunk| {
+        .map_init(Block::boxed, |block, chunk| {
             let mut s = ChunkSums {
                 gram: [0.0; MAX_UNKNOWNS * (MAX_UNKNOWNS + 1) / 2],
                 atb: [[0.0; MAX_UNKNOWNS]; MAX_TARGETS],
                 bsum: [0.0; MAX_TARGETS],
                 bmax: [0.0; MAX_TARGETS],
                 winners: Vec::new(),
+            };
+            // Candidate per target: the largest target of each group of WINNER_BLOCKS blocks.
+            let mut group = [(f64::NEG_INFINITY, 0usize); MAX_TARGETS];
+            let flush = |group: &mut [(f64, usize); MAX_TARGETS], out: &mut Vec<(u32, u8, f64, u32)>| {
+                for (t, g) in group.iter_mut().enumerate().take(nt) {
+                    if g.0 > f64::NEG_INFINITY {
+                        let cell = rows.cell(g.1);
+                        if cell != NO_CELL {
+                            out.push((cell, t as u8, g.0, g.1 as u32));
+                        }
+                    }
+                    *g = (f64::NEG_INFINITY, 0);
+                }
             };
             for_blocks(rows, chunk, block, |start, len, b| {
                 if k == 9 {
@@ -675,27 +701,33 @@ fn normal_equations<R: EnvelopeRows>(rows: &R) -> Result<Normal> {
                 }
                 for t in 0..nt {
                     let tg = &b.targets[t];
-                    let mut sum = [0.0f32; 8];
-                    let mut mx = [0.0f32; 8];
-                    for c in tg.chunks_exact(8) {
-                        for l in 0..8 {
+                    // Σb (a NaN/inf probe) and max|b|, in independent lanes.
+                    let mut sum = [0.0f64; 4];
+                    let mut mx = [0.0f64; 4];
+                    for c in tg.chunks_exact(4) {
+                        for l in 0..4 {
                             sum[l] += c[l];
                             mx[l] = mx[l].max(c[l].abs());
                         }
                     }
-                    s.bsum[t] += sum.iter().map(|v| f64::from(*v)).sum::<f64>();
-                    s.bmax[t] = mx.iter().fold(s.bmax[t], |m, v| m.max(f64::from(*v)));
+                    s.bsum[t] += (sum[0] + sum[2]) + (sum[1] + sum[3]);
+                    s.bmax[t] = mx.iter().fold(s.bmax[t], |m, v| m.max(*v));
                     let mut best = 0;
                     for r in 1..len {
                         if tg[r] > tg[best] {
                             best = r;
                         }
                     }
-                    if b.cells[best] != NO_CELL {
-                        s.winners.push((b.cells[best], t as u8, tg[best], (start + best) as u32));
+                    // Strictly greater: on ties the earlier row stays.
+                    if tg[best] > group[t].0 {
+                        group[t] = (tg[best], start + best);
                     }
                 }
+                if (start / BLOCK) % WINNER_BLOCKS == WINNER_BLOCKS - 1 {
+                    flush(&mut group, &mut s.winners);
+                }
             });
+            flush(&mut group, &mut s.winners);
             dedup_winners(&mut s.winners);
             s
         })
@@ -745,14 +777,14 @@ fn normal_equations<R: EnvelopeRows>(rows: &R) -> Result<Normal> {
 
 /// Keeps, per (target, cell), the largest value (ties: lowest row) — a total order, so the
 /// result does not depend on how the rows were split.
-fn dedup_winners(w: &mut Vec<(u32, u8, f32, u32)>) {
+fn dedup_winners(w: &mut Vec<(u32, u8, f64, u32)>) {
     w.sort_unstable_by(|a, b| (a.1, a.0).cmp(&(b.1, b.0)).then(b.2.total_cmp(&a.2)).then(a.3.cmp(&b.3)));
     w.dedup_by(|a, b| a.0 == b.0 && a.1 == b.1);
 }
 
 fn locate_non_finite<R: EnvelopeRows>(rows: &R, chunk: usize) -> Error {
     let (k, nt) = (rows.cols(), rows.targets());
-    let mut block = Block::zeroed();
+    let mut block = Block::boxed();
     let mut found = None;
     for_blocks(rows, chunk, &mut block, |start, len, b| {
         for r in 0..len {
@@ -768,9 +800,7 @@ fn locate_non_finite<R: EnvelopeRows>(rows: &R, chunk: usize) -> Error {
     });
     Error::invalid_parameter(
         rows.label(),
-        found.unwrap_or_else(|| {
-            format!("rows {}.. overflow the f32 sums (values too large)", chunk * CHUNK_ROWS)
-        }),
+        found.unwrap_or_else(|| format!("rows {}.. overflow the f32 sums (values too large)", chunk * CHUNK_ROWS)),
     )
 }
 
@@ -791,7 +821,7 @@ fn scan<R: EnvelopeRows>(rows: &R, todo: &[usize], coef: &[Vec<f64>], tol: &[f64
     let k = rows.cols();
     let per_chunk: Vec<Vec<ScanOut>> = (0..chunk_count(rows.rows()))
         .into_par_iter()
-        .map_init(Block::zeroed, |block, chunk| {
+        .map_init(Block::boxed, |block, chunk| {
             let mut out: Vec<ScanOut> =
                 todo.iter().map(|_| ScanOut { maxv: f64::NEG_INFINITY, ss: 0.0, worst: Vec::new() }).collect();
             for_blocks(rows, chunk, block, |start, len, b| {
@@ -803,14 +833,14 @@ fn scan<R: EnvelopeRows>(rows: &R, todo: &[usize], coef: &[Vec<f64>], tol: &[f64
                     for j in 0..k {
                         let cj = coef[t][j];
                         for (a, y) in acc.iter_mut().zip(&b.basis[j]) {
-                            *a += cj * f64::from(*y);
+                            *a += cj * y;
                         }
                     }
                     let mut v = [0.0f64; BLOCK];
                     let (mut ss, mut mx) = ([0.0f64; 2], [f64::NEG_INFINITY; 2]);
                     for r in (0..BLOCK).step_by(2) {
                         for l in 0..2 {
-                            let vi = f64::from(b.targets[t][r + l]) - acc[r + l];
+                            let vi = b.targets[t][r + l] - acc[r + l];
                             v[r + l] = vi;
                             ss[l] += vi * vi;
                             mx[l] = if vi > mx[l] && r + l < len { vi } else { mx[l] };
@@ -822,7 +852,7 @@ fn scan<R: EnvelopeRows>(rows: &R, todo: &[usize], coef: &[Vec<f64>], tol: &[f64
                     if m > tol[t] {
                         for (r, &vi) in v[..len].iter().enumerate() {
                             if vi > tol[t] {
-                                o.worst.push((vi, (start + r) as u32, b.cells[r]));
+                                o.worst.push((vi, (start + r) as u32, rows.cell(start + r)));
                             }
                         }
                     }
@@ -886,8 +916,8 @@ impl WorkingSet {
             if self.member.insert(row) {
                 src.fill_block(row as usize, 1, block);
                 self.rows.push(row);
-                self.c.extend((0..k).map(|j| f64::from(block.basis[j][0])));
-                self.b.push(f64::from(block.targets[t][0]));
+                self.c.extend((0..k).map(|j| block.basis[j][0]));
+                self.b.push(block.targets[t][0]);
             }
         }
     }
@@ -898,7 +928,10 @@ fn check_reg(reg_diag: &[f64], k: usize) -> Result<()> {
         return Err(Error::invalid_parameter("reg_diag", format!("{} values for {k} unknowns", reg_diag.len())));
     }
     if let Some(j) = reg_diag.iter().position(|v| !(v.is_finite() && *v >= 0.0)) {
-        return Err(Error::invalid_parameter("reg_diag", format!("entry {j} is {} (must be finite, ≥ 0)", reg_diag[j])));
+        return Err(Error::invalid_parameter(
+            "reg_diag",
+            format!("entry {j} is {} (must be finite, ≥ 0)", reg_diag[j]),
+        ));
     }
     Ok(())
 }
@@ -928,7 +961,7 @@ pub fn fit_upper_envelope_rows<R: EnvelopeRows>(
     let ne = normal_equations(rows)?;
     let gi = regularized_gram(&ne, reg_diag, k)?;
     let tol: Vec<f64> = ne.bmax.iter().map(|m| opts.tolerance * m).collect();
-    let mut block = Block::zeroed();
+    let mut block = Block::boxed();
     let mut sets: Vec<WorkingSet> = (0..nt)
         .map(|t| {
             let mut ws = WorkingSet { rows: Vec::new(), member: HashSet::new(), c: Vec::new(), b: Vec::new() };
@@ -1040,7 +1073,8 @@ mod tests {
         let mut g = vec![0.0; n * n];
         for i in 0..n {
             for j in 0..n {
-                g[i * n + j] = (0..n).map(|k| mm[k * n + i] * mm[k * n + j]).sum::<f64>() + if i == j { 0.1 } else { 0.0 };
+                g[i * n + j] =
+                    (0..n).map(|k| mm[k * n + i] * mm[k * n + j]).sum::<f64>() + if i == j { 0.1 } else { 0.0 };
             }
         }
         let a: Vec<f64> = (0..n).map(|_| 10.0 * rng.next()).collect();
