@@ -53,6 +53,28 @@ pub struct DiffuseOptions {
     pub tolerance: f64,
 }
 
+impl DiffuseOptions {
+    /// Checks the options (order ≤ [`sh::MAX_ORDER`], finite non-negative λ and tolerance).
+    pub fn validate(&self) -> Result<()> {
+        if self.order > sh::MAX_ORDER {
+            return Err(Error::invalid_parameter(
+                "order",
+                format!("SH order {} exceeds {}", self.order, sh::MAX_ORDER),
+            ));
+        }
+        if !(self.regularization.is_finite() && self.regularization >= 0.0) {
+            return Err(Error::invalid_parameter(
+                "regularization",
+                format!("{} (must be finite, ≥ 0)", self.regularization),
+            ));
+        }
+        if !(self.tolerance.is_finite() && self.tolerance >= 0.0) {
+            return Err(Error::invalid_parameter("tolerance", format!("{} (must be finite, ≥ 0)", self.tolerance)));
+        }
+        Ok(())
+    }
+}
+
 impl Default for DiffuseOptions {
     fn default() -> Self {
         DiffuseOptions { order: 2, regularization: 1e-6, tolerance: 1e-5 }
@@ -137,18 +159,7 @@ impl EnvelopeRows for ShRows<'_> {
 }
 
 fn rows<'a>(normals: &'a [Vec3], shading: &'a [[f32; 3]], opts: &DiffuseOptions) -> Result<ShRows<'a>> {
-    if opts.order > sh::MAX_ORDER {
-        return Err(Error::invalid_parameter("order", format!("SH order {} exceeds {}", opts.order, sh::MAX_ORDER)));
-    }
-    if !(opts.regularization.is_finite() && opts.regularization >= 0.0) {
-        return Err(Error::invalid_parameter(
-            "regularization",
-            format!("{} (must be finite, ≥ 0)", opts.regularization),
-        ));
-    }
-    if !(opts.tolerance.is_finite() && opts.tolerance >= 0.0) {
-        return Err(Error::invalid_parameter("tolerance", format!("{} (must be finite, ≥ 0)", opts.tolerance)));
-    }
+    opts.validate()?;
     if normals.is_empty() {
         return Err(Error::invalid_parameter("normal", "the object has no pixels"));
     }

@@ -189,7 +189,7 @@ fn recomposite_row(
             match decoder.decode(m_raw) {
                 Ok((m, _)) => {
                     local[1] += 1;
-                    let delta = (env.diffuse.eval(m) - env.diffuse.eval(n)) * diffuse.color(x);
+                    let delta = env.diffuse.eval_difference(m, n) * diffuse.color(x);
                     d_tilde = d0 + ao.at(x) * ((d0 + delta).max(Vec3::ZERO) - d0);
                 }
                 Err(_) => local[3] += 1,

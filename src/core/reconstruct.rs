@@ -132,6 +132,7 @@ pub fn reconstruct(
     progress: &mut dyn FnMut(usize, usize),
 ) -> Result<(Environments, ReconstructReport)> {
     frame.validate()?;
+    opts.diffuse.validate()?;
     if !(opts.min_fit_normal_length.is_finite() && (0.0..=1.0).contains(&opts.min_fit_normal_length)) {
         return Err(Error::invalid_parameter("min_fit_normal_length", "must be in [0, 1]"));
     }

@@ -362,6 +362,28 @@ impl ShRgb {
 }
 
 impl ShRgb {
+    /// `self.eval(a) − self.eval(b)`, in one pass: the constant band cancels and the
+    /// polynomial differences are taken before the coefficients are applied (the per-pixel
+    /// reshading term D(ñ) − D(n) of recompositing). Exactly zero when `a == b`.
+    #[inline]
+    #[must_use]
+    pub fn eval_difference(&self, a: Vec3, b: Vec3) -> Vec3 {
+        if let Some(p) = &self.fast2 {
+            let v = p[1] * (a.y - b.y)
+                + p[2] * (a.z - b.z)
+                + p[3] * (a.x - b.x)
+                + p[4] * (a.x * a.y - b.x * b.y)
+                + p[5] * (a.y * a.z - b.y * b.z)
+                + p[6] * (3.0 * (a.z * a.z - b.z * b.z))
+                + p[7] * (a.x * a.z - b.x * b.z)
+                + p[8] * ((a.x * a.x - a.y * a.y) - (b.x * b.x - b.y * b.y));
+            return v.truncate();
+        }
+        self.eval(a) - self.eval(b)
+    }
+}
+
+impl ShRgb {
     /// Evaluates `dirs[i]` into `out[i]` for `i < min(dirs.len(), out.len())`.
     ///
     /// Order 2 runs four pixels at a time in structure-of-arrays lanes (the form SIMD units
@@ -422,6 +444,20 @@ fn check_order(order: usize) -> Result<()> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn eval_difference_matches_two_evaluations_and_is_zero_on_equal_directions() {
+        for order in 0..=MAX_ORDER {
+            let coeffs: Vec<[f32; 3]> =
+                (0..num_coeffs(order)).map(|i| [0.3 * i as f32 - 1.0, 0.5, (i as f32 * 0.7).sin()]).collect();
+            let sh = ShRgb::from_coeffs(order, coeffs).unwrap();
+            let a = Vec3::new(0.3, -0.5, 0.81).normalize();
+            let b = Vec3::new(-0.2, 0.4, 0.89).normalize();
+            let d = sh.eval_difference(a, b) - (sh.eval(a) - sh.eval(b));
+            assert!(d.abs().max_element() < 1e-5, "order {order}: {d}");
+            assert_eq!(sh.eval_difference(a, a), Vec3::ZERO);
+        }
+    }
     use std::f64::consts::PI;
 
     #[test]
