@@ -78,11 +78,13 @@ fn stats(mut t: Vec<f64>) -> (f64, f64) {
 
 /// (median ms, min ms, mean CPU ms per run over all threads, last result), after 2 warm-ups.
 fn time<T>(mut f: impl FnMut() -> T) -> (f64, f64, f64, T) {
-    for _ in 0..2 {
+    // Under `cargo test` (no `--bench` argument) one run checks that the bench works.
+    let runs = if std::env::args().any(|a| a == "--bench") { RUNS } else { 1 };
+    for _ in 0..2 * usize::from(runs > 1) {
         std::hint::black_box(f());
     }
     let cpu0 = cpu_ms();
-    let mut times = Vec::with_capacity(RUNS);
+    let mut times = Vec::with_capacity(runs);
     let mut run = || {
         let t0 = Instant::now();
         let r = std::hint::black_box(f());
@@ -90,11 +92,11 @@ fn time<T>(mut f: impl FnMut() -> T) -> (f64, f64, f64, T) {
         r
     };
     let mut r = run();
-    for _ in 1..RUNS {
+    for _ in 1..runs {
         r = run();
     }
     let cpu = match (cpu0, cpu_ms()) {
-        (Some(a), Some(b)) => (b - a) / RUNS as f64,
+        (Some(a), Some(b)) => (b - a) / runs as f64,
         _ => f64::NAN,
     };
     let (med, min) = stats(times);

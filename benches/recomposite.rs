@@ -142,7 +142,7 @@ fn main() {
     let mut floor = Vec::new();
     let mut ours = Vec::new();
     // Interleave the two measurements so both see the same machine state.
-    for _ in 0..3 {
+    for _ in 0..if common::full_run() { 3 } else { 1 } {
         floor.push(time_ms(runs, || streaming_floor(&p, &mut floor_out)).0);
         ours.push(
             time_ms(runs, || {
@@ -153,7 +153,7 @@ fn main() {
     }
     floor.sort_by(f64::total_cmp);
     ours.sort_by(f64::total_cmp);
-    let (f, o) = (floor[1], ours[1]);
+    let (f, o) = (floor[floor.len() / 2], ours[ours.len() / 2]);
     let floats_in: usize = 4 + 3 + 3 + 3 + 3 + 3 + 3 + 1 + 1 + 1 + 1;
     let mb = (W * H * (floats_in + 4) * 4) as f64 / 1e6;
     println!("machine: {}", machine());

@@ -3,8 +3,16 @@
 
 use std::time::Instant;
 
-/// Median and minimum wall time of `runs` calls of `f` (after one warm-up call), in ms.
+/// Whether the binary runs under `cargo bench` (which passes `--bench`); under `cargo test`
+/// the benches only check, with one run each, that they work.
+pub fn full_run() -> bool {
+    std::env::args().any(|a| a == "--bench")
+}
+
+/// Median and minimum wall time of `runs` calls of `f` (after one warm-up call), in ms;
+/// a single call when not under `cargo bench`.
 pub fn time_ms<F: FnMut()>(runs: usize, mut f: F) -> (f64, f64) {
+    let runs = if full_run() { runs } else { 1 };
     f();
     let mut t: Vec<f64> = (0..runs)
         .map(|_| {
