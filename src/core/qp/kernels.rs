@@ -1,0 +1,340 @@
+//! The streaming passes over all N rows of an [`EnvelopeRows`] source, in fixed chunks of
+//! [`CHUNK_ROWS`] reduced in chunk order: the Gram pass (`AᵀA`, `Aᵀb`, candidate rows) and
+//! the violation scan. Both work on [`Block`]s of [`BLOCK`] rows (see the parent module's
+//! docs on accumulation and determinism).
+
+use super::envelope::{Block, EnvelopeRows};
+use super::{BLOCK, CHUNK_ROWS, MAX_TARGETS, MAX_UNKNOWNS, NO_CELL};
+use crate::core::error::{Error, Result};
+use rayon::prelude::*;
+
+/// Blocks per candidate group: the Gram pass proposes, per target, the row with the largest
+/// target of every `WINNER_BLOCKS · BLOCK` consecutive rows (then the best per cell).
+const WINNER_BLOCKS: usize = 4;
+
+/// Normal equations of a row source: `AᵀA` (k×k, full), `Aᵀb_t`, and candidate rows.
+pub(super) struct Normal {
+    pub(super) gram: Vec<f64>,
+    pub(super) atb: Vec<Vec<f64>>,
+    pub(super) bmax: Vec<f64>,
+    /// Per target: candidate rows, ascending.
+    pub(super) candidates: Vec<Vec<u32>>,
+}
+
+#[derive(Clone)]
+struct ChunkSums {
+    gram: [f64; MAX_UNKNOWNS * (MAX_UNKNOWNS + 1) / 2],
+    atb: [[f64; MAX_UNKNOWNS]; MAX_TARGETS],
+    bsum: [f64; MAX_TARGETS],
+    bmax: [f64; MAX_TARGETS],
+    /// (cell, target, value, row) of each block's largest target.
+    winners: Vec<(u32, u8, f64, u32)>,
+}
+
+/// Dot product of two block columns (f64 products of the f32 values are exact).
+#[inline(always)]
+fn dot_block(a: &[f64; BLOCK], b: &[f64; BLOCK]) -> f64 {
+    let mut acc = [0.0f64; 4];
+    for r in (0..BLOCK).step_by(4) {
+        for l in 0..4 {
+            acc[l] += a[r + l] * b[r + l];
+        }
+    }
+    (acc[0] + acc[2]) + (acc[1] + acc[3])
+}
+
+/// Any k: one dot product per needed entry (upper triangle of AᵀA, then Aᵀb).
+fn gram_block_generic(b: &Block, k: usize, nt: usize, gram: &mut [f64], atb: &mut [[f64; MAX_UNKNOWNS]; MAX_TARGETS]) {
+    let mut idx = 0;
+    for i in 0..k {
+        for j in i..k {
+            gram[idx] += dot_block(&b.basis[i], &b.basis[j]);
+            idx += 1;
+        }
+    }
+    for t in 0..nt {
+        for j in 0..k {
+            atb[t][j] += dot_block(&b.targets[t], &b.basis[j]);
+        }
+    }
+}
+
+/// Dot products of `a` with columns `LO..K` in one sweep over the block: the `K − LO`
+/// two-lane accumulators stay in registers and each loaded value of `a` serves every
+/// column (compile-time trip counts).
+#[inline(always)]
+fn dots_from<const LO: usize, const K: usize>(a: &[f64; BLOCK], cols: &[[f64; BLOCK]], out: &mut [f64]) {
+    let mut acc = [[0.0f64; 2]; K];
+    let cols = &cols[..K];
+    for r in (0..BLOCK).step_by(2) {
+        let av = [a[r], a[r + 1]];
+        for j in LO..K {
+            for l in 0..2 {
+                acc[j][l] += av[l] * cols[j][r + l];
+            }
+        }
+    }
+    for j in LO..K {
+        out[j - LO] += acc[j][0] + acc[j][1];
+    }
+}
+
+/// k = 9 (order-2 SH, the product case) with compile-time trip counts.
+fn gram_block_9(b: &Block, nt: usize, gram: &mut [f64], atb: &mut [[f64; MAX_UNKNOWNS]; MAX_TARGETS]) {
+    let c = &b.basis[..9];
+    // Upper-triangle row i starts at i·9 − i(i−1)/2.
+    dots_from::<0, 9>(&c[0], c, &mut gram[0..9]);
+    dots_from::<1, 9>(&c[1], c, &mut gram[9..17]);
+    dots_from::<2, 9>(&c[2], c, &mut gram[17..24]);
+    dots_from::<3, 9>(&c[3], c, &mut gram[24..30]);
+    dots_from::<4, 9>(&c[4], c, &mut gram[30..35]);
+    dots_from::<5, 9>(&c[5], c, &mut gram[35..39]);
+    dots_from::<6, 9>(&c[6], c, &mut gram[39..42]);
+    dots_from::<7, 9>(&c[7], c, &mut gram[42..44]);
+    dots_from::<8, 9>(&c[8], c, &mut gram[44..45]);
+    for t in 0..nt {
+        dots_from::<0, 9>(&b.targets[t], c, &mut atb[t][..9]);
+    }
+}
+
+fn chunk_count(n: usize) -> usize {
+    n.div_ceil(CHUNK_ROWS)
+}
+
+/// Calls `f(start, len, block)` for each block of one chunk, zeroing the tail of a short block.
+fn for_blocks<R: EnvelopeRows>(rows: &R, chunk: usize, block: &mut Block, mut f: impl FnMut(usize, usize, &Block)) {
+    let n = rows.rows();
+    let end = ((chunk + 1) * CHUNK_ROWS).min(n);
+    let mut start = chunk * CHUNK_ROWS;
+    while start < end {
+        let len = BLOCK.min(end - start);
+        rows.fill_block(start, len, block);
+        if len < BLOCK {
+            for col in block.basis.iter_mut().chain(block.targets.iter_mut()) {
+                col[len..].fill(0.0);
+            }
+        }
+        f(start, len, block);
+        start += len;
+    }
+}
+
+pub(super) fn normal_equations<R: EnvelopeRows>(rows: &R) -> Result<Normal> {
+    let (k, nt, n) = (rows.cols(), rows.targets(), rows.rows());
+    let sums: Vec<ChunkSums> = (0..chunk_count(n))
+        .into_par_iter()
+        .map_init(Block::boxed, |block, chunk| {
+            let mut s = ChunkSums {
+                gram: [0.0; MAX_UNKNOWNS * (MAX_UNKNOWNS + 1) / 2],
+                atb: [[0.0; MAX_UNKNOWNS]; MAX_TARGETS],
+                bsum: [0.0; MAX_TARGETS],
+                bmax: [0.0; MAX_TARGETS],
+                winners: Vec::new(),
+            };
+            // Candidate per target: the largest target of each group of WINNER_BLOCKS blocks.
+            let mut group = [(f64::NEG_INFINITY, 0usize); MAX_TARGETS];
+            let flush = |group: &mut [(f64, usize); MAX_TARGETS], out: &mut Vec<(u32, u8, f64, u32)>| {
+                for (t, g) in group.iter_mut().enumerate().take(nt) {
+                    if g.0 > f64::NEG_INFINITY {
+                        let cell = rows.cell(g.1);
+                        if cell != NO_CELL {
+                            out.push((cell, t as u8, g.0, g.1 as u32));
+                        }
+                    }
+                    *g = (f64::NEG_INFINITY, 0);
+                }
+            };
+            for_blocks(rows, chunk, block, |start, len, b| {
+                if k == 9 {
+                    gram_block_9(b, nt, &mut s.gram, &mut s.atb);
+                } else {
+                    gram_block_generic(b, k, nt, &mut s.gram, &mut s.atb);
+                }
+                for t in 0..nt {
+                    let tg = &b.targets[t];
+                    // Σb (a NaN/inf probe) and max|b|, in independent lanes.
+                    let mut sum = [0.0f64; 4];
+                    let mut mx = [0.0f64; 4];
+                    for c in tg.chunks_exact(4) {
+                        for l in 0..4 {
+                            sum[l] += c[l];
+                            mx[l] = mx[l].max(c[l].abs());
+                        }
+                    }
+                    s.bsum[t] += (sum[0] + sum[2]) + (sum[1] + sum[3]);
+                    s.bmax[t] = mx.iter().fold(s.bmax[t], |m, v| m.max(*v));
+                    let mut best = 0;
+                    for r in 1..len {
+                        if tg[r] > tg[best] {
+                            best = r;
+                        }
+                    }
+                    // Strictly greater: on ties the earlier row stays.
+                    if tg[best] > group[t].0 {
+                        group[t] = (tg[best], start + best);
+                    }
+                }
+                if (start / BLOCK) % WINNER_BLOCKS == WINNER_BLOCKS - 1 {
+                    flush(&mut group, &mut s.winners);
+                }
+            });
+            flush(&mut group, &mut s.winners);
+            dedup_winners(&mut s.winners);
+            s
+        })
+        .collect();
+    // Fixed-order reduction.
+    let mut gram_ut = vec![0.0; k * (k + 1) / 2];
+    let mut atb = vec![vec![0.0; k]; nt];
+    let mut bmax = vec![0.0f64; nt];
+    let mut winners = Vec::new();
+    for (chunk, s) in sums.iter().enumerate() {
+        let finite = s.gram[..gram_ut.len()].iter().all(|v| v.is_finite())
+            && (0..nt).all(|t| s.bsum[t].is_finite() && s.atb[t][..k].iter().all(|v| v.is_finite()));
+        if !finite {
+            return Err(locate_non_finite(rows, chunk));
+        }
+        for (g, v) in gram_ut.iter_mut().zip(&s.gram) {
+            *g += v;
+        }
+        for t in 0..nt {
+            for j in 0..k {
+                atb[t][j] += s.atb[t][j];
+            }
+            bmax[t] = bmax[t].max(s.bmax[t]);
+        }
+        winners.extend_from_slice(&s.winners);
+    }
+    let mut gram = vec![0.0; k * k];
+    let mut idx = 0;
+    for i in 0..k {
+        for j in i..k {
+            gram[i * k + j] = gram_ut[idx];
+            gram[j * k + i] = gram_ut[idx];
+            idx += 1;
+        }
+    }
+    // Per (target, cell): the largest winner (ties: lowest row).
+    dedup_winners(&mut winners);
+    let mut candidates = vec![Vec::new(); nt];
+    for w in winners {
+        candidates[usize::from(w.1)].push(w.3);
+    }
+    for c in &mut candidates {
+        c.sort_unstable();
+    }
+    Ok(Normal { gram, atb, bmax, candidates })
+}
+
+/// Keeps, per (target, cell), the largest value (ties: lowest row) — a total order, so the
+/// result does not depend on how the rows were split.
+fn dedup_winners(w: &mut Vec<(u32, u8, f64, u32)>) {
+    w.sort_unstable_by(|a, b| (a.1, a.0).cmp(&(b.1, b.0)).then(b.2.total_cmp(&a.2)).then(a.3.cmp(&b.3)));
+    w.dedup_by(|a, b| a.0 == b.0 && a.1 == b.1);
+}
+
+fn locate_non_finite<R: EnvelopeRows>(rows: &R, chunk: usize) -> Error {
+    let (k, nt) = (rows.cols(), rows.targets());
+    let mut block = Block::boxed();
+    let mut found = None;
+    for_blocks(rows, chunk, &mut block, |start, len, b| {
+        for r in 0..len {
+            if found.is_some() {
+                return;
+            }
+            if let Some(j) = (0..k).find(|&j| !b.basis[j][r].is_finite()) {
+                found = Some(format!("row {}: design column {j} is not finite", start + r));
+            } else if let Some(t) = (0..nt).find(|&t| !b.targets[t][r].is_finite()) {
+                found = Some(format!("row {}: target {t} is not finite", start + r));
+            }
+        }
+    });
+    Error::invalid_parameter(
+        rows.label(),
+        found.unwrap_or_else(|| format!("rows {}.. overflow the f32 sums (values too large)", chunk * CHUNK_ROWS)),
+    )
+}
+
+#[derive(Clone)]
+pub(super) struct ScanOut {
+    pub(super) maxv: f64,
+    pub(super) ss: f64,
+    /// (violation, row, cell), best first, at most `keep`.
+    pub(super) worst: Vec<(f64, u32, u32)>,
+}
+
+fn by_violation(a: &(f64, u32, u32), b: &(f64, u32, u32)) -> std::cmp::Ordering {
+    b.0.total_cmp(&a.0).then(a.1.cmp(&b.1))
+}
+
+/// Scans every row for targets `todo` with coefficients `coef[t]`, tolerance `tol[t]`.
+pub(super) fn scan<R: EnvelopeRows>(
+    rows: &R,
+    todo: &[usize],
+    coef: &[Vec<f64>],
+    tol: &[f64],
+    keep: usize,
+) -> Vec<ScanOut> {
+    let k = rows.cols();
+    let per_chunk: Vec<Vec<ScanOut>> = (0..chunk_count(rows.rows()))
+        .into_par_iter()
+        .map_init(Block::boxed, |block, chunk| {
+            let mut out: Vec<ScanOut> =
+                todo.iter().map(|_| ScanOut { maxv: f64::NEG_INFINITY, ss: 0.0, worst: Vec::new() }).collect();
+            for_blocks(rows, chunk, block, |start, len, b| {
+                for (o, &t) in out.iter_mut().zip(todo) {
+                    // acc = A c over the block, then v = b − acc. Padding rows (≥ len) hold
+                    // zeros, so v = 0 there: harmless for the sum of squares, excluded from
+                    // the maximum below.
+                    let mut acc = [0.0f64; BLOCK];
+                    for j in 0..k {
+                        let cj = coef[t][j];
+                        for (a, y) in acc.iter_mut().zip(&b.basis[j]) {
+                            *a += cj * y;
+                        }
+                    }
+                    let mut v = [0.0f64; BLOCK];
+                    let (mut ss, mut mx) = ([0.0f64; 2], [f64::NEG_INFINITY; 2]);
+                    for r in (0..BLOCK).step_by(2) {
+                        for l in 0..2 {
+                            let vi = b.targets[t][r + l] - acc[r + l];
+                            v[r + l] = vi;
+                            ss[l] += vi * vi;
+                            mx[l] = if vi > mx[l] && r + l < len { vi } else { mx[l] };
+                        }
+                    }
+                    o.ss += ss[0] + ss[1];
+                    let m = mx[0].max(mx[1]);
+                    o.maxv = o.maxv.max(m);
+                    if m > tol[t] {
+                        for (r, &vi) in v[..len].iter().enumerate() {
+                            if vi > tol[t] {
+                                o.worst.push((vi, (start + r) as u32, rows.cell(start + r)));
+                            }
+                        }
+                    }
+                }
+            });
+            for o in &mut out {
+                if o.worst.len() > keep {
+                    o.worst.select_nth_unstable_by(keep, by_violation);
+                    o.worst.truncate(keep);
+                }
+            }
+            out
+        })
+        .collect();
+    let mut total: Vec<ScanOut> =
+        todo.iter().map(|_| ScanOut { maxv: f64::NEG_INFINITY, ss: 0.0, worst: Vec::new() }).collect();
+    for chunk in per_chunk {
+        for (tot, o) in total.iter_mut().zip(chunk) {
+            tot.maxv = tot.maxv.max(o.maxv);
+            tot.ss += o.ss;
+            tot.worst.extend(o.worst);
+        }
+    }
+    for tot in &mut total {
+        tot.worst.sort_unstable_by(by_violation);
+    }
+    total
+}
