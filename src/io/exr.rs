@@ -7,6 +7,12 @@
 //! channel name already starts with it (`part.`), so a Blender 5 multi-part file maps to
 //! the same names as the single-part ("interleaved") file of the same passes.
 //!
+//! [`ChannelSet::read_with`] reads the header first and only the planes a selection asks
+//! for (a frame's mapped passes, say): the set still lists every channel of the file
+//! ([`ChannelSet::names`], [`ChannelSet::layers`], [`ChannelSet::kind`]), but
+//! [`ChannelSet::get`] has planes for the selected ones only. Files are read through a
+//! buffered reader, never held whole in memory.
+//!
 //! Geometry: every plane covers the file's *display window*, row 0 at the top. A part's
 //! data window is placed at its offset inside the display window; display-window pixels
 //! that no data window covers read 0, and data outside the display window is dropped.
@@ -14,16 +20,25 @@
 //! reported as errors. u32 samples are converted to `f32` (exact below 2²⁴).
 //!
 //! Writing ([`write_layers`], [`write_channels`]) produces one single-part multilayer file
-//! (ZIP compression, scan lines), every channel in f16 or f32 as asked.
+//! (ZIP compression, scan lines), every channel in f16 or f32 as asked (or, with
+//! [`Precision::AsStored`], as each channel's [`SampleKind`] says).
 
 use crate::core::error::{Error, Result};
 use crate::core::image::Image;
+use ::exr::block::lines::LineRef;
+use ::exr::image::read::any_channels::{ReadAnyChannels, SamplesReader};
+use ::exr::image::read::samples::{FlatSamplesReader, ReadFlatSamples};
+use ::exr::meta::header::Header;
+use ::exr::meta::MetaData;
 use ::exr::prelude as x;
 use ::exr::prelude::traits::*;
-use ::exr::prelude::{AnyChannel, AnyChannels, Encoding, FlatSamples, Layer, LayerAttributes, SmallVec, Text};
-use std::collections::BTreeMap;
+use ::exr::prelude::{
+    AnyChannel, AnyChannels, ChannelDescription, Encoding, FlatSamples, Layer, LayerAttributes, SampleType, SmallVec,
+    Text,
+};
+use std::collections::{BTreeMap, BTreeSet};
 use std::fmt;
-use std::io::Cursor;
+use std::io::{BufReader, Cursor, Read, Seek, SeekFrom};
 use std::path::Path;
 
 /// Largest number of samples (all channels) a file may expand to, a guard against
@@ -56,6 +71,9 @@ pub enum Precision {
     /// 32-bit float: exact.
     #[default]
     Float,
+    /// Each channel as its [`SampleKind`] says: half channels as half, float and uint
+    /// channels as float (as Blender writes colour and data passes).
+    AsStored,
 }
 
 /// Splits a full channel path into (layer, channel): the layer is everything before the
@@ -77,7 +95,10 @@ pub struct LayerInfo {
     pub channels: Vec<String>,
 }
 
-/// All channels of one EXR file as full-frame `f32` planes.
+/// The channels of one EXR file as full-frame `f32` planes.
+///
+/// Every channel of the file is listed (names, kinds, layers); a set read with
+/// [`ChannelSet::read_with`] holds the planes of the selected channels only.
 #[derive(Debug, Clone, PartialEq)]
 pub struct ChannelSet {
     pub width: usize,
@@ -87,7 +108,9 @@ pub struct ChannelSet {
     /// Custom header attributes (those the exr crate does not decode into fields), of all
     /// parts; written back by [`write_channels`].
     pub attributes: BTreeMap<String, x::AttributeValue>,
+    /// The planes read (or inserted), by full path.
     channels: BTreeMap<String, Vec<f32>>,
+    /// Every channel listed, by full path, with its sample type.
     kinds: BTreeMap<String, SampleKind>,
 }
 
@@ -104,54 +127,77 @@ impl ChannelSet {
         }
     }
 
-    /// Reads an EXR file.
+    /// Reads an EXR file, every channel.
     pub fn read(path: impl AsRef<Path>) -> Result<ChannelSet> {
-        let path = path.as_ref();
-        let bytes = std::fs::read(path).map_err(|e| Error::io(path.display(), e))?;
-        Self::from_bytes(&bytes, path.display().to_string())
+        Self::read_with(path, |set| Ok(set.names().map(str::to_string).collect()))
     }
 
-    /// Reads an EXR file held in memory; `source` names it in errors.
+    /// Reads an EXR file's header, then the planes of the channels `select` names. `select`
+    /// is given the set before any plane is read (every channel listed, no plane held); names
+    /// it returns that the file does not have are ignored, and an empty selection reads no
+    /// pixels at all. The result lists every channel of the file.
+    pub fn read_with(
+        path: impl AsRef<Path>,
+        select: impl FnOnce(&ChannelSet) -> Result<BTreeSet<String>>,
+    ) -> Result<ChannelSet> {
+        let path = path.as_ref();
+        let file = std::fs::File::open(path).map_err(|e| Error::io(path.display(), e))?;
+        Self::from_reader(BufReader::new(file), path.display().to_string(), select)
+    }
+
+    /// Reads an EXR file held in memory, every channel; `source` names it in errors.
     pub fn from_bytes(bytes: &[u8], source: impl Into<String>) -> Result<ChannelSet> {
-        let source = source.into();
-        let image = x::read()
-            .no_deep_data()
-            .largest_resolution_level()
-            .all_channels()
-            .all_layers()
-            .all_attributes()
-            .from_buffered(Cursor::new(bytes))
-            .map_err(|e| Error::io(&source, format!("not a readable OpenEXR file: {e}")))?;
-        let display = image.attributes.display_window;
+        Self::from_reader(Cursor::new(bytes), source.into(), |set| Ok(set.names().map(str::to_string).collect()))
+    }
+
+    fn from_reader(
+        mut reader: impl Read + Seek,
+        source: String,
+        select: impl FnOnce(&ChannelSet) -> Result<BTreeSet<String>>,
+    ) -> Result<ChannelSet> {
+        let unreadable = |e: x::Error| Error::io(&source, format!("not a readable OpenEXR file: {e}"));
+        let meta = MetaData::read_from_buffered(&mut reader, false).map_err(unreadable)?;
+        let first = meta.headers.first().ok_or_else(|| Error::io(&source, "not a readable OpenEXR file: no header"))?;
+        let display = first.shared_attributes.display_window;
         let (width, height) = (display.size.x(), display.size.y());
         if width == 0 || height == 0 {
             return Err(Error::io(&source, format!("empty display window {width}x{height}")));
         }
-        let n_channels: usize = image.layer_data.iter().map(|l| l.channel_data.list.len()).sum();
-        let total = (width as u64).checked_mul(height as u64).and_then(|a| a.checked_mul(n_channels as u64));
-        if total.is_none_or(|n| n > MAX_SAMPLES) {
-            return Err(Error::io(
-                &source,
-                format!("{width}x{height} pixels x {n_channels} channels is larger than this tool reads"),
-            ));
-        }
-        let multi_part = image.layer_data.len() > 1;
-        let mut set = ChannelSet::new(width, height, source);
-        for (k, v) in &image.attributes.other {
+        let multi_part = meta.headers.len() > 1;
+        let mut set = ChannelSet::new(width, height, source.clone());
+        for (k, v) in &first.shared_attributes.other {
             set.attributes.insert(k.to_string(), v.clone());
         }
-        for layer in &image.layer_data {
-            let part = layer.attributes.layer_name.as_ref().map(Text::to_string).unwrap_or_default();
-            let ox = i64::from(layer.attributes.layer_position.x()) - i64::from(display.position.x());
-            let oy = i64::from(layer.attributes.layer_position.y()) - i64::from(display.position.y());
-            let (lw, lh) = (layer.size.x(), layer.size.y());
-            for (k, v) in &layer.attributes.other {
+        for header in &meta.headers {
+            for (k, v) in &header.own_attributes.other {
                 set.attributes.insert(k.to_string(), v.clone());
             }
-            for channel in &layer.channel_data.list {
-                let name = channel.name.to_string();
-                let full = qualify(multi_part, &part, &name);
-                if channel.sampling != x::Vec2(1, 1) {
+            for channel in &header.channels.list {
+                let full = full_name(multi_part, header, channel);
+                let kind = match channel.sample_type {
+                    SampleType::F16 => SampleKind::Half,
+                    SampleType::F32 => SampleKind::Float,
+                    SampleType::U32 => SampleKind::Uint,
+                };
+                if set.kinds.insert(full.clone(), kind).is_some() {
+                    return Err(Error::io(&set.source, format!("channel '{full}' appears twice")));
+                }
+            }
+        }
+
+        let mut wanted = select(&set)?;
+        wanted.retain(|n| set.kinds.contains_key(n));
+        let total = (width as u64).checked_mul(height as u64).and_then(|a| a.checked_mul(wanted.len() as u64));
+        if total.is_none_or(|n| n > MAX_SAMPLES) {
+            return Err(Error::io(
+                &set.source,
+                format!("{width}x{height} pixels x {} channels is larger than this tool reads", wanted.len()),
+            ));
+        }
+        for header in &meta.headers {
+            for channel in header.channels.list.iter().filter(|c| c.sampling != x::Vec2(1, 1)) {
+                let full = full_name(multi_part, header, channel);
+                if wanted.contains(&full) {
                     return Err(Error::io(
                         &set.source,
                         format!(
@@ -161,25 +207,40 @@ impl ChannelSet {
                         ),
                     ));
                 }
-                let samples = &channel.sample_data;
+            }
+        }
+        if wanted.is_empty() {
+            return Ok(set);
+        }
+
+        reader.seek(SeekFrom::Start(0)).map_err(|e| Error::io(&source, e))?;
+        let image = ReadAnyChannels { read_samples: ReadWanted { multi_part, wanted } }
+            .all_layers()
+            .all_attributes()
+            .from_buffered(reader)
+            .map_err(unreadable)?;
+        // Each plane is converted (and its file samples freed) in turn, so the file's samples
+        // and the planes are never all held twice.
+        for layer in image.layer_data {
+            let part = layer.attributes.layer_name.as_ref().map(Text::to_string).unwrap_or_default();
+            let ox = i64::from(layer.attributes.layer_position.x()) - i64::from(display.position.x());
+            let oy = i64::from(layer.attributes.layer_position.y()) - i64::from(display.position.y());
+            let (lw, lh) = (layer.size.x(), layer.size.y());
+            for channel in layer.channel_data.list {
+                let Some(samples) = channel.sample_data else { continue };
+                let full = qualify(multi_part, &part, &channel.name.to_string());
                 if samples.len() != lw * lh {
                     return Err(Error::io(
                         &set.source,
                         format!("channel '{full}' holds {} samples for a {lw}x{lh} data window", samples.len()),
                     ));
                 }
-                let kind = match samples {
-                    FlatSamples::F16(_) => SampleKind::Half,
-                    FlatSamples::F32(_) => SampleKind::Float,
-                    FlatSamples::U32(_) => SampleKind::Uint,
+                let values = match samples {
+                    FlatSamples::F16(v) => v.into_iter().map(x::f16::to_f32).collect(),
+                    FlatSamples::F32(v) => v,
+                    FlatSamples::U32(v) => v.into_iter().map(|u| u as f32).collect(),
                 };
-                let values: Vec<f32> = samples.values_as_f32().collect();
-                let plane = place(&values, lw, lh, ox, oy, width, height);
-                if set.channels.contains_key(&full) {
-                    return Err(Error::io(&set.source, format!("channel '{full}' appears twice")));
-                }
-                set.kinds.insert(full.clone(), kind);
-                set.channels.insert(full, plane);
+                set.channels.insert(full, place(values, lw, lh, ox, oy, width, height));
             }
         }
         Ok(set)
@@ -209,9 +270,14 @@ impl ChannelSet {
         Ok(())
     }
 
-    /// The plane of a channel, by full path.
+    /// The plane of a channel, by full path (`None` if absent or not read).
     pub fn get(&self, name: &str) -> Option<&[f32]> {
         self.channels.get(name).map(Vec::as_slice)
+    }
+
+    /// Removes a channel's plane and returns it; the channel stays listed.
+    pub(crate) fn take_plane(&mut self, name: &str) -> Option<Vec<f32>> {
+        self.channels.remove(name)
     }
 
     /// How the channel was stored.
@@ -219,27 +285,28 @@ impl ChannelSet {
         self.kinds.get(name).copied()
     }
 
+    /// Whether the set lists the channel (its plane may not have been read).
     pub fn contains(&self, name: &str) -> bool {
-        self.channels.contains_key(name)
+        self.kinds.contains_key(name)
     }
 
-    /// Full channel paths, sorted.
+    /// Full channel paths, sorted (every channel listed, read or not).
     pub fn names(&self) -> impl Iterator<Item = &str> {
-        self.channels.keys().map(String::as_str)
+        self.kinds.keys().map(String::as_str)
     }
 
     pub fn len(&self) -> usize {
-        self.channels.len()
+        self.kinds.len()
     }
 
     pub fn is_empty(&self) -> bool {
-        self.channels.is_empty()
+        self.kinds.is_empty()
     }
 
     /// Channels grouped by layer (everything before the last `.`), layers sorted by name.
     pub fn layers(&self) -> Vec<LayerInfo> {
         let mut map: BTreeMap<&str, Vec<String>> = BTreeMap::new();
-        for name in self.channels.keys() {
+        for name in self.kinds.keys() {
             let (layer, chan) = split_channel_name(name);
             map.entry(layer).or_default().push(chan.to_string());
         }
@@ -275,9 +342,10 @@ impl ChannelSet {
             .iter()
             .map(|n| {
                 self.get(n).ok_or_else(|| {
+                    let what = if self.contains(n) { "did not read channel" } else { "has no channel" };
                     Error::missing(
                         buffer,
-                        format!("{} has no channel '{n}'; layers in the file: {}", self.source, self.layer_summary()),
+                        format!("{} {what} '{n}'; layers in the file: {}", self.source, self.layer_summary()),
                     )
                 })
             })
@@ -299,6 +367,49 @@ fn suffix_rank(c: &str) -> usize {
     ORDER.iter().position(|o| *o == c).unwrap_or(ORDER.len())
 }
 
+/// The full path of a channel of a part.
+fn full_name(multi_part: bool, header: &Header, channel: &ChannelDescription) -> String {
+    let part = header.own_attributes.layer_name.as_ref().map(Text::to_string).unwrap_or_default();
+    qualify(multi_part, &part, &channel.name.to_string())
+}
+
+/// Reads the flat samples of the wanted channels only: the others get no storage, and
+/// blocks holding none of the wanted channels are not decompressed.
+struct ReadWanted {
+    multi_part: bool,
+    wanted: BTreeSet<String>,
+}
+
+struct WantedReader(Option<FlatSamplesReader>);
+
+impl ReadSamples for ReadWanted {
+    type Reader = WantedReader;
+
+    fn create_sample_reader(&self, header: &Header, channel: &ChannelDescription) -> x::Result<WantedReader> {
+        if self.wanted.contains(&full_name(self.multi_part, header, channel)) {
+            ReadFlatSamples.create_sample_reader(header, channel).map(|r| WantedReader(Some(r)))
+        } else {
+            Ok(WantedReader(None))
+        }
+    }
+}
+
+impl SamplesReader for WantedReader {
+    type Samples = Option<FlatSamples>;
+
+    fn filter_block(&self, tile: ::exr::block::chunk::TileCoordinates) -> bool {
+        self.0.as_ref().is_some_and(|r| r.filter_block(tile))
+    }
+
+    fn read_line(&mut self, line: LineRef<'_>) -> ::exr::error::UnitResult {
+        self.0.as_mut().map_or(Ok(()), |r| r.read_line(line))
+    }
+
+    fn into_samples(self) -> Option<FlatSamples> {
+        self.0.map(FlatSamplesReader::into_samples)
+    }
+}
+
 fn qualify(multi_part: bool, part: &str, channel: &str) -> String {
     if !multi_part || part.is_empty() || channel.starts_with(&format!("{part}.")) {
         channel.to_string()
@@ -315,10 +426,11 @@ fn join(layer: &str, suffix: &str) -> String {
     }
 }
 
-/// Copies a `lw × lh` data window at offset `(ox, oy)` into a zeroed `w × h` plane.
-fn place(values: &[f32], lw: usize, lh: usize, ox: i64, oy: i64, w: usize, h: usize) -> Vec<f32> {
+/// Copies a `lw × lh` data window at offset `(ox, oy)` into a zeroed `w × h` plane (or
+/// returns it as it is when it is the display window).
+fn place(values: Vec<f32>, lw: usize, lh: usize, ox: i64, oy: i64, w: usize, h: usize) -> Vec<f32> {
     if ox == 0 && oy == 0 && lw == w && lh == h {
-        return values.to_vec();
+        return values;
     }
     let mut plane = vec![0.0f32; w * h];
     // Column range of the data window inside the display window.
@@ -373,14 +485,19 @@ fn text(file: &str, s: &str) -> Result<Text> {
     Text::new_or_none(s).ok_or_else(|| Error::io(file, format!("channel or attribute name '{s}' is not Latin-1 text")))
 }
 
-fn samples(plane: Vec<f32>, precision: Precision) -> FlatSamples {
-    match precision {
-        Precision::Float => FlatSamples::F32(plane),
-        Precision::Half => FlatSamples::F16(plane.into_iter().map(x::f16::from_f32).collect()),
+/// One channel's samples for the file: half when `precision` (or, with
+/// [`Precision::AsStored`], the channel's `kind`) says so, else float.
+fn samples(values: impl Iterator<Item = f32>, precision: Precision, kind: SampleKind) -> FlatSamples {
+    match (precision, kind) {
+        (Precision::Half, _) | (Precision::AsStored, SampleKind::Half) => {
+            FlatSamples::F16(values.map(x::f16::from_f32).collect())
+        }
+        _ => FlatSamples::F32(values.collect()),
     }
 }
 
-/// Writes a single-part multilayer EXR holding the given layers.
+/// Writes a single-part multilayer EXR holding the given layers. Each channel is copied
+/// once, straight into the samples the encoder takes.
 pub fn write_layers(
     path: impl AsRef<Path>,
     width: usize,
@@ -390,22 +507,24 @@ pub fn write_layers(
 ) -> Result<()> {
     let path = path.as_ref();
     let file = path.display().to_string();
-    let mut set = ChannelSet::new(width, height, file.clone());
+    let mut names = BTreeSet::new();
+    let mut list: SmallVec<[AnyChannel<FlatSamples>; 4]> = SmallVec::new();
     for l in layers {
         check_image(&file, l.name, l.image, l.channels, width, height)?;
         for (i, suffix) in l.channels.iter().enumerate() {
             let full = join(l.name, suffix);
-            if set.contains(&full) {
+            if !names.insert(full.clone()) {
                 return Err(Error::io(&file, format!("channel '{full}' is given twice")));
             }
-            let plane: Vec<f32> = l.image.data.iter().skip(i).step_by(l.image.channels).copied().collect();
-            set.insert(full, plane, SampleKind::Float)?;
+            let values = l.image.data.iter().skip(i).step_by(l.image.channels).copied();
+            list.push(AnyChannel::new(text(&file, &full)?, samples(values, precision, SampleKind::Float)));
         }
     }
-    write_channels(path, &set, precision)
+    let bytes = encode(&file, width, height, list, LayerAttributes::default())?;
+    std::fs::write(path, bytes).map_err(|e| Error::io(&file, e))
 }
 
-/// Writes every channel of a set, and its custom attributes, as one single-part EXR.
+/// Writes every plane of a set, and its custom attributes, as one single-part EXR.
 pub fn write_channels(path: impl AsRef<Path>, set: &ChannelSet, precision: Precision) -> Result<()> {
     let path = path.as_ref();
     let file = path.display().to_string();
@@ -413,23 +532,35 @@ pub fn write_channels(path: impl AsRef<Path>, set: &ChannelSet, precision: Preci
     std::fs::write(path, bytes).map_err(|e| Error::io(&file, e))
 }
 
-/// Encodes a channel set as the bytes of a single-part EXR; `file` names it in errors.
+/// Encodes the planes of a channel set as the bytes of a single-part EXR; `file` names it
+/// in errors.
 pub fn encode_channels(file: &str, set: &ChannelSet, precision: Precision) -> Result<Vec<u8>> {
-    if set.width == 0 || set.height == 0 {
-        return Err(Error::io(file, format!("cannot write an empty {}x{} image", set.width, set.height)));
-    }
-    if set.is_empty() {
-        return Err(Error::io(file, "no channels to write"));
-    }
     let mut list: SmallVec<[AnyChannel<FlatSamples>; 4]> = SmallVec::new();
     for (name, plane) in &set.channels {
-        list.push(AnyChannel::new(text(file, name)?, samples(plane.clone(), precision)));
+        let kind = set.kind(name).unwrap_or(SampleKind::Float);
+        list.push(AnyChannel::new(text(file, name)?, samples(plane.iter().copied(), precision, kind)));
     }
     let mut attrs = LayerAttributes::default();
     for (k, v) in &set.attributes {
         attrs.other.insert(text(file, k)?, v.clone());
     }
-    let layer = Layer::new((set.width, set.height), attrs, Encoding::SMALL_LOSSLESS, AnyChannels::sort(list));
+    encode(file, set.width, set.height, list, attrs)
+}
+
+fn encode(
+    file: &str,
+    width: usize,
+    height: usize,
+    list: SmallVec<[AnyChannel<FlatSamples>; 4]>,
+    attrs: LayerAttributes,
+) -> Result<Vec<u8>> {
+    if width == 0 || height == 0 {
+        return Err(Error::io(file, format!("cannot write an empty {width}x{height} image")));
+    }
+    if list.is_empty() {
+        return Err(Error::io(file, "no channels to write"));
+    }
+    let layer = Layer::new((width, height), attrs, Encoding::SMALL_LOSSLESS, AnyChannels::sort(list));
     let image = x::Image::from_layer(layer);
     let mut out = Cursor::new(Vec::new());
     x::WritableImage::write(&image)
@@ -446,11 +577,12 @@ mod tests {
     fn places_data_windows_inside_the_display_window() {
         // 2x2 data window at offset (1, -1) in a 3x2 display window.
         let v = [1.0, 2.0, 3.0, 4.0];
-        let p = place(&v, 2, 2, 1, -1, 3, 2);
+        let p = place(v.to_vec(), 2, 2, 1, -1, 3, 2);
         assert_eq!(p, vec![0.0, 3.0, 4.0, 0.0, 0.0, 0.0]);
-        let p = place(&v, 2, 2, -1, 1, 3, 2);
+        let p = place(v.to_vec(), 2, 2, -1, 1, 3, 2);
         assert_eq!(p, vec![0.0, 0.0, 0.0, 2.0, 0.0, 0.0]);
-        assert_eq!(place(&v, 2, 2, 5, 0, 3, 2), vec![0.0; 6]);
+        assert_eq!(place(v.to_vec(), 2, 2, 5, 0, 3, 2), vec![0.0; 6]);
+        assert_eq!(place(v.to_vec(), 2, 2, 0, 0, 2, 2), v.to_vec());
     }
 
     #[test]

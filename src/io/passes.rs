@@ -9,6 +9,10 @@
 //! pair found by the preset, and the other way round.
 //!
 //! All images are linear `f32`, packed, the frame's size; scalar roles have one channel.
+//!
+//! [`PassSet::read`] reads only the mapped channels of a file and frees each plane as soon
+//! as the images that need it are built ([`PassSet::from_owned_channels`]), so a frame costs
+//! about its passes once, not the file's channels plus the passes.
 
 use super::exr::ChannelSet;
 use super::presets::{resolve, Binding, MapSpec, Mapping, Origin, Role};
@@ -16,6 +20,7 @@ use crate::core::camera::Camera;
 use crate::core::error::{Error, Result};
 use crate::core::frame::{FrameInputs, NormalSpace, ShadingInput};
 use crate::core::image::Image;
+use std::collections::BTreeMap;
 use std::path::Path;
 
 /// A shading term's passes.
@@ -102,13 +107,40 @@ fn missing(set: &ChannelSet, m: &Mapping, role: Role, extra: &str) -> Error {
     )
 }
 
-fn take(set: &ChannelSet, b: &Binding) -> Result<Image> {
-    let names: Vec<&str> = b.channels.iter().map(String::as_str).collect();
-    set.image(b.role.key(), &names)
+/// Where a pass set's images are taken from: a borrowed channel set (copied), or an owned
+/// one whose planes are freed as soon as the last image that needs them is built.
+enum Planes<'a> {
+    Borrowed(&'a ChannelSet),
+    Owned { set: ChannelSet, uses: BTreeMap<String, usize> },
 }
 
-fn take_opt(set: &ChannelSet, m: &Mapping, role: Role) -> Result<Option<Image>> {
-    m.get(role).map(|b| take(set, b)).transpose()
+impl Planes<'_> {
+    fn set(&self) -> &ChannelSet {
+        match self {
+            Planes::Borrowed(set) => set,
+            Planes::Owned { set, .. } => set,
+        }
+    }
+
+    fn take(&mut self, b: &Binding) -> Result<Image> {
+        let names: Vec<&str> = b.channels.iter().map(String::as_str).collect();
+        let image = self.set().image(b.role.key(), &names)?;
+        if let Planes::Owned { set, uses } = self {
+            for n in &names {
+                if let Some(count) = uses.get_mut(*n) {
+                    *count -= 1;
+                    if *count == 0 {
+                        set.take_plane(n);
+                    }
+                }
+            }
+        }
+        Ok(image)
+    }
+
+    fn take_opt(&mut self, m: &Mapping, role: Role) -> Result<Option<Image>> {
+        m.get(role).map(|b| self.take(b)).transpose()
+    }
 }
 
 fn sum(a: Option<Image>, b: Option<Image>) -> Option<Image> {
@@ -123,7 +155,7 @@ fn sum(a: Option<Image>, b: Option<Image>) -> Option<Image> {
 
 /// Builds one shading term from its roles. `None` when nothing of it is present.
 fn shading(
-    set: &ChannelSet,
+    planes: &mut Planes,
     m: &Mapping,
     (direct, indirect, color, total): (Role, Role, Role, Role),
     term: &str,
@@ -134,8 +166,8 @@ fn shading(
     let user = |r| m.get(r).is_some_and(|b| b.origin == Origin::User);
     let use_total = has(total) && (!split_ok || (user(total) && !user(direct) && !user(indirect)));
     if use_total {
-        let shading = take(set, m.get(total).ok_or_else(|| missing(set, m, total, ""))?)?;
-        return Ok(Some(ShadingPasses::Total { shading, color: take_opt(set, m, color)? }));
+        let shading = planes.take(m.get(total).ok_or_else(|| missing(planes.set(), m, total, ""))?)?;
+        return Ok(Some(ShadingPasses::Total { shading, color: planes.take_opt(m, color)? }));
     }
     if split_ok {
         for (r, other) in [(direct, indirect), (indirect, direct)] {
@@ -143,14 +175,15 @@ fn shading(
                 warnings.push(format!("no {r} pass: the {term} light is {other} alone ({})", m.looked_for(r)));
             }
         }
+        let direct_light = planes.take_opt(m, direct)?;
         let light =
-            sum(take_opt(set, m, direct)?, take_opt(set, m, indirect)?).ok_or_else(|| missing(set, m, direct, ""))?;
-        let color = take(set, m.get(color).ok_or_else(|| missing(set, m, color, ""))?)?;
+            sum(direct_light, planes.take_opt(m, indirect)?).ok_or_else(|| missing(planes.set(), m, direct, ""))?;
+        let color = planes.take(m.get(color).ok_or_else(|| missing(planes.set(), m, color, ""))?)?;
         return Ok(Some(ShadingPasses::Split { light, color }));
     }
     if has(direct) || has(indirect) {
         return Err(missing(
-            set,
+            planes.set(),
             m,
             color,
             &format!(" to go with the {term} light passes (or map a total pass with --map {total}=LAYER)"),
@@ -160,19 +193,44 @@ fn shading(
 }
 
 impl PassSet {
-    /// Reads a file and maps its channels.
+    /// Reads a file and maps its channels, reading only the mapped ones.
     pub fn read(path: impl AsRef<Path>, opts: &MappingOptions) -> Result<PassSet> {
-        let set = ChannelSet::read(path)?;
-        PassSet::from_channels(&set, &opts.resolve(&set)?)
+        let mut mapping = None;
+        let set = ChannelSet::read_with(path, |names| {
+            let m = opts.resolve(names)?;
+            let wanted = m.channels();
+            mapping = Some(m);
+            Ok(wanted)
+        })?;
+        let m = mapping.ok_or_else(|| Error::io(&set.source, "the channel mapping was not resolved"))?;
+        PassSet::from_owned_channels(set, &m)
     }
 
-    /// Takes the mapped channels out of a channel set.
+    /// Takes the mapped channels out of a channel set (copying them).
     pub fn from_channels(set: &ChannelSet, m: &Mapping) -> Result<PassSet> {
+        PassSet::build(Planes::Borrowed(set), m)
+    }
+
+    /// Like [`PassSet::from_channels`], but consumes the set, freeing each plane once the
+    /// images that need it are built: the peak is the set plus one image, not the set plus
+    /// every image.
+    pub fn from_owned_channels(set: ChannelSet, m: &Mapping) -> Result<PassSet> {
+        let mut uses = BTreeMap::new();
+        for b in m.bindings.values() {
+            for c in &b.channels {
+                *uses.entry(c.clone()).or_insert(0) += 1;
+            }
+        }
+        PassSet::build(Planes::Owned { set, uses }, m)
+    }
+
+    fn build(mut planes: Planes, m: &Mapping) -> Result<PassSet> {
         let mut warnings = m.notes.clone();
-        let beauty = take(set, m.get(Role::Beauty).ok_or_else(|| missing(set, m, Role::Beauty, ""))?)?;
-        let normal = take(set, m.get(Role::Normal).ok_or_else(|| missing(set, m, Role::Normal, ""))?)?;
+        let beauty = planes.take(m.get(Role::Beauty).ok_or_else(|| missing(planes.set(), m, Role::Beauty, ""))?)?;
+        let normal = planes.take(m.get(Role::Normal).ok_or_else(|| missing(planes.set(), m, Role::Normal, ""))?)?;
         let diffuse_roles = (Role::DiffuseDirect, Role::DiffuseIndirect, Role::DiffuseColor, Role::DiffuseTotal);
-        let diffuse = shading(set, m, diffuse_roles, "diffuse", &mut warnings)?.ok_or_else(|| {
+        let diffuse = shading(&mut planes, m, diffuse_roles, "diffuse", &mut warnings)?.ok_or_else(|| {
+            let set = planes.set();
             Error::missing(
                 "diffuse",
                 format!(
@@ -187,25 +245,25 @@ impl PassSet {
             )
         })?;
         let glossy_roles = (Role::GlossyDirect, Role::GlossyIndirect, Role::GlossyColor, Role::ReflectionTotal);
-        let reflection = shading(set, m, glossy_roles, "glossy", &mut warnings)?;
-        let id = take_opt(set, m, Role::Id)?;
+        let reflection = shading(&mut planes, m, glossy_roles, "glossy", &mut warnings)?;
+        let id = planes.take_opt(m, Role::Id)?;
         if id.is_none() {
             warnings.push(format!("no id pass ({}): the whole frame is one object, id 0", m.looked_for(Role::Id)));
         }
         Ok(PassSet {
-            width: set.width,
-            height: set.height,
-            source: set.source.clone(),
+            width: planes.set().width,
+            height: planes.set().height,
+            source: planes.set().source.clone(),
             beauty,
             diffuse,
             reflection,
             normal,
             id,
-            ao: take_opt(set, m, Role::Ao)?,
-            reflection_occlusion: take_opt(set, m, Role::ReflectionOcclusion)?,
-            alpha: take_opt(set, m, Role::Alpha)?,
-            depth: take_opt(set, m, Role::Depth)?,
-            position: take_opt(set, m, Role::Position)?,
+            ao: planes.take_opt(m, Role::Ao)?,
+            reflection_occlusion: planes.take_opt(m, Role::ReflectionOcclusion)?,
+            alpha: planes.take_opt(m, Role::Alpha)?,
+            depth: planes.take_opt(m, Role::Depth)?,
+            position: planes.take_opt(m, Role::Position)?,
             mapping: m.clone(),
             warnings,
         })
@@ -226,14 +284,15 @@ impl PassSet {
     }
 }
 
-/// Reads a modified-normal buffer from a channel set: the named layer (or channel list)
-/// when `layer` is given, else the file's normal pass by the preset (detected when `None`).
-pub fn modified_normals(set: &ChannelSet, layer: Option<&str>, preset: Option<&str>) -> Result<Image> {
-    let b = match layer {
+/// The channels of a modified-normal buffer in a channel set: the named layer (or channel
+/// list) when `layer` is given, else the set's normal pass by the preset (detected when
+/// `None`).
+pub fn modified_binding(set: &ChannelSet, layer: Option<&str>, preset: Option<&str>) -> Result<Binding> {
+    match layer {
         Some(l) => super::presets::resolve_target(set, Role::Normal, l, None).map_err(|e| match e {
             Error::MissingBuffer { hint, .. } => Error::missing("modified normal", hint),
             other => other,
-        })?,
+        }),
         None => {
             let m = resolve(set, preset, &[])?;
             m.get(Role::Normal).cloned().ok_or_else(|| {
@@ -246,9 +305,22 @@ pub fn modified_normals(set: &ChannelSet, layer: Option<&str>, preset: Option<&s
                         set.layer_summary()
                     ),
                 )
-            })?
+            })
         }
-    };
+    }
+}
+
+/// Reads a modified-normal buffer from a channel set (see [`modified_binding`]).
+pub fn modified_normals(set: &ChannelSet, layer: Option<&str>, preset: Option<&str>) -> Result<Image> {
+    let b = modified_binding(set, layer, preset)?;
     let names: Vec<&str> = b.channels.iter().map(String::as_str).collect();
     set.image("modified normal", &names)
+}
+
+/// Reads a modified-normal buffer from a file, reading only its channels (see
+/// [`modified_binding`]).
+pub fn read_modified_normals(path: impl AsRef<Path>, layer: Option<&str>, preset: Option<&str>) -> Result<Image> {
+    let set =
+        ChannelSet::read_with(path, |set| Ok(modified_binding(set, layer, preset)?.channels.into_iter().collect()))?;
+    modified_normals(&set, layer, preset)
 }

@@ -10,7 +10,7 @@ use shapecomp::core::frame::NormalSpace;
 use shapecomp::core::image::Image;
 use shapecomp::core::reconstruct::{IdSelection, ReconstructOptions};
 use shapecomp::io::exr::ChannelSet;
-use shapecomp::io::passes::{modified_normals, MappingOptions, PassSet};
+use shapecomp::io::passes::{modified_binding, modified_normals, read_modified_normals, MappingOptions, PassSet};
 use shapecomp::io::sequence::{frame_path, has_pattern, parse_frames};
 use std::fmt;
 use std::io::IsTerminal;
@@ -66,39 +66,52 @@ impl MappingArgs {
     }
 }
 
-/// Reads a passes file: its channels (kept for `--modified-layer`) and the mapped passes.
-pub fn load_passes(path: &str, mapping: &MappingArgs) -> CliResult<(ChannelSet, PassSet)> {
-    let set = ChannelSet::read(path)?;
-    let m = in_file(path, mapping.options().resolve(&set))?;
-    let passes = in_file(path, PassSet::from_channels(&set, &m))?;
-    Ok((set, passes))
+/// Reads a passes file: the mapped passes and, when `modified_layer` is given, that layer
+/// as modified normals. Only those channels are read, and each plane is freed once the
+/// images that need it are built.
+pub fn load_passes(
+    path: &str,
+    mapping: &MappingArgs,
+    modified_layer: Option<&str>,
+) -> CliResult<(PassSet, Option<Image>)> {
+    let opts = mapping.options();
+    let mut resolved = None;
+    let set = ChannelSet::read_with(path, |names| {
+        let m = opts.resolve(names)?;
+        let mut wanted = m.channels();
+        // A layer that cannot be found is reported below, after the passes' own errors.
+        if let Some(Ok(b)) = modified_layer.map(|layer| modified_binding(names, Some(layer), m.preset)) {
+            wanted.extend(b.channels);
+        }
+        resolved = Some(m);
+        Ok(wanted)
+    });
+    let set = in_file(path, set)?;
+    let m = resolved.ok_or_else(|| CliError(format!("{path}: the channel mapping was not resolved")))?;
+    let modified = modified_layer.map(|layer| modified_normals(&set, Some(layer), m.preset));
+    let passes = in_file(path, PassSet::from_owned_channels(set, &m))?;
+    let modified = modified.map(|r| in_file(path, r)).transpose()?;
+    Ok((passes, modified))
 }
 
-/// The modified normals of a frame, or `None` if none were asked for.
+/// The modified normals of a frame read from their own file, or `None` if there is no
+/// such file (`--modified-layer` alone names a layer of the passes file: see [`load_passes`]).
 pub fn load_modified(
     args: &ModifiedArgs,
     frame: Option<u32>,
-    passes_file: &ChannelSet,
+    passes: &PassSet,
     preset: Option<&str>,
 ) -> CliResult<Option<Image>> {
-    match (&args.modified, &args.modified_layer) {
-        (None, None) => Ok(None),
-        (None, Some(layer)) => {
-            Ok(Some(in_file(&passes_file.source, modified_normals(passes_file, Some(layer), preset))?))
-        }
-        (Some(pattern), layer) => {
-            let path = at(pattern, frame)?;
-            let set = ChannelSet::read(&path)?;
-            let img = in_file(&path, modified_normals(&set, layer.as_deref(), preset))?;
-            if (img.width, img.height) != (passes_file.width, passes_file.height) {
-                return Err(CliError(format!(
-                    "{path}: the modified normals are {}x{} but {} is {}x{}",
-                    img.width, img.height, passes_file.source, passes_file.width, passes_file.height
-                )));
-            }
-            Ok(Some(img))
-        }
+    let Some(pattern) = &args.modified else { return Ok(None) };
+    let path = at(pattern, frame)?;
+    let img = in_file(&path, read_modified_normals(&path, args.modified_layer.as_deref(), preset))?;
+    if (img.width, img.height) != (passes.width, passes.height) {
+        return Err(CliError(format!(
+            "{path}: the modified normals are {}x{} but {} is {}x{}",
+            img.width, img.height, passes.source, passes.width, passes.height
+        )));
     }
+    Ok(Some(img))
 }
 
 impl FitArgs {
@@ -321,14 +334,18 @@ pub fn load_frame(
     verbose: bool,
 ) -> CliResult<Frame> {
     let passes_path = at(passes_pattern, frame)?;
-    let (channels, passes) = load_passes(&passes_path, mapping)?;
+    let layer = if modified.modified.is_none() { modified.modified_layer.as_deref() } else { None };
+    let (passes, layer_normals) = load_passes(&passes_path, mapping, layer)?;
     if verbose {
         for w in &passes.warnings {
             warn(&format!("{passes_path}: {w}"));
         }
     }
     let preset = passes.mapping.preset;
-    let modified = load_modified(modified, frame, &channels, preset)?;
+    let modified = match layer_normals {
+        Some(n) => Some(n),
+        None => load_modified(modified, frame, &passes, preset)?,
+    };
     let camera = camera.camera(frame, passes.width, passes.height)?;
     Ok(Frame { passes_path, passes, modified, camera })
 }

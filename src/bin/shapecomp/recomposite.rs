@@ -78,6 +78,9 @@ fn one_frame(args: &RecompositeArgs, frame: Option<u32>, verbose: bool) -> CliRe
     let rep =
         in_file(&f.passes_path, recomposite(&inputs, &modified.view(), &envs, &params(args), &mut result.view_mut()))?;
     report::recomposite(&mut out, &rep);
+    // The passes are done with: free them before the output is encoded.
+    drop(f.passes);
+    drop(f.modified);
     let out_path = at(&args.output, frame)?;
     let precision = match args.precision {
         OutPrecision::Half => Precision::Half,
