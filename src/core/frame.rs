@@ -104,27 +104,27 @@ impl<'a> Channels<'a> {
     }
 
     /// The first three channels of pixel `x`.
-    #[inline]
+    #[inline(always)]
     pub fn rgb(&self, x: usize) -> Vec3 {
         let i = x * self.channels;
         Vec3::new(self.row[i], self.row[i + 1], self.row[i + 2])
     }
 
     /// The first three channels of pixel `x`, as stored.
-    #[inline]
+    #[inline(always)]
     pub fn xyz(&self, x: usize) -> &'a [f32] {
         let i = x * self.channels;
         &self.row[i..i + 3]
     }
 
     /// The first channel of pixel `x`.
-    #[inline]
+    #[inline(always)]
     pub fn first(&self, x: usize) -> f32 {
         self.row[x * self.channels]
     }
 
     /// All channels of pixel `x`.
-    #[inline]
+    #[inline(always)]
     pub fn pixel(&self, x: usize) -> &'a [f32] {
         let i = x * self.channels;
         &self.row[i..i + self.channels]
@@ -142,7 +142,7 @@ pub struct ShadingRow<'a> {
 
 impl ShadingRow<'_> {
     /// The term's contribution to the beauty at pixel `x`.
-    #[inline]
+    #[inline(always)]
     pub fn total(&self, x: usize) -> Vec3 {
         match (&self.color, self.split) {
             (Some(c), true) => self.first.rgb(x) * c.rgb(x),
@@ -151,7 +151,7 @@ impl ShadingRow<'_> {
     }
 
     /// The colour the lighting is multiplied by at pixel `x` (white when none is given).
-    #[inline]
+    #[inline(always)]
     pub fn color(&self, x: usize) -> Vec3 {
         self.color.map_or(Vec3::ONE, |c| c.rgb(x))
     }
@@ -185,7 +185,7 @@ impl<'a> WeightRow<'a> {
 
     /// The value at pixel `x` clamped to [0, 1]; 1 when the buffer is absent, 0 when the
     /// value is not finite.
-    #[inline]
+    #[inline(always)]
     pub fn at(&self, x: usize) -> f32 {
         match &self.0 {
             None => 1.0,
@@ -206,7 +206,7 @@ impl<'a> WeightRow<'a> {
 pub struct IdRow<'a>(Option<Channels<'a>>);
 
 impl IdRow<'_> {
-    #[inline]
+    #[inline(always)]
     pub fn at(&self, x: usize) -> Option<f32> {
         match &self.0 {
             None => Some(0.0),
@@ -382,7 +382,7 @@ pub enum NormalDefect {
 
 impl NormalDecoder {
     /// The unit camera-space normal and the stored length (coverage at antialiased edges).
-    #[inline]
+    #[inline(always)]
     pub fn decode(&self, p: &[f32]) -> std::result::Result<(Vec3, f32), NormalDefect> {
         let n = Vec3::new(p[0], p[1], p[2]);
         if !n.is_finite() {

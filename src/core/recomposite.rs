@@ -195,17 +195,22 @@ fn recomposite_row(
                 Err(_) => local[3] += 1,
             }
         }
-        let r0 = reflection.as_ref().map_or(Vec3::ZERO, |r| r.total(x));
-        let r_tilde = r0;
         let a = alpha.at(x);
         let iv = Vec3::new(i[0], i[1], i[2]);
         let result = match params.composition {
             Composition::Linear => {
-                let delta = a * ((params.k_diffuse * d_tilde - d0) + (params.k_reflection * r_tilde - r0));
+                // R~ = R0 (reflection unchanged), so kR·R~ − R0 = (kR − 1)·R0: the
+                // reflection passes are only read when the gain changes them.
+                let r_delta = match &reflection {
+                    Some(r) if params.k_reflection != 1.0 => (params.k_reflection - 1.0) * r.total(x),
+                    _ => Vec3::ZERO,
+                };
+                let delta = a * ((params.k_diffuse * d_tilde - d0) + r_delta);
                 // `I + 0` would turn a −0 sample into +0: keep I itself where nothing changes.
                 Vec3::select(delta.cmpeq(Vec3::ZERO), iv, iv + delta)
             }
             Composition::Gamma(g) => {
+                let r_tilde = reflection.as_ref().map_or(Vec3::ZERO, |r| r.total(x));
                 let lin = (params.k_diffuse * d_tilde + params.k_reflection * r_tilde).max(Vec3::ZERO);
                 a * lin.powf(1.0 / g) + (1.0 - a) * iv
             }
