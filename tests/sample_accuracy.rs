@@ -42,12 +42,7 @@ impl Errors {
 
 /// Linear value → clamped, sRGB-encoded display value.
 fn display(v: f32) -> f64 {
-    let v = v.clamp(0.0, 1.0) as f64;
-    if v <= 0.0031308 {
-        12.92 * v
-    } else {
-        1.055 * v.powf(1.0 / 2.4) - 0.055
-    }
+    f64::from(shapecomp::io::png::linear_to_srgb(v))
 }
 
 fn run() -> Errors {

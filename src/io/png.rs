@@ -13,12 +13,21 @@ use crate::core::image::Image;
 use std::io::BufWriter;
 use std::path::Path;
 
-/// The sRGB OETF of a linear value, clamped, quantized to 8 bits (round to nearest).
+/// The sRGB OETF of a linear value clamped to [0, 1] (NaN → 0): the display value.
+#[inline]
+pub fn linear_to_srgb(v: f32) -> f32 {
+    let v = if v.is_nan() { 0.0 } else { v.clamp(0.0, 1.0) };
+    if v <= 0.003_130_8 {
+        12.92 * v
+    } else {
+        1.055 * v.powf(1.0 / 2.4) - 0.055
+    }
+}
+
+/// [`linear_to_srgb`] quantized to 8 bits (round to nearest).
 #[inline]
 pub fn linear_to_srgb8(v: f32) -> u8 {
-    let v = if v.is_nan() { 0.0 } else { v.clamp(0.0, 1.0) };
-    let e = if v <= 0.003_130_8 { 12.92 * v } else { 1.055 * v.powf(1.0 / 2.4) - 0.055 };
-    (e * 255.0 + 0.5).clamp(0.0, 255.0) as u8
+    (linear_to_srgb(v) * 255.0 + 0.5).clamp(0.0, 255.0) as u8
 }
 
 /// An 8-bit RGB raster: `width × height × 3` bytes, row 0 at the top.

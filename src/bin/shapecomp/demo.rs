@@ -61,7 +61,8 @@ fn load_sample(from: Option<&Path>) -> CliResult<Sample<'static>> {
     })
 }
 
-/// Squared-error accumulator over RGB.
+/// Squared-error accumulator over RGB display values (linear clamped to [0, 1], sRGB-encoded:
+/// what the artist sees; in linear values a few HDR highlights would outweigh the rest).
 #[derive(Default, Clone, Copy)]
 struct Sse {
     sum: f64,
@@ -70,7 +71,8 @@ struct Sse {
 
 impl Sse {
     fn add(&mut self, a: &[f32], b: &[f32]) {
-        self.sum += (0..3).map(|c| (f64::from(a[c]) - f64::from(b[c])).powi(2)).sum::<f64>();
+        let d = |v: f32| f64::from(shapecomp::io::png::linear_to_srgb(v));
+        self.sum += (0..3).map(|c| (d(a[c]) - d(b[c])).powi(2)).sum::<f64>();
         self.pixels += 1;
     }
     fn rmse(&self) -> f64 {
@@ -202,7 +204,7 @@ pub fn run(args: &DemoArgs) -> CliResult<()> {
     );
     let _ = writeln!(
         out,
-        "error against the ground truth (bumped render), RMSE over RGB on the {} edited pixels:",
+        "error against the ground truth (bumped render), RMSE of sRGB display values on the {} edited pixels:",
         after_e.pixels
     );
     let _ = writeln!(out, "  result (shapecomp):    {:.5}", after_e.rmse());
