@@ -1,0 +1,119 @@
+//! Speed against error of the diffuse fit's tunables, in one run: SH order (1–4) and the
+//! smoothness regularization λ, on two objects lit by a known environment.
+//!
+//! The environment is band-limited to order 2 (three directional lights convolved with the
+//! clamped cosine), so order 2 can represent it exactly; the error is the largest absolute
+//! difference between the fitted D and the true one, relative to the true maximum, over the
+//! directions the object covers and over the whole sphere (extrapolation). Objects: a
+//! 512×512 orthographic sphere with three occluding discs (a well-covered object) and a
+//! 40°-wide cap of normals (a near-flat one).
+//!
+//! Run: `cargo bench --bench tunables`. Prints a markdown table for BENCHMARKS.md.
+
+mod common;
+
+use common::{machine, time_ms};
+use glam::{DVec3, Vec3};
+use shapecomp::core::diffuse::{fit_diffuse, DiffuseOptions};
+use shapecomp::core::sh::{self, ShRgb};
+
+fn environment() -> ShRgb {
+    let lights = [
+        (DVec3::new(0.5, 0.7, 0.6).normalize(), [3.0, 2.8, 2.5]),
+        (DVec3::new(-0.8, 0.1, 0.3).normalize(), [0.4, 0.6, 1.0]),
+        (DVec3::new(0.0, -0.6, -0.8).normalize(), [0.5, 0.3, 0.2]),
+    ];
+    let mut c = vec![[0.0f32; 3]; 9];
+    let mut y = [0.0; 9];
+    for (d, rgb) in lights {
+        sh::eval_basis(2, d, &mut y);
+        for i in 0..9 {
+            let a = sh::clamped_cosine_zonal(sh::band_of(i)) / std::f64::consts::PI;
+            for ch in 0..3 {
+                c[i][ch] += (a * y[i] * rgb[ch]) as f32;
+            }
+        }
+    }
+    ShRgb::from_coeffs(2, c).expect("order-2 coefficients")
+}
+
+/// Normals and occluded shading of an orthographic view of the unit sphere, restricted to
+/// normals within `cap_deg` of the view direction.
+fn object(env: &ShRgb, size: usize, cap_deg: f32) -> (Vec<Vec3>, Vec<[f32; 3]>) {
+    let cos_cap = cap_deg.to_radians().cos();
+    let discs = [(0.3, 0.25, 0.15, 0.3), (0.7, 0.65, 0.2, 0.5)];
+    let mut normals = Vec::new();
+    let mut shading = Vec::new();
+    for j in 0..size {
+        for i in 0..size {
+            let (fx, fy) = ((i as f32 + 0.5) / size as f32, (j as f32 + 0.5) / size as f32);
+            let (u, v) = (fx * 2.0 - 1.0, 1.0 - fy * 2.0);
+            let d = 1.0 - u * u - v * v;
+            if d <= 0.0 {
+                continue;
+            }
+            let n = Vec3::new(u, v, d.sqrt());
+            if n.z < cos_cap {
+                continue;
+            }
+            let mut occ = 1.0;
+            for (cx, cy, r, k) in discs {
+                if (fx - cx).powi(2) + (fy - cy).powi(2) < r * r {
+                    occ = k;
+                }
+            }
+            normals.push(n);
+            shading.push((env.eval(n) * occ).to_array());
+        }
+    }
+    (normals, shading)
+}
+
+/// Largest |D_fit − D_true| relative to the true maximum, over `dirs`.
+fn max_error(fit: &ShRgb, truth: &ShRgb, dirs: &[Vec3]) -> f64 {
+    let (mut err, mut peak) = (0.0f64, 0.0f64);
+    for &d in dirs {
+        let (f, t) = (fit.eval(d), truth.eval(d));
+        err = err.max(f64::from((f - t).abs().max_element()));
+        peak = peak.max(f64::from(t.abs().max_element()));
+    }
+    err / peak.max(1e-30)
+}
+
+fn sphere_directions(n: usize) -> Vec<Vec3> {
+    // A Fibonacci lattice: near-uniform directions over the whole sphere.
+    let golden = std::f32::consts::PI * (3.0 - 5f32.sqrt());
+    (0..n)
+        .map(|i| {
+            let z = 1.0 - 2.0 * (i as f32 + 0.5) / n as f32;
+            let r = (1.0 - z * z).sqrt();
+            let phi = golden * i as f32;
+            Vec3::new(r * phi.cos(), r * phi.sin(), z)
+        })
+        .collect()
+}
+
+fn main() {
+    let env = environment();
+    let all = sphere_directions(20_000);
+    println!("machine: {}", machine());
+    println!("| object | pixels | SH order | λ | fit ms (median) | error, covered directions | error, whole sphere |");
+    println!("|---|---:|---:|---:|---:|---:|---:|");
+    for (name, cap) in [("sphere with occluders", 90.0), ("40° cap (near-flat)", 20.0)] {
+        let (normals, shading) = object(&env, 512, cap);
+        for order in 1..=4 {
+            for lambda in [1e-7, 1e-6, 1e-5, 1e-4] {
+                let opts = DiffuseOptions { order, regularization: lambda, ..DiffuseOptions::default() };
+                let mut fit = None;
+                let (ms, _) = time_ms(5, || fit = Some(fit_diffuse(&normals, &shading, &opts).expect("fit")));
+                let sh = fit.expect("fit ran").sh;
+                let covered = max_error(&sh, &env, &normals);
+                let whole = max_error(&sh, &env, &all);
+                println!(
+                    "| {name} | {} | {order} | {lambda:.0e} | {ms:.2} | {covered:.2e} | {whole:.2e} |",
+                    normals.len()
+                );
+            }
+        }
+    }
+}
