@@ -1,4 +1,4 @@
-//! Shared helpers of the bench binaries: a median timer and synthetic 1080p frames.
+//! Shared helpers of the bench binaries: a median timer, a small deterministic RNG, the machine.
 #![allow(dead_code)]
 
 use std::time::Instant;
