@@ -281,6 +281,34 @@ pub fn frame_present(args: &FrameArgs, frame: Option<u32>, paths: &[String]) -> 
     Ok(true)
 }
 
+/// Runs `one_frame(frame, first)` over `frames` with a progress bar, skipping (or failing
+/// on) frames whose input files are missing; `inputs(frame)` lists those files. `first` is
+/// true for the first frame processed (which prints the full report).
+pub fn for_each_frame(
+    args: &FrameArgs,
+    frames: &[Option<u32>],
+    inputs: impl Fn(Option<u32>) -> CliResult<Vec<String>>,
+    mut one_frame: impl FnMut(Option<u32>, bool) -> CliResult<String>,
+) -> CliResult<()> {
+    let progress = Progress::new(frames.len());
+    let mut processed = 0;
+    for &frame in frames {
+        if !frame_present(args, frame, &inputs(frame)?)? {
+            progress.inc();
+            continue;
+        }
+        let text = one_frame(frame, processed == 0)?;
+        progress.print(&text);
+        progress.inc();
+        processed += 1;
+    }
+    progress.finish();
+    if processed == 0 {
+        return Err(CliError("no frame was processed: every input was missing".into()));
+    }
+    Ok(())
+}
+
 /// A progress bar over frames, drawn on stderr only when it is a terminal and there is
 /// more than one frame.
 pub struct Progress {

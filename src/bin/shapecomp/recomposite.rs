@@ -1,7 +1,7 @@
 //! `shapecomp recomposite`: reshade the modified normals and write the new beauty.
 
 use crate::cli::{OutPrecision, RecompositeArgs};
-use crate::common::{at, frame_inputs, frame_present, in_file, load_frame, plan_frames, CliError, CliResult, Progress};
+use crate::common::{at, for_each_frame, frame_inputs, in_file, load_frame, plan_frames, CliError, CliResult};
 use crate::report;
 use shapecomp::core::image::Image;
 use shapecomp::core::recomposite::{recomposite, Composition, RecompositeParams};
@@ -19,25 +19,12 @@ pub fn run(args: &RecompositeArgs) -> CliResult<()> {
     let frames = plan_frames(&args.frames, &[&args.passes], &outputs)?;
     args.camera.announce()?;
     params(args).validate()?;
-    let progress = Progress::new(frames.len());
-    let mut processed = 0;
-    for frame in &frames {
-        let frame = *frame;
-        let inputs = frame_inputs(&args.passes, &args.modified, &[&args.camera.camera, &args.environments], frame)?;
-        if !frame_present(&args.frames, frame, &inputs)? {
-            progress.inc();
-            continue;
-        }
-        let text = one_frame(args, frame, processed == 0)?;
-        progress.print(&text);
-        progress.inc();
-        processed += 1;
-    }
-    progress.finish();
-    if processed == 0 {
-        return Err(CliError("no frame was processed: every input was missing".into()));
-    }
-    Ok(())
+    for_each_frame(
+        &args.frames,
+        &frames,
+        |frame| frame_inputs(&args.passes, &args.modified, &[&args.camera.camera, &args.environments], frame),
+        |frame, first| one_frame(args, frame, first),
+    )
 }
 
 fn params(args: &RecompositeArgs) -> RecompositeParams {

@@ -1,9 +1,7 @@
 //! `shapecomp reconstruct`: per-id diffuse environments of each frame, saved as EXR.
 
 use crate::cli::ReconstructArgs;
-use crate::common::{
-    at, frame_inputs, frame_present, in_file, load_frame, note, plan_frames, CliError, CliResult, Progress,
-};
+use crate::common::{at, for_each_frame, frame_inputs, in_file, load_frame, note, plan_frames, CliResult};
 use crate::report;
 use shapecomp::core::reconstruct::reconstruct;
 use shapecomp::io::envfile;
@@ -16,25 +14,12 @@ pub fn run(args: &ReconstructArgs) -> CliResult<()> {
     if no_edit && !args.fit.all_ids && args.fit.ids.is_empty() {
         note("no modified normals given: reconstructing every id (--ids selects some)");
     }
-    let progress = Progress::new(frames.len());
-    let mut processed = 0;
-    for frame in &frames {
-        let frame = *frame;
-        let inputs = frame_inputs(&args.passes, &args.modified, &[&args.camera.camera], frame)?;
-        if !frame_present(&args.frames, frame, &inputs)? {
-            progress.inc();
-            continue;
-        }
-        let text = one_frame(args, frame, processed == 0)?;
-        progress.print(&text);
-        progress.inc();
-        processed += 1;
-    }
-    progress.finish();
-    if processed == 0 {
-        return Err(CliError("no frame was processed: every input was missing".into()));
-    }
-    Ok(())
+    for_each_frame(
+        &args.frames,
+        &frames,
+        |frame| frame_inputs(&args.passes, &args.modified, &[&args.camera.camera], frame),
+        |frame, first| one_frame(args, frame, first),
+    )
 }
 
 fn one_frame(args: &ReconstructArgs, frame: Option<u32>, verbose: bool) -> CliResult<String> {
