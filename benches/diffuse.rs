@@ -20,22 +20,11 @@ const H: usize = 1080;
 const RUNS: usize = 15;
 
 fn scene() -> (Vec<Vec3>, Vec<[f32; 3]>) {
-    let lights = [
-        (DVec3::new(0.5, 0.7, 0.6).normalize(), DVec3::new(3.0, 2.8, 2.5)),
-        (DVec3::new(-0.8, 0.1, 0.3).normalize(), DVec3::new(0.4, 0.6, 1.0)),
-        (DVec3::new(0.0, -0.6, -0.8).normalize(), DVec3::new(0.5, 0.3, 0.2)),
-    ];
-    let mut env = vec![[0.0f64; 3]; 9];
-    let mut y = [0.0; 9];
-    for (d, rgb) in lights {
-        sh::eval_basis(2, d, &mut y);
-        for i in 0..9 {
-            let a = sh::clamped_cosine_zonal(sh::band_of(i)) / std::f64::consts::PI;
-            for c in 0..3 {
-                env[i][c] += a * y[i] * rgb[c];
-            }
-        }
-    }
+    let env = sh::directional_lights_diffuse(&[
+        (DVec3::new(0.5, 0.7, 0.6), [3.0, 2.8, 2.5]),
+        (DVec3::new(-0.8, 0.1, 0.3), [0.4, 0.6, 1.0]),
+        (DVec3::new(0.0, -0.6, -0.8), [0.5, 0.3, 0.2]),
+    ]);
     let discs = [(400.0, 300.0, 150.0, 0.3), (1300.0, 700.0, 220.0, 0.5), (1600.0, 200.0, 120.0, 0.7)];
     let (normals, shading): (Vec<Vec3>, Vec<[f32; 3]>) = (0..W * H)
         .into_par_iter()

@@ -23,18 +23,9 @@ fn environment() -> ShRgb {
         (DVec3::new(-0.8, 0.1, 0.3).normalize(), [0.4, 0.6, 1.0]),
         (DVec3::new(0.0, -0.6, -0.8).normalize(), [0.5, 0.3, 0.2]),
     ];
-    let mut c = vec![[0.0f32; 3]; 9];
-    let mut y = [0.0; 9];
-    for (d, rgb) in lights {
-        sh::eval_basis(2, d, &mut y);
-        for i in 0..9 {
-            let a = sh::clamped_cosine_zonal(sh::band_of(i)) / std::f64::consts::PI;
-            for ch in 0..3 {
-                c[i][ch] += (a * y[i] * rgb[ch]) as f32;
-            }
-        }
-    }
-    ShRgb::from_coeffs(2, c).expect("order-2 coefficients")
+    let env = sh::directional_lights_diffuse(&lights);
+    let channel = |c: usize| env.iter().map(|v| v[c]).collect::<Vec<f64>>();
+    ShRgb::from_channels(2, [&channel(0), &channel(1), &channel(2)]).expect("order-2 coefficients")
 }
 
 /// Normals and occluded shading of an orthographic view of the unit sphere, restricted to

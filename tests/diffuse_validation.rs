@@ -17,18 +17,7 @@ fn environment() -> Vec<[f64; 3]> {
         (DVec3::new(-0.8, 0.1, 0.3), [0.4, 0.6, 1.0]),
         (DVec3::new(0.0, -0.6, -0.8), [0.5, 0.3, 0.2]),
     ];
-    let mut env = vec![[0.0; 3]; 9];
-    let mut y = [0.0; 9];
-    for (d, rgb) in lights {
-        sh::eval_basis(2, d.normalize(), &mut y);
-        for i in 0..9 {
-            let a = sh::clamped_cosine_zonal(sh::band_of(i)) / std::f64::consts::PI;
-            for c in 0..3 {
-                env[i][c] += a * y[i] * rgb[c];
-            }
-        }
-    }
-    env
+    sh::directional_lights_diffuse(&lights)
 }
 
 fn eval_env(env: &[[f64; 3]], n: DVec3) -> [f64; 3] {

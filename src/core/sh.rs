@@ -81,6 +81,26 @@ pub fn clamped_cosine_zonal(l: usize) -> f64 {
     }
 }
 
+/// Order-2 diffuse environment (RGB SH coefficients) of a white Lambertian surface lit by
+/// distant directional lights `(direction, RGB irradiance)`: each light's clamped cosine
+/// lobe divided by π, i.e. the shading D(n) = Σ_lights rgb · max(0, n·d)/π band-limited to
+/// order 2. Directions need not be unit length.
+#[must_use]
+pub fn directional_lights_diffuse(lights: &[(DVec3, [f64; 3])]) -> Vec<[f64; 3]> {
+    let mut env = vec![[0.0; 3]; 9];
+    let mut y = [0.0; 9];
+    for (d, rgb) in lights {
+        eval_basis(2, d.normalize(), &mut y);
+        for i in 0..9 {
+            let a = clamped_cosine_zonal(band_of(i)) / std::f64::consts::PI;
+            for c in 0..3 {
+                env[i][c] += a * y[i] * rgb[c];
+            }
+        }
+    }
+    env
+}
+
 /// Convolves radiance coefficients with the clamped cosine: the irradiance (diffuse
 /// environment for a white Lambertian surface is this divided by π) of the same order.
 #[must_use]
