@@ -13,6 +13,7 @@ pub mod image;
 pub mod qp;
 pub mod recomposite;
 pub mod reconstruct;
+pub mod reflection;
 pub mod sh;
 
 pub use error::{Error, Result};

@@ -1,0 +1,9 @@
+//! Reflection environments (thesis 5.1.2): per surface id, a prefiltered reflection
+//! environment R over the sphere of reflected view directions, stored in a dual-paraboloid
+//! map ([`map`]) and filled in three steps — partial reconstruction from the reflection
+//! pass, hole filling by harmonic interpolation, and a blur along seams between polygons
+//! that are far apart in the image.
+
+pub mod map;
+
+pub use map::{Face, MapGeometry, SphereMap};
