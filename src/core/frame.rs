@@ -235,6 +235,9 @@ pub struct FrameInputs<'a> {
     pub reflection_occlusion: Option<ImageView<'a>>,
     /// Coverage α, first channel.
     pub alpha: Option<ImageView<'a>>,
+    /// Camera depth (distance along the view axis), first channel: splits reflection
+    /// patches at occluding contours. Without it, patches split at normal steps only.
+    pub depth: Option<ImageView<'a>>,
     /// The camera; `None` means orthographic with normals taken as camera space.
     pub camera: Option<Camera>,
 }
@@ -252,6 +255,7 @@ impl<'a> FrameInputs<'a> {
             ao: None,
             reflection_occlusion: None,
             alpha: None,
+            depth: None,
             camera: None,
         }
     }
@@ -295,6 +299,7 @@ impl<'a> FrameInputs<'a> {
             ("ao", &self.ao),
             ("reflection occlusion", &self.reflection_occlusion),
             ("alpha", &self.alpha),
+            ("depth", &self.depth),
         ] {
             if let Some(v) = view {
                 check(name, v, 1)?;

@@ -5,5 +5,6 @@
 //! that are far apart in the image.
 
 pub mod map;
+pub mod partial;
 
 pub use map::{Face, MapGeometry, SphereMap};
