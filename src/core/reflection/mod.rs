@@ -4,7 +4,10 @@
 //! pass, hole filling by harmonic interpolation, and a blur along seams between polygons
 //! that are far apart in the image.
 
+pub mod confidence;
+pub mod holefill;
 pub mod map;
 pub mod partial;
+pub mod regularize;
 
 pub use map::{Face, MapGeometry, SphereMap};

@@ -1,0 +1,217 @@
+//! Confidence of a filled reflection environment: per texel, the angle (radians) from its
+//! direction to the nearest known texel, so that lookups far from any observed direction can
+//! fall back gracefully.
+//!
+//! # Method
+//!
+//! Vector propagation (Danielsson's Euclidean distance transform, on the sphere): every
+//! texel keeps the direction of the nearest known texel found so far, and raster passes hand
+//! those directions to neighbours, each texel keeping the candidate with the largest cosine
+//! to its own direction. The distance is then the exact angle to the kept direction, so the
+//! error is not the 8 % of a chamfer metric but only the occasional wrong seed (a fraction
+//! of a texel angle on convex known sets, a few texel angles behind concave ones).
+//!
+//! One round is a forward and a backward 8-neighbour pass on each face (the faces in
+//! parallel), then a seam exchange: every ghost texel takes, among the four texels of the
+//! other face that its bilinear lookup reads, the candidate closest to its own direction, so
+//! that propagation continues across the seam. Rounds repeat until nothing changes (two or
+//! three on usual masks; at most [`MAX_ROUNDS`]). Each pass is sequential within its face,
+//! so the result does not depend on the thread count.
+
+use super::map::{Face, MapGeometry, SphereMap};
+use glam::Vec3;
+
+/// Upper bound on propagation rounds (each a forward and a backward pass plus a seam
+/// exchange); the loop stops as soon as a round changes nothing.
+pub const MAX_ROUNDS: usize = 8;
+
+/// Angle in radians from each texel's direction to the nearest known texel: 0 at known
+/// texels, at most π. With no known texel, π everywhere. `known` has one entry per texel
+/// (missing entries count as unknown); only owned texels can be known. Ghost texels hold the
+/// distance of their own direction, consistent with the other face.
+pub fn distance_to_known(geometry: &MapGeometry, known: &[bool]) -> SphereMap<f32> {
+    let g = *geometry;
+    let n = g.face_len();
+    // seed[p]: direction of the nearest known texel found so far (ZERO: none); best[p]:
+    // cosine between p's direction and seed[p].
+    let mut seed = vec![Vec3::ZERO; g.len()];
+    let mut best = vec![-2.0f32; g.len()];
+    let mut any = false;
+    for p in 0..g.len() {
+        let (face, i, j) = g.texel(p);
+        if known.get(p) == Some(&true) && g.is_owned(i, j) {
+            seed[p] = g.texel_direction(face, i, j);
+            best[p] = 1.0;
+            any = true;
+        }
+    }
+    if !any {
+        return SphereMap::from_texels(g, vec![std::f32::consts::PI; g.len()]).expect("one value per texel");
+    }
+    for _ in 0..MAX_ROUNDS {
+        let (sf, sb) = seed.split_at_mut(n);
+        let (bf, bb) = best.split_at_mut(n);
+        let (cf, cb) = rayon::join(|| propagate(&g, Face::Front, sf, bf), || propagate(&g, Face::Back, sb, bb));
+        let exchanged = exchange(&g, &mut seed, &mut best);
+        if !(cf || cb || exchanged) {
+            break;
+        }
+    }
+    let texels = best.iter().map(|&c| c.clamp(-1.0, 1.0).acos()).collect();
+    SphereMap::from_texels(g, texels).expect("one value per texel")
+}
+
+/// A forward and a backward raster pass over one face; whether any texel improved.
+fn propagate(g: &MapGeometry, face: Face, seed: &mut [Vec3], best: &mut [f32]) -> bool {
+    let s = g.size() as isize;
+    let mut changed = false;
+    let mut visit = |i: isize, j: isize, offsets: &[(isize, isize)]| {
+        let p = (j * s + i) as usize;
+        let mut d: Option<Vec3> = None;
+        for &(di, dj) in offsets {
+            let (ni, nj) = (i + di, j + dj);
+            if ni < 0 || nj < 0 || ni >= s || nj >= s {
+                continue;
+            }
+            let q = (nj * s + ni) as usize;
+            if best[q] < -1.5 || seed[q] == seed[p] {
+                continue;
+            }
+            let dir = *d.get_or_insert_with(|| g.texel_direction(face, i as usize, j as usize));
+            let c = dir.dot(seed[q]);
+            if c > best[p] {
+                best[p] = c;
+                seed[p] = seed[q];
+                changed = true;
+            }
+        }
+    };
+    const FORWARD: [(isize, isize); 4] = [(-1, 0), (-1, -1), (0, -1), (1, -1)];
+    const BACKWARD: [(isize, isize); 4] = [(1, 0), (1, 1), (0, 1), (-1, 1)];
+    for j in 0..s {
+        for i in 0..s {
+            visit(i, j, &FORWARD);
+        }
+        for i in (0..s).rev() {
+            visit(i, j, &[(1, 0)]);
+        }
+    }
+    for j in (0..s).rev() {
+        for i in (0..s).rev() {
+            visit(i, j, &BACKWARD);
+        }
+        for i in 0..s {
+            visit(i, j, &[(-1, 0)]);
+        }
+    }
+    changed
+}
+
+/// Seam exchange: each ghost texel considers the seeds of the texels its bilinear lookup on
+/// the other face reads. Whether any ghost improved.
+fn exchange(g: &MapGeometry, seed: &mut [Vec3], best: &mut [f32]) -> bool {
+    let mut changed = false;
+    for face in Face::BOTH {
+        for j in 0..g.size() {
+            for i in 0..g.size() {
+                let Some((src, uv)) = g.ghost_source(face, i, j) else { continue };
+                let p = g.index(face, i, j);
+                let dir = g.texel_direction(face, i, j);
+                for (q, _) in g.bilinear(src, uv) {
+                    if best[q] < -1.5 || seed[q] == seed[p] {
+                        continue;
+                    }
+                    let c = dir.dot(seed[q]);
+                    if c > best[p] {
+                        best[p] = c;
+                        seed[p] = seed[q];
+                        changed = true;
+                    }
+                }
+            }
+        }
+    }
+    changed
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn cap(g: &MapGeometry, axis: Vec3, cos_cap: f32) -> Vec<bool> {
+        (0..g.len())
+            .map(|p| {
+                let (f, i, j) = g.texel(p);
+                g.is_owned(i, j) && g.texel_direction(f, i, j).dot(axis) >= cos_cap
+            })
+            .collect()
+    }
+
+    #[test]
+    fn distances_to_a_cap_match_the_angle_to_its_boundary() {
+        let g = MapGeometry::new(96).unwrap();
+        for (axis, radius) in [
+            (Vec3::Z, 0.4f32),
+            (Vec3::new(0.6, 0.0, 0.8), 0.2),
+            (Vec3::new(0.0, 1.0, 0.0), 0.5), // on the seam
+            (Vec3::new(0.3, -0.4, -0.866).normalize(), 0.05),
+        ] {
+            let known = cap(&g, axis, radius.cos());
+            let d = distance_to_known(&g, &known);
+            let mut worst = 0.0f32;
+            let mut worst_rel = 0.0f32;
+            for p in 0..g.len() {
+                let (f, i, j) = g.texel(p);
+                if !g.is_owned(i, j) {
+                    continue;
+                }
+                let dir = g.texel_direction(f, i, j);
+                let truth = (dir.dot(axis).clamp(-1.0, 1.0).acos() - radius).max(0.0);
+                let v = d.texels()[p];
+                assert!(v.is_finite() && (0.0..=std::f32::consts::PI).contains(&v));
+                if known[p] {
+                    assert_eq!(v, 0.0);
+                }
+                let err = (v - truth).abs();
+                worst = worst.max(err);
+                worst_rel = worst_rel.max(err / g.texel_angle(i, j));
+            }
+            // The known cap is made of texels: its boundary is ragged by about one texel.
+            assert!(worst_rel < 2.0, "axis {axis}: worst {worst} rad = {worst_rel} texel angles");
+        }
+    }
+
+    #[test]
+    fn distances_are_symmetric_across_the_seam() {
+        // A cap centred on the seam: mirrored directions (z → −z) are equally far from it.
+        let g = MapGeometry::new(64).unwrap();
+        let axis = Vec3::new(0.8, 0.6, 0.0);
+        let d = distance_to_known(&g, &cap(&g, axis, 0.3f32.cos()));
+        let mut worst = 0.0f32;
+        for j in 0..g.size() {
+            for i in 0..g.size() {
+                if g.is_owned(i, j) {
+                    let (a, b) = (d.get(Face::Front, i, j), d.get(Face::Back, i, j));
+                    worst = worst.max((a - b).abs() / g.texel_angle(i, j));
+                }
+            }
+        }
+        assert!(worst < 1.5, "worst asymmetry {worst} texel angles");
+    }
+
+    #[test]
+    fn nothing_known_is_pi_everywhere_and_one_texel_reaches_the_antipode() {
+        let g = MapGeometry::new(32).unwrap();
+        let d = distance_to_known(&g, &vec![false; g.len()]);
+        assert!(d.texels().iter().all(|&v| v == std::f32::consts::PI));
+        let mut known = vec![false; g.len()];
+        let c = g.size() / 2;
+        known[g.index(Face::Front, c, c)] = true;
+        let d = distance_to_known(&g, &known);
+        // The back texel (c, c) mirrors the known one through the plane z = 0.
+        let far = d.get(Face::Back, c, c);
+        let truth = g.texel_direction(Face::Front, c, c).dot(g.texel_direction(Face::Back, c, c)).acos();
+        assert!((far - truth).abs() < 1e-3 && far > 2.5, "{far} {truth}");
+        assert!(d.texels().iter().all(|v| v.is_finite()));
+    }
+}

@@ -1,0 +1,876 @@
+//! Hole filling (thesis 5.1.2): harmonic interpolation of a partial reflection environment
+//! over the whole sphere, seamless across the seam of the dual-paraboloid map.
+//!
+//! # The discrete system
+//!
+//! Let `O` be the owned texels of both faces (the two unit disks, see [`super::map`]), `K ⊆ O`
+//! the known texels with values `b`, and `U = O \ K` the unknowns. The solution `x` is
+//!
+//! ```text
+//! x_p = b_p                                   p ∈ K
+//! x_W + x_E + x_N + x_S − 4·x_p = 0           p ∈ U   (five-point Laplacian on p's face)
+//! x_g = Σ_k w_gk · x_k                        g a ghost (GhostTable: k owned, Σ_k w_gk = 1)
+//! ```
+//!
+//! where `W, E, N, S` are the four neighbours of `p` on its own face. A neighbour outside
+//! the unit disk is a ghost; substituting its fixed convex combination of owned texels of
+//! the other face couples the faces, which is what makes the solution seamless. The map is
+//! a stereographic projection, hence conformal, so the Laplace–Beltrami equation on the
+//! sphere is the plain Laplace equation in `(u, v)` (the conformal factor multiplies the
+//! whole operator and drops out of `Δx = 0`); at the seam both faces have the same texel
+//! angle, so the two stencils match.
+//!
+//! Each unknown row has diagonal 4 and off-diagonal weights of absolute sum ≤ 4 (ghost
+//! weights are convex), so the matrix is weakly diagonally dominant, and irreducibly so as
+//! soon as one texel is known: it is a nonsingular M-matrix. It is *not* symmetric (a
+//! ghost's weights are not the transpose of the stencil that reads it), so the solver is
+//! one that needs no symmetry: Gauss–Seidel smoothing and multigrid converge for
+//! M-matrices, where conjugate gradients would have no guarantee.
+//!
+//! # Solver
+//!
+//! Full multigrid over a pyramid of dual-paraboloid grids whose disks span
+//! `D_{l+1} = ⌈D_l / 2⌉` texels (`D_0 = size − 2·MARGIN`); levels nest exactly while `D_l` is
+//! even (the coarse texel is the 2×2 block of fine ones). Transfers go through `(u, v)`:
+//! restriction samples the fine grid bilinearly at the coarse texel centre (the 2×2 average
+//! when nested), prolongation samples the coarse grid bilinearly at the fine centre; both
+//! read ghosts, so they are seamless. Known sets are pulled to coarse grids ("any child
+//! known": a coarse texel is known if a fine known texel has weight in its restriction, its
+//! value the weighted average of those), so coarse problems are the same Laplace problem
+//! with a slightly dilated known set. Smoother: red-black Gauss–Seidel, the two faces in
+//! parallel, ghosts next to the disks refreshed before every colour. Coarsest grid
+//! (`D < 16`): Gauss–Seidel to convergence.
+//!
+//! Full multigrid solves the coarsest problem, prolongates, runs one V(2,2)-cycle per level,
+//! then iterates V-cycles on the finest grid. Residuals are evaluated in f64 from the f32
+//! texels (a smooth error of a 2048-texel grid has a Laplacian below f32 rounding of the
+//! stencil sum), so the iteration converges to f32 precision at every size.
+//!
+//! # Tolerance
+//!
+//! After each finest-grid V-cycle, the *change* is the largest change of any texel component
+//! in that cycle divided by the largest absolute known component, `max |b|`. Iteration stops
+//! once the change is ≤ [`HoleFillOptions::tolerance`]. With V-cycles reducing the error by
+//! a factor ρ ≈ 0.1–0.3, the remaining error is about `ρ/(1−ρ)` times the last change, so the
+//! tolerance is an upper bound on the solver error relative to the largest known value
+//! (`benches/holefill.rs` measures both). The report also gives the final relative residual
+//! `max_p |x_W + x_E + x_N + x_S − 4x_p| / max |b|` over unknown texels.
+//!
+//! Every step is either per texel or a maximum, and the two faces are the only parallel
+//! split of the smoother, so the result does not depend on the number of threads.
+
+use super::map::{Face, GhostTable, MapGeometry, SphereMap, Texel, MARGIN};
+use crate::core::error::{Error, Result};
+use glam::{Vec2, Vec3};
+use rayon::prelude::*;
+use std::sync::{Arc, Mutex};
+
+/// Values hole filling can solve for: colours ([`Vec3`]), image positions ([`Vec2`]),
+/// scalars.
+pub trait FillValue: Texel {
+    /// Largest absolute component.
+    fn max_abs(self) -> f32;
+    /// Whether every component is finite.
+    fn all_finite(self) -> bool;
+    /// `f + n[0] + n[1] + n[2] + n[3] − 4·c`, summed in f64 and rounded once.
+    fn stencil_residual(f: Self, n: [Self; 4], c: Self) -> Self;
+}
+
+impl FillValue for f32 {
+    #[inline]
+    fn max_abs(self) -> f32 {
+        self.abs()
+    }
+    #[inline]
+    fn all_finite(self) -> bool {
+        self.is_finite()
+    }
+    #[inline]
+    fn stencil_residual(f: f32, n: [f32; 4], c: f32) -> f32 {
+        (f as f64 + n[0] as f64 + n[1] as f64 + n[2] as f64 + n[3] as f64 - 4.0 * c as f64) as f32
+    }
+}
+
+impl FillValue for Vec2 {
+    #[inline]
+    fn max_abs(self) -> f32 {
+        self.abs().max_element()
+    }
+    #[inline]
+    fn all_finite(self) -> bool {
+        self.is_finite()
+    }
+    #[inline]
+    fn stencil_residual(f: Vec2, n: [Vec2; 4], c: Vec2) -> Vec2 {
+        (f.as_dvec2() + n[0].as_dvec2() + n[1].as_dvec2() + n[2].as_dvec2() + n[3].as_dvec2() - 4.0 * c.as_dvec2())
+            .as_vec2()
+    }
+}
+
+impl FillValue for Vec3 {
+    #[inline]
+    fn max_abs(self) -> f32 {
+        self.abs().max_element()
+    }
+    #[inline]
+    fn all_finite(self) -> bool {
+        self.is_finite()
+    }
+    #[inline]
+    fn stencil_residual(f: Vec3, n: [Vec3; 4], c: Vec3) -> Vec3 {
+        (f.as_dvec3() + n[0].as_dvec3() + n[1].as_dvec3() + n[2].as_dvec3() + n[3].as_dvec3() - 4.0 * c.as_dvec3())
+            .as_vec3()
+    }
+}
+
+/// When to stop iterating.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct HoleFillOptions {
+    /// Stop once a finest-grid V-cycle changes no texel by more than `tolerance · max |b|`
+    /// (see the module documentation). The default, 1e-3, keeps the error against a fully
+    /// converged solve below 1e-3 of the largest known value on the benchmark scenes.
+    pub tolerance: f32,
+    /// At most this many finest-grid V-cycles (after the full-multigrid start).
+    pub max_iterations: usize,
+}
+
+impl Default for HoleFillOptions {
+    fn default() -> Self {
+        HoleFillOptions { tolerance: 1e-3, max_iterations: 50 }
+    }
+}
+
+/// What a fill did.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct HoleFillReport {
+    /// Owned texels that were not known.
+    pub unknowns: usize,
+    /// Finest-grid V-cycles after the full-multigrid start.
+    pub iterations: usize,
+    /// Largest change of the last V-cycle relative to `max |b|` (the stopping measure).
+    pub change: f32,
+    /// Final relative residual `max |x_W + x_E + x_N + x_S − 4x_p| / max |b|` over unknowns.
+    pub residual: f32,
+    /// Whether the change reached the tolerance.
+    pub converged: bool,
+}
+
+/// Fills the owned texels of `map` that are not `known` with the harmonic interpolant of the
+/// known ones and updates every ghost. `known` has one entry per texel; entries of ghost
+/// texels are ignored. Values of unknown texels on input are ignored.
+///
+/// Errors: `known` of the wrong length, a known value that is not finite, or no known texel
+/// at all (nothing to interpolate; the caller decides what the environment should be).
+///
+/// The solver's grids and ghost tables depend only on the map size; they are built once per
+/// size and kept (a few recent sizes) for later calls.
+pub fn fill_holes<T: FillValue>(
+    map: &mut SphereMap<T>,
+    known: &[bool],
+    opts: &HoleFillOptions,
+) -> Result<HoleFillReport> {
+    HoleFiller::shared(map.geometry()).fill(map, known, opts)
+}
+
+/// Texels next to a disk that stencils and bilinear lookups read, with their weights.
+#[derive(Debug, Clone)]
+pub(crate) struct Ring {
+    ghosts: Vec<u32>,
+    starts: Vec<u32>,
+    entries: Vec<(u32, f32)>,
+}
+
+impl Ring {
+    /// The ghosts of `table` within one texel (8-neighbourhood) of an owned texel. A
+    /// five-point stencil at an owned texel and a bilinear lookup at a point of the disk
+    /// read no other ghost.
+    fn new(g: &MapGeometry, table: &GhostTable) -> Ring {
+        let s = g.size();
+        let mut ring = Ring { ghosts: Vec::new(), starts: vec![0], entries: Vec::new() };
+        for k in 0..table.len() {
+            let t = table.ghost(k);
+            let (_, i, j) = g.texel(t);
+            let near = (i.saturating_sub(1)..(i + 2).min(s))
+                .any(|ii| (j.saturating_sub(1)..(j + 2).min(s)).any(|jj| g.is_owned(ii, jj)));
+            if near {
+                ring.ghosts.push(t as u32);
+                ring.entries.extend_from_slice(table.weights(k));
+                ring.starts.push(ring.entries.len() as u32);
+            }
+        }
+        ring
+    }
+
+    /// Recomputes the ring's ghosts of `data` from owned texels.
+    pub(crate) fn refresh<T: Texel>(&self, data: &mut [T]) {
+        for (k, &t) in self.ghosts.iter().enumerate() {
+            let e = &self.entries[self.starts[k] as usize..self.starts[k + 1] as usize];
+            data[t as usize] = e.iter().fold(T::default(), |acc, &(s, w)| acc + data[s as usize] * w);
+        }
+    }
+}
+
+/// One grid of the pyramid.
+#[derive(Debug, Clone)]
+struct Level {
+    geometry: MapGeometry,
+    /// Owned texels of row `j` (same on both faces): `spans[j].0 .. spans[j].1`.
+    spans: Vec<(usize, usize)>,
+    ring: Ring,
+}
+
+impl Level {
+    fn new(geometry: MapGeometry, table: &GhostTable) -> Level {
+        let s = geometry.size();
+        let spans = (0..s)
+            .map(|j| {
+                let owned: Vec<usize> = (0..s).filter(|&i| geometry.is_owned(i, j)).collect();
+                match (owned.first(), owned.last()) {
+                    (Some(&a), Some(&b)) => (a, b + 1),
+                    _ => (0, 0),
+                }
+            })
+            .collect();
+        Level { geometry, spans, ring: Ring::new(&geometry, table) }
+    }
+
+    fn owned_indices(&self) -> impl Iterator<Item = usize> + '_ {
+        let g = self.geometry;
+        Face::BOTH.into_iter().flat_map(move |f| {
+            self.spans.iter().enumerate().flat_map(move |(j, &(a, b))| (a..b).map(move |i| g.index(f, i, j)))
+        })
+    }
+}
+
+/// Per-call state of one level: known mask, iterate, right-hand side, residual.
+struct State<T> {
+    known: Vec<bool>,
+    x: Vec<T>,
+    f: Vec<T>,
+    r: Vec<T>,
+}
+
+const PRE_SWEEPS: usize = 2;
+const POST_SWEEPS: usize = 2;
+/// Coarsening stops at the first grid whose disk spans fewer texels.
+const COARSEST_DISK: usize = 16;
+
+/// The grids and ghost tables of hole filling for one map size, reusable for any number of
+/// maps and masks of that size.
+#[derive(Debug, Clone)]
+pub struct HoleFiller {
+    levels: Vec<Level>,
+    ghosts: GhostTable,
+}
+
+impl HoleFiller {
+    /// Builds the pyramid for maps of `geometry` (the ghost table of every level).
+    pub fn new(geometry: &MapGeometry) -> HoleFiller {
+        let ghosts = GhostTable::new(geometry);
+        let mut levels = vec![Level::new(*geometry, &ghosts)];
+        let mut disk = geometry.size() - 2 * MARGIN;
+        while disk >= COARSEST_DISK {
+            disk = disk.div_ceil(2);
+            let g = MapGeometry::new(disk + 2 * MARGIN).expect("coarse sizes stay within the supported range");
+            levels.push(Level::new(g, &GhostTable::new(&g)));
+        }
+        HoleFiller { levels, ghosts }
+    }
+
+    /// A filler for `geometry` from a small process-wide cache of recent sizes.
+    pub fn shared(geometry: &MapGeometry) -> Arc<HoleFiller> {
+        static CACHE: Mutex<Vec<Arc<HoleFiller>>> = Mutex::new(Vec::new());
+        const KEEP: usize = 4;
+        if let Ok(cache) = CACHE.lock() {
+            if let Some(f) = cache.iter().find(|f| f.geometry() == geometry) {
+                return f.clone();
+            }
+        }
+        let filler = Arc::new(HoleFiller::new(geometry));
+        if let Ok(mut cache) = CACHE.lock() {
+            if cache.len() >= KEEP {
+                cache.remove(0);
+            }
+            cache.push(filler.clone());
+        }
+        filler
+    }
+
+    /// The geometry of the maps this filler fills.
+    pub fn geometry(&self) -> &MapGeometry {
+        &self.levels[0].geometry
+    }
+
+    /// The ghost table of the finest grid.
+    pub fn ghost_table(&self) -> &GhostTable {
+        &self.ghosts
+    }
+
+    /// Number of grids of the pyramid.
+    pub fn levels(&self) -> usize {
+        self.levels.len()
+    }
+
+    /// [`fill_holes`] with this filler's grids.
+    pub fn fill<T: FillValue>(
+        &self,
+        map: &mut SphereMap<T>,
+        known: &[bool],
+        opts: &HoleFillOptions,
+    ) -> Result<HoleFillReport> {
+        let g = self.levels[0].geometry;
+        if map.geometry() != &g {
+            return Err(Error::invalid_parameter(
+                "map",
+                format!("a {}-texel map given to a hole filler for size {}", map.size(), g.size()),
+            ));
+        }
+        if known.len() != g.len() {
+            return Err(Error::invalid_parameter(
+                "known",
+                format!("{} entries for a map of {} texels", known.len(), g.len()),
+            ));
+        }
+        if opts.tolerance.is_nan() || opts.tolerance < 0.0 {
+            return Err(Error::invalid_parameter("tolerance", "must be a non-negative number"));
+        }
+        let fine = &self.levels[0];
+        let mut known0 = vec![false; g.len()];
+        let mut scale = 0.0f32;
+        let mut unknowns = 0;
+        for p in fine.owned_indices() {
+            if known[p] {
+                let v = map.texels()[p];
+                if !v.all_finite() {
+                    let (face, i, j) = g.texel(p);
+                    return Err(Error::invalid_parameter(
+                        "values",
+                        format!("known texel ({i}, {j}) of the {face:?} face is not finite"),
+                    ));
+                }
+                known0[p] = true;
+                scale = scale.max(v.max_abs());
+            } else {
+                unknowns += 1;
+            }
+        }
+        if !known0.iter().any(|&k| k) {
+            return Err(Error::invalid_parameter("known", "no known texel: nothing to interpolate"));
+        }
+        let x0: Vec<T> = map.texels().iter().zip(&known0).map(|(&v, &k)| if k { v } else { T::default() }).collect();
+        let mut report = HoleFillReport { unknowns, iterations: 0, change: 0.0, residual: 0.0, converged: true };
+        if scale == 0.0 || unknowns == 0 {
+            map.texels_mut().copy_from_slice(&x0);
+            map.update_ghosts_with(&self.ghosts);
+            return Ok(report);
+        }
+
+        // Pull the known set and values down the pyramid.
+        let mut states = vec![State { known: known0, r: vec![T::default(); g.len()], f: Vec::new(), x: x0 }];
+        for l in 1..self.levels.len() {
+            let (known_c, x_c) = self.pull(l, &states[l - 1]);
+            let n = self.levels[l].geometry.len();
+            states.push(State { known: known_c, x: x_c, f: vec![T::default(); n], r: vec![T::default(); n] });
+        }
+
+        // Full multigrid start.
+        let last = self.levels.len() - 1;
+        self.solve_coarsest(&mut states[last]);
+        for l in (0..last).rev() {
+            let (a, b) = states.split_at_mut(l + 1);
+            let (fine, coarse) = (&mut a[l], &mut b[0]);
+            self.levels[l + 1].ring.refresh(&mut coarse.x);
+            self.prolong(l, &coarse.x, fine, false);
+            if l > 0 {
+                fine.f.iter_mut().for_each(|v| *v = T::default());
+                self.vcycle(l, &mut states);
+            }
+        }
+
+        // V-cycles on the finest grid.
+        let mut prev = vec![T::default(); g.len()];
+        report.converged = false;
+        while report.iterations < opts.max_iterations {
+            prev.copy_from_slice(&states[0].x);
+            self.vcycle(0, &mut states);
+            report.iterations += 1;
+            let change = self.max_change(&prev, &states[0].x);
+            report.change = change / scale;
+            if report.change <= opts.tolerance {
+                report.converged = true;
+                break;
+            }
+        }
+        let s0 = &mut states[0];
+        fine.ring.refresh(&mut s0.x);
+        report.residual = residual(fine, &s0.x, &s0.f, &s0.known, &mut s0.r) / scale;
+        map.texels_mut().copy_from_slice(&s0.x);
+        map.update_ghosts_with(&self.ghosts);
+        Ok(report)
+    }
+
+    /// Known mask and values of level `l` from level `l − 1` ("any child known", weighted
+    /// average of the known children).
+    fn pull<T: FillValue>(&self, l: usize, fine: &State<T>) -> (Vec<bool>, Vec<T>) {
+        let (lf, lc) = (&self.levels[l - 1], &self.levels[l]);
+        let (gf, gc) = (lf.geometry, lc.geometry);
+        let mut ind: Vec<f32> = fine.known.iter().map(|&k| if k { 1.0 } else { 0.0 }).collect();
+        let mut val: Vec<T> = fine.x.iter().zip(&fine.known).map(|(&v, &k)| if k { v } else { T::default() }).collect();
+        lf.ring.refresh(&mut ind);
+        lf.ring.refresh(&mut val);
+        let mut known = vec![false; gc.len()];
+        let mut x = vec![T::default(); gc.len()];
+        for p in lc.owned_indices() {
+            let (face, i, j) = gc.texel(p);
+            let uv = gc.uv(i, j);
+            let w = sample(&gf, &ind, face, uv);
+            if w > 0.0 {
+                known[p] = true;
+                x[p] = sample(&gf, &val, face, uv) * (1.0 / w);
+            }
+        }
+        if !known.iter().any(|&k| k) {
+            // The only known texels sit where no coarse texel reads them (at the seam): keep
+            // the coarse problem nonsingular with the owned texel nearest to one of them.
+            if let Some(p) = fine.known.iter().position(|&k| k) {
+                let (f, i, j) = gf.texel(p);
+                let d = gf.texel_direction(f, i, j);
+                let closeness = |q: usize| {
+                    let (fq, iq, jq) = gc.texel(q);
+                    gc.texel_direction(fq, iq, jq).dot(d)
+                };
+                let q = lc
+                    .owned_indices()
+                    .max_by(|&a, &b| closeness(a).total_cmp(&closeness(b)))
+                    .expect("a grid has owned texels");
+                known[q] = true;
+                x[q] = fine.x[p];
+            }
+        }
+        (known, x)
+    }
+
+    /// Level `l` from the (ring-refreshed) values of level `l + 1` at the unknown texels:
+    /// added (a correction) or assigned (full multigrid).
+    fn prolong<T: FillValue>(&self, l: usize, coarse: &[T], fine: &mut State<T>, add: bool) {
+        let (lf, gc) = (&self.levels[l], self.levels[l + 1].geometry);
+        let s = lf.geometry.size();
+        let known = &fine.known;
+        fine.x.par_chunks_mut(s).enumerate().for_each(|(k, row)| {
+            let (face, j) = (if k < s { Face::Front } else { Face::Back }, k % s);
+            let (a, b) = lf.spans[j];
+            for i in a..b {
+                if known[k * s + i] {
+                    continue;
+                }
+                let v = sample(&gc, coarse, face, lf.geometry.uv(i, j));
+                row[i] = if add { row[i] + v } else { v };
+            }
+        });
+    }
+
+    /// One V(2,2)-cycle on level `l` for `A x = f` with `x` fixed at known texels.
+    fn vcycle<T: FillValue>(&self, l: usize, states: &mut [State<T>]) {
+        if l + 1 == self.levels.len() {
+            self.solve_coarsest(&mut states[l]);
+            return;
+        }
+        let lev = &self.levels[l];
+        {
+            let st = &mut states[l];
+            smooth(lev, &mut st.x, &st.f, &st.known, PRE_SWEEPS);
+            lev.ring.refresh(&mut st.x);
+            residual(lev, &st.x, &st.f, &st.known, &mut st.r);
+            lev.ring.refresh(&mut st.r);
+        }
+        {
+            let (a, b) = states.split_at_mut(l + 1);
+            let (fine, coarse) = (&a[l], &mut b[0]);
+            let (gf, lc) = (lev.geometry, &self.levels[l + 1]);
+            let gc = lc.geometry;
+            // A_h e = r is −h²Δe = r; on the coarse grid −H²Δe = (H/h)²·r.
+            let ratio = gc.spacing() / gf.spacing();
+            let scale = ratio * ratio;
+            let s = gc.size();
+            let known = &coarse.known;
+            let r = &fine.r;
+            coarse.f.par_chunks_mut(s).enumerate().for_each(|(k, row)| {
+                let (face, j) = (if k < s { Face::Front } else { Face::Back }, k % s);
+                let (a, b) = lc.spans[j];
+                row.iter_mut().for_each(|v| *v = T::default());
+                for i in a..b {
+                    if !known[k * s + i] {
+                        row[i] = sample(&gf, r, face, gc.uv(i, j)) * scale;
+                    }
+                }
+            });
+            coarse.x.iter_mut().for_each(|v| *v = T::default());
+        }
+        self.vcycle(l + 1, states);
+        let (a, b) = states.split_at_mut(l + 1);
+        let (fine, coarse) = (&mut a[l], &mut b[0]);
+        self.levels[l + 1].ring.refresh(&mut coarse.x);
+        self.prolong(l, &coarse.x, fine, true);
+        smooth(lev, &mut fine.x, &fine.f, &fine.known, POST_SWEEPS);
+    }
+
+    /// Gauss–Seidel on the coarsest grid until the residual has dropped by 1e-6 (or is
+    /// zero), at most a fixed number of sweeps.
+    fn solve_coarsest<T: FillValue>(&self, st: &mut State<T>) {
+        let lev = &self.levels[self.levels.len() - 1];
+        lev.ring.refresh(&mut st.x);
+        let r0 = residual(lev, &st.x, &st.f, &st.known, &mut st.r);
+        if r0 == 0.0 {
+            return;
+        }
+        for _ in 0..400 {
+            smooth(lev, &mut st.x, &st.f, &st.known, 8);
+            lev.ring.refresh(&mut st.x);
+            if residual(lev, &st.x, &st.f, &st.known, &mut st.r) <= 1e-6 * r0 {
+                break;
+            }
+        }
+    }
+
+    fn max_change<T: FillValue>(&self, a: &[T], b: &[T]) -> f32 {
+        a.par_chunks(4096)
+            .zip(b.par_chunks(4096))
+            .map(|(a, b)| a.iter().zip(b).fold(0.0f32, |m, (&x, &y)| m.max((y + x * -1.0).max_abs())))
+            .reduce(|| 0.0, f32::max)
+    }
+}
+
+/// Bilinear lookup of `data` (a map of geometry `g`) at `uv` on `face`.
+#[inline]
+fn sample<T: Texel>(g: &MapGeometry, data: &[T], face: Face, uv: Vec2) -> T {
+    let [a, b, c, d] = g.bilinear(face, uv);
+    data[a.0] * a.1 + data[b.0] * b.1 + data[c.0] * c.1 + data[d.0] * d.1
+}
+
+/// `sweeps` red-black Gauss–Seidel sweeps of `4x_p − Σ x_q = f_p` at unknown owned texels
+/// (`f` empty means zero), ghosts next to the disks refreshed before every colour, the two
+/// faces in parallel.
+fn smooth<T: FillValue>(lev: &Level, x: &mut [T], f: &[T], known: &[bool], sweeps: usize) {
+    let s = lev.geometry.size();
+    let n = lev.geometry.face_len();
+    for _ in 0..sweeps {
+        for colour in 0..2 {
+            lev.ring.refresh(x);
+            let (front, back) = x.split_at_mut(n);
+            let (kf, kb) = known.split_at(n);
+            let (ff, fb) = if f.is_empty() { (f, f) } else { f.split_at(n) };
+            rayon::join(
+                || sweep_face(front, ff, kf, &lev.spans, s, colour),
+                || sweep_face(back, fb, kb, &lev.spans, s, colour),
+            );
+        }
+    }
+}
+
+fn sweep_face<T: FillValue>(x: &mut [T], f: &[T], known: &[bool], spans: &[(usize, usize)], s: usize, colour: usize) {
+    for (j, &(a, b)) in spans.iter().enumerate() {
+        if a == b {
+            continue;
+        }
+        let start = a + (a + j + colour) % 2;
+        let row = j * s;
+        for i in (start..b).step_by(2) {
+            let p = row + i;
+            if known[p] {
+                continue;
+            }
+            let sum = x[p - 1] + x[p + 1] + x[p - s] + x[p + s];
+            let sum = if f.is_empty() { sum } else { sum + f[p] };
+            x[p] = sum * 0.25;
+        }
+    }
+}
+
+/// `r = f − A x` at unknown owned texels, zero elsewhere (ghosts of `x` next to the disks
+/// must be current); returns `max |r|`.
+fn residual<T: FillValue>(lev: &Level, x: &[T], f: &[T], known: &[bool], r: &mut [T]) -> f32 {
+    let s = lev.geometry.size();
+    r.par_chunks_mut(s)
+        .enumerate()
+        .map(|(k, row)| {
+            let j = k % s;
+            let (a, b) = lev.spans[j];
+            let mut m = 0.0f32;
+            row.iter_mut().for_each(|v| *v = T::default());
+            for i in a..b {
+                let p = k * s + i;
+                if known[p] {
+                    continue;
+                }
+                let fp = if f.is_empty() { T::default() } else { f[p] };
+                let v = T::stencil_residual(fp, [x[p - 1], x[p + 1], x[p - s], x[p + s]], x[p]);
+                row[i] = v;
+                m = m.max(v.max_abs());
+            }
+            m
+        })
+        .reduce(|| 0.0, f32::max)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn owned(g: &MapGeometry, p: usize) -> bool {
+        let (_, i, j) = g.texel(p);
+        g.is_owned(i, j)
+    }
+
+    fn direction(g: &MapGeometry, p: usize) -> Vec3 {
+        let (f, i, j) = g.texel(p);
+        g.texel_direction(f, i, j)
+    }
+
+    /// A scalar map whose known texels hold `value(d)` where `is_known(d)`.
+    fn problem(
+        size: usize,
+        is_known: impl Fn(Vec3) -> bool,
+        value: impl Fn(Vec3) -> f32,
+    ) -> (SphereMap<f32>, Vec<bool>) {
+        let g = MapGeometry::new(size).unwrap();
+        let mut m = SphereMap::<f32>::new(g);
+        let mut known = vec![false; g.len()];
+        for p in 0..g.len() {
+            let d = direction(&g, p);
+            if owned(&g, p) && is_known(d) {
+                known[p] = true;
+                m.texels_mut()[p] = value(d);
+            } else {
+                m.texels_mut()[p] = f32::NAN; // must be ignored
+            }
+        }
+        (m, known)
+    }
+
+    /// The discrete system of the module documentation, assembled densely and solved by
+    /// Gaussian elimination with partial pivoting in f64.
+    fn direct_solve(m: &SphereMap<f32>, known: &[bool]) -> Vec<f64> {
+        let g = *m.geometry();
+        let table = GhostTable::new(&g);
+        let mut ghost_of = vec![usize::MAX; g.len()];
+        for k in 0..table.len() {
+            ghost_of[table.ghost(k)] = k;
+        }
+        let unknowns: Vec<usize> = (0..g.len()).filter(|&p| owned(&g, p) && !known[p]).collect();
+        let mut col = vec![usize::MAX; g.len()];
+        for (c, &p) in unknowns.iter().enumerate() {
+            col[p] = c;
+        }
+        let n = unknowns.len();
+        let mut a = vec![vec![0.0f64; n + 1]; n];
+        let s = g.size();
+        for (r, &p) in unknowns.iter().enumerate() {
+            a[r][r] += 4.0;
+            for q in [p - 1, p + 1, p - s, p + s] {
+                let terms: Vec<(usize, f64)> = if owned(&g, q) {
+                    vec![(q, 1.0)]
+                } else {
+                    table.weights(ghost_of[q]).iter().map(|&(k, w)| (k as usize, w as f64)).collect()
+                };
+                for (k, w) in terms {
+                    if known[k] {
+                        a[r][n] += w * m.texels()[k] as f64;
+                    } else {
+                        a[r][col[k]] -= w;
+                    }
+                }
+            }
+        }
+        for c in 0..n {
+            let piv = (c..n).max_by(|&x, &y| a[x][c].abs().total_cmp(&a[y][c].abs())).unwrap();
+            a.swap(c, piv);
+            for r in c + 1..n {
+                let f = a[r][c] / a[c][c];
+                if f != 0.0 {
+                    for k in c..=n {
+                        a[r][k] -= f * a[c][k];
+                    }
+                }
+            }
+        }
+        let mut x = vec![0.0; n];
+        for c in (0..n).rev() {
+            let s: f64 = (c + 1..n).map(|k| a[c][k] * x[k]).sum();
+            x[c] = (a[c][n] - s) / a[c][c];
+        }
+        let mut full: Vec<f64> = m.texels().iter().map(|&v| v as f64).collect();
+        for (c, &p) in unknowns.iter().enumerate() {
+            full[p] = x[c];
+        }
+        full
+    }
+
+    fn tight() -> HoleFillOptions {
+        HoleFillOptions { tolerance: 1e-7, max_iterations: 200 }
+    }
+
+    #[test]
+    fn matches_a_direct_solve_of_the_discrete_system() {
+        let value = |d: Vec3| (3.0 * d.x).sin() + d.y * d.z - 0.5 * d.z;
+        for (size, is_known) in [
+            (20, Box::new(|d: Vec3| d.z > 0.2 || d.x > 0.8) as Box<dyn Fn(Vec3) -> bool>),
+            (24, Box::new(|d: Vec3| d.z > 0.5 && d.y > -0.3)),
+            (21, Box::new(|d: Vec3| (d.x - 0.3).abs() < 0.25 || d.z < -0.9)),
+        ] {
+            let (mut m, known) = problem(size, is_known, value);
+            let exact = direct_solve(&m, &known);
+            let report = fill_holes(&mut m, &known, &tight()).unwrap();
+            assert!(report.converged, "{size}: {report:?}");
+            let worst = (0..exact.len())
+                .filter(|&p| owned(m.geometry(), p))
+                .map(|p| (m.texels()[p] as f64 - exact[p]).abs())
+                .fold(0.0, f64::max);
+            assert!(worst < 2e-5, "size {size}: worst {worst}, {report:?}");
+        }
+    }
+
+    #[test]
+    fn filled_values_obey_the_maximum_principle() {
+        let mut seed = 0x9e37_79b9_7f4a_7c15u64;
+        let mut rnd = move || {
+            seed ^= seed << 13;
+            seed ^= seed >> 7;
+            seed ^= seed << 17;
+            (seed >> 40) as f32 / (1u64 << 24) as f32
+        };
+        let g = MapGeometry::new(96).unwrap();
+        let mut m = SphereMap::<Vec3>::new(g);
+        let mut known = vec![false; g.len()];
+        for p in 0..g.len() {
+            let d = direction(&g, p);
+            if owned(&g, p) && (d.z > 0.6 || (d.x > 0.7 && d.y > 0.0)) {
+                known[p] = true;
+                m.texels_mut()[p] = Vec3::new(rnd() * 3.0 - 1.0, rnd(), 10.0 * rnd());
+            }
+        }
+        let (lo, hi) = (0..g.len())
+            .filter(|&p| known[p])
+            .fold((Vec3::MAX, Vec3::MIN), |(lo, hi), p| (lo.min(m.texels()[p]), hi.max(m.texels()[p])));
+        let report = fill_holes(&mut m, &known, &HoleFillOptions::default()).unwrap();
+        assert!(report.converged, "{report:?}");
+        for (p, &v) in m.texels().iter().enumerate() {
+            assert!(v.is_finite(), "texel {p}");
+            assert!(v.cmpge(lo - 1e-5).all() && v.cmple(hi + 1e-5).all(), "texel {p}: {v} not in [{lo}, {hi}]");
+        }
+    }
+
+    /// Largest difference between 4-neighbours of owned texels, relative to the value range.
+    fn roughness(m: &SphereMap<f32>) -> f32 {
+        let g = *m.geometry();
+        let s = g.size();
+        let t = m.texels();
+        (0..g.len())
+            .filter(|&p| owned(&g, p))
+            .map(|p| [p + 1, p + s].iter().map(|&q| (t[q] - t[p]).abs()).fold(0.0f32, f32::max))
+            .fold(0.0, f32::max)
+    }
+
+    #[test]
+    fn large_holes_and_small_objects_stay_finite_and_smooth() {
+        // A cap of about 5 % of the directions, and a cluster of a few texels: values vary
+        // inside, the rest of the sphere is one hole.
+        for (size, cos_cap) in [(128usize, 0.9f32), (128, 0.995), (128, 0.999)] {
+            let axis = Vec3::new(0.3, -0.2, 0.93).normalize();
+            let (mut m, known) = problem(size, |d| d.dot(axis) > cos_cap, |d| 1.0 + 4.0 * d.x);
+            let n_known = known.iter().filter(|&&k| k).count();
+            assert!(n_known > 0);
+            let report = fill_holes(&mut m, &known, &HoleFillOptions::default()).unwrap();
+            assert!(report.converged && report.unknowns as f32 > 0.9 * m.geometry().len() as f32 * 0.75);
+            let (lo, hi) = (0..known.len())
+                .filter(|&p| known[p])
+                .fold((f32::MAX, f32::MIN), |(a, b), p| (a.min(m.texels()[p]), b.max(m.texels()[p])));
+            assert!(m.texels().iter().all(|v| v.is_finite() && *v >= lo - 1e-4 && *v <= hi + 1e-4));
+            // Harmonic away from a small cap: the variation within the cap decays with the
+            // distance from it (its dipole part like cap radius / distance in the plane).
+            let far: Vec<f32> = (0..known.len())
+                .filter(|&p| direction(m.geometry(), p).dot(axis) < -0.5)
+                .map(|p| m.texels()[p])
+                .collect();
+            let spread = far.iter().fold(f32::MIN, |a, &b| a.max(b)) - far.iter().fold(f32::MAX, |a, &b| a.min(b));
+            assert!(spread < 0.2 * (hi - lo) + 1e-6, "size {size}: spread {spread} of {}", hi - lo);
+            assert!(roughness(&m) <= (hi - lo) + 1e-6);
+        }
+    }
+
+    #[test]
+    fn one_known_texel_gives_a_constant_map() {
+        let g = MapGeometry::new(64).unwrap();
+        for p in [g.index(Face::Front, 32, 32), g.index(Face::Back, 10, 40), g.index(Face::Back, MARGIN, 32)] {
+            assert!(owned(&g, p));
+            let mut m = SphereMap::<Vec2>::new(g);
+            let mut known = vec![false; g.len()];
+            known[p] = true;
+            m.texels_mut()[p] = Vec2::new(3.5, -120.0);
+            let report = fill_holes(&mut m, &known, &HoleFillOptions::default()).unwrap();
+            assert!(report.converged, "{report:?}");
+            for v in m.texels() {
+                assert!((*v - Vec2::new(3.5, -120.0)).abs().max_element() < 1e-3 * 120.0, "{v}");
+            }
+        }
+    }
+
+    #[test]
+    fn the_solution_is_continuous_across_the_seam() {
+        // Known: a band around the front pole and one around the back pole; the hole
+        // contains the whole seam, where the solution varies with the azimuth.
+        let (mut m, known) = problem(128, |d| d.z.abs() > 0.7, |d| if d.z > 0.0 { 2.0 * d.x } else { d.y + 1.0 });
+        fill_holes(&mut m, &known, &tight()).unwrap();
+        let g = *m.geometry();
+        let mut worst = 0.0f32;
+        for k in 0..720 {
+            let phi = (k as f32 * 0.5).to_radians();
+            let uv = Vec2::new(phi.cos(), phi.sin());
+            worst = worst.max((m.sample_face(Face::Front, uv) - m.sample_face(Face::Back, uv)).abs());
+        }
+        // The solution's gradient is O(1) per radian; the faces may disagree by O(h).
+        assert!(worst < 2.0 * g.spacing(), "worst {worst}, h {}", g.spacing());
+        assert!(roughness(&m) < 6.0 * g.spacing());
+    }
+
+    #[test]
+    fn results_do_not_depend_on_the_thread_count() {
+        let (m0, known) = problem(72, |d| d.z > 0.4 || d.x < -0.9, |d| d.x * d.y + 0.3);
+        let run = |threads: usize| {
+            let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
+            let mut m = m0.clone();
+            pool.install(|| fill_holes(&mut m, &known, &HoleFillOptions::default()).unwrap());
+            m.texels().iter().map(|v| v.to_bits()).collect::<Vec<u32>>()
+        };
+        assert_eq!(run(1), run(3));
+    }
+
+    #[test]
+    fn converges_in_few_cycles_at_every_size() {
+        for size in [16, 33, 64, 130, 256] {
+            let (mut m, known) = problem(size, |d| d.z > 0.3 && d.x > -0.5, |d| (4.0 * d.y).cos());
+            let report = fill_holes(&mut m, &known, &HoleFillOptions { tolerance: 1e-5, max_iterations: 50 }).unwrap();
+            assert!(report.converged && report.iterations <= 15, "size {size}: {report:?}");
+        }
+    }
+
+    #[test]
+    fn bad_inputs_are_refused() {
+        let g = MapGeometry::new(32).unwrap();
+        let mut m = SphereMap::<Vec3>::new(g);
+        let opts = HoleFillOptions::default();
+        assert!(fill_holes(&mut m, &vec![false; g.len()], &opts).is_err());
+        assert!(fill_holes(&mut m, &[true; 5], &opts).is_err());
+        let mut known = vec![false; g.len()];
+        let p = g.index(Face::Front, 16, 16);
+        known[p] = true;
+        m.texels_mut()[p] = Vec3::new(f32::NAN, 0.0, 0.0);
+        assert!(fill_holes(&mut m, &known, &opts).is_err());
+        // Known ghosts are ignored; an all-zero map stays zero.
+        let mut z = SphereMap::<f32>::new(g);
+        let mut known = vec![false; g.len()];
+        known[p] = true;
+        known[0] = true;
+        let report = fill_holes(&mut z, &known, &opts).unwrap();
+        assert!(report.converged && z.texels().iter().all(|&v| v == 0.0));
+    }
+}
