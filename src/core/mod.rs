@@ -10,6 +10,7 @@ pub mod environments;
 pub mod error;
 pub mod frame;
 pub mod image;
+pub mod preview;
 pub mod qp;
 pub mod recomposite;
 pub mod reconstruct;
