@@ -35,6 +35,9 @@ pub enum Command {
     Recomposite(RecompositeArgs),
     /// Run the embedded sample scene (Blender Cycles render) end to end and write previews.
     Demo(DemoArgs),
+    /// Write LitSpheres (diffuse, reflection, combined) and raw reflection maps of saved
+    /// environments as PNG.
+    Preview(PreviewArgs),
 }
 
 #[derive(Debug, Args)]
@@ -220,6 +223,27 @@ pub struct DemoArgs {
     #[arg(long, value_name = "DIR")]
     pub from: Option<PathBuf>,
     /// Exposure of the PNG previews in stops.
+    #[arg(long, default_value_t = 0.0, value_name = "STOPS", allow_negative_numbers = true)]
+    pub exposure: f32,
+}
+
+#[derive(Debug, Args)]
+pub struct PreviewArgs {
+    /// Environments EXR from `reconstruct` (or `demo`).
+    #[arg(value_name = "ENV.exr")]
+    pub environments: PathBuf,
+    /// Directory to write the PNGs into (created if needed): idID_diffuse.png,
+    /// idID_reflection.png, idID_combined.png and idID_map.png per id (reflection and map
+    /// only for objects with a reflection map).
+    #[arg(short, long, value_name = "DIR")]
+    pub output: PathBuf,
+    /// Side of the LitSphere images in pixels.
+    #[arg(long, default_value_t = 256, value_name = "PIXELS")]
+    pub size: usize,
+    /// Preview these ids only (comma-separated; default: every id of the file).
+    #[arg(long, value_name = "ID,...", value_delimiter = ',', allow_negative_numbers = true)]
+    pub ids: Vec<f32>,
+    /// Exposure of the PNGs in stops.
     #[arg(long, default_value_t = 0.0, value_name = "STOPS", allow_negative_numbers = true)]
     pub exposure: f32,
 }

@@ -5,10 +5,13 @@
 //! (`bumped.exr`: its Normal pass is the modified normal buffer, its Combined the ground
 //! truth) and the camera (`camera.json`). The demo reconstructs the edited ids from the
 //! unbumped passes, reshades the bumped normals, and compares the result and the unedited
-//! beauty ("do nothing") with the ground truth on the edited pixels.
+//! beauty ("do nothing") with the ground truth on the edited pixels. It also writes the
+//! previews of every reconstructed id (LitSpheres and reflection maps, as `shapecomp
+//! preview` does).
 
 use crate::cli::DemoArgs;
 use crate::common::{in_file, CliError, CliResult};
+use crate::preview;
 use crate::report::{fmt_id, reconstruction};
 use shapecomp::core::camera::Camera;
 use shapecomp::core::frame::{FrameInputs, NormalSpace};
@@ -29,6 +32,9 @@ use std::time::Instant;
 const PASSES: &[u8] = include_bytes!("../../../tests/data/sample/passes.exr");
 const BUMPED: &[u8] = include_bytes!("../../../tests/data/sample/bumped.exr");
 const CAMERA: &str = include_str!("../../../tests/data/sample/camera.json");
+
+/// Side of the LitSphere previews the demo writes, in pixels.
+const DEMO_PREVIEW_SIZE: usize = 256;
 
 struct Sample<'a> {
     passes: Cow<'a, [u8]>,
@@ -183,6 +189,11 @@ pub fn run(args: &DemoArgs) -> CliResult<()> {
     Rgb8::from_linear(&truth, args.exposure).write(path("ground_truth.png"))?;
     Rgb8::from_normals(&camera_space_normals(&frame, &modified)).write(path("modified_normals.png"))?;
 
+    let mut previews = Vec::new();
+    for env in envs.objects() {
+        previews.extend(preview::write_object(dir, env, DEMO_PREVIEW_SIZE, args.exposure)?);
+    }
+
     let ((after_e, before_e), per_id) = errors(&frame, &modified, &result, &truth);
     let mut out = String::new();
     let _ =
@@ -229,9 +240,11 @@ pub fn run(args: &DemoArgs) -> CliResult<()> {
         ("ground_truth.png", "the bumped render"),
         ("modified_normals.png", "the bumped normals, camera space, (n+1)/2"),
     ];
-    let width = files.iter().map(|(n, _)| path(n).len()).max().unwrap_or(0);
-    for (name, what) in files {
-        let _ = writeln!(out, "  {:<width$}  {what}", path(name));
+    let mut lines: Vec<(String, String)> = files.iter().map(|(n, what)| (path(n), what.to_string())).collect();
+    lines.extend(previews.into_iter().map(|w| (w.path.display().to_string(), w.what)));
+    let width = lines.iter().map(|(p, _)| p.len()).max().unwrap_or(0);
+    for (p, what) in lines {
+        let _ = writeln!(out, "  {p:<width$}  {what}");
     }
     print!("{out}");
     Ok(())

@@ -1,14 +1,15 @@
 //! The `shapecomp` command line: multilayer EXR in, EXR (+ PNG previews) out.
 //!
-//! Subcommands: `info`, `reconstruct`, `recomposite`, `demo` (see `--help`). Exit status:
-//! 0 on success, 1 on an error (one line on stderr, `shapecomp: error: ...`, naming the
-//! file, buffer or channel), 2 on a usage error (from clap).
+//! Subcommands: `info`, `reconstruct`, `recomposite`, `demo`, `preview` (see `--help`).
+//! Exit status: 0 on success, 1 on an error (one line on stderr, `shapecomp: error: ...`,
+//! naming the file, buffer or channel), 2 on a usage error (from clap).
 #![forbid(unsafe_code)]
 
 mod cli;
 mod common;
 mod demo;
 mod info;
+mod preview;
 mod recomposite;
 mod reconstruct;
 mod report;
@@ -35,6 +36,7 @@ fn main() -> ExitCode {
             recomposite::run(a)
         }
         Command::Demo(a) => demo::run(a),
+        Command::Preview(a) => preview::run(a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
