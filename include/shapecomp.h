@@ -109,6 +109,20 @@ typedef struct ShapecompReconstructOptions {
      * Number of floats at `ids`.
      */
     size_t id_count;
+    /**
+     * Non-zero (the default): also reconstruct reflection environments where the frame has
+     * a reflection pass. Zero: the reflection term stays as rendered.
+     */
+    uint32_t reflection;
+    /**
+     * Texels per face side of the reflection maps, 8 to 4096; 0 (the default) chooses it
+     * from each object's footprint (64 to 1024).
+     */
+    uint32_t map_size;
+    /**
+     * Relative tolerance at which reflection hole filling stops, > 0 (default 1e-3).
+     */
+    float hole_fill_tolerance;
 } ShapecompReconstructOptions;
 
 /**
@@ -220,6 +234,10 @@ typedef struct ShapecompFrame {
      */
     struct ShapecompImage alpha;
     /**
+     * Camera depth, first channel; optional.
+     */
+    struct ShapecompImage depth;
+    /**
      * The camera, or NULL: orthographic, normals taken as camera space (then
      * `normal_space` must be CAMERA).
      */
@@ -257,38 +275,9 @@ typedef struct ShapecompObjectInfo {
 } ShapecompObjectInfo;
 
 /**
- * How reshaded terms are combined with the beauty (one of the `SHAPECOMP_COMPOSITION_*`
- * values).
+ * What `shapecomp_environments_preview` renders (one of the `SHAPECOMP_PREVIEW_*` values).
  */
-typedef uint32_t ShapecompComposition;
-
-/**
- * Parameters of `shapecomp_recomposite`. Initialize with
- * `shapecomp_recomposite_params_default`, then change fields.
- */
-typedef struct ShapecompRecompositeParams {
-    /**
-     * `sizeof(ShapecompRecompositeParams)`, set by the `_default` function.
-     */
-    uint32_t struct_size;
-    /**
-     * Gain kD on the diffuse term, finite and ≥ 0 (1 = as rendered).
-     */
-    float k_diffuse;
-    /**
-     * Gain kR on the reflection term, finite and ≥ 0 (1 = as rendered).
-     */
-    float k_reflection;
-    /**
-     * A `SHAPECOMP_COMPOSITION_*` value.
-     */
-    ShapecompComposition composition;
-    /**
-     * γ of `SHAPECOMP_COMPOSITION_GAMMA`, finite and > 0 (default 2.2); read only for that
-     * composition.
-     */
-    float gamma;
-} ShapecompRecompositeParams;
+typedef uint32_t ShapecompPreviewKind;
 
 /**
  * A writable image in caller memory; same fields and rules as `ShapecompImage`.
@@ -321,6 +310,46 @@ typedef struct ShapecompMutImage {
 } ShapecompMutImage;
 
 /**
+ * How reshaded terms are combined with the beauty (one of the `SHAPECOMP_COMPOSITION_*`
+ * values).
+ */
+typedef uint32_t ShapecompComposition;
+
+/**
+ * Parameters of `shapecomp_recomposite`. Initialize with
+ * `shapecomp_recomposite_params_default`, then change fields.
+ */
+typedef struct ShapecompRecompositeParams {
+    /**
+     * `sizeof(ShapecompRecompositeParams)`, set by the `_default` function.
+     */
+    uint32_t struct_size;
+    /**
+     * Gain kD on the diffuse term, finite and ≥ 0 (1 = as rendered).
+     */
+    float k_diffuse;
+    /**
+     * Gain kR on the reflection term, finite and ≥ 0 (1 = as rendered).
+     */
+    float k_reflection;
+    /**
+     * A `SHAPECOMP_COMPOSITION_*` value.
+     */
+    ShapecompComposition composition;
+    /**
+     * γ of `SHAPECOMP_COMPOSITION_GAMMA`, finite and > 0 (default 2.2); read only for that
+     * composition.
+     */
+    float gamma;
+    /**
+     * ε of Eq. 5.4 in radians, finite and > 0 (default 0.005π): the angle between the
+     * original and modified reflection vectors at which the reconstructed reflection fully
+     * replaces the rendered one.
+     */
+    float epsilon;
+} ShapecompRecompositeParams;
+
+/**
  * What `shapecomp_recomposite` did, in pixels.
  */
 typedef struct ShapecompRecompositeReport {
@@ -347,6 +376,16 @@ typedef struct ShapecompRecompositeReport {
      * rendered).
      */
     uint64_t masked;
+    /**
+     * Reshaded pixels whose diffuse lookup direction is far from every normal the object
+     * showed: blended toward the rendered diffuse shading.
+     */
+    uint64_t diffuse_fallback;
+    /**
+     * Reshaded pixels whose reflection lookup direction is far from every direction the
+     * object's pixels covered: blended toward the rendered reflection.
+     */
+    uint64_t reflection_fallback;
 } ShapecompRecompositeReport;
 
 /**
@@ -401,6 +440,32 @@ typedef struct ShapecompRecompositeReport {
  * 32-bit IEEE float samples (`float`), the only format of this ABI version.
  */
 #define SHAPECOMP_FORMAT_F32 0
+
+/**
+ * LitSphere of the diffuse environment, D(n): a square image of any side.
+ */
+#define SHAPECOMP_PREVIEW_DIFFUSE 0
+
+/**
+ * LitSphere of the reflection environment at the reflected view direction, R(r): a square
+ * image. Objects without a reflection map fail with `SHAPECOMP_STATUS_MISSING_BUFFER`.
+ */
+#define SHAPECOMP_PREVIEW_REFLECTION 1
+
+/**
+ * LitSphere of D(n) + R(r) (D(n) alone for objects without a reflection map): a square
+ * image.
+ */
+#define SHAPECOMP_PREVIEW_COMBINED 2
+
+/**
+ * The dual-paraboloid reflection map as stored: `2 * s` by `s` pixels for a map of `s`
+ * texels per face side (`shapecomp_environments_map_size`), front face left, back face
+ * right, hole-filled texels blended with a red/white checkerboard, ghost texels (outside
+ * the faces' unit disks) dimmed to a quarter. Objects without a map fail with
+ * `SHAPECOMP_STATUS_MISSING_BUFFER`.
+ */
+#define SHAPECOMP_PREVIEW_MAP 3
 
 /**
  * `out = I + α·((kD·D~ − D0) + (kR·R~ − R0))`: linear, scene-referred beauty (default).
@@ -624,6 +689,50 @@ ShapecompStatus shapecomp_last_error(char *buf, size_t len, size_t *needed);
  * `ShapecompFrame`.
  */
 ShapecompStatus shapecomp_frame_default(struct ShapecompFrame *out);
+
+/**
+ * Writes to `*out_size` the texels per face side of the reflection map of object `id`
+ * (the MAP preview is `2 * size` by `size` pixels), or 0 when the object has no
+ * reflection map.
+ *
+ * Fails with `SHAPECOMP_STATUS_INVALID_PARAMETER` when `id` is not in the handle.
+ *
+ * # Safety
+ * `envs` must be NULL or a live handle; `out_size` must be NULL or point to a writable
+ * `uint32_t`.
+ */
+ShapecompStatus shapecomp_environments_map_size(const struct ShapecompEnvironments *envs,
+                                                float id,
+                                                uint32_t *out_size);
+
+/**
+ * Renders a preview of object `id` into `out` (see the `SHAPECOMP_PREVIEW_*` kinds).
+ *
+ * `out` needs at least 3 channels and any row stride (negative for bottom-up). A
+ * LitSphere is square (`width == height`, 1 to 16384 pixels; the sphere's silhouette is the
+ * inscribed disk, antialiased over 4x4 sub-pixel samples, background 0); the MAP is
+ * exactly `2 * s` by `s` for `s` from `shapecomp_environments_map_size`. Channels: RGB
+ * (linear, premultiplied by coverage), alpha in channel 3 when there is one (1 for the
+ * MAP), 0 in channels past 4; row padding is not written.
+ *
+ * Failures: `id` not in the handle (`SHAPECOMP_STATUS_INVALID_PARAMETER`), an unknown
+ * `kind` (`SHAPECOMP_STATUS_UNKNOWN_ENUM`), REFLECTION or MAP for an object without a
+ * reflection map (`SHAPECOMP_STATUS_MISSING_BUFFER`), a LitSphere output that is not
+ * square or too large (`SHAPECOMP_STATUS_INVALID_BUFFER`), a MAP output of another size
+ * (`SHAPECOMP_STATUS_SIZE_MISMATCH`), fewer than 3 channels
+ * (`SHAPECOMP_STATUS_TOO_FEW_CHANNELS`), and the descriptor errors of every image. Every
+ * argument is validated before `out` is written: on any failure except
+ * `SHAPECOMP_STATUS_PANIC` the output is untouched.
+ *
+ * # Safety
+ * `envs` must be NULL or a live handle; `out` must be NULL or point to a readable
+ * descriptor of memory that is writable for its whole extent and not accessed by another
+ * thread during the call.
+ */
+ShapecompStatus shapecomp_environments_preview(const struct ShapecompEnvironments *envs,
+                                               float id,
+                                               ShapecompPreviewKind kind,
+                                               const struct ShapecompMutImage *out);
 
 /**
  * Writes the default recomposite parameters (kD = kR = 1, linear, γ = 2.2) to `out`.

@@ -38,6 +38,7 @@ pub mod error;
 pub mod frame;
 pub mod handle;
 pub mod image;
+pub mod preview;
 pub mod recomposite;
 pub mod status;
 pub mod version;
@@ -50,6 +51,7 @@ pub use frame::{
     SHAPECOMP_NORMAL_SPACE_WORLD, SHAPECOMP_SHADING_FORM_SPLIT, SHAPECOMP_SHADING_FORM_TOTAL,
 };
 pub use image::{ShapecompFormat, ShapecompImage, ShapecompMutImage, SHAPECOMP_FORMAT_F32};
+pub use preview::*;
 pub use recomposite::*;
 pub use status::*;
 pub use version::*;
