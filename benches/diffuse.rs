@@ -7,11 +7,16 @@
 //! gives the time of one plain parallel pass that reads the same normals and shading — the
 //! memory floor of one pass over the inputs.
 //!
+//! The last row is the same QP through the generic row interface (SH basis rows filled per
+//! block, f64 basis-product Gram and f64 scan): the kernels `fit_diffuse` used before the
+//! quadratic (moment) kernels, as a baseline measured in the same run.
+//!
 //! Prints markdown table rows.
 
 use glam::{DVec3, Vec3};
 use rayon::prelude::*;
-use shapecomp::core::diffuse::{fit_diffuse, fit_least_squares, DiffuseOptions};
+use shapecomp::core::diffuse::{fit_diffuse, fit_least_squares, regularizer, DiffuseOptions};
+use shapecomp::core::qp::{self, Block, EnvelopeOptions, EnvelopeRows};
 use shapecomp::core::sh;
 use std::time::Instant;
 
@@ -92,6 +97,42 @@ fn time<T>(mut f: impl FnMut() -> T) -> (f64, f64, f64, T) {
     (med, min, cpu, r)
 }
 
+/// Order-2 SH rows through the generic interface: basis values filled per block (`f32`
+/// basis, as `f64`), cells from a 16×16 grid over the normals' (x, y) per hemisphere.
+struct BasisRows<'a> {
+    normals: &'a [Vec3],
+    shading: &'a [[f32; 3]],
+}
+
+impl EnvelopeRows for BasisRows<'_> {
+    fn rows(&self) -> usize {
+        self.normals.len()
+    }
+    fn cols(&self) -> usize {
+        9
+    }
+    fn targets(&self) -> usize {
+        3
+    }
+    fn fill_block(&self, start: usize, len: usize, block: &mut Block) {
+        for r in 0..len {
+            let y = sh::basis2_f32(self.normals[start + r]);
+            for (col, v) in block.basis.iter_mut().zip(y) {
+                col[r] = f64::from(v);
+            }
+            for c in 0..3 {
+                block.targets[c][r] = f64::from(self.shading[start + r][c]);
+            }
+        }
+    }
+    fn cell(&self, row: usize) -> u32 {
+        let n = self.normals[row];
+        let ix = (((n.x * 0.5 + 0.5) * 16.0) as u32).min(15);
+        let iy = (((n.y * 0.5 + 0.5) * 16.0) as u32).min(15);
+        (u32::from(n.z < 0.0) * 16 + iy) * 16 + ix
+    }
+}
+
 /// One parallel pass reading every normal and shading sample (fixed chunks like the fit).
 fn floor_pass(normals: &[Vec3], shading: &[[f32; 3]]) -> f32 {
     normals
@@ -111,19 +152,29 @@ fn main() {
          | max violation | floor pass ms median | floor ms min |"
     );
     println!("| --- | ---: | ---: | ---: | ---: | ---: | --- | ---: | ---: | ---: |");
-    for (name, qp) in [("QP (fit_diffuse)", true), ("least squares", false)] {
-        let (med, min, cpu, fit) = time(|| {
-            if qp {
-                fit_diffuse(&normals, &shading, &opts)
-            } else {
-                fit_least_squares(&normals, &shading, &opts)
-            }
+    let basis_rows = BasisRows { normals: &normals, shading: &shading };
+    let reg = regularizer(opts.order, normals.len(), opts.regularization);
+    let eopts = EnvelopeOptions { tolerance: opts.tolerance, ..EnvelopeOptions::default() };
+    for (name, which) in [("QP (fit_diffuse)", 0), ("least squares", 1), ("QP, generic basis-row kernels (before)", 2)]
+    {
+        let (med, min, cpu, fit) = time(|| match which {
+            0 => fit_diffuse(&normals, &shading, &opts)
+                .map(|f| (f.outer_iterations, f.active_constraints, f.max_violation)),
+            1 => fit_least_squares(&normals, &shading, &opts)
+                .map(|f| (f.outer_iterations, f.active_constraints, f.max_violation)),
+            _ => qp::fit_upper_envelope_rows(&basis_rows, &reg, &eopts).map(|f| {
+                (
+                    f.iter().map(|c| c.outer_iterations).max().unwrap_or(0),
+                    [0, 1, 2].map(|c| f[c].active_constraints),
+                    f.iter().map(|c| c.max_violation).fold(f64::NEG_INFINITY, f64::max) as f32,
+                )
+            }),
         });
         let (fmed, fmin, _, _) = time(|| floor_pass(&normals, &shading));
         match fit {
-            Ok(f) => println!(
-                "| {name} | {} | {med:.2} | {min:.2} | {cpu:.1} | {} | {:?} | {:.2e} | {fmed:.2} | {fmin:.2} |",
-                f.pixels, f.outer_iterations, f.active_constraints, f.max_violation
+            Ok((outer, active, maxv)) => println!(
+                "| {name} | {} | {med:.2} | {min:.2} | {cpu:.1} | {outer} | {active:?} | {maxv:.2e} | {fmed:.2} | {fmin:.2} |",
+                normals.len()
             ),
             Err(e) => println!("| {name} | {} | failed: {e} | | | | | | {fmed:.2} | {fmin:.2} |", normals.len()),
         }

@@ -13,7 +13,9 @@
 //! independent QP sharing one design (the SH basis of the normals), solved exactly by
 //! [`crate::core::qp::fit_upper_envelope_rows`]; the basis rows are generated on the fly
 //! from the normals in every pass (no N×9 design matrix is stored: the passes read 24 bytes
-//! per pixel instead of 60).
+//! per pixel instead of 60). Up to order 2 the basis is quadratic in the normal
+//! ([`sh::BASIS2_MONOMIALS`]), so the fit runs on the moment and f32-scan kernels of
+//! [`crate::core::qp::Quadratic`] (basis values in f64 from the f32 normal).
 //!
 //! **Regulariser**: `reg_i = λ · trace(AᵀA)/k · w_i / w_max` with `w_i = l²(l+1)²` the
 //! Laplacian-squared weight of the coefficient's band ([`sh::smoothness_weight`]); for unit
@@ -35,7 +37,7 @@
 #![allow(clippy::needless_range_loop)]
 
 use super::error::{Error, Result};
-use super::qp::{self, Block, EnvelopeFit, EnvelopeOptions, EnvelopeRows, BLOCK};
+use super::qp::{self, Block, EnvelopeFit, EnvelopeOptions, EnvelopeRows, Quadratic, BLOCK};
 use super::sh::{self, ShRgb};
 use glam::Vec3;
 
@@ -124,11 +126,12 @@ impl EnvelopeRows for ShRows<'_> {
         let normals = &self.normals[start..start + len];
         let shading = &self.shading[start..start + len];
         debug_assert!(len <= BLOCK);
-        if self.order == 2 {
+        if let Some(q) = self.quadratic() {
+            let mut y = [0.0f64; 9];
             for (r, n) in normals.iter().enumerate() {
-                let y = sh::basis2_f32(*n);
-                for j in 0..9 {
-                    block.basis[j][r] = f64::from(y[j]);
+                q.design_row(*n, &mut y);
+                for j in 0..q.cols() {
+                    block.basis[j][r] = y[j];
                 }
             }
         } else {
@@ -146,6 +149,14 @@ impl EnvelopeRows for ShRows<'_> {
                 block.targets[c][r] = f64::from(s[c]);
             }
         }
+    }
+    /// Orders ≤ 2: the basis polynomials over the monomials of the normal, in `f64`.
+    fn quadratic(&self) -> Option<Quadratic<'_>> {
+        (self.order <= 2).then(|| Quadratic {
+            points: self.normals,
+            targets: self.shading,
+            columns: &sh::BASIS2_MONOMIALS[..sh::num_coeffs(self.order)],
+        })
     }
     fn cell(&self, row: usize) -> u32 {
         let Some(n) = self.normals.get(row) else { return qp::NO_CELL };
@@ -215,4 +226,110 @@ pub fn fit_least_squares(normals: &[Vec3], shading: &[[f32; 3]], opts: &DiffuseO
     let reg = regularizer(opts.order, normals.len(), opts.regularization);
     let fits = qp::fit_least_squares_rows(&src, &reg)?;
     to_fit(opts.order, normals.len(), &fits)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use glam::DVec3;
+
+    /// Normals over most of the sphere, shading from an order-2 environment darkened in a
+    /// few regions (so that constraints are active); 7 chunks of rows.
+    fn scene() -> (Vec<Vec3>, Vec<[f32; 3]>) {
+        let env = sh::directional_lights_diffuse(&[
+            (DVec3::new(0.5, 0.7, 0.6), [3.0, 2.8, 2.5]),
+            (DVec3::new(-0.8, 0.1, 0.3), [0.4, 0.6, 1.0]),
+        ]);
+        let n = 50_000;
+        let (mut normals, mut shading) = (Vec::with_capacity(n), Vec::with_capacity(n));
+        for i in 0..n {
+            let z = 1.0 - 1.8 * (i as f64 + 0.5) / n as f64;
+            let t = i as f64 * 2.399_963_229_728_653;
+            let s = (1.0 - z * z).sqrt();
+            let d = DVec3::new(s * t.cos(), s * t.sin(), z);
+            let mut y = [0.0; 9];
+            sh::eval_basis(2, d, &mut y);
+            let occ = if (i / 997) % 5 == 0 { 0.4 } else { 1.0 };
+            normals.push(d.as_vec3());
+            shading.push([0, 1, 2].map(|c| (occ * (0..9).map(|j| env[j][c] * y[j]).sum::<f64>()) as f32));
+        }
+        (normals, shading)
+    }
+
+    /// The same rows through the generic interface: `f32` basis values per block.
+    struct Generic<'a>(ShRows<'a>);
+
+    impl EnvelopeRows for Generic<'_> {
+        fn rows(&self) -> usize {
+            self.0.rows()
+        }
+        fn cols(&self) -> usize {
+            9
+        }
+        fn targets(&self) -> usize {
+            3
+        }
+        fn fill_block(&self, start: usize, len: usize, block: &mut Block) {
+            for r in 0..len {
+                let y = sh::basis2_f32(self.0.normals[start + r]);
+                for j in 0..9 {
+                    block.basis[j][r] = f64::from(y[j]);
+                }
+                for c in 0..3 {
+                    block.targets[c][r] = f64::from(self.0.shading[start + r][c]);
+                }
+            }
+        }
+        fn cell(&self, row: usize) -> u32 {
+            self.0.cell(row)
+        }
+    }
+
+    #[test]
+    fn quadratic_kernels_are_deterministic_across_thread_counts() {
+        let (normals, shading) = scene();
+        let opts = DiffuseOptions::default();
+        let fits: Vec<DiffuseFit> = [1, 2, 3, 5]
+            .iter()
+            .map(|&threads| {
+                let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
+                pool.install(|| fit_diffuse(&normals, &shading, &opts)).unwrap()
+            })
+            .collect();
+        assert!(fits[0].active_constraints.iter().all(|&a| a > 0), "{:?}", fits[0].active_constraints);
+        for f in &fits[1..] {
+            assert_eq!(f, &fits[0]);
+            for (a, b) in f.sh.coeffs().iter().zip(fits[0].sh.coeffs()) {
+                assert_eq!(a.map(f32::to_bits), b.map(f32::to_bits));
+            }
+        }
+    }
+
+    #[test]
+    fn quadratic_kernels_agree_with_the_generic_basis_rows() {
+        let (normals, shading) = scene();
+        let opts = DiffuseOptions::default();
+        let fast = fit_diffuse(&normals, &shading, &opts).unwrap();
+        let src = Generic(rows(&normals, &shading, &opts).unwrap());
+        let reg = regularizer(2, normals.len(), opts.regularization);
+        let eopts = EnvelopeOptions { tolerance: opts.tolerance, ..EnvelopeOptions::default() };
+        let slow = qp::fit_upper_envelope_rows(&src, &reg, &eopts).unwrap();
+        let data_max = shading.iter().flatten().fold(0.0f32, |m, v| m.max(*v));
+        for c in 0..3 {
+            let a = fast.sh.channel(c);
+            for (j, b) in slow[c].coeffs.iter().enumerate() {
+                assert!((a[j] - b).abs() < 1e-4 * f64::from(data_max), "channel {c} coefficient {j}: {} vs {b}", a[j]);
+            }
+            assert_eq!(fast.active_constraints[c], slow[c].active_constraints);
+            assert!(fast.max_violation <= opts.tolerance as f32 * data_max);
+            let rms = slow[c].rms_residual as f32;
+            assert!(
+                (fast.rms_residual[c] - rms).abs() <= 1e-4 * rms + 1e-6 * data_max,
+                "{} vs {rms}",
+                fast.rms_residual[c]
+            );
+        }
+        let lsq = fit_least_squares(&normals, &shading, &opts).unwrap();
+        assert!(lsq.max_violation > fast.max_violation);
+    }
 }

@@ -204,6 +204,21 @@ pub fn basis2_f32(d: Vec3) -> [f32; 9] {
     ]
 }
 
+/// The order-2 basis as polynomials of the direction: `Y_i(x, y, z) = Σ_m
+/// BASIS2_MONOMIALS[i][m] · mono_m` with `mono = [1, x, y, z, xx, xy, xz, yy, yz, zz]` (the
+/// same polynomials as [`eval_basis`]; rows `..1` and `..4` are the order-0 and order-1 bases).
+pub const BASIS2_MONOMIALS: [[f64; 10]; 9] = [
+    [K00, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+    [0.0, 0.0, K1, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+    [0.0, 0.0, 0.0, K1, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+    [0.0, K1, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+    [0.0, 0.0, 0.0, 0.0, 0.0, K2N2, 0.0, 0.0, 0.0, 0.0],
+    [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, K2N2, 0.0],
+    [-K20, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 3.0 * K20],
+    [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, K2N2, 0.0, 0.0, 0.0],
+    [0.0, 0.0, 0.0, 0.0, K22, 0.0, 0.0, -K22, 0.0, 0.0],
+];
+
 /// Gauss–Legendre nodes and weights on [-1, 1] (Newton on P_n; exact for degree ≤ 2n−1).
 #[must_use]
 pub fn gauss_legendre(n: usize) -> Vec<(f64, f64)> {
@@ -576,6 +591,22 @@ mod tests {
             let b2 = basis2_f32(d.as_vec3());
             for i in 0..9 {
                 assert_eq!(b2[i], y32[i]);
+            }
+        }
+    }
+
+    #[test]
+    fn monomial_form_of_the_order_2_basis_matches_eval_basis() {
+        let mut y = [0.0; 9];
+        for k in 0..200 {
+            let d =
+                DVec3::new((k as f64 * 0.37).sin(), (k as f64 * 0.91).cos(), (k as f64 * 0.13).sin() - 0.2).normalize();
+            eval_basis(2, d, &mut y);
+            let (x, yy, z) = (d.x, d.y, d.z);
+            let mono = [1.0, x, yy, z, x * x, x * yy, x * z, yy * yy, yy * z, z * z];
+            for i in 0..9 {
+                let v: f64 = (0..10).map(|m| BASIS2_MONOMIALS[i][m] * mono[m]).sum();
+                assert!((v - y[i]).abs() < 1e-14, "i={i}: {v} vs {}", y[i]);
             }
         }
     }

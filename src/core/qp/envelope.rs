@@ -5,6 +5,7 @@
 
 use super::dense::{GoldfarbIdnani, QpSolution};
 use super::kernels::{normal_equations, scan, Normal};
+use super::quadratic::Quadratic;
 use super::{BLOCK, MAX_TARGETS, MAX_UNKNOWNS, NO_CELL};
 use crate::core::error::{Error, Result};
 use rayon::prelude::*;
@@ -48,6 +49,13 @@ pub trait EnvelopeRows: Sync {
     /// Name of the input for error messages.
     fn label(&self) -> &str {
         "rows"
+    }
+    /// The design as quadratic polynomials of a per-row point, when it is one (three
+    /// targets, same rows and columns; [`Self::fill_block`] must then give the same values
+    /// as [`Quadratic::design_row`]). The streaming passes then use moment and polynomial
+    /// kernels instead of filled blocks.
+    fn quadratic(&self) -> Option<Quadratic<'_>> {
+        None
     }
 }
 

@@ -4,6 +4,7 @@
 //! docs on accumulation and determinism).
 
 use super::envelope::{Block, EnvelopeRows};
+use super::quadratic::{moments_block, residuals32_block, QBlock, QBlock32, Quadratic, MONOMIALS};
 use super::{BLOCK, CHUNK_ROWS, MAX_TARGETS, MAX_UNKNOWNS, NO_CELL};
 use crate::core::error::{Error, Result};
 use rayon::prelude::*;
@@ -119,31 +120,166 @@ fn for_blocks<R: EnvelopeRows>(rows: &R, chunk: usize, block: &mut Block, mut f:
     }
 }
 
+/// Per-chunk candidate tracking: per target, the largest target of each group of
+/// [`WINNER_BLOCKS`] blocks becomes a winner of its cell.
+struct Groups {
+    best: [(f64, usize); MAX_TARGETS],
+}
+
+impl Groups {
+    fn new() -> Self {
+        Groups { best: [(f64::NEG_INFINITY, 0); MAX_TARGETS] }
+    }
+
+    /// Max |b| and the group's best row of block `start..start + len`, for `nt` targets.
+    #[inline]
+    fn block(&mut self, targets: &[[f64; BLOCK]], nt: usize, start: usize, len: usize, bmax: &mut [f64; MAX_TARGETS]) {
+        for t in 0..nt {
+            let tg = &targets[t];
+            let mut mx = [0.0f64; 4];
+            for c in tg.chunks_exact(4) {
+                for l in 0..4 {
+                    mx[l] = mx[l].max(c[l].abs());
+                }
+            }
+            bmax[t] = mx.iter().fold(bmax[t], |m, v| m.max(*v));
+            let mut best = 0;
+            for r in 1..len {
+                if tg[r] > tg[best] {
+                    best = r;
+                }
+            }
+            // Strictly greater: on ties the earlier row stays.
+            if tg[best] > self.best[t].0 {
+                self.best[t] = (tg[best], start + best);
+            }
+        }
+    }
+
+    /// Ends a group (after its last block, and at the end of a chunk).
+    fn flush<R: EnvelopeRows>(&mut self, rows: &R, nt: usize, out: &mut Vec<(u32, u8, f64, u32)>) {
+        for (t, g) in self.best.iter_mut().enumerate().take(nt) {
+            if g.0 > f64::NEG_INFINITY {
+                let cell = rows.cell(g.1);
+                if cell != NO_CELL {
+                    out.push((cell, t as u8, g.0, g.1 as u32));
+                }
+            }
+            *g = (f64::NEG_INFINITY, 0);
+        }
+    }
+
+    fn after_block<R: EnvelopeRows>(&mut self, rows: &R, nt: usize, start: usize, out: &mut Vec<(u32, u8, f64, u32)>) {
+        if (start / BLOCK) % WINNER_BLOCKS == WINNER_BLOCKS - 1 {
+            self.flush(rows, nt, out);
+        }
+    }
+}
+
+fn empty_sums() -> ChunkSums {
+    ChunkSums {
+        gram: [0.0; MAX_UNKNOWNS * (MAX_UNKNOWNS + 1) / 2],
+        atb: [[0.0; MAX_UNKNOWNS]; MAX_TARGETS],
+        bsum: [0.0; MAX_TARGETS],
+        bmax: [0.0; MAX_TARGETS],
+        winners: Vec::new(),
+    }
+}
+
+/// Moments, target moments and candidates of one chunk of a quadratic source.
+#[inline(never)]
+fn quadratic_chunk<R: EnvelopeRows>(rows: &R, q: &Quadratic<'_>, chunk: usize, block: &mut QBlock) -> ChunkSums {
+    let (nt, n) = (3, q.rows());
+    let mut s = empty_sums();
+    let mut groups = Groups::new();
+    let end = ((chunk + 1) * CHUNK_ROWS).min(n);
+    let mut start = chunk * CHUNK_ROWS;
+    let mut tmom = [[0.0f64; MONOMIALS]; 3];
+    while start < end {
+        let len = BLOCK.min(end - start);
+        block.load(q, start, len);
+        moments_block(block, &mut s.gram, &mut tmom);
+        groups.block(&block.b, nt, start, len, &mut s.bmax);
+        groups.after_block(rows, nt, start, &mut s.winners);
+        start += len;
+    }
+    groups.flush(rows, nt, &mut s.winners);
+    dedup_winners(&mut s.winners);
+    for t in 0..nt {
+        s.atb[t][..MONOMIALS].copy_from_slice(&tmom[t]);
+        s.bsum[t] = tmom[t][0];
+    }
+    s
+}
+
+/// The Gram pass of a quadratic source: per chunk the moments (in `gram[1..35]`) and target
+/// moments (in `atb[t][..10]`), reduced in chunk order, then `P M Pᵀ` and `P m_b`.
+fn normal_equations_quadratic<R: EnvelopeRows>(rows: &R, q: &Quadratic<'_>) -> Result<Normal> {
+    let (k, nt, n) = (q.cols(), 3, q.rows());
+    let sums: Vec<ChunkSums> = (0..chunk_count(n))
+        .into_par_iter()
+        .map_init(QBlock::boxed, |block, chunk| quadratic_chunk(rows, q, chunk, block))
+        .collect();
+    let mut moments = [0.0f64; 35];
+    let mut tmom = [[0.0f64; MONOMIALS]; 3];
+    let mut bmax = vec![0.0f64; nt];
+    let mut winners = Vec::new();
+    for (chunk, s) in sums.iter().enumerate() {
+        let finite = s.gram[1..35].iter().all(|v| v.is_finite())
+            && (0..nt).all(|t| s.atb[t][..MONOMIALS].iter().all(|v| v.is_finite()));
+        if !finite {
+            return Err(locate_non_finite(rows, chunk));
+        }
+        for (m, v) in moments[1..].iter_mut().zip(&s.gram[1..35]) {
+            *m += v;
+        }
+        for t in 0..nt {
+            for m in 0..MONOMIALS {
+                tmom[t][m] += s.atb[t][m];
+            }
+            bmax[t] = bmax[t].max(s.bmax[t]);
+        }
+        winners.extend_from_slice(&s.winners);
+    }
+    moments[0] = n as f64;
+    let gram = q.gram(&moments);
+    if gram.len() != k * k {
+        return Err(Error::Solver("internal: quadratic Gram of the wrong size".into()));
+    }
+    let atb = tmom.iter().map(|tm| q.atb(tm)).collect();
+    Ok(Normal { gram, atb, bmax, candidates: candidates(winners, nt) })
+}
+
+/// Per target the candidate rows, ascending: per (target, cell) the largest winner.
+fn candidates(mut winners: Vec<(u32, u8, f64, u32)>, nt: usize) -> Vec<Vec<u32>> {
+    dedup_winners(&mut winners);
+    let mut candidates = vec![Vec::new(); nt];
+    for w in winners {
+        candidates[usize::from(w.1)].push(w.3);
+    }
+    for c in &mut candidates {
+        c.sort_unstable();
+    }
+    candidates
+}
+
+/// The quadratic form of a source, when it has one that matches its sizes.
+fn quadratic_of<R: EnvelopeRows>(rows: &R) -> Option<Quadratic<'_>> {
+    rows.quadratic().filter(|q| {
+        q.rows() == rows.rows() && q.targets.len() == q.rows() && q.cols() == rows.cols() && rows.targets() == 3
+    })
+}
+
 pub(super) fn normal_equations<R: EnvelopeRows>(rows: &R) -> Result<Normal> {
+    if let Some(q) = quadratic_of(rows) {
+        return normal_equations_quadratic(rows, &q);
+    }
     let (k, nt, n) = (rows.cols(), rows.targets(), rows.rows());
     let sums: Vec<ChunkSums> = (0..chunk_count(n))
         .into_par_iter()
         .map_init(Block::boxed, |block, chunk| {
-            let mut s = ChunkSums {
-                gram: [0.0; MAX_UNKNOWNS * (MAX_UNKNOWNS + 1) / 2],
-                atb: [[0.0; MAX_UNKNOWNS]; MAX_TARGETS],
-                bsum: [0.0; MAX_TARGETS],
-                bmax: [0.0; MAX_TARGETS],
-                winners: Vec::new(),
-            };
-            // Candidate per target: the largest target of each group of WINNER_BLOCKS blocks.
-            let mut group = [(f64::NEG_INFINITY, 0usize); MAX_TARGETS];
-            let flush = |group: &mut [(f64, usize); MAX_TARGETS], out: &mut Vec<(u32, u8, f64, u32)>| {
-                for (t, g) in group.iter_mut().enumerate().take(nt) {
-                    if g.0 > f64::NEG_INFINITY {
-                        let cell = rows.cell(g.1);
-                        if cell != NO_CELL {
-                            out.push((cell, t as u8, g.0, g.1 as u32));
-                        }
-                    }
-                    *g = (f64::NEG_INFINITY, 0);
-                }
-            };
+            let mut s = empty_sums();
+            let mut groups = Groups::new();
             for_blocks(rows, chunk, block, |start, len, b| {
                 if k == 9 {
                     gram_block_9(b, nt, &mut s.gram, &mut s.atb);
@@ -151,34 +287,19 @@ pub(super) fn normal_equations<R: EnvelopeRows>(rows: &R) -> Result<Normal> {
                     gram_block_generic(b, k, nt, &mut s.gram, &mut s.atb);
                 }
                 for t in 0..nt {
-                    let tg = &b.targets[t];
-                    // Σb (a NaN/inf probe) and max|b|, in independent lanes.
+                    // Σb: a NaN/inf probe.
                     let mut sum = [0.0f64; 4];
-                    let mut mx = [0.0f64; 4];
-                    for c in tg.chunks_exact(4) {
+                    for c in b.targets[t].chunks_exact(4) {
                         for l in 0..4 {
                             sum[l] += c[l];
-                            mx[l] = mx[l].max(c[l].abs());
                         }
                     }
                     s.bsum[t] += (sum[0] + sum[2]) + (sum[1] + sum[3]);
-                    s.bmax[t] = mx.iter().fold(s.bmax[t], |m, v| m.max(*v));
-                    let mut best = 0;
-                    for r in 1..len {
-                        if tg[r] > tg[best] {
-                            best = r;
-                        }
-                    }
-                    // Strictly greater: on ties the earlier row stays.
-                    if tg[best] > group[t].0 {
-                        group[t] = (tg[best], start + best);
-                    }
                 }
-                if (start / BLOCK) % WINNER_BLOCKS == WINNER_BLOCKS - 1 {
-                    flush(&mut group, &mut s.winners);
-                }
+                groups.block(&b.targets, nt, start, len, &mut s.bmax);
+                groups.after_block(rows, nt, start, &mut s.winners);
             });
-            flush(&mut group, &mut s.winners);
+            groups.flush(rows, nt, &mut s.winners);
             dedup_winners(&mut s.winners);
             s
         })
@@ -214,16 +335,7 @@ pub(super) fn normal_equations<R: EnvelopeRows>(rows: &R) -> Result<Normal> {
             idx += 1;
         }
     }
-    // Per (target, cell): the largest winner (ties: lowest row).
-    dedup_winners(&mut winners);
-    let mut candidates = vec![Vec::new(); nt];
-    for w in winners {
-        candidates[usize::from(w.1)].push(w.3);
-    }
-    for c in &mut candidates {
-        c.sort_unstable();
-    }
-    Ok(Normal { gram, atb, bmax, candidates })
+    Ok(Normal { gram, atb, bmax, candidates: candidates(winners, nt) })
 }
 
 /// Keeps, per (target, cell), the largest value (ties: lowest row) — a total order, so the
@@ -267,6 +379,75 @@ fn by_violation(a: &(f64, u32, u32), b: &(f64, u32, u32)) -> std::cmp::Ordering 
     b.0.total_cmp(&a.0).then(a.1.cmp(&b.1))
 }
 
+/// Adds the residuals `v[..len]` of rows `start..` to `o`: sum of squares (when `with_ss`),
+/// maximum, and the rows above `tol`. Padding rows (≥ len) hold `v = 0`: harmless for the
+/// sum of squares, excluded from the maximum.
+#[inline]
+fn take_residuals<R: EnvelopeRows>(
+    rows: &R,
+    v: &[f64; BLOCK],
+    start: usize,
+    len: usize,
+    tol: f64,
+    with_ss: bool,
+    o: &mut ScanOut,
+) {
+    let (mut ss, mut mx) = ([0.0f64; 4], [f64::NEG_INFINITY; 4]);
+    for r in (0..BLOCK).step_by(4) {
+        for l in 0..4 {
+            let vi = v[r + l];
+            ss[l] += vi * vi;
+            mx[l] = if vi > mx[l] && r + l < len { vi } else { mx[l] };
+        }
+    }
+    if with_ss {
+        o.ss += (ss[0] + ss[2]) + (ss[1] + ss[3]);
+    }
+    let m = mx[0].max(mx[1]).max(mx[2].max(mx[3]));
+    o.maxv = o.maxv.max(m);
+    if m > tol {
+        for (r, &vi) in v[..len].iter().enumerate() {
+            if vi > tol {
+                o.worst.push((vi, (start + r) as u32, rows.cell(start + r)));
+            }
+        }
+    }
+}
+
+/// `v = b − A c` in `f64` over one filled block (zero on padding rows): the evaluation the
+/// working-set solves use.
+#[inline]
+fn residuals64(b: &Block, k: usize, t: usize, c: &[f64], v: &mut [f64; BLOCK]) {
+    let mut acc = [0.0f64; BLOCK];
+    for j in 0..k {
+        let cj = c[j];
+        for (a, y) in acc.iter_mut().zip(&b.basis[j]) {
+            *a += cj * y;
+        }
+    }
+    for r in 0..BLOCK {
+        v[r] = b.targets[t][r] - acc[r];
+    }
+}
+
+/// Maximum of `v[..len]` and sum of squares of `v` (padding rows hold 0), in four lanes.
+#[inline]
+fn stats32(v: &[f32; BLOCK], len: usize) -> (f32, f64) {
+    let (mut ss, mut mx) = ([0.0f32; 4], [f32::NEG_INFINITY; 4]);
+    for r in (0..BLOCK).step_by(4) {
+        for l in 0..4 {
+            let vi = v[r + l];
+            ss[l] += vi * vi;
+            mx[l] = if vi > mx[l] && r + l < len { vi } else { mx[l] };
+        }
+    }
+    let mut ss = f64::from((ss[0] + ss[2]) + (ss[1] + ss[3]));
+    if !ss.is_finite() {
+        ss = v.iter().map(|x| f64::from(*x) * f64::from(*x)).sum();
+    }
+    (mx[0].max(mx[1]).max(mx[2].max(mx[3])), ss)
+}
+
 /// Scans every row for targets `todo` with coefficients `coef[t]`, tolerance `tol[t]`.
 pub(super) fn scan<R: EnvelopeRows>(
     rows: &R,
@@ -276,45 +457,70 @@ pub(super) fn scan<R: EnvelopeRows>(
     keep: usize,
 ) -> Vec<ScanOut> {
     let k = rows.cols();
+    let quad = quadratic_of(rows);
+    let weights: Vec<[f64; MONOMIALS]> = match &quad {
+        Some(q) => todo.iter().map(|&t| q.weights(&coef[t])).collect(),
+        None => Vec::new(),
+    };
+    let weights32: Vec<[f32; MONOMIALS]> = weights.iter().map(|w| w.map(|x| x as f32)).collect();
+    let fresh = || -> Vec<ScanOut> {
+        todo.iter().map(|_| ScanOut { maxv: f64::NEG_INFINITY, ss: 0.0, worst: Vec::new() }).collect()
+    };
     let per_chunk: Vec<Vec<ScanOut>> = (0..chunk_count(rows.rows()))
         .into_par_iter()
-        .map_init(Block::boxed, |block, chunk| {
-            let mut out: Vec<ScanOut> =
-                todo.iter().map(|_| ScanOut { maxv: f64::NEG_INFINITY, ss: 0.0, worst: Vec::new() }).collect();
-            for_blocks(rows, chunk, block, |start, len, b| {
-                for (o, &t) in out.iter_mut().zip(todo) {
-                    // acc = A c over the block, then v = b − acc. Padding rows (≥ len) hold
-                    // zeros, so v = 0 there: harmless for the sum of squares, excluded from
-                    // the maximum below.
-                    let mut acc = [0.0f64; BLOCK];
-                    for j in 0..k {
-                        let cj = coef[t][j];
-                        for (a, y) in acc.iter_mut().zip(&b.basis[j]) {
-                            *a += cj * y;
+        .map(|chunk| {
+            let mut out = fresh();
+            let mut v = [0.0f64; BLOCK];
+            if let Some(q) = &quad {
+                // f32 residuals with a bound `e` on their error: a block is evaluated again in
+                // f64 (as the solves do) when its f32 maximum is within `e` of the tolerance,
+                // and wherever the f32 evaluation could overflow.
+                let mut block = QBlock32::boxed();
+                let mut exact = Block::boxed();
+                let mut v32 = [0.0f32; BLOCK];
+                let end = ((chunk + 1) * CHUNK_ROWS).min(rows.rows());
+                let mut start = chunk * CHUNK_ROWS;
+                while start < end {
+                    let len = BLOCK.min(end - start);
+                    block.load(q, start, len);
+                    let mut filled = false;
+                    for (i, (o, &t)) in out.iter_mut().zip(todo).enumerate() {
+                        let e = block.margin(t, &weights[i]);
+                        let fast = e < 1e30 && weights32[i].iter().all(|w| w.is_finite());
+                        let mut mx = f64::INFINITY;
+                        if fast {
+                            residuals32_block(&block, t, &weights32[i], len, &mut v32);
+                            let (m, ss) = stats32(&v32, len);
+                            o.ss += ss;
+                            mx = f64::from(m);
                         }
-                    }
-                    let mut v = [0.0f64; BLOCK];
-                    let (mut ss, mut mx) = ([0.0f64; 2], [f64::NEG_INFINITY; 2]);
-                    for r in (0..BLOCK).step_by(2) {
-                        for l in 0..2 {
-                            let vi = b.targets[t][r + l] - acc[r + l];
-                            v[r + l] = vi;
-                            ss[l] += vi * vi;
-                            mx[l] = if vi > mx[l] && r + l < len { vi } else { mx[l] };
-                        }
-                    }
-                    o.ss += ss[0] + ss[1];
-                    let m = mx[0].max(mx[1]);
-                    o.maxv = o.maxv.max(m);
-                    if m > tol[t] {
-                        for (r, &vi) in v[..len].iter().enumerate() {
-                            if vi > tol[t] {
-                                o.worst.push((vi, (start + r) as u32, rows.cell(start + r)));
+                        if mx > tol[t] - e {
+                            if !filled {
+                                rows.fill_block(start, len, &mut exact);
+                                if len < BLOCK {
+                                    for col in exact.basis.iter_mut().chain(exact.targets.iter_mut()) {
+                                        col[len..].fill(0.0);
+                                    }
+                                }
+                                filled = true;
                             }
+                            residuals64(&exact, k, t, &coef[t], &mut v);
+                            take_residuals(rows, &v, start, len, tol[t], !fast, o);
+                        } else {
+                            o.maxv = o.maxv.max(mx);
                         }
                     }
+                    start += len;
                 }
-            });
+            } else {
+                let mut block = Block::boxed();
+                for_blocks(rows, chunk, &mut block, |start, len, b| {
+                    for (o, &t) in out.iter_mut().zip(todo) {
+                        residuals64(b, k, t, &coef[t], &mut v);
+                        take_residuals(rows, &v, start, len, tol[t], true, o);
+                    }
+                });
+            }
             for o in &mut out {
                 if o.worst.len() > keep {
                     o.worst.select_nth_unstable_by(keep, by_violation);
@@ -324,8 +530,7 @@ pub(super) fn scan<R: EnvelopeRows>(
             out
         })
         .collect();
-    let mut total: Vec<ScanOut> =
-        todo.iter().map(|_| ScanOut { maxv: f64::NEG_INFINITY, ss: 0.0, worst: Vec::new() }).collect();
+    let mut total = fresh();
     for chunk in per_chunk {
         for (tot, o) in total.iter_mut().zip(chunk) {
             tot.maxv = tot.maxv.max(o.maxv);

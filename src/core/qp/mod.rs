@@ -37,8 +37,17 @@
 //! **Tolerance**: [`EnvelopeOptions::tolerance`] is relative: target `t` uses
 //! `tol_t = tolerance · max_i |b_ti|`; a row is violated when `b_i − A_i c > tol_t`. The GI
 //! solves enforce the working set to `tol_t / 2`, so a row the solver accepted is never
-//! re-flagged by a scan (both also evaluate `A_i c` with the same f64 operations), and the
-//! final scan's `max_violation ≤ tol_t` holds for every row.
+//! re-flagged by a scan (a scan decides every flag with the same f64 operations as the
+//! solves), and the final scan's `max_violation ≤ tol_t` holds for every row.
+//!
+//! **Quadratic sources** ([`EnvelopeRows::quadratic`], e.g. SH up to order 2 of normals) use
+//! the kernels of `quadratic.rs`: the Gram pass accumulates the 35 moments of the monomials
+//! of degree ≤ 4 (f64) instead of basis products, and the scan evaluates residuals in f32
+//! with a rigorous error bound, re-evaluating in f64 only the blocks that come within the
+//! bound of the tolerance. Violated rows and the optimum are unchanged; `max_violation` is
+//! the f64 value wherever it is within the bound of the tolerance (always so when rows are
+//! flagged), elsewhere the f32 one (off by at most the bound, ~1e-6 of the data), and
+//! `rms_residual` comes from the f32 residuals.
 //!
 //! **Determinism**: chunks of [`CHUNK_ROWS`] rows are fixed by the row count only; sums are
 //! reduced in chunk order and selections use total orders, so results are bit-identical
@@ -50,7 +59,9 @@
 //! systematic (a constant column rounds the same way in every row), is as large as the
 //! smoothness regulariser in the directions that only the regulariser determines (a fit
 //! of one pixel moved by 1.5e-3 of its value). The k = 9 kernel keeps its accumulators in
-//! registers (`gram_block_9`); the arithmetic, not memory, bounds the passes.
+//! registers (`gram_block_9`); the arithmetic, not memory, bounds the passes. The moment
+//! kernels of quadratic sources are f64 too (exact products of two f32 values, a few ulps on
+//! higher monomials).
 
 // Index loops over several arrays in lockstep read like the equations they implement.
 // (Lint levels are inherited: this covers the submodules too.)
@@ -59,12 +70,14 @@
 mod dense;
 mod envelope;
 mod kernels;
+mod quadratic;
 
 pub use dense::{solve_qp, GoldfarbIdnani, QpSolution, DEPENDENCE_EPS};
 pub use envelope::{
     fit_least_squares_rows, fit_upper_envelope, fit_upper_envelope_rows, fit_upper_envelope_with_cells, Block,
     DesignRows, EnvelopeFit, EnvelopeOptions, EnvelopeRows,
 };
+pub use quadratic::{Quadratic, MONOMIALS};
 
 /// Largest number of unknowns (order-4 SH: 25 coefficients).
 pub const MAX_UNKNOWNS: usize = 25;
