@@ -1,0 +1,291 @@
+//! Reflection environments: speed against error in one run.
+//!
+//! 1. A 1080p-sized object — an orthographic mirror sphere of 1000 px diameter in a
+//!    1920×1080 frame reflecting the procedural environment of `common/scenes.rs` — for map
+//!    sizes 128–2048 and hole-filling tolerances 1e-2–1e-4: the time of each stage (gather +
+//!    partial reconstruction, hole filling, seam blur, distance map, ghost updates) and of
+//!    the whole `reconstruct_reflection`, with the validation errors of the result (map vs E
+//!    over the covered directions, reshaded image vs E(r~) under an embossing edit).
+//! 2. Recompositing a 1920×1080 frame with both terms (four bumpy objects with reflection
+//!    maps, every pixel edited) next to a memory-streaming floor that reads the same inputs
+//!    and writes the same output, measured in the same run.
+//!
+//! Run: `cargo bench --bench reflection`. Prints markdown tables for BENCHMARKS.md.
+
+mod common;
+#[path = "common/scenes.rs"]
+mod scenes;
+
+use common::{full_run, machine, time_ms, Rng};
+use glam::DVec3;
+use rayon::prelude::*;
+use scenes::{heightfield_rect, map_error, reshade_error, sphere, Lens, Scene};
+use shapecomp::core::environments::Environments;
+use shapecomp::core::image::Image;
+use shapecomp::core::recomposite::{recomposite, RecompositeParams};
+use shapecomp::core::reconstruct::{reconstruct, IdSelection, ReconstructOptions};
+use shapecomp::core::reflection::confidence::distance_to_known;
+use shapecomp::core::reflection::environment::{reconstruct_reflection, ReflectionOptions};
+use shapecomp::core::reflection::holefill::{fill_holes, HoleFillOptions};
+use shapecomp::core::reflection::map::GhostTable;
+use shapecomp::core::reflection::partial::{
+    gather_object, map_size_for_footprint, partial_reconstruction, PartialOptions,
+};
+use shapecomp::core::reflection::regularize::{regularize, RegularizeOptions};
+use shapecomp::core::reflection::MapGeometry;
+use std::time::Instant;
+
+const W: usize = 1920;
+const H: usize = 1080;
+
+/// Median wall time (ms) of `runs` calls of `f` on fresh inputs from `setup` (not timed),
+/// after one warm-up call; one call when not under `cargo bench`. Returns the last output.
+fn median_ms<S, T>(runs: usize, mut setup: impl FnMut() -> S, mut f: impl FnMut(S) -> T) -> (f64, T) {
+    let runs = if full_run() { runs } else { 1 };
+    if full_run() {
+        f(setup());
+    }
+    let mut times = Vec::with_capacity(runs);
+    let mut last = None;
+    for _ in 0..runs {
+        let input = setup();
+        let t = Instant::now();
+        let out = f(input);
+        times.push(t.elapsed().as_secs_f64() * 1e3);
+        last = Some(out);
+    }
+    times.sort_by(f64::total_cmp);
+    (times[times.len() / 2], last.expect("at least one run"))
+}
+
+fn all_ids() -> ReconstructOptions {
+    ReconstructOptions { ids: IdSelection::All, ..Default::default() }
+}
+
+fn stages() {
+    let s = Scene::render(
+        W,
+        H,
+        Lens::Orthographic { pixel: 2.0 / 1000.0 },
+        &[(1.0, sphere(DVec3::new(0.0, 0.0, -3.0), 1.0))],
+        DVec3::splat(0.1),
+    );
+    let frame = s.frame(true);
+    let modified = s.embossed(0.7);
+    let pixels = s.pixels_of(1.0);
+    let default_size = map_size_for_footprint(pixels);
+    // Diffuse and the default reflection once; each variant's map replaces the default.
+    let (base, _) = reconstruct(&frame, None, &all_ids(), &mut |_, _| {}).expect("reconstruct");
+    let popts = PartialOptions::default();
+    let ropts = RegularizeOptions::default();
+
+    println!(
+        "\n### Stages for a 1080p object ({pixels} px sphere, 1920×1080 frame; default map size {default_size})\n"
+    );
+    println!(
+        "| map size | tolerance | gather + partial ms | hole fill ms (V-cycles) | seam blur ms | distance map ms | \
+         ghosts ms | reconstruct_reflection ms | known texels | map error mean / p95 | covered | reshaded error \
+         mean / p95 (unedited) |"
+    );
+    println!("|---:|---:|---:|---:|---:|---:|---:|---:|---:|---|---:|---|");
+    let sizes: &[usize] = if full_run() { &[128, 256, 512, 1024, 2048] } else { &[128] };
+    let tolerances: &[f32] = if full_run() { &[1e-2, 1e-3, 1e-4] } else { &[1e-3] };
+    for &size in sizes {
+        let runs = if size >= 1024 { 3 } else { 7 };
+        let g = MapGeometry::new(size).expect("size");
+        let (t_partial, partial) = median_ms(
+            runs,
+            || (),
+            |_| {
+                let px = gather_object(&frame, 1.0, &popts).expect("gather").expect("pixels");
+                partial_reconstruction(&px, g, &popts).expect("partial")
+            },
+        );
+        let (t_distance, _) = median_ms(runs, || (), |_| distance_to_known(&g, &partial.known));
+        for &tol in tolerances {
+            let fill_opts = HoleFillOptions { tolerance: tol, ..HoleFillOptions::default() };
+            let (t_fill, (filled, fill_report)) = median_ms(
+                runs,
+                || partial.values.clone(),
+                |mut v| {
+                    let r = fill_holes(&mut v, &partial.known, &fill_opts).expect("fill");
+                    (v, r)
+                },
+            );
+            let (t_blur, _) = median_ms(
+                runs,
+                || filled.clone(),
+                |mut v| {
+                    regularize(&mut v, &partial.positions, &partial.known, &ropts).expect("blur");
+                    v
+                },
+            );
+            let (t_ghosts, _) = median_ms(
+                runs,
+                || (filled.clone(), distance_to_known(&g, &partial.known)),
+                |(mut v, mut d)| {
+                    let table = GhostTable::new(&g);
+                    v.update_ghosts_with(&table);
+                    d.update_ghosts_with(&table);
+                },
+            );
+            let opts = ReflectionOptions { map_size: Some(size), hole_fill: fill_opts, ..ReflectionOptions::default() };
+            let (t_total, env) = median_ms(
+                runs,
+                || (),
+                |_| reconstruct_reflection(&frame, 1.0, &opts).expect("reflection").expect("a map"),
+            );
+            let m = map_error(&env);
+            let mut objects = base.objects().to_vec();
+            objects[0].reflection = Some(env.clone());
+            let envs = Environments::new(objects);
+            let mut out = Image::filled(W, H, 4, 0.0);
+            recomposite(&frame, &modified.view(), &envs, &RecompositeParams::default(), &mut out.view_mut())
+                .expect("recomposite");
+            let r = reshade_error(&s, &modified, &out, 1.0, Some(&env));
+            println!(
+                "| {size} | {tol:.0e} | {t_partial:.1} | {t_fill:.1} ({}) | {t_blur:.1} | {t_distance:.1} | \
+                 {t_ghosts:.1} | {t_total:.1} | {} | {:.2e} / {:.2e} | {:.1} % | {:.2e} / {:.2e} ({:.2e} / {:.2e}) |",
+                fill_report.iterations,
+                partial.report.known_texels,
+                m.error.mean,
+                m.error.p95,
+                100.0 * m.covered,
+                r.covered.mean,
+                r.covered.p95,
+                r.covered_unedited.mean,
+                r.covered_unedited.p95,
+            );
+        }
+    }
+}
+
+/// The recompositing frame: four bumpy heightfield strips (ids 1–4) covering every pixel,
+/// with AO, reflection occlusion and alpha like `benches/recomposite.rs`.
+struct Frame {
+    scene: Scene,
+    modified: Image,
+    ao: Image,
+    refl_occ: Image,
+    alpha: Image,
+}
+
+fn recomposite_frame() -> Frame {
+    let pixel = 2.0 / H as f64;
+    let half_w = W as f64 * 0.5 * pixel;
+    let strip = 2.0 * half_w / 4.0;
+    let objects: Vec<(f32, scenes::Shape)> = (0..4)
+        .map(|k| {
+            let cx = -half_w + strip * (k as f64 + 0.5);
+            ((k + 1) as f32, heightfield_rect(-2.0, DVec3::new(cx, 0.0, 0.0), 0.5 * strip, 1.0))
+        })
+        .collect();
+    let scene = Scene::render(W, H, Lens::Orthographic { pixel }, &objects, DVec3::splat(0.3));
+    let modified = scene.embossed(0.7);
+    let mut rng = Rng(0x5eed);
+    let mut img = |lo: f32, hi: f32| {
+        let mut i = Image::filled(W, H, 1, 0.0);
+        i.data.iter_mut().for_each(|v| *v = lo + (hi - lo) * rng.next_f32());
+        i
+    };
+    let (ao, refl_occ) = (img(0.5, 1.0), img(0.5, 1.0));
+    Frame { scene, modified, ao, refl_occ, alpha: Image::filled(W, H, 1, 1.0) }
+}
+
+/// Reads every input sample recompositing may read once and writes 4 floats per pixel, in
+/// parallel rows: the memory floor.
+fn streaming_floor(inputs: &[&Image], out: &mut Image) {
+    out.data.par_chunks_mut(W * 4).enumerate().for_each(|(y, row)| {
+        row.fill(0.0);
+        for img in inputs {
+            let c = img.channels;
+            let src = &img.data[y * W * c..(y + 1) * W * c];
+            for (o, px) in row.chunks_exact_mut(4).zip(src.chunks_exact(c)) {
+                o[0] += px.iter().sum::<f32>();
+            }
+        }
+    });
+}
+
+fn recompositing() {
+    let f = recomposite_frame();
+    let s = &f.scene;
+    let mut frame = s.frame(true);
+    frame.ao = Some(f.ao.view());
+    frame.reflection_occlusion = Some(f.refl_occ.view());
+    frame.alpha = Some(f.alpha.view());
+    let t = Instant::now();
+    let (envs, _) = reconstruct(&frame, Some(&f.modified.view()), &all_ids(), &mut |_, _| {}).expect("reconstruct");
+    let t_reconstruct = t.elapsed().as_secs_f64() * 1e3;
+    let maps: Vec<String> =
+        envs.objects().iter().map(|o| o.reflection.as_ref().map_or(0, |r| r.map.size()).to_string()).collect();
+    let mut diffuse_only_objects = envs.objects().to_vec();
+    diffuse_only_objects.iter_mut().for_each(|o| o.reflection = None);
+    let diffuse_only = Environments::new(diffuse_only_objects);
+    let inputs: [&Image; 11] = [
+        &s.beauty,
+        &s.diffuse_light,
+        &s.albedo,
+        &s.reflection,
+        &s.white,
+        &s.normal,
+        &f.modified,
+        &s.id,
+        &f.ao,
+        &f.refl_occ,
+        &f.alpha,
+    ];
+    let floats_in: usize = inputs.iter().map(|i| i.channels).sum();
+    let params = RecompositeParams::default();
+    let mut out = Image::filled(W, H, 4, 0.0);
+    let mut floor_out = Image::filled(W, H, 4, 0.0);
+    let report = recomposite(&frame, &f.modified.view(), &envs, &params, &mut out.view_mut()).expect("recomposite");
+
+    let runs = 21;
+    let (mut floor, mut both, mut diffuse) = (Vec::new(), Vec::new(), Vec::new());
+    // Interleave the measurements so all see the same machine state.
+    for _ in 0..if full_run() { 3 } else { 1 } {
+        floor.push(time_ms(runs, || streaming_floor(&inputs, &mut floor_out)).0);
+        both.push(
+            time_ms(runs, || {
+                recomposite(&frame, &f.modified.view(), &envs, &params, &mut out.view_mut()).expect("recomposite");
+            })
+            .0,
+        );
+        diffuse.push(
+            time_ms(runs, || {
+                recomposite(&frame, &f.modified.view(), &diffuse_only, &params, &mut out.view_mut())
+                    .expect("recomposite");
+            })
+            .0,
+        );
+    }
+    let med = |v: &mut Vec<f64>| {
+        v.sort_by(f64::total_cmp);
+        v[v.len() / 2]
+    };
+    let (fl, b, d) = (med(&mut floor), med(&mut both), med(&mut diffuse));
+    let mb = (W * H * (floats_in + 4) * 4) as f64 / 1e6;
+    let refl: usize = report.per_id.iter().map(|p| p.reflection_reshaded).sum();
+    let fallback: usize = report.per_id.iter().map(|p| p.reflection_fallback).sum();
+    println!(
+        "\n### Recompositing 1920×1080, 4 objects with reflection maps ({} texels per face; reconstructed in {t_reconstruct:.0} ms), \
+         every pixel edited\n",
+        maps.join(", ")
+    );
+    println!(
+        "{} px reshaded, {refl} with a reflection map, of which {fallback} with reflection confidence < 1.\n",
+        report.reshaded
+    );
+    println!("| kernel | median ms | GB/s | ratio to floor |");
+    println!("|---|---:|---:|---:|");
+    println!("| streaming floor (read {floats_in} + write 4 floats/pixel) | {fl:.2} | {:.1} | 1.00 |", mb / fl);
+    println!("| recomposite, both terms reshaded | {b:.2} | {:.1} | {:.2} |", mb / b, b / fl);
+    println!("| recomposite, diffuse only (no maps) | {d:.2} | {:.1} | {:.2} |", mb / d, d / fl);
+}
+
+fn main() {
+    println!("machine: {}", machine());
+    stages();
+    recompositing();
+}
