@@ -82,11 +82,11 @@ fn environments() -> Environments {
     let objects = (1..=OBJECTS)
         .map(|i| {
             let coeffs: Vec<[f32; 3]> = (0..9).map(|_| [rng.next_f32(), rng.next_f32(), rng.next_f32()]).collect();
-            ObjectEnvironment {
-                id: i as f32,
-                diffuse: ShRgb::from_coeffs(2, coeffs).expect("coefficients"),
-                stats: FitStats::default(),
-            }
+            ObjectEnvironment::diffuse_only(
+                i as f32,
+                ShRgb::from_coeffs(2, coeffs).expect("coefficients"),
+                FitStats::default(),
+            )
         })
         .collect();
     Environments::new(objects)

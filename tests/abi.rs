@@ -189,11 +189,11 @@ fn struct_sizes_are_fixed() {
     assert_eq!(size_of::<ShapecompImage>(), 32);
     assert_eq!(size_of::<ShapecompMutImage>(), 32);
     assert_eq!(size_of::<ShapecompCamera>(), 160);
-    assert_eq!(size_of::<ShapecompFrame>(), 344);
-    assert_eq!(size_of::<ShapecompReconstructOptions>(), 48);
+    assert_eq!(size_of::<ShapecompFrame>(), 376);
+    assert_eq!(size_of::<ShapecompReconstructOptions>(), 64);
     assert_eq!(size_of::<ShapecompObjectInfo>(), 56);
-    assert_eq!(size_of::<ShapecompRecompositeParams>(), 20);
-    assert_eq!(size_of::<ShapecompRecompositeReport>(), 40);
+    assert_eq!(size_of::<ShapecompRecompositeParams>(), 24);
+    assert_eq!(size_of::<ShapecompRecompositeReport>(), 56);
 }
 
 #[test]
@@ -820,17 +820,25 @@ fn last_error_copies_truncates_and_is_per_thread() {
 
 #[test]
 fn defaults_match_the_library() {
-    let mut p =
-        ShapecompRecompositeParams { struct_size: 0, k_diffuse: 0.0, k_reflection: 0.0, composition: 9, gamma: 0.0 };
+    let mut p = ShapecompRecompositeParams {
+        struct_size: 0,
+        k_diffuse: 0.0,
+        k_reflection: 0.0,
+        composition: 9,
+        gamma: 0.0,
+        epsilon: 0.0,
+    };
     unsafe { assert_eq!(shapecomp_recomposite_params_default(&mut p), SHAPECOMP_STATUS_OK) };
     assert_eq!(
-        (p.struct_size as usize, p.k_diffuse, p.k_reflection, p.composition),
-        (size_of::<ShapecompRecompositeParams>(), 1.0, 1.0, SHAPECOMP_COMPOSITION_LINEAR)
+        (p.struct_size as usize, p.k_diffuse, p.k_reflection, p.composition, p.epsilon),
+        (size_of::<ShapecompRecompositeParams>(), 1.0, 1.0, SHAPECOMP_COMPOSITION_LINEAR, 0.005 * std::f32::consts::PI)
     );
     let mut o = ShapecompReconstructOptions::default();
     o.sh_order = 0;
     unsafe { assert_eq!(shapecomp_reconstruct_options_default(&mut o), SHAPECOMP_STATUS_OK) };
     assert_eq!((o.sh_order, o.id_selection, o.id_count), (2, SHAPECOMP_IDS_EDITED, 0));
+    assert_eq!((o.reflection, o.map_size), (1, 0));
+    assert!(o.hole_fill_tolerance > 0.0);
     let mut f = Scene::new().frame();
     unsafe { assert_eq!(shapecomp_frame_default(&mut f), SHAPECOMP_STATUS_OK) };
     assert!(f.beauty.data.is_null() && f.camera.is_null() && f.struct_size as usize == size_of::<ShapecompFrame>());

@@ -193,6 +193,7 @@ fn layouts() -> Vec<Layout> {
             ao,
             reflection_occlusion,
             alpha,
+            depth,
             camera,
         }),
         layout!(ShapecompReconstructOptions {
@@ -204,15 +205,20 @@ fn layouts() -> Vec<Layout> {
             id_selection,
             ids,
             id_count,
+            reflection,
+            map_size,
+            hole_fill_tolerance,
         }),
         layout!(ShapecompObjectInfo { id, sh_order, pixels, active_constraints, max_violation, rms_residual }),
-        layout!(ShapecompRecompositeParams { struct_size, k_diffuse, k_reflection, composition, gamma }),
+        layout!(ShapecompRecompositeParams { struct_size, k_diffuse, k_reflection, composition, gamma, epsilon }),
         layout!(ShapecompRecompositeReport {
             recomposited,
             reshaded,
             edited_without_environment,
             invalid_modified_normal,
-            masked
+            masked,
+            diffuse_fallback,
+            reflection_fallback
         }),
     ]
 }

@@ -309,7 +309,8 @@ fn reconstruct_and_recomposite_reproduce_the_analytic_edit() {
     let o = ok(&["reconstruct", s(&p), "--modified", s(&b), "-o", s(&env)]);
     let out = stdout(&o);
     assert!(out.contains("id 1:") && !out.contains("id 2:"), "only the edited id is reconstructed:\n{out}");
-    assert!(out.contains("reflection: unchanged"), "{out}");
+    // The gloss of this scene is uniform: its reflection map is reconstructed (and flat).
+    assert!(out.contains("reflection:") && out.contains("% of directions covered"), "{out}");
     assert!(out.contains("masks:") && out.contains("without surface"), "{out}");
     assert!(stderr(&o).contains("no camera given"), "{}", stderr(&o));
 

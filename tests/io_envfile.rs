@@ -11,24 +11,26 @@ fn envs(order: usize, ids: &[f32]) -> Environments {
     Environments::new(
         ids.iter()
             .enumerate()
-            .map(|(k, &id)| ObjectEnvironment {
-                id,
-                diffuse: ShRgb::from_coeffs(
-                    order,
-                    (0..n)
-                        .map(|i| {
-                            let t = (k * 31 + i * 7) as f32;
-                            [t.sin() * 1e3, f32::from_bits(0x0000_0001 + i as u32), -t.cos() / 7.0]
-                        })
-                        .collect(),
+            .map(|(k, &id)| {
+                ObjectEnvironment::diffuse_only(
+                    id,
+                    ShRgb::from_coeffs(
+                        order,
+                        (0..n)
+                            .map(|i| {
+                                let t = (k * 31 + i * 7) as f32;
+                                [t.sin() * 1e3, f32::from_bits(0x0000_0001 + i as u32), -t.cos() / 7.0]
+                            })
+                            .collect(),
+                    )
+                    .unwrap(),
+                    FitStats {
+                        pixels: k * 1000 + 1,
+                        active_constraints: [k, k + 1, 9],
+                        max_violation: 1e-6,
+                        rms_residual: [0.25, 0.5, 0.75],
+                    },
                 )
-                .unwrap(),
-                stats: FitStats {
-                    pixels: k * 1000 + 1,
-                    active_constraints: [k, k + 1, 9],
-                    max_violation: 1e-6,
-                    rms_residual: [0.25, 0.5, 0.75],
-                },
             })
             .collect(),
     )
@@ -145,4 +147,77 @@ fn damaged_files_are_refused_with_the_reason() {
         },
         "not finite",
     );
+}
+
+#[test]
+fn maps_round_trip_bit_for_bit_in_the_atlas() {
+    use glam::Vec3;
+    use shapecomp::core::reflection::environment::{NoReflection, ReflectionEnvironment, ReflectionStats};
+    use shapecomp::core::reflection::holefill::HoleFillReport;
+    use shapecomp::core::reflection::partial::PartialReport;
+    use shapecomp::core::reflection::{MapGeometry, SphereMap};
+    let mut e = envs(2, &[1.0, 2.0, 5.0]).objects().to_vec();
+    let g16 = MapGeometry::new(16).unwrap();
+    let g32 = MapGeometry::new(32).unwrap();
+    let nd: Vec<f32> = (0..g16.len()).map(|k| (k as f32 * 0.37).sin().abs()).collect();
+    e[0].normal_distance = Some(SphereMap::from_texels(g16, nd).unwrap());
+    let values: Vec<Vec3> =
+        (0..g32.len()).map(|k| Vec3::new(k as f32, -(k as f32) * 1e-3, 1e4 / (1.0 + k as f32))).collect();
+    let dist: Vec<f32> = (0..g32.len()).map(|k| (k % 7) as f32 * 0.01).collect();
+    let stats = ReflectionStats {
+        partial: PartialReport {
+            pixels: 10,
+            corners: 9,
+            quads: 4,
+            known_texels: 100,
+            owned_texels: 1600,
+            ..Default::default()
+        },
+        hole_fill: HoleFillReport { unknowns: 1500, iterations: 3, change: 1e-4, residual: 2e-4, converged: true },
+        blurred_texels: 12,
+        coverage: 0.0625,
+    };
+    e[1].reflection = Some(ReflectionEnvironment {
+        map: SphereMap::from_texels(g32, values).unwrap(),
+        distance: SphereMap::from_texels(g32, dist).unwrap(),
+        stats,
+    });
+    e[2].no_reflection = Some(NoReflection::Negligible { share: 0.001 });
+    let envs = Environments::new(e);
+    let bytes = encode(&envs, "atlas.exr").unwrap();
+    let set = ChannelSet::from_bytes(&bytes, "atlas.exr").unwrap();
+    // Widest row: the 32-texel map's two faces; rows: 3 SH rows + 16 + 32 map rows.
+    assert_eq!((set.width, set.height), (64, 3 + 16 + 32));
+    let back = decode(&bytes, "atlas.exr").unwrap();
+    assert_eq!(back.len(), 3);
+    for (a, b) in envs.objects().iter().zip(back.objects()) {
+        assert_eq!(a.id.to_bits(), b.id.to_bits());
+        let bits =
+            |m: &Option<SphereMap<f32>>| m.as_ref().map(|m| m.texels().iter().map(|v| v.to_bits()).collect::<Vec<_>>());
+        assert_eq!(bits(&a.normal_distance), bits(&b.normal_distance));
+        assert_eq!(a.reflection.is_some(), b.reflection.is_some());
+        if let (Some(ra), Some(rb)) = (&a.reflection, &b.reflection) {
+            let vb = |m: &SphereMap<Vec3>| {
+                m.texels().iter().flat_map(|v| v.to_array().map(f32::to_bits)).collect::<Vec<_>>()
+            };
+            assert_eq!(vb(&ra.map), vb(&rb.map));
+            assert_eq!(bits(&Some(ra.distance.clone())), bits(&Some(rb.distance.clone())));
+            assert_eq!(ra.stats, rb.stats);
+        }
+        assert_eq!(a.no_reflection, b.no_reflection);
+    }
+    // A block that does not fit is refused with the reason.
+    let mut bad = set.clone();
+    let blocks = match bad.attributes.get("shapecomp.blocks") {
+        Some(exr::prelude::AttributeValue::Text(t)) => t.to_string(),
+        other => panic!("{other:?}"),
+    };
+    bad.attributes.insert(
+        "shapecomp.blocks".into(),
+        exr::prelude::AttributeValue::Text(exr::prelude::Text::from(
+            blocks.replacen("\"reflection_size\":32", "\"reflection_size\":64", 1).as_str(),
+        )),
+    );
+    let e = decode(&encode_channels("bad.exr", &bad, Precision::Float).unwrap(), "bad.exr").unwrap_err().to_string();
+    assert!(e.contains("does not fit"), "{e}");
 }

@@ -155,7 +155,9 @@ fn reshading_matches_the_analytic_answer() {
     let s = scene();
     let f = frame(&s);
     let m = bumped(&s);
-    let (envs, report) = reconstruct(&f, Some(&m.view()), &ReconstructOptions::default(), &mut |_, _| {}).unwrap();
+    // The diffuse term only (the reflection term has its own validation).
+    let opts = ReconstructOptions { reflection: None, ..Default::default() };
+    let (envs, report) = reconstruct(&f, Some(&m.view()), &opts, &mut |_, _| {}).unwrap();
     // Only sphere 1 was edited, so only it is reconstructed.
     assert_eq!(envs.ids(), vec![1.0]);
     assert!(report.skipped_ids.contains(&2.0));

@@ -6,9 +6,10 @@
 //! pixels (those whose normal differs between the two renders), per object and overall, on
 //! display values (linear RGB clamped to [0, 1] and sRGB-encoded: what the artist sees; in
 //! linear RGB the gold sphere's HDR highlights, up to ~50, would outweigh everything else).
-//! The reflection term is not reconstructed yet (R~ = R0), so the gain comes from the
-//! diffuse term: the mostly diffuse torus improves clearly, the metallic gold sphere (no
-//! diffuse term) must stay as it was.
+//! The same run without reflection environments (R~ = R0, diffuse only) is the reference
+//! for the reflection term: the metallic gold sphere has no diffuse term, so all of its gain
+//! comes from the reflection map, and reshading its reflection must reduce the error
+//! against the bumped render compared with diffuse-only.
 
 use shapecomp::core::camera::Camera;
 use shapecomp::core::frame::NormalSpace;
@@ -45,7 +46,7 @@ fn display(v: f32) -> f64 {
     f64::from(shapecomp::io::png::linear_to_srgb(v))
 }
 
-fn run() -> Errors {
+fn run(reflection: bool) -> Errors {
     let passes = PassSet::read(format!("{DIR}/passes.exr"), &MappingOptions::default()).unwrap();
     let bumped = ChannelSet::read(format!("{DIR}/bumped.exr")).unwrap();
     let modified = modified_normals(&bumped, None, None).unwrap();
@@ -53,8 +54,14 @@ fn run() -> Errors {
     let truth = &truth_passes.beauty;
     let camera = Camera::from_json(&std::fs::read_to_string(format!("{DIR}/camera.json")).unwrap()).unwrap();
     let frame = passes.frame_inputs(Some(camera), NormalSpace::World);
-    let (envs, report) =
-        reconstruct(&frame, Some(&modified.view()), &ReconstructOptions::default(), &mut |_, _| {}).unwrap();
+    let mut opts = ReconstructOptions::default();
+    if !reflection {
+        opts.reflection = None;
+    }
+    let (envs, report) = reconstruct(&frame, Some(&modified.view()), &opts, &mut |_, _| {}).unwrap();
+    if reflection {
+        assert!(envs.get(1.0).unwrap().reflection.is_some(), "the glossy sphere needs a reflection map: {report:?}");
+    }
     assert!(envs.get(1.0).is_some() && envs.get(3.0).is_some(), "bumped ids must be reconstructed: {report:?}");
     let mut out = Image::filled(passes.width, passes.height, 4, 0.0);
     let rep = recomposite(&frame, &modified.view(), &envs, &RecompositeParams::default(), &mut out.view_mut()).unwrap();
@@ -81,25 +88,38 @@ fn run() -> Errors {
 
 #[test]
 fn reshading_the_sample_comes_closer_to_the_bumped_render() {
-    let e = run();
+    let diffuse_only = run(false);
+    let e = run(true);
     for (id, name) in [(1, "sphere"), (2, "suzanne"), (3, "torus"), (4, "ground")] {
         let (ours, before, n) = e.rmse(&[id]);
-        eprintln!("id {id} ({name}): {n} edited pixels, RMSE ours {ours:.5}, unedited {before:.5}");
+        let (d_only, _, _) = diffuse_only.rmse(&[id]);
+        eprintln!(
+            "id {id} ({name}): {n} edited pixels, RMSE ours {ours:.5}, diffuse only {d_only:.5}, unedited {before:.5}"
+        );
     }
-    let (ours, before, n) = e.rmse(&[0, 1, 2, 3, 4]);
-    eprintln!("all edited pixels: {n}, RMSE ours {ours:.5}, unedited {before:.5}, ratio {:.3}", ours / before);
+    let all = [0, 1, 2, 3, 4];
+    let (ours, before, n) = e.rmse(&all);
+    let (d_only, _, _) = diffuse_only.rmse(&all);
+    eprintln!(
+        "all edited pixels: {n}, RMSE ours {ours:.5}, diffuse only {d_only:.5}, unedited {before:.5}, ratio {:.3}",
+        ours / before
+    );
     // The mostly diffuse torus: the diffuse reshading must recover a clear share of the bump.
     let (torus, torus_before, _) = e.rmse(&[3]);
     assert!(torus < 0.8 * torus_before, "torus: {torus} vs {torus_before}");
-    // The glossy-only sphere: the diffuse term cannot help it, and must not hurt it.
-    let (sphere, sphere_before, _) = e.rmse(&[1]);
-    assert!(sphere <= sphere_before * 1.001, "sphere: {sphere} vs {sphere_before}");
+    // The glossy-only sphere: the diffuse term cannot help it and must not hurt it; the
+    // reflection term must bring it closer to the bumped render.
+    let (sphere_d, sphere_before, _) = diffuse_only.rmse(&[1]);
+    assert!(sphere_d <= sphere_before * 1.001, "sphere, diffuse only: {sphere_d} vs {sphere_before}");
+    let (sphere, _, _) = e.rmse(&[1]);
+    assert!(sphere < 0.9 * sphere_d, "sphere with reflection: {sphere} vs diffuse only {sphere_d}");
     // Known weakness: the ground and Suzanne count as edited only through silhouette pixels
     // next to the bumped objects (Blender filters the normal pass over the pixel footprint,
     // so a neighbour's bump leaks into them); reshading those blended normals with the
     // ground's environment overshoots. Bounded here so that it cannot silently grow.
     let (ground, ground_before, _) = e.rmse(&[4]);
     assert!(ground < 3.0 * ground_before, "ground: {ground} vs {ground_before}");
-    // Overall, better than doing nothing.
+    // Overall: better than doing nothing, and the reflection term adds to the diffuse gain.
     assert!(ours < 0.99 * before, "all: {ours} vs {before}");
+    assert!(ours < d_only, "all: with reflection {ours} vs diffuse only {d_only}");
 }

@@ -22,6 +22,7 @@ use crate::core::diffuse::DiffuseOptions;
 use crate::core::environments::{Environments, ObjectEnvironment};
 use crate::core::image::ImageView;
 use crate::core::reconstruct::{reconstruct, IdSelection, ReconstructOptions};
+use crate::core::reflection::environment::ReflectionOptions;
 use std::sync::Arc;
 
 /// Which surface ids to reconstruct (one of the `SHAPECOMP_IDS_*` values).
@@ -58,6 +59,14 @@ pub struct ShapecompReconstructOptions {
     pub ids: *const f32,
     /// Number of floats at `ids`.
     pub id_count: usize,
+    /// Non-zero (the default): also reconstruct reflection environments where the frame has
+    /// a reflection pass. Zero: the reflection term stays as rendered.
+    pub reflection: u32,
+    /// Texels per face side of the reflection maps, 8 to 4096; 0 (the default) chooses it
+    /// from each object's footprint (64 to 1024).
+    pub map_size: u32,
+    /// Relative tolerance at which reflection hole filling stops, > 0 (default 1e-3).
+    pub hole_fill_tolerance: f32,
 }
 
 // SAFETY: repr(C), first field `u32 struct_size`, numbers and raw pointers only.
@@ -79,6 +88,9 @@ impl Default for ShapecompReconstructOptions {
             id_selection: SHAPECOMP_IDS_EDITED,
             ids: std::ptr::null(),
             id_count: 0,
+            reflection: 1,
+            map_size: 0,
+            hole_fill_tolerance: d.reflection.as_ref().map_or(1e-3, |r| r.hole_fill.tolerance),
         }
     }
 }
@@ -125,6 +137,14 @@ impl ShapecompReconstructOptions {
             },
             ids,
             min_fit_normal_length: self.min_fit_normal_length,
+            reflection: (self.reflection != 0).then(|| {
+                let mut r = ReflectionOptions {
+                    map_size: (self.map_size != 0).then_some(self.map_size as usize),
+                    ..Default::default()
+                };
+                r.hole_fill.tolerance = self.hole_fill_tolerance;
+                r
+            }),
         })
     }
 }

@@ -5,7 +5,8 @@
 //! (required when `diffuse_form` is SPLIT), `reflection` and `reflection_color` (no
 //! reflection pass = no reflection term), `id` (absent = one object, id 0), `ao` and
 //! `reflection_occlusion` (absent = 1, unoccluded), `alpha` (absent = 1 on every pixel with
-//! a valid normal). Every present buffer must be the beauty's size; shading and normal
+//! a valid normal), `depth` (camera depth, splits reflection patches at occluding contours;
+//! absent = split at normal creases only). Every present buffer must be the beauty's size; shading and normal
 //! buffers need 3 channels, the scalar ones 1 (the first channel is read).
 //!
 //! Buffers are named in error messages by their field names (`diffuse_color`, …).
@@ -71,6 +72,8 @@ pub struct ShapecompFrame {
     pub reflection_occlusion: ShapecompImage,
     /// Coverage α, first channel; optional.
     pub alpha: ShapecompImage,
+    /// Camera depth, first channel; optional.
+    pub depth: ShapecompImage,
     /// The camera, or NULL: orthographic, normals taken as camera space (then
     /// `normal_space` must be CAMERA).
     pub camera: *const ShapecompCamera,
@@ -100,6 +103,7 @@ impl Default for ShapecompFrame {
             ao: a,
             reflection_occlusion: a,
             alpha: a,
+            depth: a,
             camera: std::ptr::null(),
         }
     }
@@ -157,6 +161,7 @@ impl<'a> Frame<'a> {
         let ao = unsafe { regions.opt(&d.ao, "ao") }?;
         let reflection_occlusion = unsafe { regions.opt(&d.reflection_occlusion, "reflection_occlusion") }?;
         let alpha = unsafe { regions.opt(&d.alpha, "alpha") }?;
+        let depth = unsafe { regions.opt(&d.depth, "depth") }?;
 
         // Sizes and channels, named by field (the core check names its own roles).
         check_view("beauty", &beauty, size, 3)?;
@@ -169,9 +174,13 @@ impl<'a> Frame<'a> {
                 check_view(name, v, size, 3)?;
             }
         }
-        for (name, view) in
-            [("id", &id), ("ao", &ao), ("reflection_occlusion", &reflection_occlusion), ("alpha", &alpha)]
-        {
+        for (name, view) in [
+            ("id", &id),
+            ("ao", &ao),
+            ("reflection_occlusion", &reflection_occlusion),
+            ("alpha", &alpha),
+            ("depth", &depth),
+        ] {
             if let Some(v) = view {
                 check_view(name, v, size, 1)?;
             }
@@ -205,6 +214,7 @@ impl<'a> Frame<'a> {
         inputs.ao = ao;
         inputs.reflection_occlusion = reflection_occlusion;
         inputs.alpha = alpha;
+        inputs.depth = depth;
         inputs.camera = camera;
         inputs.validate()?;
         Ok(Frame { inputs, regions: regions.0 })

@@ -42,6 +42,10 @@ pub struct ShapecompRecompositeParams {
     /// γ of `SHAPECOMP_COMPOSITION_GAMMA`, finite and > 0 (default 2.2); read only for that
     /// composition.
     pub gamma: f32,
+    /// ε of Eq. 5.4 in radians, finite and > 0 (default 0.005π): the angle between the
+    /// original and modified reflection vectors at which the reconstructed reflection fully
+    /// replaces the rendered one.
+    pub epsilon: f32,
 }
 
 // SAFETY: repr(C), first field `u32 struct_size`, numbers only.
@@ -67,6 +71,7 @@ impl Default for ShapecompRecompositeParams {
             k_reflection: d.k_reflection,
             composition,
             gamma,
+            epsilon: d.epsilon,
         }
     }
 }
@@ -85,7 +90,13 @@ impl ShapecompRecompositeParams {
                 })
             }
         };
-        let p = RecompositeParams { k_diffuse: self.k_diffuse, k_reflection: self.k_reflection, composition };
+        let p = RecompositeParams {
+            k_diffuse: self.k_diffuse,
+            k_reflection: self.k_reflection,
+            composition,
+            epsilon: self.epsilon,
+            ..RecompositeParams::default()
+        };
         p.validate()?;
         Ok(p)
     }
@@ -108,6 +119,12 @@ pub struct ShapecompRecompositeReport {
     /// Pixels of reconstructed ids whose original normal or shading is not finite (left as
     /// rendered).
     pub masked: u64,
+    /// Reshaded pixels whose diffuse lookup direction is far from every normal the object
+    /// showed: blended toward the rendered diffuse shading.
+    pub diffuse_fallback: u64,
+    /// Reshaded pixels whose reflection lookup direction is far from every direction the
+    /// object's pixels covered: blended toward the rendered reflection.
+    pub reflection_fallback: u64,
 }
 
 /// Writes the default recomposite parameters (kD = kR = 1, linear, γ = 2.2) to `out`.
@@ -181,6 +198,8 @@ pub unsafe extern "C" fn shapecomp_recomposite(
                     edited_without_environment: c(report.edited_without_environment),
                     invalid_modified_normal: c(report.invalid_modified_normal),
                     masked: c(report.masked),
+                    diffuse_fallback: report.per_id.iter().map(|f| f.diffuse_fallback as u64).sum(),
+                    reflection_fallback: report.per_id.iter().map(|f| f.reflection_fallback as u64).sum(),
                 })
             };
         }

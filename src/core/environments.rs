@@ -5,14 +5,13 @@
 //! shared between threads, serialized (see `io::envfile`) and cached. Editing the modified
 //! normals never rebuilds it.
 //!
-//! The reflection term is not reconstructed yet: recompositing keeps R~ = R0 and every
-//! report says "reflection: unchanged".
+//! Each object may also carry a prefiltered reflection environment (a dual-paraboloid map,
+//! see [`super::reflection`]); objects without one (no reflection pass, a negligible
+//! reflection, no usable pixels) keep R~ = R0.
 
+use super::reflection::environment::{NoReflection, ReflectionEnvironment};
+use super::reflection::SphereMap;
 use super::sh::ShRgb;
-
-/// What the reflection term does in this version.
-pub const REFLECTION_STATUS: &str =
-    "reflection: unchanged (R~ = R0; reflection environments are not reconstructed yet)";
 
 /// How well an object's diffuse environment fits its pixels.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
@@ -35,6 +34,38 @@ pub struct ObjectEnvironment {
     /// Prefiltered diffuse environment D, of the albedo-free lighting.
     pub diffuse: ShRgb,
     pub stats: FitStats,
+    /// Angular distance (radians) from every direction to the nearest normal the diffuse
+    /// fit saw; `None` means every direction is trusted.
+    pub normal_distance: Option<SphereMap<f32>>,
+    /// Prefiltered reflection environment R, of the albedo-free reflection.
+    pub reflection: Option<ReflectionEnvironment>,
+    /// Why there is no reflection environment (when there is none).
+    pub no_reflection: Option<NoReflection>,
+}
+
+impl ObjectEnvironment {
+    /// An object with a diffuse environment only, trusted in every direction.
+    pub fn diffuse_only(id: f32, diffuse: ShRgb, stats: FitStats) -> ObjectEnvironment {
+        ObjectEnvironment { id, diffuse, stats, normal_distance: None, reflection: None, no_reflection: None }
+    }
+
+    /// One line saying what the reflection term does for this object.
+    pub fn reflection_status(&self) -> String {
+        match (&self.reflection, &self.no_reflection) {
+            (Some(r), _) => format!(
+                "reflection: {s}×{s}×2 map, {:.1} % of directions covered",
+                100.0 * r.stats.coverage,
+                s = r.map.size()
+            ),
+            (None, Some(NoReflection::NoPass)) | (None, None) => "reflection: unchanged (no reflection pass)".into(),
+            (None, Some(NoReflection::Negligible { share })) => {
+                format!("reflection: unchanged (negligible, {:.2} % of the shading)", 100.0 * share)
+            }
+            (None, Some(NoReflection::NoCoverage)) => {
+                "reflection: unchanged (no usable pixels: occluded, silhouette or too small)".into()
+            }
+        }
+    }
 }
 
 /// All reconstructed ids of one frame, sorted by id.
@@ -67,6 +98,12 @@ impl Environments {
     #[inline]
     pub fn get(&self, id: f32) -> Option<&ObjectEnvironment> {
         self.objects.binary_search_by(|o| o.id.total_cmp(&id)).ok().map(|i| &self.objects[i])
+    }
+
+    /// Position of `id` in [`Self::objects`], if it was reconstructed.
+    #[inline]
+    pub fn index_of(&self, id: f32) -> Option<usize> {
+        self.objects.binary_search_by(|o| o.id.total_cmp(&id)).ok()
     }
 
     /// The id values, in order.

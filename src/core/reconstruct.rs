@@ -15,6 +15,9 @@ use super::environments::{Environments, FitStats, ObjectEnvironment};
 use super::error::{Error, Result};
 use super::frame::{FrameInputs, MaskReport, NormalDefect};
 use super::image::ImageView;
+use super::reflection::confidence::distance_to_known;
+use super::reflection::environment::{reconstruct_reflection, NoReflection, ReflectionOptions, ReflectionStats};
+use super::reflection::{MapGeometry, SphereMap};
 use glam::Vec3;
 use rayon::prelude::*;
 use std::collections::{BTreeMap, BTreeSet};
@@ -39,13 +42,24 @@ pub struct ReconstructOptions {
     /// Pixels whose stored normal is shorter than this are antialiased edges mixing the
     /// object with what lies behind it: they are recomposited but not fitted.
     pub min_fit_normal_length: f32,
+    /// Reflection environments; `None` skips them (R~ = R0 for every object).
+    pub reflection: Option<ReflectionOptions>,
 }
 
 impl Default for ReconstructOptions {
     fn default() -> Self {
-        ReconstructOptions { diffuse: DiffuseOptions::default(), ids: IdSelection::Edited, min_fit_normal_length: 0.9 }
+        ReconstructOptions {
+            diffuse: DiffuseOptions::default(),
+            ids: IdSelection::Edited,
+            min_fit_normal_length: 0.9,
+            reflection: Some(ReflectionOptions::default()),
+        }
     }
 }
+
+/// Texels per face of the map of distances to the fitted normals (diffuse confidence):
+/// about 3° per texel, ample for a falloff of tens of degrees.
+pub const NORMAL_DISTANCE_MAP_SIZE: usize = 64;
 
 /// What reconstruction did for one id.
 #[derive(Debug, Clone, PartialEq)]
@@ -58,6 +72,8 @@ pub struct ObjectReport {
     /// The smoothness regularization used (the option scaled by the coverage gain).
     pub regularization: f64,
     pub stats: FitStats,
+    /// The reflection environment's statistics, or why there is none.
+    pub reflection: std::result::Result<ReflectionStats, NoReflection>,
 }
 
 /// What reconstruction did for a frame.
@@ -241,14 +257,32 @@ pub fn reconstruct(
             max_violation: fit.max_violation,
             rms_residual: fit.rms_residual,
         };
+        let mut env = ObjectEnvironment::diffuse_only(id, fit.sh, stats);
+        env.normal_distance = Some(normal_distance_map(&s.normals)?);
+        let reflection = match &opts.reflection {
+            Some(r) => reconstruct_reflection(frame, id, r)?,
+            None => Err(NoReflection::NoPass),
+        };
+        let reflection_report = match reflection {
+            Ok(r) => {
+                let stats = r.stats;
+                env.reflection = Some(r);
+                Ok(stats)
+            }
+            Err(why) => {
+                env.no_reflection = Some(why);
+                Err(why)
+            }
+        };
         report.objects.push(ObjectReport {
             id,
             pixels: s.pixels,
             coverage,
             regularization: diffuse_opts.regularization,
             stats,
+            reflection: reflection_report,
         });
-        envs.push(ObjectEnvironment { id, diffuse: fit.sh, stats });
+        envs.push(env);
         progress(done + 1, total);
     }
     let reconstructed: BTreeSet<u32> = envs.iter().map(|e| e.id.to_bits()).collect();
@@ -261,6 +295,35 @@ pub fn reconstruct(
         }
     }
     Ok((Environments::new(envs), report))
+}
+
+/// Angular distance from every direction to the nearest of `normals` (see
+/// [`NORMAL_DISTANCE_MAP_SIZE`]), ghosts up to date.
+pub fn normal_distance_map(normals: &[Vec3]) -> Result<SphereMap<f32>> {
+    let g = MapGeometry::new(NORMAL_DISTANCE_MAP_SIZE)?;
+    let mut known = vec![false; g.len()];
+    for n in normals {
+        let (face, uv) = MapGeometry::locate(*n);
+        let t = g.texel_coords(uv);
+        let (i, j) = (t.x.round(), t.y.round());
+        if i.is_finite() && j.is_finite() {
+            let (i, j) = ((i as usize).min(g.size() - 1), (j as usize).min(g.size() - 1));
+            // The nearest texel can lie just outside the disk: then the normal is on the seam
+            // and the other face's texel holds it.
+            if g.is_owned(i, j) {
+                known[g.index(face, i, j)] = true;
+            } else if let Some((f2, uv2)) = g.ghost_source(face, i, j) {
+                let t2 = g.texel_coords(uv2);
+                let (i2, j2) = ((t2.x.round() as usize).min(g.size() - 1), (t2.y.round() as usize).min(g.size() - 1));
+                if g.is_owned(i2, j2) {
+                    known[g.index(f2, i2, j2)] = true;
+                }
+            }
+        }
+    }
+    let mut d = distance_to_known(&g, &known);
+    d.update_ghosts();
+    Ok(d)
 }
 
 /// Cells per side of the octahedral grid over the sphere used to measure coverage.

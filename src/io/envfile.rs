@@ -1,14 +1,24 @@
 //! [`Environments`] saved as an OpenEXR file with metadata.
 //!
-//! # Layout (format version 1)
+//! # Layout (format version 2): an atlas
 //!
 //! One single-part scan-line EXR, ZIP compressed, no layer name, data window = display
-//! window = `(0, 0)`–`(W−1, H−1)`:
+//! window = `(0, 0)`–`(W−1, H−1)`, channels `R`, `G`, `B` and (when any object has a map)
+//! `A`, all **float32**. Objects are stacked top to bottom in id order, each in a block of
+//! rows starting at its `row` (see `shapecomp.blocks`):
 //!
-//! - `W = (order+1)²` coefficients, `H` = number of objects (rows sorted by id; an empty set
-//!   is written as one all-zero row with `shapecomp.objectCount = 0`);
-//! - channels `R`, `G`, `B`, **float32**: pixel `(i, k)` is SH coefficient `i = l(l+1)+m`
-//!   (red, green, blue) of the diffuse environment of object row `k`.
+//! - the block's first row holds the SH coefficients: pixel `(i, row)` is coefficient
+//!   `i = l(l+1)+m` (red, green, blue) of the diffuse environment;
+//! - then, if the object has one, the map of angular distances (radians, in `A`) from every
+//!   direction to the nearest fitted normal: `s` rows of `2s` texels, the front face at
+//!   `x < s` and the back face at `x ≥ s`, rows as in `core::reflection::map`;
+//! - then, if the object has one, its reflection environment: `s` rows of `2s` texels laid
+//!   out the same way, RGB = the albedo-free prefiltered reflection (ghost texels included),
+//!   `A` = the angular distance to the nearest covered direction.
+//!
+//! `W` is the widest row (at least `(order+1)²`), `H` the sum of block heights; an empty
+//! set is one all-zero row with `shapecomp.objectCount = 0`. A file of diffuse-only objects
+//! is therefore `(order+1)² × count` pixels with no `A` channel, as in version 1.
 //!
 //! Header attributes (custom, in the part's header):
 //!
@@ -22,16 +32,20 @@
 //! | `shapecomp.ids` | string | per row, the id's `f32` bit pattern as 8 hex digits, space separated (exact) |
 //! | `shapecomp.idValues` | string | per row, the id in decimal (for people; not read) |
 //! | `shapecomp.fitStats` | string | JSON array, per row `{"pixels", "active_constraints": [r,g,b], "max_violation", "rms_residual": [r,g,b]}`; non-finite floats are `null` |
-//! | `shapecomp.reflection` | string | [`REFLECTION_STATUS`] (informational) |
+//! | `shapecomp.blocks` | string | JSON array, per object `{"row", "normal_distance_size", "reflection_size", "no_reflection", "reflection_stats"}` (sizes 0 when absent) |
+//! | `shapecomp.reflection` | string | per object, what its reflection term does (informational) |
 //!
 //! Coefficients and ids round-trip bit for bit; fit statistics round-trip exactly when
 //! finite (an `f32` widened to `f64` prints and parses back exactly).
 
 use super::exr::{encode_channels, ChannelSet, Precision, SampleKind};
-use crate::core::environments::{Environments, FitStats, ObjectEnvironment, REFLECTION_STATUS};
+use crate::core::environments::{Environments, FitStats, ObjectEnvironment};
 use crate::core::error::{Error, Result};
+use crate::core::reflection::environment::{NoReflection, ReflectionEnvironment, ReflectionStats};
+use crate::core::reflection::{MapGeometry, SphereMap};
 use crate::core::sh::{num_coeffs, ShRgb, MAX_ORDER};
 use ::exr::prelude::{AttributeValue, Text};
+use glam::Vec3;
 use serde_json::{json, Value};
 use std::collections::BTreeMap;
 use std::path::Path;
@@ -39,7 +53,7 @@ use std::path::Path;
 /// Value of `shapecomp.format`.
 pub const FORMAT: &str = "shapecomp-environments";
 /// The format version this build writes and reads.
-pub const VERSION: i32 = 1;
+pub const VERSION: i32 = 2;
 /// Value of `shapecomp.shConvention`: the basis of `core::sh`.
 pub const SH_CONVENTION: &str = "real SH, index l(l+1)+m, orthonormal, no Condon-Shortley phase \
 (Y1-1 ~ y, Y10 ~ z, Y11 ~ x); unit directions in camera space (x right, y up, z toward the viewer); \
@@ -56,6 +70,111 @@ const K_IDS: &str = "shapecomp.ids";
 const K_ID_VALUES: &str = "shapecomp.idValues";
 const K_STATS: &str = "shapecomp.fitStats";
 const K_REFLECTION: &str = "shapecomp.reflection";
+const K_BLOCKS: &str = "shapecomp.blocks";
+
+/// Rows of an object's block: its SH row and its maps.
+fn block_height(o: &ObjectEnvironment) -> usize {
+    1 + o.normal_distance.as_ref().map_or(0, |m| m.size()) + o.reflection.as_ref().map_or(0, |r| r.map.size())
+}
+
+/// Writes a map into atlas rows starting at `row`: `value(texel)` gives RGB, `alpha(texel)`
+/// gives A.
+fn put_map<T: crate::core::reflection::map::Texel>(
+    planes: &mut [Vec<f32>; 4],
+    width: usize,
+    row: usize,
+    map: &SphereMap<T>,
+    mut rgba: impl FnMut(usize, T) -> [Option<f32>; 4],
+) {
+    let g = *map.geometry();
+    let s = g.size();
+    for (k, &t) in map.texels().iter().enumerate() {
+        let (face, i, j) = g.texel(k);
+        let at = (row + j) * width + face as usize * s + i;
+        for (plane, v) in planes.iter_mut().zip(rgba(k, t)) {
+            if let Some(v) = v {
+                plane[at] = v;
+            }
+        }
+    }
+}
+
+/// Reads a map from atlas rows starting at `row`.
+fn get_map<T>(planes: &[&[f32]], width: usize, row: usize, g: MapGeometry, f: impl Fn([f32; 4]) -> T) -> Vec<T> {
+    let s = g.size();
+    (0..g.len())
+        .map(|k| {
+            let (face, i, j) = g.texel(k);
+            let at = (row + j) * width + face as usize * s + i;
+            f([planes[0][at], planes[1][at], planes[2][at], planes.get(3).map_or(0.0, |p| p[at])])
+        })
+        .collect()
+}
+
+fn no_reflection_json(n: &Option<NoReflection>) -> Value {
+    match n {
+        None => Value::Null,
+        Some(NoReflection::NoPass) => json!("no_pass"),
+        Some(NoReflection::Negligible { share }) => json!({"negligible": float_json(*share)}),
+        Some(NoReflection::NoCoverage) => json!("no_coverage"),
+    }
+}
+
+fn parse_no_reflection(v: &Value) -> Option<Option<NoReflection>> {
+    match v {
+        Value::Null => Some(None),
+        Value::String(s) if s == "no_pass" => Some(Some(NoReflection::NoPass)),
+        Value::String(s) if s == "no_coverage" => Some(Some(NoReflection::NoCoverage)),
+        Value::Object(o) => {
+            Some(Some(NoReflection::Negligible { share: o.get("negligible").and_then(stat_f32).unwrap_or(f32::NAN) }))
+        }
+        _ => None,
+    }
+}
+
+fn reflection_stats_json(s: &ReflectionStats) -> Value {
+    let p = &s.partial;
+    json!({
+        "pixels": p.pixels, "corners": p.corners, "occluded_pixels": p.occluded_pixels,
+        "silhouette_pixels": p.silhouette_pixels, "edge_pixels": p.edge_pixels, "quads": p.quads,
+        "triangles": p.triangles, "oversized_polygons": p.oversized_polygons,
+        "known_texels": p.known_texels, "owned_texels": p.owned_texels,
+        "hole_fill": {
+            "unknowns": s.hole_fill.unknowns, "iterations": s.hole_fill.iterations,
+            "change": float_json(s.hole_fill.change), "residual": float_json(s.hole_fill.residual),
+            "converged": s.hole_fill.converged,
+        },
+        "blurred_texels": s.blurred_texels, "coverage": float_json(s.coverage),
+    })
+}
+
+fn parse_reflection_stats(v: &Value) -> Option<ReflectionStats> {
+    let u = |v: &Value, k: &str| v.get(k).and_then(Value::as_u64).and_then(|n| usize::try_from(n).ok());
+    let h = v.get("hole_fill")?;
+    Some(ReflectionStats {
+        partial: crate::core::reflection::partial::PartialReport {
+            pixels: u(v, "pixels")?,
+            corners: u(v, "corners")?,
+            occluded_pixels: u(v, "occluded_pixels")?,
+            silhouette_pixels: u(v, "silhouette_pixels")?,
+            edge_pixels: u(v, "edge_pixels")?,
+            quads: u(v, "quads")?,
+            triangles: u(v, "triangles")?,
+            oversized_polygons: u(v, "oversized_polygons")?,
+            known_texels: u(v, "known_texels")?,
+            owned_texels: u(v, "owned_texels")?,
+        },
+        hole_fill: crate::core::reflection::holefill::HoleFillReport {
+            unknowns: u(h, "unknowns")?,
+            iterations: u(h, "iterations")?,
+            change: stat_f32(h.get("change")?)?,
+            residual: stat_f32(h.get("residual")?)?,
+            converged: h.get("converged")?.as_bool()?,
+        },
+        blurred_texels: u(v, "blurred_texels")?,
+        coverage: stat_f32(v.get("coverage")?)?,
+    })
+}
 
 fn text_attr(s: &str) -> Result<AttributeValue> {
     Text::new_or_none(s)
@@ -86,19 +205,53 @@ pub fn encode(envs: &Environments, file: &str) -> Result<Vec<u8>> {
             ),
         ));
     }
-    let width = num_coeffs(order);
-    let height = objects.len().max(1);
-    let mut planes = [vec![0.0f32; width * height], vec![0.0f32; width * height], vec![0.0f32; width * height]];
-    for (k, o) in objects.iter().enumerate() {
+    let n = num_coeffs(order);
+    let widest_map = objects
+        .iter()
+        .flat_map(|o| [o.normal_distance.as_ref().map(|m| m.size()), o.reflection.as_ref().map(|r| r.map.size())])
+        .flatten()
+        .max();
+    let width = widest_map.map_or(n, |s| n.max(2 * s));
+    let height = objects.iter().map(block_height).sum::<usize>().max(1);
+    let with_alpha = widest_map.is_some();
+    let mut planes: [Vec<f32>; 4] =
+        std::array::from_fn(|c| vec![0.0f32; if c < 3 || with_alpha { width * height } else { 0 }]);
+    let mut blocks = Vec::with_capacity(objects.len());
+    let mut row = 0;
+    for o in objects {
         for (i, c) in o.diffuse.coeffs().iter().enumerate() {
             for (plane, v) in planes.iter_mut().zip(c) {
-                plane[k * width + i] = *v;
+                plane[row * width + i] = *v;
             }
         }
+        let mut next = row + 1;
+        let nd_size = o.normal_distance.as_ref().map_or(0, |m| {
+            put_map(&mut planes, width, next, m, |_, d| [None, None, None, Some(d)]);
+            next += m.size();
+            m.size()
+        });
+        let r_size = o.reflection.as_ref().map_or(0, |r| {
+            let dist = r.distance.texels();
+            put_map(&mut planes, width, next, &r.map, |k, v: Vec3| [Some(v.x), Some(v.y), Some(v.z), Some(dist[k])]);
+            next += r.map.size();
+            r.map.size()
+        });
+        blocks.push(json!({
+            "row": row,
+            "normal_distance_size": nd_size,
+            "reflection_size": r_size,
+            "no_reflection": no_reflection_json(&o.no_reflection),
+            "reflection_stats": o.reflection.as_ref().map_or(Value::Null, |r| reflection_stats_json(&r.stats)),
+        }));
+        row = next;
     }
     let mut set = ChannelSet::new(width, height, file);
-    for (name, plane) in ["R", "G", "B"].into_iter().zip(planes) {
+    let [r, g, b, alpha] = planes;
+    for (name, plane) in ["R", "G", "B"].into_iter().zip([r, g, b]) {
         set.insert(name, plane, SampleKind::Float)?;
+    }
+    if with_alpha {
+        set.insert("A", alpha, SampleKind::Float)?;
     }
     let ids: Vec<String> = objects.iter().map(|o| format!("{:08x}", o.id.to_bits())).collect();
     let id_values: Vec<String> = objects.iter().map(|o| o.id.to_string()).collect();
@@ -113,6 +266,7 @@ pub fn encode(envs: &Environments, file: &str) -> Result<Vec<u8>> {
             })
         })
         .collect();
+    let reflection: Vec<String> = objects.iter().map(|o| format!("id {}: {}", o.id, o.reflection_status())).collect();
     let count = i32::try_from(objects.len()).map_err(|_| Error::io(file, "too many objects"))?;
     let a = &mut set.attributes;
     a.insert(K_FORMAT.into(), text_attr(FORMAT)?);
@@ -123,7 +277,8 @@ pub fn encode(envs: &Environments, file: &str) -> Result<Vec<u8>> {
     a.insert(K_IDS.into(), text_attr(&ids.join(" "))?);
     a.insert(K_ID_VALUES.into(), text_attr(&id_values.join(" "))?);
     a.insert(K_STATS.into(), text_attr(&Value::Array(stats).to_string())?);
-    a.insert(K_REFLECTION.into(), text_attr(REFLECTION_STATUS)?);
+    a.insert(K_BLOCKS.into(), text_attr(&Value::Array(blocks).to_string())?);
+    a.insert(K_REFLECTION.into(), text_attr(&reflection.join("; ").replace(['×', '—'], "x"))?);
     encode_channels(file, &set, Precision::Float)
 }
 
@@ -203,14 +358,11 @@ pub fn decode(bytes: &[u8], file: &str) -> Result<Environments> {
         return Err(Error::io(file, format!("unknown SH convention '{convention}'")));
     }
     let n = num_coeffs(order);
-    if set.width != n {
+    if set.width < n {
         return Err(Error::io(file, format!("image is {} pixels wide; order {order} has {n} coefficients", set.width)));
     }
     let count = get_int(a, K_COUNT, file)?;
     let count = usize::try_from(count).map_err(|_| Error::io(file, format!("object count {count} is negative")))?;
-    if set.height != count.max(1) {
-        return Err(Error::io(file, format!("image has {} rows for {count} objects", set.height)));
-    }
     let ids_text = get_text(a, K_IDS, file)?;
     let ids: Vec<f32> = ids_text
         .split_whitespace()
@@ -233,8 +385,20 @@ pub fn decode(bytes: &[u8], file: &str) -> Result<Environments> {
         .as_array()
         .filter(|s| s.len() == count)
         .ok_or_else(|| Error::io(file, format!("'{K_STATS}' must be an array of {count} objects")))?;
-    let mut planes = Vec::with_capacity(3);
-    for c in ["R", "G", "B"] {
+    let blocks_text = get_text(a, K_BLOCKS, file)?;
+    let blocks_json: Value =
+        serde_json::from_str(&blocks_text).map_err(|e| Error::io(file, format!("'{K_BLOCKS}' is not JSON: {e}")))?;
+    let blocks = blocks_json
+        .as_array()
+        .filter(|s| s.len() == count)
+        .ok_or_else(|| Error::io(file, format!("'{K_BLOCKS}' must be an array of {count} objects")))?;
+    let (width, height) = (set.width, set.height);
+    let mut planes = Vec::with_capacity(4);
+    let has_alpha = set.contains("A");
+    for c in ["R", "G", "B", "A"] {
+        if c == "A" && !has_alpha {
+            continue;
+        }
         let plane = set.get(c).ok_or_else(|| Error::io(file, format!("channel '{c}' is missing")))?;
         if set.kind(c) != Some(SampleKind::Float) {
             return Err(Error::io(file, format!("channel '{c}' is not float32 (coefficients would not be exact)")));
@@ -242,18 +406,72 @@ pub fn decode(bytes: &[u8], file: &str) -> Result<Environments> {
         planes.push(plane);
     }
     let mut objects = Vec::with_capacity(count);
-    for (k, (&id, stats)) in ids.iter().zip(stats_rows).enumerate() {
+    let mut expected_row = 0usize;
+    for (k, ((&id, stats), block)) in ids.iter().zip(stats_rows).zip(blocks).enumerate() {
+        let malformed = || Error::io(file, format!("'{K_BLOCKS}' entry {k} (id {id}) is malformed"));
+        let field = |name: &str| block.get(name).and_then(Value::as_u64).and_then(|v| usize::try_from(v).ok());
+        let (Some(row), Some(nd_size), Some(r_size)) =
+            (field("row"), field("normal_distance_size"), field("reflection_size"))
+        else {
+            return Err(malformed());
+        };
+        let block_rows = 1 + nd_size + r_size;
+        if row != expected_row || row + block_rows > height || 2 * nd_size.max(r_size) > width {
+            return Err(Error::io(
+                file,
+                format!("block of id {id} (rows {row}..{}) does not fit the atlas", row + block_rows),
+            ));
+        }
+        if (nd_size > 0 || r_size > 0) && !has_alpha {
+            return Err(Error::io(file, "channel 'A' is missing"));
+        }
+        expected_row = row + block_rows;
         let mut coeffs = Vec::with_capacity(n);
         for i in 0..n {
-            let c = [planes[0][k * n + i], planes[1][k * n + i], planes[2][k * n + i]];
+            let at = row * width + i;
+            let c = [planes[0][at], planes[1][at], planes[2][at]];
             if !c.iter().all(|v| v.is_finite()) {
-                return Err(Error::io(file, format!("coefficient {i} of id {id} (row {k}) is not finite")));
+                return Err(Error::io(file, format!("coefficient {i} of id {id} (row {row}) is not finite")));
             }
             coeffs.push(c);
         }
         let stats = parse_stats(stats)
             .ok_or_else(|| Error::io(file, format!("'{K_STATS}' entry {k} (id {id}) is malformed")))?;
-        objects.push(ObjectEnvironment { id, diffuse: ShRgb::from_coeffs(order, coeffs)?, stats });
+        let mut o = ObjectEnvironment::diffuse_only(id, ShRgb::from_coeffs(order, coeffs)?, stats);
+        let finite_map = |what: &str, values: &[f32]| -> Result<()> {
+            match values.iter().position(|v| !v.is_finite()) {
+                Some(p) => Err(Error::io(file, format!("{what} of id {id} holds a non-finite value (texel {p})"))),
+                None => Ok(()),
+            }
+        };
+        if nd_size > 0 {
+            let g = MapGeometry::new(nd_size).map_err(|e| Error::io(file, e))?;
+            let d = get_map(&planes, width, row + 1, g, |p| p[3]);
+            finite_map("the normal-distance map", &d)?;
+            o.normal_distance = Some(SphereMap::from_texels(g, d)?);
+        }
+        if r_size > 0 {
+            let g = MapGeometry::new(r_size).map_err(|e| Error::io(file, e))?;
+            let r0 = row + 1 + nd_size;
+            let values = get_map(&planes, width, r0, g, |p| Vec3::new(p[0], p[1], p[2]));
+            let dist = get_map(&planes, width, r0, g, |p| p[3]);
+            finite_map("the reflection map", &values.iter().flat_map(|v| v.to_array()).collect::<Vec<_>>())?;
+            finite_map("the reflection distance map", &dist)?;
+            let stats = block.get("reflection_stats").and_then(parse_reflection_stats).ok_or_else(malformed)?;
+            o.reflection = Some(ReflectionEnvironment {
+                map: SphereMap::from_texels(g, values)?,
+                distance: SphereMap::from_texels(g, dist)?,
+                stats,
+            });
+        }
+        o.no_reflection = block.get("no_reflection").and_then(parse_no_reflection).ok_or_else(malformed)?;
+        objects.push(o);
+    }
+    if expected_row.max(1) != height {
+        return Err(Error::io(
+            file,
+            format!("image has {height} rows; the blocks of {count} objects need {expected_row}"),
+        ));
     }
     let envs = Environments::new(objects);
     if envs.len() != count {
@@ -274,16 +492,16 @@ mod tests {
             .map(|(k, &id)| {
                 let coeffs =
                     (0..n).map(|i| [(k * n + i) as f32 * 0.1 + 1e-7, -(i as f32) / 3.0, f32::MIN_POSITIVE]).collect();
-                ObjectEnvironment {
+                ObjectEnvironment::diffuse_only(
                     id,
-                    diffuse: ShRgb::from_coeffs(order, coeffs).unwrap(),
-                    stats: FitStats {
+                    ShRgb::from_coeffs(order, coeffs).unwrap(),
+                    FitStats {
                         pixels: 100 + k,
                         active_constraints: [k, 2, 3],
                         max_violation: 1.0 / 3.0,
                         rms_residual: [0.1, f32::NAN, 1e-9],
                     },
-                }
+                )
             })
             .collect();
         Environments::new(objects)

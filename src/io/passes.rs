@@ -279,6 +279,7 @@ impl PassSet {
         f.ao = self.ao.as_ref().map(Image::view);
         f.reflection_occlusion = self.reflection_occlusion.as_ref().map(Image::view);
         f.alpha = self.alpha.as_ref().map(Image::view);
+        f.depth = self.depth.as_ref().map(Image::view);
         f.camera = camera;
         f
     }

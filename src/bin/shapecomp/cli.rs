@@ -142,6 +142,16 @@ pub struct FitArgs {
     /// Relative feasibility tolerance of the fit (default: the library's).
     #[arg(long, value_name = "TOL")]
     pub tolerance: Option<f64>,
+    /// Do not reconstruct reflection environments (the reflection term stays as rendered).
+    #[arg(long)]
+    pub no_reflection: bool,
+    /// Texels per face side of the reflection maps (default: from each object's footprint,
+    /// 64 to 1024).
+    #[arg(long, value_name = "N")]
+    pub map_size: Option<usize>,
+    /// Relative residual at which reflection hole filling stops (default: the library's).
+    #[arg(long, value_name = "TOL")]
+    pub hole_tolerance: Option<f32>,
 }
 
 #[derive(Debug, Args)]
@@ -196,6 +206,11 @@ pub struct RecompositeArgs {
     /// Gain on the reflection term.
     #[arg(long, default_value_t = 1.0, value_name = "K")]
     pub kr: f32,
+    /// Misalignment angle epsilon of Eq. 5.4, in degrees: the angle between the original
+    /// and modified reflection vectors at which the reconstructed reflection fully replaces
+    /// the rendered one (default 0.9 = 0.005*pi rad).
+    #[arg(long = "epsilon", default_value_t = 0.9, value_name = "DEG")]
+    pub epsilon_deg: f32,
     /// Use the thesis' gamma form out = a*(kD*D~ + kR*R~)^(1/gamma) + (1-a)*I (for a
     /// display-encoded beauty) instead of the linear delta form.
     #[arg(long, value_name = "GAMMA")]

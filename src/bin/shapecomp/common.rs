@@ -9,6 +9,7 @@ use shapecomp::core::diffuse::DiffuseOptions;
 use shapecomp::core::frame::NormalSpace;
 use shapecomp::core::image::Image;
 use shapecomp::core::reconstruct::{IdSelection, ReconstructOptions};
+use shapecomp::core::reflection::environment::ReflectionOptions;
 use shapecomp::io::exr::ChannelSet;
 use shapecomp::io::passes::{modified_binding, modified_normals, read_modified_normals, MappingOptions, PassSet};
 use shapecomp::io::sequence::{frame_path, has_pattern, parse_frames};
@@ -132,7 +133,14 @@ impl FitArgs {
         } else {
             IdSelection::All
         };
-        Ok(ReconstructOptions { diffuse, ids, ..ReconstructOptions::default() })
+        let reflection = (!self.no_reflection).then(|| {
+            let mut r = ReflectionOptions { map_size: self.map_size, ..ReflectionOptions::default() };
+            if let Some(t) = self.hole_tolerance {
+                r.hole_fill.tolerance = t;
+            }
+            r
+        });
+        Ok(ReconstructOptions { diffuse, ids, reflection, ..ReconstructOptions::default() })
     }
 }
 

@@ -32,6 +32,8 @@ fn params(args: &RecompositeArgs) -> RecompositeParams {
         k_diffuse: args.kd,
         k_reflection: args.kr,
         composition: args.gamma.map_or(Composition::Linear, Composition::Gamma),
+        epsilon: args.epsilon_deg.to_radians(),
+        ..RecompositeParams::default()
     }
 }
 

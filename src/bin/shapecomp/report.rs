@@ -1,8 +1,9 @@
 //! Human-readable reports (stdout).
 
-use shapecomp::core::environments::{Environments, REFLECTION_STATUS};
+use shapecomp::core::environments::Environments;
 use shapecomp::core::recomposite::RecompositeReport;
 use shapecomp::core::reconstruct::ReconstructReport;
+use shapecomp::core::reflection::environment::NoReflection;
 use shapecomp::io::passes::PassSet;
 use std::fmt::Write;
 
@@ -64,6 +65,36 @@ pub fn reconstruction(out: &mut String, r: &ReconstructReport) {
             s.rms_residual[2],
             s.max_violation
         );
+        let _ = match &o.reflection {
+            Ok(rs) => {
+                let p = &rs.partial;
+                let h = &rs.hole_fill;
+                writeln!(
+                    out,
+                    "    reflection: {} polygons ({} quads), {:.1} % of directions covered; dropped corners: {} \
+                     occluded, {} silhouette, {} edge; hole filling {} texels in {} cycles (residual {:.1e}{}); \
+                     {} texels blurred at seams",
+                    p.quads + p.triangles,
+                    p.quads,
+                    100.0 * rs.coverage,
+                    p.occluded_pixels,
+                    p.silhouette_pixels,
+                    p.edge_pixels,
+                    h.unknowns,
+                    h.iterations,
+                    h.residual,
+                    if h.converged { "" } else { ", NOT converged" },
+                    rs.blurred_texels
+                )
+            }
+            Err(NoReflection::NoPass) => writeln!(out, "    reflection: unchanged (no reflection pass)"),
+            Err(NoReflection::Negligible { share }) => {
+                writeln!(out, "    reflection: unchanged (negligible: {:.2} % of the object's shading)", 100.0 * share)
+            }
+            Err(NoReflection::NoCoverage) => {
+                writeln!(out, "    reflection: unchanged (no usable pixels: occluded, silhouette or too small)")
+            }
+        };
     }
     if !r.skipped_ids.is_empty() {
         let _ = writeln!(
@@ -75,14 +106,15 @@ pub fn reconstruction(out: &mut String, r: &ReconstructReport) {
     if !r.missing_ids.is_empty() {
         let _ = writeln!(out, "  asked for but absent from the frame: {}", fmt_ids(&r.missing_ids));
     }
-    let _ = writeln!(out, "  {REFLECTION_STATUS}");
 }
 
 /// Loaded environments (when not reconstructed here).
 pub fn environments(out: &mut String, e: &Environments, path: &str) {
     let order = e.objects().first().map_or(0, |o| o.diffuse.order());
     let _ = writeln!(out, "  environments: {path}: {} id(s) [{}], SH order {order}", e.len(), fmt_ids(&e.ids()));
-    let _ = writeln!(out, "  {REFLECTION_STATUS}");
+    for o in e.objects() {
+        let _ = writeln!(out, "    id {}: {}", fmt_id(o.id), o.reflection_status());
+    }
 }
 
 pub fn recomposite(out: &mut String, r: &RecompositeReport) {
@@ -96,6 +128,18 @@ pub fn recomposite(out: &mut String, r: &RecompositeReport) {
             out,
             "  warning: {} edited pixels belong to ids without an environment and were left as rendered",
             r.edited_without_environment
+        );
+    }
+    for f in r.per_id.iter().filter(|f| f.reshaded > 0) {
+        let _ = writeln!(
+            out,
+            "  id {}: {} reshaded; kept closer to the render where the environment is unsure: diffuse {} px, \
+             reflection {} px{}",
+            fmt_id(f.id),
+            f.reshaded,
+            f.diffuse_fallback,
+            f.reflection_fallback,
+            if f.reflection_reshaded == 0 { " (reflection unchanged: no map)" } else { "" }
         );
     }
 }

@@ -5,6 +5,7 @@
 //! that are far apart in the image.
 
 pub mod confidence;
+pub mod environment;
 pub mod holefill;
 pub mod map;
 pub mod partial;

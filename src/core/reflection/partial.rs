@@ -258,7 +258,7 @@ pub fn gather_object(frame: &FrameInputs, id: f32, opts: &PartialOptions) -> Res
                 let r = reflect_view(n, views.at(x, y));
                 let rz = r + Vec3::Z;
                 let len_rz = rz.length();
-                if !(len_rz >= SILHOUETTE_EPSILON) {
+                if len_rz.is_nan() || len_rz < SILHOUETTE_EPSILON {
                     rep.silhouette_pixels += 1;
                     continue;
                 }
@@ -570,7 +570,7 @@ pub(crate) fn inverse_bilinear(p: [DVec2; 4], q: DVec2) -> Option<(f64, f64)> {
     let k1 = e.perp_dot(f) + h.perp_dot(g);
     let k0 = h.perp_dot(e);
     let scale = e.length_squared().max(f.length_squared());
-    if !(scale > 1e-30) {
+    if scale.is_nan() || scale <= 1e-30 {
         return None;
     }
     const TOL: f64 = 1e-9;
@@ -628,7 +628,10 @@ pub fn partial_reconstruction(px: &ObjectPixels, geometry: MapGeometry, opts: &P
     let tiles_per_side = g.size().div_ceil(TILE);
     let tiles_per_face = tiles_per_side * tiles_per_side;
     // Bin polygons into tiles: (tile, polygon) pairs in polygon order.
-    let binned: Vec<(Vec<(u32, u32)>, usize, usize, usize)> = refs
+    /// (tile, polygon) pairs of a chunk of polygons, and its quad, triangle and oversized
+    /// counts.
+    type Binned = (Vec<(u32, u32)>, usize, usize, usize);
+    let binned: Vec<Binned> = refs
         .par_chunks(4096)
         .enumerate()
         .map(|(chunk, rs)| {
@@ -699,11 +702,10 @@ pub fn partial_reconstruction(px: &ObjectPixels, geometry: MapGeometry, opts: &P
                         let Some(lambda) = poly.coordinates(p) else { continue };
                         let mut value = DVec3::ZERO;
                         let mut pos = DVec2::ZERO;
-                        for k in 0..poly.count {
-                            let c = poly.corners[k];
-                            value += px.value[c].as_dvec3() * lambda[k];
+                        for (&c, &l) in poly.corners[..poly.count].iter().zip(&lambda) {
+                            value += px.value[c].as_dvec3() * l;
                             let (cx, cy) = (c % px.width + px.x0, c / px.width + px.y0);
-                            pos += DVec2::new(cx as f64 + 0.5, cy as f64 + 0.5) * lambda[k];
+                            pos += DVec2::new(cx as f64 + 0.5, cy as f64 + 0.5) * l;
                         }
                         let a = &mut acc[(j - tj0) * tw + (i - ti0)];
                         a.0 += poly.weight;
