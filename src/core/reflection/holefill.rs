@@ -39,7 +39,7 @@
 //! value the weighted average of those), so coarse problems are the same Laplace problem
 //! with a slightly dilated known set. Smoother: red-black Gauss–Seidel, the two faces in
 //! parallel, ghosts next to the disks refreshed before every colour. Coarsest grid
-//! (`D < 16`): Gauss–Seidel to convergence.
+//! (`D < 16`): Gauss–Seidel to convergence (coarser grids resolve the disk too poorly for their correction to help).
 //!
 //! Full multigrid solves the coarsest problem, prolongates, runs one V(2,2)-cycle per level,
 //! then iterates V-cycles on the finest grid. Residuals are evaluated in f64 from the f32
@@ -248,10 +248,15 @@ struct State<T> {
     x: Vec<T>,
     f: Vec<T>,
     r: Vec<T>,
+    /// The factored system of the coarsest grid (empty elsewhere).
+    lu: Option<CoarseLu>,
 }
 
 const PRE_SWEEPS: usize = 2;
 const POST_SWEEPS: usize = 2;
+/// Grids below this many texels per face run sequentially (parallel tasks would cost more
+/// than they save); parallel row loops take at least this many texels per task.
+const PARALLEL_TEXELS: usize = 1 << 14;
 /// Coarsening stops at the first grid whose disk spans fewer texels.
 const COARSEST_DISK: usize = 16;
 
@@ -366,15 +371,16 @@ impl HoleFiller {
         }
 
         // Pull the known set and values down the pyramid.
-        let mut states = vec![State { known: known0, r: vec![T::default(); g.len()], f: Vec::new(), x: x0 }];
+        let mut states = vec![State { known: known0, r: vec![T::default(); g.len()], f: Vec::new(), x: x0, lu: None }];
         for l in 1..self.levels.len() {
             let (known_c, x_c) = self.pull(l, &states[l - 1]);
             let n = self.levels[l].geometry.len();
-            states.push(State { known: known_c, x: x_c, f: vec![T::default(); n], r: vec![T::default(); n] });
+            states.push(State { known: known_c, x: x_c, f: vec![T::default(); n], r: vec![T::default(); n], lu: None });
         }
 
         // Full multigrid start.
         let last = self.levels.len() - 1;
+        states[last].lu = Some(CoarseLu::new(&self.levels[last], &states[last].known));
         self.solve_coarsest(&mut states[last]);
         for l in (0..last).rev() {
             let (a, b) = states.split_at_mut(l + 1);
@@ -456,14 +462,27 @@ impl HoleFiller {
         let (lf, gc) = (&self.levels[l], self.levels[l + 1].geometry);
         let s = lf.geometry.size();
         let known = &fine.known;
-        fine.x.par_chunks_mut(s).enumerate().for_each(|(k, row)| {
+        let nested = lf.geometry.size() - 2 * MARGIN == 2 * (gc.size() - 2 * MARGIN);
+        let sc = gc.size();
+        fine.x.par_chunks_mut(s).with_min_len(PARALLEL_TEXELS / s + 1).enumerate().for_each(|(k, row)| {
             let (face, j) = (if k < s { Face::Front } else { Face::Back }, k % s);
+            let base = face as usize * gc.face_len();
             let (a, b) = lf.spans[j];
             for i in a..b {
                 if known[k * s + i] {
                     continue;
                 }
-                let v = sample(&gc, coarse, face, lf.geometry.uv(i, j));
+                let v = if nested {
+                    // Bilinear weights 9/16, 3/16, 3/16, 1/16 toward the coarse neighbours
+                    // on the side of the fine texel within its parent.
+                    let (ci, cj) = ((i + 2) / 2, (j + 2) / 2);
+                    let ni = if i % 2 == 0 { ci - 1 } else { ci + 1 };
+                    let nj = if j % 2 == 0 { cj - 1 } else { cj + 1 };
+                    let at = |ii: usize, jj: usize| coarse[base + jj * sc + ii];
+                    (at(ci, cj) * 9.0 + (at(ni, cj) + at(ci, nj)) * 3.0 + at(ni, nj)) * (1.0 / 16.0)
+                } else {
+                    sample(&gc, coarse, face, lf.geometry.uv(i, j))
+                };
                 row[i] = if add { row[i] + v } else { v };
             }
         });
@@ -494,14 +513,23 @@ impl HoleFiller {
             let s = gc.size();
             let known = &coarse.known;
             let r = &fine.r;
-            coarse.f.par_chunks_mut(s).enumerate().for_each(|(k, row)| {
+            let nested = gf.size() - 2 * MARGIN == 2 * (gc.size() - 2 * MARGIN);
+            let sf = gf.size();
+            coarse.f.par_chunks_mut(s).with_min_len(PARALLEL_TEXELS / s + 1).enumerate().for_each(|(k, row)| {
                 let (face, j) = (if k < s { Face::Front } else { Face::Back }, k % s);
                 let (a, b) = lc.spans[j];
                 row.iter_mut().for_each(|v| *v = T::default());
                 for i in a..b {
-                    if !known[k * s + i] {
-                        row[i] = sample(&gf, r, face, gc.uv(i, j)) * scale;
+                    if known[k * s + i] {
+                        continue;
                     }
+                    row[i] = if nested {
+                        // The coarse texel is the 2×2 block of fine texels 2i − 2, 2i − 1.
+                        let p = face as usize * gf.face_len() + (2 * j - 2) * sf + 2 * i - 2;
+                        (r[p] + r[p + 1] + r[p + sf] + r[p + sf + 1]) * (0.25 * scale)
+                    } else {
+                        sample(&gf, r, face, gc.uv(i, j)) * scale
+                    };
                 }
             });
             coarse.x.iter_mut().for_each(|v| *v = T::default());
@@ -514,22 +542,14 @@ impl HoleFiller {
         smooth(lev, &mut fine.x, &fine.f, &fine.known, POST_SWEEPS);
     }
 
-    /// Gauss–Seidel on the coarsest grid until the residual has dropped by 1e-6 (or is
-    /// zero), at most a fixed number of sweeps.
+    /// Exact solve on the coarsest grid: one correction `x_U += A_UU⁻¹ r_U` with the
+    /// factored system (exact up to rounding for the iterate's current known values).
     fn solve_coarsest<T: FillValue>(&self, st: &mut State<T>) {
         let lev = &self.levels[self.levels.len() - 1];
         lev.ring.refresh(&mut st.x);
-        let r0 = residual(lev, &st.x, &st.f, &st.known, &mut st.r);
-        if r0 == 0.0 {
-            return;
-        }
-        for _ in 0..400 {
-            smooth(lev, &mut st.x, &st.f, &st.known, 8);
-            lev.ring.refresh(&mut st.x);
-            if residual(lev, &st.x, &st.f, &st.known, &mut st.r) <= 1e-6 * r0 {
-                break;
-            }
-        }
+        residual(lev, &st.x, &st.f, &st.known, &mut st.r);
+        let lu = st.lu.as_ref().expect("the coarsest grid's system is factored before solving");
+        lu.correct(&st.r, &mut st.x);
     }
 
     fn max_change<T: FillValue>(&self, a: &[T], b: &[T]) -> f32 {
@@ -540,11 +560,119 @@ impl HoleFiller {
     }
 }
 
-/// Bilinear lookup of `data` (a map of geometry `g`) at `uv` on `face`.
+/// The unknown rows of the coarsest grid's system (module documentation, ghosts substituted,
+/// known texels moved to the right-hand side), LU-factored with partial pivoting in f64.
+/// The grid's disk spans fewer than [`COARSEST_DISK`] texels: at most a few hundred unknowns.
+#[derive(Debug, Clone)]
+struct CoarseLu {
+    unknowns: Vec<usize>,
+    /// Row-major `n × n`: `U` on and above the diagonal, unit-lower `L` below.
+    lu: Vec<f64>,
+    /// Row of the permuted system taken from each original row.
+    perm: Vec<usize>,
+}
+
+impl CoarseLu {
+    fn new(lev: &Level, known: &[bool]) -> CoarseLu {
+        let g = lev.geometry;
+        let s = g.size();
+        let unknowns: Vec<usize> = lev.owned_indices().filter(|&p| !known[p]).collect();
+        let n = unknowns.len();
+        let mut col = vec![usize::MAX; g.len()];
+        for (c, &p) in unknowns.iter().enumerate() {
+            col[p] = c;
+        }
+        let mut ghost = vec![usize::MAX; g.len()];
+        for (k, &t) in lev.ring.ghosts.iter().enumerate() {
+            ghost[t as usize] = k;
+        }
+        let mut a = vec![0.0f64; n * n];
+        for (r, &p) in unknowns.iter().enumerate() {
+            a[r * n + r] += 4.0;
+            for q in [p - 1, p + 1, p - s, p + s] {
+                if ghost[q] == usize::MAX {
+                    if col[q] != usize::MAX {
+                        a[r * n + col[q]] -= 1.0;
+                    }
+                } else {
+                    let k = ghost[q];
+                    let e = &lev.ring.entries[lev.ring.starts[k] as usize..lev.ring.starts[k + 1] as usize];
+                    for &(t, w) in e {
+                        if col[t as usize] != usize::MAX {
+                            a[r * n + col[t as usize]] -= w as f64;
+                        }
+                    }
+                }
+            }
+        }
+        let mut perm: Vec<usize> = (0..n).collect();
+        for c in 0..n {
+            let piv = (c..n).max_by(|&x, &y| a[x * n + c].abs().total_cmp(&a[y * n + c].abs())).unwrap_or(c);
+            if piv != c {
+                for k in 0..n {
+                    a.swap(c * n + k, piv * n + k);
+                }
+                perm.swap(c, piv);
+            }
+            let d = a[c * n + c];
+            if d == 0.0 {
+                continue; // cannot happen for an M-matrix; keeps the factorization finite
+            }
+            for r in c + 1..n {
+                let f = a[r * n + c] / d;
+                if f != 0.0 {
+                    a[r * n + c] = f;
+                    for k in c + 1..n {
+                        a[r * n + k] -= f * a[c * n + k];
+                    }
+                }
+            }
+        }
+        CoarseLu { unknowns, lu: a, perm }
+    }
+
+    /// `x_U += A_UU⁻¹ r_U`.
+    fn correct<T: FillValue>(&self, r: &[T], x: &mut [T]) {
+        let n = self.unknowns.len();
+        let mut y: Vec<T> = self.perm.iter().map(|&k| r[self.unknowns[k]]).collect();
+        for i in 0..n {
+            let mut acc = y[i];
+            for j in 0..i {
+                acc = acc + y[j] * -(self.lu[i * n + j] as f32);
+            }
+            y[i] = acc;
+        }
+        for i in (0..n).rev() {
+            let mut acc = y[i];
+            for j in i + 1..n {
+                acc = acc + y[j] * -(self.lu[i * n + j] as f32);
+            }
+            let d = self.lu[i * n + i];
+            y[i] = if d == 0.0 { T::default() } else { acc * (1.0 / d) as f32 };
+        }
+        for (k, &p) in self.unknowns.iter().enumerate() {
+            x[p] = x[p] + y[k];
+        }
+    }
+}
+
+/// Bilinear lookup of `data` (a map of geometry `g`) at `uv` on `face`: the texels and
+/// weights of [`MapGeometry::bilinear`], with the floor taken by a cast of the clamped
+/// coordinate (the same values, without a library call per lookup).
 #[inline]
 fn sample<T: Texel>(g: &MapGeometry, data: &[T], face: Face, uv: Vec2) -> T {
-    let [a, b, c, d] = g.bilinear(face, uv);
-    data[a.0] * a.1 + data[b.0] * b.1 + data[c.0] * c.1 + data[d.0] * d.1
+    let t = g.texel_coords(uv);
+    let s = g.size();
+    let max = (s - 2) as f32;
+    let (tx, ty) = (t.x.clamp(0.0, max + 1.0), t.y.clamp(0.0, max + 1.0));
+    let (x0, y0) = ((tx as usize).min(s - 2), (ty as usize).min(s - 2));
+    let fx = (t.x - x0 as f32).clamp(0.0, 1.0);
+    let fy = (t.y - y0 as f32).clamp(0.0, 1.0);
+    let p = g.index(face, x0, y0);
+    data[p] * ((1.0 - fx) * (1.0 - fy))
+        + data[p + 1] * (fx * (1.0 - fy))
+        + data[p + s] * ((1.0 - fx) * fy)
+        + data[p + s + 1] * (fx * fy)
 }
 
 /// `sweeps` red-black Gauss–Seidel sweeps of `4x_p − Σ x_q = f_p` at unknown owned texels
@@ -559,10 +687,15 @@ fn smooth<T: FillValue>(lev: &Level, x: &mut [T], f: &[T], known: &[bool], sweep
             let (front, back) = x.split_at_mut(n);
             let (kf, kb) = known.split_at(n);
             let (ff, fb) = if f.is_empty() { (f, f) } else { f.split_at(n) };
-            rayon::join(
-                || sweep_face(front, ff, kf, &lev.spans, s, colour),
-                || sweep_face(back, fb, kb, &lev.spans, s, colour),
-            );
+            if n >= PARALLEL_TEXELS {
+                rayon::join(
+                    || sweep_face(front, ff, kf, &lev.spans, s, colour),
+                    || sweep_face(back, fb, kb, &lev.spans, s, colour),
+                );
+            } else {
+                sweep_face(front, ff, kf, &lev.spans, s, colour);
+                sweep_face(back, fb, kb, &lev.spans, s, colour);
+            }
         }
     }
 }
@@ -591,6 +724,7 @@ fn sweep_face<T: FillValue>(x: &mut [T], f: &[T], known: &[bool], spans: &[(usiz
 fn residual<T: FillValue>(lev: &Level, x: &[T], f: &[T], known: &[bool], r: &mut [T]) -> f32 {
     let s = lev.geometry.size();
     r.par_chunks_mut(s)
+        .with_min_len(PARALLEL_TEXELS / s + 1)
         .enumerate()
         .map(|(k, row)| {
             let j = k % s;
