@@ -13,5 +13,7 @@
 pub mod abi;
 pub mod core;
 pub mod io;
+#[allow(unsafe_code)]
+pub mod ofx;
 
 pub use crate::core::error::{Error, Result};

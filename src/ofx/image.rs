@@ -1,0 +1,103 @@
+//! Host images as the library's strided views.
+//!
+//! An OFX image (ofxImageEffect.h) is described by `kOfxImagePropData` — the address of
+//! pixel `(x1, y1)`, the *bottom-left* of `kOfxImagePropBounds` — and
+//! `kOfxImagePropRowBytes`, the signed byte offset from row `y` to row `y + 1` (negative
+//! when rows go down in memory). The library's views are top-down: row 0 is the top row
+//! `y2 − 1`, at `data + (h − 1)·rowBytes`, and the view's stride is `−rowBytes`. The
+//! descriptor then goes through the same validation as the C ABI's images
+//! ([`crate::abi::image`]: alignment, overflow, extent).
+
+use super::bindings::*;
+use super::suites::{Image, OfxError, OfxResult};
+use crate::abi::image::{ShapecompImage, ShapecompMutImage, SHAPECOMP_FORMAT_F32};
+use crate::core::image::{ImageView, ImageViewMut};
+
+/// Where an image lies in pixel coordinates and how its memory is laid out.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct HostLayout {
+    pub bounds: OfxRectI,
+    pub row_bytes: i64,
+    pub channels: u32,
+    pub data: *mut f32,
+}
+
+impl HostLayout {
+    pub fn width(&self) -> usize {
+        (self.bounds.x2 - self.bounds.x1).max(0) as usize
+    }
+    pub fn height(&self) -> usize {
+        (self.bounds.y2 - self.bounds.y1).max(0) as usize
+    }
+
+    /// The address of the top row (row 0 of a top-down view) and the top-down stride.
+    fn top_down(&self) -> (*mut f32, i64) {
+        let h = self.height() as i64;
+        ((self.data as *mut u8).wrapping_offset(((h - 1) * self.row_bytes) as isize) as *mut f32, -self.row_bytes)
+    }
+}
+
+/// Channels of a component string we accept.
+pub fn channels_of(components: &str) -> Option<u32> {
+    match components {
+        kOfxImageComponentRGBA => Some(4),
+        "OfxImageComponentRGB" => Some(3),
+        kOfxImageComponentAlpha => Some(1),
+        _ => None,
+    }
+}
+
+/// Reads an image's layout; only float images are accepted.
+pub fn layout(img: &Image) -> OfxResult<HostLayout> {
+    let p = img.props;
+    let depth = p.get_string(kOfxImageEffectPropPixelDepth, 0)?;
+    if depth != kOfxBitDepthFloat {
+        return Err(OfxError::status(
+            kOfxStatErrUnsupported,
+            format!("clip {}: {depth} images are not supported, only float (32-bit)", img.clip),
+        ));
+    }
+    let comps = p.get_string(kOfxImageEffectPropComponents, 0)?;
+    let channels = channels_of(&comps)
+        .ok_or_else(|| OfxError::failed(format!("clip {}: components {comps} are not supported", img.clip)))?;
+    let [x1, y1, x2, y2] = p.get_ints::<4>(kOfxImagePropBounds)?;
+    let row_bytes = p.get_int(kOfxImagePropRowBytes, 0)? as i64;
+    let data = p.get_pointer(kOfxImagePropData, 0)? as *mut f32;
+    if data.is_null() || x2 <= x1 || y2 <= y1 {
+        return Err(OfxError::failed(format!("clip {}: empty image (bounds {x1},{y1}-{x2},{y2})", img.clip)));
+    }
+    Ok(HostLayout { bounds: OfxRectI { x1, y1, x2, y2 }, row_bytes, channels, data })
+}
+
+/// A read-only top-down view of a fetched image.
+pub fn view<'a>(img: &'a Image, l: &HostLayout) -> OfxResult<ImageView<'a>> {
+    let (top, stride) = l.top_down();
+    let d = ShapecompImage {
+        data: top,
+        width: l.width() as u32,
+        height: l.height() as u32,
+        row_stride_bytes: stride,
+        channels: l.channels,
+        format: SHAPECOMP_FORMAT_F32,
+    };
+    // SAFETY: the host guarantees the image memory (bounds × rowBytes from data) is
+    // readable until the image is released, which `'a` (a borrow of `img`) outlives.
+    let v = unsafe { d.view(&img.clip) }.map_err(|e| OfxError::failed(e.to_string()))?;
+    v.map(|(v, _)| v).ok_or_else(|| OfxError::failed(format!("clip {}: no image data", img.clip)))
+}
+
+/// A writable top-down view of the output image.
+pub fn view_mut<'a>(img: &'a mut Image, l: &HostLayout) -> OfxResult<ImageViewMut<'a>> {
+    let (top, stride) = l.top_down();
+    let d = ShapecompMutImage {
+        data: top,
+        width: l.width() as u32,
+        height: l.height() as u32,
+        row_stride_bytes: stride,
+        channels: l.channels,
+        format: SHAPECOMP_FORMAT_F32,
+    };
+    // SAFETY: the output image is writable and ours alone until released (the host never
+    // hands the same output image to two renders); `'a` borrows `img` mutably.
+    unsafe { d.view_mut(&img.clip, &[]) }.map_err(|e| OfxError::failed(e.to_string()))
+}

@@ -1,0 +1,85 @@
+//! OpenFX: the image effect plugins of `shapecomp.ofx.bundle`.
+//!
+//! - [`bindings`]: the C API transcribed from the official headers;
+//! - [`suites`]: safe wrappers over the host's suites;
+//! - [`dispatch`]: the one `mainEntry` body mapping actions to handlers, errors and panics
+//!   to a status plus a host message;
+//! - [`image`]: host images (signed row bytes, bottom-up) as the library's views;
+//! - one file per node: [`recomposite`].
+//!
+//! The exported symbols are those ofxCore.h names: `OfxGetNumberOfPlugins`,
+//! `OfxGetPlugin` and (OFX 1.5, optional for hosts) `OfxSetHost`.
+// The C names of the headers are kept (kOfxStatOK, kOfxActionLoad...), also in patterns.
+#![allow(non_upper_case_globals)]
+
+pub mod bindings;
+pub mod dispatch;
+pub mod image;
+pub mod recomposite;
+pub mod suites;
+
+use bindings::*;
+use std::ffi::{c_char, c_int, c_void};
+
+/// The grouping every node appears under in the host's menus.
+pub const GROUPING: &str = "Shapecomp";
+
+unsafe extern "C" fn set_host(host: *mut OfxHost) {
+    suites::set_host(host);
+}
+
+unsafe extern "C" fn recomposite_main(
+    action: *const c_char,
+    handle: *const c_void,
+    in_args: OfxPropertySetHandle,
+    out_args: OfxPropertySetHandle,
+) -> OfxStatus {
+    // SAFETY: forwarded as the host passed them.
+    unsafe { dispatch::main_entry::<recomposite::Recomposite>(action, handle, in_args, out_args) }
+}
+
+/// The plugin table; `OfxPlugin` holds raw pointers (to static strings), hence the wrapper.
+struct Plugins([OfxPlugin; 1]);
+
+// SAFETY: the table is immutable and points only at static data and functions.
+unsafe impl Sync for Plugins {}
+
+static PLUGINS: Plugins = Plugins([OfxPlugin {
+    pluginApi: c"OfxImageEffectPluginAPI".as_ptr(),
+    apiVersion: kOfxImageEffectPluginApiVersion,
+    pluginIdentifier: recomposite::IDENTIFIER.as_ptr(),
+    pluginVersionMajor: 1,
+    pluginVersionMinor: 0,
+    setHost: Some(set_host),
+    mainEntry: Some(recomposite_main),
+}]);
+
+/// Number of plugins in this binary (ofxCore.h).
+#[no_mangle]
+pub extern "C" fn OfxGetNumberOfPlugins() -> c_int {
+    PLUGINS.0.len() as c_int
+}
+
+/// The `nth` plugin, or NULL when out of range (ofxCore.h). The host must not write
+/// through the pointer.
+#[no_mangle]
+pub extern "C" fn OfxGetPlugin(nth: c_int) -> *mut OfxPlugin {
+    usize::try_from(nth)
+        .ok()
+        .and_then(|i| PLUGINS.0.get(i))
+        .map_or(std::ptr::null_mut(), |p| p as *const OfxPlugin as *mut OfxPlugin)
+}
+
+/// OFX 1.5: the host pointer, given before `OfxGetNumberOfPlugins` (ofxCore.h). Always
+/// accepted.
+///
+/// # Safety
+/// `host` is NULL or an `OfxHost` valid while the binary is loaded.
+#[no_mangle]
+pub unsafe extern "C" fn OfxSetHost(host: *const OfxHost) -> OfxStatus {
+    if host.is_null() {
+        return kOfxStatFailed;
+    }
+    suites::set_host(host);
+    kOfxStatOK
+}
