@@ -7,3 +7,4 @@ cargo fmt --all -- --check
 cargo clippy --release --all-targets -- -D warnings
 cargo test --release --all-targets
 cargo test --release --doc
+bash tools/harness.sh
