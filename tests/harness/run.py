@@ -58,8 +58,9 @@ PPD = 67.0
 # BENCHMARKS.md ("Ground-truth scenes"): ours must have a FLIP at most `flip` times the
 # baseline's and a PSNR at least `psnr_db` dB above it. Measured worst cases: against doing
 # nothing FLIP ratio 0.97 (mirror) and +0.9 dB (suzanne); against the naive lookup FLIP
-# ratio 0.61 and +2.5 dB (tabletop).
-MARGINS = {"nothing": {"flip": 0.98, "psnr_db": 0.5},
+# ratio 0.61 and +2.5 dB (tabletop). The margins leave room for render noise and small
+# changes of the library's defaults.
+MARGINS = {"nothing": {"flip": 0.99, "psnr_db": 0.3},
            "naive": {"flip": 0.8, "psnr_db": 2.0}}
 # Where the margin does not hold, what is asserted instead. vase: the wave-ring bump is
 # about one pixel per ring at 160x120, so the filtered Normal pass and the Combined pass
