@@ -41,7 +41,7 @@ float32 data passes), including the two custom AOVs:
   follows the bump): it integrates a cosine hemisphere around r, not the glossy lobe, and so
   approximates the escaping fraction (a lone convex object reads about 0.85 at grazing).
 
-Run (about two to three minutes for the twelve renders on 2 cores)::
+Run (the twelve renders take about 80 s of CPU time; 7 minutes wall time on a busy 2-core machine)::
 
     /work/venv-bpy/bin/python tools/scenes.py --out tests/data/scenes [--samples 32]
         [--only sphere,vase] [--preview-dir /tmp/scene_previews]
