@@ -51,7 +51,7 @@ fn scene(size: usize, small: bool) -> Scene {
     let mut values = SphereMap::<Vec3>::new(g);
     let mut positions = SphereMap::<Vec2>::new(g);
     let mut known = vec![false; g.len()];
-    for p in 0..g.len() {
+    for (p, kp) in known.iter_mut().enumerate() {
         let (f, i, j) = g.texel(p);
         if !g.is_owned(i, j) {
             continue;
@@ -59,7 +59,7 @@ fn scene(size: usize, small: bool) -> Scene {
         let d = g.texel_direction(f, i, j);
         let k = if small { d.dot(axis) > 0.9 } else { d.z > -0.55 && holes.iter().all(|&(c, r)| d.dot(c) < r) };
         if k {
-            known[p] = true;
+            *kp = true;
             values.texels_mut()[p] = environment(d);
             // The pixel of a 1000-pixel mirror sphere that reflects d, with one part of the
             // map fed by a remote part of the image (a jump of 200 pixels).

@@ -135,6 +135,7 @@ fn exchange(g: &MapGeometry, seed: &mut [Vec3], best: &mut [f32]) -> bool {
 }
 
 #[cfg(test)]
+#[allow(clippy::needless_range_loop)] // index loops mirror the math of the reference solves
 mod tests {
     use super::*;
 

@@ -636,17 +636,12 @@ impl CoarseLu {
         let n = self.unknowns.len();
         let mut y: Vec<T> = self.perm.iter().map(|&k| r[self.unknowns[k]]).collect();
         for i in 0..n {
-            let mut acc = y[i];
-            for j in 0..i {
-                acc = acc + y[j] * -(self.lu[i * n + j] as f32);
-            }
-            y[i] = acc;
+            let row = &self.lu[i * n..i * n + i];
+            y[i] = y[..i].iter().zip(row).fold(y[i], |acc, (&yj, &l)| acc + yj * -(l as f32));
         }
         for i in (0..n).rev() {
-            let mut acc = y[i];
-            for j in i + 1..n {
-                acc = acc + y[j] * -(self.lu[i * n + j] as f32);
-            }
+            let row = &self.lu[i * n + i + 1..(i + 1) * n];
+            let acc = y[i + 1..].iter().zip(row).fold(y[i], |acc, (&yj, &u)| acc + yj * -(u as f32));
             let d = self.lu[i * n + i];
             y[i] = if d == 0.0 { T::default() } else { acc * (1.0 / d) as f32 };
         }
@@ -731,14 +726,14 @@ fn residual<T: FillValue>(lev: &Level, x: &[T], f: &[T], known: &[bool], r: &mut
             let (a, b) = lev.spans[j];
             let mut m = 0.0f32;
             row.iter_mut().for_each(|v| *v = T::default());
-            for i in a..b {
+            for (i, out) in row.iter_mut().enumerate().take(b).skip(a) {
                 let p = k * s + i;
                 if known[p] {
                     continue;
                 }
                 let fp = if f.is_empty() { T::default() } else { f[p] };
                 let v = T::stencil_residual(fp, [x[p - 1], x[p + 1], x[p - s], x[p + s]], x[p]);
-                row[i] = v;
+                *out = v;
                 m = m.max(v.max_abs());
             }
             m
@@ -747,6 +742,7 @@ fn residual<T: FillValue>(lev: &Level, x: &[T], f: &[T], known: &[bool], r: &mut
 }
 
 #[cfg(test)]
+#[allow(clippy::needless_range_loop)] // index loops mirror the math of the reference solves
 mod tests {
     use super::*;
 

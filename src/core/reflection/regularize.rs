@@ -225,6 +225,7 @@ fn blur_at(values: &SphereMap<Vec3>, p: usize, sigma: f32) -> Vec3 {
 }
 
 #[cfg(test)]
+#[allow(clippy::needless_range_loop)] // index loops mirror the math of the reference solves
 mod tests {
     use super::*;
     use crate::core::reflection::map::Face;
