@@ -1,0 +1,46 @@
+#!/usr/bin/env python3
+"""Writes the OpenFX node icons (ofx_bundle/Resources/<plugin identifier>.png, 128x128 RGBA):
+a shaded sphere whose right half is reshaded with a bumpy normal. Standard library only
+(zlib + struct); run once, the output is committed."""
+import math, os, struct, zlib
+
+SIZE = 128
+
+def png(path, pixels):
+    raw = b"".join(b"\x00" + bytes(row) for row in pixels)
+    def chunk(kind, data):
+        c = kind + data
+        return struct.pack(">I", len(data)) + c + struct.pack(">I", zlib.crc32(c) & 0xFFFFFFFF)
+    with open(path, "wb") as f:
+        f.write(b"\x89PNG\r\n\x1a\n")
+        f.write(chunk(b"IHDR", struct.pack(">IIBBBBB", SIZE, SIZE, 8, 6, 0, 0, 0)))
+        f.write(chunk(b"IDAT", zlib.compress(raw, 9)))
+        f.write(chunk(b"IEND", b""))
+
+def icon(bump):
+    light = (-0.45, 0.6, 0.66)
+    rows = []
+    for y in range(SIZE):
+        row = []
+        for x in range(SIZE):
+            u, v = 2 * (x + 0.5) / SIZE - 1, 1 - 2 * (y + 0.5) / SIZE
+            r2 = u * u + v * v
+            if r2 >= 0.92:
+                row += [0, 0, 0, 0]
+                continue
+            n = [u / 0.96, v / 0.96, math.sqrt(max(0.0, 1 - r2 / 0.92))]
+            if bump and u > 0:
+                n[0] += 0.25 * math.sin(u * 18) * math.cos(v * 18)
+                n[1] += 0.25 * math.cos(u * 18) * math.sin(v * 18)
+            l = math.sqrt(sum(c * c for c in n))
+            n = [c / l for c in n]
+            d = max(0.0, sum(a * b for a, b in zip(n, light)))
+            h = max(0.0, n[2] * 2 * sum(a * b for a, b in zip(n, light)) - light[2]) ** 24
+            col = [0.85 * d + 0.08 + h, 0.55 * d + 0.06 + h, 0.22 * d + 0.05 + h]
+            row += [min(255, int(255 * c ** (1 / 2.2))) for c in col] + [255]
+        rows.append(row)
+    return rows
+
+out = os.path.join(os.path.dirname(__file__), "..", "ofx_bundle", "Resources")
+os.makedirs(out, exist_ok=True)
+png(os.path.join(out, "org.shapecomp.Recomposite.png"), icon(True))
