@@ -97,6 +97,10 @@ impl Default for Confidence {
     }
 }
 
+/// Up to this ε (radians) the angle ∠(r, r~) < ε is taken as |r × r~| (relative error below
+/// ε²/6 ≈ 2e-3); larger ε use the exact angle.
+const SMALL_EPSILON: f32 = 0.1;
+
 /// Default misalignment angle ε of Eq. 5.4 (radians): 0.005π, as in the thesis.
 pub const DEFAULT_EPSILON: f32 = 0.005 * std::f32::consts::PI;
 
@@ -288,6 +292,7 @@ fn recomposite_row(ctx: &RowContext, y: usize, out_row: &mut [f32], oc: usize) -
     let refl_occ = WeightRow::of(&frame.reflection_occlusion, y);
     let alpha = WeightRow::of(&frame.alpha, y);
     let conf = params.confidence;
+    let cos_epsilon = params.epsilon.min(std::f32::consts::PI).cos();
     let mut cached: Option<(u32, Option<usize>)> = None;
     for x in 0..frame.width() {
         let i = beauty.pixel(x);
@@ -345,16 +350,24 @@ fn recomposite_row(ctx: &RowContext, y: usize, out_row: &mut [f32], oc: usize) -
                         counts[3] = 1;
                         let v = views.at(x, y);
                         let (r, r_new) = (reflect_view(n, v), reflect_view(m, v));
-                        let angle = r.cross(r_new).length().atan2(r.dot(r_new));
-                        let nu = (angle / params.epsilon).min(1.0);
-                        let c_r = conf.reflection.at(renv.distance(r_new));
+                        // ν = min(1, ∠(r, r~)/ε): 1 from cos ε down; below ε the angle is
+                        // |r × r~| to within θ²/6 relative (< 5e-5 for ε = 0.005π).
+                        let nu = if r.dot(r_new) <= cos_epsilon {
+                            1.0
+                        } else if params.epsilon <= SMALL_EPSILON {
+                            (r.cross(r_new).length() / params.epsilon).min(1.0)
+                        } else {
+                            (r.cross(r_new).length().atan2(r.dot(r_new)) / params.epsilon).min(1.0)
+                        };
+                        let (r_env, dist) = renv.sample_with_distance(r_new);
+                        let c_r = conf.reflection.at(dist);
                         if c_r < 1.0 {
                             counts[2] = 1;
                         }
                         let blend = nu * c_r * refl_occ.at(x);
                         if blend > 0.0 {
                             let r0 = rrow.total(x);
-                            r_pair = Some((r0, r0 + blend * (rrow.color(x) * renv.sample(r_new) - r0)));
+                            r_pair = Some((r0, r0 + blend * (rrow.color(x) * r_env - r0)));
                         }
                     }
                     match local_ids.last_mut() {

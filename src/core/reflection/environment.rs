@@ -5,7 +5,7 @@
 
 use super::confidence::distance_to_known;
 use super::holefill::{fill_holes, HoleFillOptions, HoleFillReport};
-use super::map::{GhostTable, MapGeometry, SphereMap};
+use super::map::{MapGeometry, SphereMap};
 use super::partial::{gather_object, map_size_for_footprint, partial_reconstruction, PartialOptions, PartialReport};
 use super::regularize::{regularize, RegularizeOptions};
 use crate::core::error::{Error, Result};
@@ -89,6 +89,16 @@ impl ReflectionEnvironment {
     pub fn distance(&self, r: Vec3) -> f32 {
         self.distance.sample(r)
     }
+
+    /// [`Self::sample`] and [`Self::distance`] at once (both maps share one grid, so one
+    /// bilinear footprint serves both).
+    #[inline]
+    pub fn sample_with_distance(&self, r: Vec3) -> (Vec3, f32) {
+        let (face, uv) = MapGeometry::locate(r);
+        let taps = self.map.geometry().bilinear(face, uv);
+        let (m, d) = (self.map.texels(), self.distance.texels());
+        taps.iter().fold((Vec3::ZERO, 0.0), |(v, dist), &(k, w)| (v + m[k] * w, dist + d[k] * w))
+    }
 }
 
 /// Why an object got no reflection environment.
@@ -125,11 +135,10 @@ pub fn reconstruct_reflection(
     }
     let hole_fill = fill_holes(&mut partial.values, &partial.known, &opts.hole_fill)
         .map_err(|e| Error::Solver(format!("id {id}: reflection hole filling: {e}")))?;
+    // The seam blur leaves the ghosts up to date.
     let blur = regularize(&mut partial.values, &partial.positions, &partial.known, &opts.regularize)?;
-    let table = GhostTable::new(&geometry);
-    partial.values.update_ghosts_with(&table);
-    let mut distance = distance_to_known(&geometry, &partial.known);
-    distance.update_ghosts_with(&table);
+    // Ghost texels hold the distance of their own direction.
+    let distance = distance_to_known(&geometry, &partial.known);
     let coverage = partial.report.known_texels as f32 / partial.report.owned_texels.max(1) as f32;
     Ok(Ok(ReflectionEnvironment {
         map: partial.values,

@@ -390,17 +390,48 @@ fn largest_angle(v: &[DVec3]) -> f64 {
     min_dot.clamp(-1.0, 1.0).acos()
 }
 
-impl Polygon {
-    fn new(px: &ObjectPixels, p: PolygonRef, opts: &PartialOptions) -> Option<Polygon> {
-        let w = px.width;
-        let mut corners = [0usize; 4];
-        let mut count = 0;
-        for (k, (dx, dy)) in CORNERS.iter().enumerate() {
-            if k as u8 != p.omit {
-                corners[count] = (p.y as usize + dy) * w + p.x as usize + dx;
-                count += 1;
+/// Corner pixel indices (in the object's box) of a polygon and their count (3 or 4).
+#[inline]
+fn corner_indices(px: &ObjectPixels, p: PolygonRef) -> ([usize; 4], usize) {
+    let w = px.width;
+    let mut corners = [0usize; 4];
+    let mut count = 0;
+    for (k, (dx, dy)) in CORNERS.iter().enumerate() {
+        if k as u8 != p.omit {
+            corners[count] = (p.y as usize + dy) * w + p.x as usize + dx;
+            count += 1;
+        }
+    }
+    (corners, count)
+}
+
+/// The front-face (gnomonic) coordinates of a polygon's corners, or `None` when the polygon
+/// is larger than `cos_max` allows (the smallest dot product between two corners' rectified
+/// normals is below it).
+#[inline]
+fn corner_points(px: &ObjectPixels, corners: &[usize], cos_max: f32) -> Option<[DVec2; 4]> {
+    let mut n = [Vec3::ZERO; 4];
+    for (k, &c) in corners.iter().enumerate() {
+        n[k] = px.rectified[c]?;
+    }
+    let n = &n[..corners.len()];
+    for i in 0..n.len() {
+        for j in i + 1..n.len() {
+            if n[i].dot(n[j]) < cos_max {
+                return None;
             }
         }
+    }
+    let mut g = [DVec2::ZERO; 4];
+    for (k, v) in n.iter().enumerate() {
+        g[k] = DVec2::new(v.x as f64, v.y as f64) / v.z as f64;
+    }
+    Some(g)
+}
+
+impl Polygon {
+    fn new(px: &ObjectPixels, p: PolygonRef, opts: &PartialOptions) -> Option<Polygon> {
+        let (corners, count) = corner_indices(px, p);
         let mut n = [DVec3::ZERO; 4];
         for k in 0..count {
             n[k] = px.rectified[corners[k]]?.as_dvec3().normalize();
@@ -454,10 +485,19 @@ impl Polygon {
         }
     }
 
-    /// Texel bounds `(i0, j0, i1, j1)` (inclusive) of the polygon on `face`, or `None` if it
-    /// does not reach the face's owned texels.
+    /// Texel bounds of the polygon on `face` (see [`texel_bounds`]).
+    #[inline]
     fn texel_bounds(&self, g: &MapGeometry, face: Face) -> Option<(usize, usize, usize, usize)> {
-        let pts = &self.g[..self.count];
+        texel_bounds(&self.g[..self.count], g, face)
+    }
+}
+
+/// Bounds `(i0, j0, i1, j1)` (inclusive) of the texels of `face` whose centres can lie in
+/// the polygon with front-face corners `pts`, or `None` if there is none. The polygon lies
+/// in the convex hull of its corners on the front face (its edges are straight there) and in
+/// the image of their annular sector on the back face.
+fn texel_bounds(pts: &[DVec2], g: &MapGeometry, face: Face) -> Option<(usize, usize, usize, usize)> {
+    {
         let (lo, hi) = match face {
             Face::Front => {
                 let lo = pts.iter().fold(DVec2::splat(f64::INFINITY), |a, &b| a.min(b));
@@ -515,15 +555,21 @@ impl Polygon {
                 (lo, hi)
             }
         };
-        // uv → texel coordinates (v points up, rows down).
-        let t_lo = g.texel_coords(Vec2::new(lo.x as f32, hi.y as f32));
-        let t_hi = g.texel_coords(Vec2::new(hi.x as f32, lo.y as f32));
-        let max = (g.size() - 1) as f32;
-        let i0 = t_lo.x.floor().clamp(0.0, max) as usize;
-        let j0 = t_lo.y.floor().clamp(0.0, max) as usize;
-        let i1 = t_hi.x.ceil().clamp(0.0, max) as usize;
-        let j1 = t_hi.y.ceil().clamp(0.0, max) as usize;
-        Some((i0, j0, i1, j1))
+        // uv → texel coordinates (v points up, rows down); texel (i, j)'s centre is at
+        // (i, j). A margin of 1e-3 texel keeps centres on the boundary.
+        let h = g.spacing() as f64;
+        let c = g.size() as f64 * 0.5 - 0.5;
+        let max = (g.size() - 1) as f64;
+        const EDGE: f64 = 1e-3;
+        let x0 = (lo.x / h + c - EDGE).ceil().max(0.0);
+        let x1 = (hi.x / h + c + EDGE).floor().min(max);
+        let y0 = (c - hi.y / h - EDGE).ceil().max(0.0);
+        let y1 = (c - lo.y / h + EDGE).floor().min(max);
+        // Written so that NaN bounds give no texel.
+        if !(x0 <= x1 && y0 <= y1) {
+            return None;
+        }
+        Some((x0 as usize, y0 as usize, x1 as usize, y1 as usize))
     }
 }
 
@@ -627,6 +673,7 @@ pub fn partial_reconstruction(px: &ObjectPixels, geometry: MapGeometry, opts: &P
     let g = geometry;
     let tiles_per_side = g.size().div_ceil(TILE);
     let tiles_per_face = tiles_per_side * tiles_per_side;
+    let cos_max = opts.max_polygon_angle.cos();
     // Bin polygons into tiles: (tile, polygon) pairs in polygon order.
     /// (tile, polygon) pairs of a chunk of polygons, and its quad, triangle and oversized
     /// counts.
@@ -639,17 +686,18 @@ pub fn partial_reconstruction(px: &ObjectPixels, geometry: MapGeometry, opts: &P
             let (mut quads, mut tris, mut oversized) = (0, 0, 0);
             for (k, r) in rs.iter().enumerate() {
                 let index = (chunk * 4096 + k) as u32;
-                let Some(poly) = Polygon::new(px, *r, opts) else {
+                let (corners, count) = corner_indices(px, *r);
+                let Some(pts) = corner_points(px, &corners[..count], cos_max) else {
                     oversized += 1;
                     continue;
                 };
-                if poly.count == 4 {
+                if count == 4 {
                     quads += 1;
                 } else {
                     tris += 1;
                 }
                 for face in Face::BOTH {
-                    if let Some((i0, j0, i1, j1)) = poly.texel_bounds(&g, face) {
+                    if let Some((i0, j0, i1, j1)) = texel_bounds(&pts[..count], &g, face) {
                         for tj in j0 / TILE..=j1 / TILE {
                             for ti in i0 / TILE..=i1 / TILE {
                                 let tile = face as usize * tiles_per_face + tj * tiles_per_side + ti;
