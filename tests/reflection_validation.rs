@@ -210,11 +210,11 @@ fn a_small_patch_leaves_most_of_the_map_a_hole_yet_finite_and_smooth() {
     // Measured 7.9e-2 of the range per texel step, 10° or more from the data (the fill
     // decays smoothly from the window's 40 to the sky's ~1 over the empty sphere).
     assert!(rough < 0.15, "rough hole filling: {rough:e}");
-    // Measured 0.12 (p95 0.35) at the default map size (64): at ~24 image pixels per texel
-    // every known texel exceeds the seam blur's gradient threshold (8 px/texel), so the
-    // whole patch is blurred across the window's edge; 3.8e-3 with the blur off, 1.8e-3 at
-    // size 128.
-    assert!(m.error.mean < 0.2, "map mean {:e}", m.error.mean);
+    // Measured 3.8e-3 at the default map size (64), where ~24 image pixels fall on each
+    // texel: the seam blur's threshold follows the object's median position gradient, so
+    // this smooth patch is not mistaken for a seam (with a fixed 8 px/texel threshold the
+    // whole patch was blurred across the window's edge: 0.12).
+    assert!(m.error.mean < 1e-2, "map mean {:e}", m.error.mean);
 }
 
 /// Error of recompositing an edit against its analytic image, next to leaving it out

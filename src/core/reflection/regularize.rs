@@ -13,8 +13,11 @@
 //!    sources are, so the gradient is seamless. Only known texels take part: holes carry
 //!    no image position (their filled colour is already harmonic, hence smooth), and a
 //!    known texel next to a hole is not a discontinuity.
-//! 2. *Strength* `s_p = clamp((g_p − threshold) / threshold, 0, 1)`: zero up to
-//!    [`RegularizeOptions::threshold`], full at twice the threshold.
+//! 2. *Strength* `s_p = clamp((g_p − t) / t, 0, 1)`: zero up to the threshold `t`, full at
+//!    twice it, with `t = max(threshold, relative_threshold · median g)` (the median over
+//!    known texels). The relative part keeps a smooth object of low curvature — whose
+//!    pixels spread over few directions, so that many pixels fall on each texel — from
+//!    reading as one long seam: a seam is a jump well above the object's own gradient.
 //! 3. *Spread* `a_p = max_q s_q · (1 − k_pq / (spread + 1))` over texels `q` within
 //!    `k_pq ≤ spread` steps (8-neighbour steps, across the seam too): the blur covers both
 //!    sides of the discontinuity and fades out over [`RegularizeOptions::spread`] texels.
@@ -41,6 +44,9 @@ pub struct RegularizeOptions {
     /// Position gradient, in image pixels per texel, above which a texel lies on a
     /// discontinuity; the blur reaches full strength at twice this value. Default 8.
     pub threshold: f32,
+    /// The threshold is at least this multiple of the median position gradient over known
+    /// texels. Default 4.
+    pub relative_threshold: f32,
     /// Gaussian sigma, in texels, at full strength. Default 1.5; 0 disables the blur.
     pub max_sigma: f32,
     /// Texels over which the blur fades out around a discontinuity. Default 2.
@@ -49,7 +55,7 @@ pub struct RegularizeOptions {
 
 impl Default for RegularizeOptions {
     fn default() -> Self {
-        RegularizeOptions { threshold: 8.0, max_sigma: 1.5, spread: 2 }
+        RegularizeOptions { threshold: 8.0, relative_threshold: 4.0, max_sigma: 1.5, spread: 2 }
     }
 }
 
@@ -58,6 +64,9 @@ impl RegularizeOptions {
     pub fn validate(&self) -> Result<()> {
         if !(self.threshold.is_finite() && self.threshold > 0.0) {
             return Err(Error::invalid_parameter("threshold", "must be a positive number of pixels per texel"));
+        }
+        if !(self.relative_threshold.is_finite() && self.relative_threshold >= 0.0) {
+            return Err(Error::invalid_parameter("relative_threshold", "must be a finite number ≥ 0"));
         }
         if !(self.max_sigma.is_finite() && (0.0..=MAX_SIGMA).contains(&self.max_sigma)) {
             return Err(Error::invalid_parameter("max_sigma", format!("must be in [0, {MAX_SIGMA}] texels")));
@@ -146,9 +155,9 @@ fn discontinuities(
         pos[t] = if ok[t] { w.iter().fold(Vec2::ZERO, |acc, &(s, w)| acc + pos[s as usize] * w) } else { Vec2::ZERO };
     }
     let s = g.size();
-    let t = opts.threshold;
-    let mut strength = vec![0.0f32; g.len()];
-    strength.par_chunks_mut(s).enumerate().for_each(|(k, row)| {
+    // Step 1: the gradient at every known owned texel (NaN elsewhere).
+    let mut grad = vec![f32::NAN; g.len()];
+    grad.par_chunks_mut(s).enumerate().for_each(|(k, row)| {
         let j = k % s;
         if j == 0 || j + 1 == s {
             return;
@@ -158,12 +167,25 @@ fn discontinuities(
             if !ok[p] || !owned(p) {
                 continue;
             }
-            let grad = [p - 1, p + 1, p - s, p + s]
+            *out = [p - 1, p + 1, p - s, p + s]
                 .iter()
                 .filter(|&&q| ok[q])
                 .map(|&q| (pos[q] - pos[p]).length())
                 .fold(0.0f32, f32::max);
-            *out = ((grad - t) / t).clamp(0.0, 1.0);
+        }
+    });
+    let mut known_grads: Vec<f32> = grad.iter().copied().filter(|v| !v.is_nan()).collect();
+    let median = if known_grads.is_empty() {
+        0.0
+    } else {
+        let mid = known_grads.len() / 2;
+        *known_grads.select_nth_unstable_by(mid, f32::total_cmp).1
+    };
+    let t = opts.threshold.max(opts.relative_threshold * median);
+    let mut strength = vec![0.0f32; g.len()];
+    strength.par_iter_mut().zip(&grad).for_each(|(out, &gr)| {
+        if !gr.is_nan() {
+            *out = ((gr - t) / t).clamp(0.0, 1.0);
         }
     });
     strength
@@ -323,7 +345,8 @@ mod tests {
                 *v = false;
             }
         }
-        let opts = RegularizeOptions { threshold: 1e-3, max_sigma: MAX_SIGMA, spread: MAX_SPREAD };
+        let opts =
+            RegularizeOptions { threshold: 1e-3, relative_threshold: 0.0, max_sigma: MAX_SIGMA, spread: MAX_SPREAD };
         regularize(&mut c, &pos, &known, &opts).unwrap();
         assert!(c.texels().iter().all(|v| v.is_finite()));
         assert!(regularize(&mut c, &pos, &known[1..], &opts).is_err());
