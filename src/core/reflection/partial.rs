@@ -512,6 +512,24 @@ fn texel_bounds(pts: &[DVec2], g: &MapGeometry, face: Face) -> Option<(usize, us
                 if r_max < 1.0 {
                     return None;
                 }
+                // Inversion w = g/|g|² maps each straight edge to a circle arc through the
+                // origin, of radius 1/(2δ) with δ ≤ r_max the edge line's distance to the
+                // origin; an arc shorter than a half circle leaves its chord c by at most
+                // the sagitta c²/(2R) = c²·δ ≤ c²·r_max. For small polygons (all of them
+                // but a few at grazing angles) the box of the inverted corners padded by
+                // that is tight and cheap.
+                let mut w = [DVec2::ZERO; 4];
+                for (k, p) in pts.iter().enumerate() {
+                    w[k] = *p / p.length_squared();
+                }
+                let w = &w[..pts.len()];
+                let chord = (0..w.len()).map(|k| (w[(k + 1) % w.len()] - w[k]).length()).fold(0.0, f64::max);
+                if chord.is_finite() && chord * r_max < 0.1 {
+                    let pad = chord * chord * r_max;
+                    let lo = w.iter().fold(DVec2::splat(f64::INFINITY), |a, &b| a.min(b)) - DVec2::splat(pad);
+                    let hi = w.iter().fold(DVec2::splat(f64::NEG_INFINITY), |a, &b| a.max(b)) + DVec2::splat(pad);
+                    return texel_range(g, lo, hi);
+                }
                 let r_min = distance_to_polygon(pts);
                 if r_min <= 1e-12 {
                     // The polygon contains r = z: it covers the whole back face's
@@ -555,6 +573,15 @@ fn texel_bounds(pts: &[DVec2], g: &MapGeometry, face: Face) -> Option<(usize, us
                 (lo, hi)
             }
         };
+        texel_range(g, lo, hi)
+    }
+}
+
+/// Texels of a face whose centres lie in the face-coordinate box `[lo, hi]`, as inclusive
+/// bounds `(i0, j0, i1, j1)`, or `None` if there is none.
+#[inline]
+fn texel_range(g: &MapGeometry, lo: DVec2, hi: DVec2) -> Option<(usize, usize, usize, usize)> {
+    {
         // uv → texel coordinates (v points up, rows down); texel (i, j)'s centre is at
         // (i, j). A margin of 1e-3 texel keeps centres on the boundary.
         let h = g.spacing() as f64;
