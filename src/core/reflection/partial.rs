@@ -956,4 +956,68 @@ mod tests {
         assert!(front_known as f64 > 0.99 * front_owned as f64, "{front_known} of {front_owned}");
         assert!(worst < 0.01, "worst {worst}");
     }
+
+    #[test]
+    fn texel_bounds_hold_every_covered_texel_centre_on_both_faces() {
+        // Small polygons at all distances from the rim of rectified directions (where the
+        // back face's arcs bend the most): brute force over every owned texel of both faces
+        // must find no covered centre outside the bounds.
+        let g = MapGeometry::new(64).unwrap();
+        let opts = PartialOptions::default();
+        let mut checked = 0;
+        for k in 0..400 {
+            let (t, phi) = (k as f64 / 400.0, k as f64 * 2.399_963);
+            // Polar angle of the rectified centre from 5° to 89.5°.
+            let theta = (5.0 + 84.5 * t).to_radians();
+            let c = DVec3::new(theta.sin() * phi.cos(), theta.sin() * phi.sin(), theta.cos());
+            let e1 = c.any_orthonormal_vector();
+            let e2 = c.cross(e1);
+            let size = 0.01 + 0.04 * ((k * 7 % 13) as f64 / 13.0);
+            let corner = |a: f64, b: f64| (c + e1 * a * size + e2 * b * size).normalize().as_vec3();
+            let rect = vec![
+                Some(corner(-1.0, -0.8)),
+                Some(corner(1.1, -1.0)),
+                Some(corner(-0.9, 1.0)),
+                Some(corner(1.0, 1.2)),
+            ];
+            let px = ObjectPixels {
+                x0: 0,
+                y0: 0,
+                width: 2,
+                height: 2,
+                rectified: rect,
+                normal: vec![Vec3::Z; 4],
+                value: vec![Vec3::ONE; 4],
+                depth: vec![1.0; 4],
+                report: PartialReport::default(),
+            };
+            // Rectified normals lie in the front hemisphere (n'_z = (r_z + 1)/|r + z| ≥ 0).
+            if px.rectified.iter().any(|n| n.unwrap().z <= 1e-3) {
+                continue;
+            }
+            let Some(poly) = Polygon::new(&px, PolygonRef { x: 0, y: 0, omit: 4 }, &opts) else { continue };
+            for face in Face::BOTH {
+                let bounds = poly.texel_bounds(&g, face);
+                for j in 0..g.size() {
+                    for i in 0..g.size() {
+                        if !g.is_owned(i, j) {
+                            continue;
+                        }
+                        let Some(p) = texel_rectified(&g, face, i, j) else { continue };
+                        if poly.coordinates(p).is_some() {
+                            checked += 1;
+                            let (i0, j0, i1, j1) = bounds
+                                .unwrap_or_else(|| panic!("polygon {k} covers {face:?} ({i}, {j}) but has no bounds"));
+                            assert!(
+                                (i0..=i1).contains(&i) && (j0..=j1).contains(&j),
+                                "polygon {k}: {face:?} ({i}, {j}) outside {:?}",
+                                (i0, j0, i1, j1)
+                            );
+                        }
+                    }
+                }
+            }
+        }
+        assert!(checked > 1000, "only {checked} covered texels checked");
+    }
 }
