@@ -6,6 +6,7 @@
 
 pub mod camera;
 pub mod diffuse;
+pub mod edit;
 pub mod environments;
 pub mod error;
 pub mod frame;
