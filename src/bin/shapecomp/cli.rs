@@ -38,6 +38,8 @@ pub enum Command {
     /// Write LitSpheres (diffuse, reflection, combined) and raw reflection maps of saved
     /// environments as PNG.
     Preview(PreviewArgs),
+    /// Edit the normal pass (emboss, bump, smooth) into an EXR for `recomposite --modified`.
+    Edit(EditArgs),
 }
 
 #[derive(Debug, Args)]
@@ -261,4 +263,92 @@ pub struct PreviewArgs {
     /// Exposure of the PNGs in stops.
     #[arg(long, default_value_t = 0.0, value_name = "STOPS", allow_negative_numbers = true)]
     pub exposure: f32,
+}
+
+#[derive(Debug, Args)]
+pub struct EditArgs {
+    #[command(subcommand)]
+    pub tool: EditTool,
+}
+
+/// What every editing tool takes.
+#[derive(Debug, Args)]
+pub struct EditCommon {
+    /// Passes EXR holding the normals (and the depth, for smoothing).
+    pub input: String,
+    /// Output EXR: the edited normals, under the input's channel names.
+    #[arg(short, long, value_name = "OUT.exr")]
+    pub output: String,
+    /// Layer (or channels) holding the normals to edit (default: the normal pass).
+    #[arg(long, value_name = "NORMALS")]
+    pub layer: Option<String>,
+    #[command(flatten)]
+    pub camera: CameraArgs,
+    #[command(flatten)]
+    pub mapping: MappingArgs,
+}
+
+#[derive(Debug, Subcommand)]
+pub enum EditTool {
+    /// n_z <- beta*n_z, renormalized: flattens the object, exaggerating its relief.
+    #[command(after_help = ROLES_HELP)]
+    Emboss(EmbossArgs),
+    /// Perturb the normals by a fading ripple height field.
+    #[command(after_help = ROLES_HELP)]
+    Bump(BumpArgs),
+    /// Cross-bilateral smoothing guided by the depth pass.
+    #[command(after_help = ROLES_HELP)]
+    Smooth(SmoothArgs),
+}
+
+impl EditTool {
+    pub fn common(&self) -> &EditCommon {
+        match self {
+            EditTool::Emboss(a) => &a.common,
+            EditTool::Bump(a) => &a.common,
+            EditTool::Smooth(a) => &a.common,
+        }
+    }
+}
+
+#[derive(Debug, Args)]
+pub struct EmbossArgs {
+    #[command(flatten)]
+    pub common: EditCommon,
+    /// Factor on n_z, in (0, 1].
+    #[arg(long, default_value_t = 0.5, value_name = "B")]
+    pub beta: f32,
+}
+
+#[derive(Debug, Args)]
+pub struct BumpArgs {
+    #[command(flatten)]
+    pub common: EditCommon,
+    /// Ripple centre as fractions of the width and height (x,y; y down).
+    #[arg(long, value_name = "X,Y", value_delimiter = ',', num_args = 2, default_values_t = [0.5, 0.5])]
+    pub centre: Vec<f32>,
+    /// Ripple wavelength in pixels.
+    #[arg(long, default_value_t = 12.0, value_name = "PX")]
+    pub wavelength: f32,
+    /// Distance in pixels over which the ripple fades by 1/e.
+    #[arg(long, default_value_t = 80.0, value_name = "PX")]
+    pub fade: f32,
+    /// Height scale (height units per pixel).
+    #[arg(long, default_value_t = 2.0, value_name = "S", allow_negative_numbers = true)]
+    pub strength: f32,
+}
+
+#[derive(Debug, Args)]
+pub struct SmoothArgs {
+    #[command(flatten)]
+    pub common: EditCommon,
+    /// Window radius in pixels.
+    #[arg(long, default_value_t = 4, value_name = "PX")]
+    pub radius: usize,
+    /// Spatial sigma in pixels.
+    #[arg(long, default_value_t = 2.0, value_name = "PX")]
+    pub sigma_space: f32,
+    /// Sigma of the relative depth difference.
+    #[arg(long, default_value_t = 0.02, value_name = "REL")]
+    pub sigma_depth: f32,
 }

@@ -1,6 +1,6 @@
 //! The `shapecomp` command line: multilayer EXR in, EXR (+ PNG previews) out.
 //!
-//! Subcommands: `info`, `reconstruct`, `recomposite`, `demo`, `preview` (see `--help`).
+//! Subcommands: `info`, `reconstruct`, `recomposite`, `demo`, `preview`, `edit` (see `--help`).
 //! Exit status: 0 on success, 1 on an error (one line on stderr, `shapecomp: error: ...`,
 //! naming the file, buffer or channel), 2 on a usage error (from clap).
 #![forbid(unsafe_code)]
@@ -8,6 +8,7 @@
 mod cli;
 mod common;
 mod demo;
+mod edit;
 mod info;
 mod preview;
 mod recomposite;
@@ -37,6 +38,7 @@ fn main() -> ExitCode {
         }
         Command::Demo(a) => demo::run(a),
         Command::Preview(a) => preview::run(a),
+        Command::Edit(a) => edit::run(a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

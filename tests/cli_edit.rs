@@ -1,0 +1,82 @@
+//! `shapecomp edit` end to end on the embedded sample: emboss the normal pass, then
+//! reshade it with `recomposite --modified` and check that pixels were reshaded.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+const DIR: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/data/sample");
+
+fn run(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_shapecomp")).args(args).output().expect("the binary runs")
+}
+
+fn text(b: &[u8]) -> String {
+    String::from_utf8_lossy(b).into_owned()
+}
+
+fn ok(args: &[&str]) -> String {
+    let o = run(args);
+    assert!(o.status.success(), "shapecomp {args:?} failed:\n{}\n{}", text(&o.stdout), text(&o.stderr));
+    text(&o.stdout)
+}
+
+fn tmp(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("shapecomp-cli-edit-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+fn s(p: &Path) -> &str {
+    p.to_str().unwrap()
+}
+
+/// The number before " reshaded" in recomposite's report.
+fn reshaded(report: &str) -> usize {
+    let line = report.lines().find(|l| l.contains("recomposited")).unwrap_or_else(|| panic!("{report}"));
+    let before = &line[..line.find(" reshaded").unwrap_or_else(|| panic!("{line}"))];
+    before.rsplit(' ').next().unwrap().parse().unwrap_or_else(|_| panic!("{line}"))
+}
+
+#[test]
+fn embossed_sample_normals_are_reshaded_by_recomposite() {
+    let d = tmp("emboss");
+    let passes = format!("{DIR}/passes.exr");
+    let camera = format!("{DIR}/camera.json");
+    let edited = d.join("embossed.exr");
+    let printed = ok(&["edit", "emboss", &passes, "-o", s(&edited), "--beta", "0.6", "--camera", &camera]);
+    assert!(printed.contains(s(&edited)), "{printed}");
+    let out = d.join("out.exr");
+    let report = ok(&[
+        "recomposite",
+        &passes,
+        "--modified",
+        s(&edited),
+        "--camera",
+        &camera,
+        "--ids",
+        "1",
+        "--no-reflection",
+        "-o",
+        s(&out),
+    ]);
+    assert!(reshaded(&report) > 100, "{report}");
+    assert!(out.exists());
+}
+
+#[test]
+fn bump_and_smooth_write_normals_and_bad_parameters_fail() {
+    let d = tmp("tools");
+    let passes = format!("{DIR}/passes.exr");
+    let camera = format!("{DIR}/camera.json");
+    for (tool, extra) in [("bump", ["--strength", "3"]), ("smooth", ["--radius", "2"])] {
+        let out = d.join(format!("{tool}.exr"));
+        let mut args = vec!["edit", tool, &passes, "-o", s(&out), "--camera", &camera];
+        args.extend(extra);
+        ok(&args);
+        assert!(out.exists(), "{tool}");
+    }
+    let o = run(&["edit", "emboss", &passes, "-o", s(&d.join("x.exr")), "--beta", "0", "--camera", &camera]);
+    assert_eq!(o.status.code(), Some(1));
+    assert!(text(&o.stderr).contains("beta"), "{}", text(&o.stderr));
+}
