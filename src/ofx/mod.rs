@@ -5,7 +5,7 @@
 //! - [`dispatch`]: the one `mainEntry` body mapping actions to handlers, errors and panics
 //!   to a status plus a host message;
 //! - [`image`]: host images (signed row bytes, bottom-up) as the library's views;
-//! - one file per node: [`recomposite`].
+//! - one file per node: [`recomposite`], [`emboss`].
 //!
 //! The exported symbols are those ofxCore.h names: `OfxGetNumberOfPlugins`,
 //! `OfxGetPlugin` and (OFX 1.5, optional for hosts) `OfxSetHost`.
@@ -14,12 +14,13 @@
 
 pub mod bindings;
 pub mod dispatch;
+pub mod emboss;
 pub mod image;
 pub mod recomposite;
 pub mod suites;
 
 use bindings::*;
-use std::ffi::{c_char, c_int, c_void};
+use std::ffi::{c_char, c_int, c_void, CStr};
 
 /// The grouping every node appears under in the host's menus.
 pub const GROUPING: &str = "Shapecomp";
@@ -38,21 +39,37 @@ unsafe extern "C" fn recomposite_main(
     unsafe { dispatch::main_entry::<recomposite::Recomposite>(action, handle, in_args, out_args) }
 }
 
+unsafe extern "C" fn emboss_main(
+    action: *const c_char,
+    handle: *const c_void,
+    in_args: OfxPropertySetHandle,
+    out_args: OfxPropertySetHandle,
+) -> OfxStatus {
+    // SAFETY: forwarded as the host passed them.
+    unsafe { dispatch::main_entry::<emboss::Emboss>(action, handle, in_args, out_args) }
+}
+
 /// The plugin table; `OfxPlugin` holds raw pointers (to static strings), hence the wrapper.
-struct Plugins([OfxPlugin; 1]);
+struct Plugins([OfxPlugin; 2]);
 
 // SAFETY: the table is immutable and points only at static data and functions.
 unsafe impl Sync for Plugins {}
 
-static PLUGINS: Plugins = Plugins([OfxPlugin {
-    pluginApi: c"OfxImageEffectPluginAPI".as_ptr(),
-    apiVersion: kOfxImageEffectPluginApiVersion,
-    pluginIdentifier: recomposite::IDENTIFIER.as_ptr(),
-    pluginVersionMajor: 1,
-    pluginVersionMinor: 0,
-    setHost: Some(set_host),
-    mainEntry: Some(recomposite_main),
-}]);
+/// One entry of the plugin table.
+const fn plugin(identifier: &'static CStr, main: OfxPluginEntryPoint) -> OfxPlugin {
+    OfxPlugin {
+        pluginApi: c"OfxImageEffectPluginAPI".as_ptr(),
+        apiVersion: kOfxImageEffectPluginApiVersion,
+        pluginIdentifier: identifier.as_ptr(),
+        pluginVersionMajor: 1,
+        pluginVersionMinor: 0,
+        setHost: Some(set_host),
+        mainEntry: Some(main),
+    }
+}
+
+static PLUGINS: Plugins =
+    Plugins([plugin(recomposite::IDENTIFIER, recomposite_main), plugin(emboss::IDENTIFIER, emboss_main)]);
 
 /// Number of plugins in this binary (ofxCore.h).
 #[no_mangle]

@@ -1,0 +1,211 @@
+//! The editing nodes of the OpenFX bundle driven by the test host (`tests/ofx_host/host.rs`):
+//! the Emboss node rendered on the sample's normal pass must equal, bit for bit,
+//! `core::edit::emboss` on the same float RGBA input, with and without a mask, with
+//! positive and negative row bytes; a bad β fails with a message.
+//!
+//! The library and the host shim are found or built as in `tests/ofx_host.rs`.
+
+#[path = "ofx_host/host.rs"]
+mod host;
+
+use host::*;
+use shapecomp::core::edit::emboss;
+use shapecomp::core::image::Image;
+use shapecomp::io::passes::{MappingOptions, PassSet};
+use shapecomp::ofx::bindings::*;
+use std::ffi::{c_int, c_void, CStr, CString};
+use std::path::{Path, PathBuf};
+use std::process::Command;
+use std::sync::atomic::Ordering;
+use std::sync::{Arc, Mutex};
+
+const DIR: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/data/sample");
+
+fn lib_path() -> PathBuf {
+    let name = format!("{}shapecomp{}", std::env::consts::DLL_PREFIX, std::env::consts::DLL_SUFFIX);
+    let exe = std::env::current_exe().unwrap();
+    let deps = exe.parent().unwrap().to_path_buf();
+    let profile_dir = deps.parent().unwrap().to_path_buf();
+    for dir in [&deps, &profile_dir] {
+        if dir.join(&name).is_file() {
+            return dir.join(&name);
+        }
+    }
+    let profile = profile_dir.file_name().and_then(|p| p.to_str()).unwrap_or("debug");
+    let profile = if profile == "debug" { "dev" } else { profile };
+    let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
+    let ok = Command::new(&cargo)
+        .args(["build", "--lib", "--profile", profile])
+        .env("CARGO_TARGET_DIR", profile_dir.parent().unwrap())
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .status()
+        .is_ok_and(|s| s.success());
+    assert!(ok, "cargo build --lib failed");
+    [deps, profile_dir].into_iter().map(|d| d.join(&name)).find(|p| p.is_file()).expect("libshapecomp not found")
+}
+
+fn build_shim() -> PathBuf {
+    let dir = Path::new(env!("CARGO_TARGET_TMPDIR")).join("ofx_edit");
+    std::fs::create_dir_all(&dir).unwrap();
+    let out = dir.join("libofxshim.so");
+    let src = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/ofx_host/varargs.c");
+    let cc = std::env::var("CC").unwrap_or_else(|_| "cc".into());
+    let st = Command::new(&cc)
+        .args(["-std=c99", "-Wall", "-Wextra", "-Werror", "-O2", "-shared", "-fPIC", "-o"])
+        .arg(&out)
+        .arg(&src)
+        .status()
+        .unwrap_or_else(|e| panic!("cannot run {cc}: {e}"));
+    assert!(st.success(), "compiling the host shim failed");
+    out
+}
+
+fn dlopen(p: &Path) -> *mut c_void {
+    let c = CString::new(p.to_str().unwrap()).unwrap();
+    let h = unsafe { libc::dlopen(c.as_ptr(), libc::RTLD_NOW | libc::RTLD_LOCAL) };
+    assert!(!h.is_null(), "dlopen {} failed: {:?}", p.display(), unsafe { CStr::from_ptr(libc::dlerror()) });
+    h
+}
+
+unsafe fn sym<T: Copy>(lib: *mut c_void, s: &str) -> T {
+    let c = CString::new(s).unwrap();
+    let p = unsafe { libc::dlsym(lib, c.as_ptr()) };
+    assert!(!p.is_null(), "symbol {s} missing");
+    unsafe { std::mem::transmute_copy(&p) }
+}
+
+struct Plugin {
+    main: OfxPluginEntryPoint,
+}
+
+impl Plugin {
+    fn call(
+        &self,
+        action: &str,
+        handle: *const c_void,
+        in_args: Option<&Props>,
+        out_args: Option<&Props>,
+    ) -> OfxStatus {
+        let a = CString::new(action).unwrap();
+        let h = |p: Option<&Props>| p.map_or(std::ptr::null_mut(), Props::handle);
+        unsafe { (self.main)(a.as_ptr(), handle, h(in_args), h(out_args)) }
+    }
+}
+
+fn connect(inst: &Effect, name: &str, img: &Image, negative: bool) {
+    let v = img.view();
+    let data: Vec<f32> = (0..v.height()).flat_map(|y| v.row(y).to_vec()).collect();
+    let hi = HostImage::from_top_down(&data, v.width(), v.height(), v.channels(), (0, 0), negative, 2);
+    let clip = inst.clip(name).unwrap_or_else(|| panic!("clip {name} not defined"));
+    clip.props.set(kOfxImageClipPropConnected, Value::Int(vec![1]));
+    *clip.image.lock().unwrap() = Some(Arc::new(Mutex::new(hi)));
+}
+
+fn render(p: &Plugin, inst: &Effect, w: usize, h: usize, negative: bool) -> (OfxStatus, Vec<f32>) {
+    let out = Arc::new(Mutex::new(HostImage::blank([0, 0, w as i32, h as i32], negative)));
+    OUTPUT.with(|o| *o.borrow_mut() = Some(out.clone()));
+    let a = Props::default();
+    a.set(kOfxPropTime, Value::Dbl(vec![0.0]));
+    a.set_str(kOfxImageEffectPropFieldToRender, &[kOfxImageFieldNone]);
+    a.set(kOfxImageEffectPropRenderWindow, Value::Int(vec![0, 0, w as i32, h as i32]));
+    a.set(kOfxImageEffectPropRenderScale, Value::Dbl(vec![1.0, 1.0]));
+    let st = p.call(kOfxImageEffectActionRender, inst.handle(), Some(&a), None);
+    OUTPUT.with(|o| *o.borrow_mut() = None);
+    let data = out.lock().unwrap().to_top_down();
+    (st, data)
+}
+
+fn assert_same(what: &str, got: &[f32], want: &Image) {
+    assert_eq!(got.len(), want.data.len(), "{what}: sizes differ");
+    let diff = got.iter().zip(&want.data).filter(|(a, b)| a.to_bits() != b.to_bits()).count();
+    assert_eq!(diff, 0, "{what}: {diff} of {} samples differ from the library", got.len());
+}
+
+#[test]
+fn emboss_node_in_a_test_host_matches_the_library() {
+    let lib = dlopen(&lib_path());
+    let shim = dlopen(&build_shim());
+    let suites = host::init(shim);
+    let host = OfxHost { host: suites.host_props.handle(), fetchSuite: Some(fetch_suite) };
+    let set_host: unsafe extern "C" fn(*const OfxHost) -> OfxStatus = unsafe { sym(lib, "OfxSetHost") };
+    assert_eq!(unsafe { set_host(&host) }, kOfxStatOK);
+    let count: extern "C" fn() -> c_int = unsafe { sym(lib, "OfxGetNumberOfPlugins") };
+    let get: extern "C" fn(c_int) -> *mut OfxPlugin = unsafe { sym(lib, "OfxGetPlugin") };
+    let ids: Vec<String> =
+        (0..count()).map(|i| unsafe { CStr::from_ptr((*get(i)).pluginIdentifier) }.to_string_lossy().into()).collect();
+    assert!(ids.iter().any(|i| i == "org.shapecomp.Recomposite"), "{ids:?}");
+    let plugin = (0..count())
+        .map(|i| unsafe { &*get(i) })
+        .find(|p| unsafe { CStr::from_ptr(p.pluginIdentifier) }.to_str() == Ok("org.shapecomp.Emboss"))
+        .expect("Emboss in the plugin table");
+    unsafe { (plugin.setHost.unwrap())(&host as *const OfxHost as *mut OfxHost) };
+    let p = Plugin { main: plugin.mainEntry.unwrap() };
+
+    assert_eq!(p.call(kOfxActionLoad, std::ptr::null(), None, None), kOfxStatOK);
+    let desc = Box::new(Effect::default());
+    assert_eq!(p.call(kOfxActionDescribe, desc.handle(), None, None), kOfxStatOK);
+    assert_eq!(desc.props.str(kOfxImageEffectPluginPropGrouping, 0).as_deref(), Some("Shapecomp"));
+    assert_eq!(desc.props.strs(kOfxImageEffectPropSupportedContexts), vec![kOfxImageEffectContextGeneral]);
+    let ctx = Props::default();
+    ctx.set_str(kOfxImageEffectPropContext, &[kOfxImageEffectContextGeneral]);
+    assert_eq!(p.call(kOfxImageEffectActionDescribeInContext, desc.handle(), Some(&ctx), None), kOfxStatOK);
+    assert_eq!(desc.clip("Source").unwrap().props.int(kOfxImageClipPropOptional, 0), Some(0));
+    assert_eq!(desc.clip("Mask").unwrap().props.int(kOfxImageClipPropOptional, 0), Some(1));
+    assert!(desc.param("beta").is_some());
+
+    let inst = Box::new(desc.instantiate(kOfxImageEffectContextGeneral));
+    assert_eq!(p.call(kOfxActionCreateInstance, inst.handle(), None, None), kOfxStatOK);
+    *inst.param("beta").unwrap().value.lock().unwrap() = Value::Dbl(vec![0.7]);
+
+    // The sample's normal pass as RGBA (alpha 0), as a host hands it over.
+    let passes = PassSet::read(format!("{DIR}/passes.exr"), &MappingOptions::default()).unwrap();
+    let (w, h) = (passes.width, passes.height);
+    let mut normals = Image::filled(w, h, 4, 0.0);
+    for y in 0..h {
+        for x in 0..w {
+            normals.pixel_mut(x, y)[..3].copy_from_slice(passes.normal.pixel(x, y));
+        }
+    }
+    let library = |mask: Option<&Image>| {
+        let mut out = Image::filled(w, h, 4, 0.0);
+        emboss(&normals.view(), 0.7, mask.map(Image::view).as_ref(), &mut out.view_mut()).unwrap();
+        out
+    };
+
+    let rod = Props::default();
+    let t = Props::default();
+    t.set(kOfxPropTime, Value::Dbl(vec![0.0]));
+    for negative in [false, true] {
+        connect(&inst, "Source", &normals, negative);
+        assert_eq!(p.call(kOfxImageEffectActionGetRegionOfDefinition, inst.handle(), Some(&t), Some(&rod)), kOfxStatOK);
+        assert_eq!(rod.dbls(kOfxImageEffectPropRegionOfDefinition), vec![0.0, 0.0, w as f64, h as f64]);
+        let (st, got) = render(&p, &inst, w, h, negative);
+        assert_eq!(st, kOfxStatOK, "{:?}", MESSAGES.lock().unwrap().last());
+        assert_same(&format!("no mask, negative row bytes {negative}"), &got, &library(None));
+    }
+
+    // A single-channel mask: left half edited, right half kept.
+    let mut mask = Image::filled(w, h, 1, 0.0);
+    for y in 0..h {
+        for x in 0..w / 2 {
+            mask.pixel_mut(x, y)[0] = 1.0;
+        }
+    }
+    connect(&inst, "Mask", &mask, true);
+    let (st, got) = render(&p, &inst, w, h, false);
+    assert_eq!(st, kOfxStatOK, "{:?}", MESSAGES.lock().unwrap().last());
+    let want = library(Some(&mask));
+    assert_same("with mask", &got, &want);
+    assert_ne!(want, library(None));
+
+    // β out of range: failed, with a message naming the parameter.
+    *inst.param("beta").unwrap().value.lock().unwrap() = Value::Dbl(vec![0.0]);
+    let (st, _) = render(&p, &inst, w, h, false);
+    assert_eq!(st, kOfxStatFailed);
+    let last = MESSAGES.lock().unwrap().last().map(|m| m.1.clone()).unwrap_or_default();
+    assert!(last.contains("beta"), "{last}");
+
+    assert_eq!(p.call(kOfxActionDestroyInstance, inst.handle(), None, None), kOfxStatOK);
+    assert_eq!(IMAGES_OUT.load(Ordering::SeqCst), 0, "every fetched image was released");
+    assert_eq!(p.call(kOfxActionUnload, std::ptr::null(), None, None), kOfxStatOK);
+}
