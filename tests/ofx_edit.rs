@@ -1,7 +1,9 @@
 //! The editing nodes of the OpenFX bundle driven by the test host (`tests/ofx_host/host.rs`):
 //! the Emboss node rendered on the sample's normal pass must equal, bit for bit,
 //! `core::edit::emboss` on the same float RGBA input, with and without a mask, with
-//! positive and negative row bytes; a bad β fails with a message.
+//! positive and negative row bytes; a bad β fails with a message. The Bump (ripple height
+//! field) and Smooth (sample depth) nodes likewise match `core::edit::bump` and
+//! `core::edit::smooth`, and declare the whole frame as every clip's region of interest.
 //!
 //! The library and the host shim are found or built as in `tests/ofx_host.rs`.
 
@@ -9,7 +11,7 @@
 mod host;
 
 use host::*;
-use shapecomp::core::edit::emboss;
+use shapecomp::core::edit::{bump, emboss, ripple, smooth};
 use shapecomp::core::image::Image;
 use shapecomp::io::passes::{MappingOptions, PassSet};
 use shapecomp::ofx::bindings::*;
@@ -121,6 +123,9 @@ fn assert_same(what: &str, got: &[f32], want: &Image) {
     assert_eq!(diff, 0, "{what}: {diff} of {} samples differ from the library", got.len());
 }
 
+/// A node to render: identifier, clips, parameters, expected output.
+type Case<'a> = (&'a str, Vec<(&'a str, &'a Image)>, Vec<(&'a str, f64)>, &'a Image);
+
 #[test]
 fn emboss_node_in_a_test_host_matches_the_library() {
     let lib = dlopen(&lib_path());
@@ -208,4 +213,54 @@ fn emboss_node_in_a_test_host_matches_the_library() {
     assert_eq!(p.call(kOfxActionDestroyInstance, inst.handle(), None, None), kOfxStatOK);
     assert_eq!(IMAGES_OUT.load(Ordering::SeqCst), 0, "every fetched image was released");
     assert_eq!(p.call(kOfxActionUnload, std::ptr::null(), None, None), kOfxStatOK);
+
+    // Bump on the ripple height field and Smooth guided by the sample's depth: the same
+    // bit for bit as the library; both declare the whole frame as region of interest.
+    let depth = passes.depth.clone().expect("the sample has a depth pass");
+    let height = ripple(w, h, (w as f32 * 0.4, h as f32 * 0.6), 10.0, 60.0).unwrap();
+    let mut want_bump = Image::filled(w, h, 4, 0.0);
+    bump(&normals.view(), &height.view(), 2.5, None, &mut want_bump.view_mut()).unwrap();
+    let mut want_smooth = Image::filled(w, h, 4, 0.0);
+    smooth(&normals.view(), &depth.view(), 3, 1.5, 0.03, &mut want_smooth.view_mut()).unwrap();
+    let cases: [Case; 2] = [
+        ("org.shapecomp.Bump", vec![("Source", &normals), ("Height", &height)], vec![("strength", 2.5)], &want_bump),
+        (
+            "org.shapecomp.Smooth",
+            vec![("Source", &normals), ("Depth", &depth)],
+            vec![("radius", 3.0), ("sigmaSpace", 1.5), ("sigmaDepth", 0.03)],
+            &want_smooth,
+        ),
+    ];
+    for (id, clips, params, want) in cases {
+        let plugin = (0..count())
+            .map(|i| unsafe { &*get(i) })
+            .find(|p| unsafe { CStr::from_ptr(p.pluginIdentifier) }.to_str() == Ok(id))
+            .unwrap_or_else(|| panic!("{id} in the plugin table"));
+        unsafe { (plugin.setHost.unwrap())(&host as *const OfxHost as *mut OfxHost) };
+        let p = Plugin { main: plugin.mainEntry.unwrap() };
+        assert_eq!(p.call(kOfxActionLoad, std::ptr::null(), None, None), kOfxStatOK);
+        let desc = Box::new(Effect::default());
+        assert_eq!(p.call(kOfxActionDescribe, desc.handle(), None, None), kOfxStatOK);
+        assert_eq!(p.call(kOfxImageEffectActionDescribeInContext, desc.handle(), Some(&ctx), None), kOfxStatOK);
+        let inst = Box::new(desc.instantiate(kOfxImageEffectContextGeneral));
+        assert_eq!(p.call(kOfxActionCreateInstance, inst.handle(), None, None), kOfxStatOK);
+        for (name, v) in params {
+            *inst.param(name).unwrap_or_else(|| panic!("{id}: no {name}")).value.lock().unwrap() = Value::Dbl(vec![v]);
+        }
+        for (name, img) in &clips {
+            connect(&inst, name, img, true);
+        }
+        let roi = Props::default();
+        t.set(kOfxImageEffectPropRegionOfInterest, Value::Dbl(vec![0.0, 0.0, 8.0, 8.0]));
+        assert_eq!(p.call(kOfxImageEffectActionGetRegionsOfInterest, inst.handle(), Some(&t), Some(&roi)), kOfxStatOK);
+        for (name, _) in &clips {
+            assert_eq!(roi.dbls(&format!("OfxImageClipPropRoI_{name}")), vec![0.0, 0.0, w as f64, h as f64], "{id}");
+        }
+        let (st, got) = render(&p, &inst, w, h, false);
+        assert_eq!(st, kOfxStatOK, "{id}: {:?}", MESSAGES.lock().unwrap().last());
+        assert_same(id, &got, want);
+        assert_eq!(p.call(kOfxActionDestroyInstance, inst.handle(), None, None), kOfxStatOK);
+        assert_eq!(IMAGES_OUT.load(Ordering::SeqCst), 0, "{id}: every fetched image was released");
+        assert_eq!(p.call(kOfxActionUnload, std::ptr::null(), None, None), kOfxStatOK);
+    }
 }

@@ -5,7 +5,7 @@
 //! - [`dispatch`]: the one `mainEntry` body mapping actions to handlers, errors and panics
 //!   to a status plus a host message;
 //! - [`image`]: host images (signed row bytes, bottom-up) as the library's views;
-//! - one file per node: [`recomposite`], [`emboss`].
+//! - one file per node: [`recomposite`], [`emboss`], [`bump`], [`smooth`].
 //!
 //! The exported symbols are those ofxCore.h names: `OfxGetNumberOfPlugins`,
 //! `OfxGetPlugin` and (OFX 1.5, optional for hosts) `OfxSetHost`.
@@ -13,10 +13,12 @@
 #![allow(non_upper_case_globals)]
 
 pub mod bindings;
+pub mod bump;
 pub mod dispatch;
 pub mod emboss;
 pub mod image;
 pub mod recomposite;
+pub mod smooth;
 pub mod suites;
 
 use bindings::*;
@@ -49,8 +51,28 @@ unsafe extern "C" fn emboss_main(
     unsafe { dispatch::main_entry::<emboss::Emboss>(action, handle, in_args, out_args) }
 }
 
+unsafe extern "C" fn bump_main(
+    action: *const c_char,
+    handle: *const c_void,
+    in_args: OfxPropertySetHandle,
+    out_args: OfxPropertySetHandle,
+) -> OfxStatus {
+    // SAFETY: forwarded as the host passed them.
+    unsafe { dispatch::main_entry::<bump::Bump>(action, handle, in_args, out_args) }
+}
+
+unsafe extern "C" fn smooth_main(
+    action: *const c_char,
+    handle: *const c_void,
+    in_args: OfxPropertySetHandle,
+    out_args: OfxPropertySetHandle,
+) -> OfxStatus {
+    // SAFETY: forwarded as the host passed them.
+    unsafe { dispatch::main_entry::<smooth::Smooth>(action, handle, in_args, out_args) }
+}
+
 /// The plugin table; `OfxPlugin` holds raw pointers (to static strings), hence the wrapper.
-struct Plugins([OfxPlugin; 2]);
+struct Plugins([OfxPlugin; 4]);
 
 // SAFETY: the table is immutable and points only at static data and functions.
 unsafe impl Sync for Plugins {}
@@ -68,8 +90,12 @@ const fn plugin(identifier: &'static CStr, main: OfxPluginEntryPoint) -> OfxPlug
     }
 }
 
-static PLUGINS: Plugins =
-    Plugins([plugin(recomposite::IDENTIFIER, recomposite_main), plugin(emboss::IDENTIFIER, emboss_main)]);
+static PLUGINS: Plugins = Plugins([
+    plugin(recomposite::IDENTIFIER, recomposite_main),
+    plugin(emboss::IDENTIFIER, emboss_main),
+    plugin(bump::IDENTIFIER, bump_main),
+    plugin(smooth::IDENTIFIER, smooth_main),
+]);
 
 /// Number of plugins in this binary (ofxCore.h).
 #[no_mangle]
