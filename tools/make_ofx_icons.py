@@ -1,6 +1,7 @@
 #!/usr/bin/env python3
 """Writes the OpenFX node icons (ofx_bundle/Resources/<plugin identifier>.png, 128x128 RGBA):
-a shaded sphere whose right half is reshaded with a bumpy normal. Standard library only
+a shaded sphere whose right half is reshaded with an edited normal (Recomposite: bumpy;
+Emboss: n_z scaled down; Bump: a ripple; Smooth: facets on the left, smooth on the right). Standard library only
 (zlib + struct); run once, the output is committed."""
 import math, os, struct, zlib
 
@@ -17,6 +18,22 @@ def png(path, pixels):
         f.write(chunk(b"IDAT", zlib.compress(raw, 9)))
         f.write(chunk(b"IEND", b""))
 
+def bumpy(n, u, v):
+    n[0] += 0.25 * math.sin(u * 18) * math.cos(v * 18)
+    n[1] += 0.25 * math.cos(u * 18) * math.sin(v * 18)
+
+def embossed(n, u, v):
+    n[2] *= 0.35
+
+def rippled(n, u, v):
+    r = math.sqrt(u * u + v * v) + 1e-9
+    g = 0.6 * math.sin(r * 30) * math.exp(-r * 1.5)
+    n[0] += g * u / r
+    n[1] += g * v / r
+
+def faceted(n, u, v):
+    """The right half stays smooth; icon() quantizes the left half into facets."""
+
 def icon(bump):
     light = (-0.45, 0.6, 0.66)
     rows = []
@@ -29,9 +46,12 @@ def icon(bump):
                 row += [0, 0, 0, 0]
                 continue
             n = [u / 0.96, v / 0.96, math.sqrt(max(0.0, 1 - r2 / 0.92))]
-            if bump and u > 0:
-                n[0] += 0.25 * math.sin(u * 18) * math.cos(v * 18)
-                n[1] += 0.25 * math.cos(u * 18) * math.sin(v * 18)
+            if bump is faceted and u <= 0:
+                n = [round(c * 4) / 4 for c in n]
+                if n == [0, 0, 0]:
+                    n = [0, 0, 1]
+            elif bump and u > 0:
+                bump(n, u, v)
             l = math.sqrt(sum(c * c for c in n))
             n = [c / l for c in n]
             d = max(0.0, sum(a * b for a, b in zip(n, light)))
@@ -43,4 +63,7 @@ def icon(bump):
 
 out = os.path.join(os.path.dirname(__file__), "..", "ofx_bundle", "Resources")
 os.makedirs(out, exist_ok=True)
-png(os.path.join(out, "org.shapecomp.Recomposite.png"), icon(True))
+png(os.path.join(out, "org.shapecomp.Recomposite.png"), icon(bumpy))
+png(os.path.join(out, "org.shapecomp.Emboss.png"), icon(embossed))
+png(os.path.join(out, "org.shapecomp.Bump.png"), icon(rippled))
+png(os.path.join(out, "org.shapecomp.Smooth.png"), icon(faceted))
