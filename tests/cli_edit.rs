@@ -76,6 +76,10 @@ fn bump_and_smooth_write_normals_and_bad_parameters_fail() {
         ok(&args);
         assert!(out.exists(), "{tool}");
     }
+    let out = d.join("smooth_depth_layer.exr");
+    ok(&["edit", "smooth", &passes, "-o", s(&out), "--camera", &camera, "--depth-layer", "ViewLayer.Depth"]);
+    let o = run(&["edit", "smooth", &passes, "-o", s(&out), "--camera", &camera, "--depth-layer", "NoSuchLayer"]);
+    assert_eq!(o.status.code(), Some(1));
     let o = run(&["edit", "emboss", &passes, "-o", s(&d.join("x.exr")), "--beta", "0", "--camera", &camera]);
     assert_eq!(o.status.code(), Some(1));
     assert!(text(&o.stderr).contains("beta"), "{}", text(&o.stderr));

@@ -351,4 +351,8 @@ pub struct SmoothArgs {
     /// Sigma of the relative depth difference.
     #[arg(long, default_value_t = 0.02, value_name = "REL")]
     pub sigma_depth: f32,
+    /// Layer (or channel) holding the depth (default: the preset's depth pass; the same
+    /// as --map depth=LAYER).
+    #[arg(long, value_name = "LAYER")]
+    pub depth_layer: Option<String>,
 }

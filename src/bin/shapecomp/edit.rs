@@ -4,14 +4,14 @@
 //! The tools work in camera space; world-space normals (a camera given) are rotated into
 //! camera space, edited and rotated back, so the output is in the space of the input.
 
-use crate::cli::{EditArgs, EditTool};
+use crate::cli::{EditArgs, EditTool, SmoothArgs};
 use crate::common::{in_file, load_passes, CliError, CliResult};
 use glam::{Mat3, Vec3};
 use shapecomp::core::edit::{bump, emboss, ripple, smooth};
 use shapecomp::core::frame::NormalSpace;
 use shapecomp::core::image::Image;
 use shapecomp::io::exr::{split_channel_name, write_layers, OutputLayer, Precision};
-use shapecomp::io::presets::Role;
+use shapecomp::io::presets::{MapSpec, Role};
 
 /// Rotates the xyz of every pixel by `m` (zero normals stay zero).
 fn rotate(img: &mut Image, m: Mat3) {
@@ -26,7 +26,11 @@ pub fn run(edit: &EditArgs) -> CliResult<()> {
     let args = edit.tool.common();
     args.camera.announce()?;
     let input = args.input.as_str();
-    let (passes, layer_normals) = load_passes(input, &args.mapping, args.layer.as_deref())?;
+    let mut mapping = args.mapping.clone();
+    if let EditTool::Smooth(SmoothArgs { depth_layer: Some(layer), .. }) = &edit.tool {
+        mapping.map.push(format!("depth={layer}").parse::<MapSpec>().map_err(CliError)?);
+    }
+    let (passes, layer_normals) = load_passes(input, &mapping, args.layer.as_deref())?;
     let camera = args.camera.camera(None, passes.width, passes.height)?;
     let (w, h) = (passes.width, passes.height);
     // The channel names written: those of the normals read, so the output is found by
@@ -62,7 +66,7 @@ pub fn run(edit: &EditArgs) -> CliResult<()> {
         }
         EditTool::Smooth(s) => {
             let depth = passes.depth.as_ref().ok_or_else(|| {
-                CliError(format!("{input}: smoothing needs a depth pass (map one with --map depth=LAYER)"))
+                CliError(format!("{input}: smoothing needs a depth pass (name it with --depth-layer LAYER)"))
             })?;
             in_file(
                 input,
