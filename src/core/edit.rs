@@ -103,9 +103,9 @@ fn write_edited(dst: &mut [f32], src: &[f32], n: Vec3, len: f32, e: Vec3, w: f32
     dst[..3].copy_from_slice(&v.to_array());
 }
 
-/// Normal embossing: `n_z ← β·n_z`, renormalized (β ∈ (0, 1]; smaller β flattens the
-/// object toward the image plane, exaggerating its relief in shading). β = 1 copies the
-/// input bit for bit.
+/// Normal embossing: `n_z ← β·n_z`, renormalized (β ∈ (0, 1]; smaller β tilts every
+/// normal away from the view axis, deepening the object's apparent relief). β = 1 copies
+/// the input bit for bit.
 pub fn emboss(normals: &ImageView, beta: f32, mask: Option<&ImageView>, out: &mut ImageViewMut) -> Result<()> {
     if !(beta > 0.0 && beta <= 1.0) {
         return Err(Error::invalid_parameter("beta", format!("{beta} is not in (0, 1]")));

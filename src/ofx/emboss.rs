@@ -225,7 +225,7 @@ impl Plugin for Emboss {
             effect,
             P_BETA,
             "β",
-            "Factor on n_z, in (0, 1]: smaller values flatten the object and exaggerate its relief",
+            "Factor on n_z, in (0, 1]: smaller values tilt the normals away from the view axis, deepening the relief",
             0.5,
             (1e-3, 1.0),
         )

@@ -290,7 +290,7 @@ pub struct EditCommon {
 
 #[derive(Debug, Subcommand)]
 pub enum EditTool {
-    /// n_z <- beta*n_z, renormalized: flattens the object, exaggerating its relief.
+    /// n_z <- beta*n_z, renormalized: tilts normals away from the view axis, deepening the relief.
     #[command(after_help = ROLES_HELP)]
     Emboss(EmbossArgs),
     /// Perturb the normals by a fading ripple height field.
