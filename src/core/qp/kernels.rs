@@ -4,7 +4,7 @@
 //! docs on accumulation and determinism).
 
 use super::envelope::{Block, EnvelopeRows};
-use super::quadratic::{moments_block, residual_lanes, residuals32_block, QBlock, QBlock32, Quadratic, MONOMIALS};
+use super::quadratic::{residual_lanes, residuals32_block, MomentSums, QBlock, QBlock32, Quadratic, MONOMIALS};
 use super::{BLOCK, CHUNK_ROWS, MAX_TARGETS, MAX_UNKNOWNS, NO_CELL};
 use crate::core::error::{Error, Result};
 use rayon::prelude::*;
@@ -184,7 +184,11 @@ impl Groups {
             }
             // Strictly greater: on ties the earlier row stays.
             if top > self.best[t].0 {
-                if let Some(r) = targets[t][..len].iter().position(|&v| v == top) {
+                // The first row holding `top`: the 8-row group first (its compares vectorise),
+                // then the row within it.
+                let tg = &targets[t][..len];
+                let group = tg.chunks(8).position(|c| c.iter().fold(false, |hit, &v| hit | (v == top)));
+                if let Some(r) = group.and_then(|k| tg[k * 8..].iter().position(|&v| v == top).map(|r| k * 8 + r)) {
                     self.best[t] = (top, start + r);
                 }
             }
@@ -237,15 +241,17 @@ fn quadratic_chunk<R: EnvelopeRows, S: pulp::Simd>(
     let end = ((chunk + 1) * CHUNK_ROWS).min(n);
     let mut start = chunk * CHUNK_ROWS;
     let mut tmom = [[0.0f64; MONOMIALS]; 3];
+    let mut sums = MomentSums::new(simd);
     while start < end {
         let len = BLOCK.min(end - start);
         block.load(q, start, len);
-        moments_block(simd, block, &mut s.gram, &mut tmom);
+        sums.add(simd, block);
         groups.block_with(simd, &block.b, nt, start, len, &mut s.bmax);
         groups.after_block(rows, nt, start, &mut s.winners);
         start += len;
     }
     groups.flush(rows, nt, &mut s.winners);
+    sums.finish(simd, &mut s.gram, &mut tmom);
     dedup_winners(&mut s.winners);
     for t in 0..nt {
         s.atb[t][..MONOMIALS].copy_from_slice(&tmom[t]);

@@ -19,8 +19,10 @@
 //! exactly.
 //!
 //! Both work on blocks of [`BLOCK`] rows in structure-of-arrays form (`x`, `y`, `z`, the six
-//! second-degree monomials, the targets), with sweeps over a block that keep a few
-//! accumulators in registers. They are generic over a [`pulp::Simd`] vector unit: the
+//! second-degree monomials, the targets). On AVX-512 the Gram pass keeps each chunk's 64
+//! moment sums in vector lanes across its blocks, in three register-blocked sweeps per block
+//! ([`MomentSums`]), and reduces them once per chunk; narrower units sweep each block with a
+//! few accumulators in registers and reduce per block. They are generic over a [`pulp::Simd`] vector unit: the
 //! passes run them, through `kernels::vectorized`, for the widest unit the CPU has (AVX-512
 //! or AVX2 with FMA, detected at run time; explicit vectors with fused multiply-adds), else
 //! for the baseline instruction set (two-lane arrays that LLVM vectorises with SSE2).
@@ -360,6 +362,122 @@ pub(super) fn moments_block<S: Simd>(simd: S, q: &QBlock, mom: &mut [f64], tmom:
     }
 }
 
+/// One chunk's moments while it is being accumulated (see [`Self::add`]).
+///
+/// With a vector unit of eight or more `f64` lanes and 32 registers (AVX-512) the sums stay
+/// in lanes for the whole chunk and are reduced once, in [`Self::finish`]; each block is
+/// swept in three register-blocked passes — the 19 moments of degree ≤ 3, the 15 of degree
+/// 4, and per target its 10 moments — that each hold all their accumulators in registers
+/// and load every monomial of a row once. Narrower units (AVX2's 16 registers, the
+/// baseline) sum each block with [`moments_block`] instead.
+pub(super) struct MomentSums<S: Simd> {
+    /// Lane sums of `mom[1..35]` (degree ≤ 3 first, as in [`MOMENT_EXP`]).
+    low: [S::f64s; 19],
+    high: [S::f64s; 15],
+    /// Lane sums of `Σ b_t · mono` per target.
+    target: [[S::f64s; MONOMIALS]; 3],
+    /// The scalar sums of the narrow path.
+    mom: [f64; MOMENTS],
+    tmom: [[f64; MONOMIALS]; 3],
+}
+
+impl<S: Simd> MomentSums<S> {
+    /// Whether `S` takes the register-blocked path.
+    const WIDE: bool = S::F64_LANES >= 8;
+
+    #[inline(always)]
+    pub(super) fn new(simd: S) -> Self {
+        let zero = simd.splat_f64s(0.0);
+        MomentSums {
+            low: [zero; 19],
+            high: [zero; 15],
+            target: [[zero; MONOMIALS]; 3],
+            mom: [0.0; MOMENTS],
+            tmom: [[0.0; MONOMIALS]; 3],
+        }
+    }
+
+    /// Adds the moments of block `q` (rows past its length are zero and add nothing).
+    #[inline(always)]
+    pub(super) fn add(&mut self, simd: S, q: &QBlock) {
+        if !Self::WIDE {
+            moments_block(simd, q, &mut self.mom, &mut self.tmom);
+            return;
+        }
+        let [x, y, z, xx, xy, xz, yy, yz, zz] = q.v.each_ref().map(|a| S::as_simd_f64s(a).0);
+        let n = x.len();
+        let (x, y, z) = (&x[..n], &y[..n], &z[..n]);
+        let (xx, xy, xz, yy, yz, zz) = (&xx[..n], &xy[..n], &xz[..n], &yy[..n], &yz[..n], &zz[..n]);
+        let fma = |a: S::f64s, b: S::f64s, c: S::f64s| simd.mul_add_e_f64s(a, b, c);
+        let mut a = self.low;
+        for i in 0..n {
+            let (x, y, z, xx, xy, xz, yy, yz, zz) = (x[i], y[i], z[i], xx[i], xy[i], xz[i], yy[i], yz[i], zz[i]);
+            for (k, v) in [x, y, z, xx, xy, xz, yy, yz, zz].into_iter().enumerate() {
+                a[k] = simd.add_f64s(a[k], v);
+            }
+            for (k, v) in [xx, yy, zz].into_iter().enumerate() {
+                a[9 + k] = fma(x, v, a[9 + k]);
+                a[12 + k] = fma(y, v, a[12 + k]);
+            }
+            for (k, v) in [xx, xy, yy, zz].into_iter().enumerate() {
+                a[15 + k] = fma(z, v, a[15 + k]);
+            }
+        }
+        self.low = a;
+        let mut a = self.high;
+        for i in 0..n {
+            let (xx, xy, xz, yy, yz, zz) = (xx[i], xy[i], xz[i], yy[i], yz[i], zz[i]);
+            for (k, v) in [xx, xy, xz, yy, yz, zz].into_iter().enumerate() {
+                a[k] = fma(xx, v, a[k]);
+            }
+            for (k, v) in [xy, yy, yz, zz].into_iter().enumerate() {
+                a[6 + k] = fma(yy, v, a[6 + k]);
+            }
+            for (k, v) in [xy, xz, yz, zz].into_iter().enumerate() {
+                a[10 + k] = fma(zz, v, a[10 + k]);
+            }
+            a[14] = fma(xy, yz, a[14]);
+        }
+        self.high = a;
+        for (t, b) in q.b.iter().enumerate() {
+            let b = &S::as_simd_f64s(b).0[..n];
+            let mut a = self.target[t];
+            for i in 0..n {
+                let bi = b[i];
+                a[0] = simd.add_f64s(a[0], bi);
+                for (k, v) in [x[i], y[i], z[i], xx[i], xy[i], xz[i], yy[i], yz[i], zz[i]].into_iter().enumerate() {
+                    a[1 + k] = fma(bi, v, a[1 + k]);
+                }
+            }
+            self.target[t] = a;
+        }
+    }
+
+    /// Adds the chunk's sums to `mom[1..35]` and `tmom`.
+    #[inline(always)]
+    pub(super) fn finish(&self, simd: S, mom: &mut [f64], tmom: &mut [[f64; MONOMIALS]; 3]) {
+        if !Self::WIDE {
+            for (m, v) in mom[1..MOMENTS].iter_mut().zip(&self.mom[1..]) {
+                *m += v;
+            }
+            for (t, tm) in tmom.iter_mut().zip(&self.tmom) {
+                for (a, b) in t.iter_mut().zip(tm) {
+                    *a += b;
+                }
+            }
+            return;
+        }
+        for (m, &v) in mom[1..MOMENTS].iter_mut().zip(self.low.iter().chain(&self.high)) {
+            *m += simd.reduce_sum_f64s(v);
+        }
+        for (t, lanes) in tmom.iter_mut().zip(&self.target) {
+            for (a, &v) in t.iter_mut().zip(lanes) {
+                *a += simd.reduce_sum_f64s(v);
+            }
+        }
+    }
+}
+
 /// The larger of two values (a compare and a select: vectorises, unlike `f32::max`'s NaN
 /// rules; the inputs are finite).
 #[inline(always)]
@@ -468,11 +586,9 @@ impl QBlock32 {
     /// the margin is `10u` times that sum, with `|mono_m| ≤ rmax^deg(m)` and `|b| ≤ bmax`.
     pub(super) fn margin(&self, t: usize, w: &[f64; MONOMIALS]) -> f64 {
         let r = f64::from(self.rmax);
-        let mut s = 0.0;
-        for m in 0..MONOMIALS {
-            let deg = MONO_EXP[m].iter().sum::<u8>();
-            s += w[m].abs() * r.powi(i32::from(deg));
-        }
+        // Σ_m |w_m|·r^deg(m), by degree (monomials 0 | 1..4 | 4..10, see MONO_EXP).
+        let by_degree = |range: std::ops::Range<usize>| w[range].iter().map(|v| v.abs()).sum::<f64>();
+        let s = by_degree(0..1) + r * (by_degree(1..4) + r * by_degree(4..MONOMIALS));
         10.0 * f64::from(f32::EPSILON) * 0.5 * (s + f64::from(self.bmax[t]))
     }
 }
@@ -603,30 +719,35 @@ mod tests {
         assert!(worst > 0.05, "largest error / margin = {worst}");
     }
 
-    /// The moment kernels of the baseline instruction set and of the detected vector unit
+    /// The moment sums of the baseline instruction set and of the detected vector unit
     /// agree with a direct `f64` sum of the monomial products to a few ulps (both are
-    /// exercised whatever CPU runs the tests).
+    /// exercised whatever CPU runs the tests), over several blocks, the last one short.
     #[test]
     fn moments_match_direct_sums_on_every_instruction_set() {
-        struct Moments<'a>(&'a QBlock);
+        struct Moments<'a>(&'a Quadratic<'a>);
         impl pulp::WithSimd for Moments<'_> {
             type Output = (Vec<f64>, [[f64; MONOMIALS]; 3]);
             #[inline(always)]
             fn with_simd<S: Simd>(self, simd: S) -> Self::Output {
                 let mut mom = vec![0.0; MOMENTS];
                 let mut tmom = [[0.0; MONOMIALS]; 3];
-                moments_block(simd, self.0, &mut mom, &mut tmom);
+                let mut sums = MomentSums::new(simd);
+                let mut block = QBlock::boxed();
+                let n = self.0.rows();
+                for start in (0..n).step_by(BLOCK) {
+                    block.load(self.0, start, BLOCK.min(n - start));
+                    sums.add(simd, &block);
+                }
+                sums.finish(simd, &mut mom, &mut tmom);
                 (mom, tmom)
             }
         }
         let mut rng = Rng(11);
-        let len = BLOCK - 5;
+        let len = 3 * BLOCK - 5;
         let points: Vec<Vec3> =
             (0..len).map(|_| Vec3::new(rng.next() as f32, rng.next() as f32, rng.next() as f32).normalize()).collect();
         let targets: Vec<[f32; 3]> = (0..len).map(|_| [0; 3].map(|_| (rng.next() * 50.0) as f32)).collect();
         let q = Quadratic { points: &points, targets: &targets, columns: &[] };
-        let mut block = QBlock::boxed();
-        block.load(&q, 0, len);
         let mut direct = vec![0.0; MOMENTS];
         let mut abs = vec![0.0; MOMENTS];
         let mut tdirect = [[0.0; MONOMIALS]; 3];
@@ -644,7 +765,7 @@ mod tests {
                 }
             }
         }
-        let runs = [pulp::Scalar::new().vectorize(Moments(&block)), pulp::Arch::new().dispatch(Moments(&block))];
+        let runs = [pulp::Scalar::new().vectorize(Moments(&q)), pulp::Arch::new().dispatch(Moments(&q))];
         for (mom, tmom) in runs {
             for m in 1..MOMENTS {
                 assert!(
