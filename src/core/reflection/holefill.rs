@@ -47,6 +47,12 @@
 //! texels (a smooth error of a 2048-texel grid has a Laplacian below f32 rounding of the
 //! stencil sum), so the iteration converges to f32 precision at every size.
 //!
+//! Work follows the holes, not the map: on every grid the smoother, the residual and the
+//! transfers visit only each row's span from its first to its last unknown texel, the
+//! finest iterate is the map's own storage, and the other buffers start as zero pages that
+//! the system provides on first write. A map that is mostly known costs little more than
+//! its few unknown rows.
+//!
 //! # Tolerance
 //!
 //! After each finest-grid V-cycle, the *change* is the largest change of any texel component
@@ -61,7 +67,7 @@
 //! rows of one colour, which read only the other colour) does not change what any update
 //! reads, so the result does not depend on the number of threads.
 
-use super::map::{Face, GhostTable, MapGeometry, SphereMap, Texel, MARGIN};
+use super::map::{Face, GhostTable, MapGeometry, SphereMap, Texel, MARGIN, MIN_SIZE};
 use crate::core::error::{Error, Result};
 use glam::{Vec2, Vec3};
 use rayon::prelude::*;
@@ -69,7 +75,7 @@ use std::sync::{Arc, Mutex};
 
 /// Values hole filling can solve for: colours ([`Vec3`]), image positions ([`Vec2`]),
 /// scalars.
-pub trait FillValue: Texel {
+pub trait FillValue: Texel + bytemuck::Zeroable {
     /// Largest absolute component.
     fn max_abs(self) -> f32;
     /// Whether every component is finite.
@@ -263,6 +269,10 @@ impl Level {
 /// Per-call state of one level: known mask, iterate, right-hand side, residual.
 struct State<T> {
     known: Vec<bool>,
+    /// Per row of both faces (`face · size + j`), the span `a..b` from its first to its last
+    /// unknown owned texel (empty where the row has none): the only texels the smoother,
+    /// the residual and the transfers write.
+    active: Vec<(usize, usize)>,
     x: Vec<T>,
     f: Vec<T>,
     r: Vec<T>,
@@ -399,22 +409,31 @@ impl HoleFiller {
         if !known0.par_iter().any(|&k| k) {
             return Err(Error::invalid_parameter("known", "no known texel: nothing to interpolate"));
         }
-        let x0: Vec<T> = texels.par_iter().zip(&known0).map(|(&v, &k)| if k { v } else { T::default() }).collect();
+        // The finest iterate lives in the map's own storage: known values stay, every other
+        // texel starts at zero.
+        map.texels_mut()
+            .par_chunks_mut(s)
+            .zip(known0.par_chunks(s))
+            .with_min_len(PARALLEL_TEXELS / s + 1)
+            .for_each(|(row, kr)| row.iter_mut().zip(kr).filter(|(_, &k)| !k).for_each(|(v, _)| *v = T::default()));
         let mut report = HoleFillReport { unknowns, iterations: 0, change: 0.0, residual: 0.0, converged: true };
         if scale == 0.0 || unknowns == 0 {
-            map.texels_mut().copy_from_slice(&x0);
             map.update_ghosts_with(&self.ghosts);
             return Ok(report);
         }
+        let x0 = take_texels(map);
 
-        // Pull the known set and values down the pyramid.
-        let r = vec![T::default(); g.len()];
-        let mut states = vec![State { known: known0, r, f: Vec::new(), x: x0, halo: Vec::new(), lu: None }];
+        // Pull the known set and values down the pyramid. Buffers start as zero pages (see
+        // `zeroed`): the solver writes only the rows' unknown spans of most of them.
+        let active = unknown_spans(fine, &known0);
+        let mut states =
+            vec![State { known: known0, active, r: zeroed(g.len()), f: Vec::new(), x: x0, halo: Vec::new(), lu: None }];
         for l in 1..self.levels.len() {
-            let (known_c, x_c) = self.pull(l, &states[l - 1]);
+            let (known_c, x_c) = self.pull(l, &mut states[l - 1]);
             let n = self.levels[l].geometry.len();
-            let (f, r) = (vec![T::default(); n], vec![T::default(); n]);
-            states.push(State { known: known_c, x: x_c, f, r, halo: Vec::new(), lu: None });
+            let (f, r) = (zeroed(n), zeroed(n));
+            let active = unknown_spans(&self.levels[l], &known_c);
+            states.push(State { known: known_c, active, x: x_c, f, r, halo: Vec::new(), lu: None });
         }
 
         // Full multigrid start.
@@ -427,19 +446,19 @@ impl HoleFiller {
             self.levels[l + 1].ring.refresh(&mut coarse.x);
             self.prolong(l, &coarse.x, fine, false);
             if l > 0 {
-                fine.f.iter_mut().for_each(|v| *v = T::default());
+                // `fine.f` is still zero: only a V-cycle of the finer level writes it.
                 self.vcycle(l, &mut states);
             }
         }
 
         // V-cycles on the finest grid.
-        let mut prev = vec![T::default(); g.len()];
+        let mut prev = zeroed(g.len());
         report.converged = false;
         while report.iterations < opts.max_iterations {
-            prev.par_chunks_mut(4096).zip(states[0].x.par_chunks(4096)).for_each(|(d, s)| d.copy_from_slice(s));
+            copy_active(&states[0].active, s, &states[0].x, &mut prev);
             self.vcycle(0, &mut states);
             report.iterations += 1;
-            let change = self.max_change(&prev, &states[0].x);
+            let change = max_change(&states[0].active, s, &prev, &states[0].x);
             report.change = change / scale;
             if report.change <= opts.tolerance {
                 report.converged = true;
@@ -448,25 +467,28 @@ impl HoleFiller {
         }
         let s0 = &mut states[0];
         fine.ring.refresh(&mut s0.x);
-        report.residual = residual(fine, &s0.x, &s0.f, &s0.known, &mut s0.r) / scale;
-        map.texels_mut().par_chunks_mut(4096).zip(s0.x.par_chunks(4096)).for_each(|(d, s)| d.copy_from_slice(s));
+        report.residual = residual(fine, &s0.x, &s0.f, &s0.known, &s0.active, &mut s0.r) / scale;
+        let x = std::mem::take(&mut s0.x);
+        *map = SphereMap::from_texels(g, x)?;
         map.update_ghosts_with(&self.ghosts);
         Ok(report)
     }
 
     /// Known mask and values of level `l` from level `l − 1` ("any child known", weighted
     /// average of the known children).
-    fn pull<T: FillValue>(&self, l: usize, fine: &State<T>) -> (Vec<bool>, Vec<T>) {
+    ///
+    /// Reads the iterate of level `l − 1` where it is known (zero elsewhere, as it is before
+    /// the solve starts) and refreshes its ghosts.
+    fn pull<T: FillValue>(&self, l: usize, fine: &mut State<T>) -> (Vec<bool>, Vec<T>) {
         let (lf, lc) = (&self.levels[l - 1], &self.levels[l]);
         let (gf, gc) = (lf.geometry, lc.geometry);
         let mut ind: Vec<f32> = fine.known.par_iter().map(|&k| if k { 1.0 } else { 0.0 }).collect();
-        let mut val: Vec<T> =
-            fine.x.par_iter().zip(&fine.known).map(|(&v, &k)| if k { v } else { T::default() }).collect();
         lf.ring.refresh(&mut ind);
-        lf.ring.refresh(&mut val);
+        lf.ring.refresh(&mut fine.x);
+        let val = &fine.x;
         let sc = gc.size();
         let mut known = vec![false; gc.len()];
-        let mut x = vec![T::default(); gc.len()];
+        let mut x = zeroed(gc.len());
         known.par_chunks_mut(sc).zip(x.par_chunks_mut(sc)).with_min_len(PARALLEL_TEXELS / sc + 1).enumerate().for_each(
             |(k, (kr, xr))| {
                 let (face, j) = (if k < sc { Face::Front } else { Face::Back }, k % sc);
@@ -476,7 +498,7 @@ impl HoleFiller {
                     let w = sample(&gf, &ind, face, uv);
                     if w > 0.0 {
                         kr[i] = true;
-                        xr[i] = sample(&gf, &val, face, uv) * (1.0 / w);
+                        xr[i] = sample(&gf, val, face, uv) * (1.0 / w);
                     }
                 }
             },
@@ -507,13 +529,13 @@ impl HoleFiller {
     fn prolong<T: FillValue>(&self, l: usize, coarse: &[T], fine: &mut State<T>, add: bool) {
         let (lf, gc) = (&self.levels[l], self.levels[l + 1].geometry);
         let s = lf.geometry.size();
-        let known = &fine.known;
+        let (known, active) = (&fine.known, &fine.active);
         let nested = lf.geometry.size() - 2 * MARGIN == 2 * (gc.size() - 2 * MARGIN);
         let sc = gc.size();
         fine.x.par_chunks_mut(s).with_min_len(PARALLEL_TEXELS / s + 1).enumerate().for_each(|(k, row)| {
             let (face, j) = (if k < s { Face::Front } else { Face::Back }, k % s);
             let base = face as usize * gc.face_len();
-            let (a, b) = lf.spans[j];
+            let (a, b) = active[k];
             for i in a..b {
                 if known[k * s + i] {
                     continue;
@@ -543,9 +565,9 @@ impl HoleFiller {
         let lev = &self.levels[l];
         {
             let st = &mut states[l];
-            smooth(lev, &mut st.x, &st.f, &st.known, PRE_SWEEPS, &mut st.halo);
+            smooth(lev, &mut st.x, &st.f, &st.known, &st.active, PRE_SWEEPS, &mut st.halo);
             lev.ring.refresh(&mut st.x);
-            residual(lev, &st.x, &st.f, &st.known, &mut st.r);
+            residual(lev, &st.x, &st.f, &st.known, &st.active, &mut st.r);
             lev.ring.refresh(&mut st.r);
         }
         {
@@ -557,14 +579,14 @@ impl HoleFiller {
             let ratio = gc.spacing() / gf.spacing();
             let scale = ratio * ratio;
             let s = gc.size();
-            let known = &coarse.known;
+            let (known, active) = (&coarse.known, &coarse.active);
             let r = &fine.r;
             let nested = gf.size() - 2 * MARGIN == 2 * (gc.size() - 2 * MARGIN);
             let sf = gf.size();
             coarse.f.par_chunks_mut(s).with_min_len(PARALLEL_TEXELS / s + 1).enumerate().for_each(|(k, row)| {
                 let (face, j) = (if k < s { Face::Front } else { Face::Back }, k % s);
-                let (a, b) = lc.spans[j];
-                row.iter_mut().for_each(|v| *v = T::default());
+                // Only unknown texels' right-hand sides are read.
+                let (a, b) = active[k];
                 for i in a..b {
                     if known[k * s + i] {
                         continue;
@@ -585,7 +607,7 @@ impl HoleFiller {
         let (fine, coarse) = (&mut a[l], &mut b[0]);
         self.levels[l + 1].ring.refresh(&mut coarse.x);
         self.prolong(l, &coarse.x, fine, true);
-        smooth(lev, &mut fine.x, &fine.f, &fine.known, POST_SWEEPS, &mut fine.halo);
+        smooth(lev, &mut fine.x, &fine.f, &fine.known, &fine.active, POST_SWEEPS, &mut fine.halo);
     }
 
     /// Exact solve on the coarsest grid: one correction `x_U += A_UU⁻¹ r_U` with the
@@ -593,16 +615,9 @@ impl HoleFiller {
     fn solve_coarsest<T: FillValue>(&self, st: &mut State<T>) {
         let lev = &self.levels[self.levels.len() - 1];
         lev.ring.refresh(&mut st.x);
-        residual(lev, &st.x, &st.f, &st.known, &mut st.r);
+        residual(lev, &st.x, &st.f, &st.known, &st.active, &mut st.r);
         let lu = st.lu.as_ref().expect("the coarsest grid's system is factored before solving");
         lu.correct(&st.r, &mut st.x);
-    }
-
-    fn max_change<T: FillValue>(&self, a: &[T], b: &[T]) -> f32 {
-        a.par_chunks(4096)
-            .zip(b.par_chunks(4096))
-            .map(|(a, b)| a.iter().zip(b).fold(0.0f32, |m, (&x, &y)| m.max((y + x * -1.0).max_abs())))
-            .reduce(|| 0.0, f32::max)
     }
 }
 
@@ -716,6 +731,61 @@ fn sample<T: Texel>(g: &MapGeometry, data: &[T], face: Face, uv: Vec2) -> T {
         + data[p + s + 1] * (fx * fy)
 }
 
+/// A buffer of `n` zero texels, allocated as zero pages: the system provides them on first
+/// write, so parts of a buffer never written cost nothing.
+fn zeroed<T: FillValue>(n: usize) -> Vec<T> {
+    bytemuck::allocation::zeroed_vec(n)
+}
+
+/// Moves the texels out of `map`, leaving a placeholder of the smallest size until they are
+/// put back with [`SphereMap::from_texels`].
+fn take_texels<T: Texel>(map: &mut SphereMap<T>) -> Vec<T> {
+    let placeholder = SphereMap::new(MapGeometry::new(MIN_SIZE).expect("the smallest map size is valid"));
+    std::mem::replace(map, placeholder).into_texels()
+}
+
+/// Per row of both faces of `lev`, the span from the first to the last unknown owned texel
+/// (see [`State::active`]).
+fn unknown_spans(lev: &Level, known: &[bool]) -> Vec<(usize, usize)> {
+    let s = lev.geometry.size();
+    (0..2 * s)
+        .into_par_iter()
+        .with_min_len(PARALLEL_TEXELS / s + 1)
+        .map(|k| {
+            let (a, b) = lev.spans[k % s];
+            let row = &known[k * s..(k + 1) * s];
+            match ((a..b).find(|&i| !row[i]), (a..b).rev().find(|&i| !row[i])) {
+                (Some(first), Some(last)) => (first, last + 1),
+                _ => (0, 0),
+            }
+        })
+        .collect()
+}
+
+/// Copies the texels of the unknown spans `active` (rows of `s` texels) from `src` to `dst`.
+fn copy_active<T: Texel>(active: &[(usize, usize)], s: usize, src: &[T], dst: &mut [T]) {
+    dst.par_chunks_mut(s).with_min_len(PARALLEL_TEXELS / s + 1).zip(src.par_chunks(s)).enumerate().for_each(
+        |(k, (d, v))| {
+            let (a, b) = active[k];
+            d[a..b].copy_from_slice(&v[a..b]);
+        },
+    );
+}
+
+/// Largest change of a component between `a` and `b` over the unknown spans `active`
+/// (nothing else changes).
+fn max_change<T: FillValue>(active: &[(usize, usize)], s: usize, a: &[T], b: &[T]) -> f32 {
+    a.par_chunks(s)
+        .with_min_len(PARALLEL_TEXELS / s + 1)
+        .zip(b.par_chunks(s))
+        .enumerate()
+        .map(|(k, (a, b))| {
+            let (lo, hi) = active[k];
+            a[lo..hi].iter().zip(&b[lo..hi]).fold(0.0f32, |m, (&x, &y)| m.max((y + x * -1.0).max_abs()))
+        })
+        .reduce(|| 0.0, f32::max)
+}
+
 /// `sweeps` red-black Gauss–Seidel sweeps of `4x_p − Σ x_q = f_p` at unknown owned texels
 /// (`f` empty means zero), ghosts next to the disks refreshed before every colour.
 ///
@@ -724,7 +794,15 @@ fn sample<T: Texel>(g: &MapGeometry, data: &[T], face: Face, uv: Vec2) -> T {
 /// grid size) swept in parallel, every band reading copies of the rows just outside it
 /// (`halo`, reused scratch). The result is the same for any order of the rows, hence for any
 /// number of threads.
-fn smooth<T: FillValue>(lev: &Level, x: &mut [T], f: &[T], known: &[bool], sweeps: usize, halo: &mut Vec<T>) {
+fn smooth<T: FillValue>(
+    lev: &Level,
+    x: &mut [T],
+    f: &[T],
+    known: &[bool],
+    active: &[(usize, usize)],
+    sweeps: usize,
+    halo: &mut Vec<T>,
+) {
     let s = lev.geometry.size();
     let n = lev.geometry.face_len();
     let parallel = n >= PARALLEL_TEXELS;
@@ -758,7 +836,7 @@ fn smooth<T: FillValue>(lev: &Level, x: &mut [T], f: &[T], known: &[bool], sweep
                 let fr = if f.is_empty() { f } else { &f[start..start + rows.len()] };
                 let h = &halo[k * 2 * s..(k + 1) * 2 * s];
                 let kr = &known[start..start + rows.len()];
-                sweep_band(rows, fr, kr, b * band, &lev.spans[b * band..], s, colour, h);
+                sweep_band(rows, fr, kr, b * band, &active[face * s + b * band..], s, colour, h);
             };
             let (front, back) = x.split_at_mut(n);
             if parallel {
@@ -777,7 +855,7 @@ fn smooth<T: FillValue>(lev: &Level, x: &mut [T], f: &[T], known: &[bool], sweep
 
 /// One colour of a Gauss–Seidel sweep over a band of rows of one face: `x` the band's rows,
 /// `f` and `known` the same rows (`f` empty means zero), `row0` the face row of the band's
-/// first row, `spans` starting there, `halo` the row above the band then the row below it (each read only where
+/// first row, `spans` (the rows' unknown spans) starting there, `halo` the row above the band then the row below it (each read only where
 /// the band's first or last row has an owned texel).
 #[allow(clippy::too_many_arguments)] // the band's slices and where it sits in the face
 fn sweep_band<T: FillValue>(
@@ -813,21 +891,28 @@ fn sweep_band<T: FillValue>(
     }
 }
 
-/// `r = f − A x` at unknown owned texels, zero elsewhere (ghosts of `x` next to the disks
-/// must be current); returns `max |r|`.
-fn residual<T: FillValue>(lev: &Level, x: &[T], f: &[T], known: &[bool], r: &mut [T]) -> f32 {
+/// `r = f − A x` at unknown owned texels (ghosts of `x` next to the disks must be current);
+/// returns `max |r|`. `r` is written only within the rows' unknown spans (`active`), zero
+/// at the known texels there: it must be zero elsewhere on entry, and stays so.
+fn residual<T: FillValue>(
+    lev: &Level,
+    x: &[T],
+    f: &[T],
+    known: &[bool],
+    active: &[(usize, usize)],
+    r: &mut [T],
+) -> f32 {
     let s = lev.geometry.size();
     r.par_chunks_mut(s)
         .with_min_len(PARALLEL_TEXELS / s + 1)
         .enumerate()
         .map(|(k, row)| {
-            let j = k % s;
-            let (a, b) = lev.spans[j];
+            let (a, b) = active[k];
             let mut m = 0.0f32;
-            row.iter_mut().for_each(|v| *v = T::default());
             for (i, out) in row.iter_mut().enumerate().take(b).skip(a) {
                 let p = k * s + i;
                 if known[p] {
+                    *out = T::default();
                     continue;
                 }
                 let fp = if f.is_empty() { T::default() } else { f[p] };
@@ -1120,7 +1205,7 @@ mod tests {
                 }
                 let mut x = x0.clone();
                 let mut halo = Vec::new();
-                smooth(&lev, &mut x, rhs, &known, 3, &mut halo);
+                smooth(&lev, &mut x, rhs, &known, &unknown_spans(&lev, &known), 3, &mut halo);
                 let bits = |v: &[Vec3]| v.iter().flat_map(|t| t.to_array().map(f32::to_bits)).collect::<Vec<u32>>();
                 assert!(bits(&x) == bits(&expect), "size {size}, rhs {}", rhs.len());
             }
