@@ -258,7 +258,7 @@ def scene_suzanne(bumped):
 
 
 def scene_vase(bumped):
-    b = dict(kind="wave", scale=9.0, strength=0.3, distance=0.05) if bumped else None
+    b = dict(kind="wave", scale=1.0, strength=0.3, distance=0.45) if bumped else None
     add_vase("Vase", 1, make_material("GreenGlaze", (0.12, 0.45, 0.25), 0.0, 0.15, 0.6, bump=b), (0, 0, 0))
     add_ground(2, ground_material())
     return (0, 0, 0.8), 4.6, -55.0, 16.0

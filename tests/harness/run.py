@@ -62,12 +62,13 @@ PPD = 67.0
 # changes of the library's defaults.
 MARGINS = {"nothing": {"flip": 0.99, "psnr_db": 0.3},
            "naive": {"flip": 0.8, "psnr_db": 2.0}}
-# Where the margin does not hold, what is asserted instead. vase: the wave-ring bump is
-# finer than a pixel at 160x120, so the Normal pass averages it away (sub-pixel spread of
-# the bumped normals 18.5 deg, against 3-6 deg on the other scenes: decompose.py) while
-# the Combined pass shades every sample with its own normal; ours measures FLIP 1.01x and
-# +0.1 dB against doing nothing there: asserted only not to be clearly worse.
-EXCEPTIONS = {("vase", "nothing"): {"flip": 1.03, "psnr_db": -0.1}}
+# Where the margin does not hold, what is asserted instead: (scene, baseline) -> margins.
+# None today. The scenes' bumps are resolved by the pixel grid (the vase's rings repeat
+# every ~13 pixels): a bump finer than a pixel is averaged away by the Normal pass (the
+# vase's first rings, ~1 pixel apart, left the bumped normals a sub-pixel spread of 18.5
+# deg and ours at FLIP 1.01x of doing nothing) and reads as a change of roughness, which
+# no reshading of the normal buffer can reproduce.
+EXCEPTIONS = {}
 
 
 # ----------------------------------------------------------------------------
@@ -344,10 +345,8 @@ def write_report(path, sections, version, wall):
             f"(`tests/harness/run.py --report BENCHMARKS.md`); whole run {wall:.1f} s after the build. "
             "Asserted on every scene (edited pixels): FLIP(d) <= "
             f"{MARGINS['nothing']['flip']} x FLIP(a) and <= {MARGINS['naive']['flip']} x FLIP(b); PSNR(d) >= "
-            f"PSNR(a) + {MARGINS['nothing']['psnr_db']} dB and >= PSNR(b) + {MARGINS['naive']['psnr_db']} dB, "
-            "except vase against (a) (FLIP <= 1.03 x, PSNR >= -0.1 dB: ours does not beat doing nothing there; "
-            "its wave-ring bump is about a pixel per ring at this resolution); unedited pixels bit-identical to "
-            "the beauty. The naive lookup is far worse than doing nothing because the library fits D as an "
+            f"PSNR(a) + {MARGINS['nothing']['psnr_db']} dB and >= PSNR(b) + {MARGINS['naive']['psnr_db']} dB; "
+            "unedited pixels bit-identical to the beauty. The naive lookup is far worse than doing nothing because the library fits D as an "
             "upper bound of the rendered diffuse light (shadowed pixels lie below it) and (b) drops the "
             "residual that carries the shadows.", ""]
     for sec in sections:
