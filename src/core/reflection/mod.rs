@@ -9,6 +9,8 @@ pub mod environment;
 pub mod holefill;
 pub mod map;
 pub mod partial;
+#[cfg(test)]
+mod partial_reference;
 pub mod regularize;
 
 pub use map::{Face, MapGeometry, SphereMap};

@@ -49,23 +49,30 @@
 //! coordinates `g = (n'_x, n'_y)/n'_z` of its rectified normal, and the back-face ones are
 //! their inversion `g/|g|²` (see `map`). A spherical polygon is therefore a straight-edged
 //! polygon in front-face coordinates: its texel bounds are the box of its corners there;
-//! on the back face, the box of the image of that polygon's annular sector. Polygons are
-//! binned into tiles of [`TILE`]² texels and the tiles are filled in parallel, each visiting
-//! its polygons in pixel order, so the map is the same whatever the thread count.
+//! on the back face, the box of the image of that polygon's annular sector. A polygon whose
+//! corners all have `|g| < 1` lies inside the front face's unit disk, so no owned back-face
+//! texel (those have `|g| ≥ 1`) can be in it.
+//!
+//! Most polygons are about a texel in size and hold zero, one or two texel centres. Each
+//! pixel's `g` and `g/|g|²` are therefore computed once, in f32, and a polygon whose f32
+//! box (widened to cover the rounding) holds no texel centre on a face is dropped for that
+//! face without further work; the others get the exact f64 bounds and containment tests.
+//! The polygons are visited in pixel order by fixed chunks of block rows, in parallel, and
+//! each chunk lists its texels' interpolated values in that order. A texel covered once
+//! takes its polygon's value (Eq. 5.2 with one term: the weight cancels); texels covered more
+//! than once are blended with the weights afterwards, in polygon order. The map is the same
+//! whatever the thread count.
 
 use super::map::{Face, MapGeometry, SphereMap};
 use crate::core::camera::reflect_view;
 use crate::core::error::{Error, Result};
-use crate::core::frame::{FrameInputs, WeightRow};
+use crate::core::frame::{Channels, FrameInputs, IdRow, WeightRow};
 use glam::{DVec2, DVec3, Vec2, Vec3};
 use rayon::prelude::*;
 
 /// Below this |r + z| the rectified normal of a pixel is undefined (r ≈ −z, a grazing
 /// silhouette sample): the pixel forms no polygon.
 pub const SILHOUETTE_EPSILON: f32 = 1e-3;
-
-/// Texels per side of the tiles filled in parallel.
-pub const TILE: usize = 32;
 
 /// Options of [`partial_reconstruction`].
 #[derive(Debug, Clone, PartialEq)]
@@ -188,56 +195,72 @@ pub struct PartialMap {
 /// Gathers the reflection samples of the pixels with id `id` (as
 /// [`crate::core::frame::canonical_id`] gives it). Returns `None` when the frame has no
 /// reflection pass or the id has no pixel.
+///
+/// Two passes: the first finds each row's first and last pixel of the object (scanning in
+/// from both ends, so the object's interior is not read), which gives the bounding box; the
+/// second decodes every pixel of each row's span once, in parallel rows written in place.
 pub fn gather_object(frame: &FrameInputs, id: f32, opts: &PartialOptions) -> Result<Option<ObjectPixels>> {
     frame.validate()?;
     opts.validate()?;
     let Some(reflection) = frame.reflection.as_ref() else { return Ok(None) };
     let decoder = frame.normal_decoder();
     let (w, h) = (frame.width(), frame.height());
-    // Bounding box of the id.
-    let boxes: Vec<Option<(usize, usize)>> = (0..h)
+    let id_bits = id.to_bits();
+    // A pixel of the object: its id, and a normal that decodes.
+    let of_object = |ids: &IdRow, normals: &Channels, x: usize| {
+        ids.at(x).is_some_and(|v| v.to_bits() == id_bits) && decoder.decode(normals.pixel(x)).is_ok()
+    };
+    let spans: Vec<Option<(usize, usize)>> = (0..h)
         .into_par_iter()
         .map(|y| {
-            let ids = frame.id_row(y);
-            let mut span: Option<(usize, usize)> = None;
-            for x in 0..w {
-                if ids.at(x).is_some_and(|v| v.to_bits() == id.to_bits())
-                    && decoder.decode(frame.normal.pixel(x, y)).is_ok()
-                {
-                    span = Some(span.map_or((x, x), |(a, _)| (a, x)));
-                }
-            }
-            span
+            let (ids, normals) = (frame.id_row(y), Channels::of(&frame.normal, y));
+            let first = (0..w).find(|&x| of_object(&ids, &normals, x))?;
+            let last = (first..w).rev().find(|&x| of_object(&ids, &normals, x)).unwrap_or(first);
+            Some((first, last))
         })
         .collect();
-    let rows: Vec<usize> = (0..h).filter(|&y| boxes[y].is_some()).collect();
-    let (Some(&y0), Some(&y1)) = (rows.first(), rows.last()) else { return Ok(None) };
-    let x0 = rows.iter().map(|&y| boxes[y].unwrap().0).min().unwrap();
-    let x1 = rows.iter().map(|&y| boxes[y].unwrap().1).max().unwrap();
+    let Some(y0) = spans.iter().position(Option::is_some) else { return Ok(None) };
+    let y1 = spans.iter().rposition(Option::is_some).unwrap_or(y0);
+    let x0 = spans.iter().flatten().map(|s| s.0).min().unwrap_or(0);
+    let x1 = spans.iter().flatten().map(|s| s.1).max().unwrap_or(x0);
     let (bw, bh) = (x1 - x0 + 1, y1 - y0 + 1);
+    let n = bw * bh;
     let views = frame.view_vectors();
-    let min_vis = opts.min_reflection_visibility;
-    let min_len = opts.min_normal_length;
+    let (min_vis, min_len) = (opts.min_reflection_visibility, opts.min_normal_length);
 
-    type Row = (Vec<Option<Vec3>>, Vec<Vec3>, Vec<Vec3>, Vec<f32>, PartialReport);
-    let rows: Vec<Row> = (y0..=y1)
-        .into_par_iter()
-        .map(|y| {
-            let mut rect = vec![None; bw];
-            let mut normal = vec![Vec3::ZERO; bw];
-            let mut value = vec![Vec3::ZERO; bw];
-            let mut depth = vec![1.0f32; bw];
+    let mut out = ObjectPixels {
+        x0,
+        y0,
+        width: bw,
+        height: bh,
+        rectified: rayon::iter::repeat_n(None, n).collect(),
+        normal: rayon::iter::repeat_n(Vec3::ZERO, n).collect(),
+        value: rayon::iter::repeat_n(Vec3::ZERO, n).collect(),
+        depth: rayon::iter::repeat_n(1.0f32, n).collect(),
+        report: PartialReport::default(),
+    };
+    let reports: Vec<PartialReport> = out
+        .rectified
+        .par_chunks_mut(bw)
+        .zip(out.normal.par_chunks_mut(bw))
+        .zip(out.value.par_chunks_mut(bw))
+        .zip(out.depth.par_chunks_mut(bw))
+        .enumerate()
+        .map(|(row, (((rect, normal), value), depth))| {
             let mut rep = PartialReport::default();
+            let y = y0 + row;
+            let Some((first, last)) = spans[y] else { return rep };
             let ids = frame.id_row(y);
+            let normals = Channels::of(&frame.normal, y);
             let occ = WeightRow::of(&frame.reflection_occlusion, y);
             let shading = reflection.row(y);
-            let depth_row = frame.depth.as_ref().map(|d| crate::core::frame::Channels::of(d, y));
-            for k in 0..bw {
-                let x = x0 + k;
-                if ids.at(x).is_none_or(|v| v.to_bits() != id.to_bits()) {
+            let depth_row = frame.depth.as_ref().map(|d| Channels::of(d, y));
+            for x in first..=last {
+                let k = x - x0;
+                if ids.at(x).is_none_or(|v| v.to_bits() != id_bits) {
                     continue;
                 }
-                let Ok((n, len)) = decoder.decode(frame.normal.pixel(x, y)) else { continue };
+                let Ok((n, len)) = decoder.decode(normals.pixel(x)) else { continue };
                 rep.pixels += 1;
                 if let Some(d) = &depth_row {
                     let z = d.first(x);
@@ -267,25 +290,10 @@ pub fn gather_object(frame: &FrameInputs, id: f32, opts: &PartialOptions) -> Res
                 normal[k] = n;
                 value[k] = l;
             }
-            (rect, normal, value, depth, rep)
+            rep
         })
         .collect();
-    let mut out = ObjectPixels {
-        x0,
-        y0,
-        width: bw,
-        height: bh,
-        rectified: Vec::with_capacity(bw * bh),
-        normal: Vec::with_capacity(bw * bh),
-        value: Vec::with_capacity(bw * bh),
-        depth: Vec::with_capacity(bw * bh),
-        report: PartialReport::default(),
-    };
-    for (r, n, v, d, rep) in rows {
-        out.rectified.extend(r);
-        out.normal.extend(n);
-        out.value.extend(v);
-        out.depth.extend(d);
+    for rep in reports {
         out.report.pixels += rep.pixels;
         out.report.corners += rep.corners;
         out.report.occluded_pixels += rep.occluded_pixels;
@@ -296,43 +304,27 @@ pub fn gather_object(frame: &FrameInputs, id: f32, opts: &PartialOptions) -> Res
 }
 
 /// Corner offsets of a 2×2 block in winding order: (0,0), (1,0), (1,1), (0,1).
-const CORNERS: [(usize, usize); 4] = [(0, 0), (1, 0), (1, 1), (0, 1)];
+pub(super) const CORNERS: [(usize, usize); 4] = [(0, 0), (1, 0), (1, 1), (0, 1)];
 
 /// A polygon of the pixel grid: block origin (in the object's box) and which corners it
 /// uses (`omit` = 4 for a quad, else the corner left out of a triangle).
 #[derive(Debug, Clone, Copy)]
-struct PolygonRef {
-    x: u32,
-    y: u32,
-    omit: u8,
+pub(super) struct PolygonRef {
+    pub(super) x: u32,
+    pub(super) y: u32,
+    pub(super) omit: u8,
 }
 
-/// A polygon ready for containment tests, in the gnomonic projection about its centre.
-struct Polygon {
-    /// Corner pixel indices (in the object's box) and their count (3 or 4).
-    corners: [usize; 4],
-    count: usize,
-    centre: DVec3,
-    e1: DVec3,
-    e2: DVec3,
-    /// Corners in the tangent plane.
-    plane: [DVec2; 4],
-    /// Corner rectified normals · centre (for spherical barycentric coordinates).
-    corner_dot: [f64; 4],
-    weight: f64,
-    /// Front-face coordinates of the corners (gnomonic about z).
-    g: [DVec2; 4],
-}
-
-struct Smoothness<'a> {
-    px: &'a ObjectPixels,
-    cos_step: f32,
-    depth_step: f32,
+pub(super) struct Smoothness<'a> {
+    pub(super) px: &'a ObjectPixels,
+    pub(super) cos_step: f32,
+    pub(super) depth_step: f32,
 }
 
 impl Smoothness<'_> {
+    /// Whether pixels `a` and `b` (indices in the box) are smoothly connected.
     #[inline]
-    fn connected(&self, a: usize, b: usize) -> bool {
+    pub(super) fn connected(&self, a: usize, b: usize) -> bool {
         let p = self.px;
         if p.rectified[a].is_none() || p.rectified[b].is_none() {
             return false;
@@ -346,53 +338,9 @@ impl Smoothness<'_> {
     }
 }
 
-/// Lists the polygons of the object, in pixel order.
-fn polygons(px: &ObjectPixels, opts: &PartialOptions) -> Vec<PolygonRef> {
-    let s = Smoothness { px, cos_step: opts.max_normal_step.cos(), depth_step: opts.max_depth_step };
-    let w = px.width;
-    if px.width < 2 || px.height < 2 {
-        return Vec::new();
-    }
-    (0..px.height - 1)
-        .into_par_iter()
-        .flat_map_iter(|y| {
-            let s = &s;
-            (0..w - 1).flat_map(move |x| {
-                let idx = CORNERS.map(|(dx, dy)| (y + dy) * w + x + dx);
-                let side = [0, 1, 2, 3].map(|k| s.connected(idx[k], idx[(k + 1) % 4]));
-                let mut out: Vec<PolygonRef> = Vec::new();
-                if side.iter().all(|&b| b) {
-                    out.push(PolygonRef { x: x as u32, y: y as u32, omit: 4 });
-                } else {
-                    for omit in 0..4 {
-                        // The triangle of the three other corners: the two sides that do not
-                        // touch `omit` and the diagonal opposite it.
-                        let (a, b, c) = ((omit + 1) % 4, (omit + 2) % 4, (omit + 3) % 4);
-                        if side[a] && side[b] && s.connected(idx[a], idx[c]) {
-                            out.push(PolygonRef { x: x as u32, y: y as u32, omit: omit as u8 });
-                        }
-                    }
-                }
-                out
-            })
-        })
-        .collect()
-}
-
-/// Largest angle between two unit vectors of the set.
-fn largest_angle(v: &[DVec3]) -> f64 {
-    let mut min_dot = 1.0f64;
-    for i in 0..v.len() {
-        for j in i + 1..v.len() {
-            min_dot = min_dot.min(v[i].dot(v[j]));
-        }
-    }
-    min_dot.clamp(-1.0, 1.0).acos()
-}
-
 /// Corner pixel indices (in the object's box) of a polygon and their count (3 or 4).
 #[inline]
-fn corner_indices(px: &ObjectPixels, p: PolygonRef) -> ([usize; 4], usize) {
+pub(super) fn corner_indices(px: &ObjectPixels, p: PolygonRef) -> ([usize; 4], usize) {
     let w = px.width;
     let mut corners = [0usize; 4];
     let mut count = 0;
@@ -405,39 +353,64 @@ fn corner_indices(px: &ObjectPixels, p: PolygonRef) -> ([usize; 4], usize) {
     (corners, count)
 }
 
-/// The front-face (gnomonic) coordinates of a polygon's corners, or `None` when the polygon
-/// is larger than `cos_max` allows (the smallest dot product between two corners' rectified
-/// normals is below it).
-#[inline]
-fn corner_points(px: &ObjectPixels, corners: &[usize], cos_max: f32) -> Option<[DVec2; 4]> {
-    let mut n = [Vec3::ZERO; 4];
-    for (k, &c) in corners.iter().enumerate() {
-        n[k] = px.rectified[c]?;
-    }
-    let n = &n[..corners.len()];
-    for i in 0..n.len() {
-        for j in i + 1..n.len() {
-            if n[i].dot(n[j]) < cos_max {
-                return None;
-            }
-        }
-    }
-    let mut g = [DVec2::ZERO; 4];
-    for (k, v) in n.iter().enumerate() {
-        g[k] = DVec2::new(v.x as f64, v.y as f64) / v.z as f64;
-    }
-    Some(g)
+/// A polygon ready for containment tests, in the gnomonic projection about its centre.
+pub(super) struct Polygon {
+    /// Corner pixel indices (in the object's box) and their count (3 or 4).
+    pub(super) corners: [usize; 4],
+    pub(super) count: usize,
+    /// Corner pixel centres, frame coordinates.
+    pixel: [DVec2; 4],
+    centre: DVec3,
+    e1: DVec3,
+    e2: DVec3,
+    /// Corners in the tangent plane.
+    plane: [DVec2; 4],
+    /// Corner rectified normals · centre (for spherical barycentric coordinates).
+    corner_dot: [f64; 4],
+    /// Smallest dot product between two corners (the cosine of the polygon's largest
+    /// angle θ, before clamping).
+    min_dot: f64,
+    /// Front-face coordinates of the corners (gnomonic about z).
+    pub(super) g: [DVec2; 4],
 }
 
+/// Half-width, in cosine, of the band around `cos(max_polygon_angle)` where the size test
+/// falls back to comparing angles (`acos`) as the definition does: outside it the cosine
+/// comparison gives the same answer.
+const COS_BAND: f64 = 1e-9;
+
 impl Polygon {
-    fn new(px: &ObjectPixels, p: PolygonRef, opts: &PartialOptions) -> Option<Polygon> {
+    /// The polygon `p` of `px`, or `None` if it is larger than the size limit, a corner is
+    /// not usable or its weight vanishes.
+    pub(super) fn new(px: &ObjectPixels, p: PolygonRef, opts: &PartialOptions) -> Option<Polygon> {
         let (corners, count) = corner_indices(px, p);
         let mut n = [DVec3::ZERO; 4];
+        let mut g = [DVec2::ZERO; 4];
         for k in 0..count {
             n[k] = px.rectified[corners[k]]?.as_dvec3().normalize();
+            g[k] = DVec2::new(n[k].x, n[k].y) / n[k].z;
         }
-        let theta = largest_angle(&n[..count]);
-        if theta > opts.max_polygon_angle as f64 {
+        let limits = SizeLimits::new(opts);
+        Polygon::from_normals(px, p, corners, count, &n, &g, &limits)
+    }
+
+    /// The polygon with corner indices `corners[..count]`, unit rectified normals `n` and
+    /// their gnomonic points `g` (both as [`Polygon::new`] computes them).
+    #[inline]
+    fn from_normals(
+        px: &ObjectPixels,
+        p: PolygonRef,
+        corners: [usize; 4],
+        count: usize,
+        n: &[DVec3; 4],
+        g: &[DVec2; 4],
+        limits: &SizeLimits,
+    ) -> Option<Polygon> {
+        let min_dot = smallest_dot(&n[..count]);
+        if !limits.within(min_dot) {
+            return None;
+        }
+        if !limits.weight_is_positive(min_dot) {
             return None;
         }
         let centre = n[..count].iter().copied().sum::<DVec3>().normalize();
@@ -445,21 +418,43 @@ impl Polygon {
         let e2 = centre.cross(e1);
         let mut plane = [DVec2::ZERO; 4];
         let mut corner_dot = [1.0; 4];
-        let mut g = [DVec2::ZERO; 4];
-        for k in 0..count {
+        let mut pixel = [DVec2::ZERO; 4];
+        let mut k = 0;
+        for (c, (dx, dy)) in CORNERS.iter().enumerate() {
+            if c as u8 == p.omit {
+                continue;
+            }
             let d = n[k].dot(centre);
             corner_dot[k] = d;
             plane[k] = DVec2::new(n[k].dot(e1), n[k].dot(e2)) / d;
-            g[k] = DVec2::new(n[k].x, n[k].y) / n[k].z;
+            let (cx, cy) = (px.x0 + p.x as usize + dx, px.y0 + p.y as usize + dy);
+            pixel[k] = DVec2::new(cx as f64 + 0.5, cy as f64 + 0.5);
+            k += 1;
         }
-        let weight = (1.0 - theta / std::f64::consts::PI).powf(opts.eta as f64);
-        Some(Polygon { corners, count, centre, e1, e2, plane, corner_dot, weight, g })
+        Some(Polygon { corners, count, pixel, centre, e1, e2, plane, corner_dot, min_dot, g: *g })
+    }
+
+    /// The weight `(1 − θ/π)^η` of Eq. 5.2.
+    pub(super) fn weight(&self, eta: f32) -> f64 {
+        (1.0 - self.min_dot.clamp(-1.0, 1.0).acos() / std::f64::consts::PI).powf(eta as f64)
+    }
+
+    /// The value and image position blended with the interpolation weights `lambda`.
+    #[inline]
+    pub(super) fn blend(&self, px: &ObjectPixels, lambda: &[f64; 4]) -> (DVec3, DVec2) {
+        let mut value = DVec3::ZERO;
+        let mut pos = DVec2::ZERO;
+        for ((&c, &pixel), &l) in self.corners[..self.count].iter().zip(&self.pixel).zip(lambda) {
+            value += px.value[c].as_dvec3() * l;
+            pos += pixel * l;
+        }
+        (value, pos)
     }
 
     /// Interpolation weights of the corners at rectified direction `p`, or `None` if `p` is
     /// outside the polygon.
     #[inline]
-    fn coordinates(&self, p: DVec3) -> Option<[f64; 4]> {
+    pub(super) fn coordinates(&self, p: DVec3) -> Option<[f64; 4]> {
         let d = p.dot(self.centre);
         if d <= 0.0 {
             return None;
@@ -487,7 +482,7 @@ impl Polygon {
 
     /// Texel bounds of the polygon on `face` (see [`texel_bounds`]).
     #[inline]
-    fn texel_bounds(&self, g: &MapGeometry, face: Face) -> Option<(usize, usize, usize, usize)> {
+    pub(super) fn texel_bounds(&self, g: &MapGeometry, face: Face) -> Option<(usize, usize, usize, usize)> {
         texel_bounds(&self.g[..self.count], g, face)
     }
 }
@@ -496,7 +491,7 @@ impl Polygon {
 /// the polygon with front-face corners `pts`, or `None` if there is none. The polygon lies
 /// in the convex hull of its corners on the front face (its edges are straight there) and in
 /// the image of their annular sector on the back face.
-fn texel_bounds(pts: &[DVec2], g: &MapGeometry, face: Face) -> Option<(usize, usize, usize, usize)> {
+pub(super) fn texel_bounds(pts: &[DVec2], g: &MapGeometry, face: Face) -> Option<(usize, usize, usize, usize)> {
     {
         let (lo, hi) = match face {
             Face::Front => {
@@ -682,7 +677,7 @@ pub(crate) fn inverse_bilinear(p: [DVec2; 4], q: DVec2) -> Option<(f64, f64)> {
 /// Rectified direction of texel `(i, j)` of `face`: `normalize(g, 1)` with `g` the
 /// gnomonic point of its reflection direction; `None` at the back pole (r = −z).
 #[inline]
-fn texel_rectified(g: &MapGeometry, face: Face, i: usize, j: usize) -> Option<DVec3> {
+pub(super) fn texel_rectified(g: &MapGeometry, face: Face, i: usize, j: usize) -> Option<DVec3> {
     let uv = g.uv(i, j).as_dvec2();
     let v = match face {
         Face::Front => DVec3::new(uv.x, uv.y, 1.0),
@@ -692,132 +687,519 @@ fn texel_rectified(g: &MapGeometry, face: Face, i: usize, j: usize) -> Option<DV
     (len > 1e-12).then(|| v / len)
 }
 
+/// The size limit and the weight's exponent, for the per-polygon tests of
+/// [`Polygon::from_normals`].
+struct SizeLimits {
+    max_angle: f64,
+    cos_max: f64,
+    eta: f32,
+}
+
+impl SizeLimits {
+    fn new(opts: &PartialOptions) -> SizeLimits {
+        let max_angle = opts.max_polygon_angle as f64;
+        SizeLimits { max_angle, cos_max: max_angle.cos(), eta: opts.eta }
+    }
+
+    /// Whether the largest angle `θ = acos(min_dot)` is within the limit. The cosines are
+    /// compared except within [`COS_BAND`] of the limit, where the angles are (`acos` is
+    /// accurate to far less than the band, so both give the same answer).
+    #[inline]
+    fn within(&self, min_dot: f64) -> bool {
+        let d = min_dot.clamp(-1.0, 1.0);
+        if d > self.cos_max + COS_BAND {
+            true
+        } else if d < self.cos_max - COS_BAND {
+            false
+        } else {
+            d.acos() <= self.max_angle
+        }
+    }
+
+    /// Whether the weight `(1 − θ/π)^η` is positive (it underflows to 0 only for large
+    /// polygons and large η). With the chord `c = √(2 − 2·min_dot)`, `θ/π = (2/π)·asin(c/2)
+    /// ≤ c/2 =: t`, and `ln(1 − x) ≥ −x/(1 − x)`: the weight is at least `exp(−η·t/(1 − t))`,
+    /// positive when that exponent is above −700. Otherwise the weight is computed.
+    #[inline]
+    fn weight_is_positive(&self, min_dot: f64) -> bool {
+        if self.eta == 0.0 {
+            return true;
+        }
+        let d = min_dot.clamp(-1.0, 1.0);
+        let t = 0.5 * (2.0 - 2.0 * d).max(0.0).sqrt() * (1.0 + 1e-6) + 1e-12;
+        if t < 0.5 && self.eta as f64 * t / (1.0 - t) < 700.0 {
+            return true;
+        }
+        (1.0 - d.acos() / std::f64::consts::PI).powf(self.eta as f64) > 0.0
+    }
+}
+
+/// Smallest dot product between two of the unit vectors (1 for fewer than two), in the
+/// order the largest angle is defined by.
+#[inline]
+fn smallest_dot(v: &[DVec3]) -> f64 {
+    let mut min_dot = 1.0f64;
+    for i in 0..v.len() {
+        for j in i + 1..v.len() {
+            min_dot = min_dot.min(v[i].dot(v[j]));
+        }
+    }
+    min_dot
+}
+
+/// One pixel of a box row as the rasterizer reads it, computed once per pixel.
+#[derive(Debug, Clone, Copy, Default)]
+struct Corner {
+    /// Whether the pixel is a polygon corner (it has a rectified normal).
+    valid: bool,
+    /// The stored rectified normal.
+    n32: Vec3,
+    /// The unit rectified normal in f64 and its gnomonic point `g` (front-face
+    /// coordinates), exactly as [`Polygon::new`] computes them.
+    n: DVec3,
+    g: DVec2,
+    /// `g` in f32, its squared length and its inversion `g/|g|²` (back-face coordinates),
+    /// for the quick rejection of polygons that hold no texel centre.
+    g32: Vec2,
+    g2: f32,
+    w32: Vec2,
+}
+
+impl Corner {
+    #[inline]
+    fn of(rectified: Option<Vec3>) -> Corner {
+        let Some(r) = rectified else { return Corner::default() };
+        let n = r.as_dvec3().normalize();
+        let g32 = Vec2::new(r.x, r.y) / r.z;
+        let g2 = g32.length_squared();
+        Corner { valid: true, n32: r, n, g: DVec2::new(n.x, n.y) / n.z, g32, g2, w32: g32 / g2 }
+    }
+}
+
+/// Fills `out` with the corners of box row `y`.
+fn corner_row(px: &ObjectPixels, y: usize, out: &mut Vec<Corner>) {
+    out.clear();
+    out.extend(px.rectified[y * px.width..(y + 1) * px.width].iter().map(|&r| Corner::of(r)));
+}
+
+/// Texels of one face a polygon may cover.
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Span {
+    /// None.
+    Empty,
+    /// Those of the inclusive range `(i0, j0, i1, j1)`: a superset of the exact bounds.
+    Range(usize, usize, usize, usize),
+    /// The exact bounds ([`texel_bounds`]) decide.
+    Exact,
+}
+
+/// The texels whose centres lie in the box `[lo, hi]` (continuous texel coordinates) widened
+/// by a margin that covers the f32 rounding of its corners and the 1e-3-texel margin of
+/// [`texel_range`], within `[0, max]²`. NaN bounds give [`Span::Exact`].
+#[inline]
+fn texel_span(lo: Vec2, hi: Vec2, max: f32) -> Span {
+    if lo.is_nan() || hi.is_nan() {
+        return Span::Exact;
+    }
+    let m = Vec2::splat(0.01) + lo.abs().max(hi.abs()) * 1e-5;
+    let (lo, hi) = (lo - m, hi + m);
+    if hi.x < 0.0 || hi.y < 0.0 || lo.x > max || lo.y > max {
+        return Span::Empty;
+    }
+    // Ceiling of lo and floor of hi, clamped to the face, by casts of non-negative values.
+    let ceil = |v: f32| {
+        let v = v.max(0.0);
+        let t = v as u32;
+        if (t as f32) < v {
+            t + 1
+        } else {
+            t
+        }
+    };
+    let floor = |v: f32| v.min(max) as u32;
+    let (i0, j0, i1, j1) = (ceil(lo.x), ceil(lo.y), floor(hi.x), floor(hi.y));
+    if i0 > i1 || j0 > j1 {
+        return Span::Empty;
+    }
+    Span::Range(i0 as usize, j0 as usize, i1 as usize, j1 as usize)
+}
+
+/// Continuous texel coordinates of the face box `[lo, hi]` (v up, rows down).
+#[inline]
+fn texel_box(geometry: &MapGeometry, lo: Vec2, hi: Vec2) -> (Vec2, Vec2) {
+    let a = geometry.texel_coords(lo);
+    let b = geometry.texel_coords(hi);
+    (Vec2::new(a.x, b.y), Vec2::new(b.x, a.y))
+}
+
+/// The texels of each face the polygon with corners `c` may cover: an f32 form of
+/// [`texel_bounds`], widened so that it holds every texel of the exact bounds.
+#[inline]
+fn face_spans(c: &[&Corner], geometry: &MapGeometry) -> [Span; 2] {
+    let max = (geometry.size() - 1) as f32;
+    let mut lo = Vec2::splat(f32::INFINITY);
+    let mut hi = Vec2::splat(f32::NEG_INFINITY);
+    let mut r2_max = 0.0f32;
+    for k in c {
+        lo = lo.min(k.g32);
+        hi = hi.max(k.g32);
+        r2_max = r2_max.max(k.g2);
+    }
+    let (tlo, thi) = texel_box(geometry, lo, hi);
+    let front = texel_span(tlo, thi, max);
+    // The back face's bounds are empty when every corner has |g| < 1 (see `texel_bounds`);
+    // the f32 |g|² is within a few ulps of the exact one.
+    if r2_max < 1.0 - 1e-5 {
+        return [front, Span::Empty];
+    }
+    let r_max = r2_max.sqrt();
+    let mut chord = 0.0f32;
+    let mut lo = Vec2::splat(f32::INFINITY);
+    let mut hi = Vec2::splat(f32::NEG_INFINITY);
+    for (i, k) in c.iter().enumerate() {
+        chord = chord.max((c[(i + 1) % c.len()].w32 - k.w32).length());
+        lo = lo.min(k.w32);
+        hi = hi.max(k.w32);
+    }
+    // Beyond (or near) the chord limit of the exact bounds' padded box, they use the annular
+    // sector instead.
+    let bend = chord * r_max;
+    if bend.is_nan() || bend >= 0.099 {
+        return [front, Span::Exact];
+    }
+    let pad = Vec2::splat(chord * chord * r_max * 1.001);
+    let (tlo, thi) = texel_box(geometry, lo - pad, hi + pad);
+    [front, texel_span(tlo, thi, max)]
+}
+
+/// The polygon's edges in f32 front-face (gnomonic) coordinates, for a quick test that a
+/// texel's direction is outside it.
+///
+/// The exact tests ([`Polygon::coordinates`]) accept only points of the convex hull of the
+/// corners in the gnomonic plane about the polygon's centre (bilinear and barycentric
+/// coordinates are convex weights), and the map from that plane to the gnomonic plane
+/// about z sends lines to lines and the hull to the hull. So a point on the far side of an
+/// edge line that has every corner on its near side is rejected by the exact tests too.
+/// The margin covers the f32 rounding with two orders of magnitude to spare.
+struct Hull {
+    /// Per edge: its start, its direction, and the sign of the corners' side (0 when the
+    /// corners lie on both sides: not a hull edge).
+    edges: [(Vec2, Vec2, f32); 4],
+    count: usize,
+    /// Largest |g| of the corners.
+    scale: f32,
+}
+
+impl Hull {
+    #[inline]
+    fn new(c: &[&Corner]) -> Hull {
+        let n = c.len();
+        let mut edges = [(Vec2::ZERO, Vec2::ZERO, 0.0); 4];
+        let mut scale = 0.0f32;
+        for k in 0..n {
+            let a = c[k].g32;
+            let d = c[(k + 1) % n].g32 - a;
+            let (mut pos, mut neg) = (true, true);
+            for (m, other) in c.iter().enumerate() {
+                if m == k || m == (k + 1) % n {
+                    continue;
+                }
+                let e = d.perp_dot(other.g32 - a);
+                pos &= e >= 0.0;
+                neg &= e <= 0.0;
+            }
+            let sign = if pos {
+                1.0
+            } else if neg {
+                -1.0
+            } else {
+                0.0
+            };
+            edges[k] = (a, d, sign);
+            scale = scale.max(a.abs().max_element());
+        }
+        Hull { edges, count: n, scale }
+    }
+
+    /// Whether `p` (f32 front-face coordinates) is certainly outside the polygon.
+    #[inline]
+    fn excludes(&self, p: Vec2) -> bool {
+        for &(a, d, sign) in &self.edges[..self.count] {
+            let r = p - a;
+            let e = d.perp_dot(r) * sign;
+            let (ld, lr) = (d.abs().element_sum(), r.abs().element_sum());
+            let tol = 1e-5 * (self.scale + ld + lr) * (ld + lr);
+            // Written so that NaN never excludes.
+            if e < -tol {
+                return true;
+            }
+        }
+        false
+    }
+}
+
+/// One texel's share of one polygon, in polygon order: the interpolated value and image
+/// position (rounded to f32), and the polygon, so that texels covered more than once can be
+/// blended exactly (Eq. 5.2) afterwards.
+#[derive(Debug, Clone, Copy)]
+struct Contribution {
+    texel: u32,
+    polygon: PolygonRef,
+    value: Vec3,
+    pos: Vec2,
+}
+
+/// Polygons (block rows) per chunk of the rasterization: fixed, so that the work and its
+/// order do not depend on the thread count.
+const CHUNK_ROWS: usize = 8;
+
+/// The contributions of the polygons of box block rows `rows`, in pixel order, and the
+/// chunk's quad, triangle and oversized-polygon counts.
+struct Chunk {
+    contributions: Vec<Contribution>,
+    quads: usize,
+    triangles: usize,
+    oversized: usize,
+}
+
+/// Rasterizes the polygons of block rows `rows` (see the module documentation).
+fn rasterize_rows(
+    px: &ObjectPixels,
+    rows: std::ops::Range<usize>,
+    geometry: &MapGeometry,
+    opts: &PartialOptions,
+    limits: &SizeLimits,
+) -> Chunk {
+    let s = Smoothness { px, cos_step: opts.max_normal_step.cos(), depth_step: opts.max_depth_step };
+    let cos_max = opts.max_polygon_angle.cos();
+    let w = px.width;
+    let mut chunk = Chunk { contributions: Vec::new(), quads: 0, triangles: 0, oversized: 0 };
+    let (mut top, mut bottom) = (Vec::with_capacity(w), Vec::with_capacity(w));
+    corner_row(px, rows.start, &mut top);
+    for y in rows {
+        corner_row(px, y + 1, &mut bottom);
+        for x in 0..w - 1 {
+            let idx = CORNERS.map(|(dx, dy)| (y + dy) * w + x + dx);
+            let block = [&top[x], &top[x + 1], &bottom[x + 1], &bottom[x]];
+            if block.iter().filter(|c| c.valid).count() < 3 {
+                continue;
+            }
+            let side = [0, 1, 2, 3].map(|k| s.connected(idx[k], idx[(k + 1) % 4]));
+            if side.iter().all(|&b| b) {
+                let p = PolygonRef { x: x as u32, y: y as u32, omit: 4 };
+                rasterize(px, p, idx, &block, 4, geometry, cos_max, limits, &mut chunk);
+            } else {
+                for omit in 0..4 {
+                    // The triangle of the three other corners: the two sides that do not
+                    // touch `omit` and the diagonal opposite it.
+                    let (a, b, c) = ((omit + 1) % 4, (omit + 2) % 4, (omit + 3) % 4);
+                    if side[a] && side[b] && s.connected(idx[a], idx[c]) {
+                        let p = PolygonRef { x: x as u32, y: y as u32, omit: omit as u8 };
+                        rasterize(px, p, idx, &block, omit, geometry, cos_max, limits, &mut chunk);
+                    }
+                }
+            }
+        }
+        std::mem::swap(&mut top, &mut bottom);
+    }
+    chunk
+}
+
+/// Rasterizes polygon `p` (block corners `idx`, `block`, leaving out corner `omit`, 4 for
+/// none) into `chunk`.
+#[allow(clippy::too_many_arguments)]
+#[inline]
+fn rasterize(
+    px: &ObjectPixels,
+    p: PolygonRef,
+    idx: [usize; 4],
+    block: &[&Corner; 4],
+    omit: usize,
+    geometry: &MapGeometry,
+    cos_max: f32,
+    limits: &SizeLimits,
+    chunk: &mut Chunk,
+) {
+    let mut corners = [0usize; 4];
+    let mut c: [&Corner; 4] = [block[0]; 4];
+    let mut count = 0;
+    for k in 0..4 {
+        if k != omit {
+            corners[count] = idx[k];
+            c[count] = block[k];
+            count += 1;
+        }
+    }
+    let c = &c[..count];
+    // The size limit as the polygon count has it (f32, on the stored normals).
+    for i in 0..count {
+        for j in i + 1..count {
+            if c[i].n32.dot(c[j].n32) < cos_max {
+                chunk.oversized += 1;
+                return;
+            }
+        }
+    }
+    if count == 4 {
+        chunk.quads += 1;
+    } else {
+        chunk.triangles += 1;
+    }
+    let spans = face_spans(c, geometry);
+    if spans == [Span::Empty, Span::Empty] {
+        return;
+    }
+    let hull = Hull::new(c);
+    // The exact polygon, built at the first texel that passes the quick test.
+    let mut poly: Option<Polygon> = None;
+    let build = || {
+        let mut n = [DVec3::ZERO; 4];
+        let mut g = [DVec2::ZERO; 4];
+        for k in 0..count {
+            n[k] = c[k].n;
+            g[k] = c[k].g;
+        }
+        Polygon::from_normals(px, p, corners, count, &n, &g, limits)
+    };
+    for (face, span) in Face::BOTH.into_iter().zip(spans) {
+        let (i0, j0, i1, j1) = match span {
+            Span::Empty => continue,
+            Span::Range(i0, j0, i1, j1) => (i0, j0, i1, j1),
+            Span::Exact => {
+                if poly.is_none() {
+                    poly = build();
+                }
+                let Some(bounds) = poly.as_ref().and_then(|q| q.texel_bounds(geometry, face)) else { continue };
+                bounds
+            }
+        };
+        for j in j0..=j1 {
+            for i in i0..=i1 {
+                let uv = geometry.uv(i, j);
+                let r2 = uv.length_squared();
+                // Owned texels only (`MapGeometry::is_owned`).
+                if r2 > 1.0 {
+                    continue;
+                }
+                let gp = match face {
+                    Face::Front => uv,
+                    Face::Back => uv / r2,
+                };
+                if hull.excludes(gp) {
+                    continue;
+                }
+                if poly.is_none() {
+                    poly = build();
+                    if poly.is_none() {
+                        return;
+                    }
+                }
+                let Some(poly) = poly.as_ref() else { return };
+                let Some(q) = texel_rectified(geometry, face, i, j) else { continue };
+                let Some(lambda) = poly.coordinates(q) else { continue };
+                let (value, pos) = poly.blend(px, &lambda);
+                chunk.contributions.push(Contribution {
+                    texel: geometry.index(face, i, j) as u32,
+                    polygon: p,
+                    value: value.as_vec3(),
+                    pos: pos.as_vec2(),
+                });
+            }
+        }
+    }
+}
+
 /// Fills the map texels covered by the object's polygons (Eq. 5.2). `geometry` sets the
 /// map size.
 pub fn partial_reconstruction(px: &ObjectPixels, geometry: MapGeometry, opts: &PartialOptions) -> Result<PartialMap> {
     opts.validate()?;
-    let refs = polygons(px, opts);
     let g = geometry;
-    let tiles_per_side = g.size().div_ceil(TILE);
-    let tiles_per_face = tiles_per_side * tiles_per_side;
-    let cos_max = opts.max_polygon_angle.cos();
-    // Bin polygons into tiles: (tile, polygon) pairs in polygon order.
-    /// (tile, polygon) pairs of a chunk of polygons, and its quad, triangle and oversized
-    /// counts.
-    type Binned = (Vec<(u32, u32)>, usize, usize, usize);
-    let binned: Vec<Binned> = refs
-        .par_chunks(4096)
-        .enumerate()
-        .map(|(chunk, rs)| {
-            let mut pairs = Vec::new();
-            let (mut quads, mut tris, mut oversized) = (0, 0, 0);
-            for (k, r) in rs.iter().enumerate() {
-                let index = (chunk * 4096 + k) as u32;
-                let (corners, count) = corner_indices(px, *r);
-                let Some(pts) = corner_points(px, &corners[..count], cos_max) else {
-                    oversized += 1;
-                    continue;
-                };
-                if count == 4 {
-                    quads += 1;
-                } else {
-                    tris += 1;
-                }
-                for face in Face::BOTH {
-                    if let Some((i0, j0, i1, j1)) = texel_bounds(&pts[..count], &g, face) {
-                        for tj in j0 / TILE..=j1 / TILE {
-                            for ti in i0 / TILE..=i1 / TILE {
-                                let tile = face as usize * tiles_per_face + tj * tiles_per_side + ti;
-                                pairs.push((tile as u32, index));
-                            }
-                        }
-                    }
-                }
-            }
-            (pairs, quads, tris, oversized)
-        })
-        .collect();
+    let limits = SizeLimits::new(opts);
     let mut report = px.report;
-    let mut per_tile: Vec<Vec<u32>> = vec![Vec::new(); 2 * tiles_per_face];
-    for (pairs, q, t, o) in binned {
-        report.quads += q;
-        report.triangles += t;
-        report.oversized_polygons += o;
-        for (tile, index) in pairs {
-            per_tile[tile as usize].push(index);
-        }
-    }
-
-    // Fill tiles in parallel; each returns its texels' (index, value, position).
-    type Texels = Vec<(usize, Vec3, Vec2)>;
-    let filled: Vec<Texels> = per_tile
-        .par_iter()
-        .enumerate()
-        .map(|(tile, list)| {
-            if list.is_empty() {
-                return Vec::new();
-            }
-            let face = if tile < tiles_per_face { Face::Front } else { Face::Back };
-            let t = tile % tiles_per_face;
-            let (ti, tj) = (t % tiles_per_side, t / tiles_per_side);
-            let (ti0, tj0) = (ti * TILE, tj * TILE);
-            let (ti1, tj1) = ((ti0 + TILE).min(g.size()), (tj0 + TILE).min(g.size()));
-            let tw = ti1 - ti0;
-            // Per texel of the tile: Σw, Σw·R, Σw·x.
-            let mut acc = vec![(0.0f64, DVec3::ZERO, DVec2::ZERO); tw * (tj1 - tj0)];
-            for &index in list {
-                let Some(poly) = Polygon::new(px, refs[index as usize], opts) else { continue };
-                let Some((i0, j0, i1, j1)) = poly.texel_bounds(&g, face) else { continue };
-                for j in j0.max(tj0)..=j1.min(tj1 - 1) {
-                    for i in i0.max(ti0)..=i1.min(ti1 - 1) {
-                        if !g.is_owned(i, j) {
-                            continue;
-                        }
-                        let Some(p) = texel_rectified(&g, face, i, j) else { continue };
-                        let Some(lambda) = poly.coordinates(p) else { continue };
-                        let mut value = DVec3::ZERO;
-                        let mut pos = DVec2::ZERO;
-                        for (&c, &l) in poly.corners[..poly.count].iter().zip(&lambda) {
-                            value += px.value[c].as_dvec3() * l;
-                            let (cx, cy) = (c % px.width + px.x0, c / px.width + px.y0);
-                            pos += DVec2::new(cx as f64 + 0.5, cy as f64 + 0.5) * l;
-                        }
-                        let a = &mut acc[(j - tj0) * tw + (i - ti0)];
-                        a.0 += poly.weight;
-                        a.1 += value * poly.weight;
-                        a.2 += pos * poly.weight;
-                    }
-                }
-            }
-            let mut out = Vec::new();
-            for (k, a) in acc.iter().enumerate() {
-                if a.0 > 0.0 {
-                    let (i, j) = (ti0 + k % tw, tj0 + k / tw);
-                    out.push((g.index(face, i, j), (a.1 / a.0).as_vec3(), (a.2 / a.0).as_vec2()));
-                }
-            }
-            out
+    let blocks = if px.width < 2 || px.height < 2 { 0 } else { px.height - 1 };
+    let chunks: Vec<Chunk> = (0..blocks.div_ceil(CHUNK_ROWS))
+        .into_par_iter()
+        .map(|k| {
+            let rows = k * CHUNK_ROWS..((k + 1) * CHUNK_ROWS).min(blocks);
+            rasterize_rows(px, rows, &g, opts, &limits)
         })
         .collect();
 
+    // Texels in polygon order: the first contribution is the texel's value; texels covered
+    // again are blended below.
     let mut values = SphereMap::<Vec3>::new(g);
     let mut positions = SphereMap::<Vec2>::new(g);
     let mut known = vec![false; g.len()];
-    for tile in filled {
-        for (idx, v, p) in tile {
-            values.texels_mut()[idx] = v;
-            positions.texels_mut()[idx] = p;
-            known[idx] = true;
-            report.known_texels += 1;
+    let mut repeated = Vec::new();
+    for c in &chunks {
+        report.quads += c.quads;
+        report.triangles += c.triangles;
+        report.oversized_polygons += c.oversized;
+        for t in &c.contributions {
+            let k = t.texel as usize;
+            if known[k] {
+                repeated.push(t.texel);
+            } else {
+                known[k] = true;
+                values.texels_mut()[k] = t.value;
+                positions.texels_mut()[k] = t.pos;
+            }
         }
     }
-    report.owned_texels = (0..g.len())
-        .filter(|&k| {
-            let (_, i, j) = g.texel(k);
-            g.is_owned(i, j)
-        })
-        .count();
+    if !repeated.is_empty() {
+        blend_repeated(px, &g, opts, &chunks, repeated, &mut values, &mut positions);
+    }
+    report.known_texels = known.iter().filter(|&&k| k).count();
+    report.owned_texels = 2 * owned_per_face(&g);
     Ok(PartialMap { values, positions, known, report })
+}
+
+/// Eq. 5.2 at the texels that more than one polygon covers: Σ w_k·R_k / Σ w_k, summed in
+/// polygon order in f64, with each polygon's weight and interpolation recomputed.
+fn blend_repeated(
+    px: &ObjectPixels,
+    g: &MapGeometry,
+    opts: &PartialOptions,
+    chunks: &[Chunk],
+    mut repeated: Vec<u32>,
+    values: &mut SphereMap<Vec3>,
+    positions: &mut SphereMap<Vec2>,
+) {
+    repeated.sort_unstable();
+    repeated.dedup();
+    let mut is_repeated = vec![false; g.len()];
+    for &t in &repeated {
+        is_repeated[t as usize] = true;
+    }
+    // Per repeated texel: Σw, Σw·R, Σw·x.
+    let mut acc = vec![(0.0f64, DVec3::ZERO, DVec2::ZERO); repeated.len()];
+    for t in chunks.iter().flat_map(|c| &c.contributions) {
+        if !is_repeated[t.texel as usize] {
+            continue;
+        }
+        let Ok(slot) = repeated.binary_search(&t.texel) else { continue };
+        let (face, i, j) = g.texel(t.texel as usize);
+        let Some(poly) = Polygon::new(px, t.polygon, opts) else { continue };
+        let Some(q) = texel_rectified(g, face, i, j) else { continue };
+        let Some(lambda) = poly.coordinates(q) else { continue };
+        let (value, pos) = poly.blend(px, &lambda);
+        let w = poly.weight(opts.eta);
+        let a = &mut acc[slot];
+        a.0 += w;
+        a.1 += value * w;
+        a.2 += pos * w;
+    }
+    for (&t, a) in repeated.iter().zip(&acc) {
+        if a.0 > 0.0 {
+            values.texels_mut()[t as usize] = (a.1 / a.0).as_vec3();
+            positions.texels_mut()[t as usize] = (a.2 / a.0).as_vec2();
+        }
+    }
+}
+
+/// Owned texels of one face (both faces own the same `(i, j)`).
+fn owned_per_face(g: &MapGeometry) -> usize {
+    (0..g.size()).map(|j| (0..g.size()).filter(|&i| g.is_owned(i, j)).count()).sum()
 }
 
 /// Map size for an object covering `pixels` pixels: the power of two nearest below
@@ -1019,5 +1401,189 @@ mod tests {
             }
         }
         assert!(checked > 1000, "only {checked} covered texels checked");
+    }
+
+    /// Random small polygons (quads and triangles, at all distances from the rim of
+    /// rectified directions): the quick spans and hull test of the rasterizer must keep every
+    /// texel the exact tests accept, on both faces.
+    #[test]
+    fn quick_rejection_keeps_every_covered_texel() {
+        let g = MapGeometry::new(64).unwrap();
+        let mut state = 0x2545_f491_4f6c_dd1du64;
+        let mut rand = || {
+            state ^= state >> 12;
+            state ^= state << 25;
+            state ^= state >> 27;
+            (state.wrapping_mul(0x2545_f491_4f6c_dd1d) >> 11) as f64 / (1u64 << 53) as f64
+        };
+        let (mut checked, mut skipped_faces) = (0, 0);
+        for k in 0..3000 {
+            let theta = (1.0 + 88.9 * rand()).to_radians();
+            let phi = std::f64::consts::TAU * rand();
+            let c = DVec3::new(theta.sin() * phi.cos(), theta.sin() * phi.sin(), theta.cos());
+            let e1 = c.any_orthonormal_vector();
+            let e2 = c.cross(e1);
+            let size = 0.003 + 0.06 * rand() * rand();
+            // Corners (0,0), (1,0), (1,1), (0,1) of a jittered square.
+            let base = [(-1.0, -1.0), (1.0, -1.0), (1.0, 1.0), (-1.0, 1.0)];
+            let rect = base.map(|(a, b)| {
+                let (ja, jb) = (rand() - 0.5, rand() - 0.5);
+                (c + e1 * (a + ja) * size + e2 * (b + jb) * size).normalize().as_vec3()
+            });
+            if rect.iter().any(|n| n.z <= 1e-3) {
+                continue;
+            }
+            let px = ObjectPixels {
+                x0: 0,
+                y0: 0,
+                width: 2,
+                height: 2,
+                // Box order: (0,0), (1,0), (0,1), (1,1).
+                rectified: vec![Some(rect[0]), Some(rect[1]), Some(rect[3]), Some(rect[2])],
+                normal: vec![Vec3::Z; 4],
+                value: vec![Vec3::ONE; 4],
+                depth: vec![1.0; 4],
+                report: PartialReport::default(),
+            };
+            let omit = if k % 3 == 0 { (k / 3 % 4) as u8 } else { 4 };
+            let Some(poly) = Polygon::new(&px, PolygonRef { x: 0, y: 0, omit }, &PartialOptions::default()) else {
+                continue;
+            };
+            let all: Vec<Corner> = px.rectified.iter().map(|&r| Corner::of(r)).collect();
+            let corners: Vec<&Corner> = poly.corners[..poly.count].iter().map(|&i| &all[i]).collect();
+            let spans = face_spans(&corners, &g);
+            let hull = Hull::new(&corners);
+            for (face, span) in Face::BOTH.into_iter().zip(spans) {
+                let exact = poly.texel_bounds(&g, face);
+                let in_exact = |i: usize, j: usize| {
+                    exact.is_some_and(|(i0, j0, i1, j1)| (i0..=i1).contains(&i) && (j0..=j1).contains(&j))
+                };
+                for j in 0..g.size() {
+                    for i in 0..g.size() {
+                        if !g.is_owned(i, j) || !in_exact(i, j) {
+                            continue;
+                        }
+                        let Some(q) = texel_rectified(&g, face, i, j) else { continue };
+                        if poly.coordinates(q).is_none() {
+                            continue;
+                        }
+                        checked += 1;
+                        match span {
+                            Span::Empty => panic!("polygon {k}: {face:?} ({i}, {j}) covered, span empty"),
+                            Span::Range(i0, j0, i1, j1) => assert!(
+                                (i0..=i1).contains(&i) && (j0..=j1).contains(&j),
+                                "polygon {k}: {face:?} ({i}, {j}) outside {:?}",
+                                (i0, j0, i1, j1)
+                            ),
+                            Span::Exact => {}
+                        }
+                        let uv = g.uv(i, j);
+                        let gp = if face == Face::Front { uv } else { uv / uv.length_squared() };
+                        assert!(!hull.excludes(gp), "polygon {k}: {face:?} ({i}, {j}) excluded by the hull test");
+                    }
+                }
+                if span == Span::Empty {
+                    skipped_faces += 1;
+                }
+            }
+        }
+        assert!(checked > 2000 && skipped_faces > 100, "{checked} covered texels, {skipped_faces} faces skipped");
+    }
+
+    /// A bumpy object with a crease and a depth step, so that it has triangles at patch
+    /// borders, folds of the reflection and texels on both faces.
+    fn bumpy_object(width: usize, height: usize) -> ObjectPixels {
+        let n = width * height;
+        let mut px = ObjectPixels {
+            x0: 3,
+            y0: 5,
+            width,
+            height,
+            rectified: vec![None; n],
+            normal: vec![Vec3::ZERO; n],
+            value: vec![Vec3::ZERO; n],
+            depth: vec![1.0; n],
+            report: PartialReport::default(),
+        };
+        for y in 0..height {
+            for x in 0..width {
+                let k = y * width + x;
+                let (u, v) = (x as f32 / width as f32 * 2.0 - 1.0, y as f32 / height as f32 * 2.0 - 1.0);
+                if (x * 7 + y * 13) % 97 == 0 {
+                    continue;
+                }
+                let crease = if u > 0.2 { 0.6 } else { 0.0 };
+                let nrm = Vec3::new(1.6 * u + crease + 0.3 * (9.0 * v).sin(), 1.4 * v, 0.35).normalize();
+                let r = reflect_view(nrm, Vec3::Z);
+                let rz = r + Vec3::Z;
+                if rz.length() < SILHOUETTE_EPSILON {
+                    continue;
+                }
+                px.rectified[k] = Some(rz / rz.length());
+                px.normal[k] = nrm;
+                px.value[k] = Vec3::new(0.5 + r.x, 1.0 + 0.3 * r.y, 2.0 + r.z * r.x);
+                px.depth[k] = if v > 0.5 { 1.3 } else { 1.0 };
+            }
+        }
+        px
+    }
+
+    #[test]
+    fn the_map_matches_the_straightforward_reconstruction() {
+        use super::super::partial_reference::reference_reconstruction;
+        use crate::core::frame::ShadingInput;
+        use crate::core::image::ImageView;
+        let env = |r: Vec3| Vec3::new(0.5 + 0.3 * r.x, 0.4 + 0.2 * r.y * r.z, 0.3 + 0.25 * r.z);
+        let size = 120;
+        let (normal, refl) = sphere_frame(size, 55.0, env);
+        let nv = ImageView::packed("normal", &normal, size, size, 3).unwrap();
+        let rv = ImageView::packed("reflection", &refl, size, size, 3).unwrap();
+        let mut frame = FrameInputs::new(rv, ShadingInput::Total { shading: rv, color: None }, nv);
+        frame.reflection = Some(ShadingInput::Total { shading: rv, color: None });
+        let sphere = gather_object(&frame, 0.0, &PartialOptions::default()).unwrap().unwrap();
+        let bumpy = bumpy_object(90, 70);
+        let opts = PartialOptions::default();
+        let large = PartialOptions { eta: 3000.0, max_polygon_angle: 0.5, ..PartialOptions::default() };
+        for (name, px, opts) in
+            [("sphere", &sphere, &opts), ("bumpy", &bumpy, &opts), ("bumpy, η 3000", &bumpy, &large)]
+        {
+            for size in [16, 64] {
+                let g = MapGeometry::new(size).unwrap();
+                let new = partial_reconstruction(px, g, opts).unwrap();
+                let reference = reference_reconstruction(px, g, opts).unwrap();
+                assert_eq!(new.report, reference.report, "{name} at {size}");
+                assert_eq!(new.known, reference.known, "{name} at {size}");
+                assert!(new.report.triangles > 0 || name == "sphere", "{name}: {:?}", new.report);
+                for k in 0..g.len() {
+                    let (a, b) = (new.values.texels()[k], reference.values.texels()[k]);
+                    let (p, q) = (new.positions.texels()[k], reference.positions.texels()[k]);
+                    let close = |d: f32, m: f32| d <= 2e-7 * m.max(1.0);
+                    assert!(
+                        close((a - b).abs().max_element(), b.abs().max_element()),
+                        "{name} at {size}, {k}: {a} vs {b}"
+                    );
+                    assert!(
+                        close((p - q).abs().max_element(), q.abs().max_element()),
+                        "{name} at {size}, {k}: {p} vs {q}"
+                    );
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn the_map_is_the_same_whatever_the_thread_count() {
+        let px = bumpy_object(150, 110);
+        let g = MapGeometry::new(64).unwrap();
+        let run = |threads: usize| {
+            let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
+            let m = pool.install(|| partial_reconstruction(&px, g, &PartialOptions::default()).unwrap());
+            let v: Vec<u32> = m.values.texels().iter().flat_map(|v| v.to_array()).map(f32::to_bits).collect();
+            let p: Vec<u32> = m.positions.texels().iter().flat_map(|v| v.to_array()).map(f32::to_bits).collect();
+            (v, p, m.known, m.report)
+        };
+        let one = run(1);
+        assert!(one.3.known_texels > 1000, "{:?}", one.3);
+        assert!(one == run(2) && one == run(3));
     }
 }
