@@ -54,9 +54,13 @@
 //! texel (those have `|g| ≥ 1`) can be in it.
 //!
 //! Most polygons are about a texel in size and hold zero, one or two texel centres. Each
-//! pixel's `g` and `g/|g|²` are therefore computed once, in f32, and a polygon whose f32
-//! box (widened to cover the rounding) holds no texel centre on a face is dropped for that
-//! face without further work; the others get the exact f64 bounds and containment tests.
+//! pixel's texel coordinates on both faces (of `g` and `g/|g|²`) are therefore computed
+//! once, in f32, and a polygon whose f32 box (widened to cover the rounding) holds no texel
+//! centre on a face is dropped for that face without further work. The texels of the box
+//! are tested against the polygon's edges in f32 (with a margin), and only those that may
+//! be inside get the exact f64 polygon, containment test and interpolation; the exact f64
+//! bounds are only computed where the f32 box does not apply (large back-face polygons,
+//! which need the annular sector).
 //! The polygons are visited in pixel order by fixed chunks of block rows, in parallel, and
 //! each chunk lists its texels' interpolated values in that order. A texel covered once
 //! takes its polygon's value (Eq. 5.2 with one term: the weight cancels); texels covered more
@@ -747,6 +751,38 @@ fn smallest_dot(v: &[DVec3]) -> f64 {
     min_dot
 }
 
+/// The texel grid of a face in f32: texel centres exactly as [`MapGeometry::uv`] computes
+/// them, continuous texel coordinates as [`MapGeometry::texel_coords`] up to rounding (for
+/// the quick tests, whose margins cover it).
+#[derive(Debug, Clone, Copy)]
+struct Grid {
+    /// Texel spacing in face coordinates and its inverse, the centre's texel coordinate,
+    /// the last texel.
+    h: f32,
+    inv_h: f32,
+    c: f32,
+    max: f32,
+}
+
+impl Grid {
+    fn new(g: &MapGeometry) -> Grid {
+        let h = g.spacing();
+        Grid { h, inv_h: 1.0 / h, c: g.size() as f32 * 0.5 - 0.5, max: (g.size() - 1) as f32 }
+    }
+
+    /// Continuous texel coordinates of face point `uv`.
+    #[inline]
+    fn texel(&self, uv: Vec2) -> Vec2 {
+        Vec2::new(uv.x * self.inv_h + self.c, self.c - uv.y * self.inv_h)
+    }
+
+    /// Face coordinates of the centre of texel `(i, j)`.
+    #[inline]
+    fn uv(&self, i: usize, j: usize) -> Vec2 {
+        Vec2::new((i as f32 - self.c) * self.h, (self.c - j as f32) * self.h)
+    }
+}
+
 /// One pixel of a box row as the rasterizer reads it, computed once per pixel.
 #[derive(Debug, Clone, Copy, Default)]
 struct Corner {
@@ -758,28 +794,36 @@ struct Corner {
     /// coordinates), exactly as [`Polygon::new`] computes them.
     n: DVec3,
     g: DVec2,
-    /// `g` in f32, its squared length and its inversion `g/|g|²` (back-face coordinates),
-    /// for the quick rejection of polygons that hold no texel centre.
-    g32: Vec2,
+    /// For the quick rejection of polygons that hold no texel centre, in f32: `|g|²`, and
+    /// the texel coordinates of `g` on the front face and of `g/|g|²` on the back face.
     g2: f32,
-    w32: Vec2,
+    front: Vec2,
+    back: Vec2,
 }
 
 impl Corner {
     #[inline]
-    fn of(rectified: Option<Vec3>) -> Corner {
+    fn of(rectified: Option<Vec3>, grid: &Grid) -> Corner {
         let Some(r) = rectified else { return Corner::default() };
         let n = r.as_dvec3().normalize();
         let g32 = Vec2::new(r.x, r.y) / r.z;
         let g2 = g32.length_squared();
-        Corner { valid: true, n32: r, n, g: DVec2::new(n.x, n.y) / n.z, g32, g2, w32: g32 / g2 }
+        Corner {
+            valid: true,
+            n32: r,
+            n,
+            g: DVec2::new(n.x, n.y) / n.z,
+            g2,
+            front: grid.texel(g32),
+            back: grid.texel(g32 / g2),
+        }
     }
 }
 
 /// Fills `out` with the corners of box row `y`.
-fn corner_row(px: &ObjectPixels, y: usize, out: &mut Vec<Corner>) {
+fn corner_row(px: &ObjectPixels, y: usize, grid: &Grid, out: &mut Vec<Corner>) {
     out.clear();
-    out.extend(px.rectified[y * px.width..(y + 1) * px.width].iter().map(|&r| Corner::of(r)));
+    out.extend(px.rectified[y * px.width..(y + 1) * px.width].iter().map(|&r| Corner::of(r, grid)));
 }
 
 /// Texels of one face a polygon may cover.
@@ -824,61 +868,54 @@ fn texel_span(lo: Vec2, hi: Vec2, max: f32) -> Span {
     Span::Range(i0 as usize, j0 as usize, i1 as usize, j1 as usize)
 }
 
-/// Continuous texel coordinates of the face box `[lo, hi]` (v up, rows down).
-#[inline]
-fn texel_box(geometry: &MapGeometry, lo: Vec2, hi: Vec2) -> (Vec2, Vec2) {
-    let a = geometry.texel_coords(lo);
-    let b = geometry.texel_coords(hi);
-    (Vec2::new(a.x, b.y), Vec2::new(b.x, a.y))
-}
-
 /// The texels of each face the polygon with corners `c` may cover: an f32 form of
 /// [`texel_bounds`], widened so that it holds every texel of the exact bounds.
 #[inline]
-fn face_spans(c: &[&Corner], geometry: &MapGeometry) -> [Span; 2] {
-    let max = (geometry.size() - 1) as f32;
+fn face_spans(c: &[&Corner], grid: &Grid) -> [Span; 2] {
     let mut lo = Vec2::splat(f32::INFINITY);
     let mut hi = Vec2::splat(f32::NEG_INFINITY);
     let mut r2_max = 0.0f32;
     for k in c {
-        lo = lo.min(k.g32);
-        hi = hi.max(k.g32);
+        lo = lo.min(k.front);
+        hi = hi.max(k.front);
         r2_max = r2_max.max(k.g2);
     }
-    let (tlo, thi) = texel_box(geometry, lo, hi);
-    let front = texel_span(tlo, thi, max);
+    let front = texel_span(lo, hi, grid.max);
     // The back face's bounds are empty when every corner has |g| < 1 (see `texel_bounds`);
     // the f32 |g|² is within a few ulps of the exact one.
     if r2_max < 1.0 - 1e-5 {
         return [front, Span::Empty];
     }
     let r_max = r2_max.sqrt();
+    // The longest edge of the inverted corners, in texels.
     let mut chord = 0.0f32;
     let mut lo = Vec2::splat(f32::INFINITY);
     let mut hi = Vec2::splat(f32::NEG_INFINITY);
     for (i, k) in c.iter().enumerate() {
-        chord = chord.max((c[(i + 1) % c.len()].w32 - k.w32).length());
-        lo = lo.min(k.w32);
-        hi = hi.max(k.w32);
+        let next = if i + 1 == c.len() { 0 } else { i + 1 };
+        chord = chord.max((c[next].back - k.back).length());
+        lo = lo.min(k.back);
+        hi = hi.max(k.back);
     }
     // Beyond (or near) the chord limit of the exact bounds' padded box, they use the annular
     // sector instead.
-    let bend = chord * r_max;
+    let bend = chord * grid.h * r_max;
     if bend.is_nan() || bend >= 0.099 {
         return [front, Span::Exact];
     }
-    let pad = Vec2::splat(chord * chord * r_max * 1.001);
-    let (tlo, thi) = texel_box(geometry, lo - pad, hi + pad);
-    [front, texel_span(tlo, thi, max)]
+    // The sagitta pad c²·r_max in face coordinates, in texels.
+    let pad = Vec2::splat(chord * chord * grid.h * r_max * 1.001);
+    [front, texel_span(lo - pad, hi + pad, grid.max)]
 }
 
-/// The polygon's edges in f32 front-face (gnomonic) coordinates, for a quick test that a
-/// texel's direction is outside it.
+/// The polygon's edges in f32 front-face texel coordinates (an affine image of the
+/// gnomonic plane about z), for a quick test that a texel's direction is outside it.
 ///
 /// The exact tests ([`Polygon::coordinates`]) accept only points of the convex hull of the
 /// corners in the gnomonic plane about the polygon's centre (bilinear and barycentric
 /// coordinates are convex weights), and the map from that plane to the gnomonic plane
-/// about z sends lines to lines and the hull to the hull. So a point on the far side of an
+/// about z (and on to texel coordinates) sends lines to lines and the hull to the hull. So a
+/// point on the far side of an
 /// edge line that has every corner on its near side is rejected by the exact tests too.
 /// The margin covers the f32 rounding with two orders of magnitude to spare.
 struct Hull {
@@ -886,7 +923,7 @@ struct Hull {
     /// corners lie on both sides: not a hull edge).
     edges: [(Vec2, Vec2, f32); 4],
     count: usize,
-    /// Largest |g| of the corners.
+    /// Largest coordinate of the corners.
     scale: f32,
 }
 
@@ -897,14 +934,15 @@ impl Hull {
         let mut edges = [(Vec2::ZERO, Vec2::ZERO, 0.0); 4];
         let mut scale = 0.0f32;
         for k in 0..n {
-            let a = c[k].g32;
-            let d = c[(k + 1) % n].g32 - a;
+            let next = if k + 1 == n { 0 } else { k + 1 };
+            let a = c[k].front;
+            let d = c[next].front - a;
             let (mut pos, mut neg) = (true, true);
             for (m, other) in c.iter().enumerate() {
-                if m == k || m == (k + 1) % n {
+                if m == k || m == next {
                     continue;
                 }
-                let e = d.perp_dot(other.g32 - a);
+                let e = d.perp_dot(other.front - a);
                 pos &= e >= 0.0;
                 neg &= e <= 0.0;
             }
@@ -921,7 +959,7 @@ impl Hull {
         Hull { edges, count: n, scale }
     }
 
-    /// Whether `p` (f32 front-face coordinates) is certainly outside the polygon.
+    /// Whether `p` (f32 front-face texel coordinates) is certainly outside the polygon.
     #[inline]
     fn excludes(&self, p: Vec2) -> bool {
         for &(a, d, sign) in &self.edges[..self.count] {
@@ -953,41 +991,57 @@ struct Contribution {
 /// order do not depend on the thread count.
 const CHUNK_ROWS: usize = 8;
 
-/// The contributions of the polygons of box block rows `rows`, in pixel order, and the
-/// chunk's quad, triangle and oversized-polygon counts.
+/// The contributions of the polygons of a chunk of block rows, per face in pixel order, and
+/// the chunk's quad, triangle and oversized-polygon counts.
 struct Chunk {
-    contributions: Vec<Contribution>,
+    contributions: [Vec<Contribution>; 2],
     quads: usize,
     triangles: usize,
     oversized: usize,
 }
 
+/// What the rasterization of every polygon reads.
+struct Raster<'a> {
+    px: &'a ObjectPixels,
+    geometry: MapGeometry,
+    grid: Grid,
+    /// The size limit as the polygon count has it (f32 cosine, on the stored normals).
+    cos_max: f32,
+    limits: SizeLimits,
+}
+
 /// Rasterizes the polygons of block rows `rows` (see the module documentation).
-fn rasterize_rows(
-    px: &ObjectPixels,
-    rows: std::ops::Range<usize>,
-    geometry: &MapGeometry,
-    opts: &PartialOptions,
-    limits: &SizeLimits,
-) -> Chunk {
+fn rasterize_rows(r: &Raster, rows: std::ops::Range<usize>, opts: &PartialOptions) -> Chunk {
+    let px = r.px;
     let s = Smoothness { px, cos_step: opts.max_normal_step.cos(), depth_step: opts.max_depth_step };
-    let cos_max = opts.max_polygon_angle.cos();
     let w = px.width;
-    let mut chunk = Chunk { contributions: Vec::new(), quads: 0, triangles: 0, oversized: 0 };
+    let mut chunk = Chunk { contributions: [Vec::new(), Vec::new()], quads: 0, triangles: 0, oversized: 0 };
     let (mut top, mut bottom) = (Vec::with_capacity(w), Vec::with_capacity(w));
-    corner_row(px, rows.start, &mut top);
+    // Smooth connections along the top and bottom rows (pixel x to x + 1) and down (row y to
+    // y + 1), each tested once.
+    let across = |y: usize, out: &mut Vec<bool>| {
+        out.clear();
+        out.extend((0..w - 1).map(|x| s.connected(y * w + x, y * w + x + 1)));
+    };
+    let (mut top_across, mut bottom_across, mut down) = (Vec::new(), Vec::new(), Vec::new());
+    corner_row(px, rows.start, &r.grid, &mut top);
+    across(rows.start, &mut top_across);
     for y in rows {
-        corner_row(px, y + 1, &mut bottom);
+        corner_row(px, y + 1, &r.grid, &mut bottom);
+        across(y + 1, &mut bottom_across);
+        down.clear();
+        down.extend((0..w).map(|x| s.connected(y * w + x, (y + 1) * w + x)));
         for x in 0..w - 1 {
             let idx = CORNERS.map(|(dx, dy)| (y + dy) * w + x + dx);
             let block = [&top[x], &top[x + 1], &bottom[x + 1], &bottom[x]];
             if block.iter().filter(|c| c.valid).count() < 3 {
                 continue;
             }
-            let side = [0, 1, 2, 3].map(|k| s.connected(idx[k], idx[(k + 1) % 4]));
+            // Sides in winding order: corner k to corner k + 1.
+            let side = [top_across[x], down[x + 1], bottom_across[x], down[x]];
             if side.iter().all(|&b| b) {
                 let p = PolygonRef { x: x as u32, y: y as u32, omit: 4 };
-                rasterize(px, p, idx, &block, 4, geometry, cos_max, limits, &mut chunk);
+                rasterize(r, p, idx, &block, 4, &mut chunk);
             } else {
                 for omit in 0..4 {
                     // The triangle of the three other corners: the two sides that do not
@@ -995,31 +1049,22 @@ fn rasterize_rows(
                     let (a, b, c) = ((omit + 1) % 4, (omit + 2) % 4, (omit + 3) % 4);
                     if side[a] && side[b] && s.connected(idx[a], idx[c]) {
                         let p = PolygonRef { x: x as u32, y: y as u32, omit: omit as u8 };
-                        rasterize(px, p, idx, &block, omit, geometry, cos_max, limits, &mut chunk);
+                        rasterize(r, p, idx, &block, omit, &mut chunk);
                     }
                 }
             }
         }
         std::mem::swap(&mut top, &mut bottom);
+        std::mem::swap(&mut top_across, &mut bottom_across);
     }
     chunk
 }
 
 /// Rasterizes polygon `p` (block corners `idx`, `block`, leaving out corner `omit`, 4 for
 /// none) into `chunk`.
-#[allow(clippy::too_many_arguments)]
 #[inline]
-fn rasterize(
-    px: &ObjectPixels,
-    p: PolygonRef,
-    idx: [usize; 4],
-    block: &[&Corner; 4],
-    omit: usize,
-    geometry: &MapGeometry,
-    cos_max: f32,
-    limits: &SizeLimits,
-    chunk: &mut Chunk,
-) {
+fn rasterize(r: &Raster, p: PolygonRef, idx: [usize; 4], block: &[&Corner; 4], omit: usize, chunk: &mut Chunk) {
+    let (px, geometry, grid) = (r.px, &r.geometry, &r.grid);
     let mut corners = [0usize; 4];
     let mut c: [&Corner; 4] = [block[0]; 4];
     let mut count = 0;
@@ -1031,10 +1076,9 @@ fn rasterize(
         }
     }
     let c = &c[..count];
-    // The size limit as the polygon count has it (f32, on the stored normals).
     for i in 0..count {
         for j in i + 1..count {
-            if c[i].n32.dot(c[j].n32) < cos_max {
+            if c[i].n32.dot(c[j].n32) < r.cos_max {
                 chunk.oversized += 1;
                 return;
             }
@@ -1045,7 +1089,7 @@ fn rasterize(
     } else {
         chunk.triangles += 1;
     }
-    let spans = face_spans(c, geometry);
+    let spans = face_spans(c, grid);
     if spans == [Span::Empty, Span::Empty] {
         return;
     }
@@ -1059,7 +1103,7 @@ fn rasterize(
             n[k] = c[k].n;
             g[k] = c[k].g;
         }
-        Polygon::from_normals(px, p, corners, count, &n, &g, limits)
+        Polygon::from_normals(px, p, corners, count, &n, &g, &r.limits)
     };
     for (face, span) in Face::BOTH.into_iter().zip(spans) {
         let (i0, j0, i1, j1) = match span {
@@ -1075,17 +1119,17 @@ fn rasterize(
         };
         for j in j0..=j1 {
             for i in i0..=i1 {
-                let uv = geometry.uv(i, j);
+                let uv = grid.uv(i, j);
                 let r2 = uv.length_squared();
                 // Owned texels only (`MapGeometry::is_owned`).
                 if r2 > 1.0 {
                     continue;
                 }
-                let gp = match face {
-                    Face::Front => uv,
-                    Face::Back => uv / r2,
+                let at = match face {
+                    Face::Front => Vec2::new(i as f32, j as f32),
+                    Face::Back => grid.texel(uv / r2),
                 };
-                if hull.excludes(gp) {
+                if hull.excludes(at) {
                     continue;
                 }
                 if poly.is_none() {
@@ -1098,7 +1142,7 @@ fn rasterize(
                 let Some(q) = texel_rectified(geometry, face, i, j) else { continue };
                 let Some(lambda) = poly.coordinates(q) else { continue };
                 let (value, pos) = poly.blend(px, &lambda);
-                chunk.contributions.push(Contribution {
+                chunk.contributions[face as usize].push(Contribution {
                     texel: geometry.index(face, i, j) as u32,
                     polygon: p,
                     value: value.as_vec3(),
@@ -1114,71 +1158,104 @@ fn rasterize(
 pub fn partial_reconstruction(px: &ObjectPixels, geometry: MapGeometry, opts: &PartialOptions) -> Result<PartialMap> {
     opts.validate()?;
     let g = geometry;
-    let limits = SizeLimits::new(opts);
+    let raster = Raster {
+        px,
+        geometry,
+        grid: Grid::new(&geometry),
+        cos_max: opts.max_polygon_angle.cos(),
+        limits: SizeLimits::new(opts),
+    };
     let mut report = px.report;
     let blocks = if px.width < 2 || px.height < 2 { 0 } else { px.height - 1 };
     let chunks: Vec<Chunk> = (0..blocks.div_ceil(CHUNK_ROWS))
         .into_par_iter()
-        .map(|k| {
-            let rows = k * CHUNK_ROWS..((k + 1) * CHUNK_ROWS).min(blocks);
-            rasterize_rows(px, rows, &g, opts, &limits)
-        })
+        .map(|k| rasterize_rows(&raster, k * CHUNK_ROWS..((k + 1) * CHUNK_ROWS).min(blocks), opts))
         .collect();
-
-    // Texels in polygon order: the first contribution is the texel's value; texels covered
-    // again are blended below.
-    let mut values = SphereMap::<Vec3>::new(g);
-    let mut positions = SphereMap::<Vec2>::new(g);
-    let mut known = vec![false; g.len()];
-    let mut repeated = Vec::new();
     for c in &chunks {
         report.quads += c.quads;
         report.triangles += c.triangles;
         report.oversized_polygons += c.oversized;
-        for t in &c.contributions {
-            let k = t.texel as usize;
-            if known[k] {
-                repeated.push(t.texel);
-            } else {
-                known[k] = true;
-                values.texels_mut()[k] = t.value;
-                positions.texels_mut()[k] = t.pos;
-            }
-        }
     }
-    if !repeated.is_empty() {
-        blend_repeated(px, &g, opts, &chunks, repeated, &mut values, &mut positions);
-    }
-    report.known_texels = known.iter().filter(|&&k| k).count();
+
+    let n = g.face_len();
+    let mut values: Vec<Vec3> = rayon::iter::repeat_n(Vec3::ZERO, g.len()).collect();
+    let mut positions: Vec<Vec2> = rayon::iter::repeat_n(Vec2::ZERO, g.len()).collect();
+    let mut known = vec![false; g.len()];
+    let (front_values, back_values) = values.split_at_mut(n);
+    let (front_positions, back_positions) = positions.split_at_mut(n);
+    let (front_known, back_known) = known.split_at_mut(n);
+    let (a, b) = rayon::join(
+        || merge_face(&raster, opts, &chunks, Face::Front, front_values, front_positions, front_known),
+        || merge_face(&raster, opts, &chunks, Face::Back, back_values, back_positions, back_known),
+    );
+    report.known_texels = a + b;
     report.owned_texels = 2 * owned_per_face(&g);
+    let values = SphereMap::from_texels(g, values)?;
+    let positions = SphereMap::from_texels(g, positions)?;
     Ok(PartialMap { values, positions, known, report })
 }
 
-/// Eq. 5.2 at the texels that more than one polygon covers: Σ w_k·R_k / Σ w_k, summed in
-/// polygon order in f64, with each polygon's weight and interpolation recomputed.
-fn blend_repeated(
-    px: &ObjectPixels,
-    g: &MapGeometry,
+/// Writes one face's texels from the chunks' contributions, in polygon order: the first
+/// contribution is the texel's value; texels covered again are blended with the weights
+/// ([`blend_repeated`]). Returns the face's known texels.
+fn merge_face(
+    r: &Raster,
     opts: &PartialOptions,
     chunks: &[Chunk],
-    mut repeated: Vec<u32>,
-    values: &mut SphereMap<Vec3>,
-    positions: &mut SphereMap<Vec2>,
+    face: Face,
+    values: &mut [Vec3],
+    positions: &mut [Vec2],
+    known: &mut [bool],
+) -> usize {
+    let base = face as usize * r.geometry.face_len();
+    let mut repeated = Vec::new();
+    let mut count = 0;
+    for t in chunks.iter().flat_map(|c| &c.contributions[face as usize]) {
+        let k = t.texel as usize - base;
+        if known[k] {
+            repeated.push(k);
+        } else {
+            known[k] = true;
+            values[k] = t.value;
+            positions[k] = t.pos;
+            count += 1;
+        }
+    }
+    if !repeated.is_empty() {
+        blend_repeated(r, opts, chunks, face, repeated, values, positions);
+    }
+    count
+}
+
+/// Eq. 5.2 at the texels of `face` that more than one polygon covers (`repeated`, indices
+/// in the face): Σ w_k·R_k / Σ w_k, summed in polygon order in f64, with each polygon's
+/// weight and interpolation recomputed.
+fn blend_repeated(
+    r: &Raster,
+    opts: &PartialOptions,
+    chunks: &[Chunk],
+    face: Face,
+    mut repeated: Vec<usize>,
+    values: &mut [Vec3],
+    positions: &mut [Vec2],
 ) {
+    let (px, g) = (r.px, &r.geometry);
+    let base = face as usize * g.face_len();
     repeated.sort_unstable();
     repeated.dedup();
-    let mut is_repeated = vec![false; g.len()];
-    for &t in &repeated {
-        is_repeated[t as usize] = true;
+    let mut is_repeated = vec![false; g.face_len()];
+    for &k in &repeated {
+        is_repeated[k] = true;
     }
     // Per repeated texel: Σw, Σw·R, Σw·x.
     let mut acc = vec![(0.0f64, DVec3::ZERO, DVec2::ZERO); repeated.len()];
-    for t in chunks.iter().flat_map(|c| &c.contributions) {
-        if !is_repeated[t.texel as usize] {
+    for t in chunks.iter().flat_map(|c| &c.contributions[face as usize]) {
+        let k = t.texel as usize - base;
+        if !is_repeated[k] {
             continue;
         }
-        let Ok(slot) = repeated.binary_search(&t.texel) else { continue };
-        let (face, i, j) = g.texel(t.texel as usize);
+        let Ok(slot) = repeated.binary_search(&k) else { continue };
+        let (_, i, j) = g.texel(t.texel as usize);
         let Some(poly) = Polygon::new(px, t.polygon, opts) else { continue };
         let Some(q) = texel_rectified(g, face, i, j) else { continue };
         let Some(lambda) = poly.coordinates(q) else { continue };
@@ -1189,10 +1266,10 @@ fn blend_repeated(
         a.1 += value * w;
         a.2 += pos * w;
     }
-    for (&t, a) in repeated.iter().zip(&acc) {
+    for (&k, a) in repeated.iter().zip(&acc) {
         if a.0 > 0.0 {
-            values.texels_mut()[t as usize] = (a.1 / a.0).as_vec3();
-            positions.texels_mut()[t as usize] = (a.2 / a.0).as_vec2();
+            values[k] = (a.1 / a.0).as_vec3();
+            positions[k] = (a.2 / a.0).as_vec2();
         }
     }
 }
@@ -1449,9 +1526,10 @@ mod tests {
             let Some(poly) = Polygon::new(&px, PolygonRef { x: 0, y: 0, omit }, &PartialOptions::default()) else {
                 continue;
             };
-            let all: Vec<Corner> = px.rectified.iter().map(|&r| Corner::of(r)).collect();
+            let grid = Grid::new(&g);
+            let all: Vec<Corner> = px.rectified.iter().map(|&r| Corner::of(r, &grid)).collect();
             let corners: Vec<&Corner> = poly.corners[..poly.count].iter().map(|&i| &all[i]).collect();
-            let spans = face_spans(&corners, &g);
+            let spans = face_spans(&corners, &grid);
             let hull = Hull::new(&corners);
             for (face, span) in Face::BOTH.into_iter().zip(spans) {
                 let exact = poly.texel_bounds(&g, face);
@@ -1478,8 +1556,11 @@ mod tests {
                             Span::Exact => {}
                         }
                         let uv = g.uv(i, j);
-                        let gp = if face == Face::Front { uv } else { uv / uv.length_squared() };
-                        assert!(!hull.excludes(gp), "polygon {k}: {face:?} ({i}, {j}) excluded by the hull test");
+                        let at = match face {
+                            Face::Front => Vec2::new(i as f32, j as f32),
+                            Face::Back => grid.texel(uv / uv.length_squared()),
+                        };
+                        assert!(!hull.excludes(at), "polygon {k}: {face:?} ({i}, {j}) excluded by the hull test");
                     }
                 }
                 if span == Span::Empty {
