@@ -218,7 +218,7 @@ fn recompositing() {
     let (envs, _) = reconstruct(&frame, Some(&f.modified.view()), &all_ids(), &mut |_, _| {}).expect("reconstruct");
     let t_reconstruct = t.elapsed().as_secs_f64() * 1e3;
     let maps: Vec<String> =
-        envs.objects().iter().map(|o| o.reflection.as_ref().map_or(0, |r| r.map.size()).to_string()).collect();
+        envs.objects().iter().map(|o| o.reflection.as_ref().map_or(0, |r| r.size()).to_string()).collect();
     let mut diffuse_only_objects = envs.objects().to_vec();
     diffuse_only_objects.iter_mut().for_each(|o| o.reflection = None);
     let diffuse_only = Environments::new(diffuse_only_objects);

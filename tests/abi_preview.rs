@@ -39,7 +39,7 @@ fn reflection() -> ReflectionEnvironment {
         blurred_texels: 0,
         coverage: 0.4,
     };
-    ReflectionEnvironment { map, distance, stats }
+    ReflectionEnvironment::new(&map, &distance, stats).unwrap()
 }
 
 /// Id 1 has a reflection map, id 2 has none.

@@ -657,8 +657,8 @@ fn hdr_sun_reflection() {
     let o = run("HDR sun", &r);
     // No overshoot: harmonic filling and the blur are convex combinations of known values.
     let env = o.envs.get(ID).and_then(|e| e.reflection.as_ref()).expect("a reflection map");
-    let map_max = env.map.texels().iter().fold(0f32, |a, v| a.max(v.max_element()));
-    let map_min = env.map.texels().iter().fold(f32::INFINITY, |a, v| a.min(v.min_element()));
+    let map_max = env.values().fold(0f32, |a, v| a.max(v.max_element()));
+    let map_min = env.values().fold(f32::INFINITY, |a, v| a.min(v.min_element()));
     assert!(map_max <= 2e4 * 1.001 && map_min >= 0.0, "map range [{map_min}, {map_max}]");
     assert!(o.out_max <= 1.001 * o.beauty_max.max(2e4 * 0.25), "max out {} vs beauty {}", o.out_max, o.beauty_max);
     // Measured: mean 0.066×, p95 0.27× doing nothing (the mean is dominated by the sun's

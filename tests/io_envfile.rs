@@ -177,11 +177,14 @@ fn maps_round_trip_bit_for_bit_in_the_atlas() {
         blurred_texels: 12,
         coverage: 0.0625,
     };
-    e[1].reflection = Some(ReflectionEnvironment {
-        map: SphereMap::from_texels(g32, values).unwrap(),
-        distance: SphereMap::from_texels(g32, dist).unwrap(),
-        stats,
-    });
+    e[1].reflection = Some(
+        ReflectionEnvironment::new(
+            &SphereMap::from_texels(g32, values).unwrap(),
+            &SphereMap::from_texels(g32, dist).unwrap(),
+            stats,
+        )
+        .unwrap(),
+    );
     e[2].no_reflection = Some(NoReflection::Negligible { share: 0.001 });
     let envs = Environments::new(e);
     let bytes = encode(&envs, "atlas.exr").unwrap();
@@ -197,11 +200,10 @@ fn maps_round_trip_bit_for_bit_in_the_atlas() {
         assert_eq!(bits(&a.normal_distance), bits(&b.normal_distance));
         assert_eq!(a.reflection.is_some(), b.reflection.is_some());
         if let (Some(ra), Some(rb)) = (&a.reflection, &b.reflection) {
-            let vb = |m: &SphereMap<Vec3>| {
-                m.texels().iter().flat_map(|v| v.to_array().map(f32::to_bits)).collect::<Vec<_>>()
+            let vb = |r: &ReflectionEnvironment| {
+                r.packed().texels().iter().flat_map(|v| v.to_array().map(f32::to_bits)).collect::<Vec<_>>()
             };
-            assert_eq!(vb(&ra.map), vb(&rb.map));
-            assert_eq!(bits(&Some(ra.distance.clone())), bits(&Some(rb.distance.clone())));
+            assert_eq!(vb(ra), vb(rb));
             assert_eq!(ra.stats, rb.stats);
         }
         assert_eq!(a.no_reflection, b.no_reflection);

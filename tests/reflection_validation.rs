@@ -63,7 +63,7 @@ fn validate(name: &str, s: &Scene, split: bool, modified: &Image) -> (Reflection
         r.covered.p95,
         r.covered_unedited.mean,
         r.covered_unedited.p95,
-        s = env.map.size(),
+        s = env.size(),
     );
     (env, m, r)
 }
@@ -144,9 +144,9 @@ fn bumpy_heightfield() {
 /// Largest |R − R'| between 4-neighbour owned texels of the same face, over texels at
 /// least `min_distance` radians from every covered direction, relative to range(E).
 fn roughness_far_from_data(env: &ReflectionEnvironment, min_distance: f32) -> f64 {
-    let g = *env.map.geometry();
-    let t = env.map.texels();
-    let d = env.distance.texels();
+    let g = *env.geometry();
+    let t: Vec<Vec3> = env.values().collect();
+    let d: Vec<f32> = env.distances().collect();
     let mut worst = 0.0f64;
     for (k, _, i, j) in scenes::owned_texels(env) {
         if d[k] < min_distance {
@@ -172,21 +172,18 @@ fn a_small_patch_leaves_most_of_the_map_a_hole_yet_finite_and_smooth() {
     let s = render(256, Lens::Orthographic { pixel: 0.5 / 256.0 }, shape, 0.1);
     let env = reconstruct_reflection(&s.frame(true), ID, &ReflectionOptions::default()).unwrap().unwrap();
     let m = map_error(&env);
-    let known: Vec<Vec3> = scenes::owned_texels(&env)
-        .iter()
-        .filter(|t| env.distance.texels()[t.0] == 0.0)
-        .map(|t| env.map.texels()[t.0])
-        .collect();
+    let known: Vec<Vec3> =
+        scenes::owned_texels(&env).iter().filter(|t| env.texel_distance(t.0) == 0.0).map(|t| env.value(t.0)).collect();
     let (lo, hi) = known
         .iter()
         .fold((f32::INFINITY, f32::NEG_INFINITY), |a, v| (a.0.min(v.min_element()), a.1.max(v.max_element())));
     let all = scenes::owned_texels(&env);
-    let finite = env.map.texels().iter().all(|v| v.is_finite()) && env.distance.texels().iter().all(|v| v.is_finite());
+    let finite = env.packed().texels().iter().all(|v| v.is_finite());
     // Maximum principle: harmonic filling and a convex blur stay within the known values.
     let outside = all
         .iter()
         .filter(|t| {
-            let v = env.map.texels()[t.0];
+            let v = env.value(t.0);
             v.min_element() < lo - 1e-3 * (hi - lo) || v.max_element() > hi + 1e-3 * (hi - lo)
         })
         .count();
@@ -195,7 +192,7 @@ fn a_small_patch_leaves_most_of_the_map_a_hole_yet_finite_and_smooth() {
         "small patch: {} px, map {}²×2, {:.2} % of directions covered ({:.2} % of texels), map vs E over covered: \
          mean {:.2e}, p95 {:.2e}; {} texels outside the known range; largest neighbour step ≥ 10° from the data {:.2e}",
         s.pixels_of(ID),
-        env.map.size(),
+        env.size(),
         100.0 * m.covered,
         100.0 * env.stats.coverage,
         m.error.mean,
@@ -294,9 +291,7 @@ fn the_map_is_the_same_whatever_the_thread_count() {
     };
     let (a, b) = (go(1), go(3));
     let bits = |e: &ReflectionEnvironment| {
-        let m: Vec<u32> = e.map.texels().iter().flat_map(|v| v.to_array()).map(f32::to_bits).collect();
-        let d: Vec<u32> = e.distance.texels().iter().map(|v| v.to_bits()).collect();
-        (m, d)
+        e.packed().texels().iter().flat_map(|v| v.to_array()).map(f32::to_bits).collect::<Vec<u32>>()
     };
     assert!(a.stats.partial.known_texels > 1000);
     assert_eq!(bits(&a), bits(&b));

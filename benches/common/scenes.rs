@@ -394,17 +394,17 @@ pub struct MapError {
 /// Compares `env`'s map with E over the owned texels whose distance to the covered set is
 /// 0 (the texels the object's polygons covered).
 pub fn map_error(env: &ReflectionEnvironment) -> MapError {
-    let g = *env.map.geometry();
+    let g = *env.geometry();
     let range = environment_range();
     let (errors, solid): (Vec<f64>, Vec<f64>) = (0..g.len())
         .into_par_iter()
         .filter_map(|k| {
             let (face, i, j) = g.texel(k);
-            if !g.is_owned(i, j) || env.distance.texels()[k] != 0.0 {
+            if !g.is_owned(i, j) || env.texel_distance(k) != 0.0 {
                 return None;
             }
             let d = g.texel_direction(face, i, j).as_dvec3();
-            let e = (env.map.texels()[k].as_dvec3() - environment(d)).abs().max_element() / range;
+            let e = (env.value(k).as_dvec3() - environment(d)).abs().max_element() / range;
             Some((e, g.texel_solid_angle(i, j) as f64))
         })
         .unzip();
@@ -414,7 +414,7 @@ pub fn map_error(env: &ReflectionEnvironment) -> MapError {
 
 /// The directions of one face's texels that are owned (for map checks).
 pub fn owned_texels(env: &ReflectionEnvironment) -> Vec<(usize, Face, usize, usize)> {
-    let g = *env.map.geometry();
+    let g = *env.geometry();
     (0..g.len())
         .filter_map(|k| {
             let (f, i, j) = g.texel(k);

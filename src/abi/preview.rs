@@ -81,7 +81,7 @@ pub unsafe extern "C" fn shapecomp_environments_map_size(
         let out = Out::required(out_size, "out_size")?;
         let o = object_by_id(envs, id)?;
         // Map sizes are at most 4096 texels (`MAX_SIZE`).
-        let size = o.reflection.as_ref().map_or(0, |r| r.map.size() as u32);
+        let size = o.reflection.as_ref().map_or(0, |r| r.size() as u32);
         // SAFETY: checked non-NULL and aligned; writable per the contract.
         unsafe { out.write(size) };
         Ok(())

@@ -55,7 +55,7 @@ impl ObjectEnvironment {
             (Some(r), _) => format!(
                 "reflection: {s}×{s}×2 map, {:.1} % of directions covered",
                 100.0 * r.stats.coverage,
-                s = r.map.size()
+                s = r.size()
             ),
             (None, Some(NoReflection::NoPass)) | (None, None) => "reflection: unchanged (no reflection pass)".into(),
             (None, Some(NoReflection::Negligible { share })) => {

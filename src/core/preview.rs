@@ -248,12 +248,13 @@ pub fn raw_map_size(face_size: usize) -> (usize, usize) {
 /// The displayed value of texel `(i, j)` of `face` (see the module documentation).
 #[inline]
 fn map_texel(refl: &ReflectionEnvironment, face: Face, i: usize, j: usize) -> Vec3 {
-    let g = refl.map.geometry();
-    let value = refl.map.get(face, i, j);
+    let g = refl.geometry();
+    let texel = refl.packed().get(face, i, j);
+    let value = texel.truncate();
     if !g.is_owned(i, j) {
         return value * GHOST_GAIN;
     }
-    if refl.distance.get(face, i, j) > 0.0 {
+    if texel.w > 0.0 {
         let cell = (g.size() / CHECKER_CELLS).max(1);
         let red = (i / cell + j / cell) % 2 == 0;
         let checker = if red { Vec3::new(1.0, 0.0, 0.0) } else { Vec3::ONE };
@@ -270,7 +271,7 @@ fn map_texel(refl: &ReflectionEnvironment, face: Face, i: usize, j: usize) -> Ve
 /// Errors: another size (`SizeMismatch` naming `out`), fewer than 3 channels
 /// (`TooFewChannels`).
 pub fn render_raw_map(refl: &ReflectionEnvironment, out: &mut ImageViewMut<'_>) -> Result<()> {
-    let s = refl.map.size();
+    let s = refl.size();
     let expected = raw_map_size(s);
     if (out.width(), out.height()) != expected {
         return Err(Error::SizeMismatch { buffer: "out".into(), expected, found: (out.width(), out.height()) });
@@ -289,7 +290,7 @@ pub fn render_raw_map(refl: &ReflectionEnvironment, out: &mut ImageViewMut<'_>) 
 /// The raw map of `refl` as a `2·s × s` RGBA image: front face left, back face right,
 /// holes checkered, ghosts dimmed (see the module documentation).
 pub fn raw_map_image(refl: &ReflectionEnvironment) -> Image {
-    let (w, h) = raw_map_size(refl.map.size());
+    let (w, h) = raw_map_size(refl.size());
     let mut image = Image::filled(w, h, 4, 0.0);
     render_raw_map(refl, &mut image.view_mut()).expect("the image has the raw map's size and 4 channels");
     image
@@ -334,7 +335,7 @@ mod tests {
             blurred_texels: 0,
             coverage: 1.0,
         };
-        ReflectionEnvironment { map, distance, stats }
+        ReflectionEnvironment::new(&map, &distance, stats).unwrap()
     }
 
     fn object(diffuse: ShRgb, refl: Option<ReflectionEnvironment>) -> ObjectEnvironment {
@@ -472,7 +473,7 @@ mod tests {
         let refl = reflection(32, |_| grey, |d| d.z > 0.0 && d.y > 0.0);
         let img = raw_map_image(&refl);
         assert_eq!((img.width, img.height, img.channels), (64, 32, 4));
-        let g = *refl.map.geometry();
+        let g = *refl.geometry();
         let (mut holes, mut covered, mut ghosts) = (0, 0, 0);
         let mut hole_values = std::collections::BTreeSet::new();
         for face in Face::BOTH {
@@ -485,7 +486,7 @@ mod tests {
                     if !g.is_owned(i, j) {
                         ghosts += 1;
                         assert!((v - grey * GHOST_GAIN).abs().max_element() < 1e-5, "{v}");
-                    } else if refl.distance.get(face, i, j) > 0.0 {
+                    } else if refl.packed().get(face, i, j).w > 0.0 {
                         holes += 1;
                         assert!(v != grey);
                         hole_values.insert(p[1].to_bits());

@@ -45,7 +45,7 @@ use crate::core::reflection::environment::{NoReflection, ReflectionEnvironment, 
 use crate::core::reflection::{MapGeometry, SphereMap};
 use crate::core::sh::{num_coeffs, ShRgb, MAX_ORDER};
 use ::exr::prelude::{AttributeValue, Text};
-use glam::Vec3;
+use glam::Vec4;
 use serde_json::{json, Value};
 use std::collections::BTreeMap;
 use std::path::Path;
@@ -74,7 +74,7 @@ const K_BLOCKS: &str = "shapecomp.blocks";
 
 /// Rows of an object's block: its SH row and its maps.
 fn block_height(o: &ObjectEnvironment) -> usize {
-    1 + o.normal_distance.as_ref().map_or(0, |m| m.size()) + o.reflection.as_ref().map_or(0, |r| r.map.size())
+    1 + o.normal_distance.as_ref().map_or(0, |m| m.size()) + o.reflection.as_ref().map_or(0, |r| r.size())
 }
 
 /// Writes a map into atlas rows starting at `row`: `value(texel)` gives RGB, `alpha(texel)`
@@ -208,7 +208,7 @@ pub fn encode(envs: &Environments, file: &str) -> Result<Vec<u8>> {
     let n = num_coeffs(order);
     let widest_map = objects
         .iter()
-        .flat_map(|o| [o.normal_distance.as_ref().map(|m| m.size()), o.reflection.as_ref().map(|r| r.map.size())])
+        .flat_map(|o| [o.normal_distance.as_ref().map(|m| m.size()), o.reflection.as_ref().map(|r| r.size())])
         .flatten()
         .max();
     let width = widest_map.map_or(n, |s| n.max(2 * s));
@@ -231,10 +231,9 @@ pub fn encode(envs: &Environments, file: &str) -> Result<Vec<u8>> {
             m.size()
         });
         let r_size = o.reflection.as_ref().map_or(0, |r| {
-            let dist = r.distance.texels();
-            put_map(&mut planes, width, next, &r.map, |k, v: Vec3| [Some(v.x), Some(v.y), Some(v.z), Some(dist[k])]);
-            next += r.map.size();
-            r.map.size()
+            put_map(&mut planes, width, next, r.packed(), |_, v: Vec4| v.to_array().map(Some));
+            next += r.size();
+            r.size()
         });
         blocks.push(json!({
             "row": row,
@@ -453,16 +452,11 @@ pub fn decode(bytes: &[u8], file: &str) -> Result<Environments> {
         if r_size > 0 {
             let g = MapGeometry::new(r_size).map_err(|e| Error::io(file, e))?;
             let r0 = row + 1 + nd_size;
-            let values = get_map(&planes, width, r0, g, |p| Vec3::new(p[0], p[1], p[2]));
-            let dist = get_map(&planes, width, r0, g, |p| p[3]);
-            finite_map("the reflection map", &values.iter().flat_map(|v| v.to_array()).collect::<Vec<_>>())?;
-            finite_map("the reflection distance map", &dist)?;
+            let texels = get_map(&planes, width, r0, g, |p| Vec4::new(p[0], p[1], p[2], p[3]));
+            finite_map("the reflection map", &texels.iter().flat_map(|v| v.truncate().to_array()).collect::<Vec<_>>())?;
+            finite_map("the reflection distance map", &texels.iter().map(|v| v.w).collect::<Vec<_>>())?;
             let stats = block.get("reflection_stats").and_then(parse_reflection_stats).ok_or_else(malformed)?;
-            o.reflection = Some(ReflectionEnvironment {
-                map: SphereMap::from_texels(g, values)?,
-                distance: SphereMap::from_texels(g, dist)?,
-                stats,
-            });
+            o.reflection = Some(ReflectionEnvironment::from_packed(SphereMap::from_texels(g, texels)?, stats));
         }
         o.no_reflection = block.get("no_reflection").and_then(parse_no_reflection).ok_or_else(malformed)?;
         objects.push(o);

@@ -46,7 +46,7 @@ use crate::core::reflection::holefill::HoleFillReport;
 use crate::core::reflection::partial::PartialReport;
 use crate::core::reflection::{MapGeometry, SphereMap};
 use crate::core::sh::{num_coeffs, ShRgb, MAX_ORDER};
-use glam::Vec3;
+use glam::Vec4;
 
 /// Pixel (0, 0).R of every atlas: "SCA" as a whole number.
 pub const MAGIC: f32 = 5_456_705.0;
@@ -145,7 +145,7 @@ pub fn encode(envs: &Environments, map_size: usize, slots: usize) -> Result<Imag
             ));
         }
         let nd = o.normal_distance.as_ref().map_or(0, |m| m.size());
-        let rs = o.reflection.as_ref().map_or(0, |r| r.map.size());
+        let rs = o.reflection.as_ref().map_or(0, |r| r.size());
         if nd > NORMAL_DISTANCE_MAP_SIZE || rs > map_size {
             return Err(Error::invalid_parameter(
                 "map size",
@@ -188,8 +188,7 @@ pub fn encode(envs: &Environments, map_size: usize, slots: usize) -> Result<Imag
             put_map(&mut img, row + 1, m, |_, d| [0.0, 0.0, 0.0, d]);
         }
         if let Some(r) = &o.reflection {
-            let dist = r.distance.texels();
-            put_map(&mut img, row + 1 + nd, &r.map, |k, v: Vec3| [v.x, v.y, v.z, dist[k]]);
+            put_map(&mut img, row + 1 + nd, r.packed(), |_, v: Vec4| v.to_array());
         }
     }
     Ok(img)
@@ -326,10 +325,9 @@ pub fn decode(v: &ImageView) -> Result<Environments> {
         if rs > 0 {
             let g = MapGeometry::new(rs).map_err(|e| malformed(format!("id {id}: {e}")))?;
             let r0 = row + 1 + nd;
-            let values = get_map(v, r0, g, |p| Vec3::new(p[0], p[1], p[2]));
-            let dist = get_map(v, r0, g, |p| p[3]);
-            finite("the reflection map", &values.iter().flat_map(|c| c.to_array()).collect::<Vec<_>>())?;
-            finite("the reflection distance map", &dist)?;
+            let texels = get_map(v, r0, g, |p| Vec4::new(p[0], p[1], p[2], p[3]));
+            finite("the reflection map", &texels.iter().flat_map(|c| c.truncate().to_array()).collect::<Vec<_>>())?;
+            finite("the reflection distance map", &texels.iter().map(|c| c.w).collect::<Vec<_>>())?;
             let [p4, p5, p6, p7, p8] = [d(4), d(5), d(6), d(7), d(8)];
             let c = |x: f32, what: &str| count(x, what);
             let stats = ReflectionStats {
@@ -355,11 +353,7 @@ pub fn decode(v: &ImageView) -> Result<Environments> {
                 blurred_texels: c(p6[2], STATS_LAYOUT[10])?,
                 coverage: p6[3],
             };
-            o.reflection = Some(ReflectionEnvironment {
-                map: SphereMap::from_texels(g, values)?,
-                distance: SphereMap::from_texels(g, dist)?,
-                stats,
-            });
+            o.reflection = Some(ReflectionEnvironment::from_packed(SphereMap::from_texels(g, texels)?, stats));
         }
         out.push(o);
     }
@@ -370,6 +364,7 @@ pub fn decode(v: &ImageView) -> Result<Environments> {
 mod tests {
     use super::*;
     use crate::core::reflection::MapGeometry;
+    use glam::Vec3;
 
     fn sample() -> Environments {
         let objects = [3.0f32, -0.0, 7.5]
@@ -419,7 +414,7 @@ mod tests {
                         coverage: 0.75,
                     };
                     stats.partial.pixels = 1000;
-                    o.reflection = Some(ReflectionEnvironment { map, distance, stats });
+                    o.reflection = Some(ReflectionEnvironment::new(&map, &distance, stats).unwrap());
                 } else {
                     o.no_reflection =
                         Some(if k == 0 { NoReflection::Negligible { share: 0.001 } } else { NoReflection::NoPass });

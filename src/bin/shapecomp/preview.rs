@@ -44,7 +44,7 @@ pub fn write_object(dir: &Path, env: &ObjectEnvironment, size: usize, exposure: 
         let image = raw_map_image(refl);
         let path = dir.join(format!("id{id}_map.png"));
         Rgb8::from_linear(&image, exposure).write(&path)?;
-        let s = refl.map.size();
+        let s = refl.size();
         written.push(Written {
             path,
             what: format!("reflection map {}x{s}: front | back, holes checkered, ghosts dimmed", 2 * s),

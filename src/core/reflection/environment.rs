@@ -10,7 +10,7 @@ use super::partial::{gather_object, map_size_for_footprint, partial_reconstructi
 use super::regularize::{regularize, RegularizeOptions};
 use crate::core::error::{Error, Result};
 use crate::core::frame::FrameInputs;
-use glam::Vec3;
+use glam::{Vec3, Vec4};
 
 /// Options of reflection reconstruction.
 #[derive(Debug, Clone, PartialEq, Default)]
@@ -68,36 +68,94 @@ pub struct ReflectionStats {
 /// A reconstructed prefiltered reflection environment (albedo-free: the specular colour is
 /// multiplied back per pixel), with the angular distance of every direction to the nearest
 /// direction the object's pixels covered.
+///
+/// The two live in one map of 16-byte texels — R in `xyz`, the distance in `w` — so that a
+/// bilinear lookup of both (recompositing needs both at every reshaded pixel) reads one
+/// array: two cache lines per footprint row at most instead of three or four. Files store
+/// the same four numbers per texel (see `io::envfile`).
 #[derive(Debug, Clone, PartialEq)]
 pub struct ReflectionEnvironment {
-    /// R over the sphere of reflected directions; ghosts are up to date.
-    pub map: SphereMap<Vec3>,
-    /// Angular distance (radians) from each texel to the nearest covered texel.
-    pub distance: SphereMap<f32>,
+    /// R (`xyz`) over the sphere of reflected directions and the angular distance (`w`,
+    /// radians) from each texel to the nearest covered texel; ghosts are up to date.
+    texels: SphereMap<Vec4>,
     pub stats: ReflectionStats,
 }
 
 impl ReflectionEnvironment {
+    /// An environment from its map R and its distance map, which must share one geometry.
+    pub fn new(map: &SphereMap<Vec3>, distance: &SphereMap<f32>, stats: ReflectionStats) -> Result<Self> {
+        if map.geometry() != distance.geometry() {
+            return Err(Error::Format(format!(
+                "a {s}×{s} reflection map needs a distance map of the same size, found {d}×{d}",
+                s = map.size(),
+                d = distance.size()
+            )));
+        }
+        let texels = map.texels().iter().zip(distance.texels()).map(|(v, &d)| v.extend(d)).collect();
+        Ok(ReflectionEnvironment { texels: SphereMap::from_texels(*map.geometry(), texels)?, stats })
+    }
+
+    /// An environment from packed texels (R in `xyz`, distance in `w`).
+    pub fn from_packed(texels: SphereMap<Vec4>, stats: ReflectionStats) -> Self {
+        ReflectionEnvironment { texels, stats }
+    }
+
+    /// The packed texels: R in `xyz`, the distance in `w`.
+    #[inline]
+    pub fn packed(&self) -> &SphereMap<Vec4> {
+        &self.texels
+    }
+
+    #[inline]
+    pub fn geometry(&self) -> &MapGeometry {
+        self.texels.geometry()
+    }
+
+    /// Texels per face side.
+    #[inline]
+    pub fn size(&self) -> usize {
+        self.texels.size()
+    }
+
+    /// R at texel index `k` (layout of [`super::map`]).
+    #[inline]
+    pub fn value(&self, k: usize) -> Vec3 {
+        self.texels.texels()[k].truncate()
+    }
+
+    /// The distance at texel index `k`.
+    #[inline]
+    pub fn texel_distance(&self, k: usize) -> f32 {
+        self.texels.texels()[k].w
+    }
+
+    /// R at every texel, in index order.
+    pub fn values(&self) -> impl ExactSizeIterator<Item = Vec3> + '_ {
+        self.texels.texels().iter().map(|t| t.truncate())
+    }
+
+    /// The distance at every texel, in index order.
+    pub fn distances(&self) -> impl ExactSizeIterator<Item = f32> + '_ {
+        self.texels.texels().iter().map(|t| t.w)
+    }
+
     /// R in reflected direction `r` (unit, camera space).
     #[inline]
     pub fn sample(&self, r: Vec3) -> Vec3 {
-        self.map.sample(r)
+        self.texels.sample(r).truncate()
     }
 
     /// Angular distance from `r` to the nearest covered direction.
     #[inline]
     pub fn distance(&self, r: Vec3) -> f32 {
-        self.distance.sample(r)
+        self.texels.sample(r).w
     }
 
-    /// [`Self::sample`] and [`Self::distance`] at once (both maps share one grid, so one
-    /// bilinear footprint serves both).
+    /// [`Self::sample`] and [`Self::distance`] at once (one bilinear lookup).
     #[inline]
     pub fn sample_with_distance(&self, r: Vec3) -> (Vec3, f32) {
-        let (face, uv) = MapGeometry::locate(r);
-        let taps = self.map.geometry().bilinear(face, uv);
-        let (m, d) = (self.map.texels(), self.distance.texels());
-        taps.iter().fold((Vec3::ZERO, 0.0), |(v, dist), &(k, w)| (v + m[k] * w, dist + d[k] * w))
+        let t = self.texels.sample(r);
+        (t.truncate(), t.w)
     }
 }
 
@@ -140,11 +198,8 @@ pub fn reconstruct_reflection(
     // Ghost texels hold the distance of their own direction.
     let distance = distance_to_known(&geometry, &partial.known);
     let coverage = partial.report.known_texels as f32 / partial.report.owned_texels.max(1) as f32;
-    Ok(Ok(ReflectionEnvironment {
-        map: partial.values,
-        distance,
-        stats: ReflectionStats { partial: partial.report, hole_fill, blurred_texels: blur.blurred_texels, coverage },
-    }))
+    let stats = ReflectionStats { partial: partial.report, hole_fill, blurred_texels: blur.blurred_texels, coverage };
+    Ok(Ok(ReflectionEnvironment::new(&partial.values, &distance, stats)?))
 }
 
 /// Share of the object's shading (luminance) that its reflection pass carries.

@@ -212,6 +212,13 @@ impl MapGeometry {
     /// face. Weights sum to 1.
     #[inline]
     pub fn bilinear(&self, face: Face, uv: Vec2) -> [(usize, f32); 4] {
+        self.footprint(face, uv).taps(self.size)
+    }
+
+    /// The footprint of a bilinear lookup at `(u, v)` on `face` (what [`Self::bilinear`]
+    /// expands into texels and weights).
+    #[inline]
+    pub fn footprint(&self, face: Face, uv: Vec2) -> Footprint {
         let t = self.texel_coords(uv);
         let max = (self.size - 2) as f32;
         // Clamping before the cast makes truncation a floor (the same texel and weights as
@@ -219,14 +226,7 @@ impl MapGeometry {
         let (i, j) = (t.x.clamp(0.0, max) as usize, t.y.clamp(0.0, max) as usize);
         let fx = (t.x - i as f32).clamp(0.0, 1.0);
         let fy = (t.y - j as f32).clamp(0.0, 1.0);
-        let base = self.index(face, i, j);
-        let s = self.size;
-        [
-            (base, (1.0 - fx) * (1.0 - fy)),
-            (base + 1, fx * (1.0 - fy)),
-            (base + s, (1.0 - fx) * fy),
-            (base + s + 1, fx * fy),
-        ]
+        Footprint { base: self.index(face, i, j), fx, fy }
     }
 
     /// Solid angle of texel `(i, j)` (exact for the texel's centre: `h² · 4/(1+ρ²)²`); owned
@@ -242,6 +242,29 @@ impl MapGeometry {
     #[inline]
     pub fn texel_angle(&self, i: usize, j: usize) -> f32 {
         2.0 * self.spacing() / (1.0 + self.uv(i, j).length_squared())
+    }
+}
+
+/// A bilinear lookup's 2×2 texels: the top-left one's index and the fractions toward its
+/// right and lower neighbours, each in [0, 1].
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Footprint {
+    pub base: usize,
+    pub fx: f32,
+    pub fy: f32,
+}
+
+impl Footprint {
+    /// The four texels and weights (summing to 1) on a face of `size` texels per side.
+    #[inline(always)]
+    pub fn taps(self, size: usize) -> [(usize, f32); 4] {
+        let Footprint { base, fx, fy } = self;
+        [
+            (base, (1.0 - fx) * (1.0 - fy)),
+            (base + 1, fx * (1.0 - fy)),
+            (base + size, (1.0 - fx) * fy),
+            (base + size + 1, fx * fy),
+        ]
     }
 }
 
@@ -321,7 +344,14 @@ impl<T: Texel> SphereMap<T> {
     /// Bilinear lookup at `(u, v)` on `face`.
     #[inline]
     pub fn sample_face(&self, face: Face, uv: Vec2) -> T {
-        let [a, b, c, d] = self.geometry.bilinear(face, uv);
+        self.sample_footprint(self.geometry.footprint(face, uv))
+    }
+
+    /// Bilinear lookup over a footprint of this map's geometry (see
+    /// [`MapGeometry::footprint`]); the same value as [`Self::sample_face`] there.
+    #[inline(always)]
+    pub fn sample_footprint(&self, f: Footprint) -> T {
+        let [a, b, c, d] = f.taps(self.geometry.size);
         let t = &self.texels;
         t[a.0] * a.1 + t[b.0] * b.1 + t[c.0] * c.1 + t[d.0] * d.1
     }
