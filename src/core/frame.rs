@@ -386,9 +386,16 @@ pub enum NormalDefect {
 }
 
 impl NormalDecoder {
-    /// The unit camera-space normal and the stored length (coverage at antialiased edges).
+    /// The rotation applied after normalizing (world → camera), if any.
+    #[inline]
+    pub fn rotation(&self) -> Option<Mat3> {
+        self.rotation
+    }
+
+    /// The squared stored length of a usable normal (what [`Self::decode`] checks, without
+    /// normalizing).
     #[inline(always)]
-    pub fn decode(&self, p: &[f32]) -> std::result::Result<(Vec3, f32), NormalDefect> {
+    pub fn length_squared(&self, p: &[f32]) -> std::result::Result<f32, NormalDefect> {
         let n = Vec3::new(p[0], p[1], p[2]);
         if !n.is_finite() {
             return Err(NormalDefect::NonFinite);
@@ -398,6 +405,14 @@ impl NormalDecoder {
         if len2.is_nan() || len2 <= MIN_NORMAL_LENGTH_SQUARED {
             return Err(NormalDefect::Zero);
         }
+        Ok(len2)
+    }
+
+    /// The unit camera-space normal and the stored length (coverage at antialiased edges).
+    #[inline(always)]
+    pub fn decode(&self, p: &[f32]) -> std::result::Result<(Vec3, f32), NormalDefect> {
+        let len2 = self.length_squared(p)?;
+        let n = Vec3::new(p[0], p[1], p[2]);
         let len = len2.sqrt();
         let n = n / len;
         let n = match self.rotation {

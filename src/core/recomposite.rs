@@ -33,7 +33,9 @@ use super::error::{Error, Result};
 use super::frame::{Channels, FrameInputs, NormalDecoder, WeightRow};
 use super::image::{ImageView, ImageViewMut};
 use super::reconstruct::check_modified;
-use glam::Vec3;
+use super::reflection::map::{Footprint, MapGeometry, SphereMap};
+use super::sh::ShRgb;
+use glam::{Mat3, Vec3, Vec4};
 use std::sync::atomic::{AtomicUsize, Ordering::Relaxed};
 
 /// How the reshaded terms are combined with the beauty.
@@ -226,9 +228,10 @@ pub fn recomposite(
     let per_id: Vec<[AtomicUsize; 4]> = envs.objects().iter().map(|_| Default::default()).collect();
     let decoder = frame.normal_decoder();
     let views = frame.view_vectors();
+    let objects: Vec<ObjectTables> = envs.objects().iter().map(ObjectTables::of).collect();
     let oc = out.channels();
     out.par_rows_mut(|y, out_row| {
-        let ctx = RowContext { frame, modified, envs, params, decoder: &decoder, views: &views };
+        let ctx = RowContext { frame, modified, envs, objects: &objects, params, decoder: &decoder, views: &views };
         let (local, local_ids) = recomposite_row(&ctx, y, out_row, oc);
         for (c, v) in counters.iter().zip(local) {
             c.fetch_add(v, Relaxed);
@@ -260,11 +263,40 @@ pub fn recomposite(
     })
 }
 
+/// What the pixel loop needs of one object, hoisted out of it.
+struct ObjectTables<'a> {
+    diffuse: &'a ShRgb,
+    normal_distance: Option<&'a SphereMap<f32>>,
+    /// R in `xyz`, the distance to covered directions in `w`.
+    reflection: Option<&'a SphereMap<Vec4>>,
+    /// The maps' footprint constants (those of the smallest grid where there is no map).
+    normal_distance_grid: GridConstants,
+    reflection_grid: GridConstants,
+}
+
+impl<'a> ObjectTables<'a> {
+    fn of(o: &'a ObjectEnvironment) -> Self {
+        let normal_distance = o.normal_distance.as_ref();
+        let reflection = o.reflection.as_ref().map(|r| r.packed());
+        // Without a map the footprints are computed but never read.
+        let grid =
+            |g: Option<&MapGeometry>| g.map_or(GridConstants { h: 1.0, c: 0.0, max: 0.0, size: 0 }, GridConstants::of);
+        ObjectTables {
+            diffuse: &o.diffuse,
+            normal_distance,
+            reflection,
+            normal_distance_grid: grid(normal_distance.map(|m| m.geometry())),
+            reflection_grid: grid(reflection.map(|m| m.geometry())),
+        }
+    }
+}
+
 /// What every row of one recomposite call shares.
 struct RowContext<'a, 'f> {
     frame: &'a FrameInputs<'f>,
     modified: &'a ImageView<'f>,
     envs: &'a Environments,
+    objects: &'a [ObjectTables<'a>],
     params: &'a RecompositeParams,
     decoder: &'a NormalDecoder,
     views: &'a ViewVectors,
@@ -274,11 +306,330 @@ struct RowContext<'a, 'f> {
 /// fallback, reflection reshaded]).
 type IdCounts = Vec<(usize, [usize; 4])>;
 
+/// Pixels per chunk of a row. A chunk's reshaded pixels are collected first; their
+/// arithmetic then runs over structure-of-arrays lanes (which vectorizes), and their map
+/// reads in a short loop of their own, so the reads of many pixels are in flight at once.
+const CHUNK: usize = 64;
+
+/// A reshaded pixel of the current chunk.
+#[derive(Debug, Clone, Copy, Default)]
+struct Pending {
+    x: usize,
+    object: usize,
+    d0: Vec3,
+}
+
+/// The constants of a map's bilinear footprints (see [`MapGeometry::footprint`]).
+#[derive(Debug, Clone, Copy)]
+struct GridConstants {
+    /// Texel spacing in (u, v).
+    h: f32,
+    /// Texel coordinate of (u, v) = 0.
+    c: f32,
+    /// Largest top-left texel coordinate, `size − 2`.
+    max: f32,
+    size: i32,
+}
+
+impl GridConstants {
+    fn of(g: &MapGeometry) -> Self {
+        GridConstants {
+            h: g.spacing(),
+            c: g.size() as f32 * 0.5 - 0.5,
+            max: (g.size() - 2) as f32,
+            size: g.size() as i32,
+        }
+    }
+}
+
+/// Footprints of one lookup per lane.
+struct FootprintLanes {
+    h: [f32; CHUNK],
+    c: [f32; CHUNK],
+    max: [f32; CHUNK],
+    size: [i32; CHUNK],
+    base: [i32; CHUNK],
+    fx: [f32; CHUNK],
+    fy: [f32; CHUNK],
+}
+
+impl FootprintLanes {
+    fn new() -> Self {
+        FootprintLanes {
+            h: [1.0; CHUNK],
+            c: [0.0; CHUNK],
+            max: [0.0; CHUNK],
+            size: [0; CHUNK],
+            base: [0; CHUNK],
+            fx: [0.0; CHUNK],
+            fy: [0.0; CHUNK],
+        }
+    }
+
+    #[inline(always)]
+    fn set_grid(&mut self, k: usize, g: GridConstants) {
+        (self.h[k], self.c[k], self.max[k], self.size[k]) = (g.h, g.c, g.max, g.size);
+    }
+
+    /// The footprints of unit directions `d` in lanes `..np`: [`MapGeometry::locate`] then
+    /// [`MapGeometry::footprint`], operation for operation.
+    // Lanes are indexed together across arrays: index loops are the form that vectorizes.
+    #[allow(clippy::needless_range_loop)]
+    #[inline(always)]
+    fn locate(&mut self, d: &[[f32; CHUNK]; 3], np: usize) {
+        let np = np.min(CHUNK);
+        for k in 0..np {
+            let (x, y, z) = (d[0][k], d[1][k], d[2][k]);
+            let front = z >= 0.0;
+            let sign = if front { 1.0 } else { -1.0 };
+            let s = 1.0 + sign * z;
+            let (u, v) = (x / s, y / s);
+            let (h, c, max) = (self.h[k], self.c[k], self.max[k]);
+            let (tx, ty) = (u / h + c, c - v / h);
+            let i = clamp(tx, 0.0, max) as i32;
+            let j = clamp(ty, 0.0, max) as i32;
+            self.fx[k] = clamp(tx - i as f32, 0.0, 1.0);
+            self.fy[k] = clamp(ty - j as f32, 0.0, 1.0);
+            let size = self.size[k];
+            self.base[k] = if front { 0 } else { size * size } + j * size + i;
+        }
+    }
+
+    #[inline(always)]
+    fn get(&self, k: usize) -> Footprint {
+        Footprint { base: self.base[k] as usize, fx: self.fx[k], fy: self.fy[k] }
+    }
+}
+
+/// `f32::clamp` for `lo ≤ hi` (NaN stays NaN), written as selects so that it vectorizes.
+#[inline(always)]
+fn clamp(v: f32, lo: f32, hi: f32) -> f32 {
+    let v = if v < lo { lo } else { v };
+    if v > hi {
+        hi
+    } else {
+        v
+    }
+}
+
+/// Structure-of-arrays lanes of a chunk's reshaded pixels.
+struct Lanes {
+    /// Stored, then unit camera-space, normals and modified normals.
+    n: [[f32; CHUNK]; 3],
+    m: [[f32; CHUNK]; 3],
+    /// Stored length of n; squared stored length of m.
+    n_len: [f32; CHUNK],
+    m_len2: [f32; CHUNK],
+    /// Pixel column.
+    px: [f32; CHUNK],
+    /// View vectors, then reflected directions r~.
+    v: [[f32; CHUNK]; 3],
+    nu: [f32; CHUNK],
+    normal_distance: FootprintLanes,
+    reflection: FootprintLanes,
+}
+
+impl Lanes {
+    fn new() -> Box<Lanes> {
+        Box::new(Lanes {
+            n: [[0.0; CHUNK]; 3],
+            m: [[0.0; CHUNK]; 3],
+            n_len: [1.0; CHUNK],
+            m_len2: [1.0; CHUNK],
+            px: [0.0; CHUNK],
+            v: [[0.0; CHUNK]; 3],
+            nu: [0.0; CHUNK],
+            normal_distance: FootprintLanes::new(),
+            reflection: FootprintLanes::new(),
+        })
+    }
+
+    #[inline(always)]
+    fn n(&self, k: usize) -> Vec3 {
+        Vec3::new(self.n[0][k], self.n[1][k], self.n[2][k])
+    }
+
+    #[inline(always)]
+    fn m(&self, k: usize) -> Vec3 {
+        Vec3::new(self.m[0][k], self.m[1][k], self.m[2][k])
+    }
+
+    /// [`NormalDecoder::decode`] of n and m in lanes `..np`, operation for operation.
+    #[inline(always)]
+    fn decode(&mut self, np: usize, rotation: Option<Mat3>) {
+        let np = np.min(CHUNK);
+        for k in 0..np {
+            let (nl, ml) = (self.n_len[k], self.m_len2[k].sqrt());
+            for c in 0..3 {
+                self.n[c][k] /= nl;
+                self.m[c][k] /= ml;
+            }
+        }
+        if let Some(r) = rotation {
+            rotate(&mut self.n, r, np);
+            rotate(&mut self.m, r, np);
+        }
+    }
+
+    /// [`ViewVectors::at`] for the lanes' pixels of row `y`, operation for operation.
+    #[inline(always)]
+    fn views(&mut self, views: &ViewVectors, y: usize, np: usize) {
+        let np = np.min(CHUNK);
+        match *views {
+            ViewVectors::Constant => {
+                self.v[0][..np].fill(0.0);
+                self.v[1][..np].fill(0.0);
+                self.v[2][..np].fill(1.0);
+            }
+            ViewVectors::Pinhole { scale, cx, cy } => {
+                let dy = -(y as f32 + 0.5 - cy) * scale;
+                for k in 0..np {
+                    let dx = (self.px[k] + 0.5 - cx) * scale;
+                    let (a, b, c) = (-dx, -dy, 1.0f32);
+                    let r = 1.0 / ((a * a + b * b) + c * c).sqrt();
+                    (self.v[0][k], self.v[1][k], self.v[2][k]) = (a * r, b * r, c * r);
+                }
+            }
+        }
+    }
+
+    /// r = reflect(n, v), r~ = reflect(m, v) ([`reflect_view`]); ν of Eq. 5.4 from them
+    /// (see [`misalignment`]); r~ replaces v.
+    #[inline(always)]
+    fn reflect(&mut self, np: usize, epsilon: f32, cos_epsilon: f32) {
+        let np = np.min(CHUNK);
+        let reflect = |n: [f32; 3], v: [f32; 3]| {
+            let s = 2.0 * ((n[0] * v[0] + n[1] * v[1]) + n[2] * v[2]);
+            [s * n[0] - v[0], s * n[1] - v[1], s * n[2] - v[2]]
+        };
+        if epsilon <= SMALL_EPSILON {
+            for k in 0..np {
+                let v = [self.v[0][k], self.v[1][k], self.v[2][k]];
+                let r = reflect([self.n[0][k], self.n[1][k], self.n[2][k]], v);
+                let s = reflect([self.m[0][k], self.m[1][k], self.m[2][k]], v);
+                let c = (r[0] * s[0] + r[1] * s[1]) + r[2] * s[2];
+                let x = [r[1] * s[2] - s[1] * r[2], r[2] * s[0] - s[2] * r[0], r[0] * s[1] - s[0] * r[1]];
+                let len = ((x[0] * x[0] + x[1] * x[1]) + x[2] * x[2]).sqrt();
+                self.nu[k] = if c <= cos_epsilon { 1.0 } else { (len / epsilon).min(1.0) };
+                (self.v[0][k], self.v[1][k], self.v[2][k]) = (s[0], s[1], s[2]);
+            }
+        } else {
+            for k in 0..np {
+                let v = Vec3::new(self.v[0][k], self.v[1][k], self.v[2][k]);
+                let (r, s) = (reflect_view(self.n(k), v), reflect_view(self.m(k), v));
+                self.nu[k] = misalignment(r, s, epsilon, cos_epsilon);
+                (self.v[0][k], self.v[1][k], self.v[2][k]) = (s.x, s.y, s.z);
+            }
+        }
+    }
+}
+
+/// `(r * d).normalize()` for the directions `d` in lanes `..np`, operation for operation.
+#[allow(clippy::needless_range_loop)]
+#[inline(always)]
+fn rotate(d: &mut [[f32; CHUNK]; 3], r: Mat3, np: usize) {
+    let np = np.min(CHUNK);
+    let (a, b, c) = (r.x_axis, r.y_axis, r.z_axis);
+    for k in 0..np {
+        let (x, y, z) = (d[0][k], d[1][k], d[2][k]);
+        let o = [(a.x * x + b.x * y) + c.x * z, (a.y * x + b.y * y) + c.y * z, (a.z * x + b.z * y) + c.z * z];
+        let s = 1.0 / ((o[0] * o[0] + o[1] * o[1]) + o[2] * o[2]).sqrt();
+        (d[0][k], d[1][k], d[2][k]) = (o[0] * s, o[1] * s, o[2] * s);
+    }
+}
+
+/// ν = min(1, ∠(r, r~)/ε) for unit r, r~: 1 from cos ε down; below ε the angle is |r × r~|
+/// to within θ²/6 relative (< 5e-5 for ε = 0.005π) when ε ≤ [`SMALL_EPSILON`].
+#[inline(always)]
+fn misalignment(r: Vec3, r_new: Vec3, epsilon: f32, cos_epsilon: f32) -> f32 {
+    let c = r.dot(r_new);
+    if c <= cos_epsilon {
+        1.0
+    } else if epsilon <= SMALL_EPSILON {
+        (r.cross(r_new).length() / epsilon).min(1.0)
+    } else {
+        (r.cross(r_new).length().atan2(c) / epsilon).min(1.0)
+    }
+}
+
+/// Combines the reshaded terms with the beauty `iv` at coverage `a` (see the module
+/// documentation). `r_pair` is (R0, R~) where the reflection is reshaded, `None` where
+/// R~ = R0; `r0` reads R0, only called when a gain or the gamma form needs it.
+#[inline(always)]
+fn compose(
+    params: &RecompositeParams,
+    iv: Vec3,
+    a: f32,
+    d0: Vec3,
+    d_tilde: Vec3,
+    r_pair: Option<(Vec3, Vec3)>,
+    r0: impl Fn() -> Vec3,
+) -> Vec3 {
+    match params.composition {
+        Composition::Linear => {
+            // With an unedited pixel and kR = 1, kR·R~ − R0 is exactly 0: the reflection
+            // passes only matter where the pixel is reshaded or the gain changes.
+            let r_delta = match r_pair {
+                Some((r0, r_tilde)) => params.k_reflection * r_tilde - r0,
+                None if params.k_reflection != 1.0 => (params.k_reflection - 1.0) * r0(),
+                None => Vec3::ZERO,
+            };
+            let delta = a * ((params.k_diffuse * d_tilde - d0) + r_delta);
+            // `I + 0` would turn a −0 sample into +0: keep I itself where nothing changes.
+            Vec3::select(delta.cmpeq(Vec3::ZERO), iv, iv + delta)
+        }
+        Composition::Gamma(g) => {
+            let r_tilde = r_pair.map_or_else(r0, |p| p.1);
+            let lin = (params.k_diffuse * d_tilde + params.k_reflection * r_tilde).max(Vec3::ZERO);
+            a * lin.powf(1.0 / g) + (1.0 - a) * iv
+        }
+    }
+}
+
+/// Adds one reshaded pixel's counters to the row's per-id list.
+#[inline(always)]
+fn count_id(local_ids: &mut IdCounts, object: usize, counts: [usize; 4]) {
+    match local_ids.last_mut() {
+        Some((k, c)) if *k == object => {
+            for (a, b) in c.iter_mut().zip(counts) {
+                *a += b;
+            }
+        }
+        _ => local_ids.push((object, counts)),
+    }
+}
+
 /// Recomposites row `y` into `out_row` (`oc` channels per pixel); returns the report's
 /// counters in field order and the per-id counters.
-#[inline]
+///
+/// The row is compiled for the widest vector unit of the CPU (found at run time); no
+/// operation is fused or reordered, so every instruction set gives the same bytes.
 fn recomposite_row(ctx: &RowContext, y: usize, out_row: &mut [f32], oc: usize) -> ([usize; 6], IdCounts) {
-    let RowContext { frame, modified, envs, params, decoder, views } = *ctx;
+    struct Row<'c, 'a, 'f, 'o> {
+        ctx: &'c RowContext<'a, 'f>,
+        y: usize,
+        out_row: &'o mut [f32],
+        oc: usize,
+    }
+    impl pulp::WithSimd for Row<'_, '_, '_, '_> {
+        type Output = ([usize; 6], IdCounts);
+        #[inline(always)]
+        fn with_simd<S: pulp::Simd>(self, _: S) -> Self::Output {
+            row_kernel(self.ctx, self.y, self.out_row, self.oc)
+        }
+    }
+    pulp::Arch::new().dispatch(Row { ctx, y, out_row, oc })
+}
+
+/// [`recomposite_row`]'s body. Per chunk of [`CHUNK`] pixels: one pass copies the beauty,
+/// classifies every pixel and finishes those that are not reshaded; the reshaded ones then
+/// go through normal decoding, reflected directions and map footprints in lanes, the
+/// texel reads, and the shading. Every pixel's arithmetic is that of the per-pixel
+/// formulas whatever the chunking, so the output depends on neither the chunking nor the
+/// thread count (rows are independent).
+#[inline(always)]
+fn row_kernel(ctx: &RowContext, y: usize, out_row: &mut [f32], oc: usize) -> ([usize; 6], IdCounts) {
+    let RowContext { frame, modified, envs, objects, params, decoder, views } = *ctx;
     let mut local = [0usize; 6];
     let mut local_ids: IdCounts = Vec::new();
     let beauty = Channels::of(&frame.beauty, y);
@@ -293,123 +644,506 @@ fn recomposite_row(ctx: &RowContext, y: usize, out_row: &mut [f32], oc: usize) -
     let alpha = WeightRow::of(&frame.alpha, y);
     let conf = params.confidence;
     let cos_epsilon = params.epsilon.min(std::f32::consts::PI).cos();
-    let mut cached: Option<(u32, Option<usize>)> = None;
-    for x in 0..frame.width() {
-        let i = beauty.pixel(x);
-        let o = &mut out_row[x * oc..x * oc + oc];
-        o[..3].copy_from_slice(&i[..3]);
-        for c in 3..oc {
-            o[c] = if c < bc { i[c] } else { 1.0 };
-        }
-        let Some(id) = ids.at(x) else { continue };
-        let env_index = match cached {
-            Some((k, e)) if k == id.to_bits() => e,
-            _ => {
-                let e = envs.index_of(id);
-                cached = Some((id.to_bits(), e));
-                e
+    let width = frame.width();
+    let rotation = decoder.rotation();
+    let r0_at = |x: usize| reflection.as_ref().map_or(Vec3::ZERO, |r| r.total(x));
+
+    if oc == bc {
+        out_row[..width * oc].copy_from_slice(&frame.beauty.row(y)[..width * bc]);
+    } else {
+        for x in 0..width {
+            let i = beauty.pixel(x);
+            let o = &mut out_row[x * oc..x * oc + oc];
+            o[..3].copy_from_slice(&i[..3]);
+            for c in 3..oc {
+                o[c] = if c < bc { i[c] } else { 1.0 };
             }
-        };
-        let (n_raw, m_raw) = (normal.xyz(x), modified.xyz(x));
-        let edited = n_raw != m_raw;
-        let Some(env_index) = env_index else {
-            if edited && decoder.decode(n_raw).is_ok() {
-                local[2] += 1;
-            }
-            continue;
-        };
-        let env: &ObjectEnvironment = &envs.objects()[env_index];
-        let Ok((n, n_len)) = decoder.decode(n_raw) else { continue };
-        let d0 = diffuse.total(x);
-        if !d0.is_finite() {
-            local[4] += 1;
-            continue;
-        }
-        local[0] += 1;
-        let r0_at = || reflection.as_ref().map_or(Vec3::ZERO, |r| r.total(x));
-        let mut d_tilde = d0;
-        // (R0, R~) where the reflection is reshaded; `None` means R~ = R0, and the
-        // reflection passes are then only read when a gain or the gamma form needs them.
-        let mut r_pair: Option<(Vec3, Vec3)> = None;
-        if edited && n_len < params.min_normal_length {
-            local[5] += 1;
-        } else if edited {
-            match decoder.decode(m_raw) {
-                Ok((m, _)) => {
-                    local[1] += 1;
-                    let mut counts = [1usize, 0, 0, 0];
-                    let c_d = env.normal_distance.as_ref().map_or(1.0, |nd| conf.diffuse.at(nd.sample(m)));
-                    if c_d < 1.0 {
-                        counts[1] = 1;
-                    }
-                    if c_d > 0.0 {
-                        let delta = env.diffuse.eval_difference(m, n) * diffuse.color(x);
-                        d_tilde = d0 + (c_d * ao.at(x)) * ((d0 + delta).max(Vec3::ZERO) - d0);
-                    }
-                    if let (Some(renv), Some(rrow)) = (&env.reflection, &reflection) {
-                        counts[3] = 1;
-                        let v = views.at(x, y);
-                        let (r, r_new) = (reflect_view(n, v), reflect_view(m, v));
-                        // ν = min(1, ∠(r, r~)/ε): 1 from cos ε down; below ε the angle is
-                        // |r × r~| to within θ²/6 relative (< 5e-5 for ε = 0.005π).
-                        let nu = if r.dot(r_new) <= cos_epsilon {
-                            1.0
-                        } else if params.epsilon <= SMALL_EPSILON {
-                            (r.cross(r_new).length() / params.epsilon).min(1.0)
-                        } else {
-                            (r.cross(r_new).length().atan2(r.dot(r_new)) / params.epsilon).min(1.0)
-                        };
-                        let (r_env, dist) = renv.sample_with_distance(r_new);
-                        let c_r = conf.reflection.at(dist);
-                        if c_r < 1.0 {
-                            counts[2] = 1;
-                        }
-                        let blend = nu * c_r * refl_occ.at(x);
-                        if blend > 0.0 {
-                            let r0 = rrow.total(x);
-                            r_pair = Some((r0, r0 + blend * (rrow.color(x) * r_env - r0)));
-                        }
-                    }
-                    match local_ids.last_mut() {
-                        Some((k, c)) if *k == env_index => {
-                            for (a, b) in c.iter_mut().zip(counts) {
-                                *a += b;
-                            }
-                        }
-                        _ => local_ids.push((env_index, counts)),
-                    }
-                }
-                Err(_) => local[3] += 1,
-            }
-        }
-        let a = alpha.at(x);
-        let iv = Vec3::new(i[0], i[1], i[2]);
-        let result = match params.composition {
-            Composition::Linear => {
-                // With an unedited pixel and kR = 1, kR·R~ − R0 is exactly 0: the reflection
-                // passes only matter where the pixel is reshaded or the gain changes.
-                let r_delta = match r_pair {
-                    Some((r0, r_tilde)) => params.k_reflection * r_tilde - r0,
-                    None if params.k_reflection != 1.0 => (params.k_reflection - 1.0) * r0_at(),
-                    None => Vec3::ZERO,
-                };
-                let delta = a * ((params.k_diffuse * d_tilde - d0) + r_delta);
-                // `I + 0` would turn a −0 sample into +0: keep I itself where nothing changes.
-                Vec3::select(delta.cmpeq(Vec3::ZERO), iv, iv + delta)
-            }
-            Composition::Gamma(g) => {
-                let r_tilde = r_pair.map_or_else(r0_at, |p| p.1);
-                let lin = (params.k_diffuse * d_tilde + params.k_reflection * r_tilde).max(Vec3::ZERO);
-                a * lin.powf(1.0 / g) + (1.0 - a) * iv
-            }
-        };
-        if result.is_finite() {
-            o[..3].copy_from_slice(&result.to_array());
-        } else {
-            // Only reachable with a non-finite beauty or reflection pass: keep the pixel.
-            local[0] -= 1;
-            local[4] += 1;
         }
     }
+
+    let mut cached: Option<(u32, Option<usize>)> = None;
+    let mut pending = [Pending::default(); CHUNK];
+    let mut lanes = Lanes::new();
+    let mut nd_values = [0.0f32; CHUNK];
+    let mut r_values = [Vec4::ZERO; CHUNK];
+    let mut x0 = 0;
+    while x0 < width {
+        let x1 = (x0 + CHUNK).min(width);
+        let mut np = 0;
+        let mut any_reflection = false;
+        // Pass 1: classify; finish every recomposited pixel that is not reshaded.
+        for x in x0..x1 {
+            let Some(id) = ids.at(x) else { continue };
+            let env_index = match cached {
+                Some((k, e)) if k == id.to_bits() => e,
+                _ => {
+                    let e = envs.index_of(id);
+                    cached = Some((id.to_bits(), e));
+                    e
+                }
+            };
+            let (n_raw, m_raw) = (normal.xyz(x), modified.xyz(x));
+            let edited = n_raw != m_raw;
+            let Some(env_index) = env_index else {
+                if edited && decoder.length_squared(n_raw).is_ok() {
+                    local[2] += 1;
+                }
+                continue;
+            };
+            let Ok(n_len2) = decoder.length_squared(n_raw) else { continue };
+            let d0 = diffuse.total(x);
+            if !d0.is_finite() {
+                local[4] += 1;
+                continue;
+            }
+            local[0] += 1;
+            if edited {
+                let n_len = n_len2.sqrt();
+                if n_len < params.min_normal_length {
+                    local[5] += 1;
+                } else if let Ok(m_len2) = decoder.length_squared(m_raw) {
+                    local[1] += 1;
+                    let k = np;
+                    pending[k] = Pending { x, object: env_index, d0 };
+                    for c in 0..3 {
+                        (lanes.n[c][k], lanes.m[c][k]) = (n_raw[c], m_raw[c]);
+                    }
+                    (lanes.n_len[k], lanes.m_len2[k], lanes.px[k]) = (n_len, m_len2, x as f32);
+                    let t = &objects[env_index];
+                    lanes.normal_distance.set_grid(k, t.normal_distance_grid);
+                    lanes.reflection.set_grid(k, t.reflection_grid);
+                    any_reflection |= t.reflection.is_some();
+                    np += 1;
+                    continue;
+                } else {
+                    local[3] += 1;
+                }
+            }
+            let i = beauty.xyz(x);
+            let result = compose(params, Vec3::from_slice(i), alpha.at(x), d0, d0, None, || r0_at(x));
+            if result.is_finite() {
+                out_row[x * oc..x * oc + 3].copy_from_slice(&result.to_array());
+            } else {
+                // Only reachable with a non-finite beauty or reflection pass: keep the pixel.
+                local[0] -= 1;
+                local[4] += 1;
+            }
+        }
+        if np > 0 {
+            // Pass 2: decoding, reflected directions, ν and footprints, in lanes.
+            lanes.decode(np, rotation);
+            lanes.normal_distance.locate(&lanes.m, np);
+            let any_reflection = any_reflection && reflection.is_some();
+            if any_reflection {
+                lanes.views(views, y, np);
+                lanes.reflect(np, params.epsilon, cos_epsilon);
+                lanes.reflection.locate(&lanes.v, np);
+            }
+            // Pass 3: the texel reads, many pixels' at once.
+            for (k, p) in pending[..np].iter().enumerate() {
+                let t = &objects[p.object];
+                if let Some(nd) = t.normal_distance {
+                    nd_values[k] = nd.sample_footprint(lanes.normal_distance.get(k));
+                }
+                if let (Some(map), true) = (t.reflection, any_reflection) {
+                    r_values[k] = map.sample_footprint(lanes.reflection.get(k));
+                }
+            }
+            // Pass 4: shading and composition.
+            for (k, p) in pending[..np].iter().enumerate() {
+                let (x, t) = (p.x, &objects[p.object]);
+                let d0 = p.d0;
+                let mut counts = [1usize, 0, 0, 0];
+                let c_d = if t.normal_distance.is_some() { conf.diffuse.at(nd_values[k]) } else { 1.0 };
+                if c_d < 1.0 {
+                    counts[1] = 1;
+                }
+                let mut d_tilde = d0;
+                if c_d > 0.0 {
+                    let delta = t.diffuse.eval_difference(lanes.m(k), lanes.n(k)) * diffuse.color(x);
+                    d_tilde = d0 + (c_d * ao.at(x)) * ((d0 + delta).max(Vec3::ZERO) - d0);
+                }
+                let mut r_pair = None;
+                if let (Some(_), Some(rrow)) = (t.reflection, &reflection) {
+                    counts[3] = 1;
+                    let r_env = r_values[k];
+                    let c_r = conf.reflection.at(r_env.w);
+                    if c_r < 1.0 {
+                        counts[2] = 1;
+                    }
+                    let blend = lanes.nu[k] * c_r * refl_occ.at(x);
+                    if blend > 0.0 {
+                        let r0 = rrow.total(x);
+                        r_pair = Some((r0, r0 + blend * (rrow.color(x) * r_env.truncate() - r0)));
+                    }
+                }
+                count_id(&mut local_ids, p.object, counts);
+                let i = beauty.xyz(x);
+                let result = compose(params, Vec3::from_slice(i), alpha.at(x), d0, d_tilde, r_pair, || r0_at(x));
+                if result.is_finite() {
+                    out_row[x * oc..x * oc + 3].copy_from_slice(&result.to_array());
+                } else {
+                    local[0] -= 1;
+                    local[4] += 1;
+                }
+            }
+        }
+        x0 = x1;
+    }
     (local, local_ids)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::core::camera::{Camera, Projection};
+    use crate::core::environments::FitStats;
+    use crate::core::frame::{NormalSpace, ShadingInput};
+    use crate::core::image::Image;
+    use crate::core::reflection::environment::{ReflectionEnvironment, ReflectionStats};
+    use crate::core::reflection::holefill::HoleFillReport;
+    use glam::{DMat4, DVec3};
+
+    /// xorshift64*, uniform in [0, 1).
+    struct Rng(u64);
+    impl Rng {
+        fn f(&mut self) -> f32 {
+            self.0 ^= self.0 >> 12;
+            self.0 ^= self.0 << 25;
+            self.0 ^= self.0 >> 27;
+            ((self.0.wrapping_mul(0x2545_f491_4f6c_dd1d) >> 40) as f32) / (1u64 << 24) as f32
+        }
+        fn range(&mut self, lo: f32, hi: f32) -> f32 {
+            lo + (hi - lo) * self.f()
+        }
+        fn unit(&mut self) -> Vec3 {
+            Vec3::new(self.range(-1.0, 1.0), self.range(-1.0, 1.0), self.range(-1.0, 1.0)).normalize_or(Vec3::Z)
+        }
+    }
+
+    /// The per-pixel formulas of the module documentation, one pixel at a time through the
+    /// public lookups ([`NormalDecoder::decode`], [`ViewVectors::at`],
+    /// [`ReflectionEnvironment::sample_with_distance`], [`SphereMap::sample`]): what the
+    /// chunked row kernel must reproduce bit for bit.
+    fn reference(
+        frame: &FrameInputs,
+        modified: &ImageView,
+        envs: &Environments,
+        params: &RecompositeParams,
+        out: &mut Image,
+    ) -> [usize; 6] {
+        let mut local = [0usize; 6];
+        let decoder = frame.normal_decoder();
+        let views = frame.view_vectors();
+        let conf = params.confidence;
+        let cos_epsilon = params.epsilon.min(std::f32::consts::PI).cos();
+        let (oc, bc) = (out.channels, frame.beauty.channels());
+        for y in 0..frame.height() {
+            let beauty = Channels::of(&frame.beauty, y);
+            let normal = Channels::of(&frame.normal, y);
+            let modified = Channels::of(modified, y);
+            let ids = frame.id_row(y);
+            let diffuse = frame.diffuse.row(y);
+            let reflection = frame.reflection.as_ref().map(|r| r.row(y));
+            let (ao, refl_occ) = (WeightRow::of(&frame.ao, y), WeightRow::of(&frame.reflection_occlusion, y));
+            let alpha = WeightRow::of(&frame.alpha, y);
+            for x in 0..frame.width() {
+                let i = beauty.pixel(x);
+                let o = out.pixel_mut(x, y);
+                o[..3].copy_from_slice(&i[..3]);
+                for c in 3..oc {
+                    o[c] = if c < bc { i[c] } else { 1.0 };
+                }
+                let Some(id) = ids.at(x) else { continue };
+                let (n_raw, m_raw) = (normal.xyz(x), modified.xyz(x));
+                let edited = n_raw != m_raw;
+                let Some(env) = envs.get(id) else {
+                    if edited && decoder.decode(n_raw).is_ok() {
+                        local[2] += 1;
+                    }
+                    continue;
+                };
+                let Ok((n, n_len)) = decoder.decode(n_raw) else { continue };
+                let d0 = diffuse.total(x);
+                if !d0.is_finite() {
+                    local[4] += 1;
+                    continue;
+                }
+                local[0] += 1;
+                let mut d_tilde = d0;
+                let mut r_pair = None;
+                if edited && n_len < params.min_normal_length {
+                    local[5] += 1;
+                } else if edited {
+                    match decoder.decode(m_raw) {
+                        Ok((m, _)) => {
+                            local[1] += 1;
+                            let c_d = env.normal_distance.as_ref().map_or(1.0, |nd| conf.diffuse.at(nd.sample(m)));
+                            if c_d > 0.0 {
+                                let delta = env.diffuse.eval_difference(m, n) * diffuse.color(x);
+                                d_tilde = d0 + (c_d * ao.at(x)) * ((d0 + delta).max(Vec3::ZERO) - d0);
+                            }
+                            if let (Some(renv), Some(rrow)) = (&env.reflection, &reflection) {
+                                let v = views.at(x, y);
+                                let (r, r_new) = (reflect_view(n, v), reflect_view(m, v));
+                                let nu = misalignment(r, r_new, params.epsilon, cos_epsilon);
+                                let (r_env, dist) = renv.sample_with_distance(r_new);
+                                let blend = nu * conf.reflection.at(dist) * refl_occ.at(x);
+                                if blend > 0.0 {
+                                    let r0 = rrow.total(x);
+                                    r_pair = Some((r0, r0 + blend * (rrow.color(x) * r_env - r0)));
+                                }
+                            }
+                        }
+                        Err(_) => local[3] += 1,
+                    }
+                }
+                let r0 = || reflection.as_ref().map_or(Vec3::ZERO, |r| r.total(x));
+                let result = compose(params, Vec3::from_slice(&i[..3]), alpha.at(x), d0, d_tilde, r_pair, r0);
+                if result.is_finite() {
+                    o[..3].copy_from_slice(&result.to_array());
+                } else {
+                    local[0] -= 1;
+                    local[4] += 1;
+                }
+            }
+        }
+        local
+    }
+
+    fn reflection_env(rng: &mut Rng, size: usize) -> ReflectionEnvironment {
+        let g = MapGeometry::new(size).unwrap();
+        let map = SphereMap::from_texels(g, (0..g.len()).map(|_| Vec3::new(rng.f(), rng.f(), rng.f())).collect());
+        let distance = SphereMap::from_texels(g, (0..g.len()).map(|_| rng.range(0.0, 0.4)).collect());
+        let stats = ReflectionStats {
+            partial: Default::default(),
+            hole_fill: HoleFillReport { unknowns: 0, iterations: 0, change: 0.0, residual: 0.0, converged: true },
+            blurred_texels: 0,
+            coverage: 0.5,
+        };
+        ReflectionEnvironment::new(&map.unwrap(), &distance.unwrap(), stats).unwrap()
+    }
+
+    /// Ids 1–4 reconstructed (1: diffuse only; 2: with a normal-distance map; 3: with a
+    /// reflection map; 4: with both, of another size); ids 5 and 0 are not.
+    fn environments(rng: &mut Rng) -> Environments {
+        let objects = (1..=4)
+            .map(|id| {
+                let coeffs =
+                    (0..9).map(|_| [rng.range(-1.0, 1.0), rng.range(-1.0, 1.0), rng.range(-1.0, 1.0)]).collect();
+                let mut o = ObjectEnvironment::diffuse_only(
+                    id as f32,
+                    ShRgb::from_coeffs(2, coeffs).unwrap(),
+                    FitStats::default(),
+                );
+                if id % 2 == 0 {
+                    let g = MapGeometry::new(16).unwrap();
+                    o.normal_distance =
+                        Some(SphereMap::from_texels(g, (0..g.len()).map(|_| rng.range(0.0, 1.0)).collect()).unwrap());
+                }
+                if id >= 3 {
+                    o.reflection = Some(reflection_env(rng, if id == 3 { 32 } else { 20 }));
+                }
+                o
+            })
+            .collect();
+        Environments::new(objects)
+    }
+
+    /// A frame of random passes with every kind of pixel: unedited, edited, NaN, infinite,
+    /// zero and short normals, ids without environment, non-finite ids and shading.
+    struct Passes {
+        beauty: Image,
+        light: Image,
+        color: Image,
+        r_light: Image,
+        r_color: Image,
+        normal: Image,
+        modified: Image,
+        id: Image,
+        ao: Image,
+        refl_occ: Image,
+        alpha: Image,
+    }
+
+    fn passes(rng: &mut Rng, w: usize, h: usize) -> Passes {
+        let img = |c: usize, lo: f32, hi: f32, rng: &mut Rng| {
+            let mut i = Image::filled(w, h, c, 0.0);
+            i.data.iter_mut().for_each(|v| *v = rng.range(lo, hi));
+            i
+        };
+        let mut p = Passes {
+            beauty: img(4, 0.0, 2.0, rng),
+            light: img(3, 0.0, 2.0, rng),
+            color: img(3, 0.1, 0.9, rng),
+            r_light: img(3, 0.0, 2.0, rng),
+            r_color: img(3, 0.0, 0.5, rng),
+            normal: Image::filled(w, h, 3, 0.0),
+            modified: Image::filled(w, h, 3, 0.0),
+            id: Image::filled(w, h, 1, 0.0),
+            ao: img(1, -0.2, 1.2, rng),
+            refl_occ: img(1, -0.2, 1.2, rng),
+            alpha: img(1, 0.0, 1.0, rng),
+        };
+        for y in 0..h {
+            for x in 0..w {
+                // Runs of ids as objects make them, with stray pixels.
+                let id = if rng.f() < 0.05 { (rng.f() * 7.0).floor() } else { ((x / 23 + y / 5) % 6) as f32 };
+                p.id.pixel_mut(x, y)[0] = match (rng.f() * 200.0) as u32 {
+                    0 => f32::NAN,
+                    1 => f32::INFINITY,
+                    2 => -0.0,
+                    _ => id,
+                };
+                let n = rng.unit() * if rng.f() < 0.1 { rng.range(0.5, 1.0) } else { 1.0 };
+                let m = match (rng.f() * 20.0) as u32 {
+                    0..=5 => n,
+                    6 => Vec3::ZERO,
+                    7 => Vec3::new(f32::NAN, 0.0, 1.0),
+                    8 => Vec3::new(0.0, f32::INFINITY, 0.0),
+                    9 => n * 3.0,
+                    _ => (n + 0.3 * rng.unit()).normalize_or(Vec3::X) * rng.range(0.9, 1.0),
+                };
+                let n = match (rng.f() * 50.0) as u32 {
+                    0 => Vec3::ZERO,
+                    1 => Vec3::new(0.0, f32::NAN, 0.0),
+                    2 => Vec3::splat(1e-5),
+                    _ => n,
+                };
+                p.normal.pixel_mut(x, y).copy_from_slice(&n.to_array());
+                p.modified.pixel_mut(x, y).copy_from_slice(&m.to_array());
+                if rng.f() < 0.01 {
+                    p.light.pixel_mut(x, y)[1] = f32::NAN;
+                }
+                if rng.f() < 0.01 {
+                    p.r_light.pixel_mut(x, y)[2] = f32::INFINITY;
+                }
+                if rng.f() < 0.01 {
+                    p.beauty.pixel_mut(x, y)[0] = f32::NAN;
+                }
+                if rng.f() < 0.01 {
+                    p.beauty.pixel_mut(x, y)[1] = -0.0;
+                }
+            }
+        }
+        p
+    }
+
+    fn frame<'a>(p: &'a Passes, camera: Option<Camera>, split: bool) -> FrameInputs<'a> {
+        let mut f = FrameInputs::new(
+            p.beauty.view(),
+            ShadingInput::Split { light: p.light.view(), color: p.color.view() },
+            p.normal.view(),
+        );
+        f.reflection = Some(if split {
+            ShadingInput::Split { light: p.r_light.view(), color: p.r_color.view() }
+        } else {
+            ShadingInput::Total { shading: p.r_light.view(), color: None }
+        });
+        f.id = Some(p.id.view());
+        f.ao = Some(p.ao.view());
+        f.reflection_occlusion = Some(p.refl_occ.view());
+        f.alpha = Some(p.alpha.view());
+        if let Some(c) = camera {
+            f.camera = Some(c);
+            f.normal_space = NormalSpace::World;
+        }
+        f
+    }
+
+    fn bits(i: &Image) -> Vec<u32> {
+        i.data.iter().map(|v| v.to_bits()).collect()
+    }
+
+    #[test]
+    fn the_chunked_row_kernel_equals_the_per_pixel_formulas_bit_for_bit() {
+        let mut rng = Rng(0x1234_5678_9abc);
+        let envs = environments(&mut rng);
+        // A width that is not a multiple of the chunk, so chunks end mid-object.
+        let (w, h) = (CHUNK * 3 + 37, 19);
+        let p = passes(&mut rng, w, h);
+        let pose = DMat4::from_rotation_translation(
+            glam::DQuat::from_axis_angle(DVec3::new(0.3, 1.0, -0.2).normalize(), 0.7),
+            DVec3::new(0.5, -1.0, 4.0),
+        );
+        let cameras = [
+            None,
+            Some(Camera::new(Projection::Perspective { fov_x: 0.9 }, pose, w, h).unwrap()),
+            Some(Camera::new(Projection::Orthographic { scale: 2.0 }, pose, w, h).unwrap()),
+        ];
+        let variants = [
+            RecompositeParams::default(),
+            RecompositeParams { k_diffuse: 0.7, k_reflection: 1.3, min_normal_length: 0.0, ..Default::default() },
+            RecompositeParams { epsilon: 0.5, composition: Composition::Gamma(2.2), ..Default::default() },
+            RecompositeParams { k_reflection: 0.0, epsilon: 1e-4, ..Default::default() },
+        ];
+        let mut reshaded = 0;
+        for camera in cameras {
+            for split in [true, false] {
+                let f = frame(&p, camera, split);
+                for params in &variants {
+                    for oc in [3, 4, 5] {
+                        let mut want = Image::filled(w, h, oc, 0.0);
+                        let counts = reference(&f, &p.modified.view(), &envs, params, &mut want);
+                        let mut got = Image::filled(w, h, oc, 0.0);
+                        let report = recomposite(&f, &p.modified.view(), &envs, params, &mut got.view_mut()).unwrap();
+                        assert!(bits(&got) == bits(&want), "{camera:?} split {split} {params:?} {oc} channels");
+                        // Never NaN where the beauty is finite.
+                        for (o, b) in got.data.chunks_exact(oc).zip(p.beauty.data.chunks_exact(4)) {
+                            assert!(o[..3].iter().all(|v| v.is_finite()) || !b[..3].iter().all(|v| v.is_finite()));
+                        }
+                        let r = &report;
+                        assert_eq!(
+                            [
+                                r.recomposited,
+                                r.reshaded,
+                                r.edited_without_environment,
+                                r.invalid_modified_normal,
+                                r.masked,
+                                r.edge_pixels_kept
+                            ],
+                            counts
+                        );
+                        let per_id: usize = r.per_id.iter().map(|c| c.reshaded).sum();
+                        assert_eq!(per_id, r.reshaded);
+                        reshaded += r.reshaded;
+                    }
+                }
+            }
+        }
+        assert!(reshaded > 0);
+    }
+
+    #[test]
+    fn output_bytes_do_not_depend_on_the_thread_count() {
+        let mut rng = Rng(99);
+        let envs = environments(&mut rng);
+        let (w, h) = (CHUNK * 2 + 5, 33);
+        let p = passes(&mut rng, w, h);
+        let f = frame(&p, None, true);
+        let params = RecompositeParams::default();
+        let run = |threads: usize| {
+            let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
+            pool.install(|| {
+                let mut out = Image::filled(w, h, 4, 0.0);
+                let r = recomposite(&f, &p.modified.view(), &envs, &params, &mut out.view_mut()).unwrap();
+                (bits(&out), r)
+            })
+        };
+        let (a, b) = (run(1), run(3));
+        assert!(a.0 == b.0);
+        assert_eq!(a.1, b.1);
+    }
+
+    #[test]
+    fn unedited_pixels_with_unit_gains_are_the_beauty_bit_for_bit() {
+        let mut rng = Rng(5);
+        let envs = environments(&mut rng);
+        let (w, h) = (CHUNK + 9, 7);
+        let p = passes(&mut rng, w, h);
+        let f = frame(&p, None, true);
+        let mut out = Image::filled(w, h, 4, 0.0);
+        recomposite(&f, &p.normal.view(), &envs, &RecompositeParams::default(), &mut out.view_mut()).unwrap();
+        assert!(bits(&out) == bits(&p.beauty));
+    }
 }
