@@ -489,11 +489,24 @@ impl HoleFiller {
         let sc = gc.size();
         let mut known = vec![false; gc.len()];
         let mut x = zeroed(gc.len());
+        let nested = gf.size() - 2 * MARGIN == 2 * (sc - 2 * MARGIN);
+        let sf = gf.size();
         known.par_chunks_mut(sc).zip(x.par_chunks_mut(sc)).with_min_len(PARALLEL_TEXELS / sc + 1).enumerate().for_each(
             |(k, (kr, xr))| {
                 let (face, j) = (if k < sc { Face::Front } else { Face::Back }, k % sc);
                 let (a, b) = lc.spans[j];
                 for i in a..b {
+                    if nested {
+                        // The coarse texel is the 2×2 block of fine texels 2i − 2, 2i − 1 (as in
+                        // the restriction): the bilinear sample at its centre, weights ¼.
+                        let p = face as usize * gf.face_len() + (2 * j - 2) * sf + 2 * i - 2;
+                        let w = ind[p] + ind[p + 1] + ind[p + sf] + ind[p + sf + 1];
+                        if w > 0.0 {
+                            kr[i] = true;
+                            xr[i] = (val[p] + val[p + 1] + val[p + sf] + val[p + sf + 1]) * (1.0 / w);
+                        }
+                        continue;
+                    }
                     let uv = gc.uv(i, j);
                     let w = sample(&gf, &ind, face, uv);
                     if w > 0.0 {
