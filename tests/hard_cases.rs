@@ -704,20 +704,13 @@ fn fireflies_in_the_reflection_pass() {
     let o = run("fireflies", &r);
     // Finite, unedited pixels exact (checked by `run`), fallbacks rare on a sphere.
     assert!(o.fallback(ID).reflection_fallback * 20 < o.fallback(ID).reshaded);
-    // Known weakness: partial reconstruction interpolates a firefly corner over its
-    // polygons, and every edited pixel whose r~ lands there picks it up (measured: mean
-    // 1.11×, p95 3.5× doing nothing; 163 of 8920 edited pixels get an error above 0.5
-    // that the beauty does not have, e.g. pixel (76, 55): out (31.6, 29.6, 25.7), truth
-    // (2.17, 2.04, 1.78)). Bounded here so it cannot grow unnoticed; the target is
-    // `fireflies_do_not_spread_into_the_reflection_map`.
-    assert_error("fireflies", &o, 1.25, 4.0);
-}
-
-#[test]
-#[ignore = "known weakness: fireflies in R0 spread into the reflection map (no outlier rejection)"]
-fn fireflies_do_not_spread_into_the_reflection_map() {
-    let o = run("fireflies", &noisy_sphere(FIREFLIES));
-    assert_error("fireflies", &o, 1.0, 1.0);
+    // Outlier rejection before partial reconstruction (`reflection::despeckle`) keeps the
+    // fireflies out of the map. Measured: mean 0.13×, p95 0.80× doing nothing. Without it
+    // a firefly corner spread over its polygons to every edited pixel whose r~ landed
+    // there: mean 1.11×, p95 3.5× doing nothing, 163 of 8920 edited pixels with an error
+    // above 0.5 that the beauty does not have (pixel (76, 55): out (31.6, 29.6, 25.7),
+    // truth (2.17, 2.04, 1.78)).
+    assert_error("fireflies", &o, 0.25, 1.0);
 }
 
 #[test]

@@ -4,6 +4,7 @@
 //! ([`super::confidence`]).
 
 use super::confidence::distance_to_known;
+use super::despeckle::reject_fireflies;
 use super::holefill::{fill_holes, HoleFillOptions, HoleFillReport};
 use super::map::{MapGeometry, SphereMap};
 use super::partial::{gather_object, map_size_for_footprint, partial_reconstruction, PartialOptions, PartialReport};
@@ -184,7 +185,8 @@ pub fn reconstruct_reflection(
     if share < opts.negligible_share() {
         return Ok(Err(NoReflection::Negligible { share }));
     }
-    let Some(px) = gather_object(frame, id, &opts.partial)? else { return Ok(Err(NoReflection::NoCoverage)) };
+    let Some(mut px) = gather_object(frame, id, &opts.partial)? else { return Ok(Err(NoReflection::NoCoverage)) };
+    reject_fireflies(&mut px);
     let size = opts.map_size.unwrap_or_else(|| map_size_for_footprint(px.report.pixels));
     let geometry = MapGeometry::new(size)?;
     let mut partial = partial_reconstruction(&px, geometry, &opts.partial)?;

@@ -5,6 +5,7 @@
 //! that are far apart in the image.
 
 pub mod confidence;
+pub mod despeckle;
 pub mod environment;
 pub mod holefill;
 pub mod map;
