@@ -48,7 +48,7 @@ pub fn reject_fireflies(px: &mut ObjectPixels) -> usize {
                     let k = y * w + x;
                     px.rectified[k]?;
                     let b = brightness(px.value[k]);
-                    if !(b > 0.0) {
+                    if b.is_nan() || b <= 0.0 {
                         return None;
                     }
                     let mut near = [Vec3::ZERO; 8];
