@@ -316,7 +316,6 @@ const CHUNK: usize = 64;
 struct Pending {
     x: usize,
     object: usize,
-    d0: Vec3,
 }
 
 /// The constants of a map's bilinear footprints (see [`MapGeometry::footprint`]).
@@ -450,6 +449,13 @@ struct Lanes {
     /// View vectors, then reflected directions r~.
     v: [[f32; CHUNK]; 3],
     nu: [f32; CHUNK],
+    /// D0, the diffuse colour ρ and the ambient occlusion αD.
+    d0: [[f32; CHUNK]; 3],
+    rho: [[f32; CHUNK]; 3],
+    ao: [f32; CHUNK],
+    /// The diffuse confidence cD, then D~.
+    c_d: [f32; CHUNK],
+    d_tilde: [[f32; CHUNK]; 3],
     normal_distance: FootprintLanes,
     reflection: FootprintLanes,
 }
@@ -464,6 +470,11 @@ impl Lanes {
             px: [0.0; CHUNK],
             v: [[0.0; CHUNK]; 3],
             nu: [0.0; CHUNK],
+            d0: [[0.0; CHUNK]; 3],
+            rho: [[0.0; CHUNK]; 3],
+            ao: [0.0; CHUNK],
+            c_d: [0.0; CHUNK],
+            d_tilde: [[0.0; CHUNK]; 3],
             normal_distance: FootprintLanes::new(),
             reflection: FootprintLanes::new(),
         })
@@ -514,6 +525,63 @@ impl Lanes {
                     let r = 1.0 / ((a * a + b * b) + c * c).sqrt();
                     (self.v[0][k], self.v[1][k], self.v[2][k]) = (a * r, b * r, c * r);
                 }
+            }
+        }
+    }
+
+    /// cD and D~ of lanes `k0..k1`, all of one object with diffuse environment `sh`; `nd` is
+    /// the normal-distance texel of each lane, `None` where the object has no such map.
+    /// Operation for operation the per-pixel `D(ñ) − D(n)` ([`ShRgb::eval_difference`]),
+    /// `ρ·` and the Eq. 5.3 blend, channel by channel.
+    #[allow(clippy::needless_range_loop)]
+    #[inline(always)]
+    fn diffuse(&mut self, k0: usize, k1: usize, sh: &ShRgb, nd: Option<&[f32; CHUNK]>, falloff: Falloff) {
+        let k1 = k1.min(CHUNK);
+        let k0 = k0.min(k1);
+        match nd {
+            Some(nd) => {
+                for k in k0..k1 {
+                    self.c_d[k] = falloff.at(nd[k]);
+                }
+            }
+            None => self.c_d[k0..k1].fill(1.0),
+        }
+        match sh.order2_premultiplied() {
+            Some(p) => {
+                let (a, b) = (&self.m, &self.n);
+                for c in 0..3 {
+                    let q: [f32; 9] = std::array::from_fn(|i| p[i][c]);
+                    let out = &mut self.d_tilde[c];
+                    for k in k0..k1 {
+                        let (ax, ay, az) = (a[0][k], a[1][k], a[2][k]);
+                        let (bx, by, bz) = (b[0][k], b[1][k], b[2][k]);
+                        out[k] = q[1] * (ay - by)
+                            + q[2] * (az - bz)
+                            + q[3] * (ax - bx)
+                            + q[4] * (ax * ay - bx * by)
+                            + q[5] * (ay * az - by * bz)
+                            + q[6] * (3.0 * (az * az - bz * bz))
+                            + q[7] * (ax * az - bx * bz)
+                            + q[8] * ((ax * ax - ay * ay) - (bx * bx - by * by));
+                    }
+                }
+            }
+            None => {
+                for k in k0..k1 {
+                    let d = sh.eval_difference(self.m(k), self.n(k));
+                    (self.d_tilde[0][k], self.d_tilde[1][k], self.d_tilde[2][k]) = (d.x, d.y, d.z);
+                }
+            }
+        }
+        for c in 0..3 {
+            for k in k0..k1 {
+                let d0 = self.d0[c][k];
+                let delta = self.d_tilde[c][k] * self.rho[c][k];
+                // `Vec3::max`'s select: NaN and −0 give +0.
+                let sum = d0 + delta;
+                let clamped = if sum > 0.0 { sum } else { 0.0 };
+                let blended = d0 + (self.c_d[k] * self.ao[k]) * (clamped - d0);
+                self.d_tilde[c][k] = if self.c_d[k] > 0.0 { blended } else { d0 };
             }
         }
     }
@@ -729,7 +797,12 @@ fn row_kernel(ctx: &RowContext, y: usize, out_row: &mut [f32], oc: usize) -> ([u
                 } else if let Ok(m_len2) = decoder.length_squared(m_raw) {
                     local[1] += 1;
                     let k = np;
-                    pending[k] = Pending { x, object: env_index, d0 };
+                    pending[k] = Pending { x, object: env_index };
+                    let rho = diffuse.color(x);
+                    for c in 0..3 {
+                        (lanes.d0[c][k], lanes.rho[c][k]) = (d0[c], rho[c]);
+                    }
+                    lanes.ao[k] = ao.at(x);
                     for c in 0..3 {
                         (lanes.n[c][k], lanes.m[c][k]) = (n_raw[c], m_raw[c]);
                     }
@@ -774,20 +847,25 @@ fn row_kernel(ctx: &RowContext, y: usize, out_row: &mut [f32], oc: usize) -> ([u
                     r_values[k] = map.sample_footprint(lanes.reflection.get(k));
                 }
             }
-            // Pass 4: shading and composition.
+            // Pass 4: the diffuse term in lanes, one run of pixels of one object at a time.
+            let mut k0 = 0;
+            while k0 < np {
+                let object = pending[k0].object;
+                let k1 = k0 + pending[k0..np].iter().take_while(|p| p.object == object).count();
+                let t = &objects[object];
+                let nd = t.normal_distance.map(|_| &nd_values);
+                lanes.diffuse(k0, k1, t.diffuse, nd, conf.diffuse);
+                k0 = k1;
+            }
+            // Pass 5: the reflection term and composition.
             for (k, p) in pending[..np].iter().enumerate() {
                 let (x, t) = (p.x, &objects[p.object]);
-                let d0 = p.d0;
+                let d0 = Vec3::new(lanes.d0[0][k], lanes.d0[1][k], lanes.d0[2][k]);
                 let mut counts = [1usize, 0, 0, 0];
-                let c_d = if t.normal_distance.is_some() { conf.diffuse.at(nd_values[k]) } else { 1.0 };
-                if c_d < 1.0 {
+                if lanes.c_d[k] < 1.0 {
                     counts[1] = 1;
                 }
-                let mut d_tilde = d0;
-                if c_d > 0.0 {
-                    let delta = t.diffuse.eval_difference(lanes.m(k), lanes.n(k)) * diffuse.color(x);
-                    d_tilde = d0 + (c_d * ao.at(x)) * ((d0 + delta).max(Vec3::ZERO) - d0);
-                }
+                let d_tilde = Vec3::new(lanes.d_tilde[0][k], lanes.d_tilde[1][k], lanes.d_tilde[2][k]);
                 let mut r_pair = None;
                 if let (Some(_), Some(rrow)) = (t.reflection, &reflection) {
                     counts[3] = 1;

@@ -332,6 +332,13 @@ impl ShRgb {
         ShRgb { order, coeffs, fast2 }
     }
 
+    /// The order-2 coefficients premultiplied by the basis constants (RGB in `xyz`, `w` = 0)
+    /// that [`ShRgb::eval`] and [`ShRgb::eval_difference`] use; `None` for other orders.
+    #[inline]
+    pub fn order2_premultiplied(&self) -> Option<&[Vec4; 9]> {
+        self.fast2.as_ref()
+    }
+
     /// From three `f64` channels (r, g, b), each `num_coeffs(order)` long (rounded to f32).
     pub fn from_channels(order: usize, channels: [&[f64]; 3]) -> Result<Self> {
         check_order(order)?;
