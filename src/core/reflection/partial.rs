@@ -790,10 +790,6 @@ struct Corner {
     valid: bool,
     /// The stored rectified normal.
     n32: Vec3,
-    /// The unit rectified normal in f64 and its gnomonic point `g` (front-face
-    /// coordinates), exactly as [`Polygon::new`] computes them.
-    n: DVec3,
-    g: DVec2,
     /// For the quick rejection of polygons that hold no texel centre, in f32: `|g|²`, and
     /// the texel coordinates of `g` on the front face and of `g/|g|²` on the back face.
     g2: f32,
@@ -805,18 +801,9 @@ impl Corner {
     #[inline]
     fn of(rectified: Option<Vec3>, grid: &Grid) -> Corner {
         let Some(r) = rectified else { return Corner::default() };
-        let n = r.as_dvec3().normalize();
         let g32 = Vec2::new(r.x, r.y) / r.z;
         let g2 = g32.length_squared();
-        Corner {
-            valid: true,
-            n32: r,
-            n,
-            g: DVec2::new(n.x, n.y) / n.z,
-            g2,
-            front: grid.texel(g32),
-            back: grid.texel(g32 / g2),
-        }
+        Corner { valid: true, n32: r, g2, front: grid.texel(g32), back: grid.texel(g32 / g2) }
     }
 }
 
@@ -976,6 +963,247 @@ impl Hull {
     }
 }
 
+/// Absolute error bound of the f32 gnomonic coordinates of [`FastPolygon`] (corners and
+/// texel directions, about the polygon's centre): each is a quotient of dot products of
+/// vectors of length ≤ √2 whose f32 terms and sums err by a few ulps of 1 (≈ 1.2e-7 each).
+/// `quick_interpolation_agrees_with_the_exact_one` measures weights off by at most
+/// ≈ 1.7e-7 / width, so the margin `4·FAST_PLANE_ERROR / width` has a factor 20 to spare
+/// (the test asserts 8).
+const FAST_PLANE_ERROR: f32 = 1e-6;
+
+/// Largest decision margin (in bilinear or barycentric coordinates) for which
+/// [`FastPolygon`] is used; polygons with a larger one (tiny or slivers, so thin that f32
+/// cannot place a texel in them reliably) take the exact path for every texel.
+const FAST_MAX_MARGIN: f32 = 0.02;
+
+/// What the f32 interpolation found at a texel.
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Fast {
+    /// Certainly inside (the exact test accepts), with the interpolation weights.
+    Inside([f32; 4]),
+    /// Certainly outside (the exact test rejects).
+    Outside,
+    /// Too close to the polygon's boundary (or a degenerate case) to tell in f32: the exact
+    /// test decides.
+    Undecided,
+}
+
+/// [`Polygon`] in f32, for the texels clearly inside or outside: the same method (the
+/// gnomonic projection about the polygon's centre, bilinear coordinates for a quad,
+/// normalized spherical barycentrics for a triangle), from the stored f32 rectified normals.
+///
+/// Both projections are invariant to the scale of the projected vector, so a texel's
+/// direction enters unnormalized: `(u, v, 1)` on the front face and `(u, v, u² + v²)` on the
+/// back face (see [`texel_rectified`]), and the frame `e1, e2` only needs to be orthonormal
+/// (bilinear and barycentric coordinates are invariant to rotations of the plane).
+///
+/// Error bound: corners and texel are placed in the plane within [`FAST_PLANE_ERROR`], so a
+/// coordinate errs by at most about that over the polygon's width `2·area / longest side`
+/// (times a small factor for the bilinear solve); `margin` is 4 times that. A coordinate
+/// within `margin` of the inside test's bounds leaves the decision to the exact test, so the
+/// fast path accepts and rejects exactly the texels the exact test does, and the values it
+/// gives differ from the exact ones by the f32 rounding of the texel's place in the polygon
+/// (relative `FAST_PLANE_ERROR / width` of the corners' spread in value, ~1e-3 of a texel
+/// at map size 512).
+struct FastPolygon {
+    count: usize,
+    centre: Vec3,
+    e1: Vec3,
+    e2: Vec3,
+    /// Corners in the tangent plane, and their rectified normals · centre.
+    plane: [Vec2; 4],
+    corner_dot: [f32; 4],
+    /// Twice the signed area of a triangle (unused for quads).
+    area2: f32,
+    margin: f32,
+    /// Corner values, and corner pixel centres relative to `base` (the block's first pixel
+    /// centre, frame coordinates).
+    value: [Vec3; 4],
+    offset: [Vec2; 4],
+    base: Vec2,
+}
+
+impl FastPolygon {
+    /// The polygon of corners `c` (box indices `corners`, block offsets `offsets`), or
+    /// `None` when the exact path must decide: when the f32 size and weight tests are within
+    /// their rounding of the limits of [`SizeLimits`], or when the polygon is too small or
+    /// thin for f32 (its margin exceeds [`FAST_MAX_MARGIN`]). `Some` implies that
+    /// [`Polygon::from_normals`] gives a polygon.
+    #[inline]
+    #[allow(clippy::too_many_arguments)]
+    fn new(
+        px: &ObjectPixels,
+        p: PolygonRef,
+        c: &[&Corner],
+        corners: &[usize; 4],
+        offsets: &[Vec2; 4],
+        limits: &FastLimits,
+    ) -> Option<FastPolygon> {
+        let count = c.len();
+        let mut min_dot = 1.0f32;
+        for i in 0..count {
+            for j in i + 1..count {
+                min_dot = min_dot.min(c[i].n32.dot(c[j].n32));
+            }
+        }
+        // The f32 dot of the stored unit normals is within 1e-6 of the f64 one of their
+        // normalized forms; the margins of 1e-5 keep both tests of `SizeLimits` certain.
+        if min_dot.is_nan() || min_dot <= limits.cos_max + 1e-5 {
+            return None;
+        }
+        if limits.eta > 0.0 {
+            let d = min_dot - 1e-5;
+            let t = 0.5 * (2.0 - 2.0 * d).max(0.0).sqrt() * 1.001 + 1e-6;
+            if !(t < 0.49 && limits.eta * t / (1.0 - t) < 690.0) {
+                return None;
+            }
+        }
+        let centre = c.iter().map(|k| k.n32).sum::<Vec3>().normalize();
+        let e1 = centre.any_orthonormal_vector();
+        let e2 = centre.cross(e1);
+        let mut plane = [Vec2::ZERO; 4];
+        let mut corner_dot = [1.0f32; 4];
+        let mut value = [Vec3::ZERO; 4];
+        for k in 0..count {
+            let n = c[k].n32;
+            let d = n.dot(centre);
+            corner_dot[k] = d;
+            plane[k] = Vec2::new(n.dot(e1), n.dot(e2)) / d;
+            value[k] = px.value[corners[k]];
+        }
+        let (area2, longest) = if count == 3 {
+            let [a, b, c, _] = plane;
+            let longest = (b - a).length().max((c - b).length()).max((a - c).length());
+            ((b - a).perp_dot(c - a), longest)
+        } else {
+            let [a, b, c, d] = plane;
+            let longest = [b - a, c - b, d - c, a - d, c - a, d - b].iter().map(|v| v.length()).fold(0.0, f32::max);
+            ((c - a).perp_dot(d - b), longest)
+        };
+        let width = area2.abs() / longest;
+        let margin = 4.0 * FAST_PLANE_ERROR / width;
+        if margin.is_nan() || margin > FAST_MAX_MARGIN {
+            return None;
+        }
+        let base = Vec2::new((px.x0 + p.x as usize) as f32 + 0.5, (px.y0 + p.y as usize) as f32 + 0.5);
+        Some(FastPolygon { count, centre, e1, e2, plane, corner_dot, area2, margin, value, offset: *offsets, base })
+    }
+
+    /// The interpolation weights at the (unnormalized) direction `p`, as far as f32 can
+    /// tell.
+    #[inline]
+    fn coordinates(&self, p: Vec3) -> Fast {
+        let d = p.dot(self.centre);
+        // Texels that reach this are next to the polygon, so d ≈ |p|; anything else is left
+        // to the exact test (which rejects d ≤ 0).
+        if !(d > 0.0 && d * d > 0.25 * p.length_squared()) {
+            return Fast::Undecided;
+        }
+        let q = Vec2::new(p.dot(self.e1), p.dot(self.e2)) / d;
+        let m = self.margin;
+        if self.count == 3 {
+            let [a, b, c, _] = self.plane;
+            let mu = [
+                (b - q).perp_dot(c - q) / self.area2,
+                (c - q).perp_dot(a - q) / self.area2,
+                (a - q).perp_dot(b - q) / self.area2,
+            ];
+            if mu.iter().any(|&v| v < -m) {
+                return Fast::Outside;
+            }
+            // Written so that NaN is undecided.
+            if !mu.iter().all(|&v| v >= m) {
+                return Fast::Undecided;
+            }
+            let l = [mu[0] / self.corner_dot[0], mu[1] / self.corner_dot[1], mu[2] / self.corner_dot[2]];
+            let s = l[0] + l[1] + l[2];
+            Fast::Inside([l[0] / s, l[1] / s, l[2] / s, 0.0])
+        } else {
+            fast_bilinear(self.plane, q, m)
+        }
+    }
+
+    /// The value and image position blended with the weights `lambda`.
+    #[inline]
+    fn blend(&self, lambda: &[f32; 4]) -> (Vec3, Vec2) {
+        let mut value = Vec3::ZERO;
+        let mut pos = Vec2::ZERO;
+        for ((&v, &o), &l) in self.value.iter().zip(&self.offset).zip(lambda).take(self.count) {
+            value += v * l;
+            pos += o * l;
+        }
+        (value, self.base + pos)
+    }
+}
+
+/// [`inverse_bilinear`] in f32 with decision margin `m` on `s` and `t`: the same roots in
+/// the same order (the quadratic's roots by the cancellation-free formula), each classified
+/// as inside, outside or undecided; the first root not outside decides.
+#[inline]
+fn fast_bilinear(p: [Vec2; 4], q: Vec2, m: f32) -> Fast {
+    let e = p[1] - p[0];
+    let f = p[3] - p[0];
+    let g = p[0] - p[1] + p[2] - p[3];
+    let h = q - p[0];
+    let k2 = g.perp_dot(f);
+    let k1 = e.perp_dot(f) + h.perp_dot(g);
+    let k0 = h.perp_dot(e);
+    let disc = k1 * k1 - 4.0 * k0 * k2;
+    // No real root or a near double one (folded quads, whose roots f32 places poorly), or
+    // NaN: the exact test decides.
+    if disc.is_nan() || disc < 0.01 * k1 * k1 {
+        return Fast::Undecided;
+    }
+    let w = disc.sqrt();
+    // The reference's roots (−k1 ∓ w)/(2·k2), in that order; where k2 ≈ 0 (near
+    // parallelograms) the second form's root is −k0/k1 and the other one is far outside.
+    let big = -0.5 * (k1 + w.copysign(k1));
+    let (near, far) = (k0 / big, big / k2);
+    let roots = if k1 >= 0.0 { [far, near] } else { [near, far] };
+    let classify = |v: f32| {
+        if v < -m || v > 1.0 + m {
+            Some(false)
+        } else if v >= m && v <= 1.0 - m {
+            Some(true)
+        } else {
+            None
+        }
+    };
+    for t in roots {
+        // A root beyond the face (or infinite) is outside; NaN is undecided.
+        if t.abs() > 2.0 {
+            continue;
+        }
+        match classify(t) {
+            None => return Fast::Undecided,
+            Some(false) => continue,
+            Some(true) => {}
+        }
+        let den = e + g * t;
+        let num = h - f * t;
+        let s = if den.x.abs() >= den.y.abs() { num.x / den.x } else { num.y / den.y };
+        if s.abs() > 2.0 {
+            // Outside, whatever t; a tiny denominator there is undecided.
+            if den.abs().max_element() * 1e3 < e.abs().max_element() {
+                return Fast::Undecided;
+            }
+            continue;
+        }
+        match classify(s) {
+            None => return Fast::Undecided,
+            Some(false) => continue,
+            Some(true) => return Fast::Inside([(1.0 - s) * (1.0 - t), s * (1.0 - t), s * t, (1.0 - s) * t]),
+        }
+    }
+    Fast::Outside
+}
+
+/// The limits of [`SizeLimits`] in f32.
+struct FastLimits {
+    cos_max: f32,
+    eta: f32,
+}
+
 /// One texel's share of one polygon, in polygon order: the interpolated value and image
 /// position (rounded to f32), and the polygon, so that texels covered more than once can be
 /// blended exactly (Eq. 5.2) afterwards.
@@ -1008,6 +1236,7 @@ struct Raster<'a> {
     /// The size limit as the polygon count has it (f32 cosine, on the stored normals).
     cos_max: f32,
     limits: SizeLimits,
+    fast_limits: FastLimits,
 }
 
 /// Rasterizes the polygons of block rows `rows` (see the module documentation).
@@ -1067,11 +1296,13 @@ fn rasterize(r: &Raster, p: PolygonRef, idx: [usize; 4], block: &[&Corner; 4], o
     let (px, geometry, grid) = (r.px, &r.geometry, &r.grid);
     let mut corners = [0usize; 4];
     let mut c: [&Corner; 4] = [block[0]; 4];
+    let mut offsets = [Vec2::ZERO; 4];
     let mut count = 0;
     for k in 0..4 {
         if k != omit {
             corners[count] = idx[k];
             c[count] = block[k];
+            offsets[count] = Vec2::new(CORNERS[k].0 as f32, CORNERS[k].1 as f32);
             count += 1;
         }
     }
@@ -1094,14 +1325,18 @@ fn rasterize(r: &Raster, p: PolygonRef, idx: [usize; 4], block: &[&Corner; 4], o
         return;
     }
     let hull = Hull::new(c);
-    // The exact polygon, built at the first texel that passes the quick test.
+    // The f32 polygon, built at the first texel that passes the quick test (`None` inside:
+    // the exact path decides every texel), and the exact one, built at the first texel the
+    // f32 one leaves undecided.
+    let mut fast: Option<Option<FastPolygon>> = None;
     let mut poly: Option<Polygon> = None;
     let build = || {
         let mut n = [DVec3::ZERO; 4];
         let mut g = [DVec2::ZERO; 4];
         for k in 0..count {
-            n[k] = c[k].n;
-            g[k] = c[k].g;
+            // As `Polygon::new` computes them.
+            n[k] = c[k].n32.as_dvec3().normalize();
+            g[k] = DVec2::new(n[k].x, n[k].y) / n[k].z;
         }
         Polygon::from_normals(px, p, corners, count, &n, &g, &r.limits)
     };
@@ -1131,6 +1366,27 @@ fn rasterize(r: &Raster, p: PolygonRef, idx: [usize; 4], block: &[&Corner; 4], o
                 };
                 if hull.excludes(at) {
                     continue;
+                }
+                let quick = fast.get_or_insert_with(|| FastPolygon::new(px, p, c, &corners, &offsets, &r.fast_limits));
+                if let Some(quick) = quick {
+                    let dir = match face {
+                        Face::Front => Vec3::new(uv.x, uv.y, 1.0),
+                        Face::Back => Vec3::new(uv.x, uv.y, r2),
+                    };
+                    match quick.coordinates(dir) {
+                        Fast::Outside => continue,
+                        Fast::Inside(lambda) => {
+                            let (value, pos) = quick.blend(&lambda);
+                            chunk.contributions[face as usize].push(Contribution {
+                                texel: geometry.index(face, i, j) as u32,
+                                polygon: p,
+                                value,
+                                pos,
+                            });
+                            continue;
+                        }
+                        Fast::Undecided => {}
+                    }
                 }
                 if poly.is_none() {
                     poly = build();
@@ -1164,6 +1420,7 @@ pub fn partial_reconstruction(px: &ObjectPixels, geometry: MapGeometry, opts: &P
         grid: Grid::new(&geometry),
         cos_max: opts.max_polygon_angle.cos(),
         limits: SizeLimits::new(opts),
+        fast_limits: FastLimits { cos_max: opts.max_polygon_angle.cos(), eta: opts.eta },
     };
     let mut report = px.report;
     let blocks = if px.width < 2 || px.height < 2 { 0 } else { px.height - 1 };
@@ -1571,6 +1828,104 @@ mod tests {
         assert!(checked > 2000 && skipped_faces > 100, "{checked} covered texels, {skipped_faces} faces skipped");
     }
 
+    /// Random small quads and triangles (at all distances from the rim of rectified
+    /// directions) and directions in and around them: the f32 interpolation decides only
+    /// where the exact test agrees, within an eighth of its margin of the exact weights.
+    #[test]
+    fn quick_interpolation_agrees_with_the_exact_one() {
+        let mut state = 0x9e37_79b9_7f4a_7c15u64;
+        let mut rand = || {
+            state ^= state >> 12;
+            state ^= state << 25;
+            state ^= state >> 27;
+            (state.wrapping_mul(0x2545_f491_4f6c_dd1d) >> 11) as f64 / (1u64 << 53) as f64
+        };
+        let limits = FastLimits { cos_max: PartialOptions::default().max_polygon_angle.cos(), eta: 200.0 };
+        let grid = Grid::new(&MapGeometry::new(64).unwrap());
+        let (mut decided, mut undecided, mut inside, mut worst) = (0usize, 0usize, 0usize, 0.0f64);
+        for k in 0..4000 {
+            let theta = (1.0 + 88.9 * rand()).to_radians();
+            let phi = std::f64::consts::TAU * rand();
+            let c = DVec3::new(theta.sin() * phi.cos(), theta.sin() * phi.sin(), theta.cos());
+            let e1 = c.any_orthonormal_vector();
+            let e2 = c.cross(e1);
+            let size = 0.0003 + 0.02 * rand() * rand();
+            let base = [(-1.0, -1.0), (1.0, -1.0), (1.0, 1.0), (-1.0, 1.0)];
+            let jitter = if k % 5 == 0 { 1.5 } else { 0.5 };
+            let rect = base.map(|(a, b)| {
+                let (ja, jb) = (jitter * (rand() - 0.5), jitter * (rand() - 0.5));
+                let n = (c + e1 * (a + ja) * size + e2 * (b + jb) * size).normalize().as_vec3();
+                n / n.length()
+            });
+            if rect.iter().any(|n| n.z <= 1e-3) {
+                continue;
+            }
+            let px = ObjectPixels {
+                x0: 100,
+                y0: 200,
+                width: 2,
+                height: 2,
+                rectified: vec![Some(rect[0]), Some(rect[1]), Some(rect[3]), Some(rect[2])],
+                normal: vec![Vec3::Z; 4],
+                value: vec![Vec3::new(0.2, 1.0, 3.0), Vec3::new(0.3, 0.8, 2.5), Vec3::ONE, Vec3::ZERO],
+                depth: vec![1.0; 4],
+                report: PartialReport::default(),
+            };
+            let omit = if k % 3 == 0 { (k / 3 % 4) as u8 } else { 4 };
+            let p = PolygonRef { x: 0, y: 0, omit };
+            let Some(exact) = Polygon::new(&px, p, &PartialOptions::default()) else { continue };
+            let all: Vec<Corner> = px.rectified.iter().map(|&r| Corner::of(r, &grid)).collect();
+            let (corners, count) = corner_indices(&px, p);
+            let cs: Vec<&Corner> = corners[..count].iter().map(|&i| &all[i]).collect();
+            let mut offsets = [Vec2::ZERO; 4];
+            let mut m = 0;
+            for (kk, (dx, dy)) in CORNERS.iter().enumerate() {
+                if kk as u8 != omit {
+                    offsets[m] = Vec2::new(*dx as f32, *dy as f32);
+                    m += 1;
+                }
+            }
+            let Some(quick) = FastPolygon::new(&px, p, &cs, &corners, &offsets, &limits) else { continue };
+            for _ in 0..40 {
+                // A direction in the polygon's neighbourhood, on the front (z = 1) or back
+                // (z = |g|²) form of its texel.
+                let (a, b) = (3.0 * (rand() - 0.5), 3.0 * (rand() - 0.5));
+                let d = (c + e1 * a * size + e2 * b * size).normalize();
+                let g = (d.x / d.z, d.y / d.z);
+                let dir = if rand() < 0.5 {
+                    Vec3::new(g.0 as f32, g.1 as f32, 1.0)
+                } else {
+                    let r2 = g.0 * g.0 + g.1 * g.1;
+                    let (u, v) = ((g.0 / r2) as f32, (g.1 / r2) as f32);
+                    Vec3::new(u, v, u * u + v * v)
+                };
+                let want = exact.coordinates(dir.as_dvec3().normalize());
+                match quick.coordinates(dir) {
+                    Fast::Undecided => undecided += 1,
+                    Fast::Outside => {
+                        decided += 1;
+                        assert!(want.is_none(), "polygon {k}: {dir} rejected, exact {want:?}");
+                    }
+                    Fast::Inside(l) => {
+                        decided += 1;
+                        inside += 1;
+                        let want = want.unwrap_or_else(|| panic!("polygon {k}: {dir} accepted, exact rejects"));
+                        for (x, y) in l.iter().zip(want) {
+                            worst = worst.max((*x as f64 - y).abs() / quick.margin as f64);
+                        }
+                        let (value, pos) = quick.blend(&l);
+                        let (v64, p64) = exact.blend(&px, &want);
+                        assert!((value.as_dvec3() - v64).abs().max_element() < 4.0 * quick.margin as f64 / 8.0 + 1e-6);
+                        assert!((pos.as_dvec2() - p64).abs().max_element() < 2.0 * quick.margin as f64 / 8.0 + 1e-4);
+                    }
+                }
+            }
+        }
+        assert!(worst <= 0.125, "weights off by {worst} of the margin");
+        assert!(decided > 50_000 && inside > 10_000 && undecided * 10 < decided, "{decided} {inside} {undecided}");
+        println!("decided {decided}, inside {inside}, undecided {undecided}, worst {worst} of the margin");
+    }
+
     /// A bumpy object with a crease and a depth step, so that it has triangles at patch
     /// borders, folds of the reflection and texels on both faces.
     fn bumpy_object(width: usize, height: usize) -> ObjectPixels {
@@ -1635,21 +1990,73 @@ mod tests {
                 assert_eq!(new.report, reference.report, "{name} at {size}");
                 assert_eq!(new.known, reference.known, "{name} at {size}");
                 assert!(new.report.triangles > 0 || name == "sphere", "{name}: {:?}", new.report);
+                // Texels the f32 interpolation decides take weights off by the f32 rounding
+                // of the texel's place in the polygon, at most ≈ 1.7e-7 / width
+                // (`quick_interpolation_agrees_with_the_exact_one`); these objects' polygons
+                // are wider than 2e-3 rad, so the weights are within 1e-4 and a value within
+                // 1e-4 of the largest difference between two connected pixels' values,
+                // a position within 2e-4 px (corners are at most √2 px apart), besides the
+                // final f32 rounding.
+                let mut spread = 0.0f32;
+                for y in 0..px.height - 1 {
+                    for x in 0..px.width - 1 {
+                        let k = y * px.width + x;
+                        for m in [k + 1, k + px.width, k + px.width + 1] {
+                            if px.rectified[k].is_some() && px.rectified[m].is_some() {
+                                spread = spread.max((px.value[k] - px.value[m]).abs().max_element());
+                            }
+                        }
+                    }
+                }
+                let (mut worst_value, mut worst_pos) = (0.0f32, 0.0f32);
                 for k in 0..g.len() {
                     let (a, b) = (new.values.texels()[k], reference.values.texels()[k]);
                     let (p, q) = (new.positions.texels()[k], reference.positions.texels()[k]);
-                    let close = |d: f32, m: f32| d <= 2e-7 * m.max(1.0);
-                    assert!(
-                        close((a - b).abs().max_element(), b.abs().max_element()),
-                        "{name} at {size}, {k}: {a} vs {b}"
-                    );
-                    assert!(
-                        close((p - q).abs().max_element(), q.abs().max_element()),
-                        "{name} at {size}, {k}: {p} vs {q}"
-                    );
+                    let dv = (a - b).abs().max_element() - 2e-7 * b.abs().max_element().max(1.0);
+                    let dp = (p - q).abs().max_element() - 2e-7 * q.abs().max_element().max(1.0);
+                    worst_value = worst_value.max(dv / spread);
+                    worst_pos = worst_pos.max(dp);
+                    assert!(dv <= 1e-4 * spread, "{name} at {size}, {k}: {a} vs {b}");
+                    assert!(dp <= 2e-4, "{name} at {size}, {k}: {p} vs {q}");
                 }
+                println!("{name} at {size}: value error ≤ {worst_value:e} of {spread}, position {worst_pos:e} px");
             }
         }
+    }
+
+    /// Timing of gather + partial reconstruction for an orthographic sphere of 1000 px
+    /// diameter at map size 512 (the reflection bench's object):
+    /// `cargo test --release --lib time_gather_and_partial -- --ignored --nocapture`.
+    #[test]
+    #[ignore]
+    fn time_gather_and_partial() {
+        use crate::core::frame::ShadingInput;
+        use crate::core::image::ImageView;
+        let env = |r: Vec3| Vec3::new(0.5 + 0.3 * r.x, 0.4 + 0.2 * r.y * r.z, 0.3 + 0.25 * r.z);
+        let size = 1080;
+        let (normal, refl) = sphere_frame(size, 500.0, env);
+        let nv = ImageView::packed("normal", &normal, size, size, 3).unwrap();
+        let rv = ImageView::packed("reflection", &refl, size, size, 3).unwrap();
+        let mut frame = FrameInputs::new(rv, ShadingInput::Total { shading: rv, color: None }, nv);
+        frame.reflection = Some(ShadingInput::Total { shading: rv, color: None });
+        let opts = PartialOptions::default();
+        let g = MapGeometry::new(512).unwrap();
+        let (mut gather, mut partial) = (Vec::new(), Vec::new());
+        for _ in 0..15 {
+            let t = std::time::Instant::now();
+            let px = gather_object(&frame, 0.0, &opts).unwrap().unwrap();
+            let t1 = t.elapsed().as_secs_f64() * 1e3;
+            let m = partial_reconstruction(&px, g, &opts).unwrap();
+            gather.push(t1);
+            partial.push(t.elapsed().as_secs_f64() * 1e3 - t1);
+            assert!(m.report.known_texels > 0);
+        }
+        gather.sort_by(f64::total_cmp);
+        partial.sort_by(f64::total_cmp);
+        println!(
+            "gather median {:.1} ms (min {:.1}), partial median {:.1} ms (min {:.1})",
+            gather[7], gather[0], partial[7], partial[0]
+        );
     }
 
     #[test]
