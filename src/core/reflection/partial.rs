@@ -57,10 +57,14 @@
 //! pixel's texel coordinates on both faces (of `g` and `g/|g|²`) are therefore computed
 //! once, in f32, and a polygon whose f32 box (widened to cover the rounding) holds no texel
 //! centre on a face is dropped for that face without further work. The texels of the box
-//! are tested against the polygon's edges in f32 (with a margin), and only those that may
-//! be inside get the exact f64 polygon, containment test and interpolation; the exact f64
-//! bounds are only computed where the f32 box does not apply (large back-face polygons,
-//! which need the annular sector).
+//! are tested against the polygon's edges in f32 (with a margin). Those that may be inside
+//! are interpolated in f32 by the same method (`FastPolygon`), which also bounds its
+//! rounding: a texel whose coordinates are within that bound of the polygon's boundary
+//! (about 1 % of those of `quick_interpolation_agrees_with_the_exact_one`) is left to the
+//! exact f64 polygon, containment test and interpolation, so the set of texels each polygon covers is exactly the f64 one, and
+//! the values differ from the f64 ones by f32 rounding of the texel's place in the polygon.
+//! The exact f64 bounds are only computed where the f32 box does not apply (large
+//! back-face polygons, which need the annular sector).
 //! The polygons are visited in pixel order by fixed chunks of block rows, in parallel, and
 //! each chunk lists its texels' interpolated values in that order. A texel covered once
 //! takes its polygon's value (Eq. 5.2 with one term: the weight cancels); texels covered more
