@@ -2028,41 +2028,6 @@ mod tests {
         }
     }
 
-    /// Timing of gather + partial reconstruction for an orthographic sphere of 1000 px
-    /// diameter at map size 512 (the reflection bench's object):
-    /// `cargo test --release --lib time_gather_and_partial -- --ignored --nocapture`.
-    #[test]
-    #[ignore]
-    fn time_gather_and_partial() {
-        use crate::core::frame::ShadingInput;
-        use crate::core::image::ImageView;
-        let env = |r: Vec3| Vec3::new(0.5 + 0.3 * r.x, 0.4 + 0.2 * r.y * r.z, 0.3 + 0.25 * r.z);
-        let size = 1080;
-        let (normal, refl) = sphere_frame(size, 500.0, env);
-        let nv = ImageView::packed("normal", &normal, size, size, 3).unwrap();
-        let rv = ImageView::packed("reflection", &refl, size, size, 3).unwrap();
-        let mut frame = FrameInputs::new(rv, ShadingInput::Total { shading: rv, color: None }, nv);
-        frame.reflection = Some(ShadingInput::Total { shading: rv, color: None });
-        let opts = PartialOptions::default();
-        let g = MapGeometry::new(512).unwrap();
-        let (mut gather, mut partial) = (Vec::new(), Vec::new());
-        for _ in 0..15 {
-            let t = std::time::Instant::now();
-            let px = gather_object(&frame, 0.0, &opts).unwrap().unwrap();
-            let t1 = t.elapsed().as_secs_f64() * 1e3;
-            let m = partial_reconstruction(&px, g, &opts).unwrap();
-            gather.push(t1);
-            partial.push(t.elapsed().as_secs_f64() * 1e3 - t1);
-            assert!(m.report.known_texels > 0);
-        }
-        gather.sort_by(f64::total_cmp);
-        partial.sort_by(f64::total_cmp);
-        println!(
-            "gather median {:.1} ms (min {:.1}), partial median {:.1} ms (min {:.1})",
-            gather[7], gather[0], partial[7], partial[0]
-        );
-    }
-
     #[test]
     fn the_map_is_the_same_whatever_the_thread_count() {
         let px = bumpy_object(150, 110);
