@@ -33,7 +33,7 @@ use super::error::{Error, Result};
 use super::frame::{Channels, FrameInputs, NormalDecoder, WeightRow};
 use super::image::{ImageView, ImageViewMut};
 use super::reconstruct::check_modified;
-use super::reflection::map::{Footprint, MapGeometry, SphereMap};
+use super::reflection::map::{Footprint, MapGeometry, SphereMap, Texel};
 use super::sh::ShRgb;
 use glam::{Mat3, Vec3, Vec4};
 use std::sync::atomic::{AtomicUsize, Ordering::Relaxed};
@@ -679,6 +679,54 @@ fn compose(
     }
 }
 
+/// One chunk's reshaded pixels: their lanes and where they are.
+struct Batch {
+    lanes: Box<Lanes>,
+    pending: [Pending; CHUNK],
+    np: usize,
+    /// Whether any of them has a reflection map (and the frame a reflection pass).
+    any_reflection: bool,
+}
+
+impl Batch {
+    fn new() -> Self {
+        Batch { lanes: Lanes::new(), pending: [Pending::default(); CHUNK], np: 0, any_reflection: false }
+    }
+}
+
+/// Cache-line requests ahead of texel reads, where the CPU has them (every x86-64 CPU).
+#[derive(Clone, Copy)]
+struct Prefetch {
+    #[cfg(target_arch = "x86_64")]
+    sse: Option<pulp::core_arch::x86::Sse>,
+}
+
+impl Prefetch {
+    fn new() -> Self {
+        Prefetch {
+            #[cfg(target_arch = "x86_64")]
+            sse: pulp::core_arch::x86::Sse::try_new(),
+        }
+    }
+
+    /// Requests the lines of the bilinear footprint whose top-left texel is `base` in `map`
+    /// (a hint only: never a fault, whatever the index).
+    #[inline(always)]
+    fn footprint<T: Texel>(&self, map: &SphereMap<T>, base: i32) {
+        #[cfg(target_arch = "x86_64")]
+        if let Some(sse) = self.sse {
+            let t = map.texels().as_ptr();
+            let base = base as usize;
+            let below = base + map.size();
+            for i in [base, base + 1, below, below + 1] {
+                sse._mm_prefetch::<{ std::arch::x86_64::_MM_HINT_T0 }>(t.wrapping_add(i).cast());
+            }
+        }
+        #[cfg(not(target_arch = "x86_64"))]
+        let _ = (map, base);
+    }
+}
+
 /// Adds one reshaded pixel's counters to the row's per-id list.
 #[inline(always)]
 fn count_id(local_ids: &mut IdCounts, object: usize, counts: [usize; 4]) {
@@ -755,96 +803,112 @@ fn row_kernel(ctx: &RowContext, y: usize, out_row: &mut [f32], oc: usize) -> ([u
     }
 
     let mut cached: Option<(u32, Option<usize>)> = None;
-    let mut pending = [Pending::default(); CHUNK];
-    let mut lanes = Lanes::new();
+    let mut batches = [Batch::new(), Batch::new()];
     let mut nd_values = [0.0f32; CHUNK];
     let mut r_values = [Vec4::ZERO; CHUNK];
-    let mut x0 = 0;
-    while x0 < width {
-        let x1 = (x0 + CHUNK).min(width);
-        let mut np = 0;
-        let mut any_reflection = false;
-        // Pass 1: classify; finish every recomposited pixel that is not reshaded.
-        for x in x0..x1 {
-            let Some(id) = ids.at(x) else { continue };
-            let env_index = match cached {
-                Some((k, e)) if k == id.to_bits() => e,
-                _ => {
-                    let e = envs.index_of(id);
-                    cached = Some((id.to_bits(), e));
-                    e
-                }
-            };
-            let (n_raw, m_raw) = (normal.xyz(x), modified.xyz(x));
-            let edited = n_raw != m_raw;
-            let Some(env_index) = env_index else {
-                if edited && decoder.length_squared(n_raw).is_ok() {
-                    local[2] += 1;
-                }
-                continue;
-            };
-            let Ok(n_len2) = decoder.length_squared(n_raw) else { continue };
-            let d0 = diffuse.total(x);
-            if !d0.is_finite() {
-                local[4] += 1;
-                continue;
-            }
-            local[0] += 1;
-            if edited {
-                let n_len = n_len2.sqrt();
-                if n_len < params.min_normal_length {
-                    local[5] += 1;
-                } else if let Ok(m_len2) = decoder.length_squared(m_raw) {
-                    local[1] += 1;
-                    let k = np;
-                    pending[k] = Pending { x, object: env_index };
-                    let rho = diffuse.color(x);
-                    for c in 0..3 {
-                        (lanes.d0[c][k], lanes.rho[c][k]) = (d0[c], rho[c]);
+    let prefetch = Prefetch::new();
+    let chunks = width.div_ceil(CHUNK);
+    // Chunk c is classified and located while chunk c − 1 is shaded: the cache lines of a
+    // chunk's texels are requested a whole chunk of work before they are read.
+    for c in 0..=chunks {
+        if c < chunks {
+            let (x0, x1) = (c * CHUNK, ((c + 1) * CHUNK).min(width));
+            let Batch { lanes, pending, np, any_reflection } = &mut batches[c % 2];
+            let lanes = &mut **lanes;
+            *np = 0;
+            *any_reflection = false;
+            // Pass 1: classify; finish every recomposited pixel that is not reshaded.
+            for x in x0..x1 {
+                let Some(id) = ids.at(x) else { continue };
+                let env_index = match cached {
+                    Some((k, e)) if k == id.to_bits() => e,
+                    _ => {
+                        let e = envs.index_of(id);
+                        cached = Some((id.to_bits(), e));
+                        e
                     }
-                    lanes.ao[k] = ao.at(x);
-                    for c in 0..3 {
-                        (lanes.n[c][k], lanes.m[c][k]) = (n_raw[c], m_raw[c]);
+                };
+                let (n_raw, m_raw) = (normal.xyz(x), modified.xyz(x));
+                let edited = n_raw != m_raw;
+                let Some(env_index) = env_index else {
+                    if edited && decoder.length_squared(n_raw).is_ok() {
+                        local[2] += 1;
                     }
-                    (lanes.n_len[k], lanes.m_len2[k], lanes.px[k]) = (n_len, m_len2, x as f32);
-                    let t = &objects[env_index];
-                    lanes.normal_distance.set_grid(k, t.normal_distance_grid);
-                    lanes.reflection.set_grid(k, t.reflection_grid);
-                    any_reflection |= t.reflection.is_some();
-                    np += 1;
                     continue;
+                };
+                let Ok(n_len2) = decoder.length_squared(n_raw) else { continue };
+                let d0 = diffuse.total(x);
+                if !d0.is_finite() {
+                    local[4] += 1;
+                    continue;
+                }
+                local[0] += 1;
+                if edited {
+                    let n_len = n_len2.sqrt();
+                    if n_len < params.min_normal_length {
+                        local[5] += 1;
+                    } else if let Ok(m_len2) = decoder.length_squared(m_raw) {
+                        local[1] += 1;
+                        let k = *np;
+                        pending[k] = Pending { x, object: env_index };
+                        let rho = diffuse.color(x);
+                        for c in 0..3 {
+                            (lanes.d0[c][k], lanes.rho[c][k]) = (d0[c], rho[c]);
+                        }
+                        lanes.ao[k] = ao.at(x);
+                        for c in 0..3 {
+                            (lanes.n[c][k], lanes.m[c][k]) = (n_raw[c], m_raw[c]);
+                        }
+                        (lanes.n_len[k], lanes.m_len2[k], lanes.px[k]) = (n_len, m_len2, x as f32);
+                        let t = &objects[env_index];
+                        lanes.normal_distance.set_grid(k, t.normal_distance_grid);
+                        lanes.reflection.set_grid(k, t.reflection_grid);
+                        *any_reflection |= t.reflection.is_some();
+                        *np += 1;
+                        continue;
+                    } else {
+                        local[3] += 1;
+                    }
+                }
+                let i = beauty.xyz(x);
+                let result = compose(params, Vec3::from_slice(i), alpha.at(x), d0, d0, None, || r0_at(x));
+                if result.is_finite() {
+                    out_row[x * oc..x * oc + 3].copy_from_slice(&result.to_array());
                 } else {
-                    local[3] += 1;
+                    // Only reachable with a non-finite beauty or reflection pass: keep the pixel.
+                    local[0] -= 1;
+                    local[4] += 1;
                 }
             }
-            let i = beauty.xyz(x);
-            let result = compose(params, Vec3::from_slice(i), alpha.at(x), d0, d0, None, || r0_at(x));
-            if result.is_finite() {
-                out_row[x * oc..x * oc + 3].copy_from_slice(&result.to_array());
-            } else {
-                // Only reachable with a non-finite beauty or reflection pass: keep the pixel.
-                local[0] -= 1;
-                local[4] += 1;
+            if *np > 0 {
+                // Pass 2: decoding, reflected directions, ν and footprints, in lanes.
+                lanes.decode(*np, rotation);
+                lanes.normal_distance.locate(&lanes.m, *np);
+                *any_reflection &= reflection.is_some();
+                if *any_reflection {
+                    lanes.views(views, y, *np);
+                    lanes.reflect(*np, params.epsilon, cos_epsilon);
+                    lanes.reflection.locate(&lanes.v, *np);
+                }
+                // Ask for every footprint's cache lines.
+                for (k, p) in pending[..*np].iter().enumerate() {
+                    let t = &objects[p.object];
+                    if let Some(nd) = t.normal_distance {
+                        prefetch.footprint(nd, lanes.normal_distance.base[k]);
+                    }
+                    if let (Some(map), true) = (t.reflection, *any_reflection) {
+                        prefetch.footprint(map, lanes.reflection.base[k]);
+                    }
+                }
             }
         }
-        if np > 0 {
-            // Pass 2: decoding, reflected directions, ν and footprints, in lanes.
-            lanes.decode(np, rotation);
-            lanes.normal_distance.locate(&lanes.m, np);
-            let any_reflection = any_reflection && reflection.is_some();
-            if any_reflection {
-                lanes.views(views, y, np);
-                lanes.reflect(np, params.epsilon, cos_epsilon);
-                lanes.reflection.locate(&lanes.v, np);
-            }
-            // Pass 3: the texel reads, many pixels' at once.
+        if c >= 1 {
+            let Batch { lanes, pending, np, any_reflection } = &mut batches[(c - 1) % 2];
+            let (lanes, np, any_reflection) = (&mut **lanes, *np, *any_reflection);
+            // Pass 3: the normal-distance texels.
             for (k, p) in pending[..np].iter().enumerate() {
-                let t = &objects[p.object];
-                if let Some(nd) = t.normal_distance {
+                if let Some(nd) = objects[p.object].normal_distance {
                     nd_values[k] = nd.sample_footprint(lanes.normal_distance.get(k));
-                }
-                if let (Some(map), true) = (t.reflection, any_reflection) {
-                    r_values[k] = map.sample_footprint(lanes.reflection.get(k));
                 }
             }
             // Pass 4: the diffuse term in lanes, one run of pixels of one object at a time.
@@ -856,6 +920,13 @@ fn row_kernel(ctx: &RowContext, y: usize, out_row: &mut [f32], oc: usize) -> ([u
                 let nd = t.normal_distance.map(|_| &nd_values);
                 lanes.diffuse(k0, k1, t.diffuse, nd, conf.diffuse);
                 k0 = k1;
+            }
+            if any_reflection {
+                for (k, p) in pending[..np].iter().enumerate() {
+                    if let Some(map) = objects[p.object].reflection {
+                        r_values[k] = map.sample_footprint(lanes.reflection.get(k));
+                    }
+                }
             }
             // Pass 5: the reflection term and composition.
             for (k, p) in pending[..np].iter().enumerate() {
@@ -891,7 +962,6 @@ fn row_kernel(ctx: &RowContext, y: usize, out_row: &mut [f32], oc: usize) -> ([u
                 }
             }
         }
-        x0 = x1;
     }
     (local, local_ids)
 }
