@@ -456,6 +456,23 @@ struct Lanes {
     /// The diffuse confidence cD, then D~.
     c_d: [f32; CHUNK],
     d_tilde: [[f32; CHUNK]; 3],
+    /// The beauty I and the coverage α.
+    beauty: [[f32; CHUNK]; 3],
+    alpha: [f32; CHUNK],
+    /// R0 (0 without a reflection pass), the specular colour S and the reflection
+    /// occlusion αR.
+    r0: [[f32; CHUNK]; 3],
+    spec: [[f32; CHUNK]; 3],
+    refl_occ: [f32; CHUNK],
+    /// The looked-up reflection texel: R in 0..3, the distance to covered directions in 3.
+    r_env: [[f32; CHUNK]; 4],
+    /// Whether the pixel's object has a reflection map (and the frame a reflection pass).
+    has_map: [bool; CHUNK],
+    /// Where the reflection is reshaded (blend > 0), and R~ there.
+    blend_r: [bool; CHUNK],
+    r_tilde: [[f32; CHUNK]; 3],
+    /// The composited result.
+    out: [[f32; CHUNK]; 3],
     normal_distance: FootprintLanes,
     reflection: FootprintLanes,
 }
@@ -475,6 +492,16 @@ impl Lanes {
             ao: [0.0; CHUNK],
             c_d: [0.0; CHUNK],
             d_tilde: [[0.0; CHUNK]; 3],
+            beauty: [[0.0; CHUNK]; 3],
+            alpha: [0.0; CHUNK],
+            r0: [[0.0; CHUNK]; 3],
+            spec: [[0.0; CHUNK]; 3],
+            refl_occ: [0.0; CHUNK],
+            r_env: [[0.0; CHUNK]; 4],
+            has_map: [false; CHUNK],
+            blend_r: [false; CHUNK],
+            r_tilde: [[0.0; CHUNK]; 3],
+            out: [[0.0; CHUNK]; 3],
             normal_distance: FootprintLanes::new(),
             reflection: FootprintLanes::new(),
         })
@@ -582,6 +609,58 @@ impl Lanes {
                 let clamped = if sum > 0.0 { sum } else { 0.0 };
                 let blended = d0 + (self.c_d[k] * self.ao[k]) * (clamped - d0);
                 self.d_tilde[c][k] = if self.c_d[k] > 0.0 { blended } else { d0 };
+            }
+        }
+    }
+
+    /// R~ of lanes `k0..k1`, all of one object (Eq. 5.4 with the reflection confidence cR
+    /// from the looked-up distance); returns their per-id counters [reshaded, diffuse
+    /// fallback, reflection fallback, reflection reshaded]. Operation for operation the
+    /// per-pixel `R0 + ν·cR·αR·(S·R(r~) − R0)`.
+    #[allow(clippy::needless_range_loop)]
+    #[inline(always)]
+    fn shade_reflection(&mut self, k0: usize, k1: usize, falloff: Falloff) -> [usize; 4] {
+        let k1 = k1.min(CHUNK);
+        let k0 = k0.min(k1);
+        let n = k1 - k0;
+        let diffuse_fallback = self.c_d[k0..k1].iter().filter(|&&c| c < 1.0).count();
+        if !self.has_map[k0] {
+            self.blend_r[k0..k1].fill(false);
+            return [n, diffuse_fallback, 0, 0];
+        }
+        let mut reflection_fallback = 0;
+        for k in k0..k1 {
+            let c_r = falloff.at(self.r_env[3][k]);
+            reflection_fallback += (c_r < 1.0) as usize;
+            let blend = self.nu[k] * c_r * self.refl_occ[k];
+            self.blend_r[k] = blend > 0.0;
+            for c in 0..3 {
+                let r0 = self.r0[c][k];
+                self.r_tilde[c][k] = r0 + blend * (self.spec[c][k] * self.r_env[c][k] - r0);
+            }
+        }
+        [n, diffuse_fallback, reflection_fallback, n]
+    }
+
+    /// The linear (delta) composition of lanes `..np` ([`compose`]'s linear form, operation
+    /// for operation).
+    #[allow(clippy::needless_range_loop)]
+    #[inline(always)]
+    fn compose_linear(&mut self, np: usize, k_diffuse: f32, k_reflection: f32) {
+        let np = np.min(CHUNK);
+        for c in 0..3 {
+            for k in 0..np {
+                let r0 = self.r0[c][k];
+                let r_delta = if self.blend_r[k] {
+                    k_reflection * self.r_tilde[c][k] - r0
+                } else if k_reflection != 1.0 {
+                    (k_reflection - 1.0) * r0
+                } else {
+                    0.0
+                };
+                let delta = self.alpha[k] * ((k_diffuse * self.d_tilde[c][k] - self.d0[c][k]) + r_delta);
+                let i = self.beauty[c][k];
+                self.out[c][k] = if delta == 0.0 { i } else { i + delta };
             }
         }
     }
@@ -788,6 +867,8 @@ fn row_kernel(ctx: &RowContext, y: usize, out_row: &mut [f32], oc: usize) -> ([u
     let width = frame.width();
     let rotation = decoder.rotation();
     let r0_at = |x: usize| reflection.as_ref().map_or(Vec3::ZERO, |r| r.total(x));
+    // Whether R0 enters a pixel's result when its reflection is not reshaded.
+    let needs_r0 = params.k_reflection != 1.0 || matches!(params.composition, Composition::Gamma(_));
 
     if oc == bc {
         out_row[..width * oc].copy_from_slice(&frame.beauty.row(y)[..width * bc]);
@@ -805,7 +886,6 @@ fn row_kernel(ctx: &RowContext, y: usize, out_row: &mut [f32], oc: usize) -> ([u
     let mut cached: Option<(u32, Option<usize>)> = None;
     let mut batches = [Batch::new(), Batch::new()];
     let mut nd_values = [0.0f32; CHUNK];
-    let mut r_values = [Vec4::ZERO; CHUNK];
     let prefetch = Prefetch::new();
     let chunks = width.div_ceil(CHUNK);
     // Chunk c is classified and located while chunk c − 1 is shaded: the cache lines of a
@@ -863,7 +943,30 @@ fn row_kernel(ctx: &RowContext, y: usize, out_row: &mut [f32], oc: usize) -> ([u
                         let t = &objects[env_index];
                         lanes.normal_distance.set_grid(k, t.normal_distance_grid);
                         lanes.reflection.set_grid(k, t.reflection_grid);
-                        *any_reflection |= t.reflection.is_some();
+                        for (lane, &i) in lanes.beauty.iter_mut().zip(beauty.xyz(x)) {
+                            lane[k] = i;
+                        }
+                        lanes.alpha[k] = alpha.at(x);
+                        // The reflection passes are read only where the result needs them.
+                        let has_map = t.reflection.is_some() && reflection.is_some();
+                        lanes.has_map[k] = has_map;
+                        match &reflection {
+                            Some(r) if has_map => {
+                                let (r0, spec) = (r.total(x), r.color(x));
+                                for c in 0..3 {
+                                    (lanes.r0[c][k], lanes.spec[c][k]) = (r0[c], spec[c]);
+                                }
+                                lanes.refl_occ[k] = refl_occ.at(x);
+                            }
+                            _ if needs_r0 => {
+                                let r0 = r0_at(x);
+                                for c in 0..3 {
+                                    lanes.r0[c][k] = r0[c];
+                                }
+                            }
+                            _ => {}
+                        }
+                        *any_reflection |= has_map;
                         *np += 1;
                         continue;
                     } else {
@@ -884,7 +987,6 @@ fn row_kernel(ctx: &RowContext, y: usize, out_row: &mut [f32], oc: usize) -> ([u
                 // Pass 2: decoding, reflected directions, ν and footprints, in lanes.
                 lanes.decode(*np, rotation);
                 lanes.normal_distance.locate(&lanes.m, *np);
-                *any_reflection &= reflection.is_some();
                 if *any_reflection {
                     lanes.views(views, y, *np);
                     lanes.reflect(*np, params.epsilon, cos_epsilon);
@@ -924,38 +1026,48 @@ fn row_kernel(ctx: &RowContext, y: usize, out_row: &mut [f32], oc: usize) -> ([u
             if any_reflection {
                 for (k, p) in pending[..np].iter().enumerate() {
                     if let Some(map) = objects[p.object].reflection {
-                        r_values[k] = map.sample_footprint(lanes.reflection.get(k));
+                        let v = map.sample_footprint(lanes.reflection.get(k));
+                        for c in 0..4 {
+                            lanes.r_env[c][k] = v[c];
+                        }
                     }
                 }
             }
-            // Pass 5: the reflection term and composition.
+            // Pass 5: the reflection term and composition, in lanes where the composition
+            // is linear.
+            let mut k0 = 0;
+            while k0 < np {
+                let object = pending[k0].object;
+                let k1 = k0 + pending[k0..np].iter().take_while(|p| p.object == object).count();
+                let counts = lanes.shade_reflection(k0, k1, conf.reflection);
+                count_id(&mut local_ids, object, counts);
+                k0 = k1;
+            }
+            match params.composition {
+                Composition::Linear => lanes.compose_linear(np, params.k_diffuse, params.k_reflection),
+                Composition::Gamma(_) => {
+                    for k in 0..np {
+                        let lane = |a: &[[f32; CHUNK]; 3]| Vec3::new(a[0][k], a[1][k], a[2][k]);
+                        let r_pair = lanes.blend_r[k].then(|| (lane(&lanes.r0), lane(&lanes.r_tilde)));
+                        let result = compose(
+                            params,
+                            lane(&lanes.beauty),
+                            lanes.alpha[k],
+                            lane(&lanes.d0),
+                            lane(&lanes.d_tilde),
+                            r_pair,
+                            || lane(&lanes.r0),
+                        );
+                        for c in 0..3 {
+                            lanes.out[c][k] = result[c];
+                        }
+                    }
+                }
+            }
             for (k, p) in pending[..np].iter().enumerate() {
-                let (x, t) = (p.x, &objects[p.object]);
-                let d0 = Vec3::new(lanes.d0[0][k], lanes.d0[1][k], lanes.d0[2][k]);
-                let mut counts = [1usize, 0, 0, 0];
-                if lanes.c_d[k] < 1.0 {
-                    counts[1] = 1;
-                }
-                let d_tilde = Vec3::new(lanes.d_tilde[0][k], lanes.d_tilde[1][k], lanes.d_tilde[2][k]);
-                let mut r_pair = None;
-                if let (Some(_), Some(rrow)) = (t.reflection, &reflection) {
-                    counts[3] = 1;
-                    let r_env = r_values[k];
-                    let c_r = conf.reflection.at(r_env.w);
-                    if c_r < 1.0 {
-                        counts[2] = 1;
-                    }
-                    let blend = lanes.nu[k] * c_r * refl_occ.at(x);
-                    if blend > 0.0 {
-                        let r0 = rrow.total(x);
-                        r_pair = Some((r0, r0 + blend * (rrow.color(x) * r_env.truncate() - r0)));
-                    }
-                }
-                count_id(&mut local_ids, p.object, counts);
-                let i = beauty.xyz(x);
-                let result = compose(params, Vec3::from_slice(i), alpha.at(x), d0, d_tilde, r_pair, || r0_at(x));
-                if result.is_finite() {
-                    out_row[x * oc..x * oc + 3].copy_from_slice(&result.to_array());
+                let result = [lanes.out[0][k], lanes.out[1][k], lanes.out[2][k]];
+                if result.iter().all(|v| v.is_finite()) {
+                    out_row[p.x * oc..p.x * oc + 3].copy_from_slice(&result);
                 } else {
                     local[0] -= 1;
                     local[4] += 1;
@@ -1202,16 +1314,20 @@ mod tests {
         p
     }
 
-    fn frame<'a>(p: &'a Passes, camera: Option<Camera>, split: bool) -> FrameInputs<'a> {
+    /// The frame of `p`; its reflection pass split into light and colour
+    /// (`Some(true)`), total (`Some(false)`) or absent (`None`).
+    fn frame<'a>(p: &'a Passes, camera: Option<Camera>, split: Option<bool>) -> FrameInputs<'a> {
         let mut f = FrameInputs::new(
             p.beauty.view(),
             ShadingInput::Split { light: p.light.view(), color: p.color.view() },
             p.normal.view(),
         );
-        f.reflection = Some(if split {
-            ShadingInput::Split { light: p.r_light.view(), color: p.r_color.view() }
-        } else {
-            ShadingInput::Total { shading: p.r_light.view(), color: None }
+        f.reflection = split.map(|split| {
+            if split {
+                ShadingInput::Split { light: p.r_light.view(), color: p.r_color.view() }
+            } else {
+                ShadingInput::Total { shading: p.r_light.view(), color: None }
+            }
         });
         f.id = Some(p.id.view());
         f.ao = Some(p.ao.view());
@@ -1252,7 +1368,7 @@ mod tests {
         ];
         let mut reshaded = 0;
         for camera in cameras {
-            for split in [true, false] {
+            for split in [Some(true), Some(false), None] {
                 let f = frame(&p, camera, split);
                 for params in &variants {
                     for oc in [3, 4, 5] {
@@ -1260,7 +1376,7 @@ mod tests {
                         let counts = reference(&f, &p.modified.view(), &envs, params, &mut want);
                         let mut got = Image::filled(w, h, oc, 0.0);
                         let report = recomposite(&f, &p.modified.view(), &envs, params, &mut got.view_mut()).unwrap();
-                        assert!(bits(&got) == bits(&want), "{camera:?} split {split} {params:?} {oc} channels");
+                        assert!(bits(&got) == bits(&want), "{camera:?} reflection split {split:?} {params:?} {oc} channels");
                         // Never NaN where the beauty is finite.
                         for (o, b) in got.data.chunks_exact(oc).zip(p.beauty.data.chunks_exact(4)) {
                             assert!(o[..3].iter().all(|v| v.is_finite()) || !b[..3].iter().all(|v| v.is_finite()));
@@ -1310,7 +1426,7 @@ mod tests {
         let envs = environments(&mut rng);
         let (w, h) = (CHUNK * 2 + 5, 33);
         let p = passes(&mut rng, w, h);
-        let f = frame(&p, None, true);
+        let f = frame(&p, None, Some(true));
         let params = RecompositeParams::default();
         let run = |threads: usize| {
             let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
@@ -1331,7 +1447,7 @@ mod tests {
         let envs = environments(&mut rng);
         let (w, h) = (CHUNK + 9, 7);
         let p = passes(&mut rng, w, h);
-        let f = frame(&p, None, true);
+        let f = frame(&p, None, Some(true));
         let mut out = Image::filled(w, h, 4, 0.0);
         recomposite(&f, &p.normal.view(), &envs, &RecompositeParams::default(), &mut out.view_mut()).unwrap();
         assert!(bits(&out) == bits(&p.beauty));
