@@ -1376,7 +1376,10 @@ mod tests {
                         let counts = reference(&f, &p.modified.view(), &envs, params, &mut want);
                         let mut got = Image::filled(w, h, oc, 0.0);
                         let report = recomposite(&f, &p.modified.view(), &envs, params, &mut got.view_mut()).unwrap();
-                        assert!(bits(&got) == bits(&want), "{camera:?} reflection split {split:?} {params:?} {oc} channels");
+                        assert!(
+                            bits(&got) == bits(&want),
+                            "{camera:?} reflection split {split:?} {params:?} {oc} channels"
+                        );
                         // Never NaN where the beauty is finite.
                         for (o, b) in got.data.chunks_exact(oc).zip(p.beauty.data.chunks_exact(4)) {
                             assert!(o[..3].iter().all(|v| v.is_finite()) || !b[..3].iter().all(|v| v.is_finite()));
