@@ -24,7 +24,6 @@ use glam::{DMat3, DVec3};
 use host::*;
 use shapecomp::core::camera::Camera;
 use shapecomp::core::environments::Environments;
-use shapecomp::core::frame::{FrameInputs, NormalSpace, ShadingInput};
 use shapecomp::core::image::Image;
 use shapecomp::core::recomposite::{recomposite, RecompositeParams, DEFAULT_EPSILON};
 use shapecomp::core::reconstruct::{reconstruct, IdSelection, ReconstructOptions};
@@ -36,41 +35,11 @@ use std::sync::atomic::Ordering;
 const MAP: usize = 128;
 const SLOTS: usize = 6;
 
-fn alpha_of(scene: &Scene) -> Image {
-    let b = scene.get("Source").unwrap();
-    let mut a = Image::filled(scene.w, scene.h, 1, 0.0);
-    for y in 0..scene.h {
-        for x in 0..scene.w {
-            a.pixel_mut(x, y)[0] = b.pixel(x, y)[3];
-        }
-    }
-    a
-}
-
-/// The scene's frame as the library sees it: world normals, `camera`.
-fn frame<'a>(scene: &'a Scene, alpha: &'a Image, camera: Camera) -> FrameInputs<'a> {
-    let g = |n: &str| scene.get(n).map(Image::view);
-    let mut f = FrameInputs::new(
-        g("Source").unwrap(),
-        ShadingInput::Total { shading: g("Diffuse").unwrap(), color: g("Albedo") },
-        g("Normal").unwrap(),
-    );
-    f.reflection = g("Reflection").map(|r| ShadingInput::Total { shading: r, color: g("SpecColor") });
-    f.normal_space = NormalSpace::World;
-    f.id = g("ID");
-    f.ao = g("AO");
-    f.reflection_occlusion = g("ReflOcc");
-    f.depth = g("Depth");
-    f.alpha = Some(alpha.view());
-    f.camera = Some(camera);
-    f
-}
-
 /// The library's environments (all ids, map size 128) and recomposited image with the
 /// camera read from `camera_json`.
 fn library(scene: &Scene, camera_json: &str) -> (Environments, Vec<f32>) {
-    let alpha = alpha_of(scene);
-    let f = frame(scene, &alpha, Camera::from_json(camera_json).unwrap());
+    let alpha = scene.alpha();
+    let f = scene.frame(&alpha, Camera::from_json(camera_json).unwrap(), &[]);
     let opts = ReconstructOptions {
         ids: IdSelection::All,
         reflection: Some(ReflectionOptions { map_size: Some(MAP), ..ReflectionOptions::default() }),

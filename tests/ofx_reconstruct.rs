@@ -26,9 +26,8 @@ mod host;
 
 use common::*;
 use host::*;
-use shapecomp::core::camera::Camera;
 use shapecomp::core::environments::Environments;
-use shapecomp::core::frame::{FrameInputs, NormalSpace, ShadingInput};
+use shapecomp::core::frame::FrameInputs;
 use shapecomp::core::image::Image;
 use shapecomp::core::preview::{lit_sphere, PreviewKind};
 use shapecomp::core::recomposite::{recomposite, Composition, RecompositeParams, DEFAULT_EPSILON};
@@ -41,49 +40,19 @@ use std::sync::atomic::Ordering;
 const MAP: usize = 128;
 const SLOTS: usize = 6;
 
-/// The scene's frame as the library sees it (world normals, the sample's camera).
-fn frame<'a>(scene: &'a Scene, alpha: &'a Image) -> FrameInputs<'a> {
-    let g = |n: &str| scene.get(n).map(Image::view);
-    let mut f = FrameInputs::new(
-        g("Source").unwrap(),
-        ShadingInput::Total { shading: g("Diffuse").unwrap(), color: g("Albedo") },
-        g("Normal").unwrap(),
-    );
-    f.reflection = g("Reflection").map(|r| ShadingInput::Total { shading: r, color: g("SpecColor") });
-    f.normal_space = NormalSpace::World;
-    f.id = g("ID");
-    f.ao = g("AO");
-    f.reflection_occlusion = g("ReflOcc");
-    f.depth = g("Depth");
-    f.alpha = Some(alpha.view());
-    f.camera = Some(Camera::from_json(&scene.camera_json).unwrap());
-    f
-}
-
-fn alpha_of(scene: &Scene) -> Image {
-    let b = scene.get("Source").unwrap();
-    let mut a = Image::filled(scene.w, scene.h, 1, 0.0);
-    for y in 0..scene.h {
-        for x in 0..scene.w {
-            a.pixel_mut(x, y)[0] = b.pixel(x, y)[3];
-        }
-    }
-    a
-}
-
 fn library_envs(scene: &Scene) -> Environments {
     library(scene).0
 }
 
 /// The library's environments and how many ids the frame has (reconstructed or skipped).
 fn library(scene: &Scene) -> (Environments, usize) {
-    let alpha = alpha_of(scene);
+    let alpha = scene.alpha();
     let opts = ReconstructOptions {
         ids: IdSelection::All,
         reflection: Some(ReflectionOptions { map_size: Some(MAP), ..ReflectionOptions::default() }),
         ..ReconstructOptions::default()
     };
-    let (envs, report) = reconstruct(&frame(scene, &alpha), None, &opts, &mut |_, _| {}).unwrap();
+    let (envs, report) = reconstruct(&scene.sample_frame(&alpha, &[]), None, &opts, &mut |_, _| {}).unwrap();
     let ids = report.objects.len() + report.skipped_ids.len();
     (envs, ids)
 }
@@ -208,8 +177,8 @@ fn reconstruct_node_feeds_recomposite_through_an_atlas() {
     let (st, internal) = render(&cp, &comp, w, h, 1.0, false);
     assert_eq!(st, kOfxStatOK, "{}", last_error());
     assert_eq!(PROGRESS_STARTS.load(Ordering::SeqCst), starts + 1);
-    let alpha = alpha_of(&scene);
-    let f = frame(&scene, &alpha);
+    let alpha = scene.alpha();
+    let f = scene.sample_frame(&alpha, &[]);
     let modified = scene.get("ModifiedNormal").unwrap().view();
     let mut lib = Image::filled(w, h, 4, 0.0);
     recomposite(&f, &modified, &want, &params(), &mut lib.view_mut()).unwrap();
@@ -284,8 +253,8 @@ fn reconstruct_node_feeds_recomposite_through_an_atlas() {
     }
     let (st, got) = render(&cp, &comp, w, h, 1.0, false);
     assert_eq!(st, kOfxStatOK, "{}", last_error());
-    let bare_alpha = alpha_of(&bare);
-    let bf = frame(&bare, &bare_alpha);
+    let bare_alpha = bare.alpha();
+    let bf = bare.sample_frame(&bare_alpha, &[]);
     let mut lib_bare = Image::filled(w, h, 4, 0.0);
     recomposite(&bf, &modified, &library_envs(&bare), &params(), &mut lib_bare.view_mut()).unwrap();
     assert_same("optional clips unconnected", &got, &samples(&lib_bare));

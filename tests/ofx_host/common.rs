@@ -4,7 +4,8 @@
 #![allow(dead_code)]
 
 use super::host::*;
-use shapecomp::core::frame::ShadingInput;
+use shapecomp::core::camera::Camera;
+use shapecomp::core::frame::{FrameInputs, NormalSpace, ShadingInput};
 use shapecomp::core::image::Image;
 use shapecomp::io::exr::ChannelSet;
 use shapecomp::io::passes::{modified_normals, MappingOptions, PassSet};
@@ -215,6 +216,43 @@ pub fn load_scene() -> Scene {
 impl Scene {
     pub fn get(&self, n: &str) -> Option<&Image> {
         self.clips.iter().find(|(c, _)| *c == n).map(|(_, i)| i)
+    }
+
+    /// The Source clip's alpha, the library's coverage input.
+    pub fn alpha(&self) -> Image {
+        let b = self.get("Source").unwrap();
+        let mut a = Image::filled(self.w, self.h, 1, 0.0);
+        for y in 0..self.h {
+            for x in 0..self.w {
+                a.pixel_mut(x, y)[0] = b.pixel(x, y)[3];
+            }
+        }
+        a
+    }
+
+    /// The scene's frame as the library sees it: world-space normals, `camera`, coverage
+    /// `alpha` (see [`Self::alpha`]), and the clips in `without` left out.
+    pub fn frame<'a>(&'a self, alpha: &'a Image, camera: Camera, without: &[&str]) -> FrameInputs<'a> {
+        let g = |n: &str| if without.contains(&n) { None } else { self.get(n).map(Image::view) };
+        let mut f = FrameInputs::new(
+            g("Source").unwrap(),
+            ShadingInput::Total { shading: g("Diffuse").unwrap(), color: g("Albedo") },
+            g("Normal").unwrap(),
+        );
+        f.reflection = g("Reflection").map(|r| ShadingInput::Total { shading: r, color: g("SpecColor") });
+        f.normal_space = NormalSpace::World;
+        f.id = g("ID");
+        f.ao = g("AO");
+        f.reflection_occlusion = g("ReflOcc");
+        f.depth = g("Depth");
+        f.alpha = Some(alpha.view());
+        f.camera = Some(camera);
+        f
+    }
+
+    /// [`Self::frame`] with the sample's camera.
+    pub fn sample_frame<'a>(&'a self, alpha: &'a Image, without: &[&str]) -> FrameInputs<'a> {
+        self.frame(alpha, Camera::from_json(&self.camera_json).unwrap(), without)
     }
     /// Every second pixel (nearest), as a host would give at render scale 0.5.
     pub fn half(&self) -> Scene {
