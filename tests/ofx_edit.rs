@@ -12,63 +12,15 @@ mod common;
 #[path = "ofx_host/host.rs"]
 mod host;
 
-use common::{build_shim, dlopen, lib_path, sym, DIR};
+use common::{assert_same, build_shim, connect, dlopen, lib_path, render, sym, Plugin, DIR};
 
 use host::*;
 use shapecomp::core::edit::{bump, emboss, ripple, smooth};
 use shapecomp::core::image::Image;
 use shapecomp::io::passes::{MappingOptions, PassSet};
 use shapecomp::ofx::bindings::*;
-use std::ffi::{c_int, c_void, CStr, CString};
+use std::ffi::{c_int, CStr};
 use std::sync::atomic::Ordering;
-use std::sync::{Arc, Mutex};
-
-struct Plugin {
-    main: OfxPluginEntryPoint,
-}
-
-impl Plugin {
-    fn call(
-        &self,
-        action: &str,
-        handle: *const c_void,
-        in_args: Option<&Props>,
-        out_args: Option<&Props>,
-    ) -> OfxStatus {
-        let a = CString::new(action).unwrap();
-        let h = |p: Option<&Props>| p.map_or(std::ptr::null_mut(), Props::handle);
-        unsafe { (self.main)(a.as_ptr(), handle, h(in_args), h(out_args)) }
-    }
-}
-
-fn connect(inst: &Effect, name: &str, img: &Image, negative: bool) {
-    let v = img.view();
-    let data: Vec<f32> = (0..v.height()).flat_map(|y| v.row(y).to_vec()).collect();
-    let hi = HostImage::from_top_down(&data, v.width(), v.height(), v.channels(), (0, 0), negative, 2);
-    let clip = inst.clip(name).unwrap_or_else(|| panic!("clip {name} not defined"));
-    clip.props.set(kOfxImageClipPropConnected, Value::Int(vec![1]));
-    *clip.image.lock().unwrap() = Some(Arc::new(Mutex::new(hi)));
-}
-
-fn render(p: &Plugin, inst: &Effect, w: usize, h: usize, negative: bool) -> (OfxStatus, Vec<f32>) {
-    let out = Arc::new(Mutex::new(HostImage::blank([0, 0, w as i32, h as i32], negative)));
-    OUTPUT.with(|o| *o.borrow_mut() = Some(out.clone()));
-    let a = Props::default();
-    a.set(kOfxPropTime, Value::Dbl(vec![0.0]));
-    a.set_str(kOfxImageEffectPropFieldToRender, &[kOfxImageFieldNone]);
-    a.set(kOfxImageEffectPropRenderWindow, Value::Int(vec![0, 0, w as i32, h as i32]));
-    a.set(kOfxImageEffectPropRenderScale, Value::Dbl(vec![1.0, 1.0]));
-    let st = p.call(kOfxImageEffectActionRender, inst.handle(), Some(&a), None);
-    OUTPUT.with(|o| *o.borrow_mut() = None);
-    let data = out.lock().unwrap().to_top_down();
-    (st, data)
-}
-
-fn assert_same(what: &str, got: &[f32], want: &Image) {
-    assert_eq!(got.len(), want.data.len(), "{what}: sizes differ");
-    let diff = got.iter().zip(&want.data).filter(|(a, b)| a.to_bits() != b.to_bits()).count();
-    assert_eq!(diff, 0, "{what}: {diff} of {} samples differ from the library", got.len());
-}
 
 /// A node to render: identifier, clips, parameters, expected output.
 type Case<'a> = (&'a str, Vec<(&'a str, &'a Image)>, Vec<(&'a str, f64)>, &'a Image);
@@ -131,9 +83,9 @@ fn emboss_node_in_a_test_host_matches_the_library() {
         connect(&inst, "Source", &normals, negative);
         assert_eq!(p.call(kOfxImageEffectActionGetRegionOfDefinition, inst.handle(), Some(&t), Some(&rod)), kOfxStatOK);
         assert_eq!(rod.dbls(kOfxImageEffectPropRegionOfDefinition), vec![0.0, 0.0, w as f64, h as f64]);
-        let (st, got) = render(&p, &inst, w, h, negative);
+        let (st, got) = render(&p, &inst, w, h, 1.0, negative);
         assert_eq!(st, kOfxStatOK, "{:?}", MESSAGES.lock().unwrap().last());
-        assert_same(&format!("no mask, negative row bytes {negative}"), &got, &library(None));
+        assert_same(&format!("no mask, negative row bytes {negative}"), &got, &library(None).data);
     }
 
     // A single-channel mask: left half edited, right half kept.
@@ -144,15 +96,15 @@ fn emboss_node_in_a_test_host_matches_the_library() {
         }
     }
     connect(&inst, "Mask", &mask, true);
-    let (st, got) = render(&p, &inst, w, h, false);
+    let (st, got) = render(&p, &inst, w, h, 1.0, false);
     assert_eq!(st, kOfxStatOK, "{:?}", MESSAGES.lock().unwrap().last());
     let want = library(Some(&mask));
-    assert_same("with mask", &got, &want);
+    assert_same("with mask", &got, &want.data);
     assert_ne!(want, library(None));
 
     // β out of range: failed, with a message naming the parameter.
     *inst.param("beta").unwrap().value.lock().unwrap() = Value::Dbl(vec![0.0]);
-    let (st, _) = render(&p, &inst, w, h, false);
+    let (st, _) = render(&p, &inst, w, h, 1.0, false);
     assert_eq!(st, kOfxStatFailed);
     let last = MESSAGES.lock().unwrap().last().map(|m| m.1.clone()).unwrap_or_default();
     assert!(last.contains("beta"), "{last}");
@@ -203,9 +155,9 @@ fn emboss_node_in_a_test_host_matches_the_library() {
         for (name, _) in &clips {
             assert_eq!(roi.dbls(&format!("OfxImageClipPropRoI_{name}")), vec![0.0, 0.0, w as f64, h as f64], "{id}");
         }
-        let (st, got) = render(&p, &inst, w, h, false);
+        let (st, got) = render(&p, &inst, w, h, 1.0, false);
         assert_eq!(st, kOfxStatOK, "{id}: {:?}", MESSAGES.lock().unwrap().last());
-        assert_same(id, &got, want);
+        assert_same(id, &got, &want.data);
         assert_eq!(p.call(kOfxActionDestroyInstance, inst.handle(), None, None), kOfxStatOK);
         assert_eq!(IMAGES_OUT.load(Ordering::SeqCst), 0, "{id}: every fetched image was released");
         assert_eq!(p.call(kOfxActionUnload, std::ptr::null(), None, None), kOfxStatOK);
