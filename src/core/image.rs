@@ -211,6 +211,28 @@ impl<'a> ImageViewMut<'a> {
             f(y, &mut chunk[..n]);
         });
     }
+
+    /// [`Self::par_rows_mut`] with scratch state: `init` makes a `T` for each batch of rows
+    /// a thread takes (not for every row), and `f(scratch, y, row)` may reuse it. The
+    /// result must not depend on what an earlier row left in the scratch.
+    pub fn par_rows_mut_with<T, I, F>(&mut self, init: I, f: F)
+    where
+        I: Fn() -> T + Sync + Send,
+        F: Fn(&mut T, usize, &mut [f32]) + Sync + Send,
+    {
+        let l = self.layout;
+        let n = l.row_len();
+        if l.height == 1 {
+            f(&mut init(), 0, &mut self.data[l.first_row..l.first_row + n]);
+            return;
+        }
+        let stride = l.row_stride.unsigned_abs();
+        let negative = l.row_stride < 0;
+        self.data.par_chunks_mut(stride).take(l.height).enumerate().for_each_init(init, |scratch, (i, chunk)| {
+            let y = if negative { l.height - 1 - i } else { i };
+            f(scratch, y, &mut chunk[..n]);
+        });
+    }
 }
 
 /// An owned, tightly packed `f32` image.

@@ -230,9 +230,9 @@ pub fn recomposite(
     let views = frame.view_vectors();
     let objects: Vec<ObjectTables> = envs.objects().iter().map(ObjectTables::of).collect();
     let oc = out.channels();
-    out.par_rows_mut(|y, out_row| {
+    out.par_rows_mut_with(Scratch::new, |scratch, y, out_row| {
         let ctx = RowContext { frame, modified, envs, objects: &objects, params, decoder: &decoder, views: &views };
-        let (local, local_ids) = recomposite_row(&ctx, y, out_row, oc);
+        let (local, local_ids) = recomposite_row(&ctx, scratch, y, out_row, oc);
         for (c, v) in counters.iter().zip(local) {
             c.fetch_add(v, Relaxed);
         }
@@ -773,6 +773,20 @@ impl Batch {
     }
 }
 
+/// What a thread's rows reuse: two chunks' lanes (one being located while the other is
+/// shaded) and the normal-distance texels. Every lane a row reads is written by that row
+/// first.
+struct Scratch {
+    batches: [Batch; 2],
+    nd_values: Box<[f32; CHUNK]>,
+}
+
+impl Scratch {
+    fn new() -> Self {
+        Scratch { batches: [Batch::new(), Batch::new()], nd_values: Box::new([0.0; CHUNK]) }
+    }
+}
+
 /// Cache-line requests ahead of texel reads, where the CPU has them (every x86-64 CPU).
 #[derive(Clone, Copy)]
 struct Prefetch {
@@ -824,21 +838,28 @@ fn count_id(local_ids: &mut IdCounts, object: usize, counts: [usize; 4]) {
 ///
 /// The row is compiled for the widest vector unit of the CPU (found at run time); no
 /// operation is fused or reordered, so every instruction set gives the same bytes.
-fn recomposite_row(ctx: &RowContext, y: usize, out_row: &mut [f32], oc: usize) -> ([usize; 6], IdCounts) {
-    struct Row<'c, 'a, 'f, 'o> {
+fn recomposite_row(
+    ctx: &RowContext,
+    scratch: &mut Scratch,
+    y: usize,
+    out_row: &mut [f32],
+    oc: usize,
+) -> ([usize; 6], IdCounts) {
+    struct Row<'c, 'a, 'f, 'o, 's> {
         ctx: &'c RowContext<'a, 'f>,
+        scratch: &'s mut Scratch,
         y: usize,
         out_row: &'o mut [f32],
         oc: usize,
     }
-    impl pulp::WithSimd for Row<'_, '_, '_, '_> {
+    impl pulp::WithSimd for Row<'_, '_, '_, '_, '_> {
         type Output = ([usize; 6], IdCounts);
         #[inline(always)]
         fn with_simd<S: pulp::Simd>(self, _: S) -> Self::Output {
-            row_kernel(self.ctx, self.y, self.out_row, self.oc)
+            row_kernel(self.ctx, self.scratch, self.y, self.out_row, self.oc)
         }
     }
-    pulp::Arch::new().dispatch(Row { ctx, y, out_row, oc })
+    pulp::Arch::new().dispatch(Row { ctx, scratch, y, out_row, oc })
 }
 
 /// [`recomposite_row`]'s body. Per chunk of [`CHUNK`] pixels: one pass copies the beauty,
@@ -848,7 +869,13 @@ fn recomposite_row(ctx: &RowContext, y: usize, out_row: &mut [f32], oc: usize) -
 /// formulas whatever the chunking, so the output depends on neither the chunking nor the
 /// thread count (rows are independent).
 #[inline(always)]
-fn row_kernel(ctx: &RowContext, y: usize, out_row: &mut [f32], oc: usize) -> ([usize; 6], IdCounts) {
+fn row_kernel(
+    ctx: &RowContext,
+    scratch: &mut Scratch,
+    y: usize,
+    out_row: &mut [f32],
+    oc: usize,
+) -> ([usize; 6], IdCounts) {
     let RowContext { frame, modified, envs, objects, params, decoder, views } = *ctx;
     let mut local = [0usize; 6];
     let mut local_ids: IdCounts = Vec::new();
@@ -884,8 +911,7 @@ fn row_kernel(ctx: &RowContext, y: usize, out_row: &mut [f32], oc: usize) -> ([u
     }
 
     let mut cached: Option<(u32, Option<usize>)> = None;
-    let mut batches = [Batch::new(), Batch::new()];
-    let mut nd_values = [0.0f32; CHUNK];
+    let Scratch { batches, nd_values } = scratch;
     let prefetch = Prefetch::new();
     let chunks = width.div_ceil(CHUNK);
     // Chunk c is classified and located while chunk c − 1 is shaded: the cache lines of a
@@ -1019,7 +1045,7 @@ fn row_kernel(ctx: &RowContext, y: usize, out_row: &mut [f32], oc: usize) -> ([u
                 let object = pending[k0].object;
                 let k1 = k0 + pending[k0..np].iter().take_while(|p| p.object == object).count();
                 let t = &objects[object];
-                let nd = t.normal_distance.map(|_| &nd_values);
+                let nd = t.normal_distance.map(|_| &**nd_values);
                 lanes.diffuse(k0, k1, t.diffuse, nd, conf.diffuse);
                 k0 = k1;
             }
