@@ -10,7 +10,8 @@
 //!    maps, every pixel edited) next to a memory-streaming floor that reads the same inputs
 //!    and writes the same output, measured in the same run.
 //!
-//! Run: `cargo bench --bench reflection`. Prints markdown tables for BENCHMARKS.md.
+//! Run: `cargo bench --bench reflection`. Prints markdown tables for BENCHMARKS.md. The
+//! `partial` part (`-- partial`) times gather and partial reconstruction alone.
 
 mod common;
 #[path = "common/scenes.rs"]
@@ -160,6 +161,58 @@ fn stages() {
     }
 }
 
+/// Gather and partial reconstruction of the 1080p object of [`stages`] at the default map
+/// size, timed apart (medians of 21 runs), and a fingerprint of the map's bytes so that two
+/// binaries can be checked to give the same map.
+fn partial_only() {
+    let s = Scene::render(
+        W,
+        H,
+        Lens::Orthographic { pixel: 2.0 / 1000.0 },
+        &[(1.0, sphere(DVec3::new(0.0, 0.0, -3.0), 1.0))],
+        DVec3::splat(0.1),
+    );
+    let frame = s.frame(true);
+    let popts = PartialOptions::default();
+    let g = MapGeometry::new(map_size_for_footprint(s.pixels_of(1.0))).expect("size");
+    let runs = 21;
+    let (t_gather, px) =
+        median_ms(runs, || (), |_| gather_object(&frame, 1.0, &popts).expect("gather").expect("pixels"));
+    let (t_partial, partial) = median_ms(runs, || (), |_| partial_reconstruction(&px, g, &popts).expect("partial"));
+    let (t_both, _) = median_ms(
+        runs,
+        || (),
+        |_| {
+            let px = gather_object(&frame, 1.0, &popts).expect("gather").expect("pixels");
+            partial_reconstruction(&px, g, &popts).expect("partial")
+        },
+    );
+    // FNV-1a over the values', positions' and known flags' bytes.
+    let mut hash = 0xcbf2_9ce4_8422_2325u64;
+    let mut eat = |bits: u32| {
+        for b in bits.to_le_bytes() {
+            hash = (hash ^ b as u64).wrapping_mul(0x100_0000_01b3);
+        }
+    };
+    for v in partial.values.texels() {
+        v.to_array().into_iter().for_each(|c| eat(c.to_bits()));
+    }
+    for p in partial.positions.texels() {
+        p.to_array().into_iter().for_each(|c| eat(c.to_bits()));
+    }
+    for &k in &partial.known {
+        eat(k as u32);
+    }
+    println!(
+        "\n### Partial reconstruction at size {}: gather {t_gather:.1} ms, partial {t_partial:.1} ms, \
+         both {t_both:.1} ms; {} known texels, {} quads, {} triangles; map fingerprint {hash:016x}\n",
+        g.size(),
+        partial.report.known_texels,
+        partial.report.quads,
+        partial.report.triangles,
+    );
+}
+
 /// The recompositing frame: four bumpy heightfield strips (ids 1–4) covering every pixel,
 /// with AO, reflection occlusion and alpha like `benches/recomposite.rs`.
 struct Frame {
@@ -284,11 +337,15 @@ fn recompositing() {
     println!("| recomposite, diffuse only (no maps) | {d:.2} | {:.1} | {:.2} |", mb / d, d / fl);
 }
 
-/// `cargo bench --bench reflection [-- stages|recompositing]`: both parts, or the one named.
+/// `cargo bench --bench reflection [-- stages|partial|recompositing]`: the stages and
+/// recompositing, or the parts named (`partial`: gather and partial reconstruction alone).
 fn main() {
     println!("machine: {}", machine());
     let only: Vec<String> = std::env::args().skip(1).filter(|a| !a.starts_with('-')).collect();
     let wants = |part: &str| only.is_empty() || only.iter().any(|a| a == part);
+    if only.iter().any(|a| a == "partial") {
+        partial_only();
+    }
     if wants("stages") {
         stages();
     }
