@@ -790,8 +790,6 @@ impl Grid {
 /// One pixel of a box row as the rasterizer reads it, computed once per pixel.
 #[derive(Debug, Clone, Copy, Default)]
 struct Corner {
-    /// Whether the pixel is a polygon corner (it has a rectified normal).
-    valid: bool,
     /// The stored rectified normal.
     n32: Vec3,
     /// For the quick rejection of polygons that hold no texel centre, in f32: `|g|²`, and
@@ -802,19 +800,15 @@ struct Corner {
 }
 
 impl Corner {
-    #[inline]
+    /// The corner of a pixel with rectified normal `rectified` (the rasterizer computes
+    /// them by rows, in [`CornerRow`]).
+    #[cfg(test)]
     fn of(rectified: Option<Vec3>, grid: &Grid) -> Corner {
         let Some(r) = rectified else { return Corner::default() };
         let g32 = Vec2::new(r.x, r.y) / r.z;
         let g2 = g32.length_squared();
-        Corner { valid: true, n32: r, g2, front: grid.texel(g32), back: grid.texel(g32 / g2) }
+        Corner { n32: r, g2, front: grid.texel(g32), back: grid.texel(g32 / g2) }
     }
-}
-
-/// Fills `out` with the corners of box row `y`.
-fn corner_row(px: &ObjectPixels, y: usize, grid: &Grid, out: &mut Vec<Corner>) {
-    out.clear();
-    out.extend(px.rectified[y * px.width..(y + 1) * px.width].iter().map(|&r| Corner::of(r, grid)));
 }
 
 /// Texels of one face a polygon may cover.
@@ -1243,39 +1237,86 @@ struct Raster<'a> {
     fast_limits: FastLimits,
 }
 
-/// Rasterizes the polygons of block rows `rows` (see the module documentation).
+/// Rasterizes the polygons of block rows `rows` (see the module documentation), compiled
+/// for the widest vector unit of the CPU (found at run time). No operation is fused or
+/// reordered, so every instruction set gives the same bytes.
 fn rasterize_rows(r: &Raster, rows: std::ops::Range<usize>, opts: &PartialOptions) -> Chunk {
+    struct Rows<'r, 'a, 'o> {
+        r: &'r Raster<'a>,
+        rows: std::ops::Range<usize>,
+        opts: &'o PartialOptions,
+    }
+    impl pulp::WithSimd for Rows<'_, '_, '_> {
+        type Output = Chunk;
+        #[inline(always)]
+        fn with_simd<S: pulp::Simd>(self, _: S) -> Chunk {
+            rasterize_rows_in_lanes(self.r, self.rows, self.opts)
+        }
+    }
+    pulp::Arch::new().dispatch(Rows { r, rows, opts })
+}
+
+/// [`rasterize_rows`]' body. Per block row, the blocks go by groups of [`LANES`]: the
+/// smooth quads of a group are tested and, where their spans are small, rasterized in
+/// lanes ([`quads_in_lanes`]); then every block of the group is finished in pixel order
+/// (the texels the lanes decided, the exact polygon where they could not, [`rasterize`] for
+/// the other quads and the triangles at patch borders).
+#[inline(always)]
+#[allow(clippy::needless_range_loop)] // lanes are indexed alike in every array
+fn rasterize_rows_in_lanes(r: &Raster, rows: std::ops::Range<usize>, opts: &PartialOptions) -> Chunk {
     let px = r.px;
     let s = Smoothness { px, cos_step: opts.max_normal_step.cos(), depth_step: opts.max_depth_step };
     let w = px.width;
+    let blocks = w - 1;
     let mut chunk = Chunk { contributions: [Vec::new(), Vec::new()], quads: 0, triangles: 0, oversized: 0 };
-    let (mut top, mut bottom) = (Vec::with_capacity(w), Vec::with_capacity(w));
+    let (mut top, mut bottom) = (CornerRow::default(), CornerRow::default());
     // Smooth connections along the top and bottom rows (pixel x to x + 1) and down (row y to
     // y + 1), each tested once.
-    let across = |y: usize, out: &mut Vec<bool>| {
-        out.clear();
-        out.extend((0..w - 1).map(|x| s.connected(y * w + x, y * w + x + 1)));
-    };
     let (mut top_across, mut bottom_across, mut down) = (Vec::new(), Vec::new(), Vec::new());
-    corner_row(px, rows.start, &r.grid, &mut top);
-    across(rows.start, &mut top_across);
+    top.fill(px, rows.start, &r.grid);
+    connected_across(&top, w, &s, &mut top_across);
     for y in rows {
-        corner_row(px, y + 1, &r.grid, &mut bottom);
-        across(y + 1, &mut bottom_across);
-        down.clear();
-        down.extend((0..w).map(|x| s.connected(y * w + x, (y + 1) * w + x)));
-        for x in 0..w - 1 {
-            let idx = CORNERS.map(|(dx, dy)| (y + dy) * w + x + dx);
-            let block = [&top[x], &top[x + 1], &bottom[x + 1], &bottom[x]];
-            if block.iter().filter(|c| c.valid).count() < 3 {
-                continue;
+        bottom.fill(px, y + 1, &r.grid);
+        connected_across(&bottom, w, &s, &mut bottom_across);
+        connected_down(&top, &bottom, w, &s, &mut down);
+        for x0 in (0..blocks).step_by(LANES) {
+            let n = LANES.min(blocks - x0);
+            let mut quad = [false; LANES];
+            for (l, q) in quad[..n].iter_mut().enumerate() {
+                let x = x0 + l;
+                // Sides in winding order: corner k to corner k + 1.
+                *q = top_across[x] && down[x + 1] && bottom_across[x] && down[x];
             }
-            // Sides in winding order: corner k to corner k + 1.
-            let side = [top_across[x], down[x + 1], bottom_across[x], down[x]];
-            if side.iter().all(|&b| b) {
-                let p = PolygonRef { x: x as u32, y: y as u32, omit: 4 };
-                rasterize(r, p, idx, &block, 4, &mut chunk);
+            // Not a closure: the lanes must be compiled with this function's instruction set.
+            let lanes = if quad.iter().any(|&q| q) {
+                Some(quads_in_lanes(&GroupCorners::load(&top, &bottom, x0), &quad, r))
             } else {
+                None
+            };
+            for l in 0..n {
+                let x = x0 + l;
+                let idx = CORNERS.map(|(dx, dy)| (y + dy) * w + x + dx);
+                let valid = [top.valid[x], top.valid[x + 1], bottom.valid[x + 1], bottom.valid[x]];
+                if valid.iter().filter(|&&v| v).count() < 3 {
+                    continue;
+                }
+                let block = || [top.corner(x), top.corner(x + 1), bottom.corner(x + 1), bottom.corner(x)];
+                if let Some(g) = lanes.as_ref().filter(|_| quad[l]) {
+                    let p = PolygonRef { x: x as u32, y: y as u32, omit: 4 };
+                    if g.oversized[l] {
+                        chunk.oversized += 1;
+                    } else if g.done[l] {
+                        chunk.quads += 1;
+                        finish_quad(r, g, l, p, idx, block, &mut chunk);
+                    } else {
+                        let block = block();
+                        rasterize(r, p, idx, &[&block[0], &block[1], &block[2], &block[3]], 4, &mut chunk);
+                    }
+                    continue;
+                }
+                let block = block();
+                let block = [&block[0], &block[1], &block[2], &block[3]];
+                let side = [top_across[x], down[x + 1], bottom_across[x], down[x]];
                 for omit in 0..4 {
                     // The triangle of the three other corners: the two sides that do not
                     // touch `omit` and the diagonal opposite it.
@@ -1291,6 +1332,562 @@ fn rasterize_rows(r: &Raster, rows: std::ops::Range<usize>, opts: &PartialOption
         std::mem::swap(&mut top_across, &mut bottom_across);
     }
     chunk
+}
+
+/// Corner offsets of a quad in its block, as [`FastPolygon`] holds them.
+const QUAD_OFFSETS: [Vec2; 4] = [Vec2::new(0.0, 0.0), Vec2::new(1.0, 0.0), Vec2::new(1.0, 1.0), Vec2::new(0.0, 1.0)];
+
+/// Writes the texels of quad `p` (lane `l` of `g`, block corners `idx`, `block`) as
+/// [`rasterize`] would: the f32 interpolation where the lanes decided, the exact polygon
+/// where they left it undecided.
+#[inline]
+fn finish_quad(
+    r: &Raster,
+    g: &GroupQuads,
+    l: usize,
+    p: PolygonRef,
+    idx: [usize; 4],
+    block: impl Fn() -> [Corner; 4],
+    chunk: &mut Chunk,
+) {
+    let (px, geometry) = (r.px, &r.geometry);
+    let values = idx.map(|k| px.value[k]);
+    let base = Vec2::new((px.x0 + p.x as usize) as f32 + 0.5, (px.y0 + p.y as usize) as f32 + 0.5);
+    let mut poly: Option<Option<Polygon>> = None;
+    for (f, face) in Face::BOTH.into_iter().enumerate() {
+        for slot in 0..4 {
+            let code = g.code[f][slot][l];
+            if code == 0 {
+                continue;
+            }
+            let i = (g.origin[f][0][l] + (slot & 1) as i32) as usize;
+            let j = (g.origin[f][1][l] + (slot >> 1) as i32) as usize;
+            let texel = geometry.index(face, i, j) as u32;
+            if code == 1 {
+                let (s, t) = (g.st[f][slot][0][l], g.st[f][slot][1][l]);
+                let lambda = [(1.0 - s) * (1.0 - t), s * (1.0 - t), s * t, (1.0 - s) * t];
+                // `FastPolygon::blend`.
+                let mut value = Vec3::ZERO;
+                let mut pos = Vec2::ZERO;
+                for k in 0..4 {
+                    value += values[k] * lambda[k];
+                    pos += QUAD_OFFSETS[k] * lambda[k];
+                }
+                chunk.contributions[f].push(Contribution { texel, polygon: p, value, pos: base + pos });
+                continue;
+            }
+            let Some(poly) = poly.get_or_insert_with(|| {
+                let c = block();
+                exact_polygon(r, p, &[&c[0], &c[1], &c[2], &c[3]], idx, 4)
+            }) else {
+                return;
+            };
+            let Some(q) = texel_rectified(geometry, face, i, j) else { continue };
+            let Some(lambda) = poly.coordinates(q) else { continue };
+            let (value, pos) = poly.blend(px, &lambda);
+            chunk.contributions[f].push(Contribution { texel, polygon: p, value: value.as_vec3(), pos: pos.as_vec2() });
+        }
+    }
+}
+
+/// The exact polygon of the corners `c[..count]` (box indices `corners`), from their stored
+/// rectified normals as [`Polygon::new`] computes it.
+#[inline]
+fn exact_polygon(r: &Raster, p: PolygonRef, c: &[&Corner], corners: [usize; 4], count: usize) -> Option<Polygon> {
+    let mut n = [DVec3::ZERO; 4];
+    let mut g = [DVec2::ZERO; 4];
+    for k in 0..count {
+        n[k] = c[k].n32.as_dvec3().normalize();
+        g[k] = DVec2::new(n[k].x, n[k].y) / n[k].z;
+    }
+    Polygon::from_normals(r.px, p, corners, count, &n, &g, &r.limits)
+}
+
+/// Blocks of a row handled together by the lane pass of [`rasterize_rows`].
+const LANES: usize = 16;
+
+/// One box row's pixels in lanes (one array per field of [`Corner`]), padded with
+/// [`LANES`] + 1 unused pixels so that every group of blocks reads whole arrays.
+#[derive(Default)]
+struct CornerRow {
+    valid: Vec<bool>,
+    /// The camera-space normal and depth, for the smoothness tests.
+    normal: [Vec<f32>; 3],
+    depth: Vec<f32>,
+    n: [Vec<f32>; 3],
+    g2: Vec<f32>,
+    front: [Vec<f32>; 2],
+    back: [Vec<f32>; 2],
+}
+
+impl CornerRow {
+    /// The corners of box row `y`, computed as [`Corner::of`] does (the values of pixels
+    /// that are not corners are unused).
+    #[inline(always)]
+    fn fill(&mut self, px: &ObjectPixels, y: usize, grid: &Grid) {
+        let w = px.width;
+        let len = w + LANES + 1;
+        let row = &px.rectified[y * w..(y + 1) * w];
+        self.valid.clear();
+        self.valid.extend(row.iter().map(Option::is_some));
+        self.valid.resize(len, false);
+        for a in 0..3 {
+            let out = &mut self.n[a];
+            out.clear();
+            out.extend(row.iter().map(|r| r.map_or(0.0, |r| r[a])));
+            out.resize(len, 0.0);
+            let out = &mut self.normal[a];
+            out.clear();
+            out.extend(px.normal[y * w..(y + 1) * w].iter().map(|n| n[a]));
+        }
+        self.depth.clear();
+        self.depth.extend_from_slice(&px.depth[y * w..(y + 1) * w]);
+        let [nx, ny, nz] = &self.n;
+        let [fx, fy] = &mut self.front;
+        let [bx, by] = &mut self.back;
+        for v in [&mut self.g2, fx, fy, bx, by] {
+            v.resize(len, 0.0);
+        }
+        let ([fx, fy], [bx, by]) = (&mut self.front, &mut self.back);
+        for x in 0..len {
+            let (gx, gy) = (nx[x] / nz[x], ny[x] / nz[x]);
+            let g2 = gx * gx + gy * gy;
+            self.g2[x] = g2;
+            fx[x] = gx * grid.inv_h + grid.c;
+            fy[x] = grid.c - gy * grid.inv_h;
+            let (ux, uy) = (gx / g2, gy / g2);
+            bx[x] = ux * grid.inv_h + grid.c;
+            by[x] = grid.c - uy * grid.inv_h;
+        }
+    }
+
+    /// Pixel `x` as [`Corner::of`] gives it.
+    #[inline]
+    fn corner(&self, x: usize) -> Corner {
+        if !self.valid[x] {
+            return Corner::default();
+        }
+        Corner {
+            n32: Vec3::new(self.n[0][x], self.n[1][x], self.n[2][x]),
+            g2: self.g2[x],
+            front: Vec2::new(self.front[0][x], self.front[1][x]),
+            back: Vec2::new(self.back[0][x], self.back[1][x]),
+        }
+    }
+}
+
+/// [`Smoothness::connected`] for pixels `a` of row `ra` and `b` of row `rb`, without
+/// branches.
+#[inline(always)]
+fn lane_connected(ra: &CornerRow, a: usize, rb: &CornerRow, b: usize, s: &Smoothness) -> bool {
+    let dot = ra.normal[0][a] * rb.normal[0][b] + ra.normal[1][a] * rb.normal[1][b] + ra.normal[2][a] * rb.normal[2][b];
+    let (za, zb) = (ra.depth[a], rb.depth[b]);
+    // As there, a NaN dot product does not split (the step is finite); NaN depths (invalid
+    // samples) never connect.
+    let smooth = (dot >= s.cos_step) | dot.is_nan();
+    ra.valid[a] & rb.valid[b] & smooth & ((za - zb).abs() <= s.depth_step * za.min(zb))
+}
+
+/// Fills `out` with the smooth connections of row `row` from pixel x to x + 1.
+#[inline(always)]
+fn connected_across(row: &CornerRow, w: usize, s: &Smoothness, out: &mut Vec<bool>) {
+    out.clear();
+    out.extend((0..w - 1).map(|x| lane_connected(row, x, row, x + 1, s)));
+}
+
+/// Fills `out` with the smooth connections from each pixel of `top` to the one below it in
+/// `bottom`.
+#[inline(always)]
+fn connected_down(top: &CornerRow, bottom: &CornerRow, w: usize, s: &Smoothness, out: &mut Vec<bool>) {
+    out.clear();
+    out.extend((0..w).map(|x| lane_connected(top, x, bottom, x, s)));
+}
+
+/// [`texel_span`] of one lane: `(kind, i0, j0, i1, j1)` with kind 0 for [`Span::Empty`], 1
+/// for [`Span::Range`] and 2 for [`Span::Exact`] (the bounds only mean something for 1).
+#[inline(always)]
+fn lane_span(lo: (f32, f32), hi: (f32, f32), max: f32) -> (u8, i32, i32, i32, i32) {
+    let nan = lo.0.is_nan() | lo.1.is_nan() | hi.0.is_nan() | hi.1.is_nan();
+    let axis = |lo: f32, hi: f32| {
+        let (la, ha) = (lo.abs(), hi.abs());
+        let m = 0.01 + (if la > ha { la } else { ha }) * 1e-5;
+        let (l, h) = (lo - m, hi + m);
+        let v = l.max(0.0);
+        let t = v as i32;
+        (h < 0.0 || l > max, t + ((t as f32) < v) as i32, h.min(max) as i32)
+    };
+    let (out_x, i0, i1) = axis(lo.0, hi.0);
+    let (out_y, j0, j1) = axis(lo.1, hi.1);
+    let empty = out_x | out_y | (i0 > i1) | (j0 > j1);
+    let kind = if nan {
+        2
+    } else if empty {
+        0
+    } else {
+        1
+    };
+    (kind, i0, j0, i1, j1)
+}
+
+/// The corners of a group of [`LANES`] blocks, in winding order, per lane.
+struct GroupCorners {
+    n: [[[f32; LANES]; 3]; 4],
+    g2: [[f32; LANES]; 4],
+    front: [[[f32; LANES]; 2]; 4],
+    back: [[[f32; LANES]; 2]; 4],
+}
+
+impl GroupCorners {
+    /// The blocks `x0..x0 + LANES` of the block row between `top` and `bottom`.
+    #[inline(always)]
+    fn load(top: &CornerRow, bottom: &CornerRow, x0: usize) -> GroupCorners {
+        let mut g = GroupCorners {
+            n: [[[0.0; LANES]; 3]; 4],
+            g2: [[0.0; LANES]; 4],
+            front: [[[0.0; LANES]; 2]; 4],
+            back: [[[0.0; LANES]; 2]; 4],
+        };
+        for (k, (dx, dy)) in CORNERS.iter().enumerate() {
+            let row = if *dy == 0 { top } else { bottom };
+            let s = x0 + dx;
+            for a in 0..3 {
+                g.n[k][a].copy_from_slice(&row.n[a][s..s + LANES]);
+            }
+            g.g2[k].copy_from_slice(&row.g2[s..s + LANES]);
+            for a in 0..2 {
+                g.front[k][a].copy_from_slice(&row.front[a][s..s + LANES]);
+                g.back[k][a].copy_from_slice(&row.back[a][s..s + LANES]);
+            }
+        }
+        g
+    }
+}
+
+/// What the lane pass found for each block of a group that is a smooth quad: whether it is
+/// oversized, whether the lanes decided its texels (`done`; otherwise [`rasterize`] does),
+/// and for those, per face the first texel of its span and per texel of the span (at most
+/// [`LANE_SPAN`]² of them, in the order of [`rasterize`]) what [`rasterize`] does there:
+/// 0 nothing, 1 take the f32 interpolation at bilinear coordinates `st`, 2 leave it to the
+/// exact polygon.
+struct GroupQuads {
+    oversized: [bool; LANES],
+    done: [bool; LANES],
+    origin: [[[i32; LANES]; 2]; 2],
+    code: [[[u8; LANES]; 4]; 2],
+    st: [[[[f32; LANES]; 2]; 4]; 2],
+}
+
+/// Texels per axis of a span that the lanes decide (larger spans go to [`rasterize`]).
+const LANE_SPAN: i32 = 2;
+
+/// [`fast_bilinear`]'s classification of a coordinate `v` with margin `m`: 0 outside, 1
+/// inside, 2 undecided (NaN included), without branches.
+#[inline(always)]
+fn lane_classify(v: f32, m: f32) -> u8 {
+    let outside = (v < -m) | (v > 1.0 + m);
+    let inside = (v >= m) & (v <= 1.0 - m);
+    (!outside as u8) * (1 + !inside as u8)
+}
+
+/// One root `t` of [`fast_bilinear`]'s quadratic (plane corners `p`, point `q`): 0 to look
+/// at the next root, 1 inside at `(s, t)`, 2 undecided; and `s`.
+#[inline(always)]
+fn lane_root(t: f32, p: [(f32, f32); 4], q: (f32, f32), m: f32) -> (u8, f32) {
+    let (p0, p1, p2, p3) = (p[0], p[1], p[2], p[3]);
+    let e = (p1.0 - p0.0, p1.1 - p0.1);
+    let f = (p3.0 - p0.0, p3.1 - p0.1);
+    let g = (p0.0 - p1.0 + p2.0 - p3.0, p0.1 - p1.1 + p2.1 - p3.1);
+    let h = (q.0 - p0.0, q.1 - p0.1);
+    let ct = (t.abs() <= 2.0) as u8 * lane_classify(t, m);
+    let den = (e.0 + g.0 * t, e.1 + g.1 * t);
+    let num = (h.0 - f.0 * t, h.1 - f.1 * t);
+    let (a, b) = if den.0.abs() >= den.1.abs() { (num.0, den.0) } else { (num.1, den.1) };
+    let s = a / b;
+    let den_max = if den.0.abs() > den.1.abs() { den.0.abs() } else { den.1.abs() };
+    let e_max = if e.0.abs() > e.1.abs() { e.0.abs() } else { e.1.abs() };
+    let far_s = 2 * (den_max * 1e3 < e_max) as u8;
+    let cs = if s.abs() > 2.0 { far_s } else { lane_classify(s, m) };
+    (if ct == 1 { cs } else { ct }, s)
+}
+
+/// The lane form of [`rasterize`] for the smooth quads of a group (`quad`): the size
+/// test, [`face_spans`], [`Hull`], [`FastPolygon`] and its per-texel test, with the same
+/// operations in the same order, so that each lane gives the bits the scalar code gives.
+/// Every innermost loop runs over the lanes, so that it compiles to vector instructions.
+#[inline(always)]
+#[allow(clippy::needless_range_loop)] // lanes are indexed alike in every array
+fn quads_in_lanes(c: &GroupCorners, quad: &[bool; LANES], r: &Raster) -> GroupQuads {
+    const PAIRS: [(usize, usize); 6] = [(0, 1), (0, 2), (0, 3), (1, 2), (1, 3), (2, 3)];
+    let grid = &r.grid;
+    let mut out = GroupQuads {
+        oversized: [false; LANES],
+        done: [false; LANES],
+        origin: [[[0; LANES]; 2]; 2],
+        code: [[[0; LANES]; 4]; 2],
+        st: [[[[0.0; LANES]; 2]; 4]; 2],
+    };
+    // Size test (and the smallest dot product, in `FastPolygon::new`'s order).
+    let mut oversized = [false; LANES];
+    let mut min_dot = [1.0f32; LANES];
+    for (i, j) in PAIRS {
+        let (a, b) = (&c.n[i], &c.n[j]);
+        for l in 0..LANES {
+            let d = a[0][l] * b[0][l] + a[1][l] * b[1][l] + a[2][l] * b[2][l];
+            oversized[l] |= d < r.cos_max;
+            min_dot[l] = min_dot[l].min(d);
+        }
+    }
+    // Spans (`face_spans`).
+    let mut lo = [[f32::INFINITY; LANES]; 4];
+    let mut hi = [[f32::NEG_INFINITY; LANES]; 4];
+    let mut r2_max = [0.0f32; LANES];
+    let mut chord = [0.0f32; LANES];
+    for k in 0..4 {
+        let next = (k + 1) % 4;
+        for a in 0..2 {
+            for l in 0..LANES {
+                let v = c.front[k][a][l];
+                lo[a][l] = if lo[a][l] < v { lo[a][l] } else { v };
+                hi[a][l] = if hi[a][l] > v { hi[a][l] } else { v };
+                let v = c.back[k][a][l];
+                lo[a + 2][l] = if lo[a + 2][l] < v { lo[a + 2][l] } else { v };
+                hi[a + 2][l] = if hi[a + 2][l] > v { hi[a + 2][l] } else { v };
+            }
+        }
+        for l in 0..LANES {
+            r2_max[l] = r2_max[l].max(c.g2[k][l]);
+            let (dx, dy) = (c.back[next][0][l] - c.back[k][0][l], c.back[next][1][l] - c.back[k][1][l]);
+            chord[l] = chord[l].max((dx * dx + dy * dy).sqrt());
+        }
+    }
+    let mut kind = [[0u8; LANES]; 2];
+    let mut last = [[[0i32; LANES]; 2]; 2];
+    for l in 0..LANES {
+        let front = lane_span((lo[0][l], lo[1][l]), (hi[0][l], hi[1][l]), grid.max);
+        let r_max = r2_max[l].sqrt();
+        let bend = chord[l] * grid.h * r_max;
+        let pad = chord[l] * chord[l] * grid.h * r_max * 1.001;
+        let back = lane_span((lo[2][l] - pad, lo[3][l] - pad), (hi[2][l] + pad, hi[3][l] + pad), grid.max);
+        let back_kind = if r2_max[l] < 1.0 - 1e-5 {
+            0
+        } else if bend.is_nan() || bend >= 0.099 {
+            2
+        } else {
+            back.0
+        };
+        let spans = [front, (back_kind, back.1, back.2, back.3, back.4)];
+        let mut fits = true;
+        for (f, s) in spans.iter().enumerate() {
+            kind[f][l] = s.0;
+            out.origin[f][0][l] = s.1;
+            out.origin[f][1][l] = s.2;
+            last[f][0][l] = s.3;
+            last[f][1][l] = s.4;
+            fits &= s.0 == 0 || (s.0 == 1 && s.3 - s.1 < LANE_SPAN && s.4 - s.2 < LANE_SPAN);
+        }
+        out.oversized[l] = oversized[l] & quad[l];
+        out.done[l] = quad[l] & !oversized[l] & fits;
+    }
+    let mut busy = [[false; LANES]; 2];
+    for f in 0..2 {
+        for l in 0..LANES {
+            busy[f][l] = out.done[l] & (kind[f][l] == 1);
+        }
+    }
+    if !busy.iter().flatten().any(|&b| b) {
+        return out;
+    }
+    // The hull's edges (`Hull::new`).
+    let mut edge = [[[0.0f32; LANES]; 5]; 4];
+    let mut scale = [0.0f32; LANES];
+    for k in 0..4 {
+        let (next, m0, m1) = ((k + 1) % 4, (k + 2) % 4, (k + 3) % 4);
+        for l in 0..LANES {
+            let p = |k: usize| (c.front[k][0][l], c.front[k][1][l]);
+            let a = p(k);
+            let d = (p(next).0 - a.0, p(next).1 - a.1);
+            let (o0, o1) = (p(m0), p(m1));
+            let e0 = d.0 * (o0.1 - a.1) - d.1 * (o0.0 - a.0);
+            let e1 = d.0 * (o1.1 - a.1) - d.1 * (o1.0 - a.0);
+            let (pos, neg) = (e0 >= 0.0 && e1 >= 0.0, e0 <= 0.0 && e1 <= 0.0);
+            let sign = if pos {
+                1.0
+            } else if neg {
+                -1.0
+            } else {
+                0.0
+            };
+            edge[k][0][l] = a.0;
+            edge[k][1][l] = a.1;
+            edge[k][2][l] = d.0;
+            edge[k][3][l] = d.1;
+            edge[k][4][l] = sign;
+            let (ax, ay) = (a.0.abs(), a.1.abs());
+            scale[l] = scale[l].max(if ax > ay { ax } else { ay });
+        }
+    }
+    // The f32 polygon (`FastPolygon::new`).
+    let mut sum = [[0.0f32; LANES]; 3];
+    for k in 0..4 {
+        for a in 0..3 {
+            for l in 0..LANES {
+                sum[a][l] += c.n[k][a][l];
+            }
+        }
+    }
+    let mut basis = [[[0.0f32; LANES]; 3]; 3];
+    let mut fast_ok = [false; LANES];
+    for l in 0..LANES {
+        let mut ok = !(min_dot[l].is_nan() || min_dot[l] <= r.fast_limits.cos_max + 1e-5);
+        if r.fast_limits.eta > 0.0 {
+            let d = min_dot[l] - 1e-5;
+            let t = 0.5 * (2.0 - 2.0 * d).max(0.0).sqrt() * 1.001 + 1e-6;
+            ok &= t < 0.49 && r.fast_limits.eta * t / (1.0 - t) < 690.0;
+        }
+        fast_ok[l] = ok;
+        let s = [sum[0][l], sum[1][l], sum[2][l]];
+        let recip = 1.0 / (s[0] * s[0] + s[1] * s[1] + s[2] * s[2]).sqrt();
+        let n0 = [s[0] * recip, s[1] * recip, s[2] * recip];
+        // `Vec3::any_orthonormal_vector` and the cross product.
+        let sign = n0[2].signum();
+        let a = -1.0 / (sign + n0[2]);
+        let b = n0[0] * n0[1] * a;
+        let u = [b, sign + n0[1] * n0[1] * a, -n0[1]];
+        let v = [n0[1] * u[2] - u[1] * n0[2], n0[2] * u[0] - u[2] * n0[0], n0[0] * u[1] - u[0] * n0[1]];
+        for a in 0..3 {
+            basis[0][a][l] = n0[a];
+            basis[1][a][l] = u[a];
+            basis[2][a][l] = v[a];
+        }
+    }
+    let mut plane = [[[0.0f32; LANES]; 2]; 4];
+    for k in 0..4 {
+        for l in 0..LANES {
+            let n = [c.n[k][0][l], c.n[k][1][l], c.n[k][2][l]];
+            let dot = |b: &[[f32; LANES]; 3]| n[0] * b[0][l] + n[1] * b[1][l] + n[2] * b[2][l];
+            let d = dot(&basis[0]);
+            plane[k][0][l] = dot(&basis[1]) / d;
+            plane[k][1][l] = dot(&basis[2]) / d;
+        }
+    }
+    let mut longest2 = [0.0f32; LANES];
+    for (a, b) in [(0, 1), (1, 2), (2, 3), (3, 0), (0, 2), (1, 3)] {
+        for l in 0..LANES {
+            let (dx, dy) = (plane[b][0][l] - plane[a][0][l], plane[b][1][l] - plane[a][1][l]);
+            longest2[l] = longest2[l].max(dx * dx + dy * dy);
+        }
+    }
+    let mut margin = [0.0f32; LANES];
+    for l in 0..LANES {
+        let ca = (plane[2][0][l] - plane[0][0][l], plane[2][1][l] - plane[0][1][l]);
+        let db = (plane[3][0][l] - plane[1][0][l], plane[3][1][l] - plane[1][1][l]);
+        let area2 = ca.0 * db.1 - ca.1 * db.0;
+        // The longest length is the root of the largest square (the root is monotonic).
+        let width = area2.abs() / longest2[l].sqrt();
+        let m = 4.0 * FAST_PLANE_ERROR / width;
+        fast_ok[l] &= !(m.is_nan() || m > FAST_MAX_MARGIN);
+        margin[l] = m;
+    }
+    // The texels of the spans (the loop of `rasterize`).
+    for f in 0..2 {
+        for slot in 0..4 {
+            let (di, dj) = ((slot & 1) as i32, (slot >> 1) as i32);
+            let mut wanted = [false; LANES];
+            for l in 0..LANES {
+                wanted[l] = busy[f][l]
+                    & (out.origin[f][0][l] + di <= last[f][0][l])
+                    & (out.origin[f][1][l] + dj <= last[f][1][l]);
+            }
+            if !wanted.iter().any(|&w| w) {
+                continue;
+            }
+            let mut uv = [[0.0f32; LANES]; 3];
+            let mut at = [[0.0f32; LANES]; 2];
+            for l in 0..LANES {
+                let (i, j) = ((out.origin[f][0][l] + di) as f32, (out.origin[f][1][l] + dj) as f32);
+                let (u, v) = ((i - grid.c) * grid.h, (grid.c - j) * grid.h);
+                let r2 = u * u + v * v;
+                uv[0][l] = u;
+                uv[1][l] = v;
+                uv[2][l] = r2;
+                if f == 0 {
+                    at[0][l] = i;
+                    at[1][l] = j;
+                } else {
+                    at[0][l] = (u / r2) * grid.inv_h + grid.c;
+                    at[1][l] = grid.c - (v / r2) * grid.inv_h;
+                }
+            }
+            let mut excluded = [false; LANES];
+            for e in &edge {
+                for l in 0..LANES {
+                    let (a, d, sign) = ((e[0][l], e[1][l]), (e[2][l], e[3][l]), e[4][l]);
+                    let rr = (at[0][l] - a.0, at[1][l] - a.1);
+                    let ev = (d.0 * rr.1 - d.1 * rr.0) * sign;
+                    let (ld, lr) = (d.0.abs() + d.1.abs(), rr.0.abs() + rr.1.abs());
+                    let tol = 1e-5 * (scale[l] + ld + lr) * (ld + lr);
+                    excluded[l] |= ev < -tol;
+                }
+            }
+            // `FastPolygon::coordinates` and `fast_bilinear`, in short loops that compile
+            // to vector instructions.
+            let mut q = [[0.0f32; LANES]; 2];
+            let mut undecided = [false; LANES];
+            for l in 0..LANES {
+                let r2 = uv[2][l];
+                let dir = (uv[0][l], uv[1][l], if f == 0 { 1.0 } else { r2 });
+                let dot = |b: &[[f32; LANES]; 3]| dir.0 * b[0][l] + dir.1 * b[1][l] + dir.2 * b[2][l];
+                let d = dot(&basis[0]);
+                let near_polygon = (d > 0.0) & (d * d > 0.25 * (dir.0 * dir.0 + dir.1 * dir.1 + dir.2 * dir.2));
+                undecided[l] = !near_polygon;
+                q[0][l] = dot(&basis[1]) / d;
+                q[1][l] = dot(&basis[2]) / d;
+            }
+            let mut roots = [[0.0f32; LANES]; 2];
+            for l in 0..LANES {
+                let pt = |k: usize| (plane[k][0][l], plane[k][1][l]);
+                let (p0, p1, p2, p3) = (pt(0), pt(1), pt(2), pt(3));
+                let e = (p1.0 - p0.0, p1.1 - p0.1);
+                let fv = (p3.0 - p0.0, p3.1 - p0.1);
+                let g = (p0.0 - p1.0 + p2.0 - p3.0, p0.1 - p1.1 + p2.1 - p3.1);
+                let h = (q[0][l] - p0.0, q[1][l] - p0.1);
+                let perp = |a: (f32, f32), b: (f32, f32)| a.0 * b.1 - a.1 * b.0;
+                let k2 = perp(g, fv);
+                let k1 = perp(e, fv) + perp(h, g);
+                let k0 = perp(h, e);
+                let disc = k1 * k1 - 4.0 * k0 * k2;
+                undecided[l] |= disc.is_nan() | (disc < 0.01 * k1 * k1);
+                let w = disc.sqrt();
+                let big = -0.5 * (k1 + w.copysign(k1));
+                let (near, far) = (k0 / big, big / k2);
+                let first_far = k1 >= 0.0;
+                roots[0][l] = if first_far { far } else { near };
+                roots[1][l] = if first_far { near } else { far };
+            }
+            let mut found = [[0u8; LANES]; 2];
+            let mut st = [[0.0f32; LANES]; 2];
+            for ((found, st), roots) in found.iter_mut().zip(&mut st).zip(&roots) {
+                for l in 0..LANES {
+                    let pt = |k: usize| (plane[k][0][l], plane[k][1][l]);
+                    (found[l], st[l]) =
+                        lane_root(roots[l], [pt(0), pt(1), pt(2), pt(3)], (q[0][l], q[1][l]), margin[l]);
+                }
+            }
+            for l in 0..LANES {
+                let (c0, c1, s0, s1) = (found[0][l], found[1][l], st[0][l], st[1][l]);
+                let first = c0 != 0;
+                let code = if first { c0 } else { c1 };
+                // 0 outside, 1 inside, 2 undecided, as `Fast` says; 2 too without an f32
+                // polygon.
+                let decided = if undecided[l] | !fast_ok[l] { 2 } else { code };
+                let take = wanted[l] & (uv[2][l] <= 1.0) & !excluded[l];
+                out.code[f][slot][l] = if take { decided } else { 0 };
+                out.st[f][slot][0][l] = if first { s0 } else { s1 };
+                out.st[f][slot][1][l] = if first { roots[0][l] } else { roots[1][l] };
+            }
+        }
+    }
+    out
 }
 
 /// Rasterizes polygon `p` (block corners `idx`, `block`, leaving out corner `omit`, 4 for
@@ -1334,16 +1931,7 @@ fn rasterize(r: &Raster, p: PolygonRef, idx: [usize; 4], block: &[&Corner; 4], o
     // f32 one leaves undecided.
     let mut fast: Option<Option<FastPolygon>> = None;
     let mut poly: Option<Polygon> = None;
-    let build = || {
-        let mut n = [DVec3::ZERO; 4];
-        let mut g = [DVec2::ZERO; 4];
-        for k in 0..count {
-            // As `Polygon::new` computes them.
-            n[k] = c[k].n32.as_dvec3().normalize();
-            g[k] = DVec2::new(n[k].x, n[k].y) / n[k].z;
-        }
-        Polygon::from_normals(px, p, corners, count, &n, &g, &r.limits)
-    };
+    let build = || exact_polygon(r, p, c, corners, count);
     for (face, span) in Face::BOTH.into_iter().zip(spans) {
         let (i0, j0, i1, j1) = match span {
             Span::Empty => continue,
