@@ -1295,7 +1295,9 @@ fn rasterize_rows_in_lanes(r: &Raster, rows: std::ops::Range<usize>, opts: &Part
             };
             for l in 0..n {
                 let x = x0 + l;
-                let idx = CORNERS.map(|(dx, dy)| (y + dy) * w + x + dx);
+                // `CORNERS` in box indices.
+                let k = y * w + x;
+                let idx = [k, k + 1, k + w + 1, k + w];
                 let valid = [top.valid[x], top.valid[x + 1], bottom.valid[x + 1], bottom.valid[x]];
                 if valid.iter().filter(|&&v| v).count() < 3 {
                     continue;
@@ -1307,7 +1309,9 @@ fn rasterize_rows_in_lanes(r: &Raster, rows: std::ops::Range<usize>, opts: &Part
                         chunk.oversized += 1;
                     } else if g.done[l] {
                         chunk.quads += 1;
-                        finish_quad(r, g, l, p, idx, block, &mut chunk);
+                        if g.texels[l] != 0 {
+                            finish_quad(r, g, l, p, idx, block, &mut chunk);
+                        }
                     } else {
                         let block = block();
                         rasterize(r, p, idx, &[&block[0], &block[1], &block[2], &block[3]], 4, &mut chunk);
@@ -1351,17 +1355,19 @@ fn finish_quad(
     chunk: &mut Chunk,
 ) {
     let (px, geometry) = (r.px, &r.geometry);
-    let values = idx.map(|k| px.value[k]);
+    let values = [px.value[idx[0]], px.value[idx[1]], px.value[idx[2]], px.value[idx[3]]];
     let base = Vec2::new((px.x0 + p.x as usize) as f32 + 0.5, (px.y0 + p.y as usize) as f32 + 0.5);
     let mut poly: Option<Option<Polygon>> = None;
-    for (f, face) in Face::BOTH.into_iter().enumerate() {
-        for slot in 0..4 {
+    let mut texels = g.texels[l];
+    while texels != 0 {
+        let bit = texels.trailing_zeros() as usize;
+        texels &= texels - 1;
+        let (f, slot) = (bit / SLOTS, bit % SLOTS);
+        let face = Face::BOTH[f];
+        {
             let code = g.code[f][slot][l];
-            if code == 0 {
-                continue;
-            }
-            let i = (g.origin[f][0][l] + (slot & 1) as i32) as usize;
-            let j = (g.origin[f][1][l] + (slot >> 1) as i32) as usize;
+            let i = (g.origin[f][0][l] + slot as i32 % LANE_SPAN) as usize;
+            let j = (g.origin[f][1][l] + slot as i32 / LANE_SPAN) as usize;
             let texel = geometry.index(face, i, j) as u32;
             if code == 1 {
                 let (s, t) = (g.st[f][slot][0][l], g.st[f][slot][1][l]);
@@ -1376,6 +1382,7 @@ fn finish_quad(
                 chunk.contributions[f].push(Contribution { texel, polygon: p, value, pos: base + pos });
                 continue;
             }
+            // The exact polygon, built once.
             let Some(poly) = poly.get_or_insert_with(|| {
                 let c = block();
                 exact_polygon(r, p, &[&c[0], &c[1], &c[2], &c[3]], idx, 4)
@@ -1428,17 +1435,29 @@ impl CornerRow {
         let w = px.width;
         let len = w + LANES + 1;
         let row = &px.rectified[y * w..(y + 1) * w];
+        let normals = &px.normal[y * w..(y + 1) * w];
+        // Plain loops (not iterator adapters, whose closures would not be compiled for this
+        // function's instruction set).
         self.valid.clear();
-        self.valid.extend(row.iter().map(Option::is_some));
         self.valid.resize(len, false);
-        for a in 0..3 {
-            let out = &mut self.n[a];
-            out.clear();
-            out.extend(row.iter().map(|r| r.map_or(0.0, |r| r[a])));
-            out.resize(len, 0.0);
-            let out = &mut self.normal[a];
-            out.clear();
-            out.extend(px.normal[y * w..(y + 1) * w].iter().map(|n| n[a]));
+        for v in &mut self.n {
+            v.clear();
+            v.resize(len, 0.0);
+        }
+        for v in &mut self.normal {
+            v.clear();
+            v.resize(w, 0.0);
+        }
+        for x in 0..w {
+            let (valid, r) = match row[x] {
+                Some(r) => (true, r),
+                None => (false, Vec3::ZERO),
+            };
+            self.valid[x] = valid;
+            for a in 0..3 {
+                self.n[a][x] = r[a];
+                self.normal[a][x] = normals[x][a];
+            }
         }
         self.depth.clear();
         self.depth.extend_from_slice(&px.depth[y * w..(y + 1) * w]);
@@ -1492,7 +1511,10 @@ fn lane_connected(ra: &CornerRow, a: usize, rb: &CornerRow, b: usize, s: &Smooth
 #[inline(always)]
 fn connected_across(row: &CornerRow, w: usize, s: &Smoothness, out: &mut Vec<bool>) {
     out.clear();
-    out.extend((0..w - 1).map(|x| lane_connected(row, x, row, x + 1, s)));
+    out.resize(w - 1, false);
+    for (x, o) in out.iter_mut().enumerate() {
+        *o = lane_connected(row, x, row, x + 1, s);
+    }
 }
 
 /// Fills `out` with the smooth connections from each pixel of `top` to the one below it in
@@ -1500,7 +1522,10 @@ fn connected_across(row: &CornerRow, w: usize, s: &Smoothness, out: &mut Vec<boo
 #[inline(always)]
 fn connected_down(top: &CornerRow, bottom: &CornerRow, w: usize, s: &Smoothness, out: &mut Vec<bool>) {
     out.clear();
-    out.extend((0..w).map(|x| lane_connected(top, x, bottom, x, s)));
+    out.resize(w, false);
+    for (x, o) in out.iter_mut().enumerate() {
+        *o = lane_connected(top, x, bottom, x, s);
+    }
 }
 
 /// [`texel_span`] of one lane: `(kind, i0, j0, i1, j1)` with kind 0 for [`Span::Empty`], 1
@@ -1573,12 +1598,17 @@ struct GroupQuads {
     oversized: [bool; LANES],
     done: [bool; LANES],
     origin: [[[i32; LANES]; 2]; 2],
-    code: [[[u8; LANES]; 4]; 2],
-    st: [[[[f32; LANES]; 2]; 4]; 2],
+    code: [[[u8; LANES]; SLOTS]; 2],
+    st: [[[[f32; LANES]; 2]; SLOTS]; 2],
+    /// Per lane, bit `face · SLOTS + slot` set where `code` is not 0.
+    texels: [u32; LANES],
 }
 
 /// Texels per axis of a span that the lanes decide (larger spans go to [`rasterize`]).
-const LANE_SPAN: i32 = 2;
+const LANE_SPAN: i32 = 3;
+
+/// Texels of a span that the lanes decide.
+const SLOTS: usize = (LANE_SPAN * LANE_SPAN) as usize;
 
 /// [`fast_bilinear`]'s classification of a coordinate `v` with margin `m`: 0 outside, 1
 /// inside, 2 undecided (NaN included), without branches.
@@ -1623,8 +1653,9 @@ fn quads_in_lanes(c: &GroupCorners, quad: &[bool; LANES], r: &Raster) -> GroupQu
         oversized: [false; LANES],
         done: [false; LANES],
         origin: [[[0; LANES]; 2]; 2],
-        code: [[[0; LANES]; 4]; 2],
-        st: [[[[0.0; LANES]; 2]; 4]; 2],
+        code: [[[0; LANES]; SLOTS]; 2],
+        st: [[[[0.0; LANES]; 2]; SLOTS]; 2],
+        texels: [0; LANES],
     };
     // Size test (and the smallest dot product, in `FastPolygon::new`'s order).
     let mut oversized = [false; LANES];
@@ -1790,8 +1821,8 @@ fn quads_in_lanes(c: &GroupCorners, quad: &[bool; LANES], r: &Raster) -> GroupQu
     }
     // The texels of the spans (the loop of `rasterize`).
     for f in 0..2 {
-        for slot in 0..4 {
-            let (di, dj) = ((slot & 1) as i32, (slot >> 1) as i32);
+        for slot in 0..SLOTS {
+            let (di, dj) = (slot as i32 % LANE_SPAN, slot as i32 / LANE_SPAN);
             let mut wanted = [false; LANES];
             for l in 0..LANES {
                 wanted[l] = busy[f][l]
@@ -1881,7 +1912,9 @@ fn quads_in_lanes(c: &GroupCorners, quad: &[bool; LANES], r: &Raster) -> GroupQu
                 // polygon.
                 let decided = if undecided[l] | !fast_ok[l] { 2 } else { code };
                 let take = wanted[l] & (uv[2][l] <= 1.0) & !excluded[l];
-                out.code[f][slot][l] = if take { decided } else { 0 };
+                let code = if take { decided } else { 0 };
+                out.code[f][slot][l] = code;
+                out.texels[l] |= ((code != 0) as u32) << (f * SLOTS + slot);
                 out.st[f][slot][0][l] = if first { s0 } else { s1 };
                 out.st[f][slot][1][l] = if first { roots[0][l] } else { roots[1][l] };
             }
