@@ -2649,6 +2649,94 @@ mod tests {
         }
     }
 
+    /// Every polygon rasterized one by one by [`rasterize`] (the scalar path), in pixel
+    /// order, as [`rasterize_rows`] did before its lanes.
+    fn rasterize_rows_one_by_one(r: &Raster, rows: std::ops::Range<usize>, opts: &PartialOptions) -> Chunk {
+        let px = r.px;
+        let s = Smoothness { px, cos_step: opts.max_normal_step.cos(), depth_step: opts.max_depth_step };
+        let w = px.width;
+        let mut chunk = Chunk { contributions: [Vec::new(), Vec::new()], quads: 0, triangles: 0, oversized: 0 };
+        for y in rows {
+            for x in 0..w - 1 {
+                let idx = CORNERS.map(|(dx, dy)| (y + dy) * w + x + dx);
+                let corners = idx.map(|k| Corner::of(px.rectified[k], &r.grid));
+                let block = [&corners[0], &corners[1], &corners[2], &corners[3]];
+                if idx.iter().filter(|&&k| px.rectified[k].is_some()).count() < 3 {
+                    continue;
+                }
+                let side = [0, 1, 2, 3].map(|k| s.connected(idx[k], idx[(k + 1) % 4]));
+                if side.iter().all(|&b| b) {
+                    rasterize(r, PolygonRef { x: x as u32, y: y as u32, omit: 4 }, idx, &block, 4, &mut chunk);
+                    continue;
+                }
+                for omit in 0..4 {
+                    let (a, b, c) = ((omit + 1) % 4, (omit + 2) % 4, (omit + 3) % 4);
+                    if side[a] && side[b] && s.connected(idx[a], idx[c]) {
+                        let p = PolygonRef { x: x as u32, y: y as u32, omit: omit as u8 };
+                        rasterize(r, p, idx, &block, omit, &mut chunk);
+                    }
+                }
+            }
+        }
+        chunk
+    }
+
+    /// The lanes give, polygon by polygon and texel by texel, the bits of the scalar path:
+    /// the same texels (none dropped, none added), values and positions, on objects whose
+    /// polygons span from a fraction of a texel to many texels on both faces.
+    #[test]
+    fn the_lanes_give_the_scalar_contributions() {
+        let env = |r: Vec3| Vec3::new(0.5 + 0.3 * r.x, 0.4 + 0.2 * r.y * r.z, 0.3 + 0.25 * r.z);
+        let (normal, refl) = sphere_frame(150, 70.0, env);
+        let sphere = {
+            use crate::core::frame::ShadingInput;
+            use crate::core::image::ImageView;
+            let nv = ImageView::packed("normal", &normal, 150, 150, 3).unwrap();
+            let rv = ImageView::packed("reflection", &refl, 150, 150, 3).unwrap();
+            let mut frame = FrameInputs::new(rv, ShadingInput::Total { shading: rv, color: None }, nv);
+            frame.reflection = Some(ShadingInput::Total { shading: rv, color: None });
+            gather_object(&frame, 0.0, &PartialOptions::default()).unwrap().unwrap()
+        };
+        let bumpy = bumpy_object(120, 90);
+        let opts = PartialOptions::default();
+        let (mut compared, mut polygons) = (0, 0);
+        for (name, px) in [("sphere", &sphere), ("bumpy", &bumpy)] {
+            for size in [16, 64, 256, 1024] {
+                let geometry = MapGeometry::new(size).unwrap();
+                let raster = Raster {
+                    px,
+                    geometry,
+                    grid: Grid::new(&geometry),
+                    cos_max: opts.max_polygon_angle.cos(),
+                    limits: SizeLimits::new(&opts),
+                    fast_limits: FastLimits { cos_max: opts.max_polygon_angle.cos(), eta: opts.eta },
+                };
+                for start in (0..px.height - 1).step_by(CHUNK_ROWS) {
+                    let rows = start..(start + CHUNK_ROWS).min(px.height - 1);
+                    let lanes = rasterize_rows(&raster, rows.clone(), &opts);
+                    let scalar = rasterize_rows_one_by_one(&raster, rows, &opts);
+                    let counts = |c: &Chunk| (c.quads, c.triangles, c.oversized);
+                    assert_eq!(counts(&lanes), counts(&scalar), "{name} at {size}, rows from {start}");
+                    polygons += scalar.quads + scalar.triangles;
+                    for f in 0..2 {
+                        let (a, b) = (&lanes.contributions[f], &scalar.contributions[f]);
+                        assert_eq!(a.len(), b.len(), "{name} at {size}, rows from {start}, face {f}");
+                        for (a, b) in a.iter().zip(b) {
+                            let key = |c: &Contribution| (c.texel, c.polygon.x, c.polygon.y, c.polygon.omit);
+                            let bits = |c: &Contribution| {
+                                (c.value.to_array().map(f32::to_bits), c.pos.to_array().map(f32::to_bits))
+                            };
+                            assert_eq!(key(a), key(b), "{name} at {size}");
+                            assert_eq!(bits(a), bits(b), "{name} at {size}, texel {}", a.texel);
+                            compared += 1;
+                        }
+                    }
+                }
+            }
+        }
+        assert!(compared > 50_000 && polygons > 50_000, "{compared} contributions of {polygons} polygons");
+    }
+
     #[test]
     fn the_map_is_the_same_whatever_the_thread_count() {
         let px = bumpy_object(150, 110);
