@@ -61,10 +61,17 @@
 //! are interpolated in f32 by the same method (`FastPolygon`), which also bounds its
 //! rounding: a texel whose coordinates are within that bound of the polygon's boundary
 //! (about 1 % of those of `quick_interpolation_agrees_with_the_exact_one`) is left to the
-//! exact f64 polygon, containment test and interpolation, so the set of texels each polygon covers is exactly the f64 one, and
-//! the values differ from the f64 ones by f32 rounding of the texel's place in the polygon.
-//! The exact f64 bounds are only computed where the f32 box does not apply (large
+//! exact f64 polygon, containment test and interpolation, so the set of texels each
+//! polygon covers is exactly the f64 one, and the values differ from the f64 ones by f32
+//! rounding of the texel's place in the polygon. The exact f64 bounds are only computed where the f32 box does not apply (large
 //! back-face polygons, which need the annular sector).
+//!
+//! The smooth quads (nearly all polygons) go through these f32 steps 16 blocks at a time,
+//! in vector lanes (`quads_in_lanes`, compiled for the CPU's widest vector unit): the size
+//! test, the boxes, the edge test and the f32 interpolation of the up to 3 × 3 texels of
+//! a box, with the scalar code's operations in the same order, so that each lane gives the
+//! bits the scalar code (`rasterize`) gives; larger boxes, the exact fallback and the
+//! triangles at patch borders stay scalar. The smoothness tests run by rows in lanes too.
 //! The polygons are visited in pixel order by fixed chunks of block rows, in parallel, and
 //! each chunk lists its texels' interpolated values in that order. A texel covered once
 //! takes its polygon's value (Eq. 5.2 with one term: the weight cancels); texels covered more
