@@ -259,6 +259,9 @@ pub fn reconstruct(
         };
         let mut env = ObjectEnvironment::diffuse_only(id, fit.sh, stats);
         env.normal_distance = Some(normal_distance_map(&s.normals)?);
+        // The fit samples are not needed past this point: free them before the reflection.
+        let pixels = s.pixels;
+        drop(s);
         let reflection = match &opts.reflection {
             Some(r) => reconstruct_reflection(frame, id, r)?,
             None => Err(NoReflection::NoPass),
@@ -276,7 +279,7 @@ pub fn reconstruct(
         };
         report.objects.push(ObjectReport {
             id,
-            pixels: s.pixels,
+            pixels,
             coverage,
             regularization: diffuse_opts.regularization,
             stats,

@@ -190,6 +190,8 @@ pub fn reconstruct_reflection(
     let size = opts.map_size.unwrap_or_else(|| map_size_for_footprint(px.report.pixels));
     let geometry = MapGeometry::new(size)?;
     let mut partial = partial_reconstruction(&px, geometry, &opts.partial)?;
+    // The object's pixels are not needed past this point: free them before hole filling.
+    drop(px);
     if partial.report.known_texels == 0 {
         return Ok(Err(NoReflection::NoCoverage));
     }
