@@ -2205,22 +2205,29 @@ mod tests {
         assert!(inverse_bilinear(seg, DVec2::new(0.5, 0.1)).is_none());
     }
 
+    /// A 2×2 block of pixels at `origin`: rectified directions and values in box order
+    /// (0,0), (1,0), (0,1), (1,1), normals facing the camera, unit depth.
+    fn square(origin: (usize, usize), rectified: Vec<Option<Vec3>>, value: Vec<Vec3>) -> ObjectPixels {
+        ObjectPixels {
+            x0: origin.0,
+            y0: origin.1,
+            width: 2,
+            height: 2,
+            rectified,
+            normal: vec![Vec3::Z; 4],
+            value,
+            depth: vec![1.0; 4],
+            report: PartialReport::default(),
+        }
+    }
+
     #[test]
     fn triangle_coordinates_are_normalized_spherical_barycentrics() {
         let a = DVec3::new(0.1, 0.0, 1.0).normalize();
         let b = DVec3::new(0.0, 0.12, 1.0).normalize();
         let c = DVec3::new(-0.08, -0.05, 1.0).normalize();
-        let px = ObjectPixels {
-            x0: 0,
-            y0: 0,
-            width: 2,
-            height: 2,
-            rectified: vec![Some(a.as_vec3()), Some(b.as_vec3()), Some(c.as_vec3()), None],
-            normal: vec![Vec3::Z; 4],
-            value: vec![Vec3::ONE; 4],
-            depth: vec![1.0; 4],
-            report: PartialReport::default(),
-        };
+        let px =
+            square((0, 0), vec![Some(a.as_vec3()), Some(b.as_vec3()), Some(c.as_vec3()), None], vec![Vec3::ONE; 4]);
         // Leaving out corner 2, pixel (1, 1), leaves pixels (0,0), (1,0), (0,1): box indices
         // 0, 1, 2, that is a, b, c.
         let poly = Polygon::new(&px, PolygonRef { x: 0, y: 0, omit: 2 }, &PartialOptions::default()).unwrap();
@@ -2328,17 +2335,7 @@ mod tests {
                 Some(corner(-0.9, 1.0)),
                 Some(corner(1.0, 1.2)),
             ];
-            let px = ObjectPixels {
-                x0: 0,
-                y0: 0,
-                width: 2,
-                height: 2,
-                rectified: rect,
-                normal: vec![Vec3::Z; 4],
-                value: vec![Vec3::ONE; 4],
-                depth: vec![1.0; 4],
-                report: PartialReport::default(),
-            };
+            let px = square((0, 0), rect, vec![Vec3::ONE; 4]);
             // Rectified normals lie in the front hemisphere (n'_z = (r_z + 1)/|r + z| ≥ 0).
             if px.rectified.iter().any(|n| n.unwrap().z <= 1e-3) {
                 continue;
@@ -2399,18 +2396,8 @@ mod tests {
             if rect.iter().any(|n| n.z <= 1e-3) {
                 continue;
             }
-            let px = ObjectPixels {
-                x0: 0,
-                y0: 0,
-                width: 2,
-                height: 2,
-                // Box order: (0,0), (1,0), (0,1), (1,1).
-                rectified: vec![Some(rect[0]), Some(rect[1]), Some(rect[3]), Some(rect[2])],
-                normal: vec![Vec3::Z; 4],
-                value: vec![Vec3::ONE; 4],
-                depth: vec![1.0; 4],
-                report: PartialReport::default(),
-            };
+            let px =
+                square((0, 0), vec![Some(rect[0]), Some(rect[1]), Some(rect[3]), Some(rect[2])], vec![Vec3::ONE; 4]);
             let omit = if k % 3 == 0 { (k / 3 % 4) as u8 } else { 4 };
             let Some(poly) = Polygon::new(&px, PolygonRef { x: 0, y: 0, omit }, &PartialOptions::default()) else {
                 continue;
@@ -2492,17 +2479,11 @@ mod tests {
             if rect.iter().any(|n| n.z <= 1e-3) {
                 continue;
             }
-            let px = ObjectPixels {
-                x0: 100,
-                y0: 200,
-                width: 2,
-                height: 2,
-                rectified: vec![Some(rect[0]), Some(rect[1]), Some(rect[3]), Some(rect[2])],
-                normal: vec![Vec3::Z; 4],
-                value: vec![Vec3::new(0.2, 1.0, 3.0), Vec3::new(0.3, 0.8, 2.5), Vec3::ONE, Vec3::ZERO],
-                depth: vec![1.0; 4],
-                report: PartialReport::default(),
-            };
+            let px = square(
+                (100, 200),
+                vec![Some(rect[0]), Some(rect[1]), Some(rect[3]), Some(rect[2])],
+                vec![Vec3::new(0.2, 1.0, 3.0), Vec3::new(0.3, 0.8, 2.5), Vec3::ONE, Vec3::ZERO],
+            );
             let omit = if k % 3 == 0 { (k / 3 % 4) as u8 } else { 4 };
             let p = PolygonRef { x: 0, y: 0, omit };
             let Some(exact) = Polygon::new(&px, p, &PartialOptions::default()) else { continue };
