@@ -123,6 +123,44 @@ impl<'a> Channels<'a> {
         self.row[x * self.channels]
     }
 
+    /// Channel `c` of the `out.len()` pixels from `x0`, into `out`.
+    #[inline(always)]
+    pub fn channel_into(&self, c: usize, x0: usize, out: &mut [f32]) {
+        /// Fixed strides, so that the copy is unrolled without bounds checks.
+        #[inline(always)]
+        fn strided<const C: usize>(src: &[f32], c: usize, out: &mut [f32]) {
+            for (o, p) in out.iter_mut().zip(src.chunks_exact(C)) {
+                *o = p[c];
+            }
+        }
+        let ch = self.channels;
+        let src = &self.row[x0 * ch..(x0 + out.len()) * ch];
+        match ch {
+            1 => out.copy_from_slice(src),
+            3 => strided::<3>(src, c, out),
+            4 => strided::<4>(src, c, out),
+            _ => {
+                for (o, p) in out.iter_mut().zip(src.chunks_exact(ch)) {
+                    *o = p[c];
+                }
+            }
+        }
+    }
+
+    /// The first three channels of the `n` pixels from `x0`, channel by channel into `out`.
+    #[inline(always)]
+    pub fn rgb_into<const N: usize>(&self, x0: usize, n: usize, out: &mut [[f32; N]; 3]) {
+        for (c, lane) in out.iter_mut().enumerate() {
+            self.channel_into(c, x0, &mut lane[..n]);
+        }
+    }
+
+    /// All channels of pixels `x0..x1`.
+    #[inline(always)]
+    pub fn pixels(&self, x0: usize, x1: usize) -> &'a [f32] {
+        &self.row[x0 * self.channels..x1 * self.channels]
+    }
+
     /// All channels of pixel `x`.
     #[inline(always)]
     pub fn pixel(&self, x: usize) -> &'a [f32] {
@@ -154,6 +192,32 @@ impl ShadingRow<'_> {
     #[inline(always)]
     pub fn color(&self, x: usize) -> Vec3 {
         self.color.map_or(Vec3::ONE, |c| c.rgb(x))
+    }
+
+    /// [`Self::total`] and [`Self::color`] of the `n` pixels from `x0`, channel by channel,
+    /// operation for operation.
+    #[inline(always)]
+    pub fn lanes_into<const N: usize>(
+        &self,
+        x0: usize,
+        n: usize,
+        total: &mut [[f32; N]; 3],
+        color: &mut [[f32; N]; 3],
+    ) {
+        self.first.rgb_into(x0, n, total);
+        match &self.color {
+            Some(c) => {
+                c.rgb_into(x0, n, color);
+                if self.split {
+                    for (t, c) in total.iter_mut().zip(color.iter()) {
+                        for (t, c) in t[..n].iter_mut().zip(&c[..n]) {
+                            *t *= *c;
+                        }
+                    }
+                }
+            }
+            None => color.iter_mut().for_each(|c| c[..n].fill(1.0)),
+        }
     }
 
     /// The albedo-free lighting at pixel `x`, or `None` where it cannot be known.
@@ -199,6 +263,20 @@ impl<'a> WeightRow<'a> {
             }
         }
     }
+
+    /// [`Self::at`] of the `out.len()` pixels from `x0`, into `out`.
+    #[inline(always)]
+    pub fn lanes_into(&self, x0: usize, out: &mut [f32]) {
+        match &self.0 {
+            None => out.fill(1.0),
+            Some(c) => {
+                c.channel_into(0, x0, out);
+                for a in out.iter_mut() {
+                    *a = if a.is_finite() { a.clamp(0.0, 1.0) } else { 0.0 };
+                }
+            }
+        }
+    }
 }
 
 /// One row of the id buffer: canonical ids (see [`canonical_id`]), 0 where absent.
@@ -211,6 +289,22 @@ impl IdRow<'_> {
         match &self.0 {
             None => Some(0.0),
             Some(c) => canonical_id(c.first(x)),
+        }
+    }
+
+    /// The id of the `n` pixels from `x0` if they all have the same one; `None` if they do
+    /// not, or if it is not finite.
+    #[inline(always)]
+    pub fn uniform<const N: usize>(&self, x0: usize, n: usize, scratch: &mut [f32; N]) -> Option<f32> {
+        match &self.0 {
+            None => Some(0.0),
+            Some(c) => {
+                let first = canonical_id(c.first(x0))?;
+                let values = &mut scratch[..n];
+                c.channel_into(0, x0, values);
+                // `==` also matches −0 with 0, as the canonical id does.
+                values.iter().fold(true, |same, &v| same & (v == first)).then_some(first)
+            }
         }
     }
 }
@@ -385,6 +479,18 @@ pub enum NormalDefect {
     NonFinite,
 }
 
+/// The squared length of a stored normal `(x, y, z)` and whether the normal is usable:
+/// finite and longer than [`MIN_NORMAL_LENGTH_SQUARED`] allows. Without branches, so that it
+/// runs over lanes; [`NormalDecoder::length_squared`] is the same test.
+#[inline(always)]
+pub fn usable_length_squared(x: f32, y: f32, z: f32) -> (f32, bool) {
+    let finite = x.is_finite() & y.is_finite() & z.is_finite();
+    // `Vec3::length_squared`, operation for operation.
+    let len2 = (x * x + y * y) + z * z;
+    // Written so that a NaN length also counts as "no normal".
+    (len2, finite & !(len2.is_nan() | (len2 <= MIN_NORMAL_LENGTH_SQUARED)))
+}
+
 impl NormalDecoder {
     /// The rotation applied after normalizing (world → camera), if any.
     #[inline]
@@ -400,9 +506,8 @@ impl NormalDecoder {
         if !n.is_finite() {
             return Err(NormalDefect::NonFinite);
         }
-        let len2 = n.length_squared();
-        // Written so that a NaN length also counts as "no normal".
-        if len2.is_nan() || len2 <= MIN_NORMAL_LENGTH_SQUARED {
+        let (len2, usable) = usable_length_squared(n.x, n.y, n.z);
+        if !usable {
             return Err(NormalDefect::Zero);
         }
         Ok(len2)

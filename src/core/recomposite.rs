@@ -30,7 +30,7 @@
 use super::camera::{reflect_view, ViewVectors};
 use super::environments::{Environments, ObjectEnvironment};
 use super::error::{Error, Result};
-use super::frame::{Channels, FrameInputs, NormalDecoder, WeightRow};
+use super::frame::{usable_length_squared, Channels, FrameInputs, IdRow, NormalDecoder, ShadingRow, WeightRow};
 use super::image::{ImageView, ImageViewMut};
 use super::reconstruct::check_modified;
 use super::reflection::map::{Footprint, MapGeometry, SphereMap, Texel};
@@ -779,11 +779,117 @@ impl Batch {
 struct Scratch {
     batches: [Batch; 2],
     nd_values: Box<[f32; CHUNK]>,
+    ids: Box<[f32; CHUNK]>,
 }
 
 impl Scratch {
     fn new() -> Self {
-        Scratch { batches: [Batch::new(), Batch::new()], nd_values: Box::new([0.0; CHUNK]) }
+        Scratch {
+            batches: [Batch::new(), Batch::new()],
+            nd_values: Box::new([0.0; CHUNK]),
+            ids: Box::new([0.0; CHUNK]),
+        }
+    }
+}
+
+/// One row of every input recompositing reads.
+struct RowInputs<'f> {
+    beauty: Channels<'f>,
+    normal: Channels<'f>,
+    modified: Channels<'f>,
+    ids: IdRow<'f>,
+    diffuse: ShadingRow<'f>,
+    reflection: Option<ShadingRow<'f>>,
+    ao: WeightRow<'f>,
+    refl_occ: WeightRow<'f>,
+    alpha: WeightRow<'f>,
+}
+
+/// The environments of id `id`, through a one-entry cache (ids come in runs).
+#[inline(always)]
+fn env_of(envs: &Environments, cached: &mut Option<(u32, Option<usize>)>, id: f32) -> Option<usize> {
+    match *cached {
+        Some((k, e)) if k == id.to_bits() => e,
+        _ => {
+            let e = envs.index_of(id);
+            *cached = Some((id.to_bits(), e));
+            e
+        }
+    }
+}
+
+impl Batch {
+    /// Pass 1 of the chunk of pixels `x0..x0 + n` when every one of them is reshaded with the
+    /// environments `tables` (index `object`), as inside an edited object: the lanes are filled
+    /// straight from the rows, channel by channel, with the values the per-pixel
+    /// classification would give them. Returns false, with the lanes' contents unspecified,
+    /// when some pixel is not such a pixel (unedited, without a usable normal, an edge pixel,
+    /// a non-finite D0): the chunk then goes pixel by pixel.
+    // Lanes are indexed together across arrays: index loops are the form that vectorizes.
+    #[allow(clippy::needless_range_loop, clippy::too_many_arguments)]
+    #[inline(always)]
+    fn fill_uniform(
+        &mut self,
+        row: &RowInputs,
+        x0: usize,
+        n: usize,
+        object: usize,
+        tables: &ObjectTables,
+        min_normal_length: f32,
+        needs_r0: bool,
+    ) -> bool {
+        let n = n.min(CHUNK);
+        let lanes = &mut *self.lanes;
+        row.normal.rgb_into(x0, n, &mut lanes.n);
+        row.modified.rgb_into(x0, n, &mut lanes.m);
+        let mut reshaded = true;
+        for k in 0..n {
+            let (nx, ny, nz) = (lanes.n[0][k], lanes.n[1][k], lanes.n[2][k]);
+            let (mx, my, mz) = (lanes.m[0][k], lanes.m[1][k], lanes.m[2][k]);
+            let (n_len2, n_usable) = usable_length_squared(nx, ny, nz);
+            let (m_len2, m_usable) = usable_length_squared(mx, my, mz);
+            let edited = (nx != mx) | (ny != my) | (nz != mz);
+            let n_len = n_len2.sqrt();
+            (lanes.n_len[k], lanes.m_len2[k]) = (n_len, m_len2);
+            // Where n is usable its length is a number: `>=` is `!(<)`, the edge-pixel test.
+            reshaded &= n_usable & m_usable & edited & (n_len >= min_normal_length);
+        }
+        if !reshaded {
+            return false;
+        }
+        row.diffuse.lanes_into(x0, n, &mut lanes.d0, &mut lanes.rho);
+        for c in 0..3 {
+            for k in 0..n {
+                reshaded &= lanes.d0[c][k].is_finite();
+            }
+        }
+        if !reshaded {
+            return false;
+        }
+        row.ao.lanes_into(x0, &mut lanes.ao[..n]);
+        row.alpha.lanes_into(x0, &mut lanes.alpha[..n]);
+        row.beauty.rgb_into(x0, n, &mut lanes.beauty);
+        for k in 0..n {
+            lanes.px[k] = (x0 + k) as f32;
+            self.pending[k] = Pending { x: x0 + k, object };
+            lanes.normal_distance.set_grid(k, tables.normal_distance_grid);
+            lanes.reflection.set_grid(k, tables.reflection_grid);
+        }
+        let has_map = tables.reflection.is_some() && row.reflection.is_some();
+        lanes.has_map[..n].fill(has_map);
+        match &row.reflection {
+            Some(r) if has_map || needs_r0 => {
+                r.lanes_into(x0, n, &mut lanes.r0, &mut lanes.spec);
+                if has_map {
+                    row.refl_occ.lanes_into(x0, &mut lanes.refl_occ[..n]);
+                }
+            }
+            None if needs_r0 => lanes.r0.iter_mut().for_each(|c| c[..n].fill(0.0)),
+            _ => {}
+        }
+        self.np = n;
+        self.any_reflection = has_map;
+        true
     }
 }
 
@@ -833,6 +939,24 @@ fn count_id(local_ids: &mut IdCounts, object: usize, counts: [usize; 4]) {
     }
 }
 
+/// Copies the beauty of pixels `x0..x1` of a row (`bc` channels) into `out_row` (`oc`
+/// channels): RGB, then the beauty's further channels or 1.
+#[inline(always)]
+fn copy_beauty(beauty: &Channels, bc: usize, x0: usize, x1: usize, out_row: &mut [f32], oc: usize) {
+    if oc == bc {
+        out_row[x0 * oc..x1 * oc].copy_from_slice(beauty.pixels(x0, x1));
+    } else {
+        for x in x0..x1 {
+            let i = beauty.pixel(x);
+            let o = &mut out_row[x * oc..x * oc + oc];
+            o[..3].copy_from_slice(&i[..3]);
+            for c in 3..oc {
+                o[c] = if c < bc { i[c] } else { 1.0 };
+            }
+        }
+    }
+}
+
 /// Recomposites row `y` into `out_row` (`oc` channels per pixel); returns the report's
 /// counters in field order and the per-id counters.
 ///
@@ -862,10 +986,12 @@ fn recomposite_row(
     pulp::Arch::new().dispatch(Row { ctx, scratch, y, out_row, oc })
 }
 
-/// [`recomposite_row`]'s body. Per chunk of [`CHUNK`] pixels: one pass copies the beauty,
-/// classifies every pixel and finishes those that are not reshaded; the reshaded ones then
-/// go through normal decoding, reflected directions and map footprints in lanes, the
-/// texel reads, and the shading. Every pixel's arithmetic is that of the per-pixel
+/// [`recomposite_row`]'s body. Per chunk of [`CHUNK`] pixels: the beauty is copied out; one
+/// pass classifies every pixel and finishes those that are not reshaded (a chunk whose
+/// pixels are all reshaded with one object's environments skips it and fills its lanes
+/// straight from the rows, see [`Batch::fill_uniform`]); the reshaded ones then go through
+/// normal decoding, reflected directions and map footprints in lanes, the texel reads, and
+/// the shading. Every pixel's arithmetic is that of the per-pixel
 /// formulas whatever the chunking, so the output depends on neither the chunking nor the
 /// thread count (rows are independent).
 #[inline(always)]
@@ -879,16 +1005,19 @@ fn row_kernel(
     let RowContext { frame, modified, envs, objects, params, decoder, views } = *ctx;
     let mut local = [0usize; 6];
     let mut local_ids: IdCounts = Vec::new();
-    let beauty = Channels::of(&frame.beauty, y);
+    let row = RowInputs {
+        beauty: Channels::of(&frame.beauty, y),
+        normal: Channels::of(&frame.normal, y),
+        modified: Channels::of(modified, y),
+        ids: frame.id_row(y),
+        diffuse: frame.diffuse.row(y),
+        reflection: frame.reflection.as_ref().map(|r| r.row(y)),
+        ao: WeightRow::of(&frame.ao, y),
+        refl_occ: WeightRow::of(&frame.reflection_occlusion, y),
+        alpha: WeightRow::of(&frame.alpha, y),
+    };
+    let RowInputs { beauty, normal, modified, ids, diffuse, reflection, ao, refl_occ, alpha } = &row;
     let bc = frame.beauty.channels();
-    let normal = Channels::of(&frame.normal, y);
-    let modified = Channels::of(modified, y);
-    let ids = frame.id_row(y);
-    let diffuse = frame.diffuse.row(y);
-    let reflection = frame.reflection.as_ref().map(|r| r.row(y));
-    let ao = WeightRow::of(&frame.ao, y);
-    let refl_occ = WeightRow::of(&frame.reflection_occlusion, y);
-    let alpha = WeightRow::of(&frame.alpha, y);
     let conf = params.confidence;
     let cos_epsilon = params.epsilon.min(std::f32::consts::PI).cos();
     let width = frame.width();
@@ -897,21 +1026,8 @@ fn row_kernel(
     // Whether R0 enters a pixel's result when its reflection is not reshaded.
     let needs_r0 = params.k_reflection != 1.0 || matches!(params.composition, Composition::Gamma(_));
 
-    if oc == bc {
-        out_row[..width * oc].copy_from_slice(&frame.beauty.row(y)[..width * bc]);
-    } else {
-        for x in 0..width {
-            let i = beauty.pixel(x);
-            let o = &mut out_row[x * oc..x * oc + oc];
-            o[..3].copy_from_slice(&i[..3]);
-            for c in 3..oc {
-                o[c] = if c < bc { i[c] } else { 1.0 };
-            }
-        }
-    }
-
     let mut cached: Option<(u32, Option<usize>)> = None;
-    let Scratch { batches, nd_values } = scratch;
+    let Scratch { batches, nd_values, ids: id_lanes } = scratch;
     let prefetch = Prefetch::new();
     let chunks = width.div_ceil(CHUNK);
     // Chunk c is classified and located while chunk c − 1 is shaded: the cache lines of a
@@ -919,94 +1035,103 @@ fn row_kernel(
     for c in 0..=chunks {
         if c < chunks {
             let (x0, x1) = (c * CHUNK, ((c + 1) * CHUNK).min(width));
-            let Batch { lanes, pending, np, any_reflection } = &mut batches[c % 2];
+            // The beauty goes out first, a chunk at a time so that its lines are still in
+            // cache when the chunk's recomposited pixels overwrite it.
+            copy_beauty(beauty, bc, x0, x1, out_row, oc);
+            let batch = &mut batches[c % 2];
+            // Pass 1, inside an edited object: every pixel of the chunk is reshaded.
+            let uniform = ids.uniform(x0, x1 - x0, id_lanes).and_then(|id| env_of(envs, &mut cached, id));
+            let filled = uniform.is_some_and(|object| {
+                batch.fill_uniform(&row, x0, x1 - x0, object, &objects[object], params.min_normal_length, needs_r0)
+            });
+            let Batch { lanes, pending, np, any_reflection } = batch;
             let lanes = &mut **lanes;
-            *np = 0;
-            *any_reflection = false;
-            // Pass 1: classify; finish every recomposited pixel that is not reshaded.
-            for x in x0..x1 {
-                let Some(id) = ids.at(x) else { continue };
-                let env_index = match cached {
-                    Some((k, e)) if k == id.to_bits() => e,
-                    _ => {
-                        let e = envs.index_of(id);
-                        cached = Some((id.to_bits(), e));
-                        e
-                    }
-                };
-                let (n_raw, m_raw) = (normal.xyz(x), modified.xyz(x));
-                let edited = n_raw != m_raw;
-                let Some(env_index) = env_index else {
-                    if edited && decoder.length_squared(n_raw).is_ok() {
-                        local[2] += 1;
-                    }
-                    continue;
-                };
-                let Ok(n_len2) = decoder.length_squared(n_raw) else { continue };
-                let d0 = diffuse.total(x);
-                if !d0.is_finite() {
-                    local[4] += 1;
-                    continue;
-                }
-                local[0] += 1;
-                if edited {
-                    let n_len = n_len2.sqrt();
-                    if n_len < params.min_normal_length {
-                        local[5] += 1;
-                    } else if let Ok(m_len2) = decoder.length_squared(m_raw) {
-                        local[1] += 1;
-                        let k = *np;
-                        pending[k] = Pending { x, object: env_index };
-                        let rho = diffuse.color(x);
-                        for c in 0..3 {
-                            (lanes.d0[c][k], lanes.rho[c][k]) = (d0[c], rho[c]);
+            if filled {
+                local[0] += *np;
+                local[1] += *np;
+            } else {
+                *np = 0;
+                *any_reflection = false;
+            }
+            // Pass 1 otherwise: classify; finish every recomposited pixel that is not reshaded.
+            if !filled {
+                for x in x0..x1 {
+                    let Some(id) = ids.at(x) else { continue };
+                    let env_index = env_of(envs, &mut cached, id);
+                    let (n_raw, m_raw) = (normal.xyz(x), modified.xyz(x));
+                    let edited = n_raw != m_raw;
+                    let Some(env_index) = env_index else {
+                        if edited && decoder.length_squared(n_raw).is_ok() {
+                            local[2] += 1;
                         }
-                        lanes.ao[k] = ao.at(x);
-                        for c in 0..3 {
-                            (lanes.n[c][k], lanes.m[c][k]) = (n_raw[c], m_raw[c]);
-                        }
-                        (lanes.n_len[k], lanes.m_len2[k], lanes.px[k]) = (n_len, m_len2, x as f32);
-                        let t = &objects[env_index];
-                        lanes.normal_distance.set_grid(k, t.normal_distance_grid);
-                        lanes.reflection.set_grid(k, t.reflection_grid);
-                        for (lane, &i) in lanes.beauty.iter_mut().zip(beauty.xyz(x)) {
-                            lane[k] = i;
-                        }
-                        lanes.alpha[k] = alpha.at(x);
-                        // The reflection passes are read only where the result needs them.
-                        let has_map = t.reflection.is_some() && reflection.is_some();
-                        lanes.has_map[k] = has_map;
-                        match &reflection {
-                            Some(r) if has_map => {
-                                let (r0, spec) = (r.total(x), r.color(x));
-                                for c in 0..3 {
-                                    (lanes.r0[c][k], lanes.spec[c][k]) = (r0[c], spec[c]);
-                                }
-                                lanes.refl_occ[k] = refl_occ.at(x);
-                            }
-                            _ if needs_r0 => {
-                                let r0 = r0_at(x);
-                                for c in 0..3 {
-                                    lanes.r0[c][k] = r0[c];
-                                }
-                            }
-                            _ => {}
-                        }
-                        *any_reflection |= has_map;
-                        *np += 1;
                         continue;
-                    } else {
-                        local[3] += 1;
+                    };
+                    let Ok(n_len2) = decoder.length_squared(n_raw) else { continue };
+                    let d0 = diffuse.total(x);
+                    if !d0.is_finite() {
+                        local[4] += 1;
+                        continue;
                     }
-                }
-                let i = beauty.xyz(x);
-                let result = compose(params, Vec3::from_slice(i), alpha.at(x), d0, d0, None, || r0_at(x));
-                if result.is_finite() {
-                    out_row[x * oc..x * oc + 3].copy_from_slice(&result.to_array());
-                } else {
-                    // Only reachable with a non-finite beauty or reflection pass: keep the pixel.
-                    local[0] -= 1;
-                    local[4] += 1;
+                    local[0] += 1;
+                    if edited {
+                        let n_len = n_len2.sqrt();
+                        if n_len < params.min_normal_length {
+                            local[5] += 1;
+                        } else if let Ok(m_len2) = decoder.length_squared(m_raw) {
+                            local[1] += 1;
+                            let k = *np;
+                            pending[k] = Pending { x, object: env_index };
+                            let rho = diffuse.color(x);
+                            for c in 0..3 {
+                                (lanes.d0[c][k], lanes.rho[c][k]) = (d0[c], rho[c]);
+                            }
+                            lanes.ao[k] = ao.at(x);
+                            for c in 0..3 {
+                                (lanes.n[c][k], lanes.m[c][k]) = (n_raw[c], m_raw[c]);
+                            }
+                            (lanes.n_len[k], lanes.m_len2[k], lanes.px[k]) = (n_len, m_len2, x as f32);
+                            let t = &objects[env_index];
+                            lanes.normal_distance.set_grid(k, t.normal_distance_grid);
+                            lanes.reflection.set_grid(k, t.reflection_grid);
+                            for (lane, &i) in lanes.beauty.iter_mut().zip(beauty.xyz(x)) {
+                                lane[k] = i;
+                            }
+                            lanes.alpha[k] = alpha.at(x);
+                            // The reflection passes are read only where the result needs them.
+                            let has_map = t.reflection.is_some() && reflection.is_some();
+                            lanes.has_map[k] = has_map;
+                            match &reflection {
+                                Some(r) if has_map => {
+                                    let (r0, spec) = (r.total(x), r.color(x));
+                                    for c in 0..3 {
+                                        (lanes.r0[c][k], lanes.spec[c][k]) = (r0[c], spec[c]);
+                                    }
+                                    lanes.refl_occ[k] = refl_occ.at(x);
+                                }
+                                _ if needs_r0 => {
+                                    let r0 = r0_at(x);
+                                    for c in 0..3 {
+                                        lanes.r0[c][k] = r0[c];
+                                    }
+                                }
+                                _ => {}
+                            }
+                            *any_reflection |= has_map;
+                            *np += 1;
+                            continue;
+                        } else {
+                            local[3] += 1;
+                        }
+                    }
+                    let i = beauty.xyz(x);
+                    let result = compose(params, Vec3::from_slice(i), alpha.at(x), d0, d0, None, || r0_at(x));
+                    if result.is_finite() {
+                        out_row[x * oc..x * oc + 3].copy_from_slice(&result.to_array());
+                    } else {
+                        // Only reachable with a non-finite beauty or reflection pass: keep the pixel.
+                        local[0] -= 1;
+                        local[4] += 1;
+                    }
                 }
             }
             if *np > 0 {
@@ -1277,7 +1402,9 @@ mod tests {
         alpha: Image,
     }
 
-    fn passes(rng: &mut Rng, w: usize, h: usize) -> Passes {
+    /// Random passes with every kind of defect in about one pixel in `defect_rate` (about
+    /// one in two when 2): ids in runs as objects make them, with stray pixels.
+    fn passes(rng: &mut Rng, w: usize, h: usize, defect_rate: f32) -> Passes {
         let img = |c: usize, lo: f32, hi: f32, rng: &mut Rng| {
             let mut i = Image::filled(w, h, c, 0.0);
             i.data.iter_mut().for_each(|v| *v = rng.range(lo, hi));
@@ -1298,41 +1425,48 @@ mod tests {
         };
         for y in 0..h {
             for x in 0..w {
-                // Runs of ids as objects make them, with stray pixels.
-                let id = if rng.f() < 0.05 { (rng.f() * 7.0).floor() } else { ((x / 23 + y / 5) % 6) as f32 };
-                p.id.pixel_mut(x, y)[0] = match (rng.f() * 200.0) as u32 {
-                    0 => f32::NAN,
-                    1 => f32::INFINITY,
-                    2 => -0.0,
+                let defect = rng.f() * defect_rate < 1.0;
+                let id = match (defect, defect_rate > 2.0) {
+                    (true, _) if rng.f() < 0.1 => (rng.f() * 7.0).floor(),
+                    // Whole rows of one object: every chunk may be reshaded as a whole.
+                    (_, true) => ((y / 3) % 6) as f32,
+                    _ => ((x / 23 + y / 5) % 6) as f32,
+                };
+                p.id.pixel_mut(x, y)[0] = match (defect, (rng.f() * 100.0) as u32) {
+                    (true, 0) => f32::NAN,
+                    (true, 1) => f32::INFINITY,
+                    (_, 2) => -0.0,
                     _ => id,
                 };
-                let n = rng.unit() * if rng.f() < 0.1 { rng.range(0.5, 1.0) } else { 1.0 };
-                let m = match (rng.f() * 20.0) as u32 {
-                    0..=5 => n,
-                    6 => Vec3::ZERO,
-                    7 => Vec3::new(f32::NAN, 0.0, 1.0),
-                    8 => Vec3::new(0.0, f32::INFINITY, 0.0),
-                    9 => n * 3.0,
-                    _ => (n + 0.3 * rng.unit()).normalize_or(Vec3::X) * rng.range(0.9, 1.0),
+                let n = rng.unit() * if defect && rng.f() < 0.2 { rng.range(0.5, 1.0) } else { 1.0 };
+                let edit = (n + 0.3 * rng.unit()).normalize_or(Vec3::X) * rng.range(0.9, 1.0);
+                let m = match (defect, (rng.f() * 10.0) as u32) {
+                    (true, 0..=5) => n,
+                    (true, 6) => Vec3::ZERO,
+                    (true, 7) => Vec3::new(f32::NAN, 0.0, 1.0),
+                    (true, 8) => Vec3::new(0.0, f32::INFINITY, 0.0),
+                    (true, 9) => n * 3.0,
+                    _ => edit,
                 };
-                let n = match (rng.f() * 50.0) as u32 {
-                    0 => Vec3::ZERO,
-                    1 => Vec3::new(0.0, f32::NAN, 0.0),
-                    2 => Vec3::splat(1e-5),
+                let n = match (defect, (rng.f() * 25.0) as u32) {
+                    (true, 0) => Vec3::ZERO,
+                    (true, 1) => Vec3::new(0.0, f32::NAN, 0.0),
+                    (true, 2) => Vec3::splat(1e-5),
                     _ => n,
                 };
                 p.normal.pixel_mut(x, y).copy_from_slice(&n.to_array());
                 p.modified.pixel_mut(x, y).copy_from_slice(&m.to_array());
-                if rng.f() < 0.01 {
+                let rare = |rng: &mut Rng| defect && rng.f() < 0.02;
+                if rare(rng) {
                     p.light.pixel_mut(x, y)[1] = f32::NAN;
                 }
-                if rng.f() < 0.01 {
+                if rare(rng) {
                     p.r_light.pixel_mut(x, y)[2] = f32::INFINITY;
                 }
-                if rng.f() < 0.01 {
+                if rare(rng) {
                     p.beauty.pixel_mut(x, y)[0] = f32::NAN;
                 }
-                if rng.f() < 0.01 {
+                if rare(rng) {
                     p.beauty.pixel_mut(x, y)[1] = -0.0;
                 }
             }
@@ -1376,7 +1510,6 @@ mod tests {
         let envs = environments(&mut rng);
         // A width that is not a multiple of the chunk, so chunks end mid-object.
         let (w, h) = (CHUNK * 3 + 37, 19);
-        let p = passes(&mut rng, w, h);
         let pose = DMat4::from_rotation_translation(
             glam::DQuat::from_axis_angle(DVec3::new(0.3, 1.0, -0.2).normalize(), 0.7),
             DVec3::new(0.5, -1.0, 4.0),
@@ -1393,38 +1526,46 @@ mod tests {
             RecompositeParams { k_reflection: 0.0, epsilon: 1e-4, ..Default::default() },
         ];
         let mut reshaded = 0;
-        for camera in cameras {
-            for split in [Some(true), Some(false), None] {
-                let f = frame(&p, camera, split);
-                for params in &variants {
-                    for oc in [3, 4, 5] {
-                        let mut want = Image::filled(w, h, oc, 0.0);
-                        let counts = reference(&f, &p.modified.view(), &envs, params, &mut want);
-                        let mut got = Image::filled(w, h, oc, 0.0);
-                        let report = recomposite(&f, &p.modified.view(), &envs, params, &mut got.view_mut()).unwrap();
-                        assert!(
-                            bits(&got) == bits(&want),
-                            "{camera:?} reflection split {split:?} {params:?} {oc} channels"
-                        );
-                        // Never NaN where the beauty is finite.
-                        for (o, b) in got.data.chunks_exact(oc).zip(p.beauty.data.chunks_exact(4)) {
-                            assert!(o[..3].iter().all(|v| v.is_finite()) || !b[..3].iter().all(|v| v.is_finite()));
+        // Defects everywhere, then rare enough that most chunks are reshaded whole.
+        for p in [passes(&mut rng, w, h, 2.0), passes(&mut rng, w, h, 500.0)] {
+            for camera in cameras {
+                for split in [Some(true), Some(false), None] {
+                    let mut f = frame(&p, camera, split);
+                    if split == Some(false) {
+                        // Absent occlusion and coverage read as 1.
+                        (f.ao, f.alpha) = (None, None);
+                    }
+                    for params in &variants {
+                        for oc in [3, 4, 5] {
+                            let mut want = Image::filled(w, h, oc, 0.0);
+                            let counts = reference(&f, &p.modified.view(), &envs, params, &mut want);
+                            let mut got = Image::filled(w, h, oc, 0.0);
+                            let report =
+                                recomposite(&f, &p.modified.view(), &envs, params, &mut got.view_mut()).unwrap();
+                            assert!(
+                                bits(&got) == bits(&want),
+                                "{camera:?} reflection split {split:?} {params:?} {oc} channels"
+                            );
+                            // Never NaN where the beauty is finite.
+                            for (o, b) in got.data.chunks_exact(oc).zip(p.beauty.data.chunks_exact(4)) {
+                                assert!(o[..3].iter().all(|v| v.is_finite()) || !b[..3].iter().all(|v| v.is_finite()));
+                            }
+                            let r = &report;
+                            assert_eq!(
+                                [
+                                    r.recomposited,
+                                    r.reshaded,
+                                    r.edited_without_environment,
+                                    r.invalid_modified_normal,
+                                    r.masked,
+                                    r.edge_pixels_kept
+                                ],
+                                counts
+                            );
+                            let per_id: usize = r.per_id.iter().map(|c| c.reshaded).sum();
+                            assert_eq!(per_id, r.reshaded);
+                            reshaded += r.reshaded;
                         }
-                        let r = &report;
-                        assert_eq!(
-                            [
-                                r.recomposited,
-                                r.reshaded,
-                                r.edited_without_environment,
-                                r.invalid_modified_normal,
-                                r.masked,
-                                r.edge_pixels_kept
-                            ],
-                            counts
-                        );
-                        let per_id: usize = r.per_id.iter().map(|c| c.reshaded).sum();
-                        assert_eq!(per_id, r.reshaded);
-                        reshaded += r.reshaded;
                     }
                 }
             }
@@ -1454,7 +1595,7 @@ mod tests {
         let mut rng = Rng(99);
         let envs = environments(&mut rng);
         let (w, h) = (CHUNK * 2 + 5, 33);
-        let p = passes(&mut rng, w, h);
+        let p = passes(&mut rng, w, h, 2.0);
         let f = frame(&p, None, Some(true));
         let params = RecompositeParams::default();
         let run = |threads: usize| {
@@ -1475,7 +1616,7 @@ mod tests {
         let mut rng = Rng(5);
         let envs = environments(&mut rng);
         let (w, h) = (CHUNK + 9, 7);
-        let p = passes(&mut rng, w, h);
+        let p = passes(&mut rng, w, h, 2.0);
         let f = frame(&p, None, Some(true));
         let mut out = Image::filled(w, h, 4, 0.0);
         recomposite(&f, &p.normal.view(), &envs, &RecompositeParams::default(), &mut out.view_mut()).unwrap();
