@@ -519,10 +519,10 @@ impl NormalDecoder {
         let len2 = self.length_squared(p)?;
         let n = Vec3::new(p[0], p[1], p[2]);
         let len = len2.sqrt();
-        let n = n / len;
         let n = match self.rotation {
+            // Normalizing once, after the rotation, gives the same direction.
             Some(m) => (m * n).normalize(),
-            None => n,
+            None => n * (1.0 / len),
         };
         Ok((n, len))
     }

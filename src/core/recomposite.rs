@@ -521,16 +521,20 @@ impl Lanes {
     #[inline(always)]
     fn decode(&mut self, np: usize, rotation: Option<Mat3>) {
         let np = np.min(CHUNK);
-        for k in 0..np {
-            let (nl, ml) = (self.n_len[k], self.m_len2[k].sqrt());
-            for c in 0..3 {
-                self.n[c][k] /= nl;
-                self.m[c][k] /= ml;
+        match rotation {
+            Some(r) => {
+                rotate(&mut self.n, r, np);
+                rotate(&mut self.m, r, np);
             }
-        }
-        if let Some(r) = rotation {
-            rotate(&mut self.n, r, np);
-            rotate(&mut self.m, r, np);
+            None => {
+                for k in 0..np {
+                    let (rn, rm) = (1.0 / self.n_len[k], 1.0 / self.m_len2[k].sqrt());
+                    for c in 0..3 {
+                        self.n[c][k] *= rn;
+                        self.m[c][k] *= rm;
+                    }
+                }
+            }
         }
     }
 
