@@ -20,12 +20,10 @@
 //! lengths and the noise cell size, so the proxy shows the same tilt. Output: RGBA float.
 
 use super::bindings::*;
-use super::dispatch::{Args, Plugin, Reply};
-use super::emboss::{
-    define_clips, define_double, describe_edit_node, fetch_clips, rgba_preferences, source_rod, views,
-    whole_frame_rois, write_output, SOURCE,
-};
-use super::suites::{Effect, OfxError, OfxResult, PropSet};
+use super::dispatch::Args;
+use super::edit_node::{define_double, fetch_clips, views, EditNode, SOURCE};
+use super::image::write_output;
+use super::suites::{Effect, OfxError, OfxResult};
 use crate::core::edit::{bump, ripple, value_noise};
 use crate::core::image::Image;
 use std::ffi::CStr;
@@ -86,19 +84,13 @@ fn render(a: &Args) -> OfxResult<()> {
     write_output(effect, time, in_args, frame, &result)
 }
 
-impl Plugin for Bump {
-    type Instance = ();
+impl EditNode for Bump {
+    const LABEL: &'static str = "Bump";
+    const DESCRIPTION: &'static str =
+        "Bump mapping: perturbs camera-space normals by the gradient of the Height clip; feed the result to Recomposite's ModifiedNormal.";
+    const CLIPS: &'static [(&'static str, bool, bool)] = &CLIPS;
 
-    fn describe(effect: Effect) -> OfxResult<()> {
-        describe_edit_node(
-            effect,
-            "Bump",
-            "Bump mapping: perturbs camera-space normals by the gradient of the Height clip; feed the result to Recomposite's ModifiedNormal.",
-        )
-    }
-
-    fn describe_in_context(effect: Effect, _in_args: PropSet) -> OfxResult<()> {
-        define_clips(effect, &CLIPS)?;
+    fn define_params(effect: Effect) -> OfxResult<()> {
         define_double(
             effect,
             P_STRENGTH,
@@ -165,23 +157,7 @@ impl Plugin for Bump {
         )
     }
 
-    fn create_instance(_effect: Effect) -> OfxResult<()> {
-        Ok(())
-    }
-
-    fn clip_preferences(_i: &(), a: &Args) -> OfxResult<Reply> {
-        rgba_preferences(a)
-    }
-
-    fn region_of_definition(_i: &(), a: &Args) -> OfxResult<Reply> {
-        source_rod(a)
-    }
-
-    fn regions_of_interest(_i: &(), a: &Args) -> OfxResult<Reply> {
-        whole_frame_rois(a, &CLIPS)
-    }
-
-    fn render(_i: &(), a: &Args) -> OfxResult<()> {
+    fn render(a: &Args) -> OfxResult<()> {
         render(a)
     }
 }

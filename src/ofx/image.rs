@@ -9,9 +9,9 @@
 //! ([`crate::abi::image`]: alignment, overflow, extent).
 
 use super::bindings::*;
-use super::suites::{Image, OfxError, OfxResult};
+use super::suites::{Effect, Image, OfxError, OfxResult, PropSet};
 use crate::abi::image::{ShapecompImage, ShapecompMutImage, SHAPECOMP_FORMAT_F32};
-use crate::core::image::{ImageView, ImageViewMut};
+use crate::core::image::{Image as Pixels, ImageView, ImageViewMut};
 
 /// Where an image lies in pixel coordinates and how its memory is laid out.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -100,4 +100,31 @@ pub fn view_mut<'a>(img: &'a mut Image, l: &HostLayout) -> OfxResult<ImageViewMu
     // SAFETY: the output image is writable and ours alone until released (the host never
     // hands the same output image to two renders); `'a` borrows `img` mutably.
     unsafe { d.view_mut(&img.clip, &[]) }.map_err(|e| OfxError::failed(e.to_string()))
+}
+
+/// Writes the render window of `result` (covering `frame`) into the output image.
+pub fn write_output(effect: Effect, time: f64, in_args: PropSet, frame: OfxRectI, result: &Pixels) -> OfxResult<()> {
+    let [wx1, wy1, wx2, wy2] = in_args.get_ints::<4>(kOfxImageEffectPropRenderWindow)?;
+    let out_clip = effect.clip(kOfxImageEffectOutputClipName)?;
+    let mut out = out_clip.image(time)?.ok_or_else(|| OfxError::failed("the host gave no output image"))?;
+    let ol = layout(&out)?;
+    if ol.channels != 4 || result.channels != 4 {
+        return Err(OfxError::failed(format!("the output image has {} channels, RGBA is needed", ol.channels)));
+    }
+    let ob = ol.bounds;
+    let fb = frame;
+    let mut ov = view_mut(&mut out, &ol)?;
+    let (x1, x2) = (wx1.max(ob.x1), wx2.min(ob.x2));
+    for y in wy1.max(ob.y1)..wy2.min(ob.y2) {
+        let orow = ov.row_mut((ob.y2 - 1 - y) as usize);
+        for x in x1..x2 {
+            let o = &mut orow[(x - ob.x1) as usize * 4..][..4];
+            if (fb.x1..fb.x2).contains(&x) && (fb.y1..fb.y2).contains(&y) {
+                o.copy_from_slice(result.pixel((x - fb.x1) as usize, (fb.y2 - 1 - y) as usize));
+            } else {
+                o.fill(0.0);
+            }
+        }
+    }
+    Ok(())
 }

@@ -18,6 +18,7 @@ pub mod atlas;
 pub mod bindings;
 pub mod bump;
 pub mod dispatch;
+pub mod edit_node;
 pub mod emboss;
 pub mod image;
 pub mod passes;

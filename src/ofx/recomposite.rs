@@ -46,8 +46,7 @@
 use super::atlas;
 use super::bindings::*;
 use super::dispatch::{Args, Plugin, Reply};
-use super::emboss::write_output;
-use super::image::{layout, view};
+use super::image::{layout, view, write_output};
 use super::passes::{
     self, define_choice, define_double, define_int, define_pass_clips, define_reconstruct_params, describe_effect,
     fetch, parse_ids, reconstruct_ids, reconstruction_key, selected_ids, source_alpha, Cache, ReconstructParams,

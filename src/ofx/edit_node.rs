@@ -1,0 +1,190 @@
+//! What the normal-editing nodes (Emboss, Bump, Smooth) share: an RGBA Source of
+//! camera-space normals and further optional clips of the same size, a few parameters, no
+//! tiles (the whole Source frame is edited and the render window copied out), RGBA float
+//! output. A node states its clips, parameters and render as an [`EditNode`]; the OFX
+//! actions follow from that.
+
+use super::bindings::*;
+use super::dispatch::{Args, Plugin, Reply};
+use super::image::{layout, view, HostLayout};
+use super::suites::{Effect, Image as HostImage, OfxError, OfxResult, PropSet};
+use super::GROUPING;
+use crate::core::image::ImageView;
+
+/// The Source clip: the normals to edit.
+pub const SOURCE: &str = kOfxImageEffectSimpleSourceClipName;
+
+/// A normal-editing node.
+pub trait EditNode: 'static {
+    /// The node's name and description in the host.
+    const LABEL: &'static str;
+    const DESCRIPTION: &'static str;
+    /// The input clips `(name, optional, accepts Alpha)`, [`SOURCE`] first.
+    const CLIPS: &'static [(&'static str, bool, bool)];
+
+    /// Defines the node's parameters.
+    fn define_params(effect: Effect) -> OfxResult<()>;
+
+    /// Renders the render window of `a`.
+    fn render(a: &Args) -> OfxResult<()>;
+}
+
+impl<N: EditNode> Plugin for N {
+    type Instance = ();
+
+    fn describe(effect: Effect) -> OfxResult<()> {
+        describe_edit_node(effect, N::LABEL, N::DESCRIPTION)
+    }
+
+    fn describe_in_context(effect: Effect, _in_args: PropSet) -> OfxResult<()> {
+        define_clips(effect, N::CLIPS)?;
+        N::define_params(effect)
+    }
+
+    fn create_instance(_effect: Effect) -> OfxResult<()> {
+        Ok(())
+    }
+
+    fn clip_preferences(_i: &(), a: &Args) -> OfxResult<Reply> {
+        rgba_preferences(a)
+    }
+
+    fn region_of_definition(_i: &(), a: &Args) -> OfxResult<Reply> {
+        source_rod(a)
+    }
+
+    fn regions_of_interest(_i: &(), a: &Args) -> OfxResult<Reply> {
+        whole_frame_rois(a, N::CLIPS)
+    }
+
+    fn render(_i: &(), a: &Args) -> OfxResult<()> {
+        <N as EditNode>::render(a)
+    }
+}
+
+/// Fetches Source and, when connected and given, Mask; checks they cover the same pixels.
+#[allow(clippy::type_complexity)]
+pub fn fetch_clips(
+    effect: Effect,
+    time: f64,
+    clips: &[(&'static str, bool)],
+) -> OfxResult<Vec<Option<(HostImage, HostLayout)>>> {
+    let mut out = Vec::new();
+    let mut frame: Option<(&str, OfxRectI)> = None;
+    for &(name, optional) in clips {
+        let clip = effect.clip(name)?;
+        let img = if clip.connected()? { clip.image(time)? } else { None };
+        let Some(img) = img else {
+            if optional {
+                out.push(None);
+                continue;
+            }
+            return Err(OfxError::failed(format!("clip {name} is required but has no image (is it connected?)")));
+        };
+        let l = layout(&img)?;
+        match frame {
+            None => frame = Some((name, l.bounds)),
+            Some((first, f)) if f != l.bounds => {
+                return Err(OfxError::failed(format!(
+                    "clip {name} covers pixels ({},{})-({},{}) but {first} covers ({},{})-({},{}): the clips must have the same size",
+                    l.bounds.x1, l.bounds.y1, l.bounds.x2, l.bounds.y2, f.x1, f.y1, f.x2, f.y2
+                )))
+            }
+            _ => {}
+        }
+        out.push(Some((img, l)));
+    }
+    Ok(out)
+}
+
+/// Views of fetched clips (in the order fetched).
+pub fn views(fetched: &[Option<(HostImage, HostLayout)>]) -> OfxResult<Vec<Option<ImageView<'_>>>> {
+    fetched.iter().map(|f| f.as_ref().map(|(i, l)| view(i, l)).transpose()).collect()
+}
+
+/// Declares the common properties of the editing nodes.
+fn describe_edit_node(effect: Effect, label: &str, description: &str) -> OfxResult<()> {
+    let p = effect.props()?;
+    p.set_string(kOfxPropLabel, 0, label)?;
+    p.set_string(kOfxImageEffectPluginPropGrouping, 0, GROUPING)?;
+    p.set_string(kOfxPropPluginDescription, 0, description)?;
+    p.set_strings(kOfxImageEffectPropSupportedContexts, &[kOfxImageEffectContextGeneral])?;
+    p.set_strings(kOfxImageEffectPropSupportedPixelDepths, &[kOfxBitDepthFloat])?;
+    p.set_int(kOfxImageEffectPluginPropSingleInstance, 0, 0)?;
+    p.set_string(kOfxImageEffectPluginRenderThreadSafety, 0, kOfxImageEffectRenderInstanceSafe)?;
+    p.set_int(kOfxImageEffectPluginPropHostFrameThreading, 0, 0)?;
+    p.set_int(kOfxImageEffectPropSupportsMultiResolution, 0, 1)?;
+    p.set_int(kOfxImageEffectPropSupportsTiles, 0, 0)?;
+    p.set_int(kOfxImageEffectPropTemporalClipAccess, 0, 0)?;
+    p.set_int(kOfxImageEffectPropSupportsMultipleClipDepths, 0, 0)?;
+    p.set_int(kOfxImageEffectPropSupportsMultipleClipPARs, 0, 0)?;
+    Ok(())
+}
+
+/// Defines the output clip and the input clips `(name, optional, accepts Alpha)`.
+fn define_clips(effect: Effect, clips: &[(&str, bool, bool)]) -> OfxResult<()> {
+    let out = effect.define_clip(kOfxImageEffectOutputClipName)?;
+    out.set_strings(kOfxImageEffectPropSupportedComponents, &[kOfxImageComponentRGBA])?;
+    out.set_int(kOfxImageEffectPropSupportsTilesClip, 0, 0)?;
+    for &(name, optional, alpha) in clips {
+        let c = effect.define_clip(name)?;
+        if alpha {
+            c.set_strings(kOfxImageEffectPropSupportedComponents, &[kOfxImageComponentRGBA, kOfxImageComponentAlpha])?;
+        } else {
+            c.set_strings(kOfxImageEffectPropSupportedComponents, &[kOfxImageComponentRGBA])?;
+        }
+        c.set_int(kOfxImageClipPropOptional, 0, optional as i32)?;
+        c.set_int(kOfxImageEffectPropSupportsTilesClip, 0, 0)?;
+        c.set_int(kOfxImageEffectPropTemporalClipAccess, 0, 0)?;
+    }
+    Ok(())
+}
+
+/// Defines a double parameter.
+pub fn define_double(
+    effect: Effect,
+    name: &str,
+    label: &str,
+    hint: &str,
+    default: f64,
+    range: (f64, f64),
+) -> OfxResult<()> {
+    let p = effect.params()?.define(kOfxParamTypeDouble, name)?;
+    p.set_string(kOfxPropLabel, 0, label)?;
+    p.set_string(kOfxParamPropHint, 0, hint)?;
+    p.set_double(kOfxParamPropDefault, 0, default)?;
+    p.set_double(kOfxParamPropMin, 0, range.0)?;
+    p.set_double(kOfxParamPropMax, 0, range.1)?;
+    p.set_double(kOfxParamPropDisplayMin, 0, range.0)?;
+    p.set_double(kOfxParamPropDisplayMax, 0, range.1)?;
+    Ok(())
+}
+
+/// The region of definition of Source, as the output's.
+fn source_rod(a: &Args) -> OfxResult<Reply> {
+    let time = a.input()?.get_double(kOfxPropTime, 0)?;
+    let rod = a.effect.clip(SOURCE)?.region_of_definition(time)?;
+    a.output()?.set_doubles(kOfxImageEffectPropRegionOfDefinition, &[rod.x1, rod.y1, rod.x2, rod.y2])?;
+    Ok(Reply::Ok)
+}
+
+/// Every clip's region of interest is the whole Source frame. A host that cannot tell
+/// Source's region of definition (nothing connected yet) gets its default answer.
+fn whole_frame_rois(a: &Args, clips: &[(&str, bool, bool)]) -> OfxResult<Reply> {
+    let time = a.input()?.get_double(kOfxPropTime, 0)?;
+    let Ok(rod) = a.effect.clip(SOURCE)?.region_of_definition(time) else { return Ok(Reply::Default) };
+    let out = a.output()?;
+    for (name, _, _) in clips {
+        out.set_doubles(&format!("{kOfxImageClipPropRoIPrefix}{name}"), &[rod.x1, rod.y1, rod.x2, rod.y2])?;
+    }
+    Ok(Reply::Ok)
+}
+
+/// Output and Source are RGBA.
+fn rgba_preferences(a: &Args) -> OfxResult<Reply> {
+    let out = a.output()?;
+    for name in [kOfxImageEffectOutputClipName, SOURCE] {
+        out.set_string(&format!("{kOfxImageClipPropComponentsPrefix}{name}"), 0, kOfxImageComponentRGBA)?;
+    }
+    Ok(Reply::Ok)
+}
