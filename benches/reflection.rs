@@ -63,14 +63,19 @@ fn all_ids() -> ReconstructOptions {
     ReconstructOptions { ids: IdSelection::All, ..Default::default() }
 }
 
-fn stages() {
-    let s = Scene::render(
+/// The 1080p object: an orthographic mirror sphere of 1000 px diameter in the frame.
+fn sphere_scene() -> Scene {
+    Scene::render(
         W,
         H,
         Lens::Orthographic { pixel: 2.0 / 1000.0 },
         &[(1.0, sphere(DVec3::new(0.0, 0.0, -3.0), 1.0))],
         DVec3::splat(0.1),
-    );
+    )
+}
+
+fn stages() {
+    let s = sphere_scene();
     let frame = s.frame(true);
     let modified = s.embossed(0.7);
     let pixels = s.pixels_of(1.0);
@@ -165,13 +170,7 @@ fn stages() {
 /// size, timed apart (medians of 21 runs), and a fingerprint of the map's bytes so that two
 /// binaries can be checked to give the same map.
 fn partial_only() {
-    let s = Scene::render(
-        W,
-        H,
-        Lens::Orthographic { pixel: 2.0 / 1000.0 },
-        &[(1.0, sphere(DVec3::new(0.0, 0.0, -3.0), 1.0))],
-        DVec3::splat(0.1),
-    );
+    let s = sphere_scene();
     let frame = s.frame(true);
     let popts = PartialOptions::default();
     let g = MapGeometry::new(map_size_for_footprint(s.pixels_of(1.0))).expect("size");
