@@ -769,11 +769,14 @@ struct Batch {
     np: usize,
     /// Whether any of them has a reflection map (and the frame a reflection pass).
     any_reflection: bool,
+    /// The object of every one of them when the chunk was filled whole
+    /// ([`Batch::fill_uniform`]).
+    object: Option<usize>,
 }
 
 impl Batch {
     fn new() -> Self {
-        Batch { lanes: Lanes::new(), pending: [Pending::default(); CHUNK], np: 0, any_reflection: false }
+        Batch { lanes: Lanes::new(), pending: [Pending::default(); CHUNK], np: 0, any_reflection: false, object: None }
     }
 }
 
@@ -893,6 +896,7 @@ impl Batch {
         }
         self.np = n;
         self.any_reflection = has_map;
+        self.object = Some(object);
         true
     }
 }
@@ -1048,7 +1052,7 @@ fn row_kernel(
             let filled = uniform.is_some_and(|object| {
                 batch.fill_uniform(&row, x0, x1 - x0, object, &objects[object], params.min_normal_length, needs_r0)
             });
-            let Batch { lanes, pending, np, any_reflection } = batch;
+            let Batch { lanes, pending, np, any_reflection, object } = batch;
             let lanes = &mut **lanes;
             if filled {
                 local[0] += *np;
@@ -1056,6 +1060,7 @@ fn row_kernel(
             } else {
                 *np = 0;
                 *any_reflection = false;
+                *object = None;
             }
             // Pass 1 otherwise: classify; finish every recomposited pixel that is not reshaded.
             if !filled {
@@ -1147,25 +1152,46 @@ fn row_kernel(
                     lanes.reflect(*np, params.epsilon, cos_epsilon);
                     lanes.reflection.locate(&lanes.v, *np);
                 }
-                // Ask for every footprint's cache lines.
-                for (k, p) in pending[..*np].iter().enumerate() {
-                    let t = &objects[p.object];
-                    if let Some(nd) = t.normal_distance {
-                        prefetch.footprint(nd, lanes.normal_distance.base[k]);
-                    }
-                    if let (Some(map), true) = (t.reflection, *any_reflection) {
-                        prefetch.footprint(map, lanes.reflection.base[k]);
+                // Ask for every reflection footprint's cache lines. The normal-distance maps
+                // (NORMAL_DISTANCE_MAP_SIZE² texels a face) stay in cache.
+                if *any_reflection {
+                    match *object {
+                        Some(o) => {
+                            if let Some(map) = objects[o].reflection {
+                                for &base in &lanes.reflection.base[..*np] {
+                                    prefetch.footprint(map, base);
+                                }
+                            }
+                        }
+                        None => {
+                            for (k, p) in pending[..*np].iter().enumerate() {
+                                if let Some(map) = objects[p.object].reflection {
+                                    prefetch.footprint(map, lanes.reflection.base[k]);
+                                }
+                            }
+                        }
                     }
                 }
             }
         }
         if c >= 1 {
-            let Batch { lanes, pending, np, any_reflection } = &mut batches[(c - 1) % 2];
-            let (lanes, np, any_reflection) = (&mut **lanes, *np, *any_reflection);
+            let Batch { lanes, pending, np, any_reflection, object } = &mut batches[(c - 1) % 2];
+            let (lanes, np, any_reflection, object) = (&mut **lanes, *np, *any_reflection, *object);
             // Pass 3: the normal-distance texels.
-            for (k, p) in pending[..np].iter().enumerate() {
-                if let Some(nd) = objects[p.object].normal_distance {
-                    nd_values[k] = nd.sample_footprint(lanes.normal_distance.get(k));
+            match object {
+                Some(o) => {
+                    if let Some(nd) = objects[o].normal_distance {
+                        for k in 0..np {
+                            nd_values[k] = nd.sample_footprint(lanes.normal_distance.get(k));
+                        }
+                    }
+                }
+                None => {
+                    for (k, p) in pending[..np].iter().enumerate() {
+                        if let Some(nd) = objects[p.object].normal_distance {
+                            nd_values[k] = nd.sample_footprint(lanes.normal_distance.get(k));
+                        }
+                    }
                 }
             }
             // Pass 4: the diffuse term in lanes, one run of pixels of one object at a time.
@@ -1179,11 +1205,25 @@ fn row_kernel(
                 k0 = k1;
             }
             if any_reflection {
-                for (k, p) in pending[..np].iter().enumerate() {
-                    if let Some(map) = objects[p.object].reflection {
-                        let v = map.sample_footprint(lanes.reflection.get(k));
-                        for c in 0..4 {
-                            lanes.r_env[c][k] = v[c];
+                let mut sample = |k: usize, map: &SphereMap<Vec4>| {
+                    let v = map.sample_footprint(lanes.reflection.get(k));
+                    for c in 0..4 {
+                        lanes.r_env[c][k] = v[c];
+                    }
+                };
+                match object {
+                    Some(o) => {
+                        if let Some(map) = objects[o].reflection {
+                            for k in 0..np {
+                                sample(k, map);
+                            }
+                        }
+                    }
+                    None => {
+                        for (k, p) in pending[..np].iter().enumerate() {
+                            if let Some(map) = objects[p.object].reflection {
+                                sample(k, map);
+                            }
                         }
                     }
                 }
