@@ -11,7 +11,9 @@
 //!    and writes the same output, measured in the same run.
 //!
 //! Run: `cargo bench --bench reflection`. Prints markdown tables for BENCHMARKS.md. The
-//! `partial` part (`-- partial`) times gather and partial reconstruction alone.
+//! `partial` part (`-- partial`) times gather and partial reconstruction alone; the
+//! `map-sizes` part (`-- map-sizes`) recomposites both terms with maps of 64–512 texels a
+//! side, each against the floor, to show what the maps' texel traffic costs.
 
 mod common;
 #[path = "common/scenes.rs"]
@@ -22,6 +24,7 @@ use glam::DVec3;
 use rayon::prelude::*;
 use scenes::{heightfield_rect, map_error, reshade_error, sphere, Lens, Scene};
 use shapecomp::core::environments::Environments;
+use shapecomp::core::frame::FrameInputs;
 use shapecomp::core::image::Image;
 use shapecomp::core::recomposite::{recomposite, RecompositeParams};
 use shapecomp::core::reconstruct::{reconstruct, IdSelection, ReconstructOptions};
@@ -244,6 +247,82 @@ fn recomposite_frame() -> Frame {
     Frame { scene, modified, ao, refl_occ, alpha: Image::filled(W, H, 1, 1.0) }
 }
 
+impl Frame {
+    /// The frame's passes as recompositing reads them.
+    fn inputs(&self) -> FrameInputs<'_> {
+        let mut frame = self.scene.frame(true);
+        frame.ao = Some(self.ao.view());
+        frame.reflection_occlusion = Some(self.refl_occ.view());
+        frame.alpha = Some(self.alpha.view());
+        frame
+    }
+
+    /// Every buffer recompositing may read, for the streaming floor.
+    fn floor_inputs(&self) -> [&Image; 11] {
+        let s = &self.scene;
+        [
+            &s.beauty,
+            &s.diffuse_light,
+            &s.albedo,
+            &s.reflection,
+            &s.white,
+            &s.normal,
+            &self.modified,
+            &s.id,
+            &self.ao,
+            &self.refl_occ,
+            &self.alpha,
+        ]
+    }
+}
+
+/// Recompositing both terms with the reflection maps forced to each size, alternated with
+/// the floor: what the maps' texel traffic costs.
+fn recompositing_map_sizes() {
+    let f = recomposite_frame();
+    let frame = f.inputs();
+    let inputs = f.floor_inputs();
+    let params = RecompositeParams::default();
+    let sizes = [64, 128, 256, 512];
+    let envs: Vec<Environments> = sizes
+        .iter()
+        .map(|&size| {
+            let mut opts = all_ids();
+            if let Some(r) = opts.reflection.as_mut() {
+                r.map_size = Some(size);
+            }
+            reconstruct(&frame, Some(&f.modified.view()), &opts, &mut |_, _| {}).expect("reconstruct").0
+        })
+        .collect();
+    let mut out = Image::filled(W, H, 4, 0.0);
+    let mut floor_out = Image::filled(W, H, 4, 0.0);
+    let runs = 21;
+    let (mut floor, mut both) = (vec![Vec::new(); sizes.len()], vec![Vec::new(); sizes.len()]);
+    for _ in 0..if full_run() { 5 } else { 1 } {
+        for (i, e) in envs.iter().enumerate() {
+            floor[i].push(time_ms(runs, || streaming_floor(&inputs, &mut floor_out)).0);
+            both[i].push(
+                time_ms(runs, || {
+                    recomposite(&frame, &f.modified.view(), e, &params, &mut out.view_mut()).expect("recomposite");
+                })
+                .0,
+            );
+        }
+    }
+    let med = |v: &mut Vec<f64>| {
+        v.sort_by(f64::total_cmp);
+        v[v.len() / 2]
+    };
+    println!("\n### Recompositing both terms against the map size (4 objects, 1920×1080, every pixel edited)\n");
+    println!("| map size | texels of the 4 maps, MB | floor ms | both terms ms | ratio to floor |");
+    println!("|---:|---:|---:|---:|---:|");
+    for (i, &size) in sizes.iter().enumerate() {
+        let mb = (4 * 2 * size * size * 16) as f64 / 1e6;
+        let (fl, b) = (med(&mut floor[i]), med(&mut both[i]));
+        println!("| {size} | {mb:.1} | {fl:.2} | {b:.2} | {:.2} |", b / fl);
+    }
+}
+
 /// Reads every input sample recompositing may read once and writes 4 floats per pixel, in
 /// parallel rows: the memory floor.
 fn streaming_floor(inputs: &[&Image], out: &mut Image) {
@@ -261,11 +340,7 @@ fn streaming_floor(inputs: &[&Image], out: &mut Image) {
 
 fn recompositing() {
     let f = recomposite_frame();
-    let s = &f.scene;
-    let mut frame = s.frame(true);
-    frame.ao = Some(f.ao.view());
-    frame.reflection_occlusion = Some(f.refl_occ.view());
-    frame.alpha = Some(f.alpha.view());
+    let frame = f.inputs();
     let t = Instant::now();
     let (envs, _) = reconstruct(&frame, Some(&f.modified.view()), &all_ids(), &mut |_, _| {}).expect("reconstruct");
     let t_reconstruct = t.elapsed().as_secs_f64() * 1e3;
@@ -274,19 +349,7 @@ fn recompositing() {
     let mut diffuse_only_objects = envs.objects().to_vec();
     diffuse_only_objects.iter_mut().for_each(|o| o.reflection = None);
     let diffuse_only = Environments::new(diffuse_only_objects);
-    let inputs: [&Image; 11] = [
-        &s.beauty,
-        &s.diffuse_light,
-        &s.albedo,
-        &s.reflection,
-        &s.white,
-        &s.normal,
-        &f.modified,
-        &s.id,
-        &f.ao,
-        &f.refl_occ,
-        &f.alpha,
-    ];
+    let inputs = f.floor_inputs();
     let floats_in: usize = inputs.iter().map(|i| i.channels).sum();
     let params = RecompositeParams::default();
     let mut out = Image::filled(W, H, 4, 0.0);
@@ -336,8 +399,9 @@ fn recompositing() {
     println!("| recomposite, diffuse only (no maps) | {d:.2} | {:.1} | {:.2} |", mb / d, d / fl);
 }
 
-/// `cargo bench --bench reflection [-- stages|partial|recompositing]`: the stages and
-/// recompositing, or the parts named (`partial`: gather and partial reconstruction alone).
+/// `cargo bench --bench reflection [-- stages|partial|recompositing|map-sizes]`: the stages
+/// and recompositing, or the parts named (`partial`: gather and partial reconstruction
+/// alone; `map-sizes`: recompositing both terms with maps of 64–512 texels a side).
 fn main() {
     println!("machine: {}", machine());
     let only: Vec<String> = std::env::args().skip(1).filter(|a| !a.starts_with('-')).collect();
@@ -350,5 +414,8 @@ fn main() {
     }
     if wants("recompositing") {
         recompositing();
+    }
+    if only.iter().any(|a| a == "map-sizes") {
+        recompositing_map_sizes();
     }
 }
