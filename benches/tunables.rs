@@ -8,8 +8,15 @@
 //! 512×512 orthographic sphere with three occluding discs (a well-covered object) and a
 //! 40°-wide cap of normals (a near-flat one).
 //!
-//! Run: `cargo bench --bench tunables`. Prints a markdown table for BENCHMARKS.md.
+//! A second table calibrates λ where it matters most: caps of normals 2°–80° in half-angle
+//! with 0, ±0.1 % and ±1 % render noise, the largest |D| over the whole sphere relative to
+//! the data maximum (how far the fit extrapolates) and the largest error over the sphere
+//! against the true environment, per λ, with the fit time.
+//!
+//! Run: `cargo bench --bench tunables`. Prints markdown tables for BENCHMARKS.md.
 
+#[path = "../tests/caps/mod.rs"]
+mod caps;
 mod common;
 
 use common::{machine, time_ms};
@@ -84,6 +91,47 @@ fn sphere_directions(n: usize) -> Vec<Vec3> {
         .collect()
 }
 
+/// The calibration behind the default λ (see the module documentation).
+fn calibrate_regularization() {
+    let env = caps::environment();
+    let lambdas = [0.0, 1e-7, 1e-6, 1e-5, 1e-4, 1e-3, 1e-2];
+    println!("\n### Extrapolation and error on caps of normals, per λ (max |D| / data max, error / data max)\n");
+    println!("| cap | noise | fit ms (median over λ) | {} |", lambdas.map(|l| format!("λ = {l:.0e}")).join(" | "));
+    println!("|---:|---:|---:|{}", "---:|".repeat(lambdas.len()));
+    for deg in [2.0, 5.0, 10.0, 20.0, 45.0, 80.0] {
+        for noise in [0.0, 1e-3, 1e-2] {
+            let (normals, shading) = caps::cap_samples(deg, DVec3::new(0.2, 0.3, 1.0).normalize(), 20_000, noise);
+            let data_max = shading.iter().map(|s| s[0].max(s[1]).max(s[2])).fold(0.0, f32::max);
+            let mut times = Vec::new();
+            let cells: Vec<String> = lambdas
+                .iter()
+                .map(|&l| {
+                    let opts = DiffuseOptions { regularization: l, ..Default::default() };
+                    let mut fit = None;
+                    times.push(time_ms(5, || fit = Some(fit_diffuse(&normals, &shading, &opts))).0);
+                    match fit.expect("fit ran") {
+                        Ok(f) => {
+                            let err = caps::sphere_dirs(2000)
+                                .iter()
+                                .map(|d| {
+                                    let t = caps::eval_env(&env, *d);
+                                    let v = f.sh.eval(d.as_vec3());
+                                    (0..3).map(|c| (f64::from(v[c]) - t[c]).abs()).fold(0.0, f64::max)
+                                })
+                                .fold(0.0, f64::max);
+                            let extrapolation = caps::max_abs_over_sphere(&f.sh) / data_max;
+                            format!("{extrapolation:.3} / {:.1e}", err / f64::from(data_max))
+                        }
+                        Err(e) => format!("fails: {e}"),
+                    }
+                })
+                .collect();
+            times.sort_by(f64::total_cmp);
+            println!("| {deg}° | {noise:.0e} | {:.2} | {} |", times[times.len() / 2], cells.join(" | "));
+        }
+    }
+}
+
 fn main() {
     let env = environment();
     let all = sphere_directions(20_000);
@@ -107,4 +155,5 @@ fn main() {
             }
         }
     }
+    calibrate_regularization();
 }

@@ -7,61 +7,11 @@ use shapecomp::core::diffuse::{fit_diffuse, DiffuseOptions};
 use shapecomp::core::qp::{fit_upper_envelope, fit_upper_envelope_with_cells, solve_qp, EnvelopeOptions};
 use shapecomp::core::sh;
 
-/// SplitMix64 in [-1, 1).
-struct Rng(u64);
-impl Rng {
-    fn next(&mut self) -> f64 {
-        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
-        let mut z = self.0;
-        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-        ((z ^ (z >> 31)) >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0
-    }
-    fn dir(&mut self) -> DVec3 {
-        loop {
-            let v = DVec3::new(self.next(), self.next(), self.next());
-            let l = v.length();
-            if l > 0.1 && l <= 1.0 {
-                return v / l;
-            }
-        }
-    }
-}
+mod caps;
+use caps::{cap_samples, environment, eval_env, max_abs_over_sphere, sphere_dirs, Rng};
 
 fn dot(a: &[f64], b: &[f64]) -> f64 {
     a.iter().zip(b).map(|(x, y)| x * y).sum()
-}
-
-/// Order-2 diffuse environment (RGB SH coefficients) of a few directional lights.
-fn environment() -> Vec<[f64; 3]> {
-    let lights = [
-        (DVec3::new(0.4, 0.8, 0.45), [2.0, 1.8, 1.5]),
-        (DVec3::new(-0.7, 0.2, 0.4), [0.3, 0.5, 0.9]),
-        (DVec3::new(0.1, -0.7, -0.7), [0.4, 0.3, 0.2]),
-    ];
-    sh::directional_lights_diffuse(&lights)
-}
-
-fn eval_env(env: &[[f64; 3]], n: DVec3) -> [f64; 3] {
-    let mut y = [0.0; 9];
-    sh::eval_basis(2, n, &mut y);
-    [0, 1, 2].map(|c| (0..9).map(|i| env[i][c] * y[i]).sum())
-}
-
-/// Fibonacci directions over the sphere (for "values everywhere" checks).
-fn sphere_dirs(n: usize) -> Vec<DVec3> {
-    (0..n)
-        .map(|k| {
-            let z = 1.0 - 2.0 * (k as f64 + 0.5) / n as f64;
-            let phi = k as f64 * 2.399_963_229_728_653;
-            let s = (1.0 - z * z).sqrt();
-            DVec3::new(s * phi.cos(), s * phi.sin(), z)
-        })
-        .collect()
-}
-
-fn max_abs_over_sphere(fit: &shapecomp::core::sh::ShRgb) -> f32 {
-    sphere_dirs(4000).iter().map(|d| fit.eval(d.as_vec3()).abs().max_element()).fold(0.0, f32::max)
 }
 
 /// Hildreth's method (dual coordinate ascent), an independent slow reference.
@@ -217,29 +167,6 @@ fn envelope_fit_is_bit_identical_whatever_the_thread_count() {
     for threads in [2, 3, 5] {
         assert_eq!(one, run(threads), "{threads} threads");
     }
-}
-
-/// Normals in a cap of half-angle `deg` (< 90°) around `axis`, values from the environment,
-/// with ±`noise` relative deterministic "render noise" (what a path tracer leaves in D0).
-fn cap_samples(deg: f64, axis: DVec3, n: usize, noise: f64) -> (Vec<Vec3>, Vec<[f32; 3]>) {
-    let env = environment();
-    let mut rng = Rng(5);
-    let (u, v) = axis.any_orthonormal_pair();
-    let t = deg.to_radians().tan();
-    let mut normals = Vec::with_capacity(n);
-    let mut shading = Vec::with_capacity(n);
-    while normals.len() < n {
-        let (a, b) = (rng.next(), rng.next());
-        if a * a + b * b > 1.0 {
-            continue;
-        }
-        let d = (axis + u * (a * t) + v * (b * t)).normalize();
-        let s = eval_env(&env, d);
-        let k = 1.0 + noise * rng.next();
-        normals.push(d.as_vec3());
-        shading.push(s.map(|x| (x * k) as f32));
-    }
-    (normals, shading)
 }
 
 #[test]
@@ -432,41 +359,4 @@ fn invalid_inputs_are_reported_not_panicked() {
     assert!(fit_upper_envelope(&[0.0; 104], 26, &[&t], &[0.0; 26], &EnvelopeOptions::default()).is_err());
     assert!(fit_upper_envelope(&[0.0; 8], 2, &[&t, &t, &t, &t], &[0.0; 2], &EnvelopeOptions::default()).is_err());
     assert!(fit_upper_envelope(&[1.0; 8], 2, &[&t], &[-1.0, 0.0], &EnvelopeOptions::default()).is_err());
-}
-
-/// Calibration table behind the default regularization (run with `--ignored --nocapture`):
-/// for caps of normals of several half-angles and render-noise levels, the largest |D| over
-/// the sphere relative to the data maximum, and the bias on a hemisphere (no noise).
-#[test]
-#[ignore]
-fn calibrate_regularization() {
-    let env = environment();
-    let lambdas = [0.0, 1e-7, 1e-6, 1e-5, 1e-4, 1e-3, 1e-2];
-    println!("| cap | noise | {} |", lambdas.map(|l| format!("λ={l:e}")).join(" | "));
-    for deg in [2.0, 5.0, 10.0, 20.0, 45.0, 80.0] {
-        for noise in [0.0, 1e-3, 1e-2] {
-            let (normals, shading) = cap_samples(deg, DVec3::new(0.2, 0.3, 1.0).normalize(), 20_000, noise);
-            let data_max = shading.iter().map(|s| s[0].max(s[1]).max(s[2])).fold(0.0, f32::max);
-            let row: Vec<String> = lambdas
-                .iter()
-                .map(|&l| {
-                    match fit_diffuse(&normals, &shading, &DiffuseOptions { regularization: l, ..Default::default() }) {
-                        Ok(f) => {
-                            let err = sphere_dirs(2000)
-                                .iter()
-                                .map(|d| {
-                                    let t = eval_env(&env, *d);
-                                    let v = f.sh.eval(d.as_vec3());
-                                    (0..3).map(|c| (f64::from(v[c]) - t[c]).abs()).fold(0.0, f64::max)
-                                })
-                                .fold(0.0, f64::max);
-                            format!("{:.3} / {:.1e}", max_abs_over_sphere(&f.sh) / data_max, err / f64::from(data_max))
-                        }
-                        Err(_) => "fail".into(),
-                    }
-                })
-                .collect();
-            println!("| {deg}° | {noise:e} | {} |", row.join(" | "));
-        }
-    }
 }

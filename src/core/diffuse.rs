@@ -23,12 +23,12 @@
 //! with the pixel count like the data term and `λ` is independent of the object's size.
 //! It only matters where the normals do not determine the fit (small caps of the sphere:
 //! near-flat objects, few pixels). The default `λ = 1e-6` comes from the calibration in
-//! `tests/qp_hard_cases.rs` (`calibrate_regularization`): on a 2° cap of normals with
-//! ±0.1 % render noise, λ = 0 extrapolates to 86–170x the data maximum, every λ ≥ 1e-6
-//! stays within 1.5x (λ = 1e-7 already lets ±1 % noise reach 2.5x); on well-covered
+//! `benches/tunables.rs` (its second table, in BENCHMARKS.md): on a 2° cap of normals with
+//! ±0.1 % render noise, λ = 0 extrapolates to 80x the data maximum (±1 %: 508x), λ = 1e-6
+//! to 1.45x whatever the noise (λ = 1e-7 lets ±1 % noise reach 1.7x); on well-covered
 //! objects λ = 1e-6 moves the fit by ~1e-5 of the coefficients and ~2e-6 of the values
 //! (the visible hemisphere of a sphere); on a 45° cap of exact data the extrapolation over
-//! the whole sphere moves by 1.1e-3 of the data maximum at 1e-6 and 5e-3 at 1e-5.
+//! the whole sphere moves by 1.1e-3 of the data maximum at 1e-6 and 4.9e-3 at 1e-5.
 //!
 //! **Tolerance**: relative to each channel's largest `|D0|`; default `1e-5`, two orders above
 //! the `f32` rounding of the stored coefficients, far below any visible difference.
