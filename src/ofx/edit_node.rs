@@ -7,8 +7,8 @@
 use super::bindings::*;
 use super::dispatch::{Args, Plugin, Reply};
 use super::image::{layout, view, HostLayout};
+use super::passes::{define_input_clips, describe_effect};
 use super::suites::{Effect, Image as HostImage, OfxError, OfxResult, PropSet};
-use super::GROUPING;
 use crate::core::image::ImageView;
 
 /// The Source clip: the normals to edit.
@@ -33,7 +33,7 @@ impl<N: EditNode> Plugin for N {
     type Instance = ();
 
     fn describe(effect: Effect) -> OfxResult<()> {
-        describe_edit_node(effect, N::LABEL, N::DESCRIPTION)
+        describe_effect(effect, N::LABEL, N::DESCRIPTION)
     }
 
     fn describe_in_context(effect: Effect, _in_args: PropSet) -> OfxResult<()> {
@@ -102,42 +102,12 @@ pub fn views(fetched: &[Option<(HostImage, HostLayout)>]) -> OfxResult<Vec<Optio
     fetched.iter().map(|f| f.as_ref().map(|(i, l)| view(i, l)).transpose()).collect()
 }
 
-/// Declares the common properties of the editing nodes.
-fn describe_edit_node(effect: Effect, label: &str, description: &str) -> OfxResult<()> {
-    let p = effect.props()?;
-    p.set_string(kOfxPropLabel, 0, label)?;
-    p.set_string(kOfxImageEffectPluginPropGrouping, 0, GROUPING)?;
-    p.set_string(kOfxPropPluginDescription, 0, description)?;
-    p.set_strings(kOfxImageEffectPropSupportedContexts, &[kOfxImageEffectContextGeneral])?;
-    p.set_strings(kOfxImageEffectPropSupportedPixelDepths, &[kOfxBitDepthFloat])?;
-    p.set_int(kOfxImageEffectPluginPropSingleInstance, 0, 0)?;
-    p.set_string(kOfxImageEffectPluginRenderThreadSafety, 0, kOfxImageEffectRenderInstanceSafe)?;
-    p.set_int(kOfxImageEffectPluginPropHostFrameThreading, 0, 0)?;
-    p.set_int(kOfxImageEffectPropSupportsMultiResolution, 0, 1)?;
-    p.set_int(kOfxImageEffectPropSupportsTiles, 0, 0)?;
-    p.set_int(kOfxImageEffectPropTemporalClipAccess, 0, 0)?;
-    p.set_int(kOfxImageEffectPropSupportsMultipleClipDepths, 0, 0)?;
-    p.set_int(kOfxImageEffectPropSupportsMultipleClipPARs, 0, 0)?;
-    Ok(())
-}
-
 /// Defines the output clip and the input clips `(name, optional, accepts Alpha)`.
 fn define_clips(effect: Effect, clips: &[(&str, bool, bool)]) -> OfxResult<()> {
     let out = effect.define_clip(kOfxImageEffectOutputClipName)?;
     out.set_strings(kOfxImageEffectPropSupportedComponents, &[kOfxImageComponentRGBA])?;
     out.set_int(kOfxImageEffectPropSupportsTilesClip, 0, 0)?;
-    for &(name, optional, alpha) in clips {
-        let c = effect.define_clip(name)?;
-        if alpha {
-            c.set_strings(kOfxImageEffectPropSupportedComponents, &[kOfxImageComponentRGBA, kOfxImageComponentAlpha])?;
-        } else {
-            c.set_strings(kOfxImageEffectPropSupportedComponents, &[kOfxImageComponentRGBA])?;
-        }
-        c.set_int(kOfxImageClipPropOptional, 0, optional as i32)?;
-        c.set_int(kOfxImageEffectPropSupportsTilesClip, 0, 0)?;
-        c.set_int(kOfxImageEffectPropTemporalClipAccess, 0, 0)?;
-    }
-    Ok(())
+    define_input_clips(effect, clips)
 }
 
 /// Defines a double parameter.

@@ -17,6 +17,7 @@
 //! camera-to-world = Ry·Rx·Rz.
 
 use super::bindings::*;
+use super::dispatch::{Args, Reply};
 use super::image::{layout, view, HostLayout};
 use super::suites::{self, Effect, OfxError, OfxResult, ParamSet, Progress, PropSet};
 use crate::core::camera::Camera;
@@ -216,7 +217,13 @@ pub const MAP_SIZES: [usize; 5] = [64, 128, 256, 512, 1024];
 
 /// Defines the pass clips.
 pub fn define_pass_clips(effect: Effect) -> OfxResult<()> {
-    for (name, optional, alpha) in PASS_CLIPS {
+    define_input_clips(effect, &PASS_CLIPS)
+}
+
+/// Defines input clips `(name, optional, accepts Alpha)`: RGBA (or Alpha) float, whole
+/// frames, no temporal access.
+pub fn define_input_clips(effect: Effect, clips: &[(&str, bool, bool)]) -> OfxResult<()> {
+    for &(name, optional, alpha) in clips {
         let c = effect.define_clip(name)?;
         if alpha {
             c.set_strings(kOfxImageEffectPropSupportedComponents, &[kOfxImageComponentRGBA, kOfxImageComponentAlpha])?;
@@ -371,6 +378,23 @@ pub fn parse_ids(s: &str) -> OfxResult<IdSelection> {
         .map(|t| t.parse::<f32>().map_err(|_| OfxError::failed(format!("ids: '{t}' is not a number"))))
         .collect::<OfxResult<Vec<f32>>>()
         .map(IdSelection::List)
+}
+
+/// kOfxActionInstanceChanged of a node with the reconstruction parameters: a changed ids
+/// or camera parameter is checked at once, so that the artist hears about a bad value
+/// before the next render.
+pub fn check_changed_reconstruction_param(a: &Args) -> OfxResult<Reply> {
+    let in_args = a.input()?;
+    if in_args.get_string(kOfxPropType, 0)? != kOfxTypeParameter {
+        return Ok(Reply::Default);
+    }
+    let name = in_args.get_string(kOfxPropName, 0)?;
+    let time = in_args.get_double(kOfxPropTime, 0)?;
+    match name.as_str() {
+        P_IDS => parse_ids(&a.effect.params()?.param(P_IDS)?.string(time)?).map(|_| Reply::Ok),
+        n if CAMERA_PARAMS.contains(&n) => ReconstructParams::read(a.effect.params()?, time, None).map(|_| Reply::Ok),
+        _ => Ok(Reply::Default),
+    }
 }
 
 /// The parameters that change reconstruction (part of the cache key).

@@ -48,9 +48,9 @@ use super::bindings::*;
 use super::dispatch::{Args, Plugin, Reply};
 use super::image::{layout, view, write_output};
 use super::passes::{
-    self, define_choice, define_double, define_int, define_pass_clips, define_reconstruct_params, describe_effect,
-    fetch, parse_ids, reconstruct_ids, reconstruction_key, selected_ids, source_alpha, Cache, ReconstructParams,
-    CAMERA_PARAMS, MAP_SIZES, PASS_CLIPS, P_IDS, P_MAP_SIZE,
+    self, check_changed_reconstruction_param, define_choice, define_double, define_int, define_pass_clips,
+    define_reconstruct_params, describe_effect, fetch, reconstruct_ids, reconstruction_key, selected_ids, source_alpha,
+    Cache, ReconstructParams, MAP_SIZES, PASS_CLIPS, P_MAP_SIZE,
 };
 use super::suites::{Effect, OfxError, OfxResult, PropSet};
 use super::views::{render_view, View, VIEW_OPTIONS};
@@ -310,20 +310,7 @@ impl Plugin for Recomposite {
     }
 
     fn instance_changed(_i: &Instance, a: &Args) -> OfxResult<Reply> {
-        let in_args = a.input()?;
-        if in_args.get_string(kOfxPropType, 0)? != kOfxTypeParameter {
-            return Ok(Reply::Default);
-        }
-        let name = in_args.get_string(kOfxPropName, 0)?;
-        let time = in_args.get_double(kOfxPropTime, 0)?;
-        match name.as_str() {
-            // Checked here so that the artist hears about a bad value at once.
-            P_IDS => parse_ids(&a.effect.params()?.param(P_IDS)?.string(time)?).map(|_| Reply::Ok),
-            n if CAMERA_PARAMS.contains(&n) => {
-                ReconstructParams::read(a.effect.params()?, time, None).map(|_| Reply::Ok)
-            }
-            _ => Ok(Reply::Default),
-        }
+        check_changed_reconstruction_param(a)
     }
 
     fn purge_caches(i: &Instance) {

@@ -22,9 +22,9 @@ use super::bindings::*;
 use super::dispatch::{Args, Plugin, Reply};
 use super::image::write_output;
 use super::passes::{
-    self, define_choice, define_int, define_pass_clips, define_reconstruct_params, describe_effect, fetch, parse_ids,
-    reconstruct_ids, reconstruction_key, selected_ids, source_alpha, Cache, ReconstructParams, CAMERA_PARAMS,
-    MAP_SIZES, PASS_CLIPS, P_IDS, P_MAP_SIZE, SOURCE,
+    self, check_changed_reconstruction_param, define_choice, define_int, define_pass_clips, define_reconstruct_params,
+    describe_effect, fetch, reconstruct_ids, reconstruction_key, selected_ids, source_alpha, Cache, ReconstructParams,
+    MAP_SIZES, PASS_CLIPS, P_MAP_SIZE, SOURCE,
 };
 use super::suites::{Effect, OfxError, OfxResult, PropSet};
 use crate::core::reconstruct::IdSelection;
@@ -182,19 +182,7 @@ impl Plugin for Reconstruct {
     }
 
     fn instance_changed(_i: &Instance, a: &Args) -> OfxResult<Reply> {
-        let in_args = a.input()?;
-        if in_args.get_string(kOfxPropType, 0)? != kOfxTypeParameter {
-            return Ok(Reply::Default);
-        }
-        let name = in_args.get_string(kOfxPropName, 0)?;
-        let time = in_args.get_double(kOfxPropTime, 0)?;
-        match name.as_str() {
-            P_IDS => parse_ids(&a.effect.params()?.param(P_IDS)?.string(time)?).map(|_| Reply::Ok),
-            n if CAMERA_PARAMS.contains(&n) => {
-                ReconstructParams::read(a.effect.params()?, time, None).map(|_| Reply::Ok)
-            }
-            _ => Ok(Reply::Default),
-        }
+        check_changed_reconstruction_param(a)
     }
 
     fn purge_caches(i: &Instance) {
