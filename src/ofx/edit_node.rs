@@ -7,7 +7,7 @@
 use super::bindings::*;
 use super::dispatch::{Args, Plugin, Reply};
 use super::image::{layout, view, HostLayout};
-use super::passes::{define_input_clips, describe_effect};
+use super::passes::{self, define_input_clips, describe_effect};
 use super::suites::{Effect, Image as HostImage, OfxError, OfxResult, PropSet};
 use crate::core::image::ImageView;
 
@@ -110,7 +110,7 @@ fn define_clips(effect: Effect, clips: &[(&str, bool, bool)]) -> OfxResult<()> {
     define_input_clips(effect, clips)
 }
 
-/// Defines a double parameter.
+/// Defines a double parameter, as the other nodes do, with its whole range shown.
 pub fn define_double(
     effect: Effect,
     name: &str,
@@ -119,14 +119,11 @@ pub fn define_double(
     default: f64,
     range: (f64, f64),
 ) -> OfxResult<()> {
-    let p = effect.params()?.define(kOfxParamTypeDouble, name)?;
-    p.set_string(kOfxPropLabel, 0, label)?;
-    p.set_string(kOfxParamPropHint, 0, hint)?;
-    p.set_double(kOfxParamPropDefault, 0, default)?;
-    p.set_double(kOfxParamPropMin, 0, range.0)?;
-    p.set_double(kOfxParamPropMax, 0, range.1)?;
-    p.set_double(kOfxParamPropDisplayMin, 0, range.0)?;
-    p.set_double(kOfxParamPropDisplayMax, 0, range.1)?;
+    passes::define_double(effect.params()?, name, label, hint, default, range)?.set_double(
+        kOfxParamPropDisplayMax,
+        0,
+        range.1,
+    )?;
     Ok(())
 }
 
