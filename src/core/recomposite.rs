@@ -343,10 +343,6 @@ impl GridConstants {
 
 /// Footprints of one lookup per lane.
 struct FootprintLanes {
-    h: [f32; CHUNK],
-    c: [f32; CHUNK],
-    max: [f32; CHUNK],
-    size: [i32; CHUNK],
     base: [i32; CHUNK],
     fx: [f32; CHUNK],
     fy: [f32; CHUNK],
@@ -354,41 +350,27 @@ struct FootprintLanes {
 
 impl FootprintLanes {
     fn new() -> Self {
-        FootprintLanes {
-            h: [1.0; CHUNK],
-            c: [0.0; CHUNK],
-            max: [0.0; CHUNK],
-            size: [0; CHUNK],
-            base: [0; CHUNK],
-            fx: [0.0; CHUNK],
-            fy: [0.0; CHUNK],
-        }
+        FootprintLanes { base: [0; CHUNK], fx: [0.0; CHUNK], fy: [0.0; CHUNK] }
     }
 
-    #[inline(always)]
-    fn set_grid(&mut self, k: usize, g: GridConstants) {
-        (self.h[k], self.c[k], self.max[k], self.size[k]) = (g.h, g.c, g.max, g.size);
-    }
-
-    /// The footprints of unit directions `d` in lanes `..np`: [`MapGeometry::locate`] then
-    /// [`MapGeometry::footprint`], operation for operation.
+    /// The footprints of unit directions `d` in lanes `k0..k1`, all in a map of grid `g`:
+    /// [`MapGeometry::locate`] then [`MapGeometry::footprint`], operation for operation.
     // Lanes are indexed together across arrays: index loops are the form that vectorizes.
     #[allow(clippy::needless_range_loop)]
     #[inline(always)]
-    fn locate(&mut self, d: &[[f32; CHUNK]; 3], np: usize) {
-        let np = np.min(CHUNK);
-        for k in 0..np {
+    fn locate(&mut self, d: &[[f32; CHUNK]; 3], k0: usize, k1: usize, g: GridConstants) {
+        let k1 = k1.min(CHUNK);
+        let GridConstants { h, c, max, size } = g;
+        for k in k0.min(k1)..k1 {
             let (x, y, z) = (d[0][k], d[1][k], d[2][k]);
             let front = z >= 0.0;
             let sign = if front { 1.0 } else { -1.0 };
             let s = 1.0 + sign * z;
             let (u, v) = (x / s, y / s);
-            let (h, c, max) = (self.h[k], self.c[k], self.max[k]);
             let (tx, ty) = (u / h + c, c - v / h);
             let (fi, fj) = (floor_in(tx, max), floor_in(ty, max));
             self.fx[k] = clamp(tx - fi, 0.0, 1.0);
             self.fy[k] = clamp(ty - fj, 0.0, 1.0);
-            let size = self.size[k];
             self.base[k] = if front { 0 } else { size * size } + small_int(fj) * size + small_int(fi);
         }
     }
@@ -879,8 +861,6 @@ impl Batch {
         for k in 0..n {
             lanes.px[k] = (x0 + k) as f32;
             self.pending[k] = Pending { x: x0 + k, object };
-            lanes.normal_distance.set_grid(k, tables.normal_distance_grid);
-            lanes.reflection.set_grid(k, tables.reflection_grid);
         }
         let has_map = tables.reflection.is_some() && row.reflection.is_some();
         lanes.has_map[..n].fill(has_map);
@@ -1100,8 +1080,6 @@ fn row_kernel(
                             }
                             (lanes.n_len[k], lanes.m_len2[k], lanes.px[k]) = (n_len, m_len2, x as f32);
                             let t = &objects[env_index];
-                            lanes.normal_distance.set_grid(k, t.normal_distance_grid);
-                            lanes.reflection.set_grid(k, t.reflection_grid);
                             for (lane, &i) in lanes.beauty.iter_mut().zip(beauty.xyz(x)) {
                                 lane[k] = i;
                             }
@@ -1146,11 +1124,21 @@ fn row_kernel(
             if *np > 0 {
                 // Pass 2: decoding, reflected directions, ν and footprints, in lanes.
                 lanes.decode(*np, rotation);
-                lanes.normal_distance.locate(&lanes.m, *np);
                 if *any_reflection {
                     lanes.views(views, y, *np);
                     lanes.reflect(*np, params.epsilon, cos_epsilon);
-                    lanes.reflection.locate(&lanes.v, *np);
+                }
+                // The footprints, one run of pixels of one object at a time.
+                let mut k0 = 0;
+                while k0 < *np {
+                    let o = pending[k0].object;
+                    let k1 = k0 + pending[k0..*np].iter().take_while(|p| p.object == o).count();
+                    let t = &objects[o];
+                    lanes.normal_distance.locate(&lanes.m, k0, k1, t.normal_distance_grid);
+                    if *any_reflection {
+                        lanes.reflection.locate(&lanes.v, k0, k1, t.reflection_grid);
+                    }
+                    k0 = k1;
                 }
                 // Ask for every reflection footprint's cache lines. The normal-distance maps
                 // (NORMAL_DISTANCE_MAP_SIZE² texels a face) stay in cache.
