@@ -19,7 +19,7 @@ mod common;
 #[path = "common/scenes.rs"]
 mod scenes;
 
-use common::{full_run, machine, time_ms, Rng};
+use common::{full_run, machine, time_ms, time_once, Quartiles, Rng};
 use glam::DVec3;
 use rayon::prelude::*;
 use scenes::{heightfield_rect, map_error, reshade_error, sphere, Lens, Scene};
@@ -356,30 +356,23 @@ fn recompositing() {
     let mut floor_out = Image::filled(W, H, 4, 0.0);
     let report = recomposite(&frame, &f.modified.view(), &envs, &params, &mut out.view_mut()).expect("recomposite");
 
-    let runs = 21;
-    let (mut floor, mut both, mut diffuse) = (Vec::new(), Vec::new(), Vec::new());
-    // Interleave the measurements so all see the same machine state.
-    for _ in 0..if full_run() { 3 } else { 1 } {
-        floor.push(time_ms(runs, || streaming_floor(&inputs, &mut floor_out)).0);
-        both.push(
-            time_ms(runs, || {
-                recomposite(&frame, &f.modified.view(), &envs, &params, &mut out.view_mut()).expect("recomposite");
-            })
-            .0,
-        );
-        diffuse.push(
-            time_ms(runs, || {
-                recomposite(&frame, &f.modified.view(), &diffuse_only, &params, &mut out.view_mut())
-                    .expect("recomposite");
-            })
-            .0,
-        );
-    }
-    let med = |v: &mut Vec<f64>| {
-        v.sort_by(f64::total_cmp);
-        v[v.len() / 2]
+    // One run of each kernel in turn, so that each ratio compares runs of the same moment:
+    // this machine's speed drifts by up to 2× within minutes.
+    let rounds = if full_run() { 63 } else { 1 };
+    let mut run = |e: &Environments| {
+        time_once(&mut || {
+            recomposite(&frame, &f.modified.view(), e, &params, &mut out.view_mut()).expect("recomposite");
+        })
     };
-    let (fl, b, d) = (med(&mut floor), med(&mut both), med(&mut diffuse));
+    let (mut floor, mut both, mut diffuse) = (Vec::new(), Vec::new(), Vec::new());
+    for _ in 0..rounds {
+        floor.push(time_once(&mut || streaming_floor(&inputs, &mut floor_out)));
+        both.push(run(&envs));
+        diffuse.push(run(&diffuse_only));
+    }
+    let ratios = |k: &[f64]| -> Vec<f64> { k.iter().zip(&floor).map(|(k, f)| k / f).collect() };
+    let (r_both, r_diffuse) = (Quartiles::of(ratios(&both)), Quartiles::of(ratios(&diffuse)));
+    let (fl, b, d) = (Quartiles::of(floor).median, Quartiles::of(both).median, Quartiles::of(diffuse).median);
     let mb = (W * H * (floats_in + 4) * 4) as f64 / 1e6;
     let refl: usize = report.per_id.iter().map(|p| p.reflection_reshaded).sum();
     let fallback: usize = report.per_id.iter().map(|p| p.reflection_fallback).sum();
@@ -392,11 +385,26 @@ fn recompositing() {
         "{} px reshaded, {refl} with a reflection map, of which {fallback} with reflection confidence < 1.\n",
         report.reshaded
     );
-    println!("| kernel | median ms | GB/s | ratio to floor |");
-    println!("|---|---:|---:|---:|");
-    println!("| streaming floor (read {floats_in} + write 4 floats/pixel) | {fl:.2} | {:.1} | 1.00 |", mb / fl);
-    println!("| recomposite, both terms reshaded | {b:.2} | {:.1} | {:.2} |", mb / b, b / fl);
-    println!("| recomposite, diffuse only (no maps) | {d:.2} | {:.1} | {:.2} |", mb / d, d / fl);
+    println!(
+        "{rounds} rounds of one run of each kernel in turn; ratios are the medians (quartiles) of each round's.\n"
+    );
+    println!("| kernel | median ms | GB/s | ratio to floor | quartiles of the ratio |");
+    println!("|---|---:|---:|---:|---:|");
+    println!("| streaming floor (read {floats_in} + write 4 floats/pixel) | {fl:.2} | {:.1} | 1.00 | |", mb / fl);
+    println!(
+        "| recomposite, both terms reshaded | {b:.2} | {:.1} | {:.2} | {:.2}–{:.2} |",
+        mb / b,
+        r_both.median,
+        r_both.lower,
+        r_both.upper
+    );
+    println!(
+        "| recomposite, diffuse only (no maps) | {d:.2} | {:.1} | {:.2} | {:.2}–{:.2} |",
+        mb / d,
+        r_diffuse.median,
+        r_diffuse.lower,
+        r_diffuse.upper
+    );
 }
 
 /// `cargo bench --bench reflection [-- stages|partial|recompositing|map-sizes]`: the stages

@@ -25,6 +25,28 @@ pub fn time_ms<F: FnMut()>(runs: usize, mut f: F) -> (f64, f64) {
     (t[t.len() / 2], t[0])
 }
 
+/// The time of one call of `f`, in ms.
+pub fn time_once<F: FnMut()>(f: &mut F) -> f64 {
+    let s = Instant::now();
+    f();
+    s.elapsed().as_secs_f64() * 1e3
+}
+
+/// Median and quartiles of a sample.
+pub struct Quartiles {
+    pub lower: f64,
+    pub median: f64,
+    pub upper: f64,
+}
+
+impl Quartiles {
+    pub fn of(mut v: Vec<f64>) -> Quartiles {
+        v.sort_by(f64::total_cmp);
+        let at = |q: usize| v[(v.len() - 1) * q / 4];
+        Quartiles { lower: at(1), median: at(2), upper: at(3) }
+    }
+}
+
 /// A small deterministic generator (xorshift64*), so benches need no extra crate.
 pub struct Rng(pub u64);
 
