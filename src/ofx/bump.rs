@@ -21,9 +21,10 @@
 
 use super::bindings::*;
 use super::dispatch::Args;
-use super::edit_node::{define_double, fetch_clips, views, EditNode, SOURCE};
+use super::edit_node::{define_double, EditNode, SOURCE};
 use super::image::write_output;
-use super::suites::{Effect, OfxError, OfxResult};
+use super::passes::fetch;
+use super::suites::{Effect, OfxResult};
 use crate::core::edit::{bump, ripple, value_noise};
 use crate::core::image::Image;
 use std::ffi::CStr;
@@ -57,15 +58,13 @@ fn render(a: &Args) -> OfxResult<()> {
     let strength = (ps.param(P_STRENGTH)?.double(time)? * scale[0]) as f32;
     let pattern = ps.param(P_PATTERN)?.int(time)?;
     let from_clip = pattern == 0;
-    let fetched = fetch_clips(effect, time, &[(SOURCE, false), (HEIGHT, !from_clip), (MASK, true)])?;
-    let frame = fetched[0].as_ref().map(|(_, l)| l.bounds).unwrap_or_default();
-    let v = views(&fetched)?;
-    let missing = |n: &str| OfxError::failed(format!("clip {n} has no image"));
-    let src = v[0].ok_or_else(|| missing(SOURCE))?;
+    let fetched = fetch(effect, time, &[(SOURCE, false), (HEIGHT, !from_clip), (MASK, true)])?;
+    let frame = fetched.frame;
+    let src = fetched.required(SOURCE)?;
     let (w, h) = (src.width(), src.height());
     let procedural;
     let height = if from_clip {
-        v[1].ok_or_else(|| missing(HEIGHT))?
+        fetched.required(HEIGHT)?
     } else if pattern == 2 {
         let cell = (ps.param(P_NOISE_SCALE)?.double(time)? * scale[0]) as f32;
         let seed = ps.param(P_NOISE_SEED)?.int(time)?;
@@ -80,7 +79,7 @@ fn render(a: &Args) -> OfxResult<()> {
         procedural.view()
     };
     let mut result = Image::filled(w, h, 4, 0.0);
-    bump(&src, &height, strength, v[2].as_ref(), &mut result.view_mut())?;
+    bump(&src, &height, strength, fetched.view(MASK)?.as_ref(), &mut result.view_mut())?;
     write_output(effect, time, in_args, frame, &result)
 }
 

@@ -6,13 +6,11 @@
 
 use super::bindings::*;
 use super::dispatch::{Args, Plugin, Reply};
-use super::image::{layout, view, HostLayout};
 use super::passes::{self, define_input_clips, describe_effect};
-use super::suites::{Effect, Image as HostImage, OfxError, OfxResult, PropSet};
-use crate::core::image::ImageView;
+use super::suites::{Effect, OfxResult, PropSet};
 
-/// The Source clip: the normals to edit.
-pub const SOURCE: &str = kOfxImageEffectSimpleSourceClipName;
+/// The Source clip: for the editing nodes, the normals to edit.
+pub use super::passes::SOURCE;
 
 /// A normal-editing node.
 pub trait EditNode: 'static {
@@ -60,46 +58,6 @@ impl<N: EditNode> Plugin for N {
     fn render(_i: &(), a: &Args) -> OfxResult<()> {
         <N as EditNode>::render(a)
     }
-}
-
-/// Fetches Source and, when connected and given, Mask; checks they cover the same pixels.
-#[allow(clippy::type_complexity)]
-pub fn fetch_clips(
-    effect: Effect,
-    time: f64,
-    clips: &[(&'static str, bool)],
-) -> OfxResult<Vec<Option<(HostImage, HostLayout)>>> {
-    let mut out = Vec::new();
-    let mut frame: Option<(&str, OfxRectI)> = None;
-    for &(name, optional) in clips {
-        let clip = effect.clip(name)?;
-        let img = if clip.connected()? { clip.image(time)? } else { None };
-        let Some(img) = img else {
-            if optional {
-                out.push(None);
-                continue;
-            }
-            return Err(OfxError::failed(format!("clip {name} is required but has no image (is it connected?)")));
-        };
-        let l = layout(&img)?;
-        match frame {
-            None => frame = Some((name, l.bounds)),
-            Some((first, f)) if f != l.bounds => {
-                return Err(OfxError::failed(format!(
-                    "clip {name} covers pixels ({},{})-({},{}) but {first} covers ({},{})-({},{}): the clips must have the same size",
-                    l.bounds.x1, l.bounds.y1, l.bounds.x2, l.bounds.y2, f.x1, f.y1, f.x2, f.y2
-                )))
-            }
-            _ => {}
-        }
-        out.push(Some((img, l)));
-    }
-    Ok(out)
-}
-
-/// Views of fetched clips (in the order fetched).
-pub fn views(fetched: &[Option<(HostImage, HostLayout)>]) -> OfxResult<Vec<Option<ImageView<'_>>>> {
-    fetched.iter().map(|f| f.as_ref().map(|(i, l)| view(i, l)).transpose()).collect()
 }
 
 /// Defines the output clip and the input clips `(name, optional, accepts Alpha)`.

@@ -15,9 +15,10 @@
 
 use super::bindings::*;
 use super::dispatch::Args;
-use super::edit_node::{define_double, fetch_clips, views, EditNode, SOURCE};
+use super::edit_node::{define_double, EditNode, SOURCE};
 use super::image::write_output;
-use super::suites::{Effect, OfxError, OfxResult};
+use super::passes::fetch;
+use super::suites::{Effect, OfxResult};
 use crate::core::edit::emboss;
 use crate::core::image::Image;
 use std::ffi::CStr;
@@ -39,12 +40,11 @@ fn render(a: &Args) -> OfxResult<()> {
     let in_args = a.input()?;
     let time = in_args.get_double(kOfxPropTime, 0)?;
     let beta = effect.params()?.param(P_BETA)?.double(time)? as f32;
-    let fetched = fetch_clips(effect, time, &[(SOURCE, false), (MASK, true)])?;
-    let frame = fetched[0].as_ref().map(|(_, l)| l.bounds).unwrap_or_default();
-    let v = views(&fetched)?;
-    let src = v[0].ok_or_else(|| OfxError::failed("clip Source has no image"))?;
+    let fetched = fetch(effect, time, &[(SOURCE, false), (MASK, true)])?;
+    let frame = fetched.frame;
+    let src = fetched.required(SOURCE)?;
     let mut result = Image::filled(src.width(), src.height(), 4, 0.0);
-    emboss(&src, beta, v[1].as_ref(), &mut result.view_mut())?;
+    emboss(&src, beta, fetched.view(MASK)?.as_ref(), &mut result.view_mut())?;
     write_output(effect, time, in_args, frame, &result)
 }
 

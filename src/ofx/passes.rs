@@ -620,7 +620,7 @@ pub fn fetch(effect: Effect, time: f64, clips: &[(&'static str, bool)]) -> OfxRe
             None => frame = Some(l.bounds),
             Some(f) if f != l.bounds => {
                 return Err(OfxError::failed(format!(
-                    "clip {name} covers pixels ({},{})-({},{}) but {} covers ({},{})-({},{}): every pass must have the same size",
+                    "clip {name} covers pixels ({},{})-({},{}) but {} covers ({},{})-({},{}): the clips must have the same size",
                     l.bounds.x1, l.bounds.y1, l.bounds.x2, l.bounds.y2, clips[0].0, f.x1, f.y1, f.x2, f.y2
                 )))
             }

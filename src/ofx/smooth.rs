@@ -13,9 +13,10 @@
 
 use super::bindings::*;
 use super::dispatch::Args;
-use super::edit_node::{define_double, fetch_clips, views, EditNode, SOURCE};
+use super::edit_node::{define_double, EditNode, SOURCE};
 use super::image::write_output;
-use super::suites::{Effect, OfxError, OfxResult};
+use super::passes::fetch;
+use super::suites::{Effect, OfxResult};
 use crate::core::edit::smooth;
 use crate::core::image::Image;
 use std::ffi::CStr;
@@ -43,12 +44,9 @@ fn render(a: &Args) -> OfxResult<()> {
     let radius = (ps.param(P_RADIUS)?.double(time)?.max(0.0) * scale).round() as usize;
     let sigma_space = (ps.param(P_SIGMA_SPACE)?.double(time)? * scale) as f32;
     let sigma_depth = ps.param(P_SIGMA_DEPTH)?.double(time)? as f32;
-    let fetched = fetch_clips(effect, time, &[(SOURCE, false), (DEPTH, false)])?;
-    let frame = fetched[0].as_ref().map(|(_, l)| l.bounds).unwrap_or_default();
-    let v = views(&fetched)?;
-    let missing = |n: &str| OfxError::failed(format!("clip {n} has no image"));
-    let src = v[0].ok_or_else(|| missing(SOURCE))?;
-    let depth = v[1].ok_or_else(|| missing(DEPTH))?;
+    let fetched = fetch(effect, time, &[(SOURCE, false), (DEPTH, false)])?;
+    let frame = fetched.frame;
+    let (src, depth) = (fetched.required(SOURCE)?, fetched.required(DEPTH)?);
     let mut result = Image::filled(src.width(), src.height(), 4, 0.0);
     smooth(&src, &depth, radius, sigma_space, sigma_depth, &mut result.view_mut())?;
     write_output(effect, time, in_args, frame, &result)
