@@ -295,15 +295,13 @@ impl IdRow<'_> {
     /// The id of the `n` pixels from `x0` if they all have the same one; `None` if they do
     /// not, or if it is not finite.
     #[inline(always)]
-    pub fn uniform<const N: usize>(&self, x0: usize, n: usize, scratch: &mut [f32; N]) -> Option<f32> {
+    pub fn uniform(&self, x0: usize, n: usize) -> Option<f32> {
         match &self.0 {
             None => Some(0.0),
             Some(c) => {
                 let first = canonical_id(c.first(x0))?;
-                let values = &mut scratch[..n];
-                c.channel_into(0, x0, values);
                 // `==` also matches −0 with 0, as the canonical id does.
-                values.iter().fold(true, |same, &v| same & (v == first)).then_some(first)
+                (x0..x0 + n).fold(true, |same, x| same & (c.first(x) == first)).then_some(first)
             }
         }
     }

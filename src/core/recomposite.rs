@@ -751,14 +751,11 @@ struct Batch {
     np: usize,
     /// Whether any of them has a reflection map (and the frame a reflection pass).
     any_reflection: bool,
-    /// The object of every one of them when the chunk was filled whole
-    /// ([`Batch::fill_uniform`]).
-    object: Option<usize>,
 }
 
 impl Batch {
     fn new() -> Self {
-        Batch { lanes: Lanes::new(), pending: [Pending::default(); CHUNK], np: 0, any_reflection: false, object: None }
+        Batch { lanes: Lanes::new(), pending: [Pending::default(); CHUNK], np: 0, any_reflection: false }
     }
 }
 
@@ -768,16 +765,11 @@ impl Batch {
 struct Scratch {
     batches: [Batch; 2],
     nd_values: Box<[f32; CHUNK]>,
-    ids: Box<[f32; CHUNK]>,
 }
 
 impl Scratch {
     fn new() -> Self {
-        Scratch {
-            batches: [Batch::new(), Batch::new()],
-            nd_values: Box::new([0.0; CHUNK]),
-            ids: Box::new([0.0; CHUNK]),
-        }
+        Scratch { batches: [Batch::new(), Batch::new()], nd_values: Box::new([0.0; CHUNK]) }
     }
 }
 
@@ -876,7 +868,6 @@ impl Batch {
         }
         self.np = n;
         self.any_reflection = has_map;
-        self.object = Some(object);
         true
     }
 }
@@ -924,6 +915,33 @@ fn count_id(local_ids: &mut IdCounts, object: usize, counts: [usize; 4]) {
             }
         }
         _ => local_ids.push((object, counts)),
+    }
+}
+
+/// The runs of consecutive pending pixels of one object, as (first lane, end lane, object).
+#[inline(always)]
+fn object_runs(pending: &[Pending]) -> ObjectRuns<'_> {
+    ObjectRuns { pending, k0: 0 }
+}
+
+struct ObjectRuns<'p> {
+    pending: &'p [Pending],
+    k0: usize,
+}
+
+impl Iterator for ObjectRuns<'_> {
+    type Item = (usize, usize, usize);
+
+    #[inline(always)]
+    fn next(&mut self) -> Option<Self::Item> {
+        let k0 = self.k0;
+        let object = self.pending.get(k0)?.object;
+        let mut k1 = k0 + 1;
+        while k1 < self.pending.len() && self.pending[k1].object == object {
+            k1 += 1;
+        }
+        self.k0 = k1;
+        Some((k0, k1, object))
     }
 }
 
@@ -1015,7 +1033,7 @@ fn row_kernel(
     let needs_r0 = params.k_reflection != 1.0 || matches!(params.composition, Composition::Gamma(_));
 
     let mut cached: Option<(u32, Option<usize>)> = None;
-    let Scratch { batches, nd_values, ids: id_lanes } = scratch;
+    let Scratch { batches, nd_values } = scratch;
     let prefetch = Prefetch::new();
     let chunks = width.div_ceil(CHUNK);
     // Chunk c is classified and located while chunk c − 1 is shaded: the cache lines of a
@@ -1028,11 +1046,11 @@ fn row_kernel(
             copy_beauty(beauty, bc, x0, x1, out_row, oc);
             let batch = &mut batches[c % 2];
             // Pass 1, inside an edited object: every pixel of the chunk is reshaded.
-            let uniform = ids.uniform(x0, x1 - x0, id_lanes).and_then(|id| env_of(envs, &mut cached, id));
+            let uniform = ids.uniform(x0, x1 - x0).and_then(|id| env_of(envs, &mut cached, id));
             let filled = uniform.is_some_and(|object| {
                 batch.fill_uniform(&row, x0, x1 - x0, object, &objects[object], params.min_normal_length, needs_r0)
             });
-            let Batch { lanes, pending, np, any_reflection, object } = batch;
+            let Batch { lanes, pending, np, any_reflection } = batch;
             let lanes = &mut **lanes;
             if filled {
                 local[0] += *np;
@@ -1040,7 +1058,6 @@ fn row_kernel(
             } else {
                 *np = 0;
                 *any_reflection = false;
-                *object = None;
             }
             // Pass 1 otherwise: classify; finish every recomposited pixel that is not reshaded.
             if !filled {
@@ -1128,103 +1145,49 @@ fn row_kernel(
                     lanes.views(views, y, *np);
                     lanes.reflect(*np, params.epsilon, cos_epsilon);
                 }
-                // The footprints, one run of pixels of one object at a time.
-                let mut k0 = 0;
-                while k0 < *np {
-                    let o = pending[k0].object;
-                    let k1 = k0 + pending[k0..*np].iter().take_while(|p| p.object == o).count();
+                // The footprints, one run of pixels of one object at a time; the cache lines
+                // of the reflection footprints are asked for at once. The normal-distance
+                // maps (NORMAL_DISTANCE_MAP_SIZE² texels a face) stay in cache.
+                for (k0, k1, o) in object_runs(&pending[..*np]) {
                     let t = &objects[o];
                     lanes.normal_distance.locate(&lanes.m, k0, k1, t.normal_distance_grid);
-                    if *any_reflection {
+                    if let (Some(map), true) = (t.reflection, *any_reflection) {
                         lanes.reflection.locate(&lanes.v, k0, k1, t.reflection_grid);
-                    }
-                    k0 = k1;
-                }
-                // Ask for every reflection footprint's cache lines. The normal-distance maps
-                // (NORMAL_DISTANCE_MAP_SIZE² texels a face) stay in cache.
-                if *any_reflection {
-                    match *object {
-                        Some(o) => {
-                            if let Some(map) = objects[o].reflection {
-                                for &base in &lanes.reflection.base[..*np] {
-                                    prefetch.footprint(map, base);
-                                }
-                            }
-                        }
-                        None => {
-                            for (k, p) in pending[..*np].iter().enumerate() {
-                                if let Some(map) = objects[p.object].reflection {
-                                    prefetch.footprint(map, lanes.reflection.base[k]);
-                                }
-                            }
+                        for &base in &lanes.reflection.base[k0..k1] {
+                            prefetch.footprint(map, base);
                         }
                     }
                 }
             }
         }
         if c >= 1 {
-            let Batch { lanes, pending, np, any_reflection, object } = &mut batches[(c - 1) % 2];
-            let (lanes, np, any_reflection, object) = (&mut **lanes, *np, *any_reflection, *object);
-            // Pass 3: the normal-distance texels.
-            match object {
-                Some(o) => {
-                    if let Some(nd) = objects[o].normal_distance {
-                        for k in 0..np {
-                            nd_values[k] = nd.sample_footprint(lanes.normal_distance.get(k));
-                        }
+            let Batch { lanes, pending, np, any_reflection } = &mut batches[(c - 1) % 2];
+            let (lanes, np, any_reflection) = (&mut **lanes, *np, *any_reflection);
+            // Passes 3 and 4, one run of pixels of one object at a time: the normal-distance
+            // texels, the diffuse term in lanes, the reflection texels.
+            for (k0, k1, o) in object_runs(&pending[..np]) {
+                let t = &objects[o];
+                if let Some(nd) = t.normal_distance {
+                    for k in k0..k1 {
+                        nd_values[k] = nd.sample_footprint(lanes.normal_distance.get(k));
                     }
                 }
-                None => {
-                    for (k, p) in pending[..np].iter().enumerate() {
-                        if let Some(nd) = objects[p.object].normal_distance {
-                            nd_values[k] = nd.sample_footprint(lanes.normal_distance.get(k));
-                        }
-                    }
-                }
-            }
-            // Pass 4: the diffuse term in lanes, one run of pixels of one object at a time.
-            let mut k0 = 0;
-            while k0 < np {
-                let object = pending[k0].object;
-                let k1 = k0 + pending[k0..np].iter().take_while(|p| p.object == object).count();
-                let t = &objects[object];
                 let nd = t.normal_distance.map(|_| &**nd_values);
                 lanes.diffuse(k0, k1, t.diffuse, nd, conf.diffuse);
-                k0 = k1;
-            }
-            if any_reflection {
-                let mut sample = |k: usize, map: &SphereMap<Vec4>| {
-                    let v = map.sample_footprint(lanes.reflection.get(k));
-                    for c in 0..4 {
-                        lanes.r_env[c][k] = v[c];
-                    }
-                };
-                match object {
-                    Some(o) => {
-                        if let Some(map) = objects[o].reflection {
-                            for k in 0..np {
-                                sample(k, map);
-                            }
-                        }
-                    }
-                    None => {
-                        for (k, p) in pending[..np].iter().enumerate() {
-                            if let Some(map) = objects[p.object].reflection {
-                                sample(k, map);
-                            }
+                if let (Some(map), true) = (t.reflection, any_reflection) {
+                    for k in k0..k1 {
+                        let v = map.sample_footprint(lanes.reflection.get(k));
+                        for c in 0..4 {
+                            lanes.r_env[c][k] = v[c];
                         }
                     }
                 }
             }
             // Pass 5: the reflection term and composition, in lanes where the composition
             // is linear.
-            let mut k0 = 0;
-            while k0 < np {
-                let object = pending[k0].object;
-                let k1 = k0 + pending[k0..np].iter().take_while(|p| p.object == object).count();
+            for (k0, k1, object) in object_runs(&pending[..np]) {
                 let counts = lanes.shade_reflection(k0, k1, conf.reflection);
                 count_id(&mut local_ids, object, counts);
-                k0 = k1;
             }
             match params.composition {
                 Composition::Linear => lanes.compose_linear(np, params.k_diffuse, params.k_reflection),
