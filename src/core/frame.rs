@@ -155,6 +155,13 @@ impl<'a> Channels<'a> {
         }
     }
 
+    /// Where pixel `x` of the row would be stored and the floats `n` pixels take, for cache
+    /// hints: the address is never read through, and may lie past the row.
+    #[inline(always)]
+    pub fn span_hint(&self, x: usize, n: usize) -> (*const f32, usize) {
+        (self.row.as_ptr().wrapping_add(x * self.channels), n * self.channels)
+    }
+
     /// All channels of pixels `x0..x1`.
     #[inline(always)]
     pub fn pixels(&self, x0: usize, x1: usize) -> &'a [f32] {
@@ -178,7 +185,13 @@ pub struct ShadingRow<'a> {
     split: bool,
 }
 
-impl ShadingRow<'_> {
+impl<'a> ShadingRow<'a> {
+    /// The row's buffers: the shading or light, and the colour if given.
+    #[inline(always)]
+    pub fn buffers(&self) -> [Option<Channels<'a>>; 2] {
+        [Some(self.first), self.color]
+    }
+
     /// The term's contribution to the beauty at pixel `x`.
     #[inline(always)]
     pub fn total(&self, x: usize) -> Vec3 {
@@ -242,6 +255,12 @@ impl ShadingRow<'_> {
 pub struct WeightRow<'a>(Option<Channels<'a>>);
 
 impl<'a> WeightRow<'a> {
+    /// The row's buffer, if given.
+    #[inline(always)]
+    pub fn buffer(&self) -> Option<Channels<'a>> {
+        self.0
+    }
+
     #[inline]
     pub fn of(view: &Option<ImageView<'a>>, y: usize) -> Self {
         WeightRow(view.as_ref().map(|v| Channels::of(v, y)))
@@ -283,7 +302,13 @@ impl<'a> WeightRow<'a> {
 #[derive(Debug, Clone, Copy)]
 pub struct IdRow<'a>(Option<Channels<'a>>);
 
-impl IdRow<'_> {
+impl<'a> IdRow<'a> {
+    /// The row's buffer, if given.
+    #[inline(always)]
+    pub fn buffer(&self) -> Option<Channels<'a>> {
+        self.0
+    }
+
     #[inline(always)]
     pub fn at(&self, x: usize) -> Option<f32> {
         match &self.0 {

@@ -904,7 +904,97 @@ impl Prefetch {
         #[cfg(not(target_arch = "x86_64"))]
         let _ = (texels, size, base);
     }
+
+    /// Requests the cache line holding `p` (a hint only: never a fault, whatever the address).
+    #[inline(always)]
+    fn line(&self, p: *const f32) {
+        #[cfg(target_arch = "x86_64")]
+        if let Some(sse) = self.sse {
+            sse._mm_prefetch::<{ std::arch::x86_64::_MM_HINT_T0 }>(p.cast());
+        }
+        #[cfg(not(target_arch = "x86_64"))]
+        let _ = p;
+    }
 }
+
+/// The cache lines of the input streams' pixels of a chunk ahead, requested a quarter at
+/// a time between the passes over the current chunk.
+///
+/// The passes over a chunk run mostly on data already in cache, and the CPU's own stream
+/// prefetchers follow demand reads: left alone, the memory would idle during the passes and
+/// the next chunk's reads would wait for it. Requested all at once, the lines stall the
+/// passes instead (that measured no faster); a quarter between each pass measured 2–7 %
+/// faster (BENCHMARKS.md).
+struct StreamPrefetch {
+    /// (start, floats) of each stream's pixels, at most one per input buffer.
+    spans: [(*const f32, usize); 11],
+    count: usize,
+    /// The next line: its span and its offset there, in floats.
+    span: usize,
+    offset: usize,
+    /// Lines per quarter.
+    quarter: usize,
+}
+
+impl StreamPrefetch {
+    /// Nothing to request.
+    fn none() -> Self {
+        StreamPrefetch { spans: [(std::ptr::null(), 0); 11], count: 0, span: 0, offset: 0, quarter: 0 }
+    }
+
+    /// The lines of pixels `x..x + n` of every stream of `row` (past the row's end: the next
+    /// row's, where rows are stored one after another), the reflection passes only if
+    /// `reflection` (they are not read otherwise).
+    #[inline(always)]
+    fn of(row: &RowInputs, x: usize, n: usize, reflection: bool) -> Self {
+        let [diffuse, diffuse_color] = row.diffuse.buffers();
+        let refl_occ = row.refl_occ.buffer().filter(|_| reflection);
+        let [reflection, reflection_color] =
+            row.reflection.filter(|_| reflection).map_or([None, None], |r| r.buffers());
+        let streams = [
+            Some(row.beauty),
+            Some(row.normal),
+            Some(row.modified),
+            row.ids.buffer(),
+            diffuse,
+            diffuse_color,
+            reflection,
+            reflection_color,
+            row.ao.buffer(),
+            refl_occ,
+            row.alpha.buffer(),
+        ];
+        let mut p = Self::none();
+        let mut lines = 0;
+        for c in streams.iter().flatten() {
+            let span = c.span_hint(x, n);
+            lines += span.1.div_ceil(FLOATS_PER_LINE);
+            p.spans[p.count] = span;
+            p.count += 1;
+        }
+        p.quarter = lines.div_ceil(4);
+        p
+    }
+
+    /// Requests the next quarter of the lines.
+    #[inline(always)]
+    fn issue_quarter(&mut self, prefetch: &Prefetch) {
+        for _ in 0..self.quarter {
+            let Some(&(start, len)) = self.spans[..self.count].get(self.span) else { return };
+            prefetch.line(start.wrapping_add(self.offset));
+            self.offset += FLOATS_PER_LINE;
+            if self.offset >= len {
+                (self.span, self.offset) = (self.span + 1, 0);
+            }
+        }
+    }
+}
+
+/// f32 values per 64-byte cache line.
+const FLOATS_PER_LINE: usize = 16;
+
+/// How far ahead of the chunk being shaded the input streams are requested, in pixels.
+const STREAM_AHEAD: usize = 2 * CHUNK;
 
 /// Adds one reshaded pixel's counters to the row's per-id list.
 #[inline(always)]
@@ -1037,6 +1127,9 @@ fn row_kernel(
     let Scratch { batches, nd_values } = scratch;
     let prefetch = Prefetch::new();
     let chunks = width.div_ceil(CHUNK);
+    let mut ahead = StreamPrefetch::none();
+    // Whether any pixel may read the reflection passes.
+    let reads_reflection = needs_r0 || objects.iter().any(|t| t.reflection.is_some());
     // Chunk c is classified and located while chunk c − 1 is shaded: the cache lines of a
     // chunk's texels are requested a whole chunk of work before they are read.
     for c in 0..=chunks {
@@ -1045,6 +1138,8 @@ fn row_kernel(
             // The beauty goes out first, a chunk at a time so that its lines are still in
             // cache when the chunk's recomposited pixels overwrite it.
             copy_beauty(beauty, bc, x0, x1, out_row, oc);
+            ahead = StreamPrefetch::of(&row, x0 + STREAM_AHEAD, CHUNK, reads_reflection);
+            ahead.issue_quarter(&prefetch);
             let batch = &mut batches[c % 2];
             // Pass 1, inside an edited object: every pixel of the chunk is reshaded.
             let uniform = ids.uniform(x0, x1 - x0).and_then(|id| env_of(envs, &mut cached, id));
@@ -1139,6 +1234,7 @@ fn row_kernel(
                     }
                 }
             }
+            ahead.issue_quarter(&prefetch);
             if *np > 0 {
                 // Pass 2: decoding, reflected directions, ν and footprints, in lanes.
                 lanes.decode(*np, rotation);
@@ -1184,6 +1280,7 @@ fn row_kernel(
                     }
                 }
             }
+            ahead.issue_quarter(&prefetch);
             // Pass 5: the reflection term and composition, in lanes where the composition
             // is linear.
             for (k0, k1, object) in object_runs(&pending[..np]) {
@@ -1211,6 +1308,7 @@ fn row_kernel(
                     }
                 }
             }
+            ahead.issue_quarter(&prefetch);
             for (k, p) in pending[..np].iter().enumerate() {
                 let result = [lanes.out[0][k], lanes.out[1][k], lanes.out[2][k]];
                 if result.iter().all(|v| v.is_finite()) {
