@@ -33,10 +33,9 @@ use super::error::{Error, Result};
 use super::frame::{usable_length_squared, Channels, FrameInputs, IdRow, NormalDecoder, ShadingRow, WeightRow};
 use super::image::{ImageView, ImageViewMut};
 use super::reconstruct::check_modified;
-use super::reflection::half_map::HalfMap;
-use super::reflection::map::{Footprint, MapGeometry, SphereMap};
+use super::reflection::map::{Footprint, MapGeometry, SphereMap, Texel};
 use super::sh::ShRgb;
-use glam::{Mat3, Vec3};
+use glam::{Mat3, Vec3, Vec4};
 use std::sync::atomic::{AtomicUsize, Ordering::Relaxed};
 
 /// How the reshaded terms are combined with the beauty.
@@ -269,7 +268,7 @@ struct ObjectTables<'a> {
     diffuse: &'a ShRgb,
     normal_distance: Option<&'a SphereMap<f32>>,
     /// R in `xyz`, the distance to covered directions in `w`.
-    reflection: Option<&'a HalfMap>,
+    reflection: Option<&'a SphereMap<Vec4>>,
     /// The maps' footprint constants (those of the smallest grid where there is no map).
     normal_distance_grid: GridConstants,
     reflection_grid: GridConstants,
@@ -278,7 +277,7 @@ struct ObjectTables<'a> {
 impl<'a> ObjectTables<'a> {
     fn of(o: &'a ObjectEnvironment) -> Self {
         let normal_distance = o.normal_distance.as_ref();
-        let reflection = o.reflection.as_ref().map(|r| r.lookup());
+        let reflection = o.reflection.as_ref().map(|r| r.packed());
         // Without a map the footprints are computed but never read.
         let grid =
             |g: Option<&MapGeometry>| g.map_or(GridConstants { h: 1.0, c: 0.0, max: 0.0, size: 0 }, GridConstants::of);
@@ -891,18 +890,18 @@ impl Prefetch {
     /// Requests the lines of the bilinear footprint whose top-left texel is `base` in `map`
     /// (a hint only: never a fault, whatever the index).
     #[inline(always)]
-    fn footprint<T>(&self, texels: &[T], size: usize, base: i32) {
+    fn footprint<T: Texel>(&self, map: &SphereMap<T>, base: i32) {
         #[cfg(target_arch = "x86_64")]
         if let Some(sse) = self.sse {
-            let t = texels.as_ptr();
+            let t = map.texels().as_ptr();
             let base = base as usize;
-            let below = base + size;
+            let below = base + map.size();
             for i in [base, base + 1, below, below + 1] {
                 sse._mm_prefetch::<{ std::arch::x86_64::_MM_HINT_T0 }>(t.wrapping_add(i).cast());
             }
         }
         #[cfg(not(target_arch = "x86_64"))]
-        let _ = (texels, size, base);
+        let _ = (map, base);
     }
 
     /// Requests the cache line holding `p` (a hint only: never a fault, whatever the address).
@@ -1251,7 +1250,7 @@ fn row_kernel(
                     if let (Some(map), true) = (t.reflection, *any_reflection) {
                         lanes.reflection.locate(&lanes.v, k0, k1, t.reflection_grid);
                         for &base in &lanes.reflection.base[k0..k1] {
-                            prefetch.footprint(map.texels(), map.size(), base);
+                            prefetch.footprint(map, base);
                         }
                     }
                 }

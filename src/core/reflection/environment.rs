@@ -5,7 +5,6 @@
 
 use super::confidence::distance_to_known;
 use super::despeckle::reject_fireflies;
-use super::half_map::HalfMap;
 use super::holefill::{fill_holes, HoleFillOptions, HoleFillReport};
 use super::map::{MapGeometry, SphereMap};
 use super::partial::{gather_object, map_size_for_footprint, partial_reconstruction, PartialOptions, PartialReport};
@@ -71,18 +70,15 @@ pub struct ReflectionStats {
 /// multiplied back per pixel), with the angular distance of every direction to the nearest
 /// direction the object's pixels covered.
 ///
-/// The two live in one map of four-number texels — R in `xyz`, the distance in `w` — so
-/// that a bilinear lookup of both (recompositing needs both at every reshaded pixel) reads
-/// one array. Files store these texels in full precision (see `io::envfile`); lookups read
-/// a half-precision copy of them ([`HalfMap`]), 8 bytes a texel, which halves the memory
-/// traffic of recompositing's map reads.
+/// The two live in one map of 16-byte texels — R in `xyz`, the distance in `w` — so that a
+/// bilinear lookup of both (recompositing needs both at every reshaded pixel) reads one
+/// array: two cache lines per footprint row at most instead of three or four. Files store
+/// the same four numbers per texel (see `io::envfile`).
 #[derive(Debug, Clone, PartialEq)]
 pub struct ReflectionEnvironment {
     /// R (`xyz`) over the sphere of reflected directions and the angular distance (`w`,
     /// radians) from each texel to the nearest covered texel; ghosts are up to date.
     texels: SphereMap<Vec4>,
-    /// `texels` in half precision: what every lookup reads.
-    lookup: HalfMap,
     pub stats: ReflectionStats,
 }
 
@@ -97,24 +93,18 @@ impl ReflectionEnvironment {
             )));
         }
         let texels = map.texels().iter().zip(distance.texels()).map(|(v, &d)| v.extend(d)).collect();
-        Ok(Self::from_packed(SphereMap::from_texels(*map.geometry(), texels)?, stats))
+        Ok(ReflectionEnvironment { texels: SphereMap::from_texels(*map.geometry(), texels)?, stats })
     }
 
     /// An environment from packed texels (R in `xyz`, distance in `w`).
     pub fn from_packed(texels: SphereMap<Vec4>, stats: ReflectionStats) -> Self {
-        ReflectionEnvironment { lookup: HalfMap::of(&texels), texels, stats }
+        ReflectionEnvironment { texels, stats }
     }
 
     /// The packed texels: R in `xyz`, the distance in `w`.
     #[inline]
     pub fn packed(&self) -> &SphereMap<Vec4> {
         &self.texels
-    }
-
-    /// The packed texels in half precision, as every lookup reads them.
-    #[inline]
-    pub fn lookup(&self) -> &HalfMap {
-        &self.lookup
     }
 
     #[inline]
@@ -153,19 +143,19 @@ impl ReflectionEnvironment {
     /// R in reflected direction `r` (unit, camera space).
     #[inline]
     pub fn sample(&self, r: Vec3) -> Vec3 {
-        self.lookup.sample(r).truncate()
+        self.texels.sample(r).truncate()
     }
 
     /// Angular distance from `r` to the nearest covered direction.
     #[inline]
     pub fn distance(&self, r: Vec3) -> f32 {
-        self.lookup.sample(r).w
+        self.texels.sample(r).w
     }
 
     /// [`Self::sample`] and [`Self::distance`] at once (one bilinear lookup).
     #[inline]
     pub fn sample_with_distance(&self, r: Vec3) -> (Vec3, f32) {
-        let t = self.lookup.sample(r);
+        let t = self.texels.sample(r);
         (t.truncate(), t.w)
     }
 }

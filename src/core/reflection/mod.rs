@@ -7,7 +7,6 @@
 pub mod confidence;
 pub mod despeckle;
 pub mod environment;
-pub mod half_map;
 pub mod holefill;
 pub mod map;
 pub mod partial;
