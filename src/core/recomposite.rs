@@ -916,17 +916,17 @@ impl Prefetch {
     }
 }
 
-/// The cache lines of the input streams' pixels of a chunk ahead, requested a quarter at
-/// a time between the passes over the current chunk.
+/// The cache lines of the input streams' and the output's pixels of a chunk ahead,
+/// requested a quarter at a time between the passes over the current chunk.
 ///
 /// The passes over a chunk run mostly on data already in cache, and the CPU's own stream
 /// prefetchers follow demand reads: left alone, the memory would idle during the passes and
 /// the next chunk's reads would wait for it. Requested all at once, the lines stall the
-/// passes instead (that measured no faster); a quarter between each pass measured 2–7 %
-/// faster (BENCHMARKS.md).
+/// passes instead (that measured no faster); a quarter between each pass measured ~6 %
+/// faster for both terms, and the output's lines ~4 % more (BENCHMARKS.md).
 struct StreamPrefetch {
-    /// (start, floats) of each stream's pixels, at most one per input buffer.
-    spans: [(*const f32, usize); 11],
+    /// (start, floats) of each stream's pixels: at most one per input buffer, and the output.
+    spans: [(*const f32, usize); 12],
     count: usize,
     /// The next line: its span and its offset there, in floats.
     span: usize,
@@ -938,14 +938,15 @@ struct StreamPrefetch {
 impl StreamPrefetch {
     /// Nothing to request.
     fn none() -> Self {
-        StreamPrefetch { spans: [(std::ptr::null(), 0); 11], count: 0, span: 0, offset: 0, quarter: 0 }
+        StreamPrefetch { spans: [(std::ptr::null(), 0); 12], count: 0, span: 0, offset: 0, quarter: 0 }
     }
 
-    /// The lines of pixels `x..x + n` of every stream of `row` (past the row's end: the next
-    /// row's, where rows are stored one after another), the reflection passes only if
-    /// `reflection` (they are not read otherwise).
+    /// The lines of pixels `x..x + n` of every stream of `row` and of the output row
+    /// (`out_row`, `oc` channels a pixel), which the beauty copy writes first; past the row's
+    /// end, the next row's, where rows are stored one after another. The reflection passes
+    /// only if `reflection` (they are not read otherwise).
     #[inline(always)]
-    fn of(row: &RowInputs, x: usize, n: usize, reflection: bool) -> Self {
+    fn of(row: &RowInputs, (out_row, oc): (&[f32], usize), x: usize, n: usize, reflection: bool) -> Self {
         let [diffuse, diffuse_color] = row.diffuse.buffers();
         let refl_occ = row.refl_occ.buffer().filter(|_| reflection);
         let [reflection, reflection_color] =
@@ -963,10 +964,10 @@ impl StreamPrefetch {
             refl_occ,
             row.alpha.buffer(),
         ];
+        let output = (out_row.as_ptr().wrapping_add(x * oc), n * oc);
         let mut p = Self::none();
         let mut lines = 0;
-        for c in streams.iter().flatten() {
-            let span = c.span_hint(x, n);
+        for span in streams.iter().flatten().map(|c| c.span_hint(x, n)).chain([output]) {
             lines += span.1.div_ceil(FLOATS_PER_LINE);
             p.spans[p.count] = span;
             p.count += 1;
@@ -1137,7 +1138,7 @@ fn row_kernel(
             // The beauty goes out first, a chunk at a time so that its lines are still in
             // cache when the chunk's recomposited pixels overwrite it.
             copy_beauty(beauty, bc, x0, x1, out_row, oc);
-            ahead = StreamPrefetch::of(&row, x0 + STREAM_AHEAD, CHUNK, reads_reflection);
+            ahead = StreamPrefetch::of(&row, (out_row, oc), x0 + STREAM_AHEAD, CHUNK, reads_reflection);
             ahead.issue_quarter(&prefetch);
             let batch = &mut batches[c % 2];
             // Pass 1, inside an edited object: every pixel of the chunk is reshaded.
