@@ -923,7 +923,9 @@ impl Prefetch {
 /// prefetchers follow demand reads: left alone, the memory would idle during the passes and
 /// the next chunk's reads would wait for it. Requested all at once, the lines stall the
 /// passes instead (that measured no faster); a quarter between each pass measured ~6 %
-/// faster for both terms, and the output's lines ~4 % more (BENCHMARKS.md).
+/// faster for both terms, and the output's lines ~4 % more. With the diffuse term alone
+/// the passes are short and the same requests measured ~5 % slower, so they are made only
+/// when some object has a reflection map (BENCHMARKS.md).
 struct StreamPrefetch {
     /// (start, floats) of each stream's pixels: at most one per input buffer, and the output.
     spans: [(*const f32, usize); 12],
@@ -943,14 +945,11 @@ impl StreamPrefetch {
 
     /// The lines of pixels `x..x + n` of every stream of `row` and of the output row
     /// (`out_row`, `oc` channels a pixel), which the beauty copy writes first; past the row's
-    /// end, the next row's, where rows are stored one after another. The reflection passes
-    /// only if `reflection` (they are not read otherwise).
+    /// end, the next row's, where rows are stored one after another.
     #[inline(always)]
-    fn of(row: &RowInputs, (out_row, oc): (&[f32], usize), x: usize, n: usize, reflection: bool) -> Self {
+    fn of(row: &RowInputs, (out_row, oc): (&[f32], usize), x: usize, n: usize) -> Self {
         let [diffuse, diffuse_color] = row.diffuse.buffers();
-        let refl_occ = row.refl_occ.buffer().filter(|_| reflection);
-        let [reflection, reflection_color] =
-            row.reflection.filter(|_| reflection).map_or([None, None], |r| r.buffers());
+        let [reflection, reflection_color] = row.reflection.map_or([None, None], |r| r.buffers());
         let streams = [
             Some(row.beauty),
             Some(row.normal),
@@ -961,7 +960,7 @@ impl StreamPrefetch {
             reflection,
             reflection_color,
             row.ao.buffer(),
-            refl_occ,
+            row.refl_occ.buffer(),
             row.alpha.buffer(),
         ];
         let output = (out_row.as_ptr().wrapping_add(x * oc), n * oc);
@@ -1128,8 +1127,9 @@ fn row_kernel(
     let prefetch = Prefetch::new();
     let chunks = width.div_ceil(CHUNK);
     let mut ahead = StreamPrefetch::none();
-    // Whether any pixel may read the reflection passes.
-    let reads_reflection = needs_r0 || objects.iter().any(|t| t.reflection.is_some());
+    // The streams are requested ahead only where the reflection term is reshaded: without it
+    // the passes are short, and the requests measured slower (see [`StreamPrefetch`]).
+    let reshades_reflection = objects.iter().any(|t| t.reflection.is_some());
     // Chunk c is classified and located while chunk c − 1 is shaded: the cache lines of a
     // chunk's texels are requested a whole chunk of work before they are read.
     for c in 0..=chunks {
@@ -1138,7 +1138,9 @@ fn row_kernel(
             // The beauty goes out first, a chunk at a time so that its lines are still in
             // cache when the chunk's recomposited pixels overwrite it.
             copy_beauty(beauty, bc, x0, x1, out_row, oc);
-            ahead = StreamPrefetch::of(&row, (out_row, oc), x0 + STREAM_AHEAD, CHUNK, reads_reflection);
+            if reshades_reflection {
+                ahead = StreamPrefetch::of(&row, (out_row, oc), x0 + STREAM_AHEAD, CHUNK);
+            }
             ahead.issue_quarter(&prefetch);
             let batch = &mut batches[c % 2];
             // Pass 1, inside an edited object: every pixel of the chunk is reshaded.
