@@ -230,8 +230,18 @@ pub fn recomposite(
     let views = frame.view_vectors();
     let objects: Vec<ObjectTables> = envs.objects().iter().map(ObjectTables::of).collect();
     let oc = out.channels();
+    let reshades_reflection = objects.iter().any(|t| t.reflection.is_some());
     out.par_rows_mut_with(Scratch::new, |scratch, y, out_row| {
-        let ctx = RowContext { frame, modified, envs, objects: &objects, params, decoder: &decoder, views: &views };
+        let ctx = RowContext {
+            frame,
+            modified,
+            envs,
+            objects: &objects,
+            params,
+            decoder: &decoder,
+            views: &views,
+            reshades_reflection,
+        };
         let (local, local_ids) = recomposite_row(&ctx, scratch, y, out_row, oc);
         for (c, v) in counters.iter().zip(local) {
             c.fetch_add(v, Relaxed);
@@ -300,6 +310,9 @@ struct RowContext<'a, 'f> {
     params: &'a RecompositeParams,
     decoder: &'a NormalDecoder,
     views: &'a ViewVectors,
+    /// Whether some object has a reflection map (the input streams are then requested
+    /// ahead, see [`StreamPrefetch`]).
+    reshades_reflection: bool,
 }
 
 /// Per-id counters of one row: (object index, [reshaded, diffuse fallback, reflection
@@ -891,22 +904,17 @@ impl Prefetch {
     /// (a hint only: never a fault, whatever the index).
     #[inline(always)]
     fn footprint<T: Texel>(&self, map: &SphereMap<T>, base: i32) {
-        #[cfg(target_arch = "x86_64")]
-        if let Some(sse) = self.sse {
-            let t = map.texels().as_ptr();
-            let base = base as usize;
-            let below = base + map.size();
-            for i in [base, base + 1, below, below + 1] {
-                sse._mm_prefetch::<{ std::arch::x86_64::_MM_HINT_T0 }>(t.wrapping_add(i).cast());
-            }
+        let t = map.texels().as_ptr();
+        let base = base as usize;
+        let below = base + map.size();
+        for i in [base, base + 1, below, below + 1] {
+            self.line(t.wrapping_add(i));
         }
-        #[cfg(not(target_arch = "x86_64"))]
-        let _ = (map, base);
     }
 
     /// Requests the cache line holding `p` (a hint only: never a fault, whatever the address).
     #[inline(always)]
-    fn line(&self, p: *const f32) {
+    fn line<T>(&self, p: *const T) {
         #[cfg(target_arch = "x86_64")]
         if let Some(sse) = self.sse {
             sse._mm_prefetch::<{ std::arch::x86_64::_MM_HINT_T0 }>(p.cast());
@@ -1098,7 +1106,7 @@ fn row_kernel(
     out_row: &mut [f32],
     oc: usize,
 ) -> ([usize; 6], IdCounts) {
-    let RowContext { frame, modified, envs, objects, params, decoder, views } = *ctx;
+    let RowContext { frame, modified, envs, objects, params, decoder, views, reshades_reflection } = *ctx;
     let mut local = [0usize; 6];
     let mut local_ids: IdCounts = Vec::new();
     let row = RowInputs {
@@ -1126,10 +1134,9 @@ fn row_kernel(
     let Scratch { batches, nd_values } = scratch;
     let prefetch = Prefetch::new();
     let chunks = width.div_ceil(CHUNK);
-    let mut ahead = StreamPrefetch::none();
     // The streams are requested ahead only where the reflection term is reshaded: without it
     // the passes are short, and the requests measured slower (see [`StreamPrefetch`]).
-    let reshades_reflection = objects.iter().any(|t| t.reflection.is_some());
+    let mut ahead = StreamPrefetch::none();
     // Chunk c is classified and located while chunk c − 1 is shaded: the cache lines of a
     // chunk's texels are requested a whole chunk of work before they are read.
     for c in 0..=chunks {
