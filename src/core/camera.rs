@@ -195,6 +195,32 @@ impl ViewVectors {
     }
 }
 
+impl ViewVectors {
+    /// [`Self::at`] for the pixels at columns `px[..np]` (as f32) of row `y`, channel by
+    /// channel into `out`, operation for operation (in loops that vectorize).
+    #[inline(always)]
+    #[allow(clippy::needless_range_loop)] // lanes are indexed alike in every array
+    pub fn lanes_into<const N: usize>(&self, y: usize, px: &[f32; N], np: usize, out: &mut [[f32; N]; 3]) {
+        let np = np.min(N);
+        match *self {
+            ViewVectors::Constant => {
+                out[0][..np].fill(0.0);
+                out[1][..np].fill(0.0);
+                out[2][..np].fill(1.0);
+            }
+            ViewVectors::Pinhole { scale, cx, cy } => {
+                let dy = -(y as f32 + 0.5 - cy) * scale;
+                for k in 0..np {
+                    let dx = (px[k] + 0.5 - cx) * scale;
+                    let (a, b, c) = (-dx, -dy, 1.0f32);
+                    let r = 1.0 / ((a * a + b * b) + c * c).sqrt();
+                    (out[0][k], out[1][k], out[2][k]) = (a * r, b * r, c * r);
+                }
+            }
+        }
+    }
+}
+
 /// Reflection of the view vector about the normal: `r = 2(n·v)n − v` (both unit).
 #[inline]
 pub fn reflect_view(n: Vec3, v: Vec3) -> Vec3 {

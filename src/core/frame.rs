@@ -248,6 +248,42 @@ impl<'a> ShadingRow<'a> {
         };
         l.is_finite().then_some(l)
     }
+
+    /// [`Self::light`] of the `n` pixels from `x0`, channel by channel into `light`, and
+    /// whether it is known into `known`, operation for operation (in loops that vectorize;
+    /// `light` is unspecified where `known` is false).
+    #[inline(always)]
+    #[allow(clippy::needless_range_loop)] // lanes are indexed alike in every array
+    pub fn light_into<const N: usize>(
+        &self,
+        x0: usize,
+        n: usize,
+        light: &mut [[f32; N]; 3],
+        known: &mut [bool; N],
+        color: &mut [[f32; N]; 3],
+    ) {
+        let n = n.min(N);
+        self.first.rgb_into(x0, n, light);
+        known[..n].fill(true);
+        if let (Some(c), false) = (&self.color, self.split) {
+            c.rgb_into(x0, n, color);
+            for k in 0..n {
+                // `Vec3::min_element`.
+                let min = |a: f32, b: f32| if a < b { a } else { b };
+                let darkest = min(min(color[0][k], color[1][k]), color[2][k]);
+                // A NaN here comes from a NaN colour, whose light is not finite either.
+                known[k] = darkest >= MIN_COLOR_FOR_DIVISION;
+            }
+            for (l, c) in light.iter_mut().zip(color.iter()) {
+                for k in 0..n {
+                    l[k] /= c[k];
+                }
+            }
+        }
+        for k in 0..n {
+            known[k] &= light[0][k].is_finite() & light[1][k].is_finite() & light[2][k].is_finite();
+        }
+    }
 }
 
 /// One row of an optional scalar buffer (occlusion, coverage): 1 where absent.
@@ -512,6 +548,20 @@ pub fn usable_length_squared(x: f32, y: f32, z: f32) -> (f32, bool) {
     let len2 = (x * x + y * y) + z * z;
     // Written so that a NaN length also counts as "no normal".
     (len2, finite & !(len2.is_nan() | (len2 <= MIN_NORMAL_LENGTH_SQUARED)))
+}
+
+/// `(r * d).normalize()` for the directions `d` in lanes `..np`, operation for operation.
+#[allow(clippy::needless_range_loop)]
+#[inline(always)]
+pub fn rotate_lanes<const N: usize>(d: &mut [[f32; N]; 3], r: Mat3, np: usize) {
+    let np = np.min(N);
+    let (a, b, c) = (r.x_axis, r.y_axis, r.z_axis);
+    for k in 0..np {
+        let (x, y, z) = (d[0][k], d[1][k], d[2][k]);
+        let o = [(a.x * x + b.x * y) + c.x * z, (a.y * x + b.y * y) + c.y * z, (a.z * x + b.z * y) + c.z * z];
+        let s = 1.0 / ((o[0] * o[0] + o[1] * o[1]) + o[2] * o[2]).sqrt();
+        (d[0][k], d[1][k], d[2][k]) = (o[0] * s, o[1] * s, o[2] * s);
+    }
 }
 
 impl NormalDecoder {

@@ -30,7 +30,9 @@
 use super::camera::{reflect_view, ViewVectors};
 use super::environments::{Environments, ObjectEnvironment};
 use super::error::{Error, Result};
-use super::frame::{usable_length_squared, Channels, FrameInputs, IdRow, NormalDecoder, ShadingRow, WeightRow};
+use super::frame::{
+    rotate_lanes, usable_length_squared, Channels, FrameInputs, IdRow, NormalDecoder, ShadingRow, WeightRow,
+};
 use super::image::{ImageView, ImageViewMut};
 use super::reconstruct::check_modified;
 use super::reflection::map::{Footprint, MapGeometry, SphereMap, Texel};
@@ -518,8 +520,8 @@ impl Lanes {
         let np = np.min(CHUNK);
         match rotation {
             Some(r) => {
-                rotate(&mut self.n, r, np);
-                rotate(&mut self.m, r, np);
+                rotate_lanes(&mut self.n, r, np);
+                rotate_lanes(&mut self.m, r, np);
             }
             None => {
                 for k in 0..np {
@@ -528,28 +530,6 @@ impl Lanes {
                         self.n[c][k] *= rn;
                         self.m[c][k] *= rm;
                     }
-                }
-            }
-        }
-    }
-
-    /// [`ViewVectors::at`] for the lanes' pixels of row `y`, operation for operation.
-    #[inline(always)]
-    fn views(&mut self, views: &ViewVectors, y: usize, np: usize) {
-        let np = np.min(CHUNK);
-        match *views {
-            ViewVectors::Constant => {
-                self.v[0][..np].fill(0.0);
-                self.v[1][..np].fill(0.0);
-                self.v[2][..np].fill(1.0);
-            }
-            ViewVectors::Pinhole { scale, cx, cy } => {
-                let dy = -(y as f32 + 0.5 - cy) * scale;
-                for k in 0..np {
-                    let dx = (self.px[k] + 0.5 - cx) * scale;
-                    let (a, b, c) = (-dx, -dy, 1.0f32);
-                    let r = 1.0 / ((a * a + b * b) + c * c).sqrt();
-                    (self.v[0][k], self.v[1][k], self.v[2][k]) = (a * r, b * r, c * r);
                 }
             }
         }
@@ -692,20 +672,6 @@ impl Lanes {
                 (self.v[0][k], self.v[1][k], self.v[2][k]) = (s.x, s.y, s.z);
             }
         }
-    }
-}
-
-/// `(r * d).normalize()` for the directions `d` in lanes `..np`, operation for operation.
-#[allow(clippy::needless_range_loop)]
-#[inline(always)]
-fn rotate(d: &mut [[f32; CHUNK]; 3], r: Mat3, np: usize) {
-    let np = np.min(CHUNK);
-    let (a, b, c) = (r.x_axis, r.y_axis, r.z_axis);
-    for k in 0..np {
-        let (x, y, z) = (d[0][k], d[1][k], d[2][k]);
-        let o = [(a.x * x + b.x * y) + c.x * z, (a.y * x + b.y * y) + c.y * z, (a.z * x + b.z * y) + c.z * z];
-        let s = 1.0 / ((o[0] * o[0] + o[1] * o[1]) + o[2] * o[2]).sqrt();
-        (d[0][k], d[1][k], d[2][k]) = (o[0] * s, o[1] * s, o[2] * s);
     }
 }
 
@@ -1248,7 +1214,7 @@ fn row_kernel(
                 // Pass 2: decoding, reflected directions, ν and footprints, in lanes.
                 lanes.decode(*np, rotation);
                 if *any_reflection {
-                    lanes.views(views, y, *np);
+                    views.lanes_into(y, &lanes.px, *np, &mut lanes.v);
                     lanes.reflect(*np, params.epsilon, cos_epsilon);
                 }
                 // The footprints, one run of pixels of one object at a time; the cache lines

@@ -7,6 +7,7 @@
 pub mod confidence;
 pub mod despeckle;
 pub mod environment;
+pub mod gather;
 pub mod holefill;
 pub mod map;
 pub mod partial;

@@ -78,10 +78,9 @@
 //! than once are blended with the weights afterwards, in polygon order. The map is the same
 //! whatever the thread count.
 
+pub use super::gather::gather_object;
 use super::map::{Face, MapGeometry, SphereMap};
-use crate::core::camera::reflect_view;
 use crate::core::error::{Error, Result};
-use crate::core::frame::{Channels, FrameInputs, IdRow, WeightRow};
 use glam::{DVec2, DVec3, Vec2, Vec3};
 use rayon::prelude::*;
 
@@ -205,117 +204,6 @@ pub struct PartialMap {
     /// Per texel: whether a polygon covered it.
     pub known: Vec<bool>,
     pub report: PartialReport,
-}
-
-/// Gathers the reflection samples of the pixels with id `id` (as
-/// [`crate::core::frame::canonical_id`] gives it). Returns `None` when the frame has no
-/// reflection pass or the id has no pixel.
-///
-/// Two passes: the first finds each row's first and last pixel of the object (scanning in
-/// from both ends, so the object's interior is not read), which gives the bounding box; the
-/// second decodes every pixel of each row's span once, in parallel rows written in place.
-pub fn gather_object(frame: &FrameInputs, id: f32, opts: &PartialOptions) -> Result<Option<ObjectPixels>> {
-    frame.validate()?;
-    opts.validate()?;
-    let Some(reflection) = frame.reflection.as_ref() else { return Ok(None) };
-    let decoder = frame.normal_decoder();
-    let (w, h) = (frame.width(), frame.height());
-    let id_bits = id.to_bits();
-    // A pixel of the object: its id, and a normal that decodes.
-    let of_object = |ids: &IdRow, normals: &Channels, x: usize| {
-        ids.at(x).is_some_and(|v| v.to_bits() == id_bits) && decoder.decode(normals.pixel(x)).is_ok()
-    };
-    let spans: Vec<Option<(usize, usize)>> = (0..h)
-        .into_par_iter()
-        .map(|y| {
-            let (ids, normals) = (frame.id_row(y), Channels::of(&frame.normal, y));
-            let first = (0..w).find(|&x| of_object(&ids, &normals, x))?;
-            let last = (first..w).rev().find(|&x| of_object(&ids, &normals, x)).unwrap_or(first);
-            Some((first, last))
-        })
-        .collect();
-    let Some(y0) = spans.iter().position(Option::is_some) else { return Ok(None) };
-    let y1 = spans.iter().rposition(Option::is_some).unwrap_or(y0);
-    let x0 = spans.iter().flatten().map(|s| s.0).min().unwrap_or(0);
-    let x1 = spans.iter().flatten().map(|s| s.1).max().unwrap_or(x0);
-    let (bw, bh) = (x1 - x0 + 1, y1 - y0 + 1);
-    let n = bw * bh;
-    let views = frame.view_vectors();
-    let (min_vis, min_len) = (opts.min_reflection_visibility, opts.min_normal_length);
-
-    let mut out = ObjectPixels {
-        x0,
-        y0,
-        width: bw,
-        height: bh,
-        rectified: rayon::iter::repeat_n(None, n).collect(),
-        normal: rayon::iter::repeat_n(Vec3::ZERO, n).collect(),
-        value: rayon::iter::repeat_n(Vec3::ZERO, n).collect(),
-        depth: rayon::iter::repeat_n(1.0f32, n).collect(),
-        report: PartialReport::default(),
-    };
-    let reports: Vec<PartialReport> = out
-        .rectified
-        .par_chunks_mut(bw)
-        .zip(out.normal.par_chunks_mut(bw))
-        .zip(out.value.par_chunks_mut(bw))
-        .zip(out.depth.par_chunks_mut(bw))
-        .enumerate()
-        .map(|(row, (((rect, normal), value), depth))| {
-            let mut rep = PartialReport::default();
-            let y = y0 + row;
-            let Some((first, last)) = spans[y] else { return rep };
-            let ids = frame.id_row(y);
-            let normals = Channels::of(&frame.normal, y);
-            let occ = WeightRow::of(&frame.reflection_occlusion, y);
-            let shading = reflection.row(y);
-            let depth_row = frame.depth.as_ref().map(|d| Channels::of(d, y));
-            for x in first..=last {
-                let k = x - x0;
-                if ids.at(x).is_none_or(|v| v.to_bits() != id_bits) {
-                    continue;
-                }
-                let Ok((n, len)) = decoder.decode(normals.pixel(x)) else { continue };
-                rep.pixels += 1;
-                if let Some(d) = &depth_row {
-                    let z = d.first(x);
-                    depth[k] = if z.is_finite() && z > 0.0 { z } else { f32::NAN };
-                }
-                if len < min_len {
-                    rep.edge_pixels += 1;
-                    continue;
-                }
-                if occ.at(x) < min_vis {
-                    rep.occluded_pixels += 1;
-                    continue;
-                }
-                let Some(l) = shading.light(x) else {
-                    rep.edge_pixels += 1;
-                    continue;
-                };
-                let r = reflect_view(n, views.at(x, y));
-                let rz = r + Vec3::Z;
-                let len_rz = rz.length();
-                if len_rz.is_nan() || len_rz < SILHOUETTE_EPSILON {
-                    rep.silhouette_pixels += 1;
-                    continue;
-                }
-                rep.corners += 1;
-                rect[k] = Some(rz / len_rz);
-                normal[k] = n;
-                value[k] = l;
-            }
-            rep
-        })
-        .collect();
-    for rep in reports {
-        out.report.pixels += rep.pixels;
-        out.report.corners += rep.corners;
-        out.report.occluded_pixels += rep.occluded_pixels;
-        out.report.silhouette_pixels += rep.silhouette_pixels;
-        out.report.edge_pixels += rep.edge_pixels;
-    }
-    Ok(Some(out))
 }
 
 /// Corner offsets of a 2×2 block in winding order: (0,0), (1,0), (1,1), (0,1).
@@ -2184,6 +2072,8 @@ pub fn map_size_for_footprint(pixels: usize) -> usize {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::core::camera::reflect_view;
+    use crate::core::frame::FrameInputs;
 
     #[test]
     fn inverse_bilinear_round_trips() {
