@@ -418,7 +418,7 @@ fn floor_in(v: f32, max: f32) -> f32 {
 /// The integer value of a float holding an integer in [0, 2²³) (see [`floor_in`]): its
 /// mantissa bits once 2²³ is added.
 #[inline(always)]
-fn small_int(v: f32) -> i32 {
+pub(crate) fn small_int(v: f32) -> i32 {
     ((v + TWO_POW_23).to_bits() - TWO_POW_23.to_bits()) as i32
 }
 

@@ -81,6 +81,7 @@
 pub use super::gather::gather_object;
 use super::map::{Face, MapGeometry, SphereMap};
 use crate::core::error::{Error, Result};
+use crate::core::recomposite::small_int;
 use glam::{DVec2, DVec3, Vec2, Vec3};
 use rayon::prelude::*;
 
@@ -1168,6 +1169,8 @@ fn rasterize_rows_in_lanes(r: &Raster, rows: std::ops::Range<usize>, opts: &Part
     // Smooth connections along the top and bottom rows (pixel x to x + 1) and down (row y to
     // y + 1), each tested once.
     let (mut top_across, mut bottom_across, mut down) = (Vec::new(), Vec::new(), Vec::new());
+    // Reused by every group of blocks: every field the group reads is written first.
+    let (mut corners, mut group) = (GroupCorners::new(), GroupQuads::new());
     top.fill(px, rows.start, &r.grid);
     connected_across(&top, w, &s, &mut top_across);
     for y in rows {
@@ -1184,7 +1187,9 @@ fn rasterize_rows_in_lanes(r: &Raster, rows: std::ops::Range<usize>, opts: &Part
             }
             // Not a closure: the lanes must be compiled with this function's instruction set.
             let lanes = if quad.iter().any(|&q| q) {
-                Some(quads_in_lanes(&GroupCorners::load(&top, &bottom, x0), &quad, r))
+                corners.load(&top, &bottom, x0);
+                quads_in_lanes(&corners, &quad, r, &mut group);
+                Some(&*group)
             } else {
                 None
             };
@@ -1423,30 +1428,55 @@ fn connected_down(top: &CornerRow, bottom: &CornerRow, w: usize, s: &Smoothness,
     }
 }
 
-/// [`texel_span`] of one lane: `(kind, i0, j0, i1, j1)` with kind 0 for [`Span::Empty`], 1
-/// for [`Span::Range`] and 2 for [`Span::Exact`] (the bounds only mean something for 1).
+/// [`texel_span`] over the lanes, for boxes `lo..hi` (x and y arrays): per lane the kind, 0
+/// for [`Span::Empty`], 1 for [`Span::Range`] and 2 for [`Span::Exact`], and the first and
+/// last texel (i, j) of the span (they only mean something for kind 1). Without branches,
+/// so that it compiles to vector instructions.
 #[inline(always)]
-fn lane_span(lo: (f32, f32), hi: (f32, f32), max: f32) -> (u8, i32, i32, i32, i32) {
-    let nan = lo.0.is_nan() | lo.1.is_nan() | hi.0.is_nan() | hi.1.is_nan();
-    let axis = |lo: f32, hi: f32| {
+#[allow(clippy::needless_range_loop)] // lanes are indexed alike in every array
+fn lane_spans(lo: [&[f32; LANES]; 2], hi: [&[f32; LANES]; 2], max: f32, span: &mut LaneSpans) {
+    // `texel_span`'s bounds `ceil(max(l, 0))` and `min(h, max) as i32`, in f32 and then
+    // through `small_int` (a float-to-integer cast saturates lane by lane, which does not
+    // vectorize well): where the axis is not out of the map, `0 ≤ l ≤ max` or `l < 0`, and
+    // `0 ≤ h`, so both are integers in [0, max] and equal to the casts. Elsewhere the kind
+    // is not 1 and the bounds mean nothing.
+    #[inline(always)]
+    fn axis(lo: f32, hi: f32, max: f32) -> (bool, i32, i32) {
         let (la, ha) = (lo.abs(), hi.abs());
         let m = 0.01 + (if la > ha { la } else { ha }) * 1e-5;
         let (l, h) = (lo - m, hi + m);
-        let v = l.max(0.0);
-        let t = v as i32;
-        (h < 0.0 || l > max, t + ((t as f32) < v) as i32, h.min(max) as i32)
-    };
-    let (out_x, i0, i1) = axis(lo.0, hi.0);
-    let (out_y, j0, j1) = axis(lo.1, hi.1);
-    let empty = out_x | out_y | (i0 > i1) | (j0 > j1);
-    let kind = if nan {
-        2
-    } else if empty {
-        0
-    } else {
-        1
-    };
-    (kind, i0, j0, i1, j1)
+        let first = l.max(0.0).min(max).ceil();
+        let last = h.max(0.0).min(max).floor();
+        ((h < 0.0) | (l > max), small_int(first), small_int(last))
+    }
+    for l in 0..LANES {
+        let (x0, y0, x1, y1) = (lo[0][l], lo[1][l], hi[0][l], hi[1][l]);
+        let nan = x0.is_nan() | y0.is_nan() | x1.is_nan() | y1.is_nan();
+        let (out_x, i0, i1) = axis(x0, x1, max);
+        let (out_y, j0, j1) = axis(y0, y1, max);
+        let empty = out_x | out_y | (i0 > i1) | (j0 > j1);
+        span.kind[l] = if nan {
+            2
+        } else if empty {
+            0
+        } else {
+            1
+        };
+        (span.first[0][l], span.first[1][l], span.last[0][l], span.last[1][l]) = (i0, j0, i1, j1);
+    }
+}
+
+/// What [`lane_spans`] gives.
+struct LaneSpans {
+    kind: [i32; LANES],
+    first: [[i32; LANES]; 2],
+    last: [[i32; LANES]; 2],
+}
+
+impl LaneSpans {
+    fn new() -> Self {
+        LaneSpans { kind: [0; LANES], first: [[0; LANES]; 2], last: [[0; LANES]; 2] }
+    }
 }
 
 /// The corners of a group of [`LANES`] blocks, in winding order, per lane.
@@ -1458,15 +1488,19 @@ struct GroupCorners {
 }
 
 impl GroupCorners {
-    /// The blocks `x0..x0 + LANES` of the block row between `top` and `bottom`.
-    #[inline(always)]
-    fn load(top: &CornerRow, bottom: &CornerRow, x0: usize) -> GroupCorners {
-        let mut g = GroupCorners {
+    fn new() -> Box<GroupCorners> {
+        Box::new(GroupCorners {
             n: [[[0.0; LANES]; 3]; 4],
             g2: [[0.0; LANES]; 4],
             front: [[[0.0; LANES]; 2]; 4],
             back: [[[0.0; LANES]; 2]; 4],
-        };
+        })
+    }
+
+    /// Loads the blocks `x0..x0 + LANES` of the block row between `top` and `bottom`.
+    #[inline(always)]
+    fn load(&mut self, top: &CornerRow, bottom: &CornerRow, x0: usize) {
+        let g = self;
         for (k, (dx, dy)) in CORNERS.iter().enumerate() {
             let row = if *dy == 0 { top } else { bottom };
             let s = x0 + dx;
@@ -1479,7 +1513,6 @@ impl GroupCorners {
                 g.back[k][a].copy_from_slice(&row.back[a][s..s + LANES]);
             }
         }
-        g
     }
 }
 
@@ -1493,10 +1526,23 @@ struct GroupQuads {
     oversized: [bool; LANES],
     done: [bool; LANES],
     origin: [[[i32; LANES]; 2]; 2],
-    code: [[[u8; LANES]; SLOTS]; 2],
+    code: [[[u32; LANES]; SLOTS]; 2],
     st: [[[[f32; LANES]; 2]; SLOTS]; 2],
     /// Per lane, bit `face · SLOTS + slot` set where `code` is not 0.
     texels: [u32; LANES],
+}
+
+impl GroupQuads {
+    fn new() -> Box<GroupQuads> {
+        Box::new(GroupQuads {
+            oversized: [false; LANES],
+            done: [false; LANES],
+            origin: [[[0; LANES]; 2]; 2],
+            code: [[[0; LANES]; SLOTS]; 2],
+            st: [[[[0.0; LANES]; 2]; SLOTS]; 2],
+            texels: [0; LANES],
+        })
+    }
 }
 
 /// Texels per axis of a span that the lanes decide (larger spans go to [`rasterize`]).
@@ -1508,29 +1554,29 @@ const SLOTS: usize = (LANE_SPAN * LANE_SPAN) as usize;
 /// [`fast_bilinear`]'s classification of a coordinate `v` with margin `m`: 0 outside, 1
 /// inside, 2 undecided (NaN included), without branches.
 #[inline(always)]
-fn lane_classify(v: f32, m: f32) -> u8 {
+fn lane_classify(v: f32, m: f32) -> u32 {
     let outside = (v < -m) | (v > 1.0 + m);
     let inside = (v >= m) & (v <= 1.0 - m);
-    (!outside as u8) * (1 + !inside as u8)
+    (!outside as u32) * (1 + !inside as u32)
 }
 
 /// One root `t` of [`fast_bilinear`]'s quadratic (plane corners `p`, point `q`): 0 to look
 /// at the next root, 1 inside at `(s, t)`, 2 undecided; and `s`.
 #[inline(always)]
-fn lane_root(t: f32, p: [(f32, f32); 4], q: (f32, f32), m: f32) -> (u8, f32) {
+fn lane_root(t: f32, p: [(f32, f32); 4], q: (f32, f32), m: f32) -> (u32, f32) {
     let (p0, p1, p2, p3) = (p[0], p[1], p[2], p[3]);
     let e = (p1.0 - p0.0, p1.1 - p0.1);
     let f = (p3.0 - p0.0, p3.1 - p0.1);
     let g = (p0.0 - p1.0 + p2.0 - p3.0, p0.1 - p1.1 + p2.1 - p3.1);
     let h = (q.0 - p0.0, q.1 - p0.1);
-    let ct = (t.abs() <= 2.0) as u8 * lane_classify(t, m);
+    let ct = (t.abs() <= 2.0) as u32 * lane_classify(t, m);
     let den = (e.0 + g.0 * t, e.1 + g.1 * t);
     let num = (h.0 - f.0 * t, h.1 - f.1 * t);
     let (a, b) = if den.0.abs() >= den.1.abs() { (num.0, den.0) } else { (num.1, den.1) };
     let s = a / b;
     let den_max = if den.0.abs() > den.1.abs() { den.0.abs() } else { den.1.abs() };
     let e_max = if e.0.abs() > e.1.abs() { e.0.abs() } else { e.1.abs() };
-    let far_s = 2 * (den_max * 1e3 < e_max) as u8;
+    let far_s = 2 * (den_max * 1e3 < e_max) as u32;
     let cs = if s.abs() > 2.0 { far_s } else { lane_classify(s, m) };
     (if ct == 1 { cs } else { ct }, s)
 }
@@ -1541,17 +1587,12 @@ fn lane_root(t: f32, p: [(f32, f32); 4], q: (f32, f32), m: f32) -> (u8, f32) {
 /// Every innermost loop runs over the lanes, so that it compiles to vector instructions.
 #[inline(always)]
 #[allow(clippy::needless_range_loop)] // lanes are indexed alike in every array
-fn quads_in_lanes(c: &GroupCorners, quad: &[bool; LANES], r: &Raster) -> GroupQuads {
+fn quads_in_lanes(c: &GroupCorners, quad: &[bool; LANES], r: &Raster, out: &mut GroupQuads) {
     const PAIRS: [(usize, usize); 6] = [(0, 1), (0, 2), (0, 3), (1, 2), (1, 3), (2, 3)];
     let grid = &r.grid;
-    let mut out = GroupQuads {
-        oversized: [false; LANES],
-        done: [false; LANES],
-        origin: [[[0; LANES]; 2]; 2],
-        code: [[[0; LANES]; SLOTS]; 2],
-        st: [[[[0.0; LANES]; 2]; SLOTS]; 2],
-        texels: [0; LANES],
-    };
+    // Only the slots marked in `texels` are read: the rest of `code` and `st` may hold an
+    // earlier group's values.
+    out.texels = [0; LANES];
     // Size test (and the smallest dot product, in `FastPolygon::new`'s order).
     let mut oversized = [false; LANES];
     let mut min_dot = [1.0f32; LANES];
@@ -1586,33 +1627,47 @@ fn quads_in_lanes(c: &GroupCorners, quad: &[bool; LANES], r: &Raster) -> GroupQu
             chord[l] = chord[l].max((dx * dx + dy * dy).sqrt());
         }
     }
-    let mut kind = [[0u8; LANES]; 2];
+    let mut spans = [LaneSpans::new(), LaneSpans::new()];
+    lane_spans([&lo[0], &lo[1]], [&hi[0], &hi[1]], grid.max, &mut spans[0]);
+    let mut bend = [0.0f32; LANES];
+    let (mut back_lo, mut back_hi) = ([[0.0f32; LANES]; 2], [[0.0f32; LANES]; 2]);
+    for l in 0..LANES {
+        let r_max = r2_max[l].sqrt();
+        bend[l] = chord[l] * grid.h * r_max;
+        let pad = chord[l] * chord[l] * grid.h * r_max * 1.001;
+        for a in 0..2 {
+            back_lo[a][l] = lo[a + 2][l] - pad;
+            back_hi[a][l] = hi[a + 2][l] + pad;
+        }
+    }
+    lane_spans([&back_lo[0], &back_lo[1]], [&back_hi[0], &back_hi[1]], grid.max, &mut spans[1]);
+    let mut kind = [[0i32; LANES]; 2];
     let mut last = [[[0i32; LANES]; 2]; 2];
     for l in 0..LANES {
-        let front = lane_span((lo[0][l], lo[1][l]), (hi[0][l], hi[1][l]), grid.max);
-        let r_max = r2_max[l].sqrt();
-        let bend = chord[l] * grid.h * r_max;
-        let pad = chord[l] * chord[l] * grid.h * r_max * 1.001;
-        let back = lane_span((lo[2][l] - pad, lo[3][l] - pad), (hi[2][l] + pad, hi[3][l] + pad), grid.max);
-        let back_kind = if r2_max[l] < 1.0 - 1e-5 {
+        let back = spans[1].kind[l];
+        spans[1].kind[l] = if r2_max[l] < 1.0 - 1e-5 {
             0
-        } else if bend.is_nan() || bend >= 0.099 {
+        } else if bend[l].is_nan() | (bend[l] >= 0.099) {
             2
         } else {
-            back.0
+            back
         };
-        let spans = [front, (back_kind, back.1, back.2, back.3, back.4)];
-        let mut fits = true;
-        for (f, s) in spans.iter().enumerate() {
-            kind[f][l] = s.0;
-            out.origin[f][0][l] = s.1;
-            out.origin[f][1][l] = s.2;
-            last[f][0][l] = s.3;
-            last[f][1][l] = s.4;
-            fits &= s.0 == 0 || (s.0 == 1 && s.3 - s.1 < LANE_SPAN && s.4 - s.2 < LANE_SPAN);
+    }
+    let mut fits = [true; LANES];
+    for (f, s) in spans.iter().enumerate() {
+        for l in 0..LANES {
+            kind[f][l] = s.kind[l];
+            out.origin[f][0][l] = s.first[0][l];
+            out.origin[f][1][l] = s.first[1][l];
+            last[f][0][l] = s.last[0][l];
+            last[f][1][l] = s.last[1][l];
+            let small = (s.last[0][l] - s.first[0][l] < LANE_SPAN) & (s.last[1][l] - s.first[1][l] < LANE_SPAN);
+            fits[l] &= (s.kind[l] == 0) | ((s.kind[l] == 1) & small);
         }
+    }
+    for l in 0..LANES {
         out.oversized[l] = oversized[l] & quad[l];
-        out.done[l] = quad[l] & !oversized[l] & fits;
+        out.done[l] = quad[l] & !oversized[l] & fits[l];
     }
     let mut busy = [[false; LANES]; 2];
     for f in 0..2 {
@@ -1621,7 +1676,7 @@ fn quads_in_lanes(c: &GroupCorners, quad: &[bool; LANES], r: &Raster) -> GroupQu
         }
     }
     if !busy.iter().flatten().any(|&b| b) {
-        return out;
+        return;
     }
     // The hull's edges (`Hull::new`).
     let mut edge = [[[0.0f32; LANES]; 5]; 4];
@@ -1663,14 +1718,18 @@ fn quads_in_lanes(c: &GroupCorners, quad: &[bool; LANES], r: &Raster) -> GroupQu
     }
     let mut basis = [[[0.0f32; LANES]; 3]; 3];
     let mut fast_ok = [false; LANES];
+    // Separate loops, without short-circuits, so that each compiles to vector instructions.
     for l in 0..LANES {
-        let mut ok = !(min_dot[l].is_nan() || min_dot[l] <= r.fast_limits.cos_max + 1e-5);
-        if r.fast_limits.eta > 0.0 {
+        fast_ok[l] = !(min_dot[l].is_nan() | (min_dot[l] <= r.fast_limits.cos_max + 1e-5));
+    }
+    if r.fast_limits.eta > 0.0 {
+        for l in 0..LANES {
             let d = min_dot[l] - 1e-5;
             let t = 0.5 * (2.0 - 2.0 * d).max(0.0).sqrt() * 1.001 + 1e-6;
-            ok &= t < 0.49 && r.fast_limits.eta * t / (1.0 - t) < 690.0;
+            fast_ok[l] &= (t < 0.49) & (r.fast_limits.eta * t / (1.0 - t) < 690.0);
         }
-        fast_ok[l] = ok;
+    }
+    for l in 0..LANES {
         let s = [sum[0][l], sum[1][l], sum[2][l]];
         let recip = 1.0 / (s[0] * s[0] + s[1] * s[1] + s[2] * s[2]).sqrt();
         let n0 = [s[0] * recip, s[1] * recip, s[2] * recip];
@@ -1790,7 +1849,7 @@ fn quads_in_lanes(c: &GroupCorners, quad: &[bool; LANES], r: &Raster) -> GroupQu
                 roots[0][l] = if first_far { far } else { near };
                 roots[1][l] = if first_far { near } else { far };
             }
-            let mut found = [[0u8; LANES]; 2];
+            let mut found = [[0u32; LANES]; 2];
             let mut st = [[0.0f32; LANES]; 2];
             for ((found, st), roots) in found.iter_mut().zip(&mut st).zip(&roots) {
                 for l in 0..LANES {
@@ -1815,7 +1874,6 @@ fn quads_in_lanes(c: &GroupCorners, quad: &[bool; LANES], r: &Raster) -> GroupQu
             }
         }
     }
-    out
 }
 
 /// Rasterizes polygon `p` (block corners `idx`, `block`, leaving out corner `omit`, 4 for
