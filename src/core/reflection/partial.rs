@@ -1193,25 +1193,35 @@ fn rasterize_rows_in_lanes(r: &Raster, rows: std::ops::Range<usize>, opts: &Part
             } else {
                 None
             };
+            // The blocks left to visit one by one: the quads the lanes did not finish or
+            // that cover texels, and the other blocks with three valid corners or more
+            // (a quad's four corners are valid: only valid pixels connect).
+            let mut visit = [false; LANES];
             for l in 0..n {
+                let x = x0 + l;
+                let valid = [top.valid[x], top.valid[x + 1], bottom.valid[x + 1], bottom.valid[x]];
+                visit[l] = !quad[l] & (valid.iter().map(|&v| v as u8).sum::<u8>() >= 3);
+            }
+            if let Some(g) = lanes {
+                for l in 0..n {
+                    chunk.oversized += g.oversized[l] as usize;
+                    chunk.quads += g.done[l] as usize;
+                    visit[l] |= quad[l] & !g.oversized[l] & (!g.done[l] | (g.texels[l] != 0));
+                }
+            }
+            for l in 0..n {
+                if !visit[l] {
+                    continue;
+                }
                 let x = x0 + l;
                 // `CORNERS` in box indices.
                 let k = y * w + x;
                 let idx = [k, k + 1, k + w + 1, k + w];
-                let valid = [top.valid[x], top.valid[x + 1], bottom.valid[x + 1], bottom.valid[x]];
-                if valid.iter().filter(|&&v| v).count() < 3 {
-                    continue;
-                }
                 let block = || [top.corner(x), top.corner(x + 1), bottom.corner(x + 1), bottom.corner(x)];
-                if let Some(g) = lanes.as_ref().filter(|_| quad[l]) {
+                if let Some(g) = lanes.filter(|_| quad[l]) {
                     let p = PolygonRef { x: x as u32, y: y as u32, omit: 4 };
-                    if g.oversized[l] {
-                        chunk.oversized += 1;
-                    } else if g.done[l] {
-                        chunk.quads += 1;
-                        if g.texels[l] != 0 {
-                            finish_quad(r, g, l, p, idx, block, &mut chunk);
-                        }
+                    if g.done[l] {
+                        finish_quad(r, g, l, p, idx, block, &mut chunk);
                     } else {
                         let block = block();
                         rasterize(r, p, idx, &[&block[0], &block[1], &block[2], &block[3]], 4, &mut chunk);
@@ -1368,10 +1378,14 @@ impl CornerRow {
             v.resize(len, 0.0);
         }
         let ([fx, fy], [bx, by]) = (&mut self.front, &mut self.back);
+        // Every array cut to `len`, so that the loop runs without bounds checks, in vector
+        // instructions.
+        let (nx, ny, nz, g2s) = (&nx[..len], &ny[..len], &nz[..len], &mut self.g2[..len]);
+        let (fx, fy, bx, by) = (&mut fx[..len], &mut fy[..len], &mut bx[..len], &mut by[..len]);
         for x in 0..len {
             let (gx, gy) = (nx[x] / nz[x], ny[x] / nz[x]);
             let g2 = gx * gx + gy * gy;
-            self.g2[x] = g2;
+            g2s[x] = g2;
             fx[x] = gx * grid.inv_h + grid.c;
             fy[x] = grid.c - gy * grid.inv_h;
             let (ux, uy) = (gx / g2, gy / g2);
@@ -1791,14 +1805,15 @@ fn quads_in_lanes(c: &GroupCorners, quad: &[bool; LANES], r: &Raster, out: &mut 
             for l in 0..LANES {
                 let (i, j) = ((out.origin[f][0][l] + di) as f32, (out.origin[f][1][l] + dj) as f32);
                 let (u, v) = ((i - grid.c) * grid.h, (grid.c - j) * grid.h);
-                let r2 = u * u + v * v;
                 uv[0][l] = u;
                 uv[1][l] = v;
-                uv[2][l] = r2;
-                if f == 0 {
-                    at[0][l] = i;
-                    at[1][l] = j;
-                } else {
+                uv[2][l] = u * u + v * v;
+                at[0][l] = i;
+                at[1][l] = j;
+            }
+            if f == 1 {
+                for l in 0..LANES {
+                    let (u, v, r2) = (uv[0][l], uv[1][l], uv[2][l]);
                     at[0][l] = (u / r2) * grid.inv_h + grid.c;
                     at[1][l] = grid.c - (v / r2) * grid.inv_h;
                 }
