@@ -1254,7 +1254,7 @@ const QUAD_OFFSETS: [Vec2; 4] = [Vec2::new(0.0, 0.0), Vec2::new(1.0, 0.0), Vec2:
 /// Writes the texels of quad `p` (lane `l` of `g`, block corners `idx`, `block`) as
 /// [`rasterize`] would: the f32 interpolation where the lanes decided, the exact polygon
 /// where they left it undecided.
-#[inline]
+#[inline(always)]
 fn finish_quad(
     r: &Raster,
     g: &GroupQuads,
