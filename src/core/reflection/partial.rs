@@ -1358,16 +1358,21 @@ impl CornerRow {
             v.clear();
             v.resize(w, 0.0);
         }
+        // Every array cut to `w`, so that the loop runs without bounds checks.
+        let valid = &mut self.valid[..w];
+        let [nx, ny, nz] = &mut self.n;
+        let (nx, ny, nz) = (&mut nx[..w], &mut ny[..w], &mut nz[..w]);
+        let [mx, my, mz] = &mut self.normal;
+        let (mx, my, mz) = (&mut mx[..w], &mut my[..w], &mut mz[..w]);
         for x in 0..w {
-            let (valid, r) = match row[x] {
+            let (v, r) = match row[x] {
                 Some(r) => (true, r),
                 None => (false, Vec3::ZERO),
             };
-            self.valid[x] = valid;
-            for a in 0..3 {
-                self.n[a][x] = r[a];
-                self.normal[a][x] = normals[x][a];
-            }
+            valid[x] = v;
+            (nx[x], ny[x], nz[x]) = (r.x, r.y, r.z);
+            let m = normals[x];
+            (mx[x], my[x], mz[x]) = (m.x, m.y, m.z);
         }
         self.depth.clear();
         self.depth.extend_from_slice(&px.depth[y * w..(y + 1) * w]);
@@ -1409,16 +1414,42 @@ impl CornerRow {
     }
 }
 
-/// [`Smoothness::connected`] for pixels `a` of row `ra` and `b` of row `rb`, without
-/// branches.
+/// The smoothness inputs of a run of consecutive pixels of a [`CornerRow`].
+struct PixelRun<'a> {
+    valid: &'a [bool],
+    normal: [&'a [f32]; 3],
+    depth: &'a [f32],
+}
+
+impl CornerRow {
+    /// Pixels `x0..x0 + n`.
+    #[inline(always)]
+    fn run(&self, x0: usize, n: usize) -> PixelRun<'_> {
+        let r = x0..x0 + n;
+        PixelRun {
+            valid: &self.valid[r.clone()],
+            normal: [&self.normal[0][r.clone()], &self.normal[1][r.clone()], &self.normal[2][r.clone()]],
+            depth: &self.depth[r],
+        }
+    }
+}
+
+/// [`Smoothness::connected`] for each pixel of run `a` with the same pixel of run `b`, into
+/// `out` (as long as the runs), without branches.
 #[inline(always)]
-fn lane_connected(ra: &CornerRow, a: usize, rb: &CornerRow, b: usize, s: &Smoothness) -> bool {
-    let dot = ra.normal[0][a] * rb.normal[0][b] + ra.normal[1][a] * rb.normal[1][b] + ra.normal[2][a] * rb.normal[2][b];
-    let (za, zb) = (ra.depth[a], rb.depth[b]);
-    // As there, a NaN dot product does not split (the step is finite); NaN depths (invalid
-    // samples) never connect.
-    let smooth = (dot >= s.cos_step) | dot.is_nan();
-    ra.valid[a] & rb.valid[b] & smooth & ((za - zb).abs() <= s.depth_step * za.min(zb))
+fn connect(a: &PixelRun, b: &PixelRun, s: &Smoothness, out: &mut [bool]) {
+    let n = out.len();
+    // Every slice cut to `n`, so that the loop runs without bounds checks.
+    let (va, vb, za, zb) = (&a.valid[..n], &b.valid[..n], &a.depth[..n], &b.depth[..n]);
+    let [ax, ay, az] = a.normal.map(|c| &c[..n]);
+    let [bx, by, bz] = b.normal.map(|c| &c[..n]);
+    for x in 0..n {
+        let dot = ax[x] * bx[x] + ay[x] * by[x] + az[x] * bz[x];
+        // As there, a NaN dot product does not split (the step is finite); NaN depths
+        // (invalid samples) never connect.
+        let smooth = (dot >= s.cos_step) | dot.is_nan();
+        out[x] = va[x] & vb[x] & smooth & ((za[x] - zb[x]).abs() <= s.depth_step * za[x].min(zb[x]));
+    }
 }
 
 /// Fills `out` with the smooth connections of row `row` from pixel x to x + 1.
@@ -1426,9 +1457,7 @@ fn lane_connected(ra: &CornerRow, a: usize, rb: &CornerRow, b: usize, s: &Smooth
 fn connected_across(row: &CornerRow, w: usize, s: &Smoothness, out: &mut Vec<bool>) {
     out.clear();
     out.resize(w - 1, false);
-    for (x, o) in out.iter_mut().enumerate() {
-        *o = lane_connected(row, x, row, x + 1, s);
-    }
+    connect(&row.run(0, w - 1), &row.run(1, w - 1), s, out);
 }
 
 /// Fills `out` with the smooth connections from each pixel of `top` to the one below it in
@@ -1437,9 +1466,7 @@ fn connected_across(row: &CornerRow, w: usize, s: &Smoothness, out: &mut Vec<boo
 fn connected_down(top: &CornerRow, bottom: &CornerRow, w: usize, s: &Smoothness, out: &mut Vec<bool>) {
     out.clear();
     out.resize(w, false);
-    for (x, o) in out.iter_mut().enumerate() {
-        *o = lane_connected(top, x, bottom, x, s);
-    }
+    connect(&top.run(0, w), &bottom.run(0, w), s, out);
 }
 
 /// [`texel_span`] over the lanes, for boxes `lo..hi` (x and y arrays): per lane the kind, 0
