@@ -730,11 +730,22 @@ struct Batch {
     np: usize,
     /// Whether any of them has a reflection map (and the frame a reflection pass).
     any_reflection: bool,
+    /// The runs of consecutive pending pixels of one object, as (first lane, end lane,
+    /// object), found once per chunk: `runs[..n_runs]`.
+    runs: [(usize, usize, usize); CHUNK],
+    n_runs: usize,
 }
 
 impl Batch {
     fn new() -> Self {
-        Batch { lanes: Lanes::new(), pending: [Pending::default(); CHUNK], np: 0, any_reflection: false }
+        Batch {
+            lanes: Lanes::new(),
+            pending: [Pending::default(); CHUNK],
+            np: 0,
+            any_reflection: false,
+            runs: [(0, 0, 0); CHUNK],
+            n_runs: 0,
+        }
     }
 }
 
@@ -830,7 +841,8 @@ impl Batch {
         row.alpha.lanes_into(x0, &mut lanes.alpha[..n]);
         row.beauty.rgb_into(x0, n, &mut lanes.beauty);
         for k in 0..n {
-            lanes.px[k] = (x0 + k) as f32;
+            // Through u32, whose conversion vectorizes (a row is far shorter than 2³² pixels).
+            lanes.px[k] = (x0 + k) as u32 as f32;
             self.pending[k] = Pending { x: x0 + k, object };
         }
         let has_map = tables.reflection.is_some() && row.reflection.is_some();
@@ -1121,7 +1133,7 @@ fn row_kernel(
             let filled = uniform.is_some_and(|object| {
                 batch.fill_uniform(&row, x0, x1 - x0, object, &objects[object], params.min_normal_length, needs_r0)
             });
-            let Batch { lanes, pending, np, any_reflection } = batch;
+            let Batch { lanes, pending, np, any_reflection, runs, n_runs } = batch;
             let lanes = &mut **lanes;
             if filled {
                 local[0] += *np;
@@ -1210,6 +1222,20 @@ fn row_kernel(
                 }
             }
             ahead.issue_quarter(&prefetch);
+            *n_runs = match uniform.filter(|_| filled) {
+                Some(object) => {
+                    runs[0] = (0, *np, object);
+                    1
+                }
+                None => {
+                    let mut n = 0;
+                    for run in object_runs(&pending[..*np]) {
+                        runs[n] = run;
+                        n += 1;
+                    }
+                    n
+                }
+            };
             if *np > 0 {
                 // Pass 2: decoding, reflected directions, ν and footprints, in lanes.
                 lanes.decode(*np, rotation);
@@ -1220,7 +1246,7 @@ fn row_kernel(
                 // The footprints, one run of pixels of one object at a time; the cache lines
                 // of the reflection footprints are asked for at once. The normal-distance
                 // maps (NORMAL_DISTANCE_MAP_SIZE² texels a face) stay in cache.
-                for (k0, k1, o) in object_runs(&pending[..*np]) {
+                for &(k0, k1, o) in &runs[..*n_runs] {
                     let t = &objects[o];
                     lanes.normal_distance.locate(&lanes.m, k0, k1, t.normal_distance_grid);
                     if let (Some(map), true) = (t.reflection, *any_reflection) {
@@ -1233,11 +1259,12 @@ fn row_kernel(
             }
         }
         if c >= 1 {
-            let Batch { lanes, pending, np, any_reflection } = &mut batches[(c - 1) % 2];
+            let Batch { lanes, pending, np, any_reflection, runs, n_runs } = &mut batches[(c - 1) % 2];
+            let runs = &runs[..*n_runs];
             let (lanes, np, any_reflection) = (&mut **lanes, *np, *any_reflection);
             // Passes 3 and 4, one run of pixels of one object at a time: the normal-distance
             // texels, the diffuse term in lanes, the reflection texels.
-            for (k0, k1, o) in object_runs(&pending[..np]) {
+            for &(k0, k1, o) in runs {
                 let t = &objects[o];
                 if let Some(nd) = t.normal_distance {
                     for k in k0..k1 {
@@ -1258,7 +1285,7 @@ fn row_kernel(
             ahead.issue_quarter(&prefetch);
             // Pass 5: the reflection term and composition, in lanes where the composition
             // is linear.
-            for (k0, k1, object) in object_runs(&pending[..np]) {
+            for &(k0, k1, object) in runs {
                 let counts = lanes.shade_reflection(k0, k1, conf.reflection);
                 count_id(&mut local_ids, object, counts);
             }

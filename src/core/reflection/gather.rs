@@ -224,7 +224,8 @@ impl RowTask<'_, '_> {
             }
         }
         for k in 0..n {
-            l.px[k] = (x + k) as f32;
+            // Through u32, whose conversion vectorizes (a row is far shorter than 2³² pixels).
+            l.px[k] = (x + k) as u32 as f32;
         }
         self.views.lanes_into(y, &l.px, n, &mut l.view);
         // `reflect_view`, then r + z and its normalization.

@@ -1816,16 +1816,25 @@ fn quads_in_lanes(c: &GroupCorners, quad: &[bool; LANES], r: &Raster, out: &mut 
     }
     // The texels of the spans (the loop of `rasterize`).
     for f in 0..2 {
+        // Per lane, bit `slot` set for the slots its span holds (at most 3 × 3 where busy),
+        // and the slots some lane holds.
+        const ROWS: [u32; 4] = [0, 0b1, 0b1001, 0b100_1001];
+        let mut slots = [0u32; LANES];
+        for l in 0..LANES {
+            let (wi, wj) = (last[f][0][l] - out.origin[f][0][l], last[f][1][l] - out.origin[f][1][l]);
+            // (2^(wi + 1) − 1) · (1 + 2^3 [+ 2^6]) for wi, wj in 0..3.
+            let columns = (1u32 << (wi + 1).clamp(0, 3)) - 1;
+            slots[l] = if busy[f][l] { columns * ROWS[(wj + 1).clamp(0, 3) as usize] } else { 0 };
+        }
+        let any = slots.iter().fold(0, |a, &s| a | s);
         for slot in 0..SLOTS {
+            if any & (1 << slot) == 0 {
+                continue;
+            }
             let (di, dj) = (slot as i32 % LANE_SPAN, slot as i32 / LANE_SPAN);
             let mut wanted = [false; LANES];
             for l in 0..LANES {
-                wanted[l] = busy[f][l]
-                    & (out.origin[f][0][l] + di <= last[f][0][l])
-                    & (out.origin[f][1][l] + dj <= last[f][1][l]);
-            }
-            if !wanted.iter().any(|&w| w) {
-                continue;
+                wanted[l] = slots[l] & (1 << slot) != 0;
             }
             let mut uv = [[0.0f32; LANES]; 3];
             let mut at = [[0.0f32; LANES]; 2];
