@@ -13,7 +13,7 @@
 use super::diffuse::{fit_diffuse, DiffuseOptions};
 use super::environments::{Environments, FitStats, ObjectEnvironment};
 use super::error::{Error, Result};
-use super::frame::{FrameInputs, MaskReport, NormalDefect};
+use super::frame::{Channels, FrameInputs, MaskReport, NormalDefect};
 use super::image::ImageView;
 use super::reflection::confidence::distance_to_known;
 use super::reflection::environment::{reconstruct_reflection, NoReflection, ReflectionOptions, ReflectionStats};
@@ -173,8 +173,9 @@ pub fn reconstruct(
         .map(|y| {
             let mut masks = MaskReport { pixels: frame.width(), ..Default::default() };
             let mut out = Vec::new();
+            let (normals, ids, diffuse) = (Channels::of(&frame.normal, y), frame.id_row(y), frame.diffuse.row(y));
             for x in 0..frame.width() {
-                let (n, len) = match decoder.decode(frame.normal.pixel(x, y)) {
+                let (n, len) = match decoder.decode(normals.pixel(x)) {
                     Ok(v) => v,
                     Err(NormalDefect::Zero) => {
                         masks.no_surface += 1;
@@ -185,7 +186,7 @@ pub fn reconstruct(
                         continue;
                     }
                 };
-                let Some(id) = frame.id_at(x, y) else {
+                let Some(id) = ids.at(x) else {
                     masks.nonfinite_id += 1;
                     continue;
                 };
@@ -200,7 +201,7 @@ pub fn reconstruct(
                     out.push((key, None));
                     continue;
                 }
-                match frame.diffuse.light_at(x, y) {
+                match diffuse.light(x) {
                     Some(l) => out.push((key, Some((n, l.to_array())))),
                     None => {
                         masks.unusable_shading += 1;
