@@ -27,9 +27,9 @@ const GATHER_LANES: usize = 64;
 /// [`crate::core::frame::canonical_id`] gives it). Returns `None` when the frame has no
 /// reflection pass or the id has no pixel.
 ///
-/// Two passes: the first finds each row's first and last pixel of the object (scanning in
-/// from both ends, so the object's interior is not read), which gives the bounding box; the
-/// second decodes every pixel of each row's span once, in parallel rows written in place.
+/// Two passes: the first finds each row's first and last pixel of the object
+/// ([`object_box`]); the second decodes every pixel of each row's span once, in parallel rows
+/// written in place.
 pub fn gather_object(frame: &FrameInputs, id: f32, opts: &PartialOptions) -> Result<Option<ObjectPixels>> {
     frame.validate()?;
     opts.validate()?;
@@ -37,40 +37,11 @@ pub fn gather_object(frame: &FrameInputs, id: f32, opts: &PartialOptions) -> Res
         return Ok(None);
     }
     let decoder = frame.normal_decoder();
-    let (w, h) = (frame.width(), frame.height());
     let id_bits = id.to_bits();
-    // A pixel of the object: its id, and a normal that decodes.
-    let of_object = |ids: &IdRow, normals: &Channels, x: usize| {
-        ids.at(x).is_some_and(|v| v.to_bits() == id_bits) && decoder.length_squared(normals.pixel(x)).is_ok()
-    };
-    let spans: Vec<Option<(usize, usize)>> = (0..h)
-        .into_par_iter()
-        .map(|y| {
-            let (ids, normals) = (frame.id_row(y), Channels::of(&frame.normal, y));
-            let first = (0..w).find(|&x| of_object(&ids, &normals, x))?;
-            let last = (first..w).rev().find(|&x| of_object(&ids, &normals, x)).unwrap_or(first);
-            Some((first, last))
-        })
-        .collect();
-    let Some(y0) = spans.iter().position(Option::is_some) else { return Ok(None) };
-    let y1 = spans.iter().rposition(Option::is_some).unwrap_or(y0);
-    let x0 = spans.iter().flatten().map(|s| s.0).min().unwrap_or(0);
-    let x1 = spans.iter().flatten().map(|s| s.1).max().unwrap_or(x0);
-    let (bw, bh) = (x1 - x0 + 1, y1 - y0 + 1);
-    let n = bw * bh;
+    let Some(ObjectBox { spans, x0, y0, width: bw, height: bh }) = object_box(frame, id) else { return Ok(None) };
     let task = RowTask { frame, decoder, views: frame.view_vectors(), id_bits, opts, x0 };
 
-    let mut out = ObjectPixels {
-        x0,
-        y0,
-        width: bw,
-        height: bh,
-        rectified: rayon::iter::repeat_n(None, n).collect(),
-        normal: rayon::iter::repeat_n(Vec3::ZERO, n).collect(),
-        value: rayon::iter::repeat_n(Vec3::ZERO, n).collect(),
-        depth: rayon::iter::repeat_n(1.0f32, n).collect(),
-        report: PartialReport::default(),
-    };
+    let mut out = ObjectPixels::empty(x0, y0, bw, bh);
     let reports: Vec<PartialReport> = out
         .rectified
         .par_chunks_mut(bw)
@@ -87,14 +58,43 @@ pub fn gather_object(frame: &FrameInputs, id: f32, opts: &PartialOptions) -> Res
             },
         )
         .collect();
-    for rep in reports {
-        out.report.pixels += rep.pixels;
-        out.report.corners += rep.corners;
-        out.report.occluded_pixels += rep.occluded_pixels;
-        out.report.silhouette_pixels += rep.silhouette_pixels;
-        out.report.edge_pixels += rep.edge_pixels;
-    }
+    reports.iter().for_each(|r| out.report.add_pixel_counts(r));
     Ok(Some(out))
+}
+
+/// The rows' spans of an object's pixels (first and last column, `None` for a row without
+/// any) and their bounding box.
+struct ObjectBox {
+    spans: Vec<Option<(usize, usize)>>,
+    x0: usize,
+    y0: usize,
+    width: usize,
+    height: usize,
+}
+
+/// The [`ObjectBox`] of the pixels with id `id` and a normal that decodes, `None` when there
+/// is none. Each row is scanned in from both ends, so the object's interior is not read.
+fn object_box(frame: &FrameInputs, id: f32) -> Option<ObjectBox> {
+    let decoder = frame.normal_decoder();
+    let (w, h) = (frame.width(), frame.height());
+    let id_bits = id.to_bits();
+    let of_object = |ids: &IdRow, normals: &Channels, x: usize| {
+        ids.at(x).is_some_and(|v| v.to_bits() == id_bits) && decoder.length_squared(normals.pixel(x)).is_ok()
+    };
+    let spans: Vec<Option<(usize, usize)>> = (0..h)
+        .into_par_iter()
+        .map(|y| {
+            let (ids, normals) = (frame.id_row(y), Channels::of(&frame.normal, y));
+            let first = (0..w).find(|&x| of_object(&ids, &normals, x))?;
+            let last = (first..w).rev().find(|&x| of_object(&ids, &normals, x)).unwrap_or(first);
+            Some((first, last))
+        })
+        .collect();
+    let y0 = spans.iter().position(Option::is_some)?;
+    let y1 = spans.iter().rposition(Option::is_some).unwrap_or(y0);
+    let x0 = spans.iter().flatten().map(|s| s.0).min().unwrap_or(0);
+    let x1 = spans.iter().flatten().map(|s| s.1).max().unwrap_or(x0);
+    Some(ObjectBox { spans, x0, y0, width: x1 - x0 + 1, height: y1 - y0 + 1 })
 }
 
 /// What every row of one gather shares.
@@ -297,41 +297,13 @@ mod tests {
         opts.validate()?;
         let Some(reflection) = frame.reflection.as_ref() else { return Ok(None) };
         let decoder = frame.normal_decoder();
-        let (w, h) = (frame.width(), frame.height());
         let id_bits = id.to_bits();
-        // A pixel of the object: its id, and a normal that decodes.
-        let of_object = |ids: &IdRow, normals: &Channels, x: usize| {
-            ids.at(x).is_some_and(|v| v.to_bits() == id_bits) && decoder.decode(normals.pixel(x)).is_ok()
-        };
-        let spans: Vec<Option<(usize, usize)>> = (0..h)
-            .into_par_iter()
-            .map(|y| {
-                let (ids, normals) = (frame.id_row(y), Channels::of(&frame.normal, y));
-                let first = (0..w).find(|&x| of_object(&ids, &normals, x))?;
-                let last = (first..w).rev().find(|&x| of_object(&ids, &normals, x)).unwrap_or(first);
-                Some((first, last))
-            })
-            .collect();
-        let Some(y0) = spans.iter().position(Option::is_some) else { return Ok(None) };
-        let y1 = spans.iter().rposition(Option::is_some).unwrap_or(y0);
-        let x0 = spans.iter().flatten().map(|s| s.0).min().unwrap_or(0);
-        let x1 = spans.iter().flatten().map(|s| s.1).max().unwrap_or(x0);
-        let (bw, bh) = (x1 - x0 + 1, y1 - y0 + 1);
-        let n = bw * bh;
+        // The spans are the gather's own: the lanes are what this reference checks.
+        let Some(ObjectBox { spans, x0, y0, width: bw, height: bh }) = object_box(frame, id) else { return Ok(None) };
         let views = frame.view_vectors();
         let (min_vis, min_len) = (opts.min_reflection_visibility, opts.min_normal_length);
 
-        let mut out = ObjectPixels {
-            x0,
-            y0,
-            width: bw,
-            height: bh,
-            rectified: rayon::iter::repeat_n(None, n).collect(),
-            normal: rayon::iter::repeat_n(Vec3::ZERO, n).collect(),
-            value: rayon::iter::repeat_n(Vec3::ZERO, n).collect(),
-            depth: rayon::iter::repeat_n(1.0f32, n).collect(),
-            report: PartialReport::default(),
-        };
+        let mut out = ObjectPixels::empty(x0, y0, bw, bh);
         let reports: Vec<PartialReport> = out
             .rectified
             .par_chunks_mut(bw)
@@ -386,13 +358,7 @@ mod tests {
                 rep
             })
             .collect();
-        for rep in reports {
-            out.report.pixels += rep.pixels;
-            out.report.corners += rep.corners;
-            out.report.occluded_pixels += rep.occluded_pixels;
-            out.report.silhouette_pixels += rep.silhouette_pixels;
-            out.report.edge_pixels += rep.edge_pixels;
-        }
+        reports.iter().for_each(|r| out.report.add_pixel_counts(r));
         Ok(Some(out))
     }
 

@@ -171,6 +171,24 @@ pub struct ObjectPixels {
     pub report: PartialReport,
 }
 
+impl ObjectPixels {
+    /// A box of `width` × `height` pixels at `(x0, y0)` in the frame, none of them a corner.
+    pub fn empty(x0: usize, y0: usize, width: usize, height: usize) -> ObjectPixels {
+        let n = width * height;
+        ObjectPixels {
+            x0,
+            y0,
+            width,
+            height,
+            rectified: rayon::iter::repeat_n(None, n).collect(),
+            normal: rayon::iter::repeat_n(Vec3::ZERO, n).collect(),
+            value: rayon::iter::repeat_n(Vec3::ZERO, n).collect(),
+            depth: rayon::iter::repeat_n(1.0f32, n).collect(),
+            report: PartialReport::default(),
+        }
+    }
+}
+
 /// What partial reconstruction found.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct PartialReport {
@@ -193,6 +211,18 @@ pub struct PartialReport {
     pub known_texels: usize,
     /// Owned texels of the map.
     pub owned_texels: usize,
+}
+
+impl PartialReport {
+    /// Adds the pixel counts of `other` (those gathering sets: pixels, corners and the
+    /// reasons pixels are not corners).
+    pub fn add_pixel_counts(&mut self, other: &PartialReport) {
+        self.pixels += other.pixels;
+        self.corners += other.corners;
+        self.occluded_pixels += other.occluded_pixels;
+        self.silhouette_pixels += other.silhouette_pixels;
+        self.edge_pixels += other.edge_pixels;
+    }
 }
 
 /// The result of partial reconstruction: values and image positions at known texels.
