@@ -150,8 +150,28 @@ impl<'a> Channels<'a> {
     /// The first three channels of the `n` pixels from `x0`, channel by channel into `out`.
     #[inline(always)]
     pub fn rgb_into<const N: usize>(&self, x0: usize, n: usize, out: &mut [[f32; N]; 3]) {
-        for (c, lane) in out.iter_mut().enumerate() {
-            self.channel_into(c, x0, &mut lane[..n]);
+        /// One pass over the pixels with a fixed stride, over slices cut to length, so that
+        /// the loop runs without bounds checks and vectorizes.
+        #[inline(always)]
+        fn strided<const C: usize, const N: usize>(src: &[f32], out: &mut [[f32; N]; 3], n: usize) {
+            let src = &src[..n * C];
+            let [r, g, b] = out;
+            let (r, g, b) = (&mut r[..n], &mut g[..n], &mut b[..n]);
+            for k in 0..n {
+                let p = &src[k * C..k * C + 3];
+                (r[k], g[k], b[k]) = (p[0], p[1], p[2]);
+            }
+        }
+        let n = n.min(N);
+        let src = &self.row[x0 * self.channels..(x0 + n) * self.channels];
+        match self.channels {
+            3 => strided::<3, N>(src, out, n),
+            4 => strided::<4, N>(src, out, n),
+            _ => {
+                for (c, lane) in out.iter_mut().enumerate() {
+                    self.channel_into(c, x0, &mut lane[..n]);
+                }
+            }
         }
     }
 
