@@ -730,8 +730,8 @@ struct Batch {
     np: usize,
     /// Whether any of them has a reflection map (and the frame a reflection pass).
     any_reflection: bool,
-    /// The runs of consecutive pending pixels of one object, as (first lane, end lane,
-    /// object), found once per chunk: `runs[..n_runs]`.
+    /// The runs of consecutive pending pixels of one object ([`find_runs`]), found once per
+    /// chunk: `runs[..n_runs]`.
     runs: [(usize, usize, usize); CHUNK],
     n_runs: usize,
 }
@@ -994,31 +994,20 @@ fn count_id(local_ids: &mut IdCounts, object: usize, counts: [usize; 4]) {
     }
 }
 
-/// The runs of consecutive pending pixels of one object, as (first lane, end lane, object).
+/// Writes the runs of consecutive pixels of one object among `pending` into `runs`, as
+/// (first lane, end lane, object); returns how many there are.
 #[inline(always)]
-fn object_runs(pending: &[Pending]) -> ObjectRuns<'_> {
-    ObjectRuns { pending, k0: 0 }
-}
-
-struct ObjectRuns<'p> {
-    pending: &'p [Pending],
-    k0: usize,
-}
-
-impl Iterator for ObjectRuns<'_> {
-    type Item = (usize, usize, usize);
-
-    #[inline(always)]
-    fn next(&mut self) -> Option<Self::Item> {
-        let k0 = self.k0;
-        let object = self.pending.get(k0)?.object;
-        let mut k1 = k0 + 1;
-        while k1 < self.pending.len() && self.pending[k1].object == object {
-            k1 += 1;
+fn find_runs(pending: &[Pending], runs: &mut [(usize, usize, usize); CHUNK]) -> usize {
+    let mut n = 0;
+    for (k, p) in pending.iter().enumerate().take(CHUNK) {
+        if n > 0 && runs[n - 1].2 == p.object {
+            runs[n - 1].1 = k + 1;
+        } else {
+            runs[n] = (k, k + 1, p.object);
+            n += 1;
         }
-        self.k0 = k1;
-        Some((k0, k1, object))
     }
+    n
 }
 
 /// Copies the beauty of pixels `x0..x1` of a row (`bc` channels) into `out_row` (`oc`
@@ -1222,19 +1211,13 @@ fn row_kernel(
                 }
             }
             ahead.issue_quarter(&prefetch);
+            // A chunk filled whole from one object is one run, without a scan.
             *n_runs = match uniform.filter(|_| filled) {
                 Some(object) => {
                     runs[0] = (0, *np, object);
                     1
                 }
-                None => {
-                    let mut n = 0;
-                    for run in object_runs(&pending[..*np]) {
-                        runs[n] = run;
-                        n += 1;
-                    }
-                    n
-                }
+                None => find_runs(&pending[..*np], runs),
             };
             if *np > 0 {
                 // Pass 2: decoding, reflected directions, ν and footprints, in lanes.

@@ -120,6 +120,8 @@ struct RowOut<'o> {
 struct Lanes {
     /// Column, as f32 (for the view vectors).
     px: [f32; GATHER_LANES],
+    /// The stored id.
+    id: [f32; GATHER_LANES],
     /// Whether the pixel has the object's id and a normal that decodes.
     of_object: [bool; GATHER_LANES],
     /// The stored normal, then the unit camera-space normal.
@@ -142,6 +144,7 @@ impl Default for Lanes {
         let zero = [0.0; GATHER_LANES];
         Lanes {
             px: zero,
+            id: zero,
             of_object: [false; GATHER_LANES],
             n: [zero; 3],
             len: zero,
@@ -197,9 +200,9 @@ impl RowTask<'_, '_> {
         // The id test of `IdRow::at` and `canonical_id`: −0 is 0, non-finite ids match none.
         match frame.id_row(y).buffer() {
             Some(ids) => {
-                ids.channel_into(0, x, &mut l.len_rz[..n]);
+                ids.channel_into(0, x, &mut l.id[..n]);
                 for k in 0..n {
-                    let v = l.len_rz[k];
+                    let v = l.id[k];
                     let canonical = if v == 0.0 { 0.0 } else { v };
                     l.of_object[k] = v.is_finite() & (canonical.to_bits() == self.id_bits);
                 }

@@ -1712,8 +1712,6 @@ fn quads_in_lanes(c: &GroupCorners, quad: &[bool; LANES], r: &Raster, out: &mut 
         }
     }
     lane_spans([&back_lo[0], &back_lo[1]], [&back_hi[0], &back_hi[1]], grid.max, &mut spans[1]);
-    let mut kind = [[0i32; LANES]; 2];
-    let mut last = [[[0i32; LANES]; 2]; 2];
     for l in 0..LANES {
         let back = spans[1].kind[l];
         spans[1].kind[l] = if r2_max[l] < 1.0 - 1e-5 {
@@ -1726,12 +1724,8 @@ fn quads_in_lanes(c: &GroupCorners, quad: &[bool; LANES], r: &Raster, out: &mut 
     }
     let mut fits = [true; LANES];
     for (f, s) in spans.iter().enumerate() {
+        out.origin[f] = s.first;
         for l in 0..LANES {
-            kind[f][l] = s.kind[l];
-            out.origin[f][0][l] = s.first[0][l];
-            out.origin[f][1][l] = s.first[1][l];
-            last[f][0][l] = s.last[0][l];
-            last[f][1][l] = s.last[1][l];
             let small = (s.last[0][l] - s.first[0][l] < LANE_SPAN) & (s.last[1][l] - s.first[1][l] < LANE_SPAN);
             fits[l] &= (s.kind[l] == 0) | ((s.kind[l] == 1) & small);
         }
@@ -1743,7 +1737,7 @@ fn quads_in_lanes(c: &GroupCorners, quad: &[bool; LANES], r: &Raster, out: &mut 
     let mut busy = [[false; LANES]; 2];
     for f in 0..2 {
         for l in 0..LANES {
-            busy[f][l] = out.done[l] & (kind[f][l] == 1);
+            busy[f][l] = out.done[l] & (spans[f].kind[l] == 1);
         }
     }
     if !busy.iter().flatten().any(|&b| b) {
@@ -1850,8 +1844,9 @@ fn quads_in_lanes(c: &GroupCorners, quad: &[bool; LANES], r: &Raster, out: &mut 
         // and the slots some lane holds.
         const ROWS: [u32; 4] = [0, 0b1, 0b1001, 0b100_1001];
         let mut slots = [0u32; LANES];
+        let [last_i, last_j] = &spans[f].last;
         for l in 0..LANES {
-            let (wi, wj) = (last[f][0][l] - out.origin[f][0][l], last[f][1][l] - out.origin[f][1][l]);
+            let (wi, wj) = (last_i[l] - out.origin[f][0][l], last_j[l] - out.origin[f][1][l]);
             // (2^(wi + 1) − 1) · (1 + 2^3 [+ 2^6]) for wi, wj in 0..3.
             let columns = (1u32 << (wi + 1).clamp(0, 3)) - 1;
             slots[l] = if busy[f][l] { columns * ROWS[(wj + 1).clamp(0, 3) as usize] } else { 0 };
