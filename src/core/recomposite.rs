@@ -878,6 +878,18 @@ impl Prefetch {
         }
     }
 
+    /// Requests the lines of the bilinear footprint whose top-left texel is `base` in `map`
+    /// (a hint only: never a fault, whatever the index).
+    #[inline(always)]
+    fn footprint<T: Texel>(&self, map: &SphereMap<T>, base: i32) {
+        let t = map.texels().as_ptr();
+        let base = base as usize;
+        let below = base + map.size();
+        for i in [base, base + 1, below, below + 1] {
+            self.line(t.wrapping_add(i));
+        }
+    }
+
     /// Requests the cache line holding `p` (a hint only: never a fault, whatever the address).
     #[inline(always)]
     fn line<T>(&self, p: *const T) {
@@ -960,58 +972,6 @@ impl StreamPrefetch {
                 (self.span, self.offset) = (self.span + 1, 0);
             }
         }
-    }
-}
-
-/// The texel lines of a located chunk's reflection footprints, requested a quarter at a
-/// time between the passes over the chunk before it, like [`StreamPrefetch`]'s lines: in
-/// one burst right after locating, ~256 requests at once stalled the passes.
-struct TexelPrefetch {
-    /// The first texel of each footprint's two rows (hints only: never read through).
-    rows: [[*const u8; 2]; CHUNK],
-    /// The offset of a row pair's last byte.
-    pair_end: usize,
-    count: usize,
-    next: usize,
-}
-
-impl TexelPrefetch {
-    fn new() -> Self {
-        TexelPrefetch { rows: [[std::ptr::null(); 2]; CHUNK], pair_end: 0, count: 0, next: 0 }
-    }
-
-    /// Records the footprints whose top-left texels are `bases` in `map`.
-    #[inline(always)]
-    fn add<T: Texel>(&mut self, map: &SphereMap<T>, bases: &[i32]) {
-        let t = map.texels().as_ptr();
-        let size = map.size();
-        self.pair_end = 2 * std::mem::size_of::<T>() - 1;
-        for &base in bases {
-            if self.count == CHUNK {
-                return;
-            }
-            let base = base as usize;
-            self.rows[self.count] = [t.wrapping_add(base).cast(), t.wrapping_add(base + size).cast()];
-            self.count += 1;
-        }
-    }
-
-    /// Requests the next quarter of the footprints (the rest with `last`). Each footprint's
-    /// row pair of texels is requested by its first and last byte: one or two lines a row.
-    #[inline(always)]
-    fn issue_quarter(&mut self, prefetch: &Prefetch, last: bool) {
-        let end = if last { self.count } else { (self.next + CHUNK / 4).min(self.count) };
-        for rows in &self.rows[self.next..end] {
-            for &row in rows {
-                prefetch.line(row);
-                prefetch.line(row.wrapping_add(self.pair_end));
-            }
-        }
-        self.next = end;
-    }
-
-    fn clear(&mut self) {
-        (self.count, self.next) = (0, 0);
     }
 }
 
@@ -1144,7 +1104,6 @@ fn row_kernel(
     // The streams are requested ahead only where the reflection term is reshaded: without it
     // the passes are short, and the requests measured slower (see [`StreamPrefetch`]).
     let mut ahead = StreamPrefetch::none();
-    let mut texels_ahead = TexelPrefetch::new();
     // Chunk c is classified and located while chunk c − 1 is shaded: the cache lines of a
     // chunk's texels are requested a whole chunk of work before they are read.
     for c in 0..=chunks {
@@ -1275,10 +1234,11 @@ fn row_kernel(
                     lanes.normal_distance.locate(&lanes.m, k0, k1, t.normal_distance_grid);
                     if let (Some(map), true) = (t.reflection, *any_reflection) {
                         lanes.reflection.locate(&lanes.v, k0, k1, t.reflection_grid);
-                        texels_ahead.add(map, &lanes.reflection.base[k0..k1]);
+                        for &base in &lanes.reflection.base[k0..k1] {
+                            prefetch.footprint(map, base);
+                        }
                     }
                 }
-                texels_ahead.issue_quarter(&prefetch, false);
             }
         }
         if c >= 1 {
@@ -1306,7 +1266,6 @@ fn row_kernel(
                 }
             }
             ahead.issue_quarter(&prefetch);
-            texels_ahead.issue_quarter(&prefetch, false);
             // Pass 5: the reflection term and composition, in lanes where the composition
             // is linear.
             for &(k0, k1, object) in runs {
@@ -1335,7 +1294,6 @@ fn row_kernel(
                 }
             }
             ahead.issue_quarter(&prefetch);
-            texels_ahead.issue_quarter(&prefetch, false);
             for (k, p) in pending[..np].iter().enumerate() {
                 let result = [lanes.out[0][k], lanes.out[1][k], lanes.out[2][k]];
                 if result.iter().all(|v| v.is_finite()) {
@@ -1346,8 +1304,6 @@ fn row_kernel(
                 }
             }
         }
-        texels_ahead.issue_quarter(&prefetch, true);
-        texels_ahead.clear();
     }
     (local, local_ids)
 }
