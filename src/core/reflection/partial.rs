@@ -1209,11 +1209,17 @@ fn rasterize_rows_in_lanes(r: &Raster, rows: std::ops::Range<usize>, opts: &Part
         connected_down(&top, &bottom, w, &s, &mut down);
         for x0 in (0..blocks).step_by(LANES) {
             let n = LANES.min(blocks - x0);
+            // Every lane, the ones past the row's end too: the connections and the valid
+            // flags are padded with `false` there, so that these loops run a fixed count
+            // without short-circuits, in vector instructions.
             let mut quad = [false; LANES];
-            for (l, q) in quad[..n].iter_mut().enumerate() {
-                let x = x0 + l;
-                // Sides in winding order: corner k to corner k + 1.
-                *q = top_across[x] && down[x + 1] && bottom_across[x] && down[x];
+            {
+                let (top_across, bottom_across) = (&top_across[x0..x0 + LANES], &bottom_across[x0..x0 + LANES]);
+                let (left, right) = (&down[x0..x0 + LANES], &down[x0 + 1..x0 + LANES + 1]);
+                for l in 0..LANES {
+                    // Sides in winding order: corner k to corner k + 1.
+                    quad[l] = top_across[l] & right[l] & bottom_across[l] & left[l];
+                }
             }
             // Not a closure: the lanes must be compiled with this function's instruction set.
             let lanes = if quad.iter().any(|&q| q) {
@@ -1227,13 +1233,16 @@ fn rasterize_rows_in_lanes(r: &Raster, rows: std::ops::Range<usize>, opts: &Part
             // that cover texels, and the other blocks with three valid corners or more
             // (a quad's four corners are valid: only valid pixels connect).
             let mut visit = [false; LANES];
-            for l in 0..n {
-                let x = x0 + l;
-                let valid = [top.valid[x], top.valid[x + 1], bottom.valid[x + 1], bottom.valid[x]];
-                visit[l] = !quad[l] & (valid.iter().map(|&v| v as u8).sum::<u8>() >= 3);
+            {
+                let (tl, tr) = (&top.valid[x0..x0 + LANES], &top.valid[x0 + 1..x0 + LANES + 1]);
+                let (bl, br) = (&bottom.valid[x0..x0 + LANES], &bottom.valid[x0 + 1..x0 + LANES + 1]);
+                for l in 0..LANES {
+                    let valid = tl[l] as u8 + tr[l] as u8 + br[l] as u8 + bl[l] as u8;
+                    visit[l] = !quad[l] & (valid >= 3);
+                }
             }
             if let Some(g) = lanes {
-                for l in 0..n {
+                for l in 0..LANES {
                     chunk.oversized += g.oversized[l] as usize;
                     chunk.quads += g.done[l] as usize;
                     visit[l] |= quad[l] & !g.oversized[l] & (!g.done[l] | (g.texels[l] != 0));
@@ -1478,7 +1487,10 @@ fn connect(a: &PixelRun, b: &PixelRun, s: &Smoothness, out: &mut [bool]) {
         // As there, a NaN dot product does not split (the step is finite); NaN depths
         // (invalid samples) never connect.
         let smooth = (dot >= s.cos_step) | dot.is_nan();
-        out[x] = va[x] & vb[x] & smooth & ((za[x] - zb[x]).abs() <= s.depth_step * za[x].min(zb[x]));
+        // The smaller depth as a select: where either is NaN the difference is NaN and the
+        // test fails whichever it picks.
+        let near = if za[x] < zb[x] { za[x] } else { zb[x] };
+        out[x] = va[x] & vb[x] & smooth & ((za[x] - zb[x]).abs() <= s.depth_step * near);
     }
 }
 
@@ -1486,8 +1498,8 @@ fn connect(a: &PixelRun, b: &PixelRun, s: &Smoothness, out: &mut [bool]) {
 #[inline(always)]
 fn connected_across(row: &CornerRow, w: usize, s: &Smoothness, out: &mut Vec<bool>) {
     out.clear();
-    out.resize(w - 1, false);
-    connect(&row.run(0, w - 1), &row.run(1, w - 1), s, out);
+    out.resize(w - 1 + CONNECTION_PADDING, false);
+    connect(&row.run(0, w - 1), &row.run(1, w - 1), s, &mut out[..w - 1]);
 }
 
 /// Fills `out` with the smooth connections from each pixel of `top` to the one below it in
@@ -1495,9 +1507,13 @@ fn connected_across(row: &CornerRow, w: usize, s: &Smoothness, out: &mut Vec<boo
 #[inline(always)]
 fn connected_down(top: &CornerRow, bottom: &CornerRow, w: usize, s: &Smoothness, out: &mut Vec<bool>) {
     out.clear();
-    out.resize(w, false);
-    connect(&top.run(0, w), &bottom.run(0, w), s, out);
+    out.resize(w + CONNECTION_PADDING, false);
+    connect(&top.run(0, w), &bottom.run(0, w), s, &mut out[..w]);
 }
+
+/// `false` connections past a row's end, so that a group of [`LANES`] blocks starting at any
+/// block of the row can read its connections whole.
+const CONNECTION_PADDING: usize = LANES + 1;
 
 /// [`texel_span`] over the lanes, for boxes `lo..hi` (x and y arrays): per lane the kind, 0
 /// for [`Span::Empty`], 1 for [`Span::Range`] and 2 for [`Span::Exact`], and the first and
@@ -1672,7 +1688,8 @@ fn quads_in_lanes(c: &GroupCorners, quad: &[bool; LANES], r: &Raster, out: &mut 
         for l in 0..LANES {
             let d = a[0][l] * b[0][l] + a[1][l] * b[1][l] + a[2][l] * b[2][l];
             oversized[l] |= d < r.cos_max;
-            min_dot[l] = min_dot[l].min(d);
+            // `f32::min` as a select: both drop a NaN `d`.
+            min_dot[l] = if d < min_dot[l] { d } else { min_dot[l] };
         }
     }
     // Spans (`face_spans`).
@@ -1693,9 +1710,12 @@ fn quads_in_lanes(c: &GroupCorners, quad: &[bool; LANES], r: &Raster, out: &mut 
             }
         }
         for l in 0..LANES {
-            r2_max[l] = r2_max[l].max(c.g2[k][l]);
+            // `f32::max` as selects: both drop a NaN operand.
+            let g2 = c.g2[k][l];
+            r2_max[l] = if g2 > r2_max[l] { g2 } else { r2_max[l] };
             let (dx, dy) = (c.back[next][0][l] - c.back[k][0][l], c.back[next][1][l] - c.back[k][1][l]);
-            chord[l] = chord[l].max((dx * dx + dy * dy).sqrt());
+            let length = (dx * dx + dy * dy).sqrt();
+            chord[l] = if length > chord[l] { length } else { chord[l] };
         }
     }
     let mut spans = [LaneSpans::new(), LaneSpans::new()];
@@ -1769,7 +1789,8 @@ fn quads_in_lanes(c: &GroupCorners, quad: &[bool; LANES], r: &Raster, out: &mut 
             edge[k][3][l] = d.1;
             edge[k][4][l] = sign;
             let (ax, ay) = (a.0.abs(), a.1.abs());
-            scale[l] = scale[l].max(if ax > ay { ax } else { ay });
+            let larger = if ax > ay { ax } else { ay };
+            scale[l] = if larger > scale[l] { larger } else { scale[l] };
         }
     }
     // The f32 polygon (`FastPolygon::new`).
@@ -1824,7 +1845,10 @@ fn quads_in_lanes(c: &GroupCorners, quad: &[bool; LANES], r: &Raster, out: &mut 
     for (a, b) in [(0, 1), (1, 2), (2, 3), (3, 0), (0, 2), (1, 3)] {
         for l in 0..LANES {
             let (dx, dy) = (plane[b][0][l] - plane[a][0][l], plane[b][1][l] - plane[a][1][l]);
-            longest2[l] = longest2[l].max(dx * dx + dy * dy);
+            // `f32::max` as a select (neither can be NaN-sensitive here: a NaN square is
+            // dropped by both), which compiles to one instruction.
+            let d2 = dx * dx + dy * dy;
+            longest2[l] = if d2 > longest2[l] { d2 } else { longest2[l] };
         }
     }
     let mut margin = [0.0f32; LANES];
@@ -1835,21 +1859,25 @@ fn quads_in_lanes(c: &GroupCorners, quad: &[bool; LANES], r: &Raster, out: &mut 
         // The longest length is the root of the largest square (the root is monotonic).
         let width = area2.abs() / longest2[l].sqrt();
         let m = 4.0 * FAST_PLANE_ERROR / width;
-        fast_ok[l] &= !(m.is_nan() || m > FAST_MAX_MARGIN);
+        fast_ok[l] &= !(m.is_nan() | (m > FAST_MAX_MARGIN));
         margin[l] = m;
     }
     // The texels of the spans (the loop of `rasterize`).
     for f in 0..2 {
         // Per lane, bit `slot` set for the slots its span holds (at most 3 × 3 where busy),
         // and the slots some lane holds.
-        const ROWS: [u32; 4] = [0, 0b1, 0b1001, 0b100_1001];
         let mut slots = [0u32; LANES];
         let [last_i, last_j] = &spans[f].last;
         for l in 0..LANES {
             let (wi, wj) = (last_i[l] - out.origin[f][0][l], last_j[l] - out.origin[f][1][l]);
-            // (2^(wi + 1) − 1) · (1 + 2^3 [+ 2^6]) for wi, wj in 0..3.
+            // (2^(wi + 1) − 1) · (1 + 2^3 [+ 2^6]) for wi, wj in 0..3: one row of columns
+            // shifted to each of the wj + 1 rows.
             let columns = (1u32 << (wi + 1).clamp(0, 3)) - 1;
-            slots[l] = if busy[f][l] { columns * ROWS[(wj + 1).clamp(0, 3) as usize] } else { 0 };
+            let rows = (wj + 1).clamp(0, 3);
+            let mask = (if rows >= 1 { columns } else { 0 })
+                | (if rows >= 2 { columns << 3 } else { 0 })
+                | (if rows >= 3 { columns << 6 } else { 0 });
+            slots[l] = if busy[f][l] { mask } else { 0 };
         }
         let any = slots.iter().fold(0, |a, &s| a | s);
         for slot in 0..SLOTS {
