@@ -1194,7 +1194,16 @@ fn rasterize_rows_in_lanes(r: &Raster, rows: std::ops::Range<usize>, opts: &Part
     let s = Smoothness { px, cos_step: opts.max_normal_step.cos(), depth_step: opts.max_depth_step };
     let w = px.width;
     let blocks = w - 1;
-    let mut chunk = Chunk { contributions: [Vec::new(), Vec::new()], quads: 0, triangles: 0, oversized: 0 };
+    // About one contribution per face for every four blocks (a mirror sphere gives 0.26 and
+    // 0.25): reserved once, the vectors seldom grow, where doubling from empty copied them
+    // ~7 times per chunk.
+    let expected = rows.len() * blocks / 4;
+    let mut chunk = Chunk {
+        contributions: [Vec::with_capacity(expected), Vec::with_capacity(expected)],
+        quads: 0,
+        triangles: 0,
+        oversized: 0,
+    };
     let (mut top, mut bottom) = (CornerRow::default(), CornerRow::default());
     // Smooth connections along the top and bottom rows (pixel x to x + 1) and down (row y to
     // y + 1), each tested once.
