@@ -1217,7 +1217,6 @@ fn rasterize_rows_in_lanes(r: &Raster, rows: std::ops::Range<usize>, opts: &Part
         connected_across(&bottom, w, &s, &mut bottom_across);
         connected_down(&top, &bottom, w, &s, &mut down);
         for x0 in (0..blocks).step_by(LANES) {
-            let n = LANES.min(blocks - x0);
             // Every lane, the ones past the row's end too: the connections and the valid
             // flags are padded with `false` there, so that these loops run a fixed count
             // without short-circuits, in vector instructions.
@@ -1257,10 +1256,11 @@ fn rasterize_rows_in_lanes(r: &Raster, rows: std::ops::Range<usize>, opts: &Part
                     visit[l] |= quad[l] & !g.oversized[l] & (!g.done[l] | (g.texels[l] != 0));
                 }
             }
-            for l in 0..n {
-                if !visit[l] {
-                    continue;
-                }
+            // The lanes to visit as bits, visited in order.
+            let mut pending = visit.iter().enumerate().fold(0u32, |m, (l, &v)| m | ((v as u32) << l));
+            while pending != 0 {
+                let l = pending.trailing_zeros() as usize;
+                pending &= pending - 1;
                 let x = x0 + l;
                 // `CORNERS` in box indices.
                 let k = y * w + x;
@@ -1815,7 +1815,8 @@ fn quads_in_lanes(c: &GroupCorners, quad: &[bool; LANES], r: &Raster, out: &mut 
     let mut fast_ok = [false; LANES];
     // Separate loops, without short-circuits, so that each compiles to vector instructions.
     for l in 0..LANES {
-        fast_ok[l] = !(min_dot[l].is_nan() | (min_dot[l] <= r.fast_limits.cos_max + 1e-5));
+        // `!(NaN | ≤)`: one comparison, false for NaN.
+        fast_ok[l] = min_dot[l] > r.fast_limits.cos_max + 1e-5;
     }
     if r.fast_limits.eta > 0.0 {
         for l in 0..LANES {
@@ -1868,7 +1869,8 @@ fn quads_in_lanes(c: &GroupCorners, quad: &[bool; LANES], r: &Raster, out: &mut 
         // The longest length is the root of the largest square (the root is monotonic).
         let width = area2.abs() / longest2[l].sqrt();
         let m = 4.0 * FAST_PLANE_ERROR / width;
-        fast_ok[l] &= !(m.is_nan() | (m > FAST_MAX_MARGIN));
+        // `!(NaN | >)`: one comparison, false for NaN.
+        fast_ok[l] &= m <= FAST_MAX_MARGIN;
         margin[l] = m;
     }
     // The texels of the spans (the loop of `rasterize`).
