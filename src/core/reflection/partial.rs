@@ -68,7 +68,7 @@
 //!
 //! The smooth quads (nearly all polygons) go through these f32 steps 16 blocks at a time,
 //! in vector lanes (`quads_in_lanes`, compiled for the CPU's widest vector unit): the size
-//! test, the boxes, the edge test and the f32 interpolation of the up to 3 × 3 texels of
+//! test, the boxes, the edge test and the f32 interpolation of the up to 4 × 4 texels of
 //! a box, with the scalar code's operations in the same order, so that each lane gives the
 //! bits the scalar code (`rasterize`) gives; larger boxes, the exact fallback and the
 //! triangles at patch borders stay scalar. The smoothness tests run by rows in lanes too.
@@ -1642,7 +1642,7 @@ impl GroupQuads {
 }
 
 /// Texels per axis of a span that the lanes decide (larger spans go to [`rasterize`]).
-const LANE_SPAN: i32 = 3;
+const LANE_SPAN: i32 = 4;
 
 /// Texels of a span that the lanes decide.
 const SLOTS: usize = (LANE_SPAN * LANE_SPAN) as usize;
@@ -1875,19 +1875,20 @@ fn quads_in_lanes(c: &GroupCorners, quad: &[bool; LANES], r: &Raster, out: &mut 
     }
     // The texels of the spans (the loop of `rasterize`).
     for f in 0..2 {
-        // Per lane, bit `slot` set for the slots its span holds (at most 3 × 3 where busy),
-        // and the slots some lane holds.
+        // Per lane, bit `slot` set for the slots its span holds (at most `LANE_SPAN` ×
+        // `LANE_SPAN` where busy), and the slots some lane holds.
+        const _: () = assert!(LANE_SPAN == 4 && 2 * SLOTS <= 32, "the masks below are written for 4 × 4 slots");
         let mut slots = [0u32; LANES];
         let [last_i, last_j] = &spans[f].last;
         for l in 0..LANES {
             let (wi, wj) = (last_i[l] - out.origin[f][0][l], last_j[l] - out.origin[f][1][l]);
-            // (2^(wi + 1) − 1) · (1 + 2^3 [+ 2^6]) for wi, wj in 0..3: one row of columns
-            // shifted to each of the wj + 1 rows.
-            let columns = (1u32 << (wi + 1).clamp(0, 3)) - 1;
-            let rows = (wj + 1).clamp(0, 3);
+            // One row of wi + 1 columns, shifted to each of the wj + 1 rows.
+            let columns = (1u32 << (wi + 1).clamp(0, LANE_SPAN)) - 1;
+            let rows = (wj + 1).clamp(0, LANE_SPAN);
             let mask = (if rows >= 1 { columns } else { 0 })
-                | (if rows >= 2 { columns << 3 } else { 0 })
-                | (if rows >= 3 { columns << 6 } else { 0 });
+                | (if rows >= 2 { columns << 4 } else { 0 })
+                | (if rows >= 3 { columns << 8 } else { 0 })
+                | (if rows >= 4 { columns << 12 } else { 0 });
             slots[l] = if busy[f][l] { mask } else { 0 };
         }
         let any = slots.iter().fold(0, |a, &s| a | s);
