@@ -1647,6 +1647,27 @@ const LANE_SPAN: i32 = 4;
 /// Texels of a span that the lanes decide.
 const SLOTS: usize = (LANE_SPAN * LANE_SPAN) as usize;
 
+/// `cur.max(v)` for `cur` not NaN, as one select, which vectorizes: like `f32::max`, a NaN
+/// `v` leaves `cur`.
+#[inline(always)]
+fn lane_max(cur: f32, v: f32) -> f32 {
+    if v > cur {
+        v
+    } else {
+        cur
+    }
+}
+
+/// `cur.min(v)` for `cur` not NaN, as one select (see [`lane_max`]).
+#[inline(always)]
+fn lane_min(cur: f32, v: f32) -> f32 {
+    if v < cur {
+        v
+    } else {
+        cur
+    }
+}
+
 /// [`fast_bilinear`]'s classification of a coordinate `v` with margin `m`: 0 outside, 1
 /// inside, 2 undecided (NaN included), without branches.
 #[inline(always)]
@@ -1697,8 +1718,7 @@ fn quads_in_lanes(c: &GroupCorners, quad: &[bool; LANES], r: &Raster, out: &mut 
         for l in 0..LANES {
             let d = a[0][l] * b[0][l] + a[1][l] * b[1][l] + a[2][l] * b[2][l];
             oversized[l] |= d < r.cos_max;
-            // `f32::min` as a select: both drop a NaN `d`.
-            min_dot[l] = if d < min_dot[l] { d } else { min_dot[l] };
+            min_dot[l] = lane_min(min_dot[l], d);
         }
     }
     // Spans (`face_spans`).
@@ -1719,12 +1739,9 @@ fn quads_in_lanes(c: &GroupCorners, quad: &[bool; LANES], r: &Raster, out: &mut 
             }
         }
         for l in 0..LANES {
-            // `f32::max` as selects: both drop a NaN operand.
-            let g2 = c.g2[k][l];
-            r2_max[l] = if g2 > r2_max[l] { g2 } else { r2_max[l] };
+            r2_max[l] = lane_max(r2_max[l], c.g2[k][l]);
             let (dx, dy) = (c.back[next][0][l] - c.back[k][0][l], c.back[next][1][l] - c.back[k][1][l]);
-            let length = (dx * dx + dy * dy).sqrt();
-            chord[l] = if length > chord[l] { length } else { chord[l] };
+            chord[l] = lane_max(chord[l], (dx * dx + dy * dy).sqrt());
         }
     }
     let mut spans = [LaneSpans::new(), LaneSpans::new()];
@@ -1798,8 +1815,7 @@ fn quads_in_lanes(c: &GroupCorners, quad: &[bool; LANES], r: &Raster, out: &mut 
             edge[k][3][l] = d.1;
             edge[k][4][l] = sign;
             let (ax, ay) = (a.0.abs(), a.1.abs());
-            let larger = if ax > ay { ax } else { ay };
-            scale[l] = if larger > scale[l] { larger } else { scale[l] };
+            scale[l] = lane_max(scale[l], if ax > ay { ax } else { ay });
         }
     }
     // The f32 polygon (`FastPolygon::new`).
@@ -1855,10 +1871,7 @@ fn quads_in_lanes(c: &GroupCorners, quad: &[bool; LANES], r: &Raster, out: &mut 
     for (a, b) in [(0, 1), (1, 2), (2, 3), (3, 0), (0, 2), (1, 3)] {
         for l in 0..LANES {
             let (dx, dy) = (plane[b][0][l] - plane[a][0][l], plane[b][1][l] - plane[a][1][l]);
-            // `f32::max` as a select (neither can be NaN-sensitive here: a NaN square is
-            // dropped by both), which compiles to one instruction.
-            let d2 = dx * dx + dy * dy;
-            longest2[l] = if d2 > longest2[l] { d2 } else { longest2[l] };
+            longest2[l] = lane_max(longest2[l], dx * dx + dy * dy);
         }
     }
     let mut margin = [0.0f32; LANES];
@@ -1877,7 +1890,7 @@ fn quads_in_lanes(c: &GroupCorners, quad: &[bool; LANES], r: &Raster, out: &mut 
     for f in 0..2 {
         // Per lane, bit `slot` set for the slots its span holds (at most `LANE_SPAN` ×
         // `LANE_SPAN` where busy), and the slots some lane holds.
-        const _: () = assert!(LANE_SPAN == 4 && 2 * SLOTS <= 32, "the masks below are written for 4 × 4 slots");
+        const _: () = assert!(2 * SLOTS <= 32, "both faces' slots are bits of one u32");
         let mut slots = [0u32; LANES];
         let [last_i, last_j] = &spans[f].last;
         for l in 0..LANES {
@@ -1885,10 +1898,10 @@ fn quads_in_lanes(c: &GroupCorners, quad: &[bool; LANES], r: &Raster, out: &mut 
             // One row of wi + 1 columns, shifted to each of the wj + 1 rows.
             let columns = (1u32 << (wi + 1).clamp(0, LANE_SPAN)) - 1;
             let rows = (wj + 1).clamp(0, LANE_SPAN);
-            let mask = (if rows >= 1 { columns } else { 0 })
-                | (if rows >= 2 { columns << 4 } else { 0 })
-                | (if rows >= 3 { columns << 8 } else { 0 })
-                | (if rows >= 4 { columns << 12 } else { 0 });
+            let mut mask = 0;
+            for row in 0..LANE_SPAN {
+                mask |= if rows > row { columns << (row * LANE_SPAN) } else { 0 };
+            }
             slots[l] = if busy[f][l] { mask } else { 0 };
         }
         let any = slots.iter().fold(0, |a, &s| a | s);
