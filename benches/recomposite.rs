@@ -5,9 +5,8 @@
 
 mod common;
 
-use common::{machine, time_ms, Rng};
+use common::{machine, streaming_floor, time_ms, Rng};
 use glam::Vec3;
-use rayon::prelude::*;
 use shapecomp::core::environments::{Environments, FitStats, ObjectEnvironment};
 use shapecomp::core::frame::{FrameInputs, NormalSpace, ShadingInput};
 use shapecomp::core::image::Image;
@@ -30,6 +29,25 @@ struct Passes {
     ao: Image,
     refl_occ: Image,
     alpha: Image,
+}
+
+impl Passes {
+    /// Every buffer recompositing may read, for the streaming floor.
+    fn floor_inputs(&self) -> [&Image; 11] {
+        [
+            &self.beauty,
+            &self.diffuse_light,
+            &self.diffuse_color,
+            &self.glossy_light,
+            &self.glossy_color,
+            &self.normal,
+            &self.modified,
+            &self.id,
+            &self.ao,
+            &self.refl_occ,
+            &self.alpha,
+        ]
+    }
 }
 
 fn passes() -> Passes {
@@ -92,33 +110,6 @@ fn environments() -> Environments {
     Environments::new(objects)
 }
 
-/// Reads every input sample once and writes 4 floats per pixel: the memory floor.
-fn streaming_floor(p: &Passes, out: &mut Image) {
-    let inputs: [&Image; 11] = [
-        &p.beauty,
-        &p.diffuse_light,
-        &p.diffuse_color,
-        &p.glossy_light,
-        &p.glossy_color,
-        &p.normal,
-        &p.modified,
-        &p.id,
-        &p.ao,
-        &p.refl_occ,
-        &p.alpha,
-    ];
-    out.data.par_chunks_mut(W * 4).enumerate().for_each(|(y, row)| {
-        row.fill(0.0);
-        for img in &inputs {
-            let c = img.channels;
-            let src = &img.data[y * W * c..(y + 1) * W * c];
-            for (o, px) in row.chunks_exact_mut(4).zip(src.chunks_exact(c)) {
-                o[0] += px.iter().sum::<f32>();
-            }
-        }
-    });
-}
-
 fn main() {
     let p = passes();
     let envs = environments();
@@ -138,12 +129,13 @@ fn main() {
     let mut out = Image::filled(W, H, 4, 0.0);
     let mut floor_out = Image::filled(W, H, 4, 0.0);
 
+    let inputs = p.floor_inputs();
     let runs = 31;
     let mut floor = Vec::new();
     let mut ours = Vec::new();
     // Interleave the two measurements so both see the same machine state.
     for _ in 0..if common::full_run() { 3 } else { 1 } {
-        floor.push(time_ms(runs, || streaming_floor(&p, &mut floor_out)).0);
+        floor.push(time_ms(runs, || streaming_floor(&inputs, &mut floor_out)).0);
         ours.push(
             time_ms(runs, || {
                 recomposite(&frame, &modified, &envs, &params, &mut out.view_mut()).expect("recomposite");

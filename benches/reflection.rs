@@ -19,9 +19,8 @@ mod common;
 #[path = "common/scenes.rs"]
 mod scenes;
 
-use common::{full_run, machine, time_ms, time_once, Quartiles, Rng};
+use common::{full_run, machine, per_pixel_floor, streaming_floor, time_ms, time_once, Quartiles, Rng};
 use glam::DVec3;
-use rayon::prelude::*;
 use scenes::{heightfield_rect, map_error, reshade_error, sphere, Lens, Scene};
 use shapecomp::core::environments::Environments;
 use shapecomp::core::frame::FrameInputs;
@@ -323,21 +322,6 @@ fn recompositing_map_sizes() {
     }
 }
 
-/// Reads every input sample recompositing may read once and writes 4 floats per pixel, in
-/// parallel rows: the memory floor.
-fn streaming_floor(inputs: &[&Image], out: &mut Image) {
-    out.data.par_chunks_mut(W * 4).enumerate().for_each(|(y, row)| {
-        row.fill(0.0);
-        for img in inputs {
-            let c = img.channels;
-            let src = &img.data[y * W * c..(y + 1) * W * c];
-            for (o, px) in row.chunks_exact_mut(4).zip(src.chunks_exact(c)) {
-                o[0] += px.iter().sum::<f32>();
-            }
-        }
-    });
-}
-
 fn recompositing() {
     let f = recomposite_frame();
     let frame = f.inputs();
@@ -365,14 +349,18 @@ fn recompositing() {
         })
     };
     let (mut floor, mut both, mut diffuse) = (Vec::new(), Vec::new(), Vec::new());
+    let mut per_pixel = Vec::new();
     for _ in 0..rounds {
         floor.push(time_once(&mut || streaming_floor(&inputs, &mut floor_out)));
+        per_pixel.push(time_once(&mut || per_pixel_floor(&inputs, &mut floor_out)));
         both.push(run(&envs));
         diffuse.push(run(&diffuse_only));
     }
     let ratios = |k: &[f64]| -> Vec<f64> { k.iter().zip(&floor).map(|(k, f)| k / f).collect() };
+    let r_per_pixel = Quartiles::of(ratios(&per_pixel));
     let (r_both, r_diffuse) = (Quartiles::of(ratios(&both)), Quartiles::of(ratios(&diffuse)));
     let (fl, b, d) = (Quartiles::of(floor).median, Quartiles::of(both).median, Quartiles::of(diffuse).median);
+    let pp = Quartiles::of(per_pixel).median;
     let mb = (W * H * (floats_in + 4) * 4) as f64 / 1e6;
     let refl: usize = report.per_id.iter().map(|p| p.reflection_reshaded).sum();
     let fallback: usize = report.per_id.iter().map(|p| p.reflection_fallback).sum();
@@ -391,6 +379,13 @@ fn recompositing() {
     println!("| kernel | median ms | GB/s | ratio to floor | quartiles of the ratio |");
     println!("|---|---:|---:|---:|---:|");
     println!("| streaming floor (read {floats_in} + write 4 floats/pixel) | {fl:.2} | {:.1} | 1.00 | |", mb / fl);
+    println!(
+        "| per-pixel floor of the tables before 2026-12-18 evening (see `per_pixel_floor`) | {pp:.2} | {:.1} | {:.2} | {:.2}–{:.2} |",
+        mb / pp,
+        r_per_pixel.median,
+        r_per_pixel.lower,
+        r_per_pixel.upper
+    );
     println!(
         "| recomposite, both terms reshaded | {b:.2} | {:.1} | {:.2} | {:.2}–{:.2} |",
         mb / b,

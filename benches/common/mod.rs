@@ -1,6 +1,9 @@
-//! Shared helpers of the bench binaries: a median timer, a small deterministic RNG, the machine.
+//! Shared helpers of the bench binaries: a median timer, a small deterministic RNG, the
+//! machine, and the memory-streaming floor that recompositing is measured against.
 #![allow(dead_code)]
 
+use rayon::prelude::*;
+use shapecomp::core::image::Image;
 use std::time::Instant;
 
 /// Whether the binary runs under `cargo bench` (which passes `--bench`); under `cargo test`
@@ -71,4 +74,59 @@ pub fn machine() -> String {
         })
         .unwrap_or_else(|| "unknown CPU".into());
     format!("{cpu}, {threads} threads")
+}
+
+/// Independent sums per row of the streaming floor: enough for the compiler to add whole
+/// vector registers without waiting on one another, so that the floor is bound by memory and
+/// not by its own additions.
+const FLOOR_LANES: usize = 16;
+
+/// The memory-streaming floor of a kernel that reads `inputs` and writes `out` in parallel
+/// rows: every input sample is read once and every output sample written once, with no
+/// more arithmetic than a sum in [`FLOOR_LANES`] independent lanes. On a machine whose
+/// caches hold the whole frame, a per-pixel sum over each image's channels (the floor's
+/// first form) was bound by its own additions at 6 GB/s where this one streams at
+/// twice that (BENCHMARKS.md).
+pub fn streaming_floor(inputs: &[&Image], out: &mut Image) {
+    let (w, c_out) = (out.width, out.channels);
+    out.data.par_chunks_mut(w * c_out).enumerate().for_each(|(y, row)| {
+        let mut acc = [0.0f32; FLOOR_LANES];
+        for img in inputs {
+            let c = img.channels;
+            let src = &img.data[y * w * c..(y + 1) * w * c];
+            let chunks = src.chunks_exact(FLOOR_LANES);
+            acc[0] += chunks.remainder().iter().sum::<f32>();
+            for chunk in chunks {
+                for (a, v) in acc.iter_mut().zip(chunk) {
+                    *a += v;
+                }
+            }
+        }
+        let mut out_chunks = row.chunks_exact_mut(FLOOR_LANES);
+        for o in &mut out_chunks {
+            o.copy_from_slice(&acc);
+        }
+        let rest = out_chunks.into_remainder();
+        let n = rest.len();
+        rest.copy_from_slice(&acc[..n]);
+    });
+}
+
+/// The floor as the tables before 2026-12-18 evening measured it: for each input, a sum
+/// over each pixel's channels added into the pixel's first output sample. It reads and
+/// writes the same bytes as [`streaming_floor`], but where the caches hold the whole frame
+/// its additions, not memory, set its speed; kept as a row so that those tables' ratios can
+/// be related to today's.
+pub fn per_pixel_floor(inputs: &[&Image], out: &mut Image) {
+    let (w, c_out) = (out.width, out.channels);
+    out.data.par_chunks_mut(w * c_out).enumerate().for_each(|(y, row)| {
+        row.fill(0.0);
+        for img in inputs {
+            let c = img.channels;
+            let src = &img.data[y * w * c..(y + 1) * w * c];
+            for (o, px) in row.chunks_exact_mut(c_out).zip(src.chunks_exact(c)) {
+                o[0] += px.iter().sum::<f32>();
+            }
+        }
+    });
 }
