@@ -18,12 +18,13 @@
 mod common;
 #[path = "common/scenes.rs"]
 mod scenes;
+#[path = "common/strips.rs"]
+mod strips;
 
-use common::{full_run, machine, per_pixel_floor, streaming_floor, time_ms, time_once, Quartiles, Rng};
+use common::{full_run, machine, per_pixel_floor, streaming_floor, time_ms, time_once, Quartiles};
 use glam::DVec3;
-use scenes::{heightfield_rect, map_error, reshade_error, sphere, Lens, Scene};
+use scenes::{map_error, reshade_error, sphere, Lens, Scene};
 use shapecomp::core::environments::Environments;
-use shapecomp::core::frame::FrameInputs;
 use shapecomp::core::image::Image;
 use shapecomp::core::recomposite::{recomposite, RecompositeParams};
 use shapecomp::core::reconstruct::{reconstruct, IdSelection, ReconstructOptions};
@@ -38,8 +39,7 @@ use shapecomp::core::reflection::regularize::{regularize, RegularizeOptions};
 use shapecomp::core::reflection::MapGeometry;
 use std::time::Instant;
 
-const W: usize = 1920;
-const H: usize = 1080;
+use strips::{strip_frame, H, W};
 
 /// Median wall time (ms) of `runs` calls of `f` on fresh inputs from `setup` (not timed),
 /// after one warm-up call; one call when not under `cargo bench`. Returns the last output.
@@ -214,71 +214,10 @@ fn partial_only() {
     );
 }
 
-/// The recompositing frame: four bumpy heightfield strips (ids 1–4) covering every pixel,
-/// with AO, reflection occlusion and alpha like `benches/recomposite.rs`.
-struct Frame {
-    scene: Scene,
-    modified: Image,
-    ao: Image,
-    refl_occ: Image,
-    alpha: Image,
-}
-
-fn recomposite_frame() -> Frame {
-    let pixel = 2.0 / H as f64;
-    let half_w = W as f64 * 0.5 * pixel;
-    let strip = 2.0 * half_w / 4.0;
-    let objects: Vec<(f32, scenes::Shape)> = (0..4)
-        .map(|k| {
-            let cx = -half_w + strip * (k as f64 + 0.5);
-            ((k + 1) as f32, heightfield_rect(-2.0, DVec3::new(cx, 0.0, 0.0), 0.5 * strip, 1.0))
-        })
-        .collect();
-    let scene = Scene::render(W, H, Lens::Orthographic { pixel }, &objects, DVec3::splat(0.3));
-    let modified = scene.embossed(0.7);
-    let mut rng = Rng(0x5eed);
-    let mut img = |lo: f32, hi: f32| {
-        let mut i = Image::filled(W, H, 1, 0.0);
-        i.data.iter_mut().for_each(|v| *v = lo + (hi - lo) * rng.next_f32());
-        i
-    };
-    let (ao, refl_occ) = (img(0.5, 1.0), img(0.5, 1.0));
-    Frame { scene, modified, ao, refl_occ, alpha: Image::filled(W, H, 1, 1.0) }
-}
-
-impl Frame {
-    /// The frame's passes as recompositing reads them.
-    fn inputs(&self) -> FrameInputs<'_> {
-        let mut frame = self.scene.frame(true);
-        frame.ao = Some(self.ao.view());
-        frame.reflection_occlusion = Some(self.refl_occ.view());
-        frame.alpha = Some(self.alpha.view());
-        frame
-    }
-
-    /// Every buffer recompositing may read, for the streaming floor.
-    fn floor_inputs(&self) -> [&Image; 11] {
-        let s = &self.scene;
-        [
-            &s.beauty,
-            &s.diffuse_light,
-            &s.albedo,
-            &s.reflection,
-            &s.white,
-            &s.normal,
-            &self.modified,
-            &s.id,
-            &self.ao,
-            &self.refl_occ,
-            &self.alpha,
-        ]
-    }
-}
-
 /// Recompositing both terms with the reflection maps forced to each size, alternated with
 /// the floor: what the maps' texel traffic costs.
 fn recompositing_map_sizes() {
-    let f = recomposite_frame();
+    let f = strip_frame();
     let frame = f.inputs();
     let inputs = f.floor_inputs();
     let params = RecompositeParams::default();
@@ -323,7 +262,7 @@ fn recompositing_map_sizes() {
 }
 
 fn recompositing() {
-    let f = recomposite_frame();
+    let f = strip_frame();
     let frame = f.inputs();
     let t = Instant::now();
     let (envs, _) = reconstruct(&frame, Some(&f.modified.view()), &all_ids(), &mut |_, _| {}).expect("reconstruct");

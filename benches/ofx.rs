@@ -1,0 +1,162 @@
+//! An interactive edit through the OpenFX Recomposite node: the plugin binary loaded by the
+//! test host of `tests/ofx_host/`, rendering a 1920 × 1080 frame of four objects (each
+//! with a reflection map, every pixel edited) whose environments it has already
+//! reconstructed and cached, as a host renders again after an edit parameter moved. Measured
+//! in turn with the memory-streaming floor of the clips it reads and with the library's
+//! recompositing of the same frame, so that the figures show what the node adds to the
+//! kernel (fetching the clips, the cache key, the edited ids, writing the output).
+//!
+//! Run: `cargo bench --bench ofx`. Under `cargo test` it checks, with one run each, that the
+//! node's output equals the library's.
+
+mod common;
+#[path = "../tests/ofx_host/host.rs"]
+mod host;
+#[path = "../tests/ofx_host/common.rs"]
+#[allow(unused_imports)]
+mod host_common;
+#[path = "common/scenes.rs"]
+mod scenes;
+#[path = "common/strips.rs"]
+mod strips;
+
+use common::{full_run, machine, streaming_floor, time_once, Quartiles};
+use host::{HostImage, Value, OUTPUT, PROGRESS_STARTS};
+use host_common::{
+    assert_same, connect_scene, describe, instance, last_error, render, rgba, set_param, Binary, Plugin,
+};
+use shapecomp::core::camera::Camera;
+use shapecomp::core::image::Image;
+use shapecomp::core::recomposite::{recomposite, RecompositeParams, DEFAULT_EPSILON};
+use shapecomp::core::reconstruct::{reconstruct, ReconstructOptions};
+use shapecomp::ofx::bindings::*;
+use std::ffi::CString;
+use std::sync::atomic::Ordering;
+use std::sync::{Arc, Mutex};
+use std::time::Instant;
+use strips::{strip_frame, H, W};
+
+/// The strip frame's camera: orthographic, looking down −z (the library's camera space).
+fn camera_json() -> String {
+    let identity: Vec<String> = (0..16).map(|k| if k % 5 == 0 { "1" } else { "0" }.to_string()).collect();
+    format!(
+        r#"{{"type": "orthographic", "width": {W}, "height": {H}, "ortho_scale": {}, "camera_to_world": [{}]}}"#,
+        2.0 * W as f64 / H as f64,
+        identity.join(", ")
+    )
+}
+
+/// The frame's passes as the float clips a Nuke-like host hands over.
+fn clips() -> host_common::Scene {
+    let f = strip_frame();
+    let s = &f.scene;
+    let mut diffuse = rgba(&s.diffuse_light, 1.0);
+    for (d, a) in diffuse.data.chunks_exact_mut(4).zip(s.albedo.data.chunks_exact(3)) {
+        d.iter_mut().zip(a).for_each(|(d, a)| *d *= a);
+    }
+    let clips = vec![
+        ("Source", s.beauty.clone()),
+        ("Diffuse", diffuse),
+        ("Albedo", rgba(&s.albedo, 1.0)),
+        ("Reflection", rgba(&s.reflection, 1.0)),
+        ("Normal", rgba(&s.normal, 0.0)),
+        ("ModifiedNormal", rgba(&f.modified, 0.0)),
+        ("ID", s.id.clone()),
+        ("AO", rgba(&f.ao, 1.0)),
+        ("ReflOcc", f.refl_occ.clone()),
+        ("Depth", s.depth.clone()),
+    ];
+    host_common::Scene { w: W, h: H, clips, camera_json: camera_json() }
+}
+
+/// Renders the whole frame into `out` (the host's output image, reused).
+fn render_into(p: &Plugin, inst: &host::Effect, out: &Arc<Mutex<HostImage>>) -> OfxStatus {
+    OUTPUT.with(|o| *o.borrow_mut() = Some(out.clone()));
+    let args = host_common::render_args([0, 0, W as i32, H as i32], 1.0);
+    let st = p.call(kOfxImageEffectActionRender, inst.handle(), Some(&args), None);
+    OUTPUT.with(|o| *o.borrow_mut() = None);
+    st
+}
+
+fn main() {
+    let scene = clips();
+    let camera_file = std::env::temp_dir().join(format!("shapecomp-bench-camera-{}.json", std::process::id()));
+    std::fs::write(&camera_file, &scene.camera_json).expect("camera file");
+
+    // The library on the same float clips (world-space normals, the same camera).
+    let alpha = scene.alpha();
+    let frame = scene.frame(&alpha, Camera::from_json(&scene.camera_json).expect("camera"), &[]);
+    let modified = scene.get("ModifiedNormal").expect("ModifiedNormal").view();
+    let t = Instant::now();
+    let (envs, _) =
+        reconstruct(&frame, Some(&modified), &ReconstructOptions::default(), &mut |_, _| {}).expect("reconstruct");
+    let t_reconstruct = t.elapsed().as_secs_f64() * 1e3;
+    let maps: Vec<String> =
+        envs.objects().iter().map(|o| o.reflection.as_ref().map_or(0, |r| r.size()).to_string()).collect();
+    // The node's ε parameter is in degrees (an f64); the library's in radians.
+    let params = RecompositeParams {
+        epsilon: ((f64::from(DEFAULT_EPSILON.to_degrees())) as f32).to_radians(),
+        ..RecompositeParams::default()
+    };
+    let mut library_out = Image::filled(W, H, 4, 0.0);
+    recomposite(&frame, &modified, &envs, &params, &mut library_out.view_mut()).expect("recomposite");
+    let want = host_common::samples(&library_out);
+    let mut run_library = || {
+        recomposite(&frame, &modified, &envs, &params, &mut library_out.view_mut()).expect("recomposite");
+    };
+
+    // The node: load, describe, instance, the clips connected, one render that
+    // reconstructs.
+    let binary = Binary::load("ofx_bench");
+    let p = binary.plugin("org.shapecomp.Recomposite");
+    let desc = describe(&p);
+    let inst = instance(&p, &desc);
+    set_param(&inst, "normalSpace", Value::Int(vec![1]));
+    set_param(&inst, "cameraFile", Value::Str(vec![CString::new(camera_file.to_str().expect("path")).expect("path")]));
+    connect_scene(&inst, &scene, false, &[]);
+    let starts = PROGRESS_STARTS.load(Ordering::SeqCst);
+    let t = Instant::now();
+    let (st, got) = render(&p, &inst, W, H, 1.0, false);
+    let t_first = t.elapsed().as_secs_f64() * 1e3;
+    assert_eq!(st, kOfxStatOK, "render failed: {}", last_error());
+    assert_same("the node against the library", &got, &want);
+    assert_eq!(PROGRESS_STARTS.load(Ordering::SeqCst), starts + 1, "one reconstruction");
+
+    let out = Arc::new(Mutex::new(HostImage::blank([0, 0, W as i32, H as i32], false)));
+    let inputs: Vec<&Image> = scene.clips.iter().map(|(_, img)| img).collect();
+    let floats_in: usize = inputs.iter().map(|i| i.channels).sum();
+    let mut floor_out = Image::filled(W, H, 4, 0.0);
+    let rounds = if full_run() { 31 } else { 1 };
+    let (mut floor, mut node, mut library) = (Vec::new(), Vec::new(), Vec::new());
+    for _ in 0..rounds {
+        floor.push(time_once(&mut || streaming_floor(&inputs, &mut floor_out)));
+        node.push(time_once(&mut || assert_eq!(render_into(&p, &inst, &out), kOfxStatOK, "{}", last_error())));
+        library.push(time_once(&mut run_library));
+    }
+    assert_eq!(PROGRESS_STARTS.load(Ordering::SeqCst), starts + 1, "the renders after the first hit the cache");
+    assert_same("a cached render", &out.lock().unwrap().to_top_down(), &want);
+    std::fs::remove_file(&camera_file).ok();
+
+    let ratios = |k: &[f64]| -> Vec<f64> { k.iter().zip(&floor).map(|(k, f)| k / f).collect() };
+    let (r_node, r_library) = (Quartiles::of(ratios(&node)), Quartiles::of(ratios(&library)));
+    let (fl, n, l) = (Quartiles::of(floor).median, Quartiles::of(node).median, Quartiles::of(library).median);
+    let mb = (W * H * (floats_in + 4) * 4) as f64 / 1e6;
+    println!("machine: {}", machine());
+    println!(
+        "\n### An interactive edit through the Recomposite node, 1920×1080, 4 objects with reflection maps \
+         ({} texels per face), every pixel edited\n",
+        maps.join(", ")
+    );
+    println!(
+        "First render (reconstruct + recomposite) {t_first:.0} ms (the library's reconstruction {t_reconstruct:.0} ms); \
+         {rounds} rounds of one run of each kernel in turn, cached; ratios are the medians (quartiles) of each round's.\n"
+    );
+    println!("| kernel | median ms | GB/s | ratio to floor | quartiles of the ratio |");
+    println!("|---|---:|---:|---:|---:|");
+    println!("| streaming floor (read {floats_in} + write 4 floats/pixel) | {fl:.2} | {:.1} | 1.00 | |", mb / fl);
+    let row = |what: &str, t: f64, q: &Quartiles| {
+        println!("| {what} | {t:.2} | {:.1} | {:.2} | {:.2}–{:.2} |", mb / t, q.median, q.lower, q.upper)
+    };
+    row("Recomposite node render, environments cached", n, &r_node);
+    row("the library's recompositing of the same frame", l, &r_library);
+}
