@@ -96,15 +96,19 @@ pub fn edited_ids(frame: &FrameInputs, modified: &ImageView) -> Result<Vec<f32>>
         .into_par_iter()
         .map(|y| {
             let mut set = BTreeSet::new();
-            let (n_row, m_row) = (frame.normal.row(y), modified.row(y));
+            let (n_row, m_row, ids) = (frame.normal.row(y), modified.row(y), frame.id_row(y));
             let (nc, mc) = (frame.normal.channels(), modified.channels());
+            // Objects come in runs along a row: the set is only searched when the id changes.
+            let mut last = None;
             for x in 0..frame.width() {
                 let n = &n_row[x * nc..x * nc + 3];
-                if n == &m_row[x * mc..x * mc + 3] || decoder.decode(n).is_err() {
+                if n == &m_row[x * mc..x * mc + 3] {
                     continue;
                 }
-                if let Some(id) = frame.id_at(x, y) {
+                let Some(id) = ids.at(x) else { continue };
+                if last != Some(id.to_bits()) && decoder.decode(n).is_ok() {
                     set.insert(id.to_bits());
+                    last = Some(id.to_bits());
                 }
             }
             set
@@ -374,6 +378,8 @@ pub fn coverage_regularization_gain(coverage: f64) -> f64 {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::core::frame::ShadingInput;
+    use crate::core::image::Image;
 
     #[test]
     fn coverage_tells_a_plane_from_a_sphere_and_ignores_stray_normals() {
@@ -400,5 +406,37 @@ mod tests {
         assert_eq!(coverage_regularization_gain(c_sphere), 1.0);
         assert!(coverage_regularization_gain(c_plane) > 500.0);
         assert!(coverage_regularization_gain(0.0).is_finite());
+    }
+
+    #[test]
+    fn edited_ids_are_the_ids_of_changed_usable_normals() {
+        // Two rows of six pixels facing the camera; the ids come in runs.
+        let (w, h) = (6, 2);
+        let ids = [1.0, 1.0, 2.0, 2.0, f32::NAN, 3.0, 3.0, 3.0, 3.0, 4.0, 4.0, -0.0];
+        let mut normal = Image::filled(w, h, 3, 0.0);
+        for k in 0..w * h {
+            normal.data[3 * k + 2] = 1.0;
+        }
+        // Pixel (0, 1) (id 3) has no usable normal.
+        normal.data[3 * 6 + 2] = 0.0;
+        let mut modified = normal.clone();
+        // Changed: (1, 0) id 1; (4, 0) no id; (0, 1) id 3 but unusable, then (1, 1) id 3;
+        // (5, 1) id −0, the same surface as 0. Unchanged: ids 2 and 4.
+        for k in [1, 4, 6, 7, 11] {
+            modified.data[3 * k] = 0.5;
+        }
+        let id = Image { data: ids.to_vec(), width: w, height: h, channels: 1 };
+        let (beauty, shading) = (Image::filled(w, h, 3, 0.5), Image::filled(w, h, 3, 0.5));
+        let mut frame = FrameInputs::new(
+            beauty.view(),
+            ShadingInput::Total { shading: shading.view(), color: None },
+            normal.view(),
+        );
+        frame.id = Some(id.view());
+        assert_eq!(edited_ids(&frame, &modified.view()).unwrap(), vec![0.0, 1.0, 3.0]);
+        // Only the unusable pixel of id 3 changed: id 3 is not edited.
+        let mut only_unusable = normal.clone();
+        only_unusable.data[3 * 6] = 0.5;
+        assert_eq!(edited_ids(&frame, &only_unusable.view()).unwrap(), Vec::<f32>::new());
     }
 }

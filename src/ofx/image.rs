@@ -114,17 +114,25 @@ pub fn write_output(effect: Effect, time: f64, in_args: PropSet, frame: OfxRectI
     let ob = ol.bounds;
     let fb = frame;
     let mut ov = view_mut(&mut out, &ol)?;
+    // The window's columns and rows in the output, the part of them `result` covers, and
+    // zeros elsewhere; rows in parallel.
     let (x1, x2) = (wx1.max(ob.x1), wx2.min(ob.x2));
-    for y in wy1.max(ob.y1)..wy2.min(ob.y2) {
-        let orow = ov.row_mut((ob.y2 - 1 - y) as usize);
-        for x in x1..x2 {
-            let o = &mut orow[(x - ob.x1) as usize * 4..][..4];
-            if (fb.x1..fb.x2).contains(&x) && (fb.y1..fb.y2).contains(&y) {
-                o.copy_from_slice(result.pixel((x - fb.x1) as usize, (fb.y2 - 1 - y) as usize));
-            } else {
-                o.fill(0.0);
-            }
+    let (y1, y2) = (wy1.max(ob.y1), wy2.min(ob.y2));
+    let (cx1, cx2) = (x1.max(fb.x1), x2.min(fb.x2).max(x1.max(fb.x1)));
+    let at = |x: i32| (x - ob.x1) as usize * 4;
+    ov.par_rows_mut(|row, orow| {
+        let y = ob.y2 - 1 - row as i32;
+        if !(y1..y2).contains(&y) || x1 >= x2 {
+            return;
         }
-    }
+        if !(fb.y1..fb.y2).contains(&y) || cx1 >= cx2 {
+            orow[at(x1)..at(x2)].fill(0.0);
+            return;
+        }
+        orow[at(x1)..at(cx1)].fill(0.0);
+        let r0 = ((fb.y2 - 1 - y) as usize * result.width + (cx1 - fb.x1) as usize) * 4;
+        orow[at(cx1)..at(cx2)].copy_from_slice(&result.data[r0..r0 + (cx2 - cx1) as usize * 4]);
+        orow[at(cx2)..at(x2)].fill(0.0);
+    });
     Ok(())
 }

@@ -643,11 +643,10 @@ pub fn source_alpha(src: &ImageView) -> Option<Image> {
     }
     let (w, h) = (src.width(), src.height());
     let mut a = Image::filled(w, h, 1, 0.0);
-    let mut v = a.view_mut();
-    for y in 0..h {
-        let row = src.row(y);
-        v.row_mut(y).iter_mut().enumerate().for_each(|(x, o)| *o = row[x * 4 + 3]);
-    }
+    a.data.par_chunks_mut(w.max(1)).enumerate().for_each(|(y, out)| {
+        let c = src.channels();
+        out.iter_mut().zip(src.row(y).chunks_exact(c)).for_each(|(o, px)| *o = px[3]);
+    });
     Some(a)
 }
 
@@ -680,18 +679,32 @@ pub fn frame<'a>(
 
 // ---- cache key -------------------------------------------------------------------------
 
+/// Independent hash states per row of [`hash_view`]: the multiplications of one state wait
+/// on each other, those of different states overlap, so that hashing runs at memory speed
+/// (one state hashed a 1080p frame's passes at ~4 GB/s; BENCHMARKS.md).
+const HASH_LANES: usize = 8;
+
 /// A 64-bit hash of sample bits: rows hashed in parallel, combined in row order (the same
-/// value whatever the thread count). Not cryptographic: it tells frames apart.
+/// value whatever the thread count). Each row is hashed in [`HASH_LANES`] states, two
+/// samples per step; every step of a state is a bijection, so that changing one sample
+/// changes its state. Not cryptographic: it tells frames apart.
 pub fn hash_view(v: &ImageView) -> u64 {
     const K: u64 = 0x9E37_79B9_7F4A_7C15;
+    let step = |h: u64, x: u64| (h ^ x).wrapping_mul(K).rotate_left(29);
     let rows: Vec<u64> = (0..v.height())
         .into_par_iter()
         .map(|y| {
-            let mut h = (y as u64).wrapping_mul(K) ^ 0x51_7CC1_B727_220A;
-            for s in v.row(y) {
-                h = (h ^ u64::from(s.to_bits())).wrapping_mul(K).rotate_left(29);
+            let mut h: [u64; HASH_LANES] =
+                std::array::from_fn(|l| ((y * HASH_LANES + l) as u64).wrapping_mul(K) ^ 0x51_7CC1_B727_220A);
+            let row = v.row(y);
+            let mut pairs = row.chunks_exact(2 * HASH_LANES);
+            for c in &mut pairs {
+                for (l, h) in h.iter_mut().enumerate() {
+                    *h = step(*h, u64::from(c[2 * l].to_bits()) | (u64::from(c[2 * l + 1].to_bits()) << 32));
+                }
             }
-            h
+            let rest = pairs.remainder().iter().fold(h[0], |h, s| step(h, u64::from(s.to_bits())));
+            h[1..].iter().fold(step(rest, row.len() as u64), |a, &h| step(a, h))
         })
         .collect();
     rows.iter().fold(v.width() as u64 ^ ((v.channels() as u64) << 32), |h, r| (h ^ r).wrapping_mul(K).rotate_left(31))
@@ -900,11 +913,26 @@ mod tests {
 
     #[test]
     fn hashes_tell_frames_apart_and_ignore_threads() {
+        // Rows of 7 × 4 samples: one step of every state, then the remainder of 12 samples.
         let a = Image::filled(7, 5, 4, 0.5);
-        let mut b = a.clone();
-        b.pixel_mut(3, 2)[1] = 0.25;
-        assert_ne!(hash_view(&a.view()), hash_view(&b.view()));
         let pool = rayon::ThreadPoolBuilder::new().num_threads(1).build().unwrap();
         assert_eq!(pool.install(|| hash_view(&a.view())), hash_view(&a.view()));
+        // One sample changed anywhere (any state, either half of a pair, the remainder, any
+        // row) changes the hash; so does moving a value to another sample.
+        let h = hash_view(&a.view());
+        for y in 0..5 {
+            for k in 0..28 {
+                let mut b = a.clone();
+                b.pixel_mut(k / 4, y)[k % 4] = 0.25;
+                assert_ne!(hash_view(&b.view()), h, "sample {k} of row {y}");
+            }
+        }
+        let (mut b, mut c) = (a.clone(), a.clone());
+        b.pixel_mut(0, 0)[0] = 0.25;
+        c.pixel_mut(0, 0)[1] = 0.25;
+        assert_ne!(hash_view(&b.view()), hash_view(&c.view()));
+        // The same samples in another shape.
+        assert_ne!(hash_view(&Image::filled(5, 7, 4, 0.5).view()), h);
+        assert_ne!(hash_view(&Image::filled(14, 5, 2, 0.5).view()), h);
     }
 }
