@@ -102,6 +102,32 @@ pub fn view_mut<'a>(img: &'a mut Image, l: &HostLayout) -> OfxResult<ImageViewMu
     unsafe { d.view_mut(&img.clip, &[]) }.map_err(|e| OfxError::failed(e.to_string()))
 }
 
+/// Runs `fill` on the output image itself when the render window and the output image are
+/// both exactly `frame` (RGBA), so that a full-frame render writes its pixels once instead
+/// of into a buffer copied out afterwards. Returns `false`, having written nothing, when
+/// they are not; the caller then renders into a buffer for [`write_output`].
+pub fn fill_output_frame(
+    effect: Effect,
+    time: f64,
+    in_args: PropSet,
+    frame: OfxRectI,
+    fill: impl FnOnce(&mut ImageViewMut) -> OfxResult<()>,
+) -> OfxResult<bool> {
+    let [x1, y1, x2, y2] = in_args.get_ints::<4>(kOfxImageEffectPropRenderWindow)?;
+    if (OfxRectI { x1, y1, x2, y2 }) != frame {
+        return Ok(false);
+    }
+    let out_clip = effect.clip(kOfxImageEffectOutputClipName)?;
+    let mut out = out_clip.image(time)?.ok_or_else(|| OfxError::failed("the host gave no output image"))?;
+    let ol = layout(&out)?;
+    if ol.channels != 4 || ol.bounds != frame {
+        return Ok(false);
+    }
+    let mut ov = view_mut(&mut out, &ol)?;
+    fill(&mut ov)?;
+    Ok(true)
+}
+
 /// Writes the render window of `result` (covering `frame`) into the output image.
 pub fn write_output(effect: Effect, time: f64, in_args: PropSet, frame: OfxRectI, result: &Pixels) -> OfxResult<()> {
     let [wx1, wy1, wx2, wy2] = in_args.get_ints::<4>(kOfxImageEffectPropRenderWindow)?;

@@ -46,7 +46,7 @@
 use super::atlas;
 use super::bindings::*;
 use super::dispatch::{Args, Plugin, Reply};
-use super::image::{layout, view, write_output};
+use super::image::{fill_output_frame, layout, view, write_output};
 use super::passes::{
     self, check_changed_reconstruction_param, define_choice, define_double, define_int, define_pass_clips,
     define_reconstruct_params, describe_effect, fetch, reconstruct_ids, reconstruction_key, selected_ids, source_alpha,
@@ -55,7 +55,7 @@ use super::passes::{
 use super::suites::{Effect, OfxError, OfxResult, PropSet};
 use super::views::{render_view, View, VIEW_OPTIONS};
 use crate::core::environments::Environments;
-use crate::core::recomposite::{Composition, RecompositeParams, DEFAULT_EPSILON};
+use crate::core::recomposite::{recomposite, Composition, RecompositeParams, DEFAULT_EPSILON};
 use crate::core::reconstruct::{edited_ids, IdSelection};
 use std::ffi::CStr;
 use std::sync::Arc;
@@ -180,6 +180,15 @@ fn render(inst: &Instance, a: &Args) -> OfxResult<()> {
     };
     if effect.aborted() {
         return Ok(());
+    }
+    if params.view == View::Result {
+        let filled = fill_output_frame(effect, time, in_args, fetched.frame, |out| {
+            recomposite(&frame, &modified, &envs, &params.recomposite, out)?;
+            Ok(())
+        })?;
+        if filled {
+            return Ok(());
+        }
     }
     let result = render_view(params.view, &frame, &modified, &envs, &params.recomposite, params.view_id)?;
     write_output(effect, time, in_args, fetched.frame, &result)
