@@ -278,6 +278,12 @@ fn recompositing() {
     let mut out = Image::filled(W, H, 4, 0.0);
     let mut floor_out = Image::filled(W, H, 4, 0.0);
     let report = recomposite(&frame, &f.modified.view(), &envs, &params, &mut out.view_mut()).expect("recomposite");
+    // FNV-1a over the output's bits, so that two binaries can be checked to give the same
+    // reconstruction and recompositing.
+    let fingerprint = out
+        .data
+        .iter()
+        .fold(0xcbf2_9ce4_8422_2325u64, |h, v| (h ^ u64::from(v.to_bits())).wrapping_mul(0x100_0000_01b3));
 
     // One run of each kernel in turn, so that each ratio compares runs of the same moment:
     // this machine's speed drifts by up to 2× within minutes.
@@ -309,7 +315,8 @@ fn recompositing() {
         maps.join(", ")
     );
     println!(
-        "{} px reshaded, {refl} with a reflection map, of which {fallback} with reflection confidence < 1.\n",
+        "{} px reshaded, {refl} with a reflection map, of which {fallback} with reflection confidence < 1; \
+         output fingerprint {fingerprint:016x}.\n",
         report.reshaded
     );
     println!(

@@ -242,7 +242,7 @@ pub(super) const CORNERS: [(usize, usize); 4] = [(0, 0), (1, 0), (1, 1), (0, 1)]
 
 /// A polygon of the pixel grid: block origin (in the object's box) and which corners it
 /// uses (`omit` = 4 for a quad, else the corner left out of a triangle).
-#[derive(Debug, Clone, Copy)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub(super) struct PolygonRef {
     pub(super) x: u32,
     pub(super) y: u32,
@@ -2172,18 +2172,25 @@ fn merge_face(
     known: &mut [bool],
 ) -> usize {
     let base = face as usize * r.geometry.face_len();
-    let mut repeated = Vec::new();
+    // Per face texel: 0 unknown, 1 known once, 2 covered again.
+    let mut covered = vec![0u8; r.geometry.face_len()];
     let mut count = 0;
-    for t in chunks.iter().flat_map(|c| &c.contributions[face as usize]) {
-        let k = t.texel as usize - base;
-        if known[k] {
-            repeated.push(k);
-        } else {
-            known[k] = true;
-            values[k] = t.value;
-            positions[k] = t.pos;
-            count += 1;
+    for c in chunks {
+        for t in &c.contributions[face as usize] {
+            let k = t.texel as usize - base;
+            if covered[k] == 0 {
+                covered[k] = 1;
+                values[k] = t.value;
+                positions[k] = t.pos;
+                count += 1;
+            } else {
+                covered[k] = 2;
+            }
         }
+    }
+    let repeated: Vec<usize> = (0..covered.len()).filter(|&k| covered[k] == 2).collect();
+    for (k, known) in known.iter_mut().enumerate() {
+        *known = covered[k] != 0;
     }
     if !repeated.is_empty() {
         blend_repeated(r, opts, chunks, face, repeated, values, positions);
@@ -2191,44 +2198,68 @@ fn merge_face(
     count
 }
 
+/// Contributions to repeated texels per task of [`blend_repeated`]'s parallel part: fixed,
+/// so that the tasks do not depend on the thread count.
+const BLEND_TASK: usize = 4096;
+
 /// Eq. 5.2 at the texels of `face` that more than one polygon covers (`repeated`, indices
-/// in the face): Σ w_k·R_k / Σ w_k, summed in polygon order in f64, with each polygon's
-/// weight and interpolation recomputed.
+/// in the face, ascending): Σ w_k·R_k / Σ w_k, summed in polygon order in f64, with each polygon's
+/// weight and interpolation recomputed. The terms w_k·R_k are computed in parallel (one
+/// polygon built once for its run of consecutive contributions), then summed in polygon
+/// order on one thread, so that the sums are those of a single pass.
 fn blend_repeated(
     r: &Raster,
     opts: &PartialOptions,
     chunks: &[Chunk],
     face: Face,
-    mut repeated: Vec<usize>,
+    repeated: Vec<usize>,
     values: &mut [Vec3],
     positions: &mut [Vec2],
 ) {
     let (px, g) = (r.px, &r.geometry);
     let base = face as usize * g.face_len();
-    repeated.sort_unstable();
-    repeated.dedup();
-    let mut is_repeated = vec![false; g.face_len()];
-    for &k in &repeated {
-        is_repeated[k] = true;
+    // Per face texel: its slot among the repeated texels, or none.
+    let mut slot_of = vec![u32::MAX; g.face_len()];
+    for (slot, &k) in repeated.iter().enumerate() {
+        slot_of[k] = slot as u32;
     }
+    let slot_of = &slot_of;
+    // The contributions to repeated texels, in polygon order.
+    let mut mine: Vec<&Contribution> = Vec::new();
+    for c in chunks {
+        mine.extend(c.contributions[face as usize].iter().filter(|t| slot_of[t.texel as usize - base] != u32::MAX));
+    }
+    // Per contribution: its texel's slot and (w, w·R, w·x), or none where it adds nothing.
+    type Term = Option<(u32, f64, DVec3, DVec2)>;
+    let terms: Vec<Term> = mine
+        .par_chunks(BLEND_TASK)
+        .flat_map_iter(|task| {
+            let mut last: Option<(PolygonRef, Option<(Polygon, f64)>)> = None;
+            task.iter().map(move |t| {
+                let same = last.as_ref().is_some_and(|(p, _)| *p == t.polygon);
+                if !same {
+                    let poly = Polygon::new(px, t.polygon, opts).map(|p| {
+                        let w = p.weight(opts.eta);
+                        (p, w)
+                    });
+                    last = Some((t.polygon, poly));
+                }
+                let (poly, w) = last.as_ref().and_then(|(_, p)| p.as_ref())?;
+                let (_, i, j) = g.texel(t.texel as usize);
+                let q = texel_rectified(g, face, i, j)?;
+                let lambda = poly.coordinates(q)?;
+                let (value, pos) = poly.blend(px, &lambda);
+                Some((slot_of[t.texel as usize - base], *w, value * *w, pos * *w))
+            })
+        })
+        .collect();
     // Per repeated texel: Σw, Σw·R, Σw·x.
     let mut acc = vec![(0.0f64, DVec3::ZERO, DVec2::ZERO); repeated.len()];
-    for t in chunks.iter().flat_map(|c| &c.contributions[face as usize]) {
-        let k = t.texel as usize - base;
-        if !is_repeated[k] {
-            continue;
-        }
-        let Ok(slot) = repeated.binary_search(&k) else { continue };
-        let (_, i, j) = g.texel(t.texel as usize);
-        let Some(poly) = Polygon::new(px, t.polygon, opts) else { continue };
-        let Some(q) = texel_rectified(g, face, i, j) else { continue };
-        let Some(lambda) = poly.coordinates(q) else { continue };
-        let (value, pos) = poly.blend(px, &lambda);
-        let w = poly.weight(opts.eta);
-        let a = &mut acc[slot];
+    for &(slot, w, value, pos) in terms.iter().flatten() {
+        let a = &mut acc[slot as usize];
         a.0 += w;
-        a.1 += value * w;
-        a.2 += pos * w;
+        a.1 += value;
+        a.2 += pos;
     }
     for (&k, a) in repeated.iter().zip(&acc) {
         if a.0 > 0.0 {
