@@ -75,8 +75,9 @@
 //! The polygons are visited in pixel order by fixed chunks of block rows, in parallel, and
 //! each chunk lists its texels' interpolated values in that order. A texel covered once
 //! takes its polygon's value (Eq. 5.2 with one term: the weight cancels); texels covered more
-//! than once are blended with the weights afterwards, in polygon order. The map is the same
-//! whatever the thread count.
+//! than once are blended afterwards, in polygon order: Σ w_k R_k / Σ w_k in f64 over the
+//! listed values, with each polygon's weight (1 − θmax/π)^η computed in f64 once. The map is
+//! the same whatever the thread count.
 
 pub use super::gather::gather_object;
 use super::map::{Face, MapGeometry, SphereMap};
@@ -302,7 +303,9 @@ pub(super) struct Polygon {
     /// Corner rectified normals · centre (for spherical barycentric coordinates).
     corner_dot: [f64; 4],
     /// Smallest dot product between two corners (the cosine of the polygon's largest
-    /// angle θ, before clamping).
+    /// angle θ, before clamping). Only the tests' reference reads it: the reconstruction
+    /// takes the weight from [`Polygon::weight_of`].
+    #[cfg_attr(not(test), allow(dead_code))]
     min_dot: f64,
     /// Front-face coordinates of the corners (gnomonic about z).
     pub(super) g: [DVec2; 4],
@@ -316,6 +319,7 @@ const COS_BAND: f64 = 1e-9;
 impl Polygon {
     /// The polygon `p` of `px`, or `None` if it is larger than the size limit, a corner is
     /// not usable or its weight vanishes.
+    #[cfg(test)]
     pub(super) fn new(px: &ObjectPixels, p: PolygonRef, opts: &PartialOptions) -> Option<Polygon> {
         let (corners, count) = corner_indices(px, p);
         let mut n = [DVec3::ZERO; 4];
@@ -326,6 +330,21 @@ impl Polygon {
         }
         let limits = SizeLimits::new(opts);
         Polygon::from_normals(px, p, corners, count, &n, &g, &limits)
+    }
+
+    /// The weight of polygon `p` as [`Polygon::weight`] gives it for [`Polygon::new`]'s
+    /// polygon, and `None` where that is `None`, without building the polygon.
+    fn weight_of(px: &ObjectPixels, p: PolygonRef, limits: &SizeLimits, eta: f32) -> Option<f64> {
+        let (corners, count) = corner_indices(px, p);
+        let mut n = [DVec3::ZERO; 4];
+        for k in 0..count {
+            n[k] = px.rectified[corners[k]]?.as_dvec3().normalize();
+        }
+        let min_dot = smallest_dot(&n[..count]);
+        if !limits.within(min_dot) || !limits.weight_is_positive(min_dot) {
+            return None;
+        }
+        Some(polygon_weight(min_dot, eta))
     }
 
     /// The polygon with corner indices `corners[..count]`, unit rectified normals `n` and
@@ -369,8 +388,9 @@ impl Polygon {
     }
 
     /// The weight `(1 − θ/π)^η` of Eq. 5.2.
+    #[cfg(test)]
     pub(super) fn weight(&self, eta: f32) -> f64 {
-        (1.0 - self.min_dot.clamp(-1.0, 1.0).acos() / std::f64::consts::PI).powf(eta as f64)
+        polygon_weight(self.min_dot, eta)
     }
 
     /// The value and image position blended with the interpolation weights `lambda`.
@@ -666,6 +686,12 @@ impl SizeLimits {
         }
         (1.0 - d.acos() / std::f64::consts::PI).powf(self.eta as f64) > 0.0
     }
+}
+
+/// The weight (1 − θmax/π)^η of a polygon whose corners' smallest dot product is `min_dot`
+/// (Eq. 5.2).
+fn polygon_weight(min_dot: f64, eta: f32) -> f64 {
+    (1.0 - min_dot.clamp(-1.0, 1.0).acos() / std::f64::consts::PI).powf(eta as f64)
 }
 
 /// Smallest dot product between two of the unit vectors (1 for fewer than two), in the
@@ -1130,7 +1156,7 @@ struct FastLimits {
 
 /// One texel's share of one polygon, in polygon order: the interpolated value and image
 /// position (rounded to f32), and the polygon, so that texels covered more than once can be
-/// blended exactly (Eq. 5.2) afterwards.
+/// blended with the polygons' weights (Eq. 5.2) afterwards.
 #[derive(Debug, Clone, Copy)]
 struct Contribution {
     texel: u32,
@@ -2198,15 +2224,15 @@ fn merge_face(
     count
 }
 
-/// Contributions to repeated texels per task of [`blend_repeated`]'s parallel part: fixed,
+/// Contributions to repeated texels per task of [`blend_repeated`]'s weights: fixed,
 /// so that the tasks do not depend on the thread count.
 const BLEND_TASK: usize = 4096;
 
 /// Eq. 5.2 at the texels of `face` that more than one polygon covers (`repeated`, indices
-/// in the face, ascending): Σ w_k·R_k / Σ w_k, summed in polygon order in f64, with each polygon's
-/// weight and interpolation recomputed. The terms w_k·R_k are computed in parallel (one
-/// polygon built once for its run of consecutive contributions), then summed in polygon
-/// order on one thread, so that the sums are those of a single pass.
+/// in the face, ascending): Σ w_k·R_k / Σ w_k over the contributions (their interpolated
+/// value and position), summed in polygon order in f64. The weights are computed in
+/// parallel (once per polygon for its run of consecutive contributions), then the sums are
+/// made in polygon order on one thread, so that they are those of a single pass.
 fn blend_repeated(
     r: &Raster,
     opts: &PartialOptions,
@@ -2229,37 +2255,29 @@ fn blend_repeated(
     for c in chunks {
         mine.extend(c.contributions[face as usize].iter().filter(|t| slot_of[t.texel as usize - base] != u32::MAX));
     }
-    // Per contribution: its texel's slot and (w, w·R, w·x), or none where it adds nothing.
-    type Term = Option<(u32, f64, DVec3, DVec2)>;
-    let terms: Vec<Term> = mine
+    // Per contribution: its weight, or none where its polygon has none.
+    let weights: Vec<Option<f64>> = mine
         .par_chunks(BLEND_TASK)
         .flat_map_iter(|task| {
-            let mut last: Option<(PolygonRef, Option<(Polygon, f64)>)> = None;
-            task.iter().map(move |t| {
-                let same = last.as_ref().is_some_and(|(p, _)| *p == t.polygon);
-                if !same {
-                    let poly = Polygon::new(px, t.polygon, opts).map(|p| {
-                        let w = p.weight(opts.eta);
-                        (p, w)
-                    });
-                    last = Some((t.polygon, poly));
+            let mut last: Option<(PolygonRef, Option<f64>)> = None;
+            task.iter().map(move |t| match last {
+                Some((p, w)) if p == t.polygon => w,
+                _ => {
+                    let w = Polygon::weight_of(px, t.polygon, &r.limits, opts.eta);
+                    last = Some((t.polygon, w));
+                    w
                 }
-                let (poly, w) = last.as_ref().and_then(|(_, p)| p.as_ref())?;
-                let (_, i, j) = g.texel(t.texel as usize);
-                let q = texel_rectified(g, face, i, j)?;
-                let lambda = poly.coordinates(q)?;
-                let (value, pos) = poly.blend(px, &lambda);
-                Some((slot_of[t.texel as usize - base], *w, value * *w, pos * *w))
             })
         })
         .collect();
     // Per repeated texel: Σw, Σw·R, Σw·x.
     let mut acc = vec![(0.0f64, DVec3::ZERO, DVec2::ZERO); repeated.len()];
-    for &(slot, w, value, pos) in terms.iter().flatten() {
-        let a = &mut acc[slot as usize];
+    for (t, w) in mine.iter().zip(&weights) {
+        let Some(w) = *w else { continue };
+        let a = &mut acc[slot_of[t.texel as usize - base] as usize];
         a.0 += w;
-        a.1 += value;
-        a.2 += pos;
+        a.1 += t.value.as_dvec3() * w;
+        a.2 += t.pos.as_dvec2() * w;
     }
     for (&k, a) in repeated.iter().zip(&acc) {
         if a.0 > 0.0 {
