@@ -20,6 +20,7 @@
 
 use super::map::{Face, MapGeometry, SphereMap};
 use glam::Vec3;
+use rayon::prelude::*;
 
 /// Upper bound on propagation rounds (each a forward and a backward pass plus a seam
 /// exchange); the loop stops as soon as a round changes nothing.
@@ -57,7 +58,7 @@ pub fn distance_to_known(geometry: &MapGeometry, known: &[bool]) -> SphereMap<f3
             break;
         }
     }
-    let texels = best.iter().map(|&c| c.clamp(-1.0, 1.0).acos()).collect();
+    let texels = best.par_iter().map(|&c| c.clamp(-1.0, 1.0).acos()).collect();
     SphereMap::from_texels(g, texels).expect("one value per texel")
 }
 
@@ -67,6 +68,11 @@ fn propagate(g: &MapGeometry, face: Face, seed: &mut [Vec3], best: &mut [f32]) -
     let mut changed = false;
     let mut visit = |i: isize, j: isize, offsets: &[(isize, isize)]| {
         let p = (j * s + i) as usize;
+        // A known texel is its own nearest (cosine 1): no other texel's direction, at least
+        // a texel angle away, can come closer.
+        if best[p] >= 1.0 {
+            return;
+        }
         let mut d: Option<Vec3> = None;
         for &(di, dj) in offsets {
             let (ni, nj) = (i + di, j + dj);
