@@ -332,8 +332,9 @@ impl Polygon {
         Polygon::from_normals(px, p, corners, count, &n, &g, &limits)
     }
 
-    /// The weight of polygon `p` as [`Polygon::weight`] gives it for [`Polygon::new`]'s
-    /// polygon, and `None` where that is `None`, without building the polygon.
+    /// The weight (1 − θmax/π)^η of polygon `p`, and `None` where the polygon is too large,
+    /// has an unusable corner or a vanishing weight (where the tests' `Polygon::new` gives
+    /// none), without building the polygon.
     fn weight_of(px: &ObjectPixels, p: PolygonRef, limits: &SizeLimits, eta: f32) -> Option<f64> {
         let (corners, count) = corner_indices(px, p);
         let mut n = [DVec3::ZERO; 4];
