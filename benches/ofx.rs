@@ -23,11 +23,12 @@ mod strips;
 use common::{full_run, machine, streaming_floor, time_once, Quartiles};
 use host::{HostImage, Value, OUTPUT, PROGRESS_STARTS};
 use host_common::{
-    assert_same, connect_scene, describe, instance, last_error, render, rgba, set_param, Binary, Plugin,
+    assert_same, connect_scene, describe, instance, last_error, node_default_epsilon, render, rgba, set_param, Binary,
+    Plugin,
 };
 use shapecomp::core::camera::Camera;
 use shapecomp::core::image::Image;
-use shapecomp::core::recomposite::{recomposite, RecompositeParams, DEFAULT_EPSILON};
+use shapecomp::core::recomposite::{recomposite, RecompositeParams};
 use shapecomp::core::reconstruct::{reconstruct, ReconstructOptions};
 use shapecomp::ofx::bindings::*;
 use std::ffi::CString;
@@ -93,11 +94,7 @@ fn main() {
     let t_reconstruct = t.elapsed().as_secs_f64() * 1e3;
     let maps: Vec<String> =
         envs.objects().iter().map(|o| o.reflection.as_ref().map_or(0, |r| r.size()).to_string()).collect();
-    // The node's ε parameter is in degrees (an f64); the library's in radians.
-    let params = RecompositeParams {
-        epsilon: ((f64::from(DEFAULT_EPSILON.to_degrees())) as f32).to_radians(),
-        ..RecompositeParams::default()
-    };
+    let params = RecompositeParams { epsilon: node_default_epsilon(), ..RecompositeParams::default() };
     let mut library_out = Image::filled(W, H, 4, 0.0);
     recomposite(&frame, &modified, &envs, &params, &mut library_out.view_mut()).expect("recomposite");
     let want = host_common::samples(&library_out);

@@ -21,7 +21,7 @@ mod scenes;
 #[path = "common/strips.rs"]
 mod strips;
 
-use common::{full_run, machine, per_pixel_floor, streaming_floor, time_ms, time_once, Quartiles};
+use common::{full_run, machine, per_pixel_floor, streaming_floor, time_ms, time_once, Fingerprint, Quartiles};
 use glam::DVec3;
 use scenes::{map_error, reshade_error, sphere, Lens, Scene};
 use shapecomp::core::environments::Environments;
@@ -188,22 +188,18 @@ fn partial_only() {
             partial_reconstruction(&px, g, &popts).expect("partial")
         },
     );
-    // FNV-1a over the values', positions' and known flags' bytes.
-    let mut hash = 0xcbf2_9ce4_8422_2325u64;
-    let mut eat = |bits: u32| {
-        for b in bits.to_le_bytes() {
-            hash = (hash ^ b as u64).wrapping_mul(0x100_0000_01b3);
-        }
-    };
+    // Over the values', positions' and known flags' bytes.
+    let mut fingerprint = Fingerprint::new();
     for v in partial.values.texels() {
-        v.to_array().into_iter().for_each(|c| eat(c.to_bits()));
+        fingerprint.add_f32s(&v.to_array());
     }
     for p in partial.positions.texels() {
-        p.to_array().into_iter().for_each(|c| eat(c.to_bits()));
+        fingerprint.add_f32s(&p.to_array());
     }
     for &k in &partial.known {
-        eat(k as u32);
+        fingerprint.add(k as u32);
     }
+    let hash = fingerprint.0;
     println!(
         "\n### Partial reconstruction at size {}: gather {t_gather:.1} ms, partial {t_partial:.1} ms, \
          both {t_both:.1} ms; {} known texels, {} quads, {} triangles; map fingerprint {hash:016x}\n",
@@ -278,12 +274,11 @@ fn recompositing() {
     let mut out = Image::filled(W, H, 4, 0.0);
     let mut floor_out = Image::filled(W, H, 4, 0.0);
     let report = recomposite(&frame, &f.modified.view(), &envs, &params, &mut out.view_mut()).expect("recomposite");
-    // FNV-1a over the output's bits, so that two binaries can be checked to give the same
+    // The output's bytes, so that two binaries can be checked to give the same
     // reconstruction and recompositing.
-    let fingerprint = out
-        .data
-        .iter()
-        .fold(0xcbf2_9ce4_8422_2325u64, |h, v| (h ^ u64::from(v.to_bits())).wrapping_mul(0x100_0000_01b3));
+    let mut fingerprint = Fingerprint::new();
+    fingerprint.add_f32s(&out.data);
+    let fingerprint = fingerprint.0;
 
     // One run of each kernel in turn, so that each ratio compares runs of the same moment:
     // this machine's speed drifts by up to 2× within minutes.

@@ -25,7 +25,7 @@ use host::*;
 use shapecomp::core::camera::Camera;
 use shapecomp::core::environments::Environments;
 use shapecomp::core::image::Image;
-use shapecomp::core::recomposite::{recomposite, RecompositeParams, DEFAULT_EPSILON};
+use shapecomp::core::recomposite::{recomposite, RecompositeParams};
 use shapecomp::core::reconstruct::{reconstruct, IdSelection, ReconstructOptions};
 use shapecomp::core::reflection::environment::ReflectionOptions;
 use shapecomp::ofx::atlas;
@@ -46,10 +46,7 @@ fn library(scene: &Scene, camera_json: &str) -> (Environments, Vec<f32>) {
         ..ReconstructOptions::default()
     };
     let (envs, _) = reconstruct(&f, None, &opts, &mut |_, _| {}).unwrap();
-    let params = RecompositeParams {
-        epsilon: ((f64::from(DEFAULT_EPSILON.to_degrees())) as f32).to_radians(),
-        ..RecompositeParams::default()
-    };
+    let params = RecompositeParams { epsilon: node_default_epsilon(), ..RecompositeParams::default() };
     let modified = scene.get("ModifiedNormal").unwrap().view();
     let mut out = Image::filled(scene.w, scene.h, 4, 0.0);
     recomposite(&f, &modified, &envs, &params, &mut out.view_mut()).unwrap();

@@ -17,11 +17,12 @@ mod common;
 mod host;
 
 use common::{
-    assert_same, build_shim, connect_scene, dlopen, last_error, lib_path, load_scene, render, sym, Plugin, Scene, DIR,
+    assert_same, build_shim, connect_scene, dlopen, last_error, lib_path, load_scene, node_default_epsilon, render,
+    sym, Plugin, Scene, DIR,
 };
 use host::*;
 use shapecomp::core::image::Image;
-use shapecomp::core::recomposite::{recomposite, RecompositeParams, DEFAULT_EPSILON};
+use shapecomp::core::recomposite::{recomposite, RecompositeParams};
 use shapecomp::core::reconstruct::{reconstruct, ReconstructOptions};
 use shapecomp::ofx::bindings::*;
 use std::ffi::{c_int, CStr, CString};
@@ -35,11 +36,7 @@ impl Scene {
         let f = self.sample_frame(&alpha, without);
         let modified = self.get("ModifiedNormal").unwrap().view();
         let (envs, _) = reconstruct(&f, Some(&modified), &ReconstructOptions::default(), &mut |_, _| {}).unwrap();
-        let params = RecompositeParams {
-            k_diffuse,
-            epsilon: ((f64::from(DEFAULT_EPSILON.to_degrees())) as f32).to_radians(),
-            ..RecompositeParams::default()
-        };
+        let params = RecompositeParams { k_diffuse, epsilon: node_default_epsilon(), ..RecompositeParams::default() };
         let mut out = Image::filled(self.w, self.h, 4, 0.0);
         recomposite(&f, &modified, &envs, &params, &mut out.view_mut()).unwrap();
         let v = out.view();

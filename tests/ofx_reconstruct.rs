@@ -30,7 +30,7 @@ use shapecomp::core::environments::Environments;
 use shapecomp::core::frame::FrameInputs;
 use shapecomp::core::image::Image;
 use shapecomp::core::preview::{lit_sphere, PreviewKind};
-use shapecomp::core::recomposite::{recomposite, Composition, RecompositeParams, DEFAULT_EPSILON};
+use shapecomp::core::recomposite::{recomposite, Composition, RecompositeParams};
 use shapecomp::core::reconstruct::{reconstruct, IdSelection, ReconstructOptions};
 use shapecomp::core::reflection::environment::ReflectionOptions;
 use shapecomp::ofx::atlas;
@@ -58,10 +58,7 @@ fn library(scene: &Scene) -> (Environments, usize) {
 }
 
 fn params() -> RecompositeParams {
-    RecompositeParams {
-        epsilon: ((f64::from(DEFAULT_EPSILON.to_degrees())) as f32).to_radians(),
-        ..RecompositeParams::default()
-    }
+    RecompositeParams { epsilon: node_default_epsilon(), ..RecompositeParams::default() }
 }
 
 fn world_camera(inst: &Effect) {

@@ -62,6 +62,26 @@ impl Rng {
     }
 }
 
+/// FNV-1a over the little-endian bytes of 32-bit words: a fingerprint of a result, so that
+/// two binaries can be checked to give the same bytes.
+pub struct Fingerprint(pub u64);
+
+impl Fingerprint {
+    pub fn new() -> Fingerprint {
+        Fingerprint(0xcbf2_9ce4_8422_2325)
+    }
+
+    pub fn add(&mut self, bits: u32) {
+        for b in bits.to_le_bytes() {
+            self.0 = (self.0 ^ u64::from(b)).wrapping_mul(0x100_0000_01b3);
+        }
+    }
+
+    pub fn add_f32s(&mut self, v: &[f32]) {
+        v.iter().for_each(|x| self.add(x.to_bits()));
+    }
+}
+
 /// The machine, for the tables.
 pub fn machine() -> String {
     let threads = rayon::current_num_threads();

@@ -102,10 +102,21 @@ pub fn view_mut<'a>(img: &'a mut Image, l: &HostLayout) -> OfxResult<ImageViewMu
     unsafe { d.view_mut(&img.clip, &[]) }.map_err(|e| OfxError::failed(e.to_string()))
 }
 
-/// Runs `fill` on the output image itself when the render window and the output image are
-/// both exactly `frame` (RGBA), so that a full-frame render writes its pixels once instead
-/// of into a buffer copied out afterwards. Returns `false`, having written nothing, when
-/// they are not; the caller then renders into a buffer for [`write_output`].
+/// The host's output image at `time` and its layout, which must be RGBA.
+fn output_image(effect: Effect, time: f64) -> OfxResult<(Image, HostLayout)> {
+    let out_clip = effect.clip(kOfxImageEffectOutputClipName)?;
+    let out = out_clip.image(time)?.ok_or_else(|| OfxError::failed("the host gave no output image"))?;
+    let ol = layout(&out)?;
+    if ol.channels != 4 {
+        return Err(OfxError::failed(format!("the output image has {} channels, RGBA is needed", ol.channels)));
+    }
+    Ok((out, ol))
+}
+
+/// Runs `fill` on the (RGBA) output image itself when the render window and the output
+/// image are both exactly `frame`, so that a full-frame render writes its pixels once
+/// instead of into a buffer copied out afterwards. Returns `false`, having written nothing,
+/// when they are not; the caller then renders into a buffer for [`write_output`].
 pub fn fill_output_frame(
     effect: Effect,
     time: f64,
@@ -117,10 +128,8 @@ pub fn fill_output_frame(
     if (OfxRectI { x1, y1, x2, y2 }) != frame {
         return Ok(false);
     }
-    let out_clip = effect.clip(kOfxImageEffectOutputClipName)?;
-    let mut out = out_clip.image(time)?.ok_or_else(|| OfxError::failed("the host gave no output image"))?;
-    let ol = layout(&out)?;
-    if ol.channels != 4 || ol.bounds != frame {
+    let (mut out, ol) = output_image(effect, time)?;
+    if ol.bounds != frame {
         return Ok(false);
     }
     let mut ov = view_mut(&mut out, &ol)?;
@@ -131,12 +140,10 @@ pub fn fill_output_frame(
 /// Writes the render window of `result` (covering `frame`) into the output image.
 pub fn write_output(effect: Effect, time: f64, in_args: PropSet, frame: OfxRectI, result: &Pixels) -> OfxResult<()> {
     let [wx1, wy1, wx2, wy2] = in_args.get_ints::<4>(kOfxImageEffectPropRenderWindow)?;
-    let out_clip = effect.clip(kOfxImageEffectOutputClipName)?;
-    let mut out = out_clip.image(time)?.ok_or_else(|| OfxError::failed("the host gave no output image"))?;
-    let ol = layout(&out)?;
-    if ol.channels != 4 || result.channels != 4 {
-        return Err(OfxError::failed(format!("the output image has {} channels, RGBA is needed", ol.channels)));
+    if result.channels != 4 {
+        return Err(OfxError::failed(format!("the result has {} channels, RGBA is needed", result.channels)));
     }
+    let (mut out, ol) = output_image(effect, time)?;
     let ob = ol.bounds;
     let fb = frame;
     let mut ov = view_mut(&mut out, &ol)?;
@@ -144,7 +151,8 @@ pub fn write_output(effect: Effect, time: f64, in_args: PropSet, frame: OfxRectI
     // zeros elsewhere; rows in parallel.
     let (x1, x2) = (wx1.max(ob.x1), wx2.min(ob.x2));
     let (y1, y2) = (wy1.max(ob.y1), wy2.min(ob.y2));
-    let (cx1, cx2) = (x1.max(fb.x1), x2.min(fb.x2).max(x1.max(fb.x1)));
+    let cx1 = x1.max(fb.x1);
+    let cx2 = x2.min(fb.x2).max(cx1);
     let at = |x: i32| (x - ob.x1) as usize * 4;
     ov.par_rows_mut(|row, orow| {
         let y = ob.y2 - 1 - row as i32;

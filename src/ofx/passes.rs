@@ -643,8 +643,8 @@ pub fn source_alpha(src: &ImageView) -> Option<Image> {
     }
     let (w, h) = (src.width(), src.height());
     let mut a = Image::filled(w, h, 1, 0.0);
+    let c = src.channels();
     a.data.par_chunks_mut(w.max(1)).enumerate().for_each(|(y, out)| {
-        let c = src.channels();
         out.iter_mut().zip(src.row(y).chunks_exact(c)).for_each(|(o, px)| *o = px[3]);
     });
     Some(a)

@@ -7,6 +7,7 @@ use super::host::*;
 use shapecomp::core::camera::Camera;
 use shapecomp::core::frame::{FrameInputs, NormalSpace, ShadingInput};
 use shapecomp::core::image::Image;
+use shapecomp::core::recomposite::DEFAULT_EPSILON;
 use shapecomp::io::exr::ChannelSet;
 use shapecomp::io::passes::{modified_normals, MappingOptions, PassSet};
 use shapecomp::ofx::bindings::*;
@@ -16,6 +17,12 @@ use std::process::Command;
 use std::sync::{Arc, Mutex};
 
 pub const DIR: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/data/sample");
+
+/// The library's ε as the nodes use it by default: their parameter holds it in degrees, as
+/// an f64, and converts it back.
+pub fn node_default_epsilon() -> f32 {
+    ((f64::from(DEFAULT_EPSILON.to_degrees())) as f32).to_radians()
+}
 
 /// `libshapecomp.so` of this build (built with `cargo build --lib` when absent).
 pub fn lib_path() -> PathBuf {
