@@ -312,8 +312,8 @@ struct RowContext<'a, 'f> {
     params: &'a RecompositeParams,
     decoder: &'a NormalDecoder,
     views: &'a ViewVectors,
-    /// Whether some object has a reflection map (the input streams are then requested
-    /// ahead, see [`StreamPrefetch`]).
+    /// Whether some object has a reflection map (the reflection passes are then read, and
+    /// requested ahead with the other streams, see [`StreamPrefetch`]).
     reshades_reflection: bool,
 }
 
@@ -909,9 +909,10 @@ impl Prefetch {
 /// prefetchers follow demand reads: left alone, the memory would idle during the passes and
 /// the next chunk's reads would wait for it. Requested all at once, the lines stall the
 /// passes instead (that measured no faster); a quarter between each pass measured ~6 %
-/// faster for both terms, and the output's lines ~4 % more. With the diffuse term alone
-/// the passes are short and the same requests measured ~5 % slower, so they are made only
-/// when some object has a reflection map (BENCHMARKS.md).
+/// faster for both terms, and the output's lines ~4 % more. With the diffuse term alone the
+/// same requests measured ~5 % slower on one machine (AVX2) and 18–27 % faster on another
+/// (AVX-512, slower memory for its speed), so they are always made; the reflection passes'
+/// lines only where the pixels' reflection is read (BENCHMARKS.md).
 struct StreamPrefetch {
     /// (start, floats) of each stream's pixels: at most one per input buffer, and the output.
     spans: [(*const f32, usize); 12],
@@ -929,13 +930,16 @@ impl StreamPrefetch {
         StreamPrefetch { spans: [(std::ptr::null(), 0); 12], count: 0, span: 0, offset: 0, quarter: 0 }
     }
 
-    /// The lines of pixels `x..x + n` of every stream of `row` and of the output row
-    /// (`out_row`, `oc` channels a pixel), which the beauty copy writes first; past the row's
-    /// end, the next row's, where rows are stored one after another.
+    /// The lines of pixels `x..x + n` of every stream of `row` (the reflection passes only
+    /// if `reflection_read`) and of the output row (`out_row`, `oc` channels a pixel), which
+    /// the beauty copy writes first; past the row's end, the next row's, where rows are
+    /// stored one after another.
     #[inline(always)]
-    fn of(row: &RowInputs, (out_row, oc): (&[f32], usize), x: usize, n: usize) -> Self {
+    fn of(row: &RowInputs, reflection_read: bool, (out_row, oc): (&[f32], usize), x: usize, n: usize) -> Self {
         let [diffuse, diffuse_color] = row.diffuse.buffers();
-        let [reflection, reflection_color] = row.reflection.map_or([None, None], |r| r.buffers());
+        let reflection = row.reflection.filter(|_| reflection_read);
+        let [reflection, reflection_color] = reflection.map_or([None, None], |r| r.buffers());
+        let refl_occ = row.refl_occ.buffer().filter(|_| reflection_read);
         let streams = [
             Some(row.beauty),
             Some(row.normal),
@@ -946,7 +950,7 @@ impl StreamPrefetch {
             reflection,
             reflection_color,
             row.ao.buffer(),
-            row.refl_occ.buffer(),
+            refl_occ,
             row.alpha.buffer(),
         ];
         let output = (out_row.as_ptr().wrapping_add(x * oc), n * oc);
@@ -1101,8 +1105,9 @@ fn row_kernel(
     let Scratch { batches, nd_values } = scratch;
     let prefetch = Prefetch::new();
     let chunks = width.div_ceil(CHUNK);
-    // The streams are requested ahead only where the reflection term is reshaded: without it
-    // the passes are short, and the requests measured slower (see [`StreamPrefetch`]).
+    // The reflection passes are read where some pixel's reflection is reshaded, or where R0
+    // enters every result.
+    let reflection_read = reshades_reflection || needs_r0;
     let mut ahead = StreamPrefetch::none();
     // Chunk c is classified and located while chunk c − 1 is shaded: the cache lines of a
     // chunk's texels are requested a whole chunk of work before they are read.
@@ -1112,9 +1117,7 @@ fn row_kernel(
             // The beauty goes out first, a chunk at a time so that its lines are still in
             // cache when the chunk's recomposited pixels overwrite it.
             copy_beauty(beauty, bc, x0, x1, out_row, oc);
-            if reshades_reflection {
-                ahead = StreamPrefetch::of(&row, (out_row, oc), x0 + STREAM_AHEAD, CHUNK);
-            }
+            ahead = StreamPrefetch::of(&row, reflection_read, (out_row, oc), x0 + STREAM_AHEAD, CHUNK);
             ahead.issue_quarter(&prefetch);
             let batch = &mut batches[c % 2];
             // Pass 1, inside an edited object: every pixel of the chunk is reshaded.

@@ -16,7 +16,9 @@
 use super::partial::{ObjectPixels, PartialOptions, PartialReport, SILHOUETTE_EPSILON};
 use crate::core::camera::ViewVectors;
 use crate::core::error::Result;
-use crate::core::frame::{rotate_lanes, usable_length_squared, Channels, FrameInputs, IdRow, NormalDecoder};
+use crate::core::frame::{
+    canonical_id, rotate_lanes, usable_length_squared, Channels, FrameInputs, IdRow, NormalDecoder,
+};
 use glam::Vec3;
 use rayon::prelude::*;
 
@@ -72,21 +74,50 @@ struct ObjectBox {
     height: usize,
 }
 
+/// Pixels whose ids [`object_box`] compares at once, without branches (so that the
+/// comparisons run in vector instructions), before it tests them one by one.
+const SCAN_BLOCK: usize = 32;
+
 /// The [`ObjectBox`] of the pixels with id `id` and a normal that decodes, `None` when there
-/// is none. Each row is scanned in from both ends, so the object's interior is not read.
+/// is none. Each row is scanned in from both ends, so the object's interior is not read; the
+/// scans skip whole blocks of [`SCAN_BLOCK`] pixels where no id matches.
 fn object_box(frame: &FrameInputs, id: f32) -> Option<ObjectBox> {
+    // Only a canonical id (finite, not −0) is ever matched (`IdRow::at`); for those,
+    // `==` on the stored value is the canonical comparison (it matches −0 with 0).
+    if canonical_id(id).map(f32::to_bits) != Some(id.to_bits()) {
+        return None;
+    }
     let decoder = frame.normal_decoder();
     let (w, h) = (frame.width(), frame.height());
-    let id_bits = id.to_bits();
     let of_object = |ids: &IdRow, normals: &Channels, x: usize| {
-        ids.at(x).is_some_and(|v| v.to_bits() == id_bits) && decoder.length_squared(normals.pixel(x)).is_ok()
+        ids.at(x) == Some(id) && decoder.length_squared(normals.pixel(x)).is_ok()
+    };
+    // Whether some pixel of the `n` from `x0` has the id (a superset of `of_object`).
+    let block_has_id = |ids: &IdRow, x0: usize, n: usize| match ids.buffer() {
+        None => id == 0.0,
+        Some(c) => {
+            let mut v = [0.0f32; SCAN_BLOCK];
+            c.channel_into(0, x0, &mut v[..n]);
+            v[..n].iter().fold(false, |any, &v| any | (v == id))
+        }
     };
     let spans: Vec<Option<(usize, usize)>> = (0..h)
         .into_par_iter()
         .map(|y| {
             let (ids, normals) = (frame.id_row(y), Channels::of(&frame.normal, y));
-            let first = (0..w).find(|&x| of_object(&ids, &normals, x))?;
-            let last = (first..w).rev().find(|&x| of_object(&ids, &normals, x)).unwrap_or(first);
+            let first = (0..w.div_ceil(SCAN_BLOCK)).find_map(|b| {
+                let (x0, x1) = (b * SCAN_BLOCK, ((b + 1) * SCAN_BLOCK).min(w));
+                block_has_id(&ids, x0, x1 - x0).then(|| (x0..x1).find(|&x| of_object(&ids, &normals, x))).flatten()
+            })?;
+            // From the right end down to `first` (which is of the object).
+            let last = (0..(w - first).div_ceil(SCAN_BLOCK))
+                .find_map(|b| {
+                    let (x0, x1) = (w.saturating_sub((b + 1) * SCAN_BLOCK).max(first), w - b * SCAN_BLOCK);
+                    block_has_id(&ids, x0, x1 - x0)
+                        .then(|| (x0..x1).rev().find(|&x| of_object(&ids, &normals, x)))
+                        .flatten()
+                })
+                .unwrap_or(first);
             Some((first, last))
         })
         .collect();
@@ -518,5 +549,62 @@ mod tests {
         }
         // Every outcome was met.
         assert!(checked.iter().all(|&c| c > 50), "{checked:?}");
+    }
+
+    /// The block scans of `object_box` find the spans a pixel-by-pixel scan finds: rows
+    /// whose object pixels lie anywhere in a block or across blocks, at both ends, rows
+    /// without any, ids stored as −0 and NaN, non-canonical ids asked for.
+    #[test]
+    fn the_block_scans_find_the_pixel_by_pixel_spans() {
+        let mut rng = Rng(0x0b0c_5ca9);
+        let (w, h) = (3 * SCAN_BLOCK + 7, 40);
+        let mut b = buffers(&mut rng, w, h, 3.0);
+        // Sparse rows: a few object pixels (or none) at random places, some at the ends.
+        for y in 0..h {
+            let row = &mut b.id[y * w..(y + 1) * w];
+            row.iter_mut().for_each(|v| *v = if rng.f() < 0.5 { 0.0 } else { 5.0 });
+            for _ in 0..(y % 4) {
+                row[(rng.f() * w as f32) as usize % w] = 2.0;
+            }
+            match y % 7 {
+                0 => row[0] = 2.0,
+                1 => row[w - 1] = 2.0,
+                2 => row[SCAN_BLOCK] = -0.0,
+                3 => row[SCAN_BLOCK - 1] = f32::NAN,
+                _ => {}
+            }
+        }
+        let view = |name, data: &'static [f32], c| ImageView::packed(name, data, w, h, c).unwrap();
+        let leak = |v: &Vec<f32>| -> &'static [f32] { Box::leak(v.clone().into_boxed_slice()) };
+        let (id, normal, light) = (leak(&b.id), leak(&b.normal), leak(&b.light));
+        let shading = ShadingInput::Total { shading: view("light", light, 3), color: None };
+        let mut f = FrameInputs::new(view("beauty", light, 3), shading, view("normal", normal, 4));
+        let decoder = f.normal_decoder();
+        let mut found = 0;
+        for with_ids in [true, false] {
+            f.id = with_ids.then(|| view("id", id, 1));
+            for object in [2.0, 0.0, 5.0, -0.0, f32::NAN, f32::INFINITY, 7.0] {
+                let want: Vec<Option<(usize, usize)>> = (0..h)
+                    .map(|y| {
+                        let (ids, normals) = (f.id_row(y), Channels::of(&f.normal, y));
+                        let of = |x: usize| {
+                            ids.at(x).is_some_and(|v| v.to_bits() == object.to_bits())
+                                && decoder.length_squared(normals.pixel(x)).is_ok()
+                        };
+                        let first = (0..w).find(|&x| of(x))?;
+                        Some((first, (0..w).rev().find(|&x| of(x)).unwrap_or(first)))
+                    })
+                    .collect();
+                let got = object_box(&f, object);
+                if want.iter().all(Option::is_none) {
+                    assert!(got.is_none(), "id {object}, ids {with_ids}");
+                    continue;
+                }
+                let got = got.expect("an object");
+                assert_eq!(got.spans, want, "id {object}, ids {with_ids}");
+                found += want.iter().flatten().count();
+            }
+        }
+        assert!(found > h, "{found}");
     }
 }
