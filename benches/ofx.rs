@@ -4,7 +4,10 @@
 //! reconstructed and cached, as a host renders again after an edit parameter moved. Measured
 //! in turn with the memory-streaming floor of the clips it reads and with the library's
 //! recompositing of the same frame, so that the figures show what the node adds to the
-//! kernel (fetching the clips, the cache key, the edited ids, writing the output).
+//! kernel (fetching the clips, the cache key, the edited ids, writing the output). The node
+//! renders twice a round: once where the host does not label its images, so that the cache
+//! is keyed by a hash of the passes, and once where it labels them
+//! (`kOfxImagePropUniqueIdentifier`), so that the labels find the environments unhashed.
 //!
 //! Run: `cargo bench --bench ofx`. Under `cargo test` it checks, with one run each, that the
 //! node's output equals the library's.
@@ -23,8 +26,8 @@ mod strips;
 use common::{full_run, machine, streaming_floor, time_once, Quartiles};
 use host::{HostImage, Value, OUTPUT, PROGRESS_STARTS};
 use host_common::{
-    assert_same, connect_scene, describe, instance, last_error, node_default_epsilon, render, rgba, set_param, Binary,
-    Plugin,
+    assert_same, connect_scene, describe, instance, label_images, last_error, node_default_epsilon, render, rgba,
+    set_param, Binary, Plugin,
 };
 use shapecomp::core::camera::Camera;
 use shapecomp::core::image::Image;
@@ -107,36 +110,53 @@ fn main() {
     let binary = Binary::load("ofx_bench");
     let p = binary.plugin("org.shapecomp.Recomposite");
     let desc = describe(&p);
-    let inst = instance(&p, &desc);
-    set_param(&inst, "normalSpace", Value::Int(vec![1]));
-    set_param(&inst, "cameraFile", Value::Str(vec![CString::new(camera_file.to_str().expect("path")).expect("path")]));
-    connect_scene(&inst, &scene, false, &[]);
+    // Two instances: the host labels the pass images of the second
+    // (kOfxImagePropUniqueIdentifier), not those of the first.
+    let [inst, labelled] = [false, true].map(|with_labels| {
+        let inst = instance(&p, &desc);
+        set_param(&inst, "normalSpace", Value::Int(vec![1]));
+        let file = CString::new(camera_file.to_str().expect("path")).expect("path");
+        set_param(&inst, "cameraFile", Value::Str(vec![file]));
+        connect_scene(&inst, &scene, false, &[]);
+        if with_labels {
+            label_images(&inst, &scene, 1, &[]);
+        }
+        inst
+    });
     let starts = PROGRESS_STARTS.load(Ordering::SeqCst);
     let t = Instant::now();
     let (st, got) = render(&p, &inst, W, H, 1.0, false);
     let t_first = t.elapsed().as_secs_f64() * 1e3;
     assert_eq!(st, kOfxStatOK, "render failed: {}", last_error());
     assert_same("the node against the library", &got, &want);
-    assert_eq!(PROGRESS_STARTS.load(Ordering::SeqCst), starts + 1, "one reconstruction");
+    let (st, got) = render(&p, &labelled, W, H, 1.0, false);
+    assert_eq!(st, kOfxStatOK, "render failed: {}", last_error());
+    assert_same("the node with labelled passes against the library", &got, &want);
+    assert_eq!(PROGRESS_STARTS.load(Ordering::SeqCst), starts + 2, "one reconstruction per instance");
 
     let out = Arc::new(Mutex::new(HostImage::blank([0, 0, W as i32, H as i32], false)));
     let inputs: Vec<&Image> = scene.clips.iter().map(|(_, img)| img).collect();
     let floats_in: usize = inputs.iter().map(|i| i.channels).sum();
     let mut floor_out = Image::filled(W, H, 4, 0.0);
     let rounds = if full_run() { 31 } else { 1 };
-    let (mut floor, mut node, mut library) = (Vec::new(), Vec::new(), Vec::new());
+    let (mut floor, mut node, mut node_labelled, mut library) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
     for _ in 0..rounds {
         floor.push(time_once(&mut || streaming_floor(&inputs, &mut floor_out)));
         node.push(time_once(&mut || assert_eq!(render_into(&p, &inst, &out), kOfxStatOK, "{}", last_error())));
+        assert_same("a cached render", &out.lock().unwrap().to_top_down(), &want);
+        node_labelled
+            .push(time_once(&mut || assert_eq!(render_into(&p, &labelled, &out), kOfxStatOK, "{}", last_error())));
+        assert_same("a cached render of labelled passes", &out.lock().unwrap().to_top_down(), &want);
         library.push(time_once(&mut run_library));
     }
-    assert_eq!(PROGRESS_STARTS.load(Ordering::SeqCst), starts + 1, "the renders after the first hit the cache");
-    assert_same("a cached render", &out.lock().unwrap().to_top_down(), &want);
+    assert_eq!(PROGRESS_STARTS.load(Ordering::SeqCst), starts + 2, "the renders after the first hit the cache");
     std::fs::remove_file(&camera_file).ok();
 
     let ratios = |k: &[f64]| -> Vec<f64> { k.iter().zip(&floor).map(|(k, f)| k / f).collect() };
-    let (r_node, r_library) = (Quartiles::of(ratios(&node)), Quartiles::of(ratios(&library)));
+    let (r_node, r_labelled) = (Quartiles::of(ratios(&node)), Quartiles::of(ratios(&node_labelled)));
+    let r_library = Quartiles::of(ratios(&library));
     let (fl, n, l) = (Quartiles::of(floor).median, Quartiles::of(node).median, Quartiles::of(library).median);
+    let nl = Quartiles::of(node_labelled).median;
     let mb = (W * H * (floats_in + 4) * 4) as f64 / 1e6;
     println!("machine: {}", machine());
     println!(
@@ -154,6 +174,7 @@ fn main() {
     let row = |what: &str, t: f64, q: &Quartiles| {
         println!("| {what} | {t:.2} | {:.1} | {:.2} | {:.2}–{:.2} |", mb / t, q.median, q.lower, q.upper)
     };
-    row("Recomposite node render, environments cached", n, &r_node);
+    row("Recomposite node render, environments cached, the passes hashed (host without image labels)", n, &r_node);
+    row("Recomposite node render, environments cached, found by the host's image labels", nl, &r_labelled);
     row("the library's recompositing of the same frame", l, &r_library);
 }

@@ -94,34 +94,58 @@ pub const DEFAULT_ROT_ORDER: i32 = 4;
 /// Environments kept per instance (frames × render scales).
 const CACHE_ENTRIES: usize = 4;
 
+/// One cached reconstruction: the key of its passes' pixels, the key of the host's labels of
+/// its pass images (when the host labels them), and the environments.
+struct CacheEntry {
+    pixels: u64,
+    labels: Option<u64>,
+    envs: Arc<Environments>,
+}
+
 /// A per-instance cache of reconstructed environments.
 #[derive(Default)]
 pub struct Cache {
-    entries: Mutex<Vec<(u64, Arc<Environments>)>>,
+    entries: Mutex<Vec<CacheEntry>>,
 }
 
 impl Cache {
-    /// The environments under `key`, made by `make` on a miss (`Ok(None)`: the render was
-    /// aborted, nothing is cached). The lock is held while reconstructing, so concurrent
-    /// renders of one frame reconstruct it once.
+    /// The environments of the frame `key` describes, made by `make` on a miss (`Ok(None)`:
+    /// the render was aborted, nothing is cached). An entry is found by the host's labels of
+    /// the pass images when they are the ones it was last found by, else by the hash of the
+    /// pixels, computed only then (see [`ReconstructionKey`]). The lock is held while
+    /// reconstructing, so concurrent renders of one frame reconstruct it once.
     pub fn get_or_make(
         &self,
-        key: u64,
+        key: &ReconstructionKey,
         make: impl FnOnce() -> OfxResult<Option<Environments>>,
     ) -> OfxResult<Option<Arc<Environments>>> {
         let mut cache = self.entries.lock().unwrap_or_else(|e| e.into_inner());
-        if let Some(i) = cache.iter().position(|(k, _)| *k == key) {
-            let hit = cache.remove(i);
-            let envs = hit.1.clone();
+        // Moves entry `i` to the back (the most recently used) and gives its environments.
+        let take = |cache: &mut Vec<CacheEntry>, i: usize, relabel: bool| {
+            let mut hit = cache.remove(i);
+            if relabel {
+                // The same pixels under new labels: found by these from now on.
+                cache.iter_mut().filter(|e| e.labels == key.labels).for_each(|e| e.labels = None);
+                hit.labels = key.labels;
+            }
+            let envs = hit.envs.clone();
             cache.push(hit);
-            return Ok(Some(envs));
+            envs
+        };
+        if let Some(i) = key.labels.and_then(|l| cache.iter().position(|e| e.labels == Some(l))) {
+            return Ok(Some(take(&mut cache, i, false)));
+        }
+        let pixels = key.pixels()?;
+        if let Some(i) = cache.iter().position(|e| e.pixels == pixels) {
+            return Ok(Some(take(&mut cache, i, true)));
         }
         let Some(envs) = make()? else { return Ok(None) };
         let envs = Arc::new(envs);
         if cache.len() >= CACHE_ENTRIES {
             cache.remove(0);
         }
-        cache.push((key, envs.clone()));
+        cache.iter_mut().filter(|e| e.labels == key.labels).for_each(|e| e.labels = None);
+        cache.push(CacheEntry { pixels, labels: key.labels, envs: envs.clone() });
         Ok(Some(envs))
     }
 
@@ -732,41 +756,90 @@ impl Default for Key {
     }
 }
 
-/// The key of everything reconstruction reads: the passes except the beauty's colour, the
-/// coverage, the render scale, the reconstruction parameters and, for the edited ids, which
-/// ids were edited (not ñ itself, so moving an edit that keeps the same ids only
-/// recomposites).
-pub fn reconstruction_key(
-    fetched: &Fetched,
-    alpha: Option<&Image>,
-    params: &ReconstructParams,
-    edited: Option<&[f32]>,
-    scale: [f64; 2],
-) -> OfxResult<u64> {
-    let mut key = Key::new();
-    key.add(scale[0].to_bits());
-    key.add(scale[1].to_bits());
-    key.add_str(&format!("{:?}|{:?}|{}|{:?}", params.ids, params.normal_space, params.camera_file, params.map_size));
-    key.add_str(params.camera_json.as_deref().unwrap_or(""));
-    // Debug prints every f64 so that it reads back the same: equal strings, equal cameras.
-    key.add_str(&format!("{:?}", params.camera_params));
-    if let Some(ids) = edited {
-        key.add(ids.len() as u64);
-        ids.iter().for_each(|id| key.add(u64::from(id.to_bits())));
-    }
-    for (name, _, _) in PASS_CLIPS {
-        if name == SOURCE {
-            continue;
+/// What a frame's reconstruction is cached under: everything reconstruction reads (the
+/// passes except the beauty's colour, the coverage, the render scale, the reconstruction
+/// parameters and, for the edited ids, which ids were edited, not ñ itself, so that moving an
+/// edit that keeps the same ids only recomposites).
+///
+/// The passes enter in one of two ways. Where the host labels every fetched pass image
+/// (`kOfxImagePropUniqueIdentifier`, which the OpenFX specification defines for this: a
+/// plug-in that caches what it analysed of an image detects a changed image by a changed
+/// label), the labels give a key of their own, compared first. Otherwise, and whenever the
+/// labels are new, the pixels are hashed ([`hash_view`]): a host that labels each fetch
+/// afresh costs the hash, as one without labels does, and a label change over the same
+/// pixels finds the same environments. A host that kept a label over changed pixels would
+/// keep its environments: the specification rules that out.
+pub struct ReconstructionKey<'a> {
+    /// The parameters, render scale and edited ids.
+    common: u64,
+    labels: Option<u64>,
+    fetched: &'a Fetched,
+    alpha: Option<&'a Image>,
+}
+
+impl<'a> ReconstructionKey<'a> {
+    pub fn new(
+        fetched: &'a Fetched,
+        alpha: Option<&'a Image>,
+        params: &ReconstructParams,
+        edited: Option<&[f32]>,
+        scale: [f64; 2],
+    ) -> ReconstructionKey<'a> {
+        let mut key = Key::new();
+        key.add(scale[0].to_bits());
+        key.add(scale[1].to_bits());
+        key.add_str(&format!(
+            "{:?}|{:?}|{}|{:?}",
+            params.ids, params.normal_space, params.camera_file, params.map_size
+        ));
+        key.add_str(params.camera_json.as_deref().unwrap_or(""));
+        // Debug prints every f64 so that it reads back the same: equal strings, equal cameras.
+        key.add_str(&format!("{:?}", params.camera_params));
+        if let Some(ids) = edited {
+            key.add(ids.len() as u64);
+            ids.iter().for_each(|id| key.add(u64::from(id.to_bits())));
         }
-        key.add_str(name);
-        if let Some(v) = fetched.view(name)? {
-            key.add(hash_view(&v));
+        let common = key.0;
+        // Every pass clip by name, with its image's label or as absent; Source's label
+        // covers the coverage, which comes from it.
+        let mut labels = Key(common);
+        let labelled = PASS_CLIPS.iter().all(|&(name, _, _)| {
+            labels.add_str(name);
+            match fetched.get(name) {
+                None => {
+                    labels.add(0);
+                    true
+                }
+                Some((img, _)) => match img.props.get_string(kOfxImagePropUniqueIdentifier, 0) {
+                    Ok(label) if !label.is_empty() => {
+                        labels.add(1);
+                        labels.add_str(&label);
+                        true
+                    }
+                    _ => false,
+                },
+            }
+        });
+        ReconstructionKey { common, labels: labelled.then_some(labels.0), fetched, alpha }
+    }
+
+    /// The key of the pixels: every pass but Source hashed, and the coverage.
+    pub fn pixels(&self) -> OfxResult<u64> {
+        let mut key = Key(self.common);
+        for (name, _, _) in PASS_CLIPS {
+            if name == SOURCE {
+                continue;
+            }
+            key.add_str(name);
+            if let Some(v) = self.fetched.view(name)? {
+                key.add(hash_view(&v));
+            }
         }
+        if let Some(a) = self.alpha {
+            key.add(hash_view(&a.view()));
+        }
+        Ok(key.0)
     }
-    if let Some(a) = alpha {
-        key.add(hash_view(&a.view()));
-    }
-    Ok(key.0)
 }
 
 // ---- reconstruction --------------------------------------------------------------------

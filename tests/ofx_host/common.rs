@@ -299,6 +299,17 @@ pub fn disconnect(inst: &Effect, name: &str) {
     *clip.image.lock().unwrap() = None;
 }
 
+/// Labels every connected pass clip's image `{clip}@{generation}`, except the clips in
+/// `unlabelled`, whose labels are removed.
+pub fn label_images(inst: &Effect, scene: &Scene, generation: u32, unlabelled: &[&str]) {
+    for (name, _) in &scene.clips {
+        let Some(clip) = inst.clip(name) else { continue };
+        if let Some(img) = clip.image.lock().unwrap().as_ref() {
+            img.lock().unwrap().label = (!unlabelled.contains(name)).then(|| format!("{name}@{generation}"));
+        }
+    }
+}
+
 /// Connects every clip of the scene the instance has, except those in `without`.
 pub fn connect_scene(inst: &Effect, scene: &Scene, negative: bool, without: &[&str]) {
     for (name, img) in &scene.clips {

@@ -75,6 +75,8 @@ pub struct HostImage {
     pub offset: usize,
     /// kOfxImageEffectPropPixelDepth of the image (the samples are always f32 here).
     pub depth: &'static str,
+    /// kOfxImagePropUniqueIdentifier of the image, when the host labels it.
+    pub label: Option<String>,
 }
 
 impl HostImage {
@@ -105,6 +107,7 @@ impl HostImage {
             channels: c,
             offset: if negative { (h - 1) * stride } else { 0 },
             depth: kOfxBitDepthFloat,
+            label: None,
         }
     }
     pub fn blank(bounds: [i32; 4], negative: bool) -> HostImage {
@@ -391,6 +394,9 @@ unsafe extern "C" fn clip_get_image(
         props.set_str(kOfxImageEffectPropPreMultiplication, &[kOfxImagePreMultiplied]);
         props.set(kOfxImagePropPixelAspectRatio, Value::Dbl(vec![1.0]));
         props.set_str(kOfxImagePropField, &[kOfxImageFieldNone]);
+        if let Some(label) = &i.label {
+            props.set_str(kOfxImagePropUniqueIdentifier, &[label]);
+        }
     }
     let h = Box::into_raw(Box::new(ImageHandle { props, _keep: img }));
     IMAGES_OUT.fetch_add(1, Ordering::SeqCst);
