@@ -16,7 +16,7 @@
 
 mod common;
 
-use common::{full_run, machine, time_ms, Rng};
+use common::{full_run, machine, time_ms, Fingerprint, Rng};
 use glam::{Vec2, Vec3};
 use shapecomp::core::reflection::confidence::distance_to_known;
 use shapecomp::core::reflection::holefill::{HoleFillOptions, HoleFiller};
@@ -91,6 +91,7 @@ fn main() {
     );
     println!("|---|---:|---:|---:|---:|---:|---:|---:|");
     let mut others = Vec::new();
+    let mut distance_rows = Vec::new();
     for &size in &sizes {
         let g = MapGeometry::new(size).expect("bench sizes are supported");
         let t = Instant::now();
@@ -103,7 +104,7 @@ fn main() {
             let scale = sc.values.texels().iter().fold(0.0f32, |m, v| m.max(v.abs().max_element()));
             let mut reference = sc.values.clone();
             let tight = HoleFillOptions { tolerance: 1e-7, max_iterations: 200 };
-            let rep = filler.fill(&mut reference, &sc.known, &tight).expect("reference fill");
+            filler.fill(&mut reference, &sc.known, &tight).expect("reference fill");
             for &tolerance in tolerances {
                 let opts = HoleFillOptions { tolerance, ..HoleFillOptions::default() };
                 let mut m = sc.values.clone();
@@ -125,17 +126,25 @@ fn main() {
                     blurred =
                         regularize(&mut filled, &sc.positions, &sc.known, &ro).expect("regularize").blurred_texels;
                 });
-                let (dist_ms, _) = time_ms(runs, || {
-                    std::hint::black_box(distance_to_known(&g, &sc.known));
-                });
-                others.push((size, rep.iterations, reg_ms, blurred, dist_ms));
+                others.push((size, reg_ms, blurred));
             }
+            let mut distances = None;
+            let (ms, _) = time_ms(runs, || distances = Some(distance_to_known(&g, &sc.known)));
+            let mut fingerprint = Fingerprint::new();
+            fingerprint.add_f32s(distances.expect("timed").texels());
+            distance_rows.push((size, name, sc.known.iter().filter(|&&k| !k).count(), ms, fingerprint.0));
         }
     }
     println!();
-    println!("| size (sphere scene) | regularize ms (median) | blurred texels | distance_to_known ms (median) |");
-    println!("|---:|---:|---:|---:|");
-    for (size, _, reg_ms, blurred, dist_ms) in others {
-        println!("| {size} | {reg_ms:.2} | {blurred} | {dist_ms:.2} |");
+    println!("| size (sphere scene) | regularize ms (median) | blurred texels |");
+    println!("|---:|---:|---:|");
+    for (size, reg_ms, blurred) in others {
+        println!("| {size} | {reg_ms:.2} | {blurred} |");
+    }
+    println!();
+    println!("| size | scene | texels not known | distance_to_known ms (median) | fingerprint of the distances |");
+    println!("|---:|---|---:|---:|---|");
+    for (size, name, unknown, ms, fingerprint) in distance_rows {
+        println!("| {size} | {name} | {unknown} | {ms:.2} | {fingerprint:016x} |");
     }
 }

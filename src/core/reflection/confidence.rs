@@ -26,6 +26,9 @@ use rayon::prelude::*;
 /// exchange); the loop stops as soon as a round changes nothing.
 pub const MAX_ROUNDS: usize = 8;
 
+/// A texel's seed before any known texel has reached it.
+const NO_SEED: u32 = u32::MAX;
+
 /// Angle in radians from each texel's direction to the nearest known texel: 0 at known
 /// texels, at most π. With no known texel, π everywhere. `known` has one entry per texel
 /// (missing entries count as unknown); only owned texels can be known. Ghost texels hold the
@@ -33,27 +36,36 @@ pub const MAX_ROUNDS: usize = 8;
 pub fn distance_to_known(geometry: &MapGeometry, known: &[bool]) -> SphereMap<f32> {
     let g = *geometry;
     let n = g.face_len();
-    // seed[p]: direction of the nearest known texel found so far (ZERO: none); best[p]:
-    // cosine between p's direction and seed[p].
-    let mut seed = vec![Vec3::ZERO; g.len()];
+    // The known texels' directions, in texel order; seed[p]: the index there of the nearest
+    // known texel found so far (NO_SEED: none); best[p]: the cosine between p's direction
+    // and its seed's. An index, not the direction, so that the passes move a third of the
+    // bytes and compare seeds as integers.
+    let directions: Vec<Option<Vec3>> = (0..g.len())
+        .into_par_iter()
+        .map(|p| {
+            let (face, i, j) = g.texel(p);
+            (known.get(p) == Some(&true) && g.is_owned(i, j)).then(|| g.texel_direction(face, i, j))
+        })
+        .collect();
+    let mut seeds = Vec::new();
+    let mut seed = vec![NO_SEED; g.len()];
     let mut best = vec![-2.0f32; g.len()];
-    let mut any = false;
-    for p in 0..g.len() {
-        let (face, i, j) = g.texel(p);
-        if known.get(p) == Some(&true) && g.is_owned(i, j) {
-            seed[p] = g.texel_direction(face, i, j);
+    for (p, d) in directions.iter().enumerate() {
+        if let Some(d) = d {
+            seed[p] = seeds.len() as u32;
+            seeds.push(*d);
             best[p] = 1.0;
-            any = true;
         }
     }
-    if !any {
+    if seeds.is_empty() {
         return SphereMap::from_texels(g, vec![std::f32::consts::PI; g.len()]).expect("one value per texel");
     }
     for _ in 0..MAX_ROUNDS {
         let (sf, sb) = seed.split_at_mut(n);
         let (bf, bb) = best.split_at_mut(n);
-        let (cf, cb) = rayon::join(|| propagate(&g, Face::Front, sf, bf), || propagate(&g, Face::Back, sb, bb));
-        let exchanged = exchange(&g, &mut seed, &mut best);
+        let (cf, cb) =
+            rayon::join(|| propagate(&g, Face::Front, &seeds, sf, bf), || propagate(&g, Face::Back, &seeds, sb, bb));
+        let exchanged = exchange(&g, &seeds, &mut seed, &mut best);
         if !(cf || cb || exchanged) {
             break;
         }
@@ -62,8 +74,9 @@ pub fn distance_to_known(geometry: &MapGeometry, known: &[bool]) -> SphereMap<f3
     SphereMap::from_texels(g, texels).expect("one value per texel")
 }
 
-/// A forward and a backward raster pass over one face; whether any texel improved.
-fn propagate(g: &MapGeometry, face: Face, seed: &mut [Vec3], best: &mut [f32]) -> bool {
+/// A forward and a backward raster pass over one face (`seed` and `best` are the face's);
+/// whether any texel improved.
+fn propagate(g: &MapGeometry, face: Face, seeds: &[Vec3], seed: &mut [u32], best: &mut [f32]) -> bool {
     let s = g.size() as isize;
     let mut changed = false;
     let mut visit = |i: isize, j: isize, offsets: &[(isize, isize)]| {
@@ -80,14 +93,15 @@ fn propagate(g: &MapGeometry, face: Face, seed: &mut [Vec3], best: &mut [f32]) -
                 continue;
             }
             let q = (nj * s + ni) as usize;
-            if best[q] < -1.5 || seed[q] == seed[p] {
+            let candidate = seed[q];
+            if candidate == NO_SEED || candidate == seed[p] {
                 continue;
             }
             let dir = *d.get_or_insert_with(|| g.texel_direction(face, i as usize, j as usize));
-            let c = dir.dot(seed[q]);
+            let c = dir.dot(seeds[candidate as usize]);
             if c > best[p] {
                 best[p] = c;
-                seed[p] = seed[q];
+                seed[p] = candidate;
                 changed = true;
             }
         }
@@ -115,7 +129,7 @@ fn propagate(g: &MapGeometry, face: Face, seed: &mut [Vec3], best: &mut [f32]) -
 
 /// Seam exchange: each ghost texel considers the seeds of the texels its bilinear lookup on
 /// the other face reads. Whether any ghost improved.
-fn exchange(g: &MapGeometry, seed: &mut [Vec3], best: &mut [f32]) -> bool {
+fn exchange(g: &MapGeometry, seeds: &[Vec3], seed: &mut [u32], best: &mut [f32]) -> bool {
     let mut changed = false;
     for face in Face::BOTH {
         for j in 0..g.size() {
@@ -124,13 +138,14 @@ fn exchange(g: &MapGeometry, seed: &mut [Vec3], best: &mut [f32]) -> bool {
                 let p = g.index(face, i, j);
                 let dir = g.texel_direction(face, i, j);
                 for (q, _) in g.bilinear(src, uv) {
-                    if best[q] < -1.5 || seed[q] == seed[p] {
+                    let candidate = seed[q];
+                    if candidate == NO_SEED || candidate == seed[p] {
                         continue;
                     }
-                    let c = dir.dot(seed[q]);
+                    let c = dir.dot(seeds[candidate as usize]);
                     if c > best[p] {
                         best[p] = c;
-                        seed[p] = seed[q];
+                        seed[p] = candidate;
                         changed = true;
                     }
                 }
