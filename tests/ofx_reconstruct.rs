@@ -16,8 +16,8 @@
 //! - each output view equals what `core::recomposite` / `core::preview` give, and the terms
 //!   add up to the result;
 //! - reconstruction reports progress (start, one update per object up to 1, end), and an
-//!   abort asked through the progress suite or the effect suite stops it between objects:
-//!   nothing written, nothing cached.
+//!   abort asked through the progress suite or the effect suite stops it after an object
+//!   (objects are reconstructed one per thread at a time): nothing written, nothing cached.
 
 #[path = "ofx_host/common.rs"]
 mod common;

@@ -144,7 +144,9 @@ struct Samples {
 }
 
 /// Reconstructs the environments of the selected ids. `modified` is needed to find edited
-/// ids with [`IdSelection::Edited`]. `progress(done, total)` is called after each object.
+/// ids with [`IdSelection::Edited`]. `progress(done, total)` is called once per object, in id
+/// order, when the batch of objects reconstructed side by side that holds it is done (one
+/// object per thread of the pool; peak memory grows with that many objects' buffers).
 pub fn reconstruct(
     frame: &FrameInputs,
     modified: Option<&ImageView>,
@@ -239,59 +241,28 @@ pub fn reconstruct(
     let mut report = ReconstructReport { masks, ..Default::default() };
     let total = objects.len();
     let mut envs = Vec::with_capacity(total);
-    for (done, (key, s)) in objects.into_iter().enumerate() {
-        let id = f32::from_bits(key);
-        if s.normals.is_empty() {
-            // Every pixel of the id was an edge or had unusable shading: nothing to fit.
-            report.skipped_ids.push(id);
-            progress(done + 1, total);
-            continue;
+    // Objects go by batches of one per thread, each object's reconstruction in parallel
+    // itself: the serial stretches of one (its reflection map's faces are filled one per
+    // thread, and one face often carries most of the work) then overlap with another's
+    // work, where one object at a time left a core idle a quarter of the time. Each object's
+    // result does not depend on the others or on the thread count; the results are taken in
+    // id order, and `progress` is called for each, in order, once its batch is done.
+    let batch = rayon::current_num_threads().max(1);
+    let mut objects = objects.into_iter().peekable();
+    let mut done = 0;
+    while objects.peek().is_some() {
+        let group: Vec<(u32, Samples)> = objects.by_ref().take(batch).collect();
+        let outcomes: Vec<Result<Option<(ObjectEnvironment, ObjectReport)>>> =
+            group.into_par_iter().map(|(key, s)| reconstruct_object(frame, f32::from_bits(key), s, opts)).collect();
+        for outcome in outcomes {
+            // `None`: nothing to fit; the id is listed with the skipped ones below.
+            if let Some((env, object_report)) = outcome? {
+                report.objects.push(object_report);
+                envs.push(env);
+            }
+            done += 1;
+            progress(done, total);
         }
-        let coverage = normal_coverage(&s.normals);
-        let diffuse_opts = DiffuseOptions {
-            regularization: opts.diffuse.regularization * coverage_regularization_gain(coverage),
-            ..opts.diffuse.clone()
-        };
-        let fit = fit_diffuse(&s.normals, &s.light, &diffuse_opts).map_err(|e| match e {
-            Error::Solver(m) => Error::Solver(format!("id {id}: {m}")),
-            other => other,
-        })?;
-        let stats = FitStats {
-            pixels: fit.pixels,
-            active_constraints: fit.active_constraints,
-            max_violation: fit.max_violation,
-            rms_residual: fit.rms_residual,
-        };
-        let mut env = ObjectEnvironment::diffuse_only(id, fit.sh, stats);
-        env.normal_distance = Some(normal_distance_map(&s.normals)?);
-        // The fit samples are not needed past this point: free them before the reflection.
-        let pixels = s.pixels;
-        drop(s);
-        let reflection = match &opts.reflection {
-            Some(r) => reconstruct_reflection(frame, id, r)?,
-            None => Err(NoReflection::NoPass),
-        };
-        let reflection_report = match reflection {
-            Ok(r) => {
-                let stats = r.stats;
-                env.reflection = Some(r);
-                Ok(stats)
-            }
-            Err(why) => {
-                env.no_reflection = Some(why);
-                Err(why)
-            }
-        };
-        report.objects.push(ObjectReport {
-            id,
-            pixels,
-            coverage,
-            regularization: diffuse_opts.regularization,
-            stats,
-            reflection: reflection_report,
-        });
-        envs.push(env);
-        progress(done + 1, total);
     }
     let reconstructed: BTreeSet<u32> = envs.iter().map(|e| e.id.to_bits()).collect();
     report.skipped_ids.extend(present.iter().filter(|k| !reconstructed.contains(k)).map(|&k| f32::from_bits(k)));
@@ -303,6 +274,63 @@ pub fn reconstruct(
         }
     }
     Ok((Environments::new(envs), report))
+}
+
+/// One object's environments and report from its fit samples, or `None` when every pixel
+/// of the id was an edge or had unusable shading (nothing to fit).
+fn reconstruct_object(
+    frame: &FrameInputs,
+    id: f32,
+    s: Samples,
+    opts: &ReconstructOptions,
+) -> Result<Option<(ObjectEnvironment, ObjectReport)>> {
+    if s.normals.is_empty() {
+        return Ok(None);
+    }
+    let coverage = normal_coverage(&s.normals);
+    let diffuse_opts = DiffuseOptions {
+        regularization: opts.diffuse.regularization * coverage_regularization_gain(coverage),
+        ..opts.diffuse.clone()
+    };
+    let fit = fit_diffuse(&s.normals, &s.light, &diffuse_opts).map_err(|e| match e {
+        Error::Solver(m) => Error::Solver(format!("id {id}: {m}")),
+        other => other,
+    })?;
+    let stats = FitStats {
+        pixels: fit.pixels,
+        active_constraints: fit.active_constraints,
+        max_violation: fit.max_violation,
+        rms_residual: fit.rms_residual,
+    };
+    let mut env = ObjectEnvironment::diffuse_only(id, fit.sh, stats);
+    env.normal_distance = Some(normal_distance_map(&s.normals)?);
+    // The fit samples are not needed past this point: free them before the reflection.
+    let pixels = s.pixels;
+    drop(s);
+    let reflection = match &opts.reflection {
+        Some(r) => reconstruct_reflection(frame, id, r)?,
+        None => Err(NoReflection::NoPass),
+    };
+    let reflection_report = match reflection {
+        Ok(r) => {
+            let stats = r.stats;
+            env.reflection = Some(r);
+            Ok(stats)
+        }
+        Err(why) => {
+            env.no_reflection = Some(why);
+            Err(why)
+        }
+    };
+    let report = ObjectReport {
+        id,
+        pixels,
+        coverage,
+        regularization: diffuse_opts.regularization,
+        stats,
+        reflection: reflection_report,
+    };
+    Ok(Some((env, report)))
 }
 
 /// Angular distance from every direction to the nearest of `normals` (see

@@ -881,8 +881,8 @@ pub fn selected_ids(frame: &FrameInputs, modified: Option<&ImageView>, sel: &IdS
     })
 }
 
-/// Reconstructs `ids` one at a time with a progress bar; `Ok(None)` when the host asked to
-/// stop.
+/// Reconstructs `ids`, a batch of one per thread at a time, with a progress bar; `Ok(None)`
+/// when the host asked to stop.
 pub fn reconstruct_ids(
     effect: Effect,
     frame: &FrameInputs,
@@ -895,11 +895,22 @@ pub fn reconstruct_ids(
     if !progress.update(0.0) || effect.aborted() {
         return Ok(None);
     }
-    for (k, &id) in ids.iter().enumerate() {
-        let opts = params.options(IdSelection::List(vec![id]));
+    // One id per thread at a time (the library reconstructs them side by side), so that
+    // the host can stop the render between batches; the progress bar advances once per id.
+    let batch = rayon::current_num_threads().max(1);
+    let mut done = 0;
+    for group in ids.chunks(batch) {
+        let opts = params.options(IdSelection::List(group.to_vec()));
         let (envs, _report) = reconstruct(frame, None, &opts, &mut |_, _| {})?;
-        objects.extend(envs.objects().iter().cloned());
-        if !progress.update((k + 1) as f64 / total) || effect.aborted() {
+        // In the order of `ids`.
+        for id in group {
+            objects.extend(envs.objects().iter().find(|o| o.id.to_bits() == id.to_bits()).cloned());
+            done += 1;
+            if !progress.update(done as f64 / total) {
+                return Ok(None);
+            }
+        }
+        if effect.aborted() {
             return Ok(None);
         }
     }
