@@ -242,12 +242,18 @@ fn same_bytes_whatever_the_thread_count() {
     let go = |threads: usize| {
         let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
         pool.install(|| {
-            let (envs, _) = reconstruct(&f, Some(&m.view()), &all_ids(), &mut |_, _| {}).unwrap();
+            // Objects are reconstructed one per thread at a time: the progress calls still
+            // come once per object, in order.
+            let mut calls = Vec::new();
+            let (envs, _) = reconstruct(&f, Some(&m.view()), &all_ids(), &mut |d, t| calls.push((d, t))).unwrap();
+            assert_eq!(calls, [(1, 2), (2, 2)], "{threads} threads");
             (envs.clone(), run(&f, &m, &envs, &RecompositeParams::default()))
         })
     };
     let (e1, o1) = go(1);
-    let (e4, o4) = go(4);
-    assert_eq!(e1, e4);
-    assert_eq!(bits(&o1), bits(&o4));
+    for threads in [2, 4] {
+        let (e, o) = go(threads);
+        assert_eq!(e1, e, "{threads} threads");
+        assert!(bits(&o1) == bits(&o), "{threads} threads");
+    }
 }
