@@ -125,8 +125,7 @@ impl Cache {
             let mut hit = cache.remove(i);
             if relabel {
                 // The same pixels under new labels: found by these from now on.
-                cache.iter_mut().filter(|e| e.labels == key.labels).for_each(|e| e.labels = None);
-                hit.labels = key.labels;
+                hit.labels = unclaimed(cache, key.labels);
             }
             let envs = hit.envs.clone();
             cache.push(hit);
@@ -144,14 +143,23 @@ impl Cache {
         if cache.len() >= CACHE_ENTRIES {
             cache.remove(0);
         }
-        cache.iter_mut().filter(|e| e.labels == key.labels).for_each(|e| e.labels = None);
-        cache.push(CacheEntry { pixels, labels: key.labels, envs: envs.clone() });
+        let labels = unclaimed(&mut cache, key.labels);
+        cache.push(CacheEntry { pixels, labels, envs: envs.clone() });
         Ok(Some(envs))
     }
 
     pub fn clear(&self) {
         self.entries.lock().unwrap_or_else(|e| e.into_inner()).clear();
     }
+}
+
+/// `labels`, taken from any other entry that holds them (one entry per set of labels), for
+/// the entry about to receive them.
+fn unclaimed(cache: &mut [CacheEntry], labels: Option<u64>) -> Option<u64> {
+    if labels.is_some() {
+        cache.iter_mut().filter(|e| e.labels == labels).for_each(|e| e.labels = None);
+    }
+    labels
 }
 
 // ---- parameter definitions -------------------------------------------------------------
