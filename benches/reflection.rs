@@ -21,10 +21,15 @@ mod scenes;
 #[path = "common/strips.rs"]
 mod strips;
 
-use common::{full_run, machine, per_pixel_floor, streaming_floor, time_ms, time_once, Fingerprint, Quartiles};
+use common::{
+    full_run, machine, per_pixel_floor, streaming_floor, texel_floor, time_ms, time_once, Fingerprint, Quartiles,
+    TexelBytes,
+};
 use glam::DVec3;
 use scenes::{map_error, reshade_error, sphere, Lens, Scene};
+use shapecomp::core::camera::reflect_view;
 use shapecomp::core::environments::Environments;
+use shapecomp::core::frame::FrameInputs;
 use shapecomp::core::image::Image;
 use shapecomp::core::recomposite::{recomposite, RecompositeParams};
 use shapecomp::core::reconstruct::{reconstruct, IdSelection, ReconstructOptions};
@@ -288,16 +293,29 @@ fn recompositing() {
             recomposite(&frame, &f.modified.view(), e, &params, &mut out.view_mut()).expect("recomposite");
         })
     };
+    let texel_maps: Vec<_> = envs
+        .objects()
+        .iter()
+        .map(|o| o.reflection.as_ref().map_or((&[][..], 0), |r| (r.packed().texels(), r.size())))
+        .collect();
+    let footprints = reflection_footprints(&frame, &f.modified, &envs);
     let (mut floor, mut both, mut diffuse) = (Vec::new(), Vec::new(), Vec::new());
-    let mut per_pixel = Vec::new();
+    let (mut per_pixel, mut texels, mut texels_half) = (Vec::new(), Vec::new(), Vec::new());
     for _ in 0..rounds {
         floor.push(time_once(&mut || streaming_floor(&inputs, &mut floor_out)));
         per_pixel.push(time_once(&mut || per_pixel_floor(&inputs, &mut floor_out)));
+        texels.push(time_once(&mut || {
+            texel_floor(&inputs, &mut floor_out, &texel_maps, &footprints, TexelBytes::Sixteen)
+        }));
+        texels_half
+            .push(time_once(&mut || texel_floor(&inputs, &mut floor_out, &texel_maps, &footprints, TexelBytes::Eight)));
         both.push(run(&envs));
         diffuse.push(run(&diffuse_only));
     }
     let ratios = |k: &[f64]| -> Vec<f64> { k.iter().zip(&floor).map(|(k, f)| k / f).collect() };
     let r_per_pixel = Quartiles::of(ratios(&per_pixel));
+    let (r_texels, r_texels_half) = (Quartiles::of(ratios(&texels)), Quartiles::of(ratios(&texels_half)));
+    let (tx, txh) = (Quartiles::of(texels).median, Quartiles::of(texels_half).median);
     let (r_both, r_diffuse) = (Quartiles::of(ratios(&both)), Quartiles::of(ratios(&diffuse)));
     let (fl, b, d) = (Quartiles::of(floor).median, Quartiles::of(both).median, Quartiles::of(diffuse).median);
     let pp = Quartiles::of(per_pixel).median;
@@ -327,6 +345,12 @@ fn recompositing() {
         r_per_pixel.lower,
         r_per_pixel.upper
     );
+    for (name, ms, r) in [
+        ("floor + the texels of each pixel's reflection lookup (`texel_floor`)", tx, &r_texels),
+        ("the same, 8-byte texels (a half-precision map's traffic)", txh, &r_texels_half),
+    ] {
+        println!("| {name} | {ms:.2} | {:.1} | {:.2} | {:.2}–{:.2} |", mb / ms, r.median, r.lower, r.upper);
+    }
     println!(
         "| recomposite, both terms reshaded | {b:.2} | {:.1} | {:.2} | {:.2}–{:.2} |",
         mb / b,
@@ -341,6 +365,24 @@ fn recompositing() {
         r_diffuse.lower,
         r_diffuse.upper
     );
+}
+
+/// Where each pixel's reflection lookup lands, as recompositing finds it (the modified
+/// normal decoded, the view reflected about it, the footprint of that direction in the
+/// pixel's object's map): (object index, top-left texel), or `None` without a map.
+fn reflection_footprints(frame: &FrameInputs, modified: &Image, envs: &Environments) -> Vec<Option<(u32, u32)>> {
+    let (decoder, views) = (frame.normal_decoder(), frame.view_vectors());
+    let c = modified.channels;
+    (0..H * W)
+        .map(|i| {
+            let (x, y) = (i % W, i / W);
+            let object = envs.index_of(frame.id_at(x, y)?)?;
+            let map = envs.objects()[object].reflection.as_ref()?;
+            let (m, _) = decoder.decode(&modified.data[i * c..i * c + 3]).ok()?;
+            let (face, uv) = MapGeometry::locate(reflect_view(m, views.at(x, y)));
+            Some((object as u32, map.geometry().footprint(face, uv).base as u32))
+        })
+        .collect()
 }
 
 /// `cargo bench --bench reflection [-- stages|partial|recompositing|map-sizes]`: the stages

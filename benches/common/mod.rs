@@ -150,3 +150,104 @@ pub fn per_pixel_floor(inputs: &[&Image], out: &mut Image) {
         }
     });
 }
+
+/// Pixels per chunk of [`texel_floor`]: as many as the recompositing kernel's chunks.
+const TEXEL_FLOOR_CHUNK: usize = 64;
+
+/// The bytes of a map texel that [`texel_floor`] reads.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum TexelBytes {
+    /// The maps as they are: R and the distance to covered directions in four f32.
+    Sixteen,
+    /// Half of that, the traffic of a map stored in half precision: the same texel indices
+    /// into a map of 8-byte texels (the first half of each map's bytes, read as pairs).
+    Eight,
+}
+
+/// [`streaming_floor`] plus the memory traffic of one bilinear lookup per pixel, which a
+/// recompositing of both terms cannot do without: a chunk of 64 pixels at a time, each
+/// input's samples of the chunk are summed, then the four texels of each pixel's footprint,
+/// `footprints[y * width + x] = (map, top-left texel)` into `maps` (`None`: no lookup).
+/// As the kernel does, the input lines two chunks ahead and the footprints' lines of the
+/// next chunk are requested while a chunk is read. No arithmetic finds the footprints: they
+/// are given.
+pub fn texel_floor(
+    inputs: &[&Image],
+    out: &mut Image,
+    maps: &[(&[glam::Vec4], usize)],
+    footprints: &[Option<(u32, u32)>],
+    bytes: TexelBytes,
+) {
+    let (w, c_out) = (out.width, out.channels);
+    #[cfg(target_arch = "x86_64")]
+    let sse = pulp::core_arch::x86::Sse::try_new();
+    let request = |p: *const f32| {
+        #[cfg(target_arch = "x86_64")]
+        if let Some(sse) = sse {
+            sse._mm_prefetch::<{ std::arch::x86_64::_MM_HINT_T0 }>(p.cast());
+        }
+        #[cfg(not(target_arch = "x86_64"))]
+        let _ = p;
+    };
+    // Each map as f32 texels of 4 or 2 floats, and its size.
+    let floats = match bytes {
+        TexelBytes::Sixteen => 4,
+        TexelBytes::Eight => 2,
+    };
+    let maps: Vec<(&[f32], usize)> = maps.iter().map(|&(t, size)| (bytemuck::cast_slice(t), size)).collect();
+    out.data.par_chunks_mut(w * c_out).enumerate().for_each(|(y, row)| {
+        let mut acc = [0.0f32; FLOOR_LANES];
+        let fp = &footprints[y * w..(y + 1) * w];
+        let taps = |base: u32, size: usize| {
+            let base = base as usize;
+            [base, base + 1, base + size, base + size + 1].map(|i| i * floats)
+        };
+        for x0 in (0..w).step_by(TEXEL_FLOOR_CHUNK) {
+            let x1 = (x0 + TEXEL_FLOOR_CHUNK).min(w);
+            let (a0, a1) = ((x0 + 2 * TEXEL_FLOOR_CHUNK).min(w), (x1 + 2 * TEXEL_FLOOR_CHUNK).min(w));
+            for img in inputs {
+                let c = img.channels;
+                img.data[(y * w + a0) * c..(y * w + a1) * c].chunks(16).for_each(|l| request(l.as_ptr()));
+            }
+            for (m, base) in (x1..(x1 + TEXEL_FLOOR_CHUNK).min(w)).filter_map(|x| fp[x]) {
+                let (texels, size) = maps[m as usize];
+                taps(base, size).iter().for_each(|&i| request(texels.as_ptr().wrapping_add(i)));
+            }
+            for img in inputs {
+                let c = img.channels;
+                let src = &img.data[(y * w + x0) * c..(y * w + x1) * c];
+                let chunks = src.chunks_exact(FLOOR_LANES);
+                acc[0] += chunks.remainder().iter().sum::<f32>();
+                for chunk in chunks {
+                    for (a, v) in acc.iter_mut().zip(chunk) {
+                        *a += v;
+                    }
+                }
+            }
+            // The texels are added as vectors, in a tree, so that no chain of additions
+            // sets the pace.
+            for (x, f) in (x0..x1).zip(&fp[x0..x1]) {
+                let Some((m, base)) = *f else { continue };
+                let (texels, size) = maps[m as usize];
+                let [a, b, c, d] = taps(base, size);
+                acc[x % FLOOR_LANES] += match bytes {
+                    TexelBytes::Sixteen => {
+                        let t = |i: usize| glam::Vec4::from_slice(&texels[i..i + 4]);
+                        ((t(a) + t(b)) + (t(c) + t(d))).element_sum()
+                    }
+                    TexelBytes::Eight => {
+                        let t = |i: usize| glam::Vec2::from_slice(&texels[i..i + 2]);
+                        ((t(a) + t(b)) + (t(c) + t(d))).element_sum()
+                    }
+                };
+            }
+        }
+        let mut out_chunks = row.chunks_exact_mut(FLOOR_LANES);
+        for o in &mut out_chunks {
+            o.copy_from_slice(&acc);
+        }
+        let rest = out_chunks.into_remainder();
+        let n = rest.len();
+        rest.copy_from_slice(&acc[..n]);
+    });
+}
