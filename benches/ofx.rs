@@ -23,7 +23,10 @@ mod scenes;
 #[path = "common/strips.rs"]
 mod strips;
 
-use common::{full_run, machine, streaming_floor, time_once, Quartiles};
+use common::{
+    full_run, machine, reflection_footprints, streaming_floor, texel_floor, texel_maps, time_once, Quartiles,
+    TexelBytes,
+};
 use host::{HostImage, Value, OUTPUT, PROGRESS_STARTS};
 use host_common::{
     assert_same, connect_scene, describe, instance, label_images, last_error, node_default_epsilon, render, rgba,
@@ -139,9 +142,14 @@ fn main() {
     let floats_in: usize = inputs.iter().map(|i| i.channels).sum();
     let mut floor_out = Image::filled(W, H, 4, 0.0);
     let rounds = if full_run() { 31 } else { 1 };
+    let (texel_maps, footprints) = (texel_maps(&envs), reflection_footprints(&frame, &modified, &envs));
     let (mut floor, mut node, mut node_labelled, mut library) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
+    let mut texels = Vec::new();
     for _ in 0..rounds {
         floor.push(time_once(&mut || streaming_floor(&inputs, &mut floor_out)));
+        texels.push(time_once(&mut || {
+            texel_floor(&inputs, &mut floor_out, &texel_maps, &footprints, TexelBytes::Sixteen)
+        }));
         node.push(time_once(&mut || assert_eq!(render_into(&p, &inst, &out), kOfxStatOK, "{}", last_error())));
         assert_same("a cached render", &out.lock().unwrap().to_top_down(), &want);
         node_labelled
@@ -155,6 +163,8 @@ fn main() {
     let ratios = |k: &[f64]| -> Vec<f64> { k.iter().zip(&floor).map(|(k, f)| k / f).collect() };
     let (r_node, r_labelled) = (Quartiles::of(ratios(&node)), Quartiles::of(ratios(&node_labelled)));
     let r_library = Quartiles::of(ratios(&library));
+    let r_texels = Quartiles::of(ratios(&texels));
+    let tx = Quartiles::of(texels).median;
     let (fl, n, l) = (Quartiles::of(floor).median, Quartiles::of(node).median, Quartiles::of(library).median);
     let nl = Quartiles::of(node_labelled).median;
     let mb = (W * H * (floats_in + 4) * 4) as f64 / 1e6;
@@ -174,6 +184,7 @@ fn main() {
     let row = |what: &str, t: f64, q: &Quartiles| {
         println!("| {what} | {t:.2} | {:.1} | {:.2} | {:.2}–{:.2} |", mb / t, q.median, q.lower, q.upper)
     };
+    row("floor + the texels of each pixel's reflection lookup (`texel_floor`)", tx, &r_texels);
     row("Recomposite node render, environments cached, the passes hashed (host without image labels)", n, &r_node);
     row("Recomposite node render, environments cached, found by the host's image labels", nl, &r_labelled);
     row("the library's recompositing of the same frame", l, &r_library);

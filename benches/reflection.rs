@@ -22,14 +22,12 @@ mod scenes;
 mod strips;
 
 use common::{
-    full_run, machine, per_pixel_floor, streaming_floor, texel_floor, time_ms, time_once, Fingerprint, Quartiles,
-    TexelBytes,
+    full_run, machine, per_pixel_floor, reflection_footprints, streaming_floor, texel_floor, texel_maps, time_ms,
+    time_once, Fingerprint, Quartiles, TexelBytes,
 };
 use glam::DVec3;
 use scenes::{map_error, reshade_error, sphere, Lens, Scene};
-use shapecomp::core::camera::reflect_view;
 use shapecomp::core::environments::Environments;
-use shapecomp::core::frame::FrameInputs;
 use shapecomp::core::image::Image;
 use shapecomp::core::recomposite::{recomposite, RecompositeParams};
 use shapecomp::core::reconstruct::{reconstruct, IdSelection, ReconstructOptions};
@@ -293,12 +291,8 @@ fn recompositing() {
             recomposite(&frame, &f.modified.view(), e, &params, &mut out.view_mut()).expect("recomposite");
         })
     };
-    let texel_maps: Vec<_> = envs
-        .objects()
-        .iter()
-        .map(|o| o.reflection.as_ref().map_or((&[][..], 0), |r| (r.packed().texels(), r.size())))
-        .collect();
-    let footprints = reflection_footprints(&frame, &f.modified, &envs);
+    let texel_maps = texel_maps(&envs);
+    let footprints = reflection_footprints(&frame, &f.modified.view(), &envs);
     let (mut floor, mut both, mut diffuse) = (Vec::new(), Vec::new(), Vec::new());
     let (mut per_pixel, mut texels, mut texels_half) = (Vec::new(), Vec::new(), Vec::new());
     for _ in 0..rounds {
@@ -365,24 +359,6 @@ fn recompositing() {
         r_diffuse.lower,
         r_diffuse.upper
     );
-}
-
-/// Where each pixel's reflection lookup lands, as recompositing finds it (the modified
-/// normal decoded, the view reflected about it, the footprint of that direction in the
-/// pixel's object's map): (object index, top-left texel), or `None` without a map.
-fn reflection_footprints(frame: &FrameInputs, modified: &Image, envs: &Environments) -> Vec<Option<(u32, u32)>> {
-    let (decoder, views) = (frame.normal_decoder(), frame.view_vectors());
-    let c = modified.channels;
-    (0..H * W)
-        .map(|i| {
-            let (x, y) = (i % W, i / W);
-            let object = envs.index_of(frame.id_at(x, y)?)?;
-            let map = envs.objects()[object].reflection.as_ref()?;
-            let (m, _) = decoder.decode(&modified.data[i * c..i * c + 3]).ok()?;
-            let (face, uv) = MapGeometry::locate(reflect_view(m, views.at(x, y)));
-            Some((object as u32, map.geometry().footprint(face, uv).base as u32))
-        })
-        .collect()
 }
 
 /// `cargo bench --bench reflection [-- stages|partial|recompositing|map-sizes]`: the stages

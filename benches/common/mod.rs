@@ -3,7 +3,11 @@
 #![allow(dead_code)]
 
 use rayon::prelude::*;
-use shapecomp::core::image::Image;
+use shapecomp::core::camera::reflect_view;
+use shapecomp::core::environments::Environments;
+use shapecomp::core::frame::{Channels, FrameInputs};
+use shapecomp::core::image::{Image, ImageView};
+use shapecomp::core::reflection::MapGeometry;
 use std::time::Instant;
 
 /// Whether the binary runs under `cargo bench` (which passes `--bench`); under `cargo test`
@@ -250,4 +254,33 @@ pub fn texel_floor(
         let n = rest.len();
         rest.copy_from_slice(&acc[..n]);
     });
+}
+
+/// Each object's packed reflection texels and map size, for [`texel_floor`] (no texels
+/// where the object has no map).
+pub fn texel_maps(envs: &Environments) -> Vec<(&[glam::Vec4], usize)> {
+    let objects = envs.objects().iter();
+    objects.map(|o| o.reflection.as_ref().map_or((&[][..], 0), |r| (r.packed().texels(), r.size()))).collect()
+}
+
+/// Where each pixel's reflection lookup lands, as recompositing finds it (the modified
+/// normal decoded, the view reflected about it, the footprint of that direction in the
+/// pixel's object's map): (object index, top-left texel), or `None` without a map.
+pub fn reflection_footprints(
+    frame: &FrameInputs,
+    modified: &ImageView,
+    envs: &Environments,
+) -> Vec<Option<(u32, u32)>> {
+    let (decoder, views) = (frame.normal_decoder(), frame.view_vectors());
+    let (w, h) = (frame.width(), frame.height());
+    (0..h)
+        .flat_map(|y| (0..w).map(move |x| (x, y)))
+        .map(|(x, y)| {
+            let object = envs.index_of(frame.id_at(x, y)?)?;
+            let map = envs.objects()[object].reflection.as_ref()?;
+            let (m, _) = decoder.decode(Channels::of(modified, y).xyz(x)).ok()?;
+            let (face, uv) = MapGeometry::locate(reflect_view(m, views.at(x, y)));
+            Some((object as u32, map.geometry().footprint(face, uv).base as u32))
+        })
+        .collect()
 }
