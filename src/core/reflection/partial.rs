@@ -2225,15 +2225,12 @@ fn merge_face(
     count
 }
 
-/// Contributions to repeated texels per task of [`blend_repeated`]'s weights: fixed,
-/// so that the tasks do not depend on the thread count.
-const BLEND_TASK: usize = 4096;
-
 /// Eq. 5.2 at the texels of `face` that more than one polygon covers (`repeated`, indices
 /// in the face, ascending): Σ w_k·R_k / Σ w_k over the contributions (their interpolated
 /// value and position), summed in polygon order in f64. The weights are computed in
-/// parallel (once per polygon for its run of consecutive contributions), then the sums are
-/// made in polygon order on one thread, so that they are those of a single pass.
+/// parallel, once per polygon: each chunk's contributions to repeated texels come as runs of
+/// one polygon, and a chunk's runs and their weights depend on that chunk alone. The sums
+/// are then made in polygon order on one thread, so that they are those of a single pass.
 fn blend_repeated(
     r: &Raster,
     opts: &PartialOptions,
@@ -2251,34 +2248,39 @@ fn blend_repeated(
         slot_of[k] = slot as u32;
     }
     let slot_of = &slot_of;
-    // The contributions to repeated texels, in polygon order.
-    let mut mine: Vec<&Contribution> = Vec::new();
-    for c in chunks {
-        mine.extend(c.contributions[face as usize].iter().filter(|t| slot_of[t.texel as usize - base] != u32::MAX));
-    }
-    // Per contribution: its weight, or none where its polygon has none.
-    let weights: Vec<Option<f64>> = mine
-        .par_chunks(BLEND_TASK)
-        .flat_map_iter(|task| {
-            let mut last: Option<(PolygonRef, Option<f64>)> = None;
-            task.iter().map(move |t| match last {
-                Some((p, w)) if p == t.polygon => w,
-                _ => {
-                    let w = Polygon::weight_of(px, t.polygon, &r.limits, opts.eta);
-                    last = Some((t.polygon, w));
-                    w
+    let mine = |c| repeated_contributions(c, face, slot_of, base);
+    // Per chunk, its runs of contributions of one polygon: their length and the polygon's
+    // weight, or none where the polygon has none.
+    let runs: Vec<Vec<(usize, Option<f64>)>> = chunks
+        .par_iter()
+        .map(|c| {
+            let mut runs: Vec<(usize, Option<f64>)> = Vec::new();
+            let mut last = None;
+            for (_, t) in mine(c) {
+                match runs.last_mut() {
+                    Some((n, _)) if last == Some(t.polygon) => *n += 1,
+                    _ => {
+                        runs.push((1, Polygon::weight_of(px, t.polygon, &r.limits, opts.eta)));
+                        last = Some(t.polygon);
+                    }
                 }
-            })
+            }
+            runs
         })
         .collect();
     // Per repeated texel: Σw, Σw·R, Σw·x.
     let mut acc = vec![(0.0f64, DVec3::ZERO, DVec2::ZERO); repeated.len()];
-    for (t, w) in mine.iter().zip(&weights) {
-        let Some(w) = *w else { continue };
-        let a = &mut acc[slot_of[t.texel as usize - base] as usize];
-        a.0 += w;
-        a.1 += t.value.as_dvec3() * w;
-        a.2 += t.pos.as_dvec2() * w;
+    for (c, runs) in chunks.iter().zip(&runs) {
+        let mut contributions = mine(c);
+        for &(n, w) in runs {
+            for (slot, t) in contributions.by_ref().take(n) {
+                let Some(w) = w else { continue };
+                let a = &mut acc[slot as usize];
+                a.0 += w;
+                a.1 += t.value.as_dvec3() * w;
+                a.2 += t.pos.as_dvec2() * w;
+            }
+        }
     }
     for (&k, a) in repeated.iter().zip(&acc) {
         if a.0 > 0.0 {
@@ -2286,6 +2288,18 @@ fn blend_repeated(
             positions[k] = (a.2 / a.0).as_vec2();
         }
     }
+}
+
+/// The contributions of chunk `c` to the repeated texels of `face`, in polygon order, with
+/// their slots (`slot_of`, indexed by texel − `base`: `u32::MAX` where not repeated).
+fn repeated_contributions<'c>(
+    c: &'c Chunk,
+    face: Face,
+    slot_of: &'c [u32],
+    base: usize,
+) -> impl Iterator<Item = (u32, &'c Contribution)> + 'c {
+    let slot = move |t: &Contribution| slot_of[t.texel as usize - base];
+    c.contributions[face as usize].iter().filter(move |t| slot(t) != u32::MAX).map(move |t| (slot(t), t))
 }
 
 /// Owned texels of one face (both faces own the same `(i, j)`).
