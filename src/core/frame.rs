@@ -123,6 +123,12 @@ impl<'a> Channels<'a> {
         self.row[x * self.channels]
     }
 
+    /// Channel `c` of pixel `x`.
+    #[inline(always)]
+    pub fn get(&self, x: usize, c: usize) -> f32 {
+        self.row[x * self.channels + c]
+    }
+
     /// Channel `c` of the `out.len()` pixels from `x0`, into `out`.
     #[inline(always)]
     pub fn channel_into(&self, c: usize, x0: usize, out: &mut [f32]) {
@@ -306,30 +312,41 @@ impl<'a> ShadingRow<'a> {
     }
 }
 
-/// One row of an optional scalar buffer (occlusion, coverage): 1 where absent.
+/// One row of an optional scalar buffer (occlusion, coverage), read from one of its
+/// channels: 1 where absent.
 #[derive(Debug, Clone, Copy)]
-pub struct WeightRow<'a>(Option<Channels<'a>>);
+pub struct WeightRow<'a> {
+    row: Option<Channels<'a>>,
+    channel: usize,
+}
 
 impl<'a> WeightRow<'a> {
     /// The row's buffer, if given.
     #[inline(always)]
     pub fn buffer(&self) -> Option<Channels<'a>> {
-        self.0
+        self.row
     }
 
+    /// Row `y` of `view`, its first channel.
     #[inline]
     pub fn of(view: &Option<ImageView<'a>>, y: usize) -> Self {
-        WeightRow(view.as_ref().map(|v| Channels::of(v, y)))
+        Self::of_channel(view, y, 0)
+    }
+
+    /// Row `y` of `view`, its channel `channel` (which [`FrameInputs::validate`] checks).
+    #[inline]
+    pub fn of_channel(view: &Option<ImageView<'a>>, y: usize, channel: usize) -> Self {
+        WeightRow { row: view.as_ref().map(|v| Channels::of(v, y)), channel }
     }
 
     /// The value at pixel `x` clamped to [0, 1]; 1 when the buffer is absent, 0 when the
     /// value is not finite.
     #[inline(always)]
     pub fn at(&self, x: usize) -> f32 {
-        match &self.0 {
+        match &self.row {
             None => 1.0,
             Some(c) => {
-                let a = c.first(x);
+                let a = c.get(x, self.channel);
                 if a.is_finite() {
                     a.clamp(0.0, 1.0)
                 } else {
@@ -342,10 +359,10 @@ impl<'a> WeightRow<'a> {
     /// [`Self::at`] of the `out.len()` pixels from `x0`, into `out`.
     #[inline(always)]
     pub fn lanes_into(&self, x0: usize, out: &mut [f32]) {
-        match &self.0 {
+        match &self.row {
             None => out.fill(1.0),
             Some(c) => {
-                c.channel_into(0, x0, out);
+                c.channel_into(self.channel, x0, out);
                 for a in out.iter_mut() {
                     *a = if a.is_finite() { a.clamp(0.0, 1.0) } else { 0.0 };
                 }
@@ -406,8 +423,11 @@ pub struct FrameInputs<'a> {
     pub ao: Option<ImageView<'a>>,
     /// Reflection occlusion αR, first channel (1 = reflected rays reach the environment).
     pub reflection_occlusion: Option<ImageView<'a>>,
-    /// Coverage α, first channel.
+    /// Coverage α, in channel [`Self::alpha_channel`].
     pub alpha: Option<ImageView<'a>>,
+    /// The channel of `alpha` that holds the coverage: 0 unless set, 3 to read the alpha
+    /// of an RGBA image (the beauty's, say) in place.
+    pub alpha_channel: usize,
     /// Camera depth (distance along the view axis), first channel: splits reflection
     /// patches at occluding contours. Without it, patches split at normal steps only.
     pub depth: Option<ImageView<'a>>,
@@ -428,6 +448,7 @@ impl<'a> FrameInputs<'a> {
             ao: None,
             reflection_occlusion: None,
             alpha: None,
+            alpha_channel: 0,
             depth: None,
             camera: None,
         }
@@ -467,15 +488,15 @@ impl<'a> FrameInputs<'a> {
                 check(&format!("reflection {part}"), view, 3)?;
             }
         }
-        for (name, view) in [
-            ("id", &self.id),
-            ("ao", &self.ao),
-            ("reflection occlusion", &self.reflection_occlusion),
-            ("alpha", &self.alpha),
-            ("depth", &self.depth),
+        for (name, view, channels) in [
+            ("id", &self.id, 1),
+            ("ao", &self.ao, 1),
+            ("reflection occlusion", &self.reflection_occlusion, 1),
+            ("alpha", &self.alpha, self.alpha_channel.saturating_add(1)),
+            ("depth", &self.depth, 1),
         ] {
             if let Some(v) = view {
-                check(name, v, 1)?;
+                check(name, v, channels)?;
             }
         }
         match (&self.camera, self.normal_space) {

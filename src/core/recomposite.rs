@@ -940,6 +940,9 @@ impl StreamPrefetch {
         let reflection = row.reflection.filter(|_| reflection_read);
         let [reflection, reflection_color] = reflection.map_or([None, None], |r| r.buffers());
         let refl_occ = row.refl_occ.buffer().filter(|_| reflection_read);
+        // A coverage read in place from the beauty's alpha has its lines requested with it.
+        let in_beauty = |c: &Channels| c.span_hint(0, 0).0 == row.beauty.span_hint(0, 0).0;
+        let alpha = row.alpha.buffer().filter(|a| !in_beauty(a));
         let streams = [
             Some(row.beauty),
             Some(row.normal),
@@ -951,7 +954,7 @@ impl StreamPrefetch {
             reflection_color,
             row.ao.buffer(),
             refl_occ,
-            row.alpha.buffer(),
+            alpha,
         ];
         let output = (out_row.as_ptr().wrapping_add(x * oc), n * oc);
         let mut p = Self::none();
@@ -1089,7 +1092,7 @@ fn row_kernel(
         reflection: frame.reflection.as_ref().map(|r| r.row(y)),
         ao: WeightRow::of(&frame.ao, y),
         refl_occ: WeightRow::of(&frame.reflection_occlusion, y),
-        alpha: WeightRow::of(&frame.alpha, y),
+        alpha: WeightRow::of_channel(&frame.alpha, y, frame.alpha_channel),
     };
     let RowInputs { beauty, normal, modified, ids, diffuse, reflection, ao, refl_occ, alpha } = &row;
     let bc = frame.beauty.channels();
@@ -1364,7 +1367,7 @@ mod tests {
             let diffuse = frame.diffuse.row(y);
             let reflection = frame.reflection.as_ref().map(|r| r.row(y));
             let (ao, refl_occ) = (WeightRow::of(&frame.ao, y), WeightRow::of(&frame.reflection_occlusion, y));
-            let alpha = WeightRow::of(&frame.alpha, y);
+            let alpha = WeightRow::of_channel(&frame.alpha, y, frame.alpha_channel);
             for x in 0..frame.width() {
                 let i = beauty.pixel(x);
                 let o = out.pixel_mut(x, y);
@@ -1691,6 +1694,42 @@ mod tests {
         let (a, b) = (run(1), run(3));
         assert!(a.0 == b.0);
         assert_eq!(a.1, b.1);
+    }
+
+    #[test]
+    fn the_coverage_read_in_place_from_the_beauty_gives_the_bytes_of_a_separate_buffer() {
+        let mut rng = Rng(0xa1fa);
+        let envs = environments(&mut rng);
+        let (w, h) = (CHUNK * 2 + 21, 11);
+        for defect_rate in [0.05, 3.0] {
+            let mut p = passes(&mut rng, w, h, defect_rate);
+            // The beauty's alpha holds the coverage, a value out of [0, 1] and a NaN among them.
+            for (k, a) in p.alpha.data.iter_mut().enumerate() {
+                *a = match k % 97 {
+                    0 => f32::NAN,
+                    1 => 1.5,
+                    _ => *a,
+                };
+                p.beauty.data[4 * k + 3] = *a;
+            }
+            let params = RecompositeParams::default();
+            let run = |f: &FrameInputs| {
+                let mut out = Image::filled(w, h, 4, 0.0);
+                let r = recomposite(f, &p.modified.view(), &envs, &params, &mut out.view_mut()).unwrap();
+                (bits(&out), r)
+            };
+            let separate = frame(&p, None, Some(true));
+            let mut in_place = separate;
+            (in_place.alpha, in_place.alpha_channel) = (Some(p.beauty.view()), 3);
+            let (a, b) = (run(&separate), run(&in_place));
+            assert!(a.0 == b.0, "defect rate {defect_rate}");
+            assert_eq!(a.1, b.1);
+            // A channel the buffer does not have is refused, naming it.
+            in_place.alpha_channel = 4;
+            let mut out = Image::filled(w, h, 4, 0.0);
+            let err = recomposite(&in_place, &p.modified.view(), &envs, &params, &mut out.view_mut()).unwrap_err();
+            assert!(err.to_string().contains("alpha"), "{err}");
+        }
     }
 
     #[test]

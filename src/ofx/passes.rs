@@ -668,8 +668,9 @@ pub fn pass_clip_list() -> Vec<(&'static str, bool)> {
     PASS_CLIPS.iter().map(|&(n, o, _)| (n, o)).collect()
 }
 
-/// The coverage α: Source's fourth channel, when it has one.
-pub fn source_alpha(src: &ImageView) -> Option<Image> {
+/// The coverage α copied out of Source's fourth channel, when it has one (for the cache
+/// key's hash).
+fn source_alpha(src: &ImageView) -> Option<Image> {
     if src.channels() < 4 {
         return None;
     }
@@ -682,12 +683,9 @@ pub fn source_alpha(src: &ImageView) -> Option<Image> {
     Some(a)
 }
 
-/// The frame of the fetched passes (`alpha` from [`source_alpha`]), validated.
-pub fn frame<'a>(
-    fetched: &'a Fetched,
-    alpha: Option<&'a Image>,
-    params: &ReconstructParams,
-) -> OfxResult<FrameInputs<'a>> {
+/// The frame of the fetched passes, validated. The coverage α is Source's fourth channel,
+/// read in place, when it has one.
+pub fn frame<'a>(fetched: &'a Fetched, params: &ReconstructParams) -> OfxResult<FrameInputs<'a>> {
     let diffuse = ShadingInput::Total { shading: fetched.required(DIFFUSE)?, color: fetched.view(ALBEDO)? };
     let mut frame = FrameInputs::new(fetched.required(SOURCE)?, diffuse, fetched.required(NORMAL)?);
     frame.reflection = fetched
@@ -699,7 +697,9 @@ pub fn frame<'a>(
     frame.ao = fetched.view(AO)?;
     frame.reflection_occlusion = fetched.view(REFL_OCC)?;
     frame.depth = fetched.view(DEPTH)?;
-    frame.alpha = alpha.map(Image::view);
+    if frame.beauty.channels() >= 4 {
+        (frame.alpha, frame.alpha_channel) = (Some(frame.beauty), 3);
+    }
     frame.camera = match (&params.camera_json, &params.camera_params) {
         (Some(json), _) => Some(Camera::from_json(json)?),
         (None, Some(c)) => Some(c.camera(frame.width(), frame.height())?),
@@ -782,13 +782,11 @@ pub struct ReconstructionKey<'a> {
     common: u64,
     labels: Option<u64>,
     fetched: &'a Fetched,
-    alpha: Option<&'a Image>,
 }
 
 impl<'a> ReconstructionKey<'a> {
     pub fn new(
         fetched: &'a Fetched,
-        alpha: Option<&'a Image>,
         params: &ReconstructParams,
         edited: Option<&[f32]>,
         scale: [f64; 2],
@@ -828,7 +826,7 @@ impl<'a> ReconstructionKey<'a> {
                 },
             }
         });
-        ReconstructionKey { common, labels: labelled.then_some(labels.0), fetched, alpha }
+        ReconstructionKey { common, labels: labelled.then_some(labels.0), fetched }
     }
 
     /// The key of the pixels: every pass but Source hashed, and the coverage.
@@ -843,7 +841,7 @@ impl<'a> ReconstructionKey<'a> {
                 key.add(hash_view(&v));
             }
         }
-        if let Some(a) = self.alpha {
+        if let Some(a) = source_alpha(&self.fetched.required(SOURCE)?) {
             key.add(hash_view(&a.view()));
         }
         Ok(key.0)

@@ -49,8 +49,8 @@ use super::dispatch::{Args, Plugin, Reply};
 use super::image::{fill_output_frame, layout, view, write_output};
 use super::passes::{
     self, check_changed_reconstruction_param, define_choice, define_double, define_int, define_pass_clips,
-    define_reconstruct_params, describe_effect, fetch, reconstruct_ids, selected_ids, source_alpha, Cache,
-    ReconstructParams, ReconstructionKey, MAP_SIZES, PASS_CLIPS, P_MAP_SIZE,
+    define_reconstruct_params, describe_effect, fetch, reconstruct_ids, selected_ids, Cache, ReconstructParams,
+    ReconstructionKey, MAP_SIZES, PASS_CLIPS, P_MAP_SIZE,
 };
 use super::suites::{Effect, OfxError, OfxResult, PropSet};
 use super::views::{render_view, View, VIEW_OPTIONS};
@@ -149,8 +149,7 @@ fn render(inst: &Instance, a: &Args) -> OfxResult<()> {
     let mut clips = passes::pass_clip_list();
     clips.push((MODIFIED_NORMAL, false));
     let fetched = fetch(effect, time, &clips)?;
-    let alpha = source_alpha(&fetched.required(SOURCE)?);
-    let frame = passes::frame(&fetched, alpha.as_ref(), &params.reconstruct)?;
+    let frame = passes::frame(&fetched, &params.reconstruct)?;
     let modified = fetched.required(MODIFIED_NORMAL)?;
 
     let envs: Arc<Environments> = match connected_atlas(effect, time)? {
@@ -163,7 +162,7 @@ fn render(inst: &Instance, a: &Args) -> OfxResult<()> {
                 IdSelection::Edited => Some(edited_ids(&frame, &modified)?),
                 _ => None,
             };
-            let key = ReconstructionKey::new(&fetched, alpha.as_ref(), &params.reconstruct, edited.as_deref(), scale);
+            let key = ReconstructionKey::new(&fetched, &params.reconstruct, edited.as_deref(), scale);
             let made = inst.cache.get_or_make(&key, || {
                 let ids = match &edited {
                     Some(ids) => ids.clone(),

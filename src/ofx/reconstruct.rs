@@ -23,8 +23,8 @@ use super::dispatch::{Args, Plugin, Reply};
 use super::image::write_output;
 use super::passes::{
     self, check_changed_reconstruction_param, define_choice, define_int, define_pass_clips, define_reconstruct_params,
-    describe_effect, fetch, reconstruct_ids, selected_ids, source_alpha, Cache, ReconstructParams, ReconstructionKey,
-    MAP_SIZES, PASS_CLIPS, P_MAP_SIZE, SOURCE,
+    describe_effect, fetch, reconstruct_ids, selected_ids, Cache, ReconstructParams, ReconstructionKey, MAP_SIZES,
+    PASS_CLIPS, P_MAP_SIZE, SOURCE,
 };
 use super::suites::{Effect, OfxError, OfxResult, PropSet};
 use crate::core::reconstruct::IdSelection;
@@ -75,9 +75,8 @@ fn render(inst: &Instance, a: &Args) -> OfxResult<()> {
         params.ids = IdSelection::All;
     }
     let fetched = fetch(effect, time, &passes::pass_clip_list())?;
-    let alpha = source_alpha(&fetched.required(SOURCE)?);
-    let frame = passes::frame(&fetched, alpha.as_ref(), &params)?;
-    let key = ReconstructionKey::new(&fetched, alpha.as_ref(), &params, None, scale);
+    let frame = passes::frame(&fetched, &params)?;
+    let key = ReconstructionKey::new(&fetched, &params, None, scale);
     let made = inst.cache.get_or_make(&key, || {
         let ids = selected_ids(&frame, None, &params.ids)?;
         if ids.len() > slots {
