@@ -171,15 +171,15 @@ pub enum TexelBytes {
 /// [`streaming_floor`] plus the memory traffic of one bilinear lookup per pixel, which a
 /// recompositing of both terms cannot do without: a chunk of 64 pixels at a time, each
 /// input's samples of the chunk are summed, then the four texels of each pixel's footprint,
-/// `footprints[y * width + x] = (map, top-left texel)` into `maps` (`None`: no lookup).
-/// As the kernel does, the input lines two chunks ahead and the footprints' lines of the
-/// next chunk are requested while a chunk is read. No arithmetic finds the footprints: they
-/// are given.
+/// `footprints[y * width + x]` ([`Footprint`]) into `maps`. As the kernel does, the input
+/// lines two chunks ahead and the footprints' lines of the next chunk are requested while a
+/// chunk is read. No arithmetic finds the footprints: they are given, at the cost of reading
+/// 4 bytes a pixel that the kernel does not (about 3 % of the floor's 120–140).
 pub fn texel_floor(
     inputs: &[&Image],
     out: &mut Image,
     maps: &[(&[glam::Vec4], usize)],
-    footprints: &[Option<(u32, u32)>],
+    footprints: &[Footprint],
     bytes: TexelBytes,
 ) {
     let (w, c_out) = (out.width, out.channels);
@@ -213,7 +213,7 @@ pub fn texel_floor(
                 let c = img.channels;
                 img.data[(y * w + a0) * c..(y * w + a1) * c].chunks(16).for_each(|l| request(l.as_ptr()));
             }
-            for (m, base) in (x1..(x1 + TEXEL_FLOOR_CHUNK).min(w)).filter_map(|x| fp[x]) {
+            for (m, base) in (x1..(x1 + TEXEL_FLOOR_CHUNK).min(w)).filter_map(|x| fp[x].get()) {
                 let (texels, size) = maps[m as usize];
                 taps(base, size).iter().for_each(|&i| request(texels.as_ptr().wrapping_add(i)));
             }
@@ -231,7 +231,7 @@ pub fn texel_floor(
             // The texels are added as vectors, in a tree, so that no chain of additions
             // sets the pace.
             for (x, f) in (x0..x1).zip(&fp[x0..x1]) {
-                let Some((m, base)) = *f else { continue };
+                let Some((m, base)) = f.get() else { continue };
                 let (texels, size) = maps[m as usize];
                 let [a, b, c, d] = taps(base, size);
                 acc[x % FLOOR_LANES] += match bytes {
@@ -263,14 +263,31 @@ pub fn texel_maps(envs: &Environments) -> Vec<(&[glam::Vec4], usize)> {
     objects.map(|o| o.reflection.as_ref().map_or((&[][..], 0), |r| (r.packed().texels(), r.size()))).collect()
 }
 
+/// One pixel's reflection lookup for [`texel_floor`], in 4 bytes: the object's index in the
+/// top 8 bits, the footprint's top-left texel in the other 24 (maps of up to 2048² texels a
+/// face); all bits set for none.
+#[derive(Debug, Clone, Copy)]
+pub struct Footprint(u32);
+
+impl Footprint {
+    const NONE: Footprint = Footprint(u32::MAX);
+
+    fn new(object: usize, base: usize) -> Footprint {
+        assert!(object < 255 && base < 1 << 24, "object {object} or texel {base} out of the packed range");
+        Footprint(((object as u32) << 24) | base as u32)
+    }
+
+    /// (object index, top-left texel), `None` where the pixel has no lookup.
+    #[inline(always)]
+    fn get(self) -> Option<(u32, u32)> {
+        (self.0 != u32::MAX).then_some((self.0 >> 24, self.0 & 0xFF_FFFF))
+    }
+}
+
 /// Where each pixel's reflection lookup lands, as recompositing finds it (the modified
 /// normal decoded, the view reflected about it, the footprint of that direction in the
-/// pixel's object's map): (object index, top-left texel), or `None` without a map.
-pub fn reflection_footprints(
-    frame: &FrameInputs,
-    modified: &ImageView,
-    envs: &Environments,
-) -> Vec<Option<(u32, u32)>> {
+/// pixel's object's map).
+pub fn reflection_footprints(frame: &FrameInputs, modified: &ImageView, envs: &Environments) -> Vec<Footprint> {
     let (decoder, views) = (frame.normal_decoder(), frame.view_vectors());
     let (w, h) = (frame.width(), frame.height());
     (0..h)
@@ -280,7 +297,8 @@ pub fn reflection_footprints(
             let map = envs.objects()[object].reflection.as_ref()?;
             let (m, _) = decoder.decode(Channels::of(modified, y).xyz(x)).ok()?;
             let (face, uv) = MapGeometry::locate(reflect_view(m, views.at(x, y)));
-            Some((object as u32, map.geometry().footprint(face, uv).base as u32))
+            Some(Footprint::new(object, map.geometry().footprint(face, uv).base))
         })
+        .map(|f| f.unwrap_or(Footprint::NONE))
         .collect()
 }
