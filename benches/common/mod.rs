@@ -117,23 +117,35 @@ pub fn streaming_floor(inputs: &[&Image], out: &mut Image) {
         let mut acc = [0.0f32; FLOOR_LANES];
         for img in inputs {
             let c = img.channels;
-            let src = &img.data[y * w * c..(y + 1) * w * c];
-            let chunks = src.chunks_exact(FLOOR_LANES);
-            acc[0] += chunks.remainder().iter().sum::<f32>();
-            for chunk in chunks {
-                for (a, v) in acc.iter_mut().zip(chunk) {
-                    *a += v;
-                }
-            }
+            add_into_lanes(&mut acc, &img.data[y * w * c..(y + 1) * w * c]);
         }
-        let mut out_chunks = row.chunks_exact_mut(FLOOR_LANES);
-        for o in &mut out_chunks {
-            o.copy_from_slice(&acc);
-        }
-        let rest = out_chunks.into_remainder();
-        let n = rest.len();
-        rest.copy_from_slice(&acc[..n]);
+        write_lanes(row, &acc);
     });
+}
+
+/// Adds the samples of `src` into the lanes `acc`, [`FLOOR_LANES`] at a time (the rest into
+/// the first lane).
+#[inline(always)]
+fn add_into_lanes(acc: &mut [f32; FLOOR_LANES], src: &[f32]) {
+    let chunks = src.chunks_exact(FLOOR_LANES);
+    acc[0] += chunks.remainder().iter().sum::<f32>();
+    for chunk in chunks {
+        for (a, v) in acc.iter_mut().zip(chunk) {
+            *a += v;
+        }
+    }
+}
+
+/// Writes the lanes `acc` over `row`, repeated.
+#[inline(always)]
+fn write_lanes(row: &mut [f32], acc: &[f32; FLOOR_LANES]) {
+    let mut out_chunks = row.chunks_exact_mut(FLOOR_LANES);
+    for o in &mut out_chunks {
+        o.copy_from_slice(acc);
+    }
+    let rest = out_chunks.into_remainder();
+    let n = rest.len();
+    rest.copy_from_slice(&acc[..n]);
 }
 
 /// The floor as the tables before 2026-12-18 evening measured it: for each input, a sum
@@ -219,14 +231,7 @@ pub fn texel_floor(
             }
             for img in inputs {
                 let c = img.channels;
-                let src = &img.data[(y * w + x0) * c..(y * w + x1) * c];
-                let chunks = src.chunks_exact(FLOOR_LANES);
-                acc[0] += chunks.remainder().iter().sum::<f32>();
-                for chunk in chunks {
-                    for (a, v) in acc.iter_mut().zip(chunk) {
-                        *a += v;
-                    }
-                }
+                add_into_lanes(&mut acc, &img.data[(y * w + x0) * c..(y * w + x1) * c]);
             }
             // The texels are added as vectors, in a tree, so that no chain of additions
             // sets the pace.
@@ -246,13 +251,7 @@ pub fn texel_floor(
                 };
             }
         }
-        let mut out_chunks = row.chunks_exact_mut(FLOOR_LANES);
-        for o in &mut out_chunks {
-            o.copy_from_slice(&acc);
-        }
-        let rest = out_chunks.into_remainder();
-        let n = rest.len();
-        rest.copy_from_slice(&acc[..n]);
+        write_lanes(row, &acc);
     });
 }
 
