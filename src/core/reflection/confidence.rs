@@ -60,12 +60,13 @@ pub fn distance_to_known(geometry: &MapGeometry, known: &[bool]) -> SphereMap<f3
     if seeds.is_empty() {
         return SphereMap::from_texels(g, vec![std::f32::consts::PI; g.len()]).expect("one value per texel");
     }
+    let ghosts = ghost_lookups(&g);
     for _ in 0..MAX_ROUNDS {
         let (sf, sb) = seed.split_at_mut(n);
         let (bf, bb) = best.split_at_mut(n);
         let (cf, cb) =
             rayon::join(|| propagate(&g, Face::Front, &seeds, sf, bf), || propagate(&g, Face::Back, &seeds, sb, bb));
-        let exchanged = exchange(&g, &seeds, &mut seed, &mut best);
+        let exchanged = exchange(&ghosts, &seeds, &mut seed, &mut best);
         if !(cf || cb || exchanged) {
             break;
         }
@@ -127,28 +128,48 @@ fn propagate(g: &MapGeometry, face: Face, seeds: &[Vec3], seed: &mut [u32], best
     changed
 }
 
+/// A ghost texel of the seam exchange: its index, the four texels of the other face that
+/// its bilinear lookup reads, and its direction.
+struct GhostLookup {
+    texel: u32,
+    reads: [u32; 4],
+    direction: Vec3,
+}
+
+/// Every ghost texel's [`GhostLookup`], face by face in texel order (the exchange's order),
+/// found once for all the rounds.
+fn ghost_lookups(g: &MapGeometry) -> Vec<GhostLookup> {
+    let rows: Vec<(Face, usize)> = Face::BOTH.into_iter().flat_map(|f| (0..g.size()).map(move |j| (f, j))).collect();
+    rows.into_par_iter()
+        .flat_map_iter(|(face, j)| {
+            (0..g.size()).filter_map(move |i| {
+                let (src, uv) = g.ghost_source(face, i, j)?;
+                Some(GhostLookup {
+                    texel: g.index(face, i, j) as u32,
+                    reads: g.bilinear(src, uv).map(|(q, _)| q as u32),
+                    direction: g.texel_direction(face, i, j),
+                })
+            })
+        })
+        .collect()
+}
+
 /// Seam exchange: each ghost texel considers the seeds of the texels its bilinear lookup on
-/// the other face reads. Whether any ghost improved.
-fn exchange(g: &MapGeometry, seeds: &[Vec3], seed: &mut [u32], best: &mut [f32]) -> bool {
+/// the other face reads (`ghosts`, in order). Whether any ghost improved.
+fn exchange(ghosts: &[GhostLookup], seeds: &[Vec3], seed: &mut [u32], best: &mut [f32]) -> bool {
     let mut changed = false;
-    for face in Face::BOTH {
-        for j in 0..g.size() {
-            for i in 0..g.size() {
-                let Some((src, uv)) = g.ghost_source(face, i, j) else { continue };
-                let p = g.index(face, i, j);
-                let dir = g.texel_direction(face, i, j);
-                for (q, _) in g.bilinear(src, uv) {
-                    let candidate = seed[q];
-                    if candidate == NO_SEED || candidate == seed[p] {
-                        continue;
-                    }
-                    let c = dir.dot(seeds[candidate as usize]);
-                    if c > best[p] {
-                        best[p] = c;
-                        seed[p] = candidate;
-                        changed = true;
-                    }
-                }
+    for ghost in ghosts {
+        let p = ghost.texel as usize;
+        for q in ghost.reads {
+            let candidate = seed[q as usize];
+            if candidate == NO_SEED || candidate == seed[p] {
+                continue;
+            }
+            let c = ghost.direction.dot(seeds[candidate as usize]);
+            if c > best[p] {
+                best[p] = c;
+                seed[p] = candidate;
+                changed = true;
             }
         }
     }
