@@ -111,6 +111,12 @@ impl<'a> ImageView<'a> {
     pub fn channels(&self) -> usize {
         self.layout.channels
     }
+
+    /// Whether `other` views the same samples in the same layout (the same buffer passed
+    /// twice, such as the beauty's alpha as the coverage).
+    pub fn shares_samples_with(&self, other: &ImageView) -> bool {
+        std::ptr::eq(self.data.as_ptr(), other.data.as_ptr()) && self.layout == other.layout
+    }
     pub fn layout(&self) -> Layout {
         self.layout
     }

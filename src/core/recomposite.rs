@@ -233,6 +233,7 @@ pub fn recomposite(
     let objects: Vec<ObjectTables> = envs.objects().iter().map(ObjectTables::of).collect();
     let oc = out.channels();
     let reshades_reflection = objects.iter().any(|t| t.reflection.is_some());
+    let alpha_apart = !frame.alpha.is_some_and(|a| a.shares_samples_with(&frame.beauty));
     out.par_rows_mut_with(Scratch::new, |scratch, y, out_row| {
         let ctx = RowContext {
             frame,
@@ -243,6 +244,7 @@ pub fn recomposite(
             decoder: &decoder,
             views: &views,
             reshades_reflection,
+            alpha_apart,
         };
         let (local, local_ids) = recomposite_row(&ctx, scratch, y, out_row, oc);
         for (c, v) in counters.iter().zip(local) {
@@ -315,6 +317,9 @@ struct RowContext<'a, 'f> {
     /// Whether some object has a reflection map (the reflection passes are then read, and
     /// requested ahead with the other streams, see [`StreamPrefetch`]).
     reshades_reflection: bool,
+    /// Whether the coverage is a buffer of its own, not the beauty's alpha read in place
+    /// (whose lines are the beauty's).
+    alpha_apart: bool,
 }
 
 /// Per-id counters of one row: (object index, [reshaded, diffuse fallback, reflection
@@ -931,18 +936,23 @@ impl StreamPrefetch {
     }
 
     /// The lines of pixels `x..x + n` of every stream of `row` (the reflection passes only
-    /// if `reflection_read`) and of the output row (`out_row`, `oc` channels a pixel), which
+    /// if `reflection_read`, the coverage only if `alpha_apart`) and of the output row (`out_row`, `oc` channels a pixel), which
     /// the beauty copy writes first; past the row's end, the next row's, where rows are
     /// stored one after another.
     #[inline(always)]
-    fn of(row: &RowInputs, reflection_read: bool, (out_row, oc): (&[f32], usize), x: usize, n: usize) -> Self {
+    fn of(
+        row: &RowInputs,
+        (reflection_read, alpha_apart): (bool, bool),
+        (out_row, oc): (&[f32], usize),
+        x: usize,
+        n: usize,
+    ) -> Self {
         let [diffuse, diffuse_color] = row.diffuse.buffers();
         let reflection = row.reflection.filter(|_| reflection_read);
         let [reflection, reflection_color] = reflection.map_or([None, None], |r| r.buffers());
         let refl_occ = row.refl_occ.buffer().filter(|_| reflection_read);
         // A coverage read in place from the beauty's alpha has its lines requested with it.
-        let in_beauty = |c: &Channels| c.span_hint(0, 0).0 == row.beauty.span_hint(0, 0).0;
-        let alpha = row.alpha.buffer().filter(|a| !in_beauty(a));
+        let alpha = row.alpha.buffer().filter(|_| alpha_apart);
         let streams = [
             Some(row.beauty),
             Some(row.normal),
@@ -1080,7 +1090,7 @@ fn row_kernel(
     out_row: &mut [f32],
     oc: usize,
 ) -> ([usize; 6], IdCounts) {
-    let RowContext { frame, modified, envs, objects, params, decoder, views, reshades_reflection } = *ctx;
+    let RowContext { frame, modified, envs, objects, params, decoder, views, reshades_reflection, alpha_apart } = *ctx;
     let mut local = [0usize; 6];
     let mut local_ids: IdCounts = Vec::new();
     let row = RowInputs {
@@ -1120,7 +1130,8 @@ fn row_kernel(
             // The beauty goes out first, a chunk at a time so that its lines are still in
             // cache when the chunk's recomposited pixels overwrite it.
             copy_beauty(beauty, bc, x0, x1, out_row, oc);
-            ahead = StreamPrefetch::of(&row, reflection_read, (out_row, oc), x0 + STREAM_AHEAD, CHUNK);
+            let read = (reflection_read, alpha_apart);
+            ahead = StreamPrefetch::of(&row, read, (out_row, oc), x0 + STREAM_AHEAD, CHUNK);
             ahead.issue_quarter(&prefetch);
             let batch = &mut batches[c % 2];
             // Pass 1, inside an edited object: every pixel of the chunk is reshaded.

@@ -247,7 +247,7 @@ pub fn reconstruct(
     // work, where one object at a time left a core idle a quarter of the time. Each object's
     // result does not depend on the others or on the thread count; the results are taken in
     // id order, and `progress` is called for each, in order, once its batch is done.
-    let batch = rayon::current_num_threads().max(1);
+    let batch = objects_side_by_side();
     let mut objects = objects.into_iter().peekable();
     let mut done = 0;
     while objects.peek().is_some() {
@@ -274,6 +274,11 @@ pub fn reconstruct(
         }
     }
     Ok((Environments::new(envs), report))
+}
+
+/// How many objects [`reconstruct`] reconstructs side by side: one per thread of the pool.
+pub fn objects_side_by_side() -> usize {
+    rayon::current_num_threads().max(1)
 }
 
 /// One object's environments and report from its fit samples, or `None` when every pixel

@@ -24,7 +24,7 @@ use crate::core::camera::Camera;
 use crate::core::environments::{Environments, ObjectEnvironment};
 use crate::core::frame::{FrameInputs, NormalSpace, ShadingInput};
 use crate::core::image::{Image, ImageView};
-use crate::core::reconstruct::{edited_ids, reconstruct, IdSelection, ReconstructOptions};
+use crate::core::reconstruct::{edited_ids, objects_side_by_side, reconstruct, IdSelection, ReconstructOptions};
 use crate::core::reflection::environment::ReflectionOptions;
 use glam::DMat3;
 use rayon::prelude::*;
@@ -901,9 +901,9 @@ pub fn reconstruct_ids(
     if !progress.update(0.0) || effect.aborted() {
         return Ok(None);
     }
-    // One id per thread at a time (the library reconstructs them side by side), so that
-    // the host can stop the render between batches; the progress bar advances once per id.
-    let batch = rayon::current_num_threads().max(1);
+    // As many ids at a time as the library reconstructs side by side, so that the host can
+    // stop the render between batches; the progress bar advances once per id.
+    let batch = objects_side_by_side();
     let mut done = 0;
     for group in ids.chunks(batch) {
         let opts = params.options(IdSelection::List(group.to_vec()));
