@@ -135,6 +135,17 @@ typedef struct ShapecompReconstructOptions {
      * (default 1.5); 0 turns the blur off. Added with `eta`.
      */
     float seam_blur_sigma;
+    /**
+     * Partial reconstruction drops the polygons with a corner whose reflection occlusion is
+     * below this, in [0, 1] (default 0: every polygon is kept, so the map also holds the
+     * nearby geometry the object reflects; 0.5 is the thesis' choice). Added after
+     * `seam_blur_sigma`.
+     */
+    float min_reflection_visibility;
+    /**
+     * Must be 0 (reserved; it keeps this version's size apart from the previous one's).
+     */
+    uint32_t reserved;
 } ShapecompReconstructOptions;
 
 /**
@@ -328,6 +339,18 @@ typedef struct ShapecompMutImage {
 typedef uint32_t ShapecompComposition;
 
 /**
+ * How the reflection occlusion enters the reshaded reflection (one of the
+ * `SHAPECOMP_REFLECTION_OCCLUSION_*` values).
+ */
+typedef uint32_t ShapecompReflectionOcclusion;
+
+/**
+ * What scales the reshaded diffuse change (one of the `SHAPECOMP_DIFFUSE_OCCLUSION_*`
+ * values).
+ */
+typedef uint32_t ShapecompDiffuseOcclusion;
+
+/**
  * Parameters of `shapecomp_recomposite`. Initialize with
  * `shapecomp_recomposite_params_default`, then change fields.
  */
@@ -359,6 +382,15 @@ typedef struct ShapecompRecompositeParams {
      * replaces the rendered one.
      */
     float epsilon;
+    /**
+     * A `SHAPECOMP_REFLECTION_OCCLUSION_*` value. Added after `epsilon`: a caller whose
+     * `struct_size` ends there gets the default.
+     */
+    ShapecompReflectionOcclusion reflection_occlusion;
+    /**
+     * A `SHAPECOMP_DIFFUSE_OCCLUSION_*` value. Added with `reflection_occlusion`.
+     */
+    ShapecompDiffuseOcclusion diffuse_occlusion;
 } ShapecompRecompositeParams;
 
 /**
@@ -489,6 +521,32 @@ typedef struct ShapecompRecompositeReport {
  * beauty.
  */
 #define SHAPECOMP_COMPOSITION_GAMMA 1
+
+/**
+ * The thesis' Eq. 5.4: `R~ = R0 + ν·cR·αR·(S·R(r~) − R0)`.
+ */
+#define SHAPECOMP_REFLECTION_OCCLUSION_BLEND 0
+
+/**
+ * αR is not read: `R~ = R0 + ν·cR·(S·R(r~) − R0)`.
+ */
+#define SHAPECOMP_REFLECTION_OCCLUSION_IGNORE 1
+
+/**
+ * Only the change of the looked-up environment moves, αR is not read:
+ * `R~ = R0 + cR·S·(R(r~) − R(r))`.
+ */
+#define SHAPECOMP_REFLECTION_OCCLUSION_RESIDUAL 2
+
+/**
+ * The thesis' Eq. 5.3: the ambient occlusion pass αD.
+ */
+#define SHAPECOMP_DIFFUSE_OCCLUSION_AMBIENT 0
+
+/**
+ * The pixel's visibility of the fitted lighting, `min(1, L0 / D(n))`; αD is not read.
+ */
+#define SHAPECOMP_DIFFUSE_OCCLUSION_FIT_VISIBILITY 1
 
 /**
  * Success. Out-parameters have been written.

@@ -190,9 +190,10 @@ fn struct_sizes_are_fixed() {
     assert_eq!(size_of::<ShapecompMutImage>(), 32);
     assert_eq!(size_of::<ShapecompCamera>(), 160);
     assert_eq!(size_of::<ShapecompFrame>(), 376);
-    assert_eq!(size_of::<ShapecompReconstructOptions>(), 72);
+    assert_eq!(size_of::<ShapecompReconstructOptions>(), 80);
     assert_eq!(size_of::<ShapecompObjectInfo>(), 56);
-    assert_eq!(size_of::<ShapecompRecompositeParams>(), 24);
+    assert_eq!(size_of::<ShapecompRecompositeParams>(), 32);
+    assert_eq!(RECOMPOSITE_PARAMS_V1_SIZE, 24);
     assert_eq!(size_of::<ShapecompRecompositeReport>(), 56);
 }
 
@@ -414,6 +415,30 @@ fn bad_geometry_names_the_buffer() {
 }
 
 #[test]
+fn the_first_version_of_the_recomposite_params_gets_the_defaults() {
+    let s = Scene::new();
+    let frame = s.frame();
+    let modified = img(&s.modified, 3);
+    let envs = reconstruct(&frame, Some(&modified), None).unwrap();
+    let run = |p: &ShapecompRecompositeParams| {
+        let mut out = OutBuf::new(4, 0, false);
+        let o = out.desc(4);
+        assert_eq!(recomposite(envs, &frame, &modified, Some(p), &o).0, SHAPECOMP_STATUS_OK);
+        out.mem.iter().map(|v| v.to_bits()).collect::<Vec<_>>()
+    };
+    let default = run(&ShapecompRecompositeParams::default());
+    // A first-version caller's struct ends at `epsilon`: the fields beyond (here garbage)
+    // are never read, its own fields are.
+    let mut p = ShapecompRecompositeParams::default();
+    p.struct_size = RECOMPOSITE_PARAMS_V1_SIZE as u32;
+    (p.reflection_occlusion, p.diffuse_occlusion) = (77, 88);
+    assert_eq!(run(&p), default);
+    p.k_diffuse = 0.5;
+    assert!(run(&p) != default);
+    unsafe { shapecomp_environments_free(envs) };
+}
+
+#[test]
 fn unknown_enum_values_are_rejected() {
     let s = Scene::new();
     let frame = s.frame();
@@ -452,6 +477,20 @@ fn unknown_enum_values_are_rejected() {
         SHAPECOMP_STATUS_UNKNOWN_ENUM,
         &["'params.composition'"],
     );
+    let mut p = ShapecompRecompositeParams::default();
+    p.reflection_occlusion = 3;
+    expect(
+        recomposite(envs, &frame, &modified, Some(&p), &o).0,
+        SHAPECOMP_STATUS_UNKNOWN_ENUM,
+        &["'params.reflection_occlusion'"],
+    );
+    let mut p = ShapecompRecompositeParams::default();
+    p.diffuse_occlusion = 2;
+    expect(
+        recomposite(envs, &frame, &modified, Some(&p), &o).0,
+        SHAPECOMP_STATUS_UNKNOWN_ENUM,
+        &["'params.diffuse_occlusion'"],
+    );
     unsafe { shapecomp_environments_free(envs) };
 }
 
@@ -484,6 +523,9 @@ fn out_of_range_parameters_and_struct_sizes() {
         &["'params.struct_size'", "shapecomp_recomposite_params_default"],
     );
     assert!(out.mem.iter().all(|&v| v == PAD_VALUE), "output written by a failed call");
+    let mut p = ShapecompRecompositeParams::default();
+    p.struct_size = RECOMPOSITE_PARAMS_V1_SIZE as u32 + 4;
+    expect(run(p), SHAPECOMP_STATUS_INVALID_PARAMETER, &["'params.struct_size'"]);
 
     let mut f = frame;
     f.struct_size += 8;
@@ -827,12 +869,19 @@ fn defaults_match_the_library() {
         composition: 9,
         gamma: 0.0,
         epsilon: 0.0,
+        reflection_occlusion: 9,
+        diffuse_occlusion: 9,
     };
     unsafe { assert_eq!(shapecomp_recomposite_params_default(&mut p), SHAPECOMP_STATUS_OK) };
     assert_eq!(
         (p.struct_size as usize, p.k_diffuse, p.k_reflection, p.composition, p.epsilon),
         (size_of::<ShapecompRecompositeParams>(), 1.0, 1.0, SHAPECOMP_COMPOSITION_LINEAR, 0.005 * std::f32::consts::PI)
     );
+    let d = shapecomp::core::recomposite::RecompositeParams::default();
+    assert_eq!(ShapecompRecompositeParams::default().to_params().unwrap(), d);
+    assert!(p.reflection_occlusion <= SHAPECOMP_REFLECTION_OCCLUSION_RESIDUAL);
+    assert!(p.diffuse_occlusion <= SHAPECOMP_DIFFUSE_OCCLUSION_FIT_VISIBILITY);
+    assert_eq!(p.to_params().unwrap(), d);
     let mut o = ShapecompReconstructOptions::default();
     o.sh_order = 0;
     unsafe { assert_eq!(shapecomp_reconstruct_options_default(&mut o), SHAPECOMP_STATUS_OK) };

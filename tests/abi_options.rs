@@ -1,9 +1,10 @@
 //! Reconstruction options of the C ABI that tune the reflection maps (`eta`,
-//! `seam_blur_sigma`): their defaults are the library's, they reach the library (the ABI's
-//! output equals the library's with the same options, bit for bit, and differs from the
-//! default where the option matters), out-of-range values are refused, and a caller built
-//! against the first version of the struct (`struct_size` ending at `hole_fill_tolerance`)
-//! still works and gets the defaults.
+//! `seam_blur_sigma`, `min_reflection_visibility`): their defaults are the library's, they
+//! reach the library (the ABI's output equals the library's with the same options, bit for
+//! bit, and differs from the default where the option matters), out-of-range values are
+//! refused, and callers built against the older versions of the struct (`struct_size`
+//! ending at `hole_fill_tolerance`, then at `seam_blur_sigma`) still work and get the
+//! defaults.
 
 // Structs are built the way C callers build them: `_default`, then set fields.
 #![allow(clippy::field_reassign_with_default)]
@@ -31,6 +32,8 @@ struct Scene {
     reflection: Vec<f32>,
     normal: Vec<f32>,
     modified: Vec<f32>,
+    /// Reflection occlusion: 0.3 on a band of columns, 1 elsewhere.
+    occlusion: Vec<f32>,
 }
 
 fn environment(r: [f32; 3]) -> [f32; 3] {
@@ -57,6 +60,7 @@ impl Scene {
             reflection: vec![0.0; W * H * 3],
             normal: vec![0.0; W * H * 3],
             modified: vec![0.0; W * H * 3],
+            occlusion: (0..W * H).map(|i| if (i % W) / 8 == 3 { 0.3 } else { 1.0 }).collect(),
         };
         let f = std::f32::consts::TAU * periods / W as f32;
         for y in 0..H {
@@ -89,6 +93,7 @@ impl Scene {
         f.diffuse = img(&self.diffuse, 3);
         f.reflection = img(&self.reflection, 3);
         f.normal = img(&self.normal, 3);
+        f.reflection_occlusion = img(&self.occlusion, 1);
         f
     }
 
@@ -104,6 +109,7 @@ impl Scene {
             Self::view(&self.normal, 3),
         );
         frame.reflection = Some(ShadingInput::Total { shading: Self::view(&self.reflection, 3), color: None });
+        frame.reflection_occlusion = Some(Self::view(&self.occlusion, 1));
         let modified = Self::view(&self.modified, 3);
         let opts = ReconstructOptions { ids: IdSelection::Edited, reflection: Some(reflection), ..Default::default() };
         let (envs, _): (Environments, _) = reconstruct(&frame, Some(&modified), &opts, &mut |_, _| {}).unwrap();
@@ -175,9 +181,10 @@ fn defaults() -> ShapecompReconstructOptions {
 
 #[test]
 #[cfg(target_pointer_width = "64")]
-fn sizes_of_both_versions() {
-    assert_eq!(size_of::<ShapecompReconstructOptions>(), 72);
+fn sizes_of_every_version() {
+    assert_eq!(size_of::<ShapecompReconstructOptions>(), 80);
     assert_eq!(RECONSTRUCT_OPTIONS_V1_SIZE, 64);
+    assert_eq!(RECONSTRUCT_OPTIONS_V2_SIZE, 72);
 }
 
 #[test]
@@ -187,6 +194,44 @@ fn defaults_are_the_library_defaults() {
     assert_eq!(o.struct_size as usize, size_of::<ShapecompReconstructOptions>());
     assert_eq!((o.eta, o.seam_blur_sigma), (r.partial.eta, r.regularize.max_sigma));
     assert_eq!((o.eta, o.seam_blur_sigma), (200.0, 1.5));
+    assert_eq!(o.min_reflection_visibility, r.partial.min_reflection_visibility);
+    assert_eq!(o.reserved, 0);
+}
+
+#[test]
+fn min_reflection_visibility_reaches_the_library() {
+    let s = Scene::new();
+    let default = bits(&s.library(ReflectionOptions::default()));
+    let mut lib = ReflectionOptions::default();
+    lib.partial.min_reflection_visibility = 0.5;
+    let mut o = defaults();
+    o.min_reflection_visibility = 0.5;
+    let drop_occluded = bits(&s.library(lib));
+    assert!(drop_occluded.1 != default.1, "the occluded band does not matter on this scene");
+    assert_eq!(bits(&s.abi(&o).unwrap()), drop_occluded);
+    o.min_reflection_visibility = 1.5;
+    assert_eq!(s.abi(&o).unwrap_err(), SHAPECOMP_STATUS_INVALID_PARAMETER);
+    assert!(last_error_message().contains("min_reflection_visibility"), "{}", last_error_message());
+    let mut o = defaults();
+    o.reserved = 1;
+    assert_eq!(s.abi(&o).unwrap_err(), SHAPECOMP_STATUS_INVALID_PARAMETER);
+    assert!(last_error_message().contains("reserved"), "{}", last_error_message());
+}
+
+#[test]
+fn the_second_version_of_the_struct_gets_the_defaults() {
+    let s = Scene::new();
+    let default = bits(&s.abi(&defaults()).unwrap());
+    // A second-version caller: its struct ends at `seam_blur_sigma`; the padding beyond
+    // (here garbage) is never read.
+    let mut o = defaults();
+    o.struct_size = RECONSTRUCT_OPTIONS_V2_SIZE as u32;
+    o.min_reflection_visibility = f32::NAN;
+    o.reserved = 7;
+    assert_eq!(bits(&s.abi(&o).unwrap()), default);
+    // Its own last field is still read.
+    o.seam_blur_sigma = 0.0;
+    assert!(bits(&s.abi(&o).unwrap()) != default);
 }
 
 /// Bits of the output and of the map (RGBA both).
@@ -228,6 +273,8 @@ fn the_first_version_of_the_struct_gets_the_defaults() {
     o.struct_size = RECONSTRUCT_OPTIONS_V1_SIZE as u32;
     o.eta = -1.0;
     o.seam_blur_sigma = f32::NAN;
+    o.min_reflection_visibility = f32::NAN;
+    o.reserved = 7;
     assert_eq!(bits(&s.abi(&o).unwrap()), default);
     // Its other fields are still read.
     o.map_size = 16;

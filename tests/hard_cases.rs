@@ -27,7 +27,9 @@ use glam::{DVec3, Vec3};
 use shapecomp::core::environments::Environments;
 use shapecomp::core::frame::{FrameInputs, ShadingInput};
 use shapecomp::core::image::Image;
-use shapecomp::core::recomposite::{recomposite, IdFallback, RecompositeParams, RecompositeReport};
+use shapecomp::core::recomposite::{
+    recomposite, IdFallback, RecompositeParams, RecompositeReport, ReflectionOcclusion,
+};
 use shapecomp::core::reconstruct::{reconstruct, ObjectReport, ReconstructOptions, ReconstructReport};
 use shapecomp::core::sh;
 
@@ -457,12 +459,16 @@ const ID: f32 = 1.0;
 /// hold in every case: a finite output, the beauty bit for bit on every unedited pixel (and
 /// on every pixel of an id that was not reconstructed), and something edited to measure.
 fn run(name: &str, r: &Rendered) -> Outcome {
+    run_with(name, r, &RecompositeParams::default())
+}
+
+/// [`run`] with these recompositing parameters.
+fn run_with(name: &str, r: &Rendered, params: &RecompositeParams) -> Outcome {
     let frame = r.frame();
     let (envs, reconstruction) =
         reconstruct(&frame, Some(&r.modified.view()), &ReconstructOptions::default(), &mut |_, _| {}).unwrap();
     let mut out = Image::filled(r.width, r.height, 4, -1.0);
-    let recomposition =
-        recomposite(&frame, &r.modified.view(), &envs, &RecompositeParams::default(), &mut out.view_mut()).unwrap();
+    let recomposition = recomposite(&frame, &r.modified.view(), &envs, params, &mut out.view_mut()).unwrap();
     let bad = out.data.iter().position(|v| !v.is_finite());
     assert!(bad.is_none(), "{name}: non-finite output at pixel {:?}", bad.map(|i| (i / 4 % r.width, i / 4 / r.width)));
     let reconstructed: Vec<f32> = envs.ids();
@@ -661,9 +667,20 @@ fn hdr_sun_reflection() {
     let map_min = env.values().fold(f32::INFINITY, |a, v| a.min(v.min_element()));
     assert!(map_max <= 2e4 * 1.001 && map_min >= 0.0, "map range [{map_min}, {map_max}]");
     assert!(o.out_max <= 1.001 * o.beauty_max.max(2e4 * 0.25), "max out {} vs beauty {}", o.out_max, o.beauty_max);
-    // Measured: mean 0.066×, p95 0.27× doing nothing (the mean is dominated by the sun's
-    // 3° disc, which the edit moves and the map holds).
-    assert_error("HDR sun", &o, 0.2, 0.5);
+    // The default, residual form adds the map's change, R(r~) − R(r): the 64² map holds the
+    // 3° sun disc blurred, so the sharp disc of the beauty stays where it was rendered,
+    // less the blurred one. Measured: mean 0.46×, p95 1.00× doing nothing.
+    assert_error("HDR sun", &o, 0.55, 1.05);
+    // The thesis' and the αR-free lookup forms replace R0 by R(r~): the disc moves whole.
+    // Measured: mean 0.066×, p95 0.27× doing nothing.
+    let o = run_with("HDR sun, lookup", &r, &lookup_form());
+    assert_error("HDR sun, lookup", &o, 0.2, 0.5);
+}
+
+/// Recompositing with R~ = R0 + ν·cR·(S·R(r~) − R0): the rendered reflection replaced by the
+/// lookup (what the thesis' Eq. 5.4 does where αR = 1).
+fn lookup_form() -> RecompositeParams {
+    RecompositeParams { reflection_occlusion: ReflectionOcclusion::Ignore, ..RecompositeParams::default() }
 }
 
 fn noisy_sphere(noise: Noise) -> Rendered {
@@ -687,12 +704,18 @@ fn noisy_passes() {
         let ratio = env.diffuse.eval(n.as_vec3()).as_dvec3() / eval_sh(&lighting, n);
         assert!(ratio.min_element() >= 1.0 && ratio.max_element() <= 1.0 + 2.0 * 3f64.sqrt() * sigma, "{ratio}");
     }
-    // Against the noise-free truth: measured mean 0.55×, p95 0.72× doing nothing. The
-    // envelope's gain (~1.9×) overshoots every diffuse change by about as much, which the
-    // margins leave room for. (Against the truth carrying the render's own noise ours is
-    // further off than the beauty, 3.2e-2 against 2.1e-2: the reflection lookup replaces
-    // the noisy R0 and the diffuse change is scaled by the envelope's gain.)
-    assert_error("noisy passes", &o, 0.7, 0.85);
+    // The default, residual form keeps R0's noise (only the map's change is added), as a
+    // beauty carrying the passes' noise has it. Against the noise-free truth, measured mean
+    // 0.73×, p95 0.94× doing nothing; against the truth carrying the render's own noise,
+    // 0.98× (2.04e-2 against 2.09e-2).
+    assert_error("noisy passes", &o, 0.8, 0.97);
+    assert!(o.ours_with_noise.mean <= 1.02 * o.nothing_with_noise.mean, "{:?}", o.ours_with_noise);
+    // The lookup form replaces the noisy R0 by the map: against the noise-free truth,
+    // measured mean 0.55×, p95 0.72× doing nothing (the envelope's gain, ~1.9×, overshoots
+    // every diffuse change by about as much); against the noisy truth further off than the
+    // beauty, 3.2e-2 against 2.1e-2.
+    let o = run_with("noisy passes, lookup", &r, &lookup_form());
+    assert_error("noisy passes, lookup", &o, 0.7, 0.85);
 }
 
 /// Fireflies: ×30 on 0.5 % of the reflection pixels.
@@ -709,8 +732,14 @@ fn fireflies_in_the_reflection_pass() {
     // a firefly corner spread over its polygons to every edited pixel whose r~ landed
     // there: mean 1.11×, p95 3.5× doing nothing, 163 of 8920 edited pixels with an error
     // above 0.5 that the beauty does not have (pixel (76, 55): out (31.6, 29.6, 25.7),
-    // truth (2.17, 2.04, 1.78)).
-    assert_error("fireflies", &o, 0.25, 1.0);
+    // truth (2.17, 2.04, 1.78)). The default, residual form keeps the fireflies of R0 where
+    // the beauty has them: against the noise-free truth measured mean 0.58×, p95 0.97×
+    // doing nothing; against the truth with the fireflies 0.30×.
+    assert_error("fireflies", &o, 0.7, 1.0);
+    assert!(o.ours_with_noise.mean <= 0.4 * o.nothing_with_noise.mean, "{:?}", o.ours_with_noise);
+    // The lookup form replaces them by the despeckled map: mean 0.13×, p95 0.80×.
+    let o = run_with("fireflies, lookup", &r, &lookup_form());
+    assert_error("fireflies, lookup", &o, 0.25, 1.0);
 }
 
 #[test]
@@ -786,15 +815,18 @@ fn occluded_object() {
     let o = run("occluded object", &r);
     let obj = o.object(ID);
     let refl = obj.reflection.expect("a reflection map");
-    // Reflection-occluded corners drop their polygons; the AO-darkened pixels lie below the
+    // By default no polygon is dropped for its reflection occlusion (the map holds the front
+    // sphere's reflection as if it were distant); the AO-darkened pixels lie below the
     // envelope (negative residuals), the envelope touches the unoccluded ones.
-    assert!(refl.partial.occluded_pixels > 0, "no reflection-occluded pixel");
+    assert_eq!(refl.partial.occluded_pixels, 0);
     assert!(obj.stats.active_constraints.iter().all(|&a| a > 0));
     assert!(obj.stats.max_violation < 1e-3);
     // Measured: mean 0.20×, p95 0.79× doing nothing (the p95 pixels are the window's edge
     // and the bump's steepest tilts).
     assert_error("occluded object", &o, 0.4, 1.0);
-    // Id 2 is reconstructed too: its edge pixels hold samples of the edited sphere (the
-    // weakness of `antialiased_id_edges`: measured mean 1.33× doing nothing there).
-    assert!(o.others_ours.mean <= 2.0 * o.others_nothing.mean, "{:?} {:?}", o.others_ours, o.others_nothing);
+    // Id 2's edited pixels all lie along its silhouette with the edited sphere (its normals
+    // hold samples of the sphere): it is not reconstructed, and left as rendered (when it
+    // was, measured mean 1.33× doing nothing there).
+    assert!(o.reconstruction.skipped_ids.contains(&2.0), "{:?}", o.reconstruction.skipped_ids);
+    assert_eq!(o.others_ours.mean, o.others_nothing.mean);
 }

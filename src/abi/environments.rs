@@ -15,7 +15,7 @@
 use super::boundary::ffi_boundary;
 use super::error::{AbiError, AbiResult};
 use super::frame::{check_view, Frame, ShapecompFrame};
-use super::handle::{read_versioned, try_opt_ref, ArcHandle, Out, Versioned};
+use super::handle::{read_versioned_or_older, try_opt_ref, ArcHandle, OlderVersion, Out, Versioned};
 use super::image::{Region, ShapecompImage};
 use super::status::ShapecompStatus;
 use crate::core::diffuse::DiffuseOptions;
@@ -75,6 +75,13 @@ pub struct ShapecompReconstructOptions {
     /// Largest Gaussian sigma, in texels, of the seam blur of the reflection maps, 0 to 8
     /// (default 1.5); 0 turns the blur off. Added with `eta`.
     pub seam_blur_sigma: f32,
+    /// Partial reconstruction drops the polygons with a corner whose reflection occlusion is
+    /// below this, in [0, 1] (default 0: every polygon is kept, so the map also holds the
+    /// nearby geometry the object reflects; 0.5 is the thesis' choice). Added after
+    /// `seam_blur_sigma`.
+    pub min_reflection_visibility: f32,
+    /// Must be 0 (reserved; it keeps this version's size apart from the previous one's).
+    pub reserved: u32,
 }
 
 /// `struct_size` of the first version of [`ShapecompReconstructOptions`], which ended at
@@ -82,6 +89,21 @@ pub struct ShapecompReconstructOptions {
 /// their defaults.
 pub const RECONSTRUCT_OPTIONS_V1_SIZE: usize = std::mem::offset_of!(ShapecompReconstructOptions, eta)
     .next_multiple_of(std::mem::align_of::<ShapecompReconstructOptions>());
+
+/// `struct_size` of the second version, which ended at `seam_blur_sigma` (72 on 64-bit
+/// targets).
+pub const RECONSTRUCT_OPTIONS_V2_SIZE: usize =
+    std::mem::offset_of!(ShapecompReconstructOptions, min_reflection_visibility)
+        .next_multiple_of(std::mem::align_of::<ShapecompReconstructOptions>());
+
+/// The older versions of [`ShapecompReconstructOptions`] still accepted.
+const RECONSTRUCT_OPTIONS_OLDER: [OlderVersion; 2] = [
+    OlderVersion { size: RECONSTRUCT_OPTIONS_V1_SIZE, fields: std::mem::offset_of!(ShapecompReconstructOptions, eta) },
+    OlderVersion {
+        size: RECONSTRUCT_OPTIONS_V2_SIZE,
+        fields: std::mem::offset_of!(ShapecompReconstructOptions, min_reflection_visibility),
+    },
+];
 
 // SAFETY: repr(C), first field `u32 struct_size`, numbers and raw pointers only.
 unsafe impl Versioned for ShapecompReconstructOptions {
@@ -107,6 +129,8 @@ impl Default for ShapecompReconstructOptions {
             hole_fill_tolerance: d.reflection.as_ref().map_or(1e-3, |r| r.hole_fill.tolerance),
             eta: d.reflection.as_ref().map_or(200.0, |r| r.partial.eta),
             seam_blur_sigma: d.reflection.as_ref().map_or(1.5, |r| r.regularize.max_sigma),
+            min_reflection_visibility: d.reflection.as_ref().map_or(0.0, |r| r.partial.min_reflection_visibility),
+            reserved: 0,
         }
     }
 }
@@ -145,6 +169,9 @@ impl ShapecompReconstructOptions {
                 })
             }
         };
+        if self.reserved != 0 {
+            return Err(AbiError::invalid_parameter("options.reserved", format!("is {} but must be 0", self.reserved)));
+        }
         Ok(ReconstructOptions {
             diffuse: DiffuseOptions {
                 order: self.sh_order as usize,
@@ -161,6 +188,7 @@ impl ShapecompReconstructOptions {
                 r.hole_fill.tolerance = self.hole_fill_tolerance;
                 r.partial.eta = self.eta;
                 r.regularize.max_sigma = self.seam_blur_sigma;
+                r.partial.min_reflection_visibility = self.min_reflection_visibility;
                 r
             }),
         })
@@ -249,35 +277,15 @@ pub unsafe extern "C" fn shapecomp_reconstruct(
     })
 }
 
-/// Reads the options argument: the current struct (see [`read_versioned`]) or the first
-/// version ([`RECONSTRUCT_OPTIONS_V1_SIZE`] bytes), whose missing fields take their defaults.
+/// Reads the options argument: the current struct or an older version (see
+/// [`read_versioned_or_older`]), whose missing fields take their defaults.
 ///
 /// # Safety
 /// `ptr` must be NULL or point to a readable struct of the `struct_size` it declares (at
 /// least 4 bytes).
 unsafe fn read_options(ptr: *const ShapecompReconstructOptions) -> AbiResult<Option<ShapecompReconstructOptions>> {
-    if !ptr.is_null() && ptr.is_aligned() {
-        // SAFETY: non-NULL and aligned; the first field is a `u32` and readable per the
-        // contract.
-        let found = unsafe { ptr.cast::<u32>().read() } as usize;
-        if found == RECONSTRUCT_OPTIONS_V1_SIZE && found != std::mem::size_of::<ShapecompReconstructOptions>() {
-            let mut o = ShapecompReconstructOptions::default();
-            let prefix = std::mem::offset_of!(ShapecompReconstructOptions, eta);
-            // SAFETY: the caller's struct has `found >= prefix` readable bytes laid out as
-            // the first fields of ours (same order and types); `o` is a separate local.
-            unsafe {
-                std::ptr::copy_nonoverlapping(
-                    ptr.cast::<u8>(),
-                    (&mut o as *mut ShapecompReconstructOptions).cast::<u8>(),
-                    prefix,
-                )
-            };
-            o.struct_size = std::mem::size_of::<ShapecompReconstructOptions>() as u32;
-            return Ok(Some(o));
-        }
-    }
-    // SAFETY: forwarded contract.
-    unsafe { read_versioned(ptr, "options") }
+    // SAFETY: forwarded contract; the sizes are those of prefixes of the struct.
+    unsafe { read_versioned_or_older(ptr, "options", &RECONSTRUCT_OPTIONS_OLDER) }
 }
 
 /// Views an optional modified-normal descriptor, checked against the frame.

@@ -137,6 +137,45 @@ pub unsafe trait Versioned: Copy {
     const DEFAULT_FN: &'static str;
 }
 
+/// An older version of a [`Versioned`] struct: its `struct_size`, and the bytes its fields
+/// take (the offset of the first field it lacks; past it, the older struct has only padding).
+#[derive(Debug, Clone, Copy)]
+pub struct OlderVersion {
+    pub size: usize,
+    pub fields: usize,
+}
+
+/// Reads a versioned struct argument that may come from a caller built against an older
+/// version of it: a `struct_size` of one of `older` reads that version's fields, the fields
+/// past them taking their `Default` values; any other size goes through [`read_versioned`].
+///
+/// # Safety
+/// As [`read_versioned`]; `older` must describe prefixes of `T` (same fields, same order),
+/// each of a size other than `T`'s.
+pub unsafe fn read_versioned_or_older<T: Versioned + Default>(
+    ptr: *const T,
+    name: &'static str,
+    older: &[OlderVersion],
+) -> AbiResult<Option<T>> {
+    if !ptr.is_null() && ptr.is_aligned() {
+        // SAFETY: non-NULL and aligned; the first field is a `u32`, readable per the contract.
+        let found = unsafe { ptr.cast::<u32>().read() } as usize;
+        if let Some(v) = older.iter().find(|v| v.size == found && v.size != size_of::<T>()) {
+            let mut value = T::default();
+            let fields = v.fields.min(v.size).min(size_of::<T>());
+            // SAFETY: the caller's struct has `found ≥ fields` readable bytes laid out as the
+            // first fields of ours; `value` is a separate local of at least `fields` bytes, and
+            // every bit pattern is valid.
+            unsafe { std::ptr::copy_nonoverlapping(ptr.cast::<u8>(), (&mut value as *mut T).cast::<u8>(), fields) };
+            // SAFETY: `struct_size` is the first field, a `u32`.
+            unsafe { (&mut value as *mut T).cast::<u32>().write(size_of::<T>() as u32) };
+            return Ok(Some(value));
+        }
+    }
+    // SAFETY: forwarded contract.
+    unsafe { read_versioned(ptr, name) }
+}
+
 /// Reads a versioned struct argument after checking its `struct_size`.
 ///
 /// # Safety

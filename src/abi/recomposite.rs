@@ -10,10 +10,10 @@ use super::boundary::ffi_boundary;
 use super::environments::{modified_view, ShapecompEnvironments};
 use super::error::{AbiError, AbiResult};
 use super::frame::{check_geometry, Frame, ShapecompFrame};
-use super::handle::{read_versioned, try_ref, ArcHandle, Out, Versioned};
+use super::handle::{read_versioned_or_older, try_ref, ArcHandle, OlderVersion, Out, Versioned};
 use super::image::{ShapecompImage, ShapecompMutImage};
 use super::status::ShapecompStatus;
-use crate::core::recomposite::{recomposite, Composition, RecompositeParams};
+use crate::core::recomposite::{recomposite, Composition, DiffuseOcclusion, RecompositeParams, ReflectionOcclusion};
 use crate::Error;
 
 /// How reshaded terms are combined with the beauty (one of the `SHAPECOMP_COMPOSITION_*`
@@ -25,6 +25,27 @@ pub const SHAPECOMP_COMPOSITION_LINEAR: ShapecompComposition = 0;
 /// `out = α·(kD·D~ + kR·R~)^(1/γ) + (1 − α)·I`: the thesis' form for a display-encoded
 /// beauty.
 pub const SHAPECOMP_COMPOSITION_GAMMA: ShapecompComposition = 1;
+
+/// How the reflection occlusion enters the reshaded reflection (one of the
+/// `SHAPECOMP_REFLECTION_OCCLUSION_*` values).
+pub type ShapecompReflectionOcclusion = u32;
+
+/// The thesis' Eq. 5.4: `R~ = R0 + ν·cR·αR·(S·R(r~) − R0)`.
+pub const SHAPECOMP_REFLECTION_OCCLUSION_BLEND: ShapecompReflectionOcclusion = 0;
+/// αR is not read: `R~ = R0 + ν·cR·(S·R(r~) − R0)`.
+pub const SHAPECOMP_REFLECTION_OCCLUSION_IGNORE: ShapecompReflectionOcclusion = 1;
+/// Only the change of the looked-up environment moves, αR is not read:
+/// `R~ = R0 + cR·S·(R(r~) − R(r))`.
+pub const SHAPECOMP_REFLECTION_OCCLUSION_RESIDUAL: ShapecompReflectionOcclusion = 2;
+
+/// What scales the reshaded diffuse change (one of the `SHAPECOMP_DIFFUSE_OCCLUSION_*`
+/// values).
+pub type ShapecompDiffuseOcclusion = u32;
+
+/// The thesis' Eq. 5.3: the ambient occlusion pass αD.
+pub const SHAPECOMP_DIFFUSE_OCCLUSION_AMBIENT: ShapecompDiffuseOcclusion = 0;
+/// The pixel's visibility of the fitted lighting, `min(1, L0 / D(n))`; αD is not read.
+pub const SHAPECOMP_DIFFUSE_OCCLUSION_FIT_VISIBILITY: ShapecompDiffuseOcclusion = 1;
 
 /// Parameters of `shapecomp_recomposite`. Initialize with
 /// `shapecomp_recomposite_params_default`, then change fields.
@@ -46,7 +67,16 @@ pub struct ShapecompRecompositeParams {
     /// original and modified reflection vectors at which the reconstructed reflection fully
     /// replaces the rendered one.
     pub epsilon: f32,
+    /// A `SHAPECOMP_REFLECTION_OCCLUSION_*` value. Added after `epsilon`: a caller whose
+    /// `struct_size` ends there gets the default.
+    pub reflection_occlusion: ShapecompReflectionOcclusion,
+    /// A `SHAPECOMP_DIFFUSE_OCCLUSION_*` value. Added with `reflection_occlusion`.
+    pub diffuse_occlusion: ShapecompDiffuseOcclusion,
 }
+
+/// `struct_size` of the first version of [`ShapecompRecompositeParams`], which ended at
+/// `epsilon` (24 bytes): still accepted, with the later fields at their defaults.
+pub const RECOMPOSITE_PARAMS_V1_SIZE: usize = std::mem::offset_of!(ShapecompRecompositeParams, reflection_occlusion);
 
 // SAFETY: repr(C), first field `u32 struct_size`, numbers only.
 unsafe impl Versioned for ShapecompRecompositeParams {
@@ -72,6 +102,15 @@ impl Default for ShapecompRecompositeParams {
             composition,
             gamma,
             epsilon: d.epsilon,
+            reflection_occlusion: match d.reflection_occlusion {
+                ReflectionOcclusion::Blend => SHAPECOMP_REFLECTION_OCCLUSION_BLEND,
+                ReflectionOcclusion::Ignore => SHAPECOMP_REFLECTION_OCCLUSION_IGNORE,
+                ReflectionOcclusion::Residual => SHAPECOMP_REFLECTION_OCCLUSION_RESIDUAL,
+            },
+            diffuse_occlusion: match d.diffuse_occlusion {
+                DiffuseOcclusion::AmbientOcclusion => SHAPECOMP_DIFFUSE_OCCLUSION_AMBIENT,
+                DiffuseOcclusion::FitVisibility => SHAPECOMP_DIFFUSE_OCCLUSION_FIT_VISIBILITY,
+            },
         }
     }
 }
@@ -90,11 +129,38 @@ impl ShapecompRecompositeParams {
                 })
             }
         };
+        let reflection_occlusion = match self.reflection_occlusion {
+            SHAPECOMP_REFLECTION_OCCLUSION_BLEND => ReflectionOcclusion::Blend,
+            SHAPECOMP_REFLECTION_OCCLUSION_IGNORE => ReflectionOcclusion::Ignore,
+            SHAPECOMP_REFLECTION_OCCLUSION_RESIDUAL => ReflectionOcclusion::Residual,
+            other => {
+                return Err(AbiError::UnknownEnum {
+                    name: "params.reflection_occlusion".into(),
+                    value: other,
+                    expected: "SHAPECOMP_REFLECTION_OCCLUSION_BLEND = 0, SHAPECOMP_REFLECTION_OCCLUSION_IGNORE = 1 \
+                               or SHAPECOMP_REFLECTION_OCCLUSION_RESIDUAL = 2",
+                })
+            }
+        };
+        let diffuse_occlusion = match self.diffuse_occlusion {
+            SHAPECOMP_DIFFUSE_OCCLUSION_AMBIENT => DiffuseOcclusion::AmbientOcclusion,
+            SHAPECOMP_DIFFUSE_OCCLUSION_FIT_VISIBILITY => DiffuseOcclusion::FitVisibility,
+            other => {
+                return Err(AbiError::UnknownEnum {
+                    name: "params.diffuse_occlusion".into(),
+                    value: other,
+                    expected:
+                        "SHAPECOMP_DIFFUSE_OCCLUSION_AMBIENT = 0 or SHAPECOMP_DIFFUSE_OCCLUSION_FIT_VISIBILITY = 1",
+                })
+            }
+        };
         let p = RecompositeParams {
             k_diffuse: self.k_diffuse,
             k_reflection: self.k_reflection,
             composition,
             epsilon: self.epsilon,
+            reflection_occlusion,
+            diffuse_occlusion,
             ..RecompositeParams::default()
         };
         p.validate()?;
@@ -173,7 +239,8 @@ pub unsafe extern "C" fn shapecomp_recomposite(
         let envs = unsafe { ShapecompEnvironments::try_borrow(envs, "envs") }?;
         let out_desc = unsafe { try_ref(out, "out") }?;
         let report_out = Out::optional(report_out, "report_out")?;
-        let params = match unsafe { read_versioned(params, "params") }? {
+        let older = [OlderVersion { size: RECOMPOSITE_PARAMS_V1_SIZE, fields: RECOMPOSITE_PARAMS_V1_SIZE }];
+        let params = match unsafe { read_versioned_or_older(params, "params", &older) }? {
             Some(p) => p.to_params()?,
             None => RecompositeParams::default(),
         };

@@ -9,6 +9,8 @@
 //! ```text
 //! D~ = D0 + cD·αD · (max(0, D0 + ρ·(D(ñ) − D(n))) − D0)      Eq. 5.3, rearranged
 //! R~ = R0 + cR·ν·αR · (S·R(r~) − R0),  ν = min(1, ∠(r, r~)/ε)  Eq. 5.4, rearranged
+//!    or R0 + cR·ν · (S·R(r~) − R0)                             αR ignored
+//!    or R0 + cR · S·(R(r~) − R(r))                             residual form
 //! out = I + α · ((kD·D~ − D0) + (kR·R~ − R0))                linear (delta) form
 //! out = α · max(0, kD·D~ + kR·R~)^(1/γ) + (1 − α) · I         the thesis' Eq. 5.5
 //! ```
@@ -17,7 +19,8 @@
 //! degradation, see [`Confidence`]): 1 where the object's pixels saw that direction or one
 //! close to it, falling to 0 — the original shading — far from every direction they saw, so
 //! a tiny or near-flat object is never reshaded with an environment it cannot know. With
-//! cD = cR = 1 the two lines are Eqs. 5.3 and 5.4 exactly.
+//! cD = cR = 1 the two lines are Eqs. 5.3 and 5.4 exactly. Which of the three forms of R~
+//! runs is [`ReflectionOcclusion`]'s choice.
 //!
 //! Eq. 5.3 is written `αD·max(0, D0 − D(n) + D(ñ)) + (1 − αD)·D0`; the form above is the
 //! same function evaluated so that ñ = n gives D~ = D0 *exactly* in floating point, and
@@ -108,6 +111,45 @@ const SMALL_EPSILON: f32 = 0.1;
 /// Default misalignment angle ε of Eq. 5.4 (radians): 0.005π, as in the thesis.
 pub const DEFAULT_EPSILON: f32 = 0.005 * std::f32::consts::PI;
 
+/// How the reflection occlusion αR enters the reflection term R~.
+///
+/// The passes hold, where reflected rays hit the scene, the reflection of nearby geometry
+/// beside that of the distant environment the map reconstructs. Under the model
+/// `R0 = S·(αR·E(r) + (1 − αR)·N)` (E the environment, N what the blocked rays see) the
+/// three choices differ in what they keep of R0 at an edited pixel:
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum ReflectionOcclusion {
+    /// The thesis' Eq. 5.4: `R~ = R0 + ν·cR·αR·(S·R(r~) − R0)`. Where 0 < αR < 1 the
+    /// rendered reflection stays beside the new one, at the old place: a ghost of weight
+    /// αR·(1 − αR).
+    Blend,
+    /// αR is not read: `R~ = R0 + ν·cR·(S·R(r~) − R0)`. The map holds what every pixel
+    /// reflected, nearby geometry included, as if it were distant.
+    Ignore,
+    /// Only the change of the looked-up environment moves, and αR is not read:
+    /// `R~ = R0 + cR·S·(R(r~) − R(r))` (a second lookup, at the rendered direction r). What
+    /// the passes hold that the map does not (nearby geometry, detail finer than the map)
+    /// stays where it was rendered; ν is not needed, the change vanishes with r~ − r.
+    /// Weighting the change by αR measured worse on every ground-truth scene with an
+    /// "AO about r" occlusion pass (BENCHMARKS.md). The default: on the ground-truth scenes
+    /// it beat the thesis' blend on every scene, and ignoring αR on most.
+    #[default]
+    Residual,
+}
+
+/// What scales the diffuse change ρ·(D(ñ) − D(n)) at a pixel, besides the confidence cD.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum DiffuseOcclusion {
+    /// The thesis' Eq. 5.3: the ambient occlusion pass αD.
+    AmbientOcclusion,
+    /// The pixel's own visibility of the fitted lighting, `V = min(1, L0 / D(n))` with L0
+    /// the rendered diffuse light (`D0 / ρ`): the fit is an upper envelope of the light, so
+    /// a pixel in shadow (L0 below D(n)) changes in proportion to the light it receives,
+    /// `D~ = D0 + ρ·V·(D(ñ) − D(n))`. αD is not read. The default (BENCHMARKS.md).
+    #[default]
+    FitVisibility,
+}
+
 /// Parameters of [`recomposite`].
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct RecompositeParams {
@@ -125,6 +167,10 @@ pub struct RecompositeParams {
     /// object with its neighbours, whose shading the pixel's id cannot reproduce. They are
     /// left as rendered. 0 reshades every pixel. Default 0.9.
     pub min_normal_length: f32,
+    /// How the reflection occlusion enters R~ (see [`ReflectionOcclusion`]).
+    pub reflection_occlusion: ReflectionOcclusion,
+    /// What scales the diffuse change (see [`DiffuseOcclusion`]).
+    pub diffuse_occlusion: DiffuseOcclusion,
 }
 
 impl Default for RecompositeParams {
@@ -136,6 +182,8 @@ impl Default for RecompositeParams {
             epsilon: DEFAULT_EPSILON,
             confidence: Confidence::default(),
             min_normal_length: 0.9,
+            reflection_occlusion: ReflectionOcclusion::default(),
+            diffuse_occlusion: DiffuseOcclusion::default(),
         }
     }
 }
@@ -455,9 +503,10 @@ struct Lanes {
     d0: [[f32; CHUNK]; 3],
     rho: [[f32; CHUNK]; 3],
     ao: [f32; CHUNK],
-    /// The diffuse confidence cD, then D~.
+    /// The diffuse confidence cD, then D~; D(n) where the fit's visibility is read.
     c_d: [f32; CHUNK],
     d_tilde: [[f32; CHUNK]; 3],
+    d_lit: [[f32; CHUNK]; 3],
     /// The beauty I and the coverage α.
     beauty: [[f32; CHUNK]; 3],
     alpha: [f32; CHUNK],
@@ -468,6 +517,9 @@ struct Lanes {
     refl_occ: [f32; CHUNK],
     /// The looked-up reflection texel: R in 0..3, the distance to covered directions in 3.
     r_env: [[f32; CHUNK]; 4],
+    /// The rendered reflected directions r, and R(r) where the residual form reads it.
+    r_dir: [[f32; CHUNK]; 3],
+    r_env_rendered: [[f32; CHUNK]; 3],
     /// Whether the pixel's object has a reflection map (and the frame a reflection pass).
     has_map: [bool; CHUNK],
     /// Where the reflection is reshaded (blend > 0), and R~ there.
@@ -477,6 +529,7 @@ struct Lanes {
     out: [[f32; CHUNK]; 3],
     normal_distance: FootprintLanes,
     reflection: FootprintLanes,
+    rendered_reflection: FootprintLanes,
 }
 
 impl Lanes {
@@ -494,18 +547,22 @@ impl Lanes {
             ao: [0.0; CHUNK],
             c_d: [0.0; CHUNK],
             d_tilde: [[0.0; CHUNK]; 3],
+            d_lit: [[0.0; CHUNK]; 3],
             beauty: [[0.0; CHUNK]; 3],
             alpha: [0.0; CHUNK],
             r0: [[0.0; CHUNK]; 3],
             spec: [[0.0; CHUNK]; 3],
             refl_occ: [0.0; CHUNK],
             r_env: [[0.0; CHUNK]; 4],
+            r_dir: [[0.0; CHUNK]; 3],
+            r_env_rendered: [[0.0; CHUNK]; 3],
             has_map: [false; CHUNK],
             blend_r: [false; CHUNK],
             r_tilde: [[0.0; CHUNK]; 3],
             out: [[0.0; CHUNK]; 3],
             normal_distance: FootprintLanes::new(),
             reflection: FootprintLanes::new(),
+            rendered_reflection: FootprintLanes::new(),
         })
     }
 
@@ -546,7 +603,15 @@ impl Lanes {
     /// `ρ·` and the Eq. 5.3 blend, channel by channel.
     #[allow(clippy::needless_range_loop)]
     #[inline(always)]
-    fn diffuse(&mut self, k0: usize, k1: usize, sh: &ShRgb, nd: Option<&[f32; CHUNK]>, falloff: Falloff) {
+    fn diffuse(
+        &mut self,
+        k0: usize,
+        k1: usize,
+        sh: &ShRgb,
+        nd: Option<&[f32; CHUNK]>,
+        falloff: Falloff,
+        occlusion: DiffuseOcclusion,
+    ) {
         let k1 = k1.min(CHUNK);
         let k0 = k0.min(k1);
         match nd {
@@ -557,6 +622,7 @@ impl Lanes {
             }
             None => self.c_d[k0..k1].fill(1.0),
         }
+        let visibility = occlusion == DiffuseOcclusion::FitVisibility;
         match sh.order2_premultiplied() {
             Some(p) => {
                 let (a, b) = (&self.m, &self.n);
@@ -575,35 +641,65 @@ impl Lanes {
                             + q[7] * (ax * az - bx * bz)
                             + q[8] * ((ax * ax - ay * ay) - (bx * bx - by * by));
                     }
+                    if visibility {
+                        let lit = &mut self.d_lit[c];
+                        for k in k0..k1 {
+                            let (x, y, z) = (b[0][k], b[1][k], b[2][k]);
+                            lit[k] = q[0]
+                                + q[1] * y
+                                + q[2] * z
+                                + q[3] * x
+                                + q[4] * (x * y)
+                                + q[5] * (y * z)
+                                + q[6] * (3.0 * z * z - 1.0)
+                                + q[7] * (x * z)
+                                + q[8] * (x * x - y * y);
+                        }
+                    }
                 }
             }
             None => {
                 for k in k0..k1 {
                     let d = sh.eval_difference(self.m(k), self.n(k));
                     (self.d_tilde[0][k], self.d_tilde[1][k], self.d_tilde[2][k]) = (d.x, d.y, d.z);
+                    if visibility {
+                        let l = sh.eval(self.n(k));
+                        (self.d_lit[0][k], self.d_lit[1][k], self.d_lit[2][k]) = (l.x, l.y, l.z);
+                    }
                 }
             }
         }
         for c in 0..3 {
             for k in k0..k1 {
                 let d0 = self.d0[c][k];
-                let delta = self.d_tilde[c][k] * self.rho[c][k];
+                let (weight, scale) = if visibility {
+                    (self.c_d[k], visible_colour(d0, self.rho[c][k], self.d_lit[c][k]))
+                } else {
+                    (self.c_d[k] * self.ao[k], self.rho[c][k])
+                };
+                let delta = self.d_tilde[c][k] * scale;
                 // `Vec3::max`'s select: NaN and −0 give +0.
                 let sum = d0 + delta;
                 let clamped = if sum > 0.0 { sum } else { 0.0 };
-                let blended = d0 + (self.c_d[k] * self.ao[k]) * (clamped - d0);
+                let blended = d0 + weight * (clamped - d0);
                 self.d_tilde[c][k] = if self.c_d[k] > 0.0 { blended } else { d0 };
             }
         }
     }
 
     /// R~ of lanes `k0..k1`, all of one object (Eq. 5.4 with the reflection confidence cR
-    /// from the looked-up distance); returns their per-id counters [reshaded, diffuse
-    /// fallback, reflection fallback, reflection reshaded]. Operation for operation the
-    /// per-pixel `R0 + ν·cR·αR·(S·R(r~) − R0)`.
+    /// from the looked-up distance, αR as `occlusion` says); returns their per-id counters
+    /// [reshaded, diffuse fallback, reflection fallback, reflection reshaded]. Operation for
+    /// operation the per-pixel formulas of the module documentation.
     #[allow(clippy::needless_range_loop)]
     #[inline(always)]
-    fn shade_reflection(&mut self, k0: usize, k1: usize, falloff: Falloff) -> [usize; 4] {
+    fn shade_reflection(
+        &mut self,
+        k0: usize,
+        k1: usize,
+        falloff: Falloff,
+        occlusion: ReflectionOcclusion,
+    ) -> [usize; 4] {
         let k1 = k1.min(CHUNK);
         let k0 = k0.min(k1);
         let n = k1 - k0;
@@ -616,11 +712,24 @@ impl Lanes {
         for k in k0..k1 {
             let c_r = falloff.at(self.r_env[3][k]);
             reflection_fallback += (c_r < 1.0) as usize;
-            let blend = self.nu[k] * c_r * self.refl_occ[k];
-            self.blend_r[k] = blend > 0.0;
-            for c in 0..3 {
-                let r0 = self.r0[c][k];
-                self.r_tilde[c][k] = r0 + blend * (self.spec[c][k] * self.r_env[c][k] - r0);
+            match occlusion {
+                ReflectionOcclusion::Blend | ReflectionOcclusion::Ignore => {
+                    let visible = if occlusion == ReflectionOcclusion::Blend { self.refl_occ[k] } else { 1.0 };
+                    let blend = self.nu[k] * c_r * visible;
+                    self.blend_r[k] = blend > 0.0;
+                    for c in 0..3 {
+                        let r0 = self.r0[c][k];
+                        self.r_tilde[c][k] = r0 + blend * (self.spec[c][k] * self.r_env[c][k] - r0);
+                    }
+                }
+                ReflectionOcclusion::Residual => {
+                    let blend = c_r;
+                    self.blend_r[k] = blend > 0.0;
+                    for c in 0..3 {
+                        let change = self.r_env[c][k] - self.r_env_rendered[c][k];
+                        self.r_tilde[c][k] = self.r0[c][k] + blend * (self.spec[c][k] * change);
+                    }
+                }
             }
         }
         [n, diffuse_fallback, reflection_fallback, n]
@@ -650,7 +759,7 @@ impl Lanes {
     }
 
     /// r = reflect(n, v), r~ = reflect(m, v) ([`reflect_view`]); ν of Eq. 5.4 from them
-    /// (see [`misalignment`]); r~ replaces v.
+    /// (see [`misalignment`]); r~ replaces v, r goes to `r_dir`.
     #[inline(always)]
     fn reflect(&mut self, np: usize, epsilon: f32, cos_epsilon: f32) {
         let np = np.min(CHUNK);
@@ -668,6 +777,7 @@ impl Lanes {
                 let len = ((x[0] * x[0] + x[1] * x[1]) + x[2] * x[2]).sqrt();
                 self.nu[k] = if c <= cos_epsilon { 1.0 } else { (len / epsilon).min(1.0) };
                 (self.v[0][k], self.v[1][k], self.v[2][k]) = (s[0], s[1], s[2]);
+                (self.r_dir[0][k], self.r_dir[1][k], self.r_dir[2][k]) = (r[0], r[1], r[2]);
             }
         } else {
             for k in 0..np {
@@ -675,8 +785,26 @@ impl Lanes {
                 let (r, s) = (reflect_view(self.n(k), v), reflect_view(self.m(k), v));
                 self.nu[k] = misalignment(r, s, epsilon, cos_epsilon);
                 (self.v[0][k], self.v[1][k], self.v[2][k]) = (s.x, s.y, s.z);
+                (self.r_dir[0][k], self.r_dir[1][k], self.r_dir[2][k]) = (r.x, r.y, r.z);
             }
         }
+    }
+}
+
+/// ρ·V of [`DiffuseOcclusion::FitVisibility`] for one channel: `min(ρ, D0 / D(n))` (D0 = ρ·L0,
+/// so `D0 / D(n) = ρ·L0 / D(n)`), not below 0; ρ where the fit is not positive.
+#[inline(always)]
+fn visible_colour(d0: f32, rho: f32, lit: f32) -> f32 {
+    if lit > 0.0 {
+        let v = d0 / lit;
+        let v = if v < rho { v } else { rho };
+        if v > 0.0 {
+            v
+        } else {
+            0.0
+        }
+    } else {
+        rho
     }
 }
 
@@ -1113,6 +1241,8 @@ fn row_kernel(
     let r0_at = |x: usize| reflection.as_ref().map_or(Vec3::ZERO, |r| r.total(x));
     // Whether R0 enters a pixel's result when its reflection is not reshaded.
     let needs_r0 = params.k_reflection != 1.0 || matches!(params.composition, Composition::Gamma(_));
+    // Whether R(r), at the rendered direction, is looked up too.
+    let reads_rendered_direction = params.reflection_occlusion == ReflectionOcclusion::Residual;
 
     let mut cached: Option<(u32, Option<usize>)> = None;
     let Scratch { batches, nd_values } = scratch;
@@ -1254,6 +1384,12 @@ fn row_kernel(
                         for &base in &lanes.reflection.base[k0..k1] {
                             prefetch.footprint(map, base);
                         }
+                        if reads_rendered_direction {
+                            lanes.rendered_reflection.locate(&lanes.r_dir, k0, k1, t.reflection_grid);
+                            for &base in &lanes.rendered_reflection.base[k0..k1] {
+                                prefetch.footprint(map, base);
+                            }
+                        }
                     }
                 }
             }
@@ -1272,12 +1408,20 @@ fn row_kernel(
                     }
                 }
                 let nd = t.normal_distance.map(|_| &**nd_values);
-                lanes.diffuse(k0, k1, t.diffuse, nd, conf.diffuse);
+                lanes.diffuse(k0, k1, t.diffuse, nd, conf.diffuse, params.diffuse_occlusion);
                 if let (Some(map), true) = (t.reflection, any_reflection) {
                     for k in k0..k1 {
                         let v = map.sample_footprint(lanes.reflection.get(k));
                         for c in 0..4 {
                             lanes.r_env[c][k] = v[c];
+                        }
+                    }
+                    if reads_rendered_direction {
+                        for k in k0..k1 {
+                            let v = map.sample_footprint(lanes.rendered_reflection.get(k));
+                            for c in 0..3 {
+                                lanes.r_env_rendered[c][k] = v[c];
+                            }
                         }
                     }
                 }
@@ -1286,7 +1430,7 @@ fn row_kernel(
             // Pass 5: the reflection term and composition, in lanes where the composition
             // is linear.
             for &(k0, k1, object) in runs {
-                let counts = lanes.shade_reflection(k0, k1, conf.reflection);
+                let counts = lanes.shade_reflection(k0, k1, conf.reflection, params.reflection_occlusion);
                 count_id(&mut local_ids, object, counts);
             }
             match params.composition {
@@ -1412,18 +1556,42 @@ mod tests {
                             local[1] += 1;
                             let c_d = env.normal_distance.as_ref().map_or(1.0, |nd| conf.diffuse.at(nd.sample(m)));
                             if c_d > 0.0 {
-                                let delta = env.diffuse.eval_difference(m, n) * diffuse.color(x);
-                                d_tilde = d0 + (c_d * ao.at(x)) * ((d0 + delta).max(Vec3::ZERO) - d0);
+                                let rho = diffuse.color(x);
+                                let (weight, scale) = match params.diffuse_occlusion {
+                                    DiffuseOcclusion::AmbientOcclusion => (c_d * ao.at(x), rho),
+                                    DiffuseOcclusion::FitVisibility => {
+                                        let lit = env.diffuse.eval(n);
+                                        let v = |c: usize| visible_colour(d0[c], rho[c], lit[c]);
+                                        (c_d, Vec3::new(v(0), v(1), v(2)))
+                                    }
+                                };
+                                let delta = env.diffuse.eval_difference(m, n) * scale;
+                                d_tilde = d0 + weight * ((d0 + delta).max(Vec3::ZERO) - d0);
                             }
                             if let (Some(renv), Some(rrow)) = (&env.reflection, &reflection) {
                                 let v = views.at(x, y);
                                 let (r, r_new) = (reflect_view(n, v), reflect_view(m, v));
                                 let nu = misalignment(r, r_new, params.epsilon, cos_epsilon);
                                 let (r_env, dist) = renv.sample_with_distance(r_new);
-                                let blend = nu * conf.reflection.at(dist) * refl_occ.at(x);
+                                let c_r = conf.reflection.at(dist);
+                                let r0 = rrow.total(x);
+                                let (blend, r_tilde) = match params.reflection_occlusion {
+                                    ReflectionOcclusion::Blend => {
+                                        let blend = nu * c_r * refl_occ.at(x);
+                                        (blend, r0 + blend * (rrow.color(x) * r_env - r0))
+                                    }
+                                    ReflectionOcclusion::Ignore => {
+                                        let blend = nu * c_r;
+                                        (blend, r0 + blend * (rrow.color(x) * r_env - r0))
+                                    }
+                                    ReflectionOcclusion::Residual => {
+                                        let blend = c_r;
+                                        let change = r_env - renv.sample_with_distance(r).0;
+                                        (blend, r0 + blend * (rrow.color(x) * change))
+                                    }
+                                };
                                 if blend > 0.0 {
-                                    let r0 = rrow.total(x);
-                                    r_pair = Some((r0, r0 + blend * (rrow.color(x) * r_env - r0)));
+                                    r_pair = Some((r0, r_tilde));
                                 }
                             }
                         }
@@ -1620,6 +1788,18 @@ mod tests {
             RecompositeParams { k_diffuse: 0.7, k_reflection: 1.3, min_normal_length: 0.0, ..Default::default() },
             RecompositeParams { epsilon: 0.5, composition: Composition::Gamma(2.2), ..Default::default() },
             RecompositeParams { k_reflection: 0.0, epsilon: 1e-4, ..Default::default() },
+            RecompositeParams { reflection_occlusion: ReflectionOcclusion::Ignore, ..Default::default() },
+            RecompositeParams {
+                reflection_occlusion: ReflectionOcclusion::Residual,
+                k_reflection: 1.3,
+                ..Default::default()
+            },
+            RecompositeParams {
+                reflection_occlusion: ReflectionOcclusion::Residual,
+                composition: Composition::Gamma(2.2),
+                ..Default::default()
+            },
+            RecompositeParams { diffuse_occlusion: DiffuseOcclusion::FitVisibility, ..Default::default() },
         ];
         let mut reshaded = 0;
         // Defects everywhere, then rare enough that most chunks are reshaded whole.

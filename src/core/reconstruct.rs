@@ -87,36 +87,114 @@ pub struct ReconstructReport {
     pub missing_ids: Vec<f32>,
 }
 
+/// How far (in pixels) an edit of one object reaches into the normals of its neighbours'
+/// pixels: the pixel filter spreads each sample over about two pixels (Cycles' default,
+/// Blackman–Harris 1.5 px, measured so on the sample scene: no pixel of an unedited object
+/// farther than 2 pixels from an edited one changed).
+pub const EDIT_SPILL_RADIUS: usize = 2;
+
 /// Ids whose modified normal differs (in any of xyz, compared as stored) from the original
-/// normal on at least one pixel with a valid original normal.
+/// normal on at least one pixel with a valid original normal that is not a spill-over of
+/// another object's edit.
+///
+/// The normal pass averages a pixel's samples, so an edit of one object also changes the
+/// normals of the neighbouring objects' pixels along their common silhouette, where those
+/// pixels hold some of the edited object's samples. Their id's own lighting cannot
+/// reproduce that change (such pixels measured better left as rendered). An edited pixel
+/// counts when it is *inside* its id's region (every pixel up to [`EDIT_SPILL_RADIUS`]
+/// away, a square within the frame, has its id) or when no pixel of another id that near is
+/// edited; an id without any inside pixel (a thin or tiny object) counts wherever it is
+/// edited.
 pub fn edited_ids(frame: &FrameInputs, modified: &ImageView) -> Result<Vec<f32>> {
     check_modified(frame, modified)?;
     let decoder = frame.normal_decoder();
-    let sets: Vec<BTreeSet<u32>> = (0..frame.height())
-        .into_par_iter()
-        .map(|y| {
-            let mut set = BTreeSet::new();
-            let (n_row, m_row, ids) = (frame.normal.row(y), modified.row(y), frame.id_row(y));
-            let (nc, mc) = (frame.normal.channels(), modified.channels());
-            // Objects come in runs along a row: the set is only searched when the id changes.
-            let mut last = None;
-            for x in 0..frame.width() {
-                let n = &n_row[x * nc..x * nc + 3];
-                if n == &m_row[x * mc..x * mc + 3] {
-                    continue;
-                }
-                let Some(id) = ids.at(x) else { continue };
-                if last != Some(id.to_bits()) && decoder.decode(n).is_ok() {
-                    set.insert(id.to_bits());
-                    last = Some(id.to_bits());
-                }
+    let (w, h) = (frame.width(), frame.height());
+    let r = EDIT_SPILL_RADIUS;
+    // Per id (as bits): [edited anywhere, edited where it counts, has an inside pixel].
+    type Flags = BTreeMap<u32, [bool; 3]>;
+    // Whether the run of equal ids holding pixel x of row y reaches r pixels either side.
+    let runs_wide = |y: usize, wide: &mut Vec<bool>| {
+        let ids = frame.id_row(y);
+        wide.clear();
+        wide.resize(w, false);
+        let mut start = 0;
+        while start < w {
+            let id = ids.at(start).map(f32::to_bits);
+            let mut end = start + 1;
+            while end < w && ids.at(end).map(f32::to_bits) == id {
+                end += 1;
             }
-            set
-        })
+            if id.is_some() && end - start > 2 * r {
+                wide[start + r..end - r].fill(true);
+            }
+            start = end;
+        }
+    };
+    let rows: Vec<Flags> = (0..h)
+        .into_par_iter()
+        .map_init(
+            || (Vec::new(), Vec::new()),
+            |(wide, here_wide), y| {
+                let mut flags = Flags::new();
+                let (n_row, m_row) = (frame.normal.row(y), modified.row(y));
+                let (nc, mc) = (frame.normal.channels(), modified.channels());
+                let here = frame.id_row(y);
+                // inside[x]: every row within r has a wide run of this pixel's id at x.
+                let mut inside = vec![y >= r && y + r < h; w];
+                if inside.first() == Some(&true) {
+                    runs_wide(y, here_wide);
+                    for yy in y - r..=y + r {
+                        let other = frame.id_row(yy);
+                        if yy != y {
+                            runs_wide(yy, wide);
+                        }
+                        let wide_yy: &Vec<bool> = if yy == y { here_wide } else { wide };
+                        for (x, v) in inside.iter_mut().enumerate() {
+                            *v &= wide_yy[x] && other.at(x).map(f32::to_bits) == here.at(x).map(f32::to_bits);
+                        }
+                    }
+                }
+                // Whether some pixel of another id within r of (x, y) has a changed normal.
+                let foreign_edit_near = |x: usize, id: f32| {
+                    (y.saturating_sub(r)..(y + r + 1).min(h)).any(|yy| {
+                        let (ids, n, m) = (frame.id_row(yy), frame.normal.row(yy), modified.row(yy));
+                        (x.saturating_sub(r)..(x + r + 1).min(w)).any(|xx| {
+                            ids.at(xx).map(f32::to_bits) != Some(id.to_bits())
+                                && n[xx * nc..xx * nc + 3] != m[xx * mc..xx * mc + 3]
+                        })
+                    })
+                };
+                for x in 0..w {
+                    let Some(id) = here.at(x) else { continue };
+                    let n = &n_row[x * nc..x * nc + 3];
+                    let edited = n != &m_row[x * mc..x * mc + 3] && decoder.decode(n).is_ok();
+                    let counts = edited && (inside[x] || !foreign_edit_near(x, id));
+                    let f = [edited, counts, inside[x]];
+                    if f.iter().any(|&b| b) {
+                        let e = flags.entry(id.to_bits()).or_default();
+                        for i in 0..3 {
+                            e[i] |= f[i];
+                        }
+                    }
+                }
+                flags
+            },
+        )
         .collect();
-    let mut all = BTreeSet::new();
-    sets.into_iter().for_each(|s| all.extend(s));
-    let mut ids: Vec<f32> = all.into_iter().map(f32::from_bits).collect();
+    let mut all = Flags::new();
+    for row in rows {
+        for (k, f) in row {
+            let e = all.entry(k).or_default();
+            for i in 0..3 {
+                e[i] |= f[i];
+            }
+        }
+    }
+    let mut ids: Vec<f32> = all
+        .into_iter()
+        .filter(|(_, [edited, counts, has_inside])| *counts || (*edited && !*has_inside))
+        .map(|(k, _)| f32::from_bits(k))
+        .collect();
     ids.sort_by(f32::total_cmp);
     Ok(ids)
 }
@@ -439,6 +517,66 @@ mod tests {
         assert_eq!(coverage_regularization_gain(c_sphere), 1.0);
         assert!(coverage_regularization_gain(c_plane) > 500.0);
         assert!(coverage_regularization_gain(0.0).is_finite());
+    }
+
+    #[test]
+    fn edits_spilling_over_a_silhouette_do_not_make_the_neighbour_edited() {
+        // A 5×5 object (id 1, x and y in 6..11) in a 17×17 background (id 2); every pixel of
+        // the object and the two rings of background pixels around it edited, as a pixel
+        // filter spreads an edit (EDIT_SPILL_RADIUS = 2).
+        assert_eq!(EDIT_SPILL_RADIUS, 2);
+        let (w, h) = (17, 17);
+        let mut ids = vec![2.0f32; w * h];
+        for y in 6..11 {
+            for x in 6..11 {
+                ids[y * w + x] = 1.0;
+            }
+        }
+        let normal = Image { data: [0.0, 0.0, 1.0].repeat(w * h), width: w, height: h, channels: 3 };
+        let edit = |img: &mut Image, x: usize, y: usize| img.data[3 * (y * w + x)] = 0.3;
+        let mut modified = normal.clone();
+        for y in 4..13 {
+            for x in 4..13 {
+                edit(&mut modified, x, y);
+            }
+        }
+        let id = Image { data: ids, width: w, height: h, channels: 1 };
+        let (beauty, shading) = (Image::filled(w, h, 3, 0.5), Image::filled(w, h, 3, 0.5));
+        let mut frame = FrameInputs::new(
+            beauty.view(),
+            ShadingInput::Total { shading: shading.view(), color: None },
+            normal.view(),
+        );
+        frame.id = Some(id.view());
+        let edited = |m: &Image| edited_ids(&frame, &m.view()).unwrap();
+        assert_eq!(edited(&modified), vec![1.0]);
+        // Within two pixels of the frame's border the background is not inside, but no other
+        // id's edit is near: it counts.
+        let mut border = modified.clone();
+        edit(&mut border, 8, 15);
+        assert_eq!(edited(&border), vec![1.0, 2.0]);
+        // Three pixels from the object and the border, the background is inside: a decal
+        // there makes it edited.
+        let mut decal = modified.clone();
+        edit(&mut decal, 8, 14);
+        assert_eq!(edited(&decal), vec![1.0, 2.0]);
+        // Only the background edited, far from the object: the background alone.
+        let mut background = normal.clone();
+        edit(&mut background, 2, 2);
+        assert_eq!(edited(&background), vec![2.0]);
+        // The object's centre edited: the object alone. An edit near its rim is not inside,
+        // but no other id's pixel near it is edited: it counts.
+        let mut object = normal.clone();
+        edit(&mut object, 8, 8);
+        assert_eq!(edited(&object), vec![1.0]);
+        let mut rim = normal.clone();
+        edit(&mut rim, 6, 8);
+        assert_eq!(edited(&rim), vec![1.0]);
+        // The background's pixel next to that rim edit edited too: it has the object's edit
+        // near, so it does not count (the object's edits do, its centre being inside).
+        edit(&mut rim, 8, 8);
+        edit(&mut rim, 5, 8);
+        assert_eq!(edited(&rim), vec![1.0]);
     }
 
     #[test]

@@ -15,10 +15,13 @@ render's Combined pass:
                   src/core/sh.rs in camera space). Unedited pixels keep the beauty;
 (c) thesis     -- Eq. 5.5 as in the thesis: shading passes in total form without colour
                   buffers (lighting fitted on D0 and R0 themselves, albedo included), the
-                  beauty display-encoded with gamma 2.2, SHAPECOMP_COMPOSITION_GAMMA; its
+                  beauty display-encoded with gamma 2.2, SHAPECOMP_COMPOSITION_GAMMA, and
+                  the thesis' occlusion handling (polygons with a corner of reflection
+                  occlusion below 0.5 dropped, AO in Eq. 5.3, alphaR in Eq. 5.4); its
                   output is decoded with gamma 2.2 before comparison;
-(d) ours       -- the library's defaults: split light/colour passes, AO, reflection
-                  occlusion, coverage, SHAPECOMP_COMPOSITION_LINEAR.
+(d) ours       -- the library's defaults, given every pass: split light/colour passes, AO
+                  and reflection occlusion (which the defaults do not read), coverage,
+                  SHAPECOMP_COMPOSITION_LINEAR.
 
 Metrics, on display values (linear RGB clamped to [0, 1] then sRGB-encoded), over the whole
 image and over the edited pixels (normal differs between the two renders):
@@ -29,11 +32,26 @@ image and over the edited pixels (normal differs between the two renders):
   Gaussian window with sigma 1.5, K1 = 0.01, K2 = 0.03, L = 1, reflect padding; the mean
   of the SSIM map over the image or over the edited pixels.
 
-Asserted (on error only): (d) leaves every unedited pixel bit-identical to the beauty, and
-on every scene beats (a) and (b) on the edited pixels by the margins in MARGINS below
-(EXCEPTIONS: where it does not, and what is asserted there instead).
+Asserted (on error only): (d) leaves every unedited pixel bit-identical to the beauty; on the
+edited pixels of every scene its FLIP ratio to (a) stays within REGRESSION_MARGIN of the
+measured FLIP_RATIO_MEASURED (and the median too), it beats (b) by NAIVE_MARGINS, every
+reconstructed id's FLIP is at most (a)'s and every other id is left as rendered.
+
+Error attribution (on by default; --no-attribution skips it): for every entry of VARIANTS
+(variants of (d) through the C ABI: the defaults, reflection occlusion left out, both occlusion
+buffers left out), our output is split into its diffuse change dD = out(no reflection) - I and
+its reflection change dR = out - out(no reflection) (the same reconstruction recomposited with a
+frame without the reflection passes), and each term is replaced in turn by the bumped render's
+own (oracle: D_b - D0, R_b - R0 from its light and colour passes, on the edited pixels); with
+both oracle, I + dD_b + dR_b is the floor the passes allow. FLIP on the edited pixels as a
+ratio to doing nothing (and absolute), split by region (reflection unoccluded / occluded by the
+ReflVis pass, else ReflOcc; edge pixels) and by id. Asserted there: unedited pixels bit-identical in every
+variant with and without reflection, I + dD + dR = out, the default variant = (d), turning the
+reflection off by absent passes = by kR = 0 plus a R0, and FLIP on the cropped window = FLIP on
+the whole image (edited pixels).
 
 Usage: run.py [--scenes DIR] [--out DIR] [--lib PATH] [--report BENCHMARKS.md]
+              [--attribution-report PATH.md] [--plot PATH.png] [--no-attribution]
 """
 
 import argparse
@@ -54,21 +72,33 @@ ROOT = os.path.abspath(os.path.join(os.path.dirname(__file__), "..", ".."))
 METHODS = ("nothing", "naive", "thesis", "ours")
 PPD = 67.0
 
-# Asserted on the edited pixels of every scene, chosen from the measured table in
-# BENCHMARKS.md ("Ground-truth scenes"): ours must have a FLIP at most `flip` times the
-# baseline's and a PSNR at least `psnr_db` dB above it. Measured worst cases: against doing
-# nothing FLIP ratio 0.97 (mirror) and +0.9 dB (suzanne); against the naive lookup FLIP
-# ratio 0.61 and +2.5 dB (tabletop). The margins leave room for render noise and small
-# changes of the library's defaults.
-MARGINS = {"nothing": {"flip": 0.99, "psnr_db": 0.3},
-           "naive": {"flip": 0.8, "psnr_db": 2.0}}
-# Where the margin does not hold, what is asserted instead: (scene, baseline) -> margins.
-# None today. The scenes' bumps are resolved by the pixel grid (the vase's rings repeat
-# every ~13 pixels): a bump finer than a pixel is averaged away by the Normal pass (the
-# vase's first rings, ~1 pixel apart, left the bumped normals a sub-pixel spread of 18.5
-# deg and ours at FLIP 1.01x of doing nothing) and reads as a change of roughness, which
-# no reshading of the normal buffer can reproduce.
-EXCEPTIONS = {}
+# Asserted on the edited pixels of every scene: FLIP(ours) / FLIP(doing nothing) at most
+# FLIP_RATIO_LIMITS[scene], each the ratio measured in BENCHMARKS.md ("Ground-truth scenes")
+# plus REGRESSION_MARGIN, so that a regression of that size fails; and the median of the ratios
+# at most the measured median plus the margin. Against the naive lookup, FLIP at most
+# NAIVE_MARGINS["flip"] times its and PSNR at least NAIVE_MARGINS["psnr_db"] dB above it.
+REGRESSION_MARGIN = 0.05
+FLIP_RATIO_MEASURED = {
+    "coated": 0.700,
+    "flat": 0.752,
+    "glints": 0.658,
+    "mirror": 0.687,
+    "roughmetal": 0.519,
+    "small": 0.828,
+    "sphere": 0.581,
+    "suzanne": 0.658,
+    "tabletop": 0.509,
+    "textured": 0.754,
+    "vase": 0.676,
+}
+FLIP_RATIO_MEDIAN_MEASURED = 0.676
+# (The naive lookup's reflection is the `ignore` form's, so on scenes whose change is almost all
+# reflection, mirror and roughmetal, it comes within 5 % of ours.)
+NAIVE_MARGINS = {"flip": 0.99, "psnr_db": 0.2}
+# Per id, on its edited pixels: a reconstructed id's FLIP at most doing nothing's times this;
+# an id not reconstructed must be left as rendered, bit for bit (FLIP spreads a neighbour's
+# error over a few pixels, so its FLIP is not what is compared there).
+ID_FLIP_TOLERANCE = 1.0
 
 
 # ----------------------------------------------------------------------------
@@ -105,11 +135,17 @@ class Scene:
         self.id = scalar(a, "Object Index", "X")
         self.ao = scalar(a, "Ambient Occlusion", "R")
         self.reflocc = scalar(a, "ReflOcc", "X")
+        # The lobe-visibility convention of reflection occlusion, where the scene has it.
+        self.reflvis = scalar(a, "ReflVis", "X") if "ViewLayer.ReflVis.X" in a else None
         self.alpha = scalar(a, "Alpha", "X")
         self.depth = scalar(a, "Depth", "Z")
         self.modified = stack(b, "Normal", "XYZ")
         self.truth = stack(b, "Combined", rgb)
         self.edited = np.any(self.normal != self.modified, axis=-1)
+        # The bumped render's own terms D_b = (DiffDir + DiffInd) * DiffCol and R_b = (GlossDir +
+        # GlossInd) * GlossCol: the oracles of the error attribution.
+        term = lambda t: (stack(b, f"{t} Direct", rgb) + stack(b, f"{t} Indirect", rgb)) * stack(b, f"{t} Color", rgb)  # noqa
+        self.bumped_d, self.bumped_r = term("Diffuse"), term("Glossy")
         with open(os.path.join(d, "camera.json")) as f:
             cam = json.load(f)
         self.cam_json = cam
@@ -124,8 +160,13 @@ class Scene:
             c.camera_to_world[i] = v
         return c
 
-    def frame(self, lib, camera, form="split", occlusion=True, beauty=None):
-        """A ShapecompFrame over this scene's arrays (and the arrays it needs kept alive)."""
+    def frame(self, lib, camera, form="split", occlusion=True, beauty=None, ao=True, reflection_occlusion=True,
+              reflection=True):
+        """A ShapecompFrame over this scene's arrays (and the arrays it needs kept alive).
+
+        `occlusion=False` leaves out both occlusion buffers; `ao` / `reflection_occlusion` leave
+        out one; `reflection=False` leaves out the reflection passes (no reflection term);
+        `reflection_occlusion` may also be an array to pass instead of the ReflOcc pass."""
         f = lib.frame_default()
         keep = []
 
@@ -139,17 +180,22 @@ class Scene:
             f.diffuse_form = f.reflection_form = sc.SHADING_FORM_SPLIT
             put("diffuse", self.dlight)
             put("diffuse_color", self.dcol)
-            put("reflection", self.glight)
-            put("reflection_color", self.gcol)
+            if reflection:
+                put("reflection", self.glight)
+                put("reflection_color", self.gcol)
         else:
             f.diffuse_form = f.reflection_form = sc.SHADING_FORM_TOTAL
             put("diffuse", np.ascontiguousarray(self.dlight * self.dcol))
-            put("reflection", np.ascontiguousarray(self.glight * self.gcol))
+            if reflection:
+                put("reflection", np.ascontiguousarray(self.glight * self.gcol))
         put("normal", self.normal)
         put("id", self.id)
-        if occlusion:
+        if occlusion and ao:
             put("ao", self.ao)
-            put("reflection_occlusion", self.reflocc)
+        if occlusion and reflection_occlusion is not False:
+            if reflection_occlusion == "lobe":
+                reflection_occlusion = self.reflocc if self.reflvis is None else self.reflvis
+            put("reflection_occlusion", self.reflocc if reflection_occlusion is True else reflection_occlusion)
         put("alpha", self.alpha)
         put("depth", self.depth)
         f.camera = C.pointer(camera)
@@ -221,17 +267,22 @@ def run_methods(lib, s):
         reconstructed.append(oid)
     results["naive"] = naive.astype(np.float32)
     info["ids"] = reconstructed
-    envs.close()
+    info["envs"] = envs  # the defaults' reconstruction, reused by the attribution (closed by the caller)
 
     # (c) the thesis' form
     gamma = 2.2
     enc = s.beauty.copy()
     enc[..., :3] = np.power(np.maximum(enc[..., :3], 0.0), 1.0 / gamma)
     frame_c, keep_c = s.frame(lib, cam, form="total", beauty=np.ascontiguousarray(enc))
-    with lib.reconstruct(frame_c, mod) as envs_c:
+    # ... and its occlusion handling: occluded polygons dropped, AO in Eq. 5.3, alphaR in Eq. 5.4.
+    opts_c = lib.reconstruct_options_default()
+    opts_c.min_reflection_visibility = 0.5
+    with lib.reconstruct(frame_c, mod, opts_c) as envs_c:
         pc = lib.recomposite_params_default()
         pc.composition = sc.COMPOSITION_GAMMA
         pc.gamma = gamma
+        pc.reflection_occlusion = sc.REFLECTION_OCCLUSION_BLEND
+        pc.diffuse_occlusion = sc.DIFFUSE_OCCLUSION_AMBIENT
         thesis, _ = recomposite(lib, envs_c, frame_c, mod, pc, s.beauty.shape)
     results["thesis"] = np.power(np.maximum(thesis[..., :3], 0.0), gamma)
     del keep, keep_b, keep_c
@@ -276,9 +327,11 @@ def psnr(a, b, mask=None):
     return 10 * math.log10(1.0 / max(mse, 1e-12))
 
 
-def metrics(test, truth, edited):
+def flip_map(test, truth, display_values=False):
+    """FLIP (LDR, sRGB inputs, PPD pixels per degree) of linear `test` against linear `truth`
+    (or of display values when `display_values`): (per-pixel map (h, w), mean)."""
     import flip_evaluator as flip
-    t, r = display(test), display(truth)
+    t, r = (test, truth) if display_values else (display(test), display(truth))
     errmap, mean, _ = flip.evaluate(np.ascontiguousarray(r.astype(np.float32)),
                                     np.ascontiguousarray(t.astype(np.float32)), "LDR",
                                     inputsRGB=True, applyMagma=False, computeMeanError=True,
@@ -286,10 +339,319 @@ def metrics(test, truth, edited):
     errmap = np.asarray(errmap)
     if errmap.ndim == 3:
         errmap = errmap[..., 0]
+    return errmap, float(mean)
+
+
+def metrics(test, truth, edited):
+    t, r = display(test), display(truth)
+    errmap, mean = flip_map(t, r, display_values=True)
     smap = ssim_map(luma(t), luma(r))
-    return {"flip": float(mean), "flip_e": float(errmap[edited].mean()),
+    return {"flip": mean, "flip_e": float(errmap[edited].mean()), "flip_map": errmap,
             "psnr": psnr(t, r), "psnr_e": psnr(t, r, edited),
             "ssim": float(smap.mean()), "ssim_e": float(smap[edited].mean())}
+
+
+# ----------------------------------------------------------------------------
+# error attribution
+# ----------------------------------------------------------------------------
+
+# Variants of (d), each computed through the C ABI with one reconstruction per distinct frame:
+# (name, frame options, params tweak). Frame options are keywords of Scene.frame, used for the
+# reconstruction and the recompositing alike; the params tweak sets fields of
+# ShapecompRecompositeParams after the defaults. The first entry is the default ("ours").
+# (name, frame options, reconstruction options, recomposite parameters); the first is the defaults.
+VARIANTS = (
+    ("ours", {}, {}, {}),
+    # The thesis' occlusion handling: polygons with an occluded corner dropped, Eq. 5.3 with AO,
+    # Eq. 5.4 with the reflection occlusion.
+    ("thesis_occl", {}, {"min_reflection_visibility": 0.5},
+     {"reflection_occlusion": sc.REFLECTION_OCCLUSION_BLEND, "diffuse_occlusion": sc.DIFFUSE_OCCLUSION_AMBIENT}),
+    # Reflection occlusion left out (the CLI's --map reflection_occlusion=none), the thesis' forms.
+    ("occl_off", {"reflection_occlusion": False}, {},
+     {"reflection_occlusion": sc.REFLECTION_OCCLUSION_BLEND, "diffuse_occlusion": sc.DIFFUSE_OCCLUSION_AMBIENT}),
+    # One choice of the defaults changed at a time.
+    ("refl_blend", {}, {}, {"reflection_occlusion": sc.REFLECTION_OCCLUSION_BLEND}),
+    ("refl_ignore", {}, {}, {"reflection_occlusion": sc.REFLECTION_OCCLUSION_IGNORE}),
+    ("refl_drop", {}, {"min_reflection_visibility": 0.5}, {}),
+    ("diffuse_ao", {}, {}, {"diffuse_occlusion": sc.DIFFUSE_OCCLUSION_AMBIENT}),
+    # The thesis' occlusion handling with the lobe-visibility convention of reflection occlusion
+    # (ReflVis, where the scene has it) instead of AO about r.
+    ("thesis_lobe", {"reflection_occlusion": "lobe"}, {"min_reflection_visibility": 0.5},
+     {"reflection_occlusion": sc.REFLECTION_OCCLUSION_BLEND, "diffuse_occlusion": sc.DIFFUSE_OCCLUSION_AMBIENT}),
+    ("refl_blend_lobe", {"reflection_occlusion": "lobe"}, {}, {"reflection_occlusion": sc.REFLECTION_OCCLUSION_BLEND}),
+)
+# Variants drawn by --plot next to the default's four bars.
+PLOT_VARIANTS = ("thesis_occl", "occl_off")
+# Regions of the edited pixels: edge = stored (sample-averaged) normal shorter than EDGE_NORMAL or
+# coverage below EDGE_ALPHA; the other pixels split at REFLOCC_SPLIT by the lobe visibility
+# (ReflVis) where the scene has it, else by the ReflOcc pass (AO about r, which reads ~0.75 on an
+# unoccluded sphere's top).
+EDGE_NORMAL, EDGE_ALPHA, REFLOCC_SPLIT = 0.9, 0.999, 0.9
+REGIONS = ("edited", "unoccluded", "occluded", "edge")
+# Ids with a smaller share of the edited pixels (silhouette neighbours) are pooled as "other ids";
+# regions with a smaller share are left out of the "worse than doing nothing" list.
+MIN_ID_SHARE, MIN_WORSE_SHARE = 0.01, 0.02
+# FLIP of the attribution runs on the edited pixels' bounding box grown by this margin: FLIP's
+# filters reach about 0.14 * PPD pixels (spatial filter 3 sqrt(0.04 / (2 pi^2)) PPD, feature
+# filter 3 * 0.041 PPD), so with twice that the cropped maps equal the full-image ones on the
+# edited pixels (checked on every scene against (d)'s full map).
+CROP_MARGIN = int(math.ceil(0.3 * PPD))
+
+
+def tweaked(p, tweak):
+    fields = {f for f, _ in p._fields_}
+    for k, v in tweak.items():
+        if k not in fields:  # ctypes would silently add a Python attribute
+            raise KeyError(f"{type(p).__name__} has no field {k!r} (update shapecomp_ctypes.py)")
+        setattr(p, k, v)
+    return p
+
+
+def variant_params(lib, tweak):
+    return tweaked(lib.recomposite_params_default(), tweak)
+
+
+def frame_key(opts):
+    return tuple(sorted((k, id(v) if isinstance(v, np.ndarray) else v) for k, v in opts.items()))
+
+
+def fmt_id(v):
+    return str(int(v)) if float(v).is_integer() else f"{v:g}"
+
+
+def regions(s):
+    """Ordered {label: mask within the edited pixels}: REGIONS, then one per id (ids under
+    MIN_ID_SHARE of the edited pixels pooled as "other ids")."""
+    e = s.edited
+    edge = e & ((np.linalg.norm(s.normal, axis=-1) < EDGE_NORMAL) | (s.alpha[..., 0] < EDGE_ALPHA))
+    inner = e & ~edge
+    occ = (s.reflocc if s.reflvis is None else s.reflvis)[..., 0]
+    out = {"edited": e, "unoccluded": inner & (occ >= REFLOCC_SPLIT), "occluded": inner & (occ < REFLOCC_SPLIT),
+           "edge": edge}
+    ids = s.id[..., 0]
+    values, counts = np.unique(ids[e], return_counts=True)
+    small = np.zeros_like(e)
+    for i, c in zip(values, counts):
+        if c >= MIN_ID_SHARE * e.sum():
+            out[f"id {fmt_id(i)}"] = e & (ids == i)
+        else:
+            small |= e & (ids == i)
+    if small.any():
+        out["other ids"] = small
+    return out
+
+
+def edited_window(s):
+    ys, xs = np.nonzero(s.edited)
+    h, w = s.edited.shape
+    return (slice(max(int(ys.min()) - CROP_MARGIN, 0), min(int(ys.max()) + CROP_MARGIN + 1, h)),
+            slice(max(int(xs.min()) - CROP_MARGIN, 0), min(int(xs.max()) + CROP_MARGIN + 1, w)))
+
+
+def attribute(lib, s, cam, mod, envs, ours_rgba, flip_maps, failures):
+    """Error attribution of one scene: for every variant, its output, and its output with the
+    diffuse change (oracle D) or the reflection change (oracle R) replaced by the bumped render's
+    own; plus both terms oracle. `envs`, `ours_rgba` and `flip_maps` ("nothing", "ours") are
+    run_methods' and metrics'. Returns {"regions": {label: share of edited}, "rows": [(label,
+    {region: (ratio to nothing, mean FLIP) or None})]}, or None without edited pixels."""
+    if not s.edited.any():
+        return None
+    t0 = time.perf_counter()
+    win = edited_window(s)
+    truth = s.truth[win]
+    fmap = lambda img: flip_map(img[win], truth)[0]  # noqa: E731
+    shape = s.beauty.shape
+    beauty = s.beauty[..., :3].astype(np.float64)
+    e = s.edited[..., None]
+    d_oracle = np.where(e, s.bumped_d.astype(np.float64) - s.dlight.astype(np.float64) * s.dcol, 0.0)
+    r_oracle = np.where(e, s.bumped_r.astype(np.float64) - s.glight.astype(np.float64) * s.gcol, 0.0)
+    unedited = ~s.edited
+    same = lambda a, b: np.array_equal(a.view(np.uint32), b.view(np.uint32))  # noqa: E731
+    cache, owned = {frame_key({}): envs}, []
+    maps = [("nothing", flip_maps["nothing"][win])]
+    n_rec = 0
+    try:
+        for name, fopts, ropts, tweak in VARIANTS:
+            frame, keep = s.frame(lib, cam, **fopts)
+            key = frame_key(fopts) + tuple(sorted(ropts.items()))
+            if key not in cache:
+                options = tweaked(lib.reconstruct_options_default(), ropts)
+                cache[key] = lib.reconstruct(frame, mod, options)
+                owned.append(cache[key])
+                n_rec += 1
+            params = variant_params(lib, tweak)
+            full, _ = recomposite(lib, cache[key], frame, mod, params, shape)
+            # The reflection term off, the reconstruction unchanged: the same handle and
+            # parameters (kR too) with a frame without the reflection passes (R~ = R0).
+            frame_nr, keep_nr = s.frame(lib, cam, reflection=False, **fopts)
+            no_r, _ = recomposite(lib, cache[key], frame_nr, mod, params, shape)
+            d_ours = no_r[..., :3].astype(np.float64) - beauty
+            r_ours = full[..., :3].astype(np.float64) - no_r[..., :3]
+            for what, img in (("output", full), ("output without reflection", no_r)):
+                if not same(img[unedited], s.beauty[unedited]):
+                    failures.append(f"{s.name}/{name}: {what}: unedited pixels differ from the beauty")
+            err = np.abs(beauty + d_ours + r_ours - full[..., :3]).max()
+            if not err <= 1e-6 * max(1.0, float(np.abs(full[..., :3]).max())):
+                failures.append(f"{s.name}/{name}: I + dD + dR differs from the output by {err:g}")
+            if not fopts and not ropts and not tweak:
+                # The default variant is run_methods' (d), and the reflection term off agrees with
+                # a second way to turn it off, whatever the reflection occlusion mode: kR = 0 on the
+                # full frame gives I + a (D~ - D0 - R0) on the edited pixels of reconstructed ids.
+                if not same(full, ours_rgba):
+                    failures.append(f"{s.name}/{name}: differs from (d) ours")
+                p0 = variant_params(lib, dict(tweak, k_reflection=0.0))
+                out0, _ = recomposite(lib, cache[key], frame, mod, p0, shape)
+                r0 = s.alpha.astype(np.float64) * s.glight * s.gcol
+                rec = [cache[key].id(i) for i in range(cache[key].count())]
+                m = s.edited & np.isin(s.id[..., 0], np.array(rec, np.float32))
+                got, want = (out0[..., :3] + r0)[m], no_r[..., :3][m].astype(np.float64)
+                err = float(np.abs(got - want).max())
+                scale = max(1.0, float(np.abs(want).max()), float(np.abs(r0).max()))
+                if not err <= 1e-5 * scale:
+                    failures.append(f"{s.name}/{name}: reflection off by absent passes and by kR = 0 differ by {err:g}")
+                full_map = fmap(full[..., :3])
+                ref = flip_maps["ours"][win]
+                diff = float(np.abs(full_map - ref)[s.edited[win]].max())
+                if not diff <= 1e-6:
+                    failures.append(f"{s.name}: FLIP on the cropped window differs from the full image's by {diff:g} "
+                                    f"on edited pixels (CROP_MARGIN {CROP_MARGIN})")
+            else:
+                full_map = fmap(full[..., :3])
+            maps.append((name, full_map))
+            maps.append((f"{name} + oracle D", fmap(beauty + d_oracle + r_ours)))
+            maps.append((f"{name} + oracle R", fmap(beauty + d_ours + r_oracle)))
+            del keep, keep_nr
+        maps.append(("both oracle", fmap(beauty + d_oracle + r_oracle)))
+    finally:
+        for h in owned:
+            h.close()
+    regs = {r: mask[win] for r, mask in regions(s).items()}
+    n_e = int(s.edited.sum())
+    nothing = maps[0][1]
+    rows = []
+    for label, m in maps:
+        cells = {}
+        for r, mask in regs.items():
+            if not mask.any():
+                cells[r] = None
+                continue
+            a, b = float(m[mask].mean()), float(nothing[mask].mean())
+            cells[r] = (a / b if b > 0 else float("nan"), a)
+        rows.append((label, cells))
+    return {"regions": {r: int(mask.sum()) / n_e for r, mask in regs.items()}, "rows": rows,
+            "time_s": time.perf_counter() - t0, "reconstructions": n_rec}
+
+
+def fmt_ratio(x):
+    return "–" if x is None or not math.isfinite(x) else f"{x:.2f}"
+
+
+def attribution_table(name, att):
+    cols = list(att["regions"])
+    lines = [f"#### {name}: error attribution", "",
+             "| " + " | ".join(["row"] + cols) + " |", "| --- |" + " ---: |" * len(cols)]
+    shares = att["rows"][0][1]
+    lines.append("| nothing: FLIP, share | " + " | ".join(
+        "–" if shares[c] is None else f"{shares[c][1]:.3f}, {att['regions'][c] * 100:.0f}%" for c in cols) + " |")
+    for label, cells in att["rows"][1:]:
+        lines.append(f"| {label} | " + " | ".join(
+            "–" if cells[c] is None else f"{fmt_ratio(cells[c][0])} ({cells[c][1]:.3f})" for c in cols) + " |")
+    lines.append("")
+    return lines
+
+
+def attribution_summary(atts):
+    names = list(atts)
+    labels = [label for label, _ in next(iter(atts.values()))["rows"][1:]]
+    lines = ["#### Error attribution: summary (FLIP ratio to doing nothing on the edited pixels)", "",
+             "| row | " + " | ".join(names) + " | median |", "| --- |" + " ---: |" * (len(names) + 1)]
+    for i, label in enumerate(labels):
+        vals = [atts[n]["rows"][i + 1][1]["edited"] for n in names]
+        vals = [v[0] if v else None for v in vals]
+        fin = [v for v in vals if v is not None and math.isfinite(v)]
+        lines.append(f"| {label} | " + " | ".join(fmt_ratio(v) for v in vals)
+                     + f" | {fmt_ratio(float(np.median(fin)) if fin else None)} |")
+    lines += ["", "Median over the scenes by region (scenes where the region is empty left out; share = median "
+              "share of the edited pixels):", "",
+              "| row | " + " | ".join(REGIONS) + " |", "| --- |" + " ---: |" * len(REGIONS)]
+    med = lambda xs: float(np.median(xs)) if xs else None  # noqa: E731
+    lines.append("| share | " + " | ".join(
+        f"{med([atts[n]['regions'][r] for n in names]) * 100:.0f}%" for r in REGIONS) + " |")
+    for i, label in enumerate(labels):
+        cells = []
+        for r in REGIONS:
+            v = [atts[n]["rows"][i + 1][1][r] for n in names]
+            cells.append(fmt_ratio(med([x[0] for x in v if x is not None and math.isfinite(x[0])])))
+        lines.append(f"| {label} | " + " | ".join(cells) + " |")
+    lines.append("")
+    return lines
+
+
+def worse_than_nothing(atts):
+    """{(scene, variant): [(region, ratio)]} wherever a variant's own output (not its oracle
+    rows) has a higher FLIP than doing nothing over a region of at least MIN_WORSE_SHARE."""
+    out = {}
+    names = {v[0] for v in VARIANTS}
+    for n, a in atts.items():
+        for label, cells in a["rows"]:
+            if label not in names:
+                continue
+            for r, c in cells.items():
+                if c is not None and math.isfinite(c[0]) and c[0] > 1.0 and a["regions"][r] >= MIN_WORSE_SHARE:
+                    out.setdefault((n, label), []).append((r, c[0]))
+    return out
+
+
+def write_attribution_report(path, atts, version, wall):
+    body = ["# Error attribution on the ground-truth scenes", "",
+            f"Written by `tests/harness/run.py --attribution-report` (shapecomp {version}; whole harness run "
+            f"{wall:.1f} s). Each term of our output — the diffuse change dD = out(no reflection) - I and the "
+            "reflection change dR = out - out(no reflection), the reflection term turned off by recompositing the "
+            "same reconstruction with a frame without the reflection passes — is replaced by the bumped render's "
+            "own (oracle D: D_b - D0 with D = (DiffDir + DiffInd) * DiffCol; oracle R: R_b - R0 with "
+            "R = (GlossDir + GlossInd) * GlossCol; on the edited pixels only) and FLIP (LDR, sRGB display values, "
+            f"{PPD:g} pixels per degree) "
+            "measured again (on the edited pixels' bounding box). Cells: mean FLIP over the region divided by doing "
+            "nothing's (absolute mean FLIP in "
+            "parentheses). Regions of the edited pixels: edge = stored normal length < "
+            f"{EDGE_NORMAL} or Alpha < {EDGE_ALPHA}; unoccluded / occluded = the rest with ReflVis (else ReflOcc) >= / < "
+            f"{REFLOCC_SPLIT}; per Object Index. The gap between a variant and its oracle row is what that term "
+            "can still gain; \"both oracle\" (I + dD_b + dR_b) is the floor the passes allow against the beauty. "
+            "Variants: " + "; ".join(f"`{n}` frame {fo or 'defaults'} reconstruction {ro or 'defaults'} "
+                                     f"params {tw or 'defaults'}" for n, fo, ro, tw in VARIANTS) + ".", ""]
+    body += attribution_summary(atts)
+    for n, a in atts.items():
+        body += attribution_table(n, a)
+    with open(path, "w") as f:
+        f.write("\n".join(body).rstrip("\n") + "\n")
+
+
+def plot_attribution(path, atts):
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    base = VARIANTS[0][0]
+    series = [(base, base), (f"{base} + oracle D", "oracle D + our R"), (f"{base} + oracle R", "our D + oracle R"),
+              ("both oracle", "both oracle")] + [(v, v) for v in PLOT_VARIANTS]
+    names = list(atts)
+    fig, ax = plt.subplots(figsize=(max(6.0, 1.1 * len(names) + 2), 4.0))
+    width = 0.8 / len(series)
+    x = np.arange(len(names))
+    for k, (label, legend) in enumerate(series):
+        vals = []
+        for n in names:
+            c = dict(atts[n]["rows"]).get(label, {}).get("edited")
+            vals.append(c[0] if c else np.nan)
+        ax.bar(x + (k - (len(series) - 1) / 2) * width, vals, width, label=legend)
+    ax.axhline(1.0, color="k", lw=0.8, ls="--")
+    ax.set_xticks(x)
+    ax.set_xticklabels(names, rotation=30 if len(names) > 6 else 0)
+    ax.set_ylabel("FLIP edited / FLIP doing nothing")
+    ax.set_title("Error attribution (lower is better; 1 = doing nothing)")
+    ax.legend(fontsize=8, ncol=len(series))
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
 
 
 # ----------------------------------------------------------------------------
@@ -330,27 +692,37 @@ def table(name, res, s, info):
     return lines
 
 
-def write_report(path, sections, version, wall):
+def write_report(path, rows, atts, id_lines, plot, version, wall):
     head = "## Ground-truth scenes"
     body = [head, "",
-            "The scenes of tests/data/scenes (tools/scenes.py: Cycles renders and twins with a 3D bump), "
+            "The scenes of tests/data/scenes (tools/scenes.py: Cycles renders at 384x288 and twins with a 3D bump), "
             "reshaded through the C ABI by tests/harness/run.py and compared with the bumped render's "
             "Combined pass. Display values (clamp to [0, 1], sRGB); FLIP LDR at 67 pixels per degree; PSNR "
-            "over RGB; SSIM on luma, 11x11 Gaussian window (sigma 1.5). \"edited\" = pixels whose normal differs "
-            "between the two renders. Methods: (a) the unbumped beauty; (b) naive lookup rho*D(n~) + S*R(r~) on "
-            "the edited pixels (no residual, no occlusion, no Eq. 5.4 blending; the reflection lookup keeps the "
-            "library's confidence fallback); (c) the thesis' Eq. 5.5 (total passes without colour buffers, gamma "
-            "2.2 composition on the display-encoded beauty); (d) the library's defaults.", "",
-            f"Machine: 2 cores (shared), shapecomp {version}, release build. Command: `bash tools/harness.sh` "
-            f"(`tests/harness/run.py --report BENCHMARKS.md`); whole run {wall:.1f} s after the build. "
-            "Asserted on every scene (edited pixels): FLIP(d) <= "
-            f"{MARGINS['nothing']['flip']} x FLIP(a) and <= {MARGINS['naive']['flip']} x FLIP(b); PSNR(d) >= "
-            f"PSNR(a) + {MARGINS['nothing']['psnr_db']} dB and >= PSNR(b) + {MARGINS['naive']['psnr_db']} dB; "
-            "unedited pixels bit-identical to the beauty. The naive lookup is far worse than doing nothing because the library fits D as an "
-            "upper bound of the rendered diffuse light (shadowed pixels lie below it) and (b) drops the "
-            "residual that carries the shadows.", ""]
-    for sec in sections:
-        body.extend(sec)
+            "over RGB. \"edited\" = pixels whose normal differs between the two renders. Methods: (a) the "
+            "unbumped beauty (doing nothing); (b) naive lookup rho*D(n~) + S*R(r~) on the edited pixels (no "
+            "residual, no occlusion, no Eq. 5.4 blending); (c) the thesis (Eq. 5.5 on total passes without colour "
+            "buffers, gamma 2.2, its occlusion handling); (d) the library's defaults.", "",
+            f"Machine: 2 cores (shared), shapecomp {version}, release build. Command: `bash tools/harness.sh "
+            f"--report BENCHMARKS.md --plot docs/attribution.png`; whole run {wall:.1f} s after the build. "
+            f"Asserted: on every scene FLIP(d)/FLIP(a) on the edited pixels within {REGRESSION_MARGIN} of the "
+            "ratio below (and the median), (d) beats (b), every reconstructed id's FLIP at most (a)'s, every other "
+            "id and every unedited pixel bit-identical to the beauty.", "",
+            "| scene | edited px | FLIP (a) | FLIP (b) | FLIP (c) | FLIP (d) | (c)/(a) | **(d)/(a)** | PSNR (a) | "
+            "PSNR (d) |",
+            "| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |"]
+    body += rows
+    ratios = [float(r.split("|")[8].strip().strip("*")) for r in rows]
+    thesis = [float(r.split("|")[7].strip()) for r in rows]
+    body += [f"| median | | | | | | {np.median(thesis):.3f} | **{np.median(ratios):.3f}** | | |", ""]
+    if atts:
+        body += attribution_summary(atts)
+    if plot:
+        body += [f"![error attribution]({os.path.relpath(plot, os.path.dirname(os.path.abspath(path)))})", ""]
+    body += ["Per id, on its edited pixels: FLIP (d)/(a) and RMSE of display values. An id whose only edits "
+             "spill over from a neighbour's silhouette is not reconstructed (left as rendered, checked bit for bit; "
+             "its FLIP still carries the neighbour's error, which FLIP spreads over a few pixels).", "",
+             "| scene | id | reconstructed | edited px | FLIP (d)/(a) | RMSE (d) | RMSE (a) |",
+             "| --- | ---: | --- | ---: | ---: | ---: | ---: |"] + id_lines + [""]
     text = open(path).read() if os.path.exists(path) else ""
     start = text.find("\n" + head + "\n")
     if start < 0:
@@ -361,6 +733,20 @@ def write_report(path, sections, version, wall):
         text = text[:start + 1] + "\n".join(body).rstrip("\n") + "\n" + rest
     with open(path, "w") as f:
         f.write(text.rstrip("\n") + "\n")
+
+
+def per_id(images, res, s):
+    """{id: (RMSE ours, RMSE doing nothing, FLIP ours, FLIP doing nothing, edited pixels)} on
+    each id's edited pixels (RMSE of display values)."""
+    t, a, b = display(s.truth), display(images["ours"]), display(images["nothing"])
+    ids = s.id[..., 0]
+    out = {}
+    for oid in np.unique(ids[s.edited]):
+        m = s.edited & (ids == oid)
+        rm = lambda x: float(np.sqrt(((x[m] - t[m]) ** 2).mean()))  # noqa: E731
+        fl = lambda k: float(res[k]["flip_map"][m].mean())  # noqa: E731
+        out[float(oid)] = (rm(a), rm(b), fl("ours"), fl("nothing"), int(m.sum()))
+    return out
 
 
 def default_lib():
@@ -374,6 +760,10 @@ def main(argv):
     ap.add_argument("--out", default=None, help="result images (default: <target>/harness-out)")
     ap.add_argument("--lib", default=default_lib())
     ap.add_argument("--report", default=None, help="write the 'Ground-truth scenes' section of this file")
+    ap.add_argument("--attribution-report", default=None, metavar="PATH.md",
+                    help="write the error attribution tables to this (standalone) markdown file")
+    ap.add_argument("--plot", default=None, metavar="PATH.png", help="bar plot of the error attribution")
+    ap.add_argument("--no-attribution", action="store_true", help="skip the error attribution")
     args = ap.parse_args(argv)
     out_dir = args.out or os.path.join(os.path.dirname(os.path.dirname(args.lib)), "harness-out")
     os.makedirs(out_dir, exist_ok=True)
@@ -386,11 +776,22 @@ def main(argv):
     if not names:
         print(f"[harness] no scenes under {args.scenes}", file=sys.stderr)
         return 1
-    failures, sections = [], []
+    if args.no_attribution and (args.attribution_report or args.plot):
+        ap.error("--attribution-report and --plot need the attribution")
+    failures, sections, atts = [], [], {}
+    rows, id_lines, ratios = [], [], {}
     for name in names:
         s = Scene(os.path.join(args.scenes, name))
         images, info = run_methods(lib, s)
         res = {m: metrics(images[m], s.truth, s.edited) for m in METHODS}
+        try:
+            if not args.no_attribution:
+                att = attribute(lib, s, s.camera(lib), sc.image(s.modified), info["envs"], info["ours_rgba"],
+                                {m: res[m]["flip_map"] for m in ("nothing", "ours")}, failures)
+                if att is not None:
+                    atts[name] = att
+        finally:
+            info["envs"].close()
         for m in METHODS:
             write_png(os.path.join(out_dir, f"{name}_{m}.png"), images[m])
         write_png(os.path.join(out_dir, f"{name}_truth.png"), s.truth)
@@ -398,6 +799,10 @@ def main(argv):
         sections.append(table(name, res, s, info))
         print("\n".join(sections[-1]), flush=True)
         print(f"[harness] {name}: report {info['report']}", flush=True)
+        if name in atts:
+            print("\n".join(attribution_table(name, atts[name])), flush=True)
+            print(f"[harness] {name}: attribution {atts[name]['time_s']:.2f} s "
+                  f"({atts[name]['reconstructions']} more reconstructions)", flush=True)
 
         # Unedited pixels must come back bit for bit (all four channels).
         ours = info["ours_rgba"]
@@ -407,18 +812,55 @@ def main(argv):
         if s.edited.sum() == 0:
             failures.append(f"{name}: no edited pixel")
         d = res["ours"]
-        for base in ("nothing", "naive"):
-            b = res[base]
-            mg = EXCEPTIONS.get((name, base), MARGINS[base])
-            if not d["flip_e"] <= mg["flip"] * b["flip_e"]:
-                failures.append(f"{name}: FLIP edited ours {d['flip_e']:.4f} vs {base} {b['flip_e']:.4f} "
-                                f"(margin x{mg['flip']})")
-            if not d["psnr_e"] >= b["psnr_e"] + mg["psnr_db"]:
-                failures.append(f"{name}: PSNR edited ours {d['psnr_e']:.2f} vs {base} {b['psnr_e']:.2f} "
-                                f"(margin {mg['psnr_db']:+} dB)")
+        ratio = d["flip_e"] / res["nothing"]["flip_e"]
+        rows.append(f"| {name} | {int(s.edited.sum())} | " + " | ".join(f"{res[m]['flip_e']:.4f}" for m in METHODS)
+                    + f" | {res['thesis']['flip_e'] / res['nothing']['flip_e']:.3f} | **{ratio:.3f}** | "
+                    f"{res['nothing']['psnr_e']:.2f} | {d['psnr_e']:.2f} |")
+        ratios[name] = ratio
+        limit = FLIP_RATIO_MEASURED.get(name)
+        if limit is None:
+            failures.append(f"{name}: no measured FLIP ratio in FLIP_RATIO_MEASURED (measured now {ratio:.3f})")
+        elif not ratio <= limit + REGRESSION_MARGIN:
+            failures.append(f"{name}: FLIP edited ours / nothing {ratio:.3f} above {limit:.3f} + {REGRESSION_MARGIN}")
+        b = res["naive"]
+        if not d["flip_e"] <= NAIVE_MARGINS["flip"] * b["flip_e"]:
+            failures.append(f"{name}: FLIP edited ours {d['flip_e']:.4f} vs naive {b['flip_e']:.4f} "
+                            f"(margin x{NAIVE_MARGINS['flip']})")
+        if not d["psnr_e"] >= b["psnr_e"] + NAIVE_MARGINS["psnr_db"]:
+            failures.append(f"{name}: PSNR edited ours {d['psnr_e']:.2f} vs naive {b['psnr_e']:.2f} "
+                            f"(margin {NAIVE_MARGINS['psnr_db']:+} dB)")
+        for oid, (r_ours, r_nothing, f_ours, f_nothing, count) in per_id(images, res, s).items():
+            rec = oid in info["ids"]
+            id_lines.append(f"| {name} | {fmt_id(oid)} | {'yes' if rec else 'no'} | {count} | {f_ours / f_nothing:.3f} "
+                            f"| {r_ours:.5f} | {r_nothing:.5f} |")
+            m = s.edited & (s.id[..., 0] == oid)
+            if not rec and not np.array_equal(info["ours_rgba"][m].view(np.uint32), s.beauty[m].view(np.uint32)):
+                failures.append(f"{name}: id {fmt_id(oid)} is not reconstructed but its pixels changed")
+            if rec and not f_ours <= ID_FLIP_TOLERANCE * f_nothing:
+                failures.append(f"{name}: id {fmt_id(oid)} ({count} edited pixels) FLIP ours {f_ours:.4f} "
+                                f"above doing nothing's {f_nothing:.4f}")
+    med = float(np.median(list(ratios.values())))
+    print(f"[harness] FLIP edited ours / nothing: " + ", ".join(f"{n} {r:.3f}" for n, r in ratios.items())
+          + f"; median {med:.3f}")
+    if FLIP_RATIO_MEDIAN_MEASURED is not None and not med <= FLIP_RATIO_MEDIAN_MEASURED + REGRESSION_MARGIN:
+        failures.append(f"median FLIP ratio {med:.3f} above {FLIP_RATIO_MEDIAN_MEASURED:.3f} + {REGRESSION_MARGIN}")
     wall = time.perf_counter() - t_start
+    if atts:
+        print("\n".join(attribution_summary(atts)))
+        worse = worse_than_nothing(atts)
+        for (n, label), cells in worse.items():
+            print(f"[harness] attribution: {n}/{label} worse than doing nothing on "
+                  + ", ".join(f"{r} ({v:.2f})" for r, v in cells))
+        t_att = sum(a["time_s"] for a in atts.values())
+        print(f"[harness] attribution: {t_att:.1f} s of the run")
+    if args.attribution_report and atts:
+        write_attribution_report(args.attribution_report, atts, lib.version(), wall)
+        print(f"[harness] wrote {args.attribution_report}")
+    if args.plot and atts:
+        plot_attribution(args.plot, atts)
+        print(f"[harness] wrote {args.plot}")
     if args.report:
-        write_report(args.report, sections, lib.version(), wall)
+        write_report(args.report, rows, atts, id_lines, args.plot, lib.version(), wall)
         print(f"[harness] wrote section 'Ground-truth scenes' of {args.report}")
     print(f"[harness] {len(names)} scenes in {wall:.1f} s; images in {out_dir}")
     if failures:

@@ -31,6 +31,11 @@ PREVIEW_COMBINED = 2
 PREVIEW_MAP = 3
 COMPOSITION_LINEAR = 0
 COMPOSITION_GAMMA = 1
+REFLECTION_OCCLUSION_BLEND = 0
+REFLECTION_OCCLUSION_IGNORE = 1
+REFLECTION_OCCLUSION_RESIDUAL = 2
+DIFFUSE_OCCLUSION_AMBIENT = 0
+DIFFUSE_OCCLUSION_FIT_VISIBILITY = 1
 STATUS_OK = 0
 STATUS_BUFFER_TOO_SMALL = 12
 
@@ -62,6 +67,8 @@ class ReconstructOptions(C.Structure):
         ("hole_fill_tolerance", C.c_float),
         ("eta", C.c_float),
         ("seam_blur_sigma", C.c_float),
+        ("min_reflection_visibility", C.c_float),
+        ("reserved", C.c_uint32),
     ]
 
 
@@ -127,6 +134,8 @@ class RecompositeParams(C.Structure):
         ("composition", C.c_uint32),
         ("gamma", C.c_float),
         ("epsilon", C.c_float),
+        ("reflection_occlusion", C.c_uint32),
+        ("diffuse_occlusion", C.c_uint32),
     ]
 
 

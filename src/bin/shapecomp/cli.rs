@@ -154,6 +154,10 @@ pub struct FitArgs {
     /// Relative residual at which reflection hole filling stops (default: the library's).
     #[arg(long, value_name = "TOL")]
     pub hole_tolerance: Option<f32>,
+    /// Reflection maps leave out the polygons with a corner whose reflection occlusion is
+    /// below this, in [0, 1] (default: the library's; 0 keeps them all).
+    #[arg(long, value_name = "ALPHA")]
+    pub min_reflection_visibility: Option<f32>,
 }
 
 #[derive(Debug, Args)]
@@ -174,6 +178,19 @@ pub struct ReconstructArgs {
     pub mapping: MappingArgs,
     #[command(flatten)]
     pub frames: FrameArgs,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum DiffuseOcclusionArg {
+    Ao,
+    FitVisibility,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum ReflectionOcclusionArg {
+    Blend,
+    Ignore,
+    Residual,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum, Default)]
@@ -213,6 +230,18 @@ pub struct RecompositeArgs {
     /// the rendered one (default 0.9 = 0.005*pi rad).
     #[arg(long = "epsilon", default_value_t = 0.9, value_name = "DEG")]
     pub epsilon_deg: f32,
+    /// How the reflection occlusion pass enters the reshaded reflection: `blend` (the
+    /// thesis' Eq. 5.4: R0 + alphaR*(S*R(r~) - R0)), `ignore` (R0 + (S*R(r~) - R0)) or
+    /// `residual` (R0 + S*(R(r~) - R(r)): only the change of the environment moves, alphaR
+    /// is not read).
+    /// Default: the library's.
+    #[arg(long, value_enum, value_name = "FORM")]
+    pub reflection_occlusion: Option<ReflectionOcclusionArg>,
+    /// What scales the reshaded diffuse change: `ao` (the thesis' Eq. 5.3: the ambient
+    /// occlusion pass) or `fit-visibility` (the pixel's visibility of the fitted lighting,
+    /// min(1, L0 / D(n)); the AO pass is not read). Default: the library's.
+    #[arg(long, value_enum, value_name = "FORM")]
+    pub diffuse_occlusion: Option<DiffuseOcclusionArg>,
     /// Use the thesis' gamma form out = a*(kD*D~ + kR*R~)^(1/gamma) + (1-a)*I (for a
     /// display-encoded beauty) instead of the linear delta form.
     #[arg(long, value_name = "GAMMA")]

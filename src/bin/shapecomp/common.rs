@@ -138,6 +138,9 @@ impl FitArgs {
             if let Some(t) = self.hole_tolerance {
                 r.hole_fill.tolerance = t;
             }
+            if let Some(v) = self.min_reflection_visibility {
+                r.partial.min_reflection_visibility = v;
+            }
             r
         });
         Ok(ReconstructOptions { diffuse, ids, reflection, ..ReconstructOptions::default() })

@@ -1,10 +1,12 @@
 //! `shapecomp recomposite`: reshade the modified normals and write the new beauty.
 
-use crate::cli::{OutPrecision, RecompositeArgs};
+use crate::cli::{DiffuseOcclusionArg, OutPrecision, RecompositeArgs, ReflectionOcclusionArg};
 use crate::common::{at, for_each_frame, frame_inputs, in_file, load_frame, plan_frames, CliError, CliResult};
 use crate::report;
 use shapecomp::core::image::Image;
-use shapecomp::core::recomposite::{recomposite, Composition, RecompositeParams};
+use shapecomp::core::recomposite::{
+    recomposite, Composition, DiffuseOcclusion, RecompositeParams, ReflectionOcclusion,
+};
 use shapecomp::core::reconstruct::reconstruct;
 use shapecomp::io::envfile;
 use shapecomp::io::exr::{write_layers, OutputLayer, Precision};
@@ -33,6 +35,17 @@ fn params(args: &RecompositeArgs) -> RecompositeParams {
         k_reflection: args.kr,
         composition: args.gamma.map_or(Composition::Linear, Composition::Gamma),
         epsilon: args.epsilon_deg.to_radians(),
+        reflection_occlusion: match args.reflection_occlusion {
+            None => ReflectionOcclusion::default(),
+            Some(ReflectionOcclusionArg::Blend) => ReflectionOcclusion::Blend,
+            Some(ReflectionOcclusionArg::Ignore) => ReflectionOcclusion::Ignore,
+            Some(ReflectionOcclusionArg::Residual) => ReflectionOcclusion::Residual,
+        },
+        diffuse_occlusion: match args.diffuse_occlusion {
+            None => DiffuseOcclusion::default(),
+            Some(DiffuseOcclusionArg::Ao) => DiffuseOcclusion::AmbientOcclusion,
+            Some(DiffuseOcclusionArg::FitVisibility) => DiffuseOcclusion::FitVisibility,
+        },
         ..RecompositeParams::default()
     }
 }

@@ -522,7 +522,8 @@ mod tests {
                         }
                         for object in [0.0, 2.0] {
                             let what = format!("rate {rate}, camera {camera:?}, shading {s}, {space:?}, id {object}");
-                            let opts = PartialOptions::default();
+                            // A visibility threshold, so that occluded corners occur.
+                            let opts = PartialOptions { min_reflection_visibility: 0.5, ..Default::default() };
                             let got = gather_object(&f, object, &opts).unwrap();
                             let want = per_pixel(&f, object, &opts).unwrap();
                             match (&got, &want) {

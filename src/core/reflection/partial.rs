@@ -102,7 +102,10 @@ pub struct PartialOptions {
     pub max_depth_step: f32,
     /// Exponent η of the polygon weight `(1 − θ/π)^η`. Default 200 (the thesis).
     pub eta: f32,
-    /// Corners with reflection occlusion αR below this drop their polygons. Default 0.5.
+    /// Corners with reflection occlusion αR below this drop their polygons. Default 0: every
+    /// polygon is kept, so the map holds the nearby geometry the object reflects as if it
+    /// were distant (the thesis drops them, at 0.5; that measured worse on the ground-truth
+    /// scenes with the residual form of recompositing, BENCHMARKS.md).
     pub min_reflection_visibility: f32,
     /// Normals shorter than this (antialiased edge samples) drop their polygons. Default 0.9.
     pub min_normal_length: f32,
@@ -117,7 +120,7 @@ impl Default for PartialOptions {
             max_normal_step: 30f32.to_radians(),
             max_depth_step: 0.05,
             eta: 200.0,
-            min_reflection_visibility: 0.5,
+            min_reflection_visibility: 0.0,
             min_normal_length: 0.9,
             max_polygon_angle: 0.2 * std::f32::consts::PI,
         }
