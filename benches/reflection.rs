@@ -29,7 +29,7 @@ use glam::DVec3;
 use scenes::{map_error, reshade_error, sphere, Lens, Scene};
 use shapecomp::core::environments::Environments;
 use shapecomp::core::image::Image;
-use shapecomp::core::recomposite::{recomposite, RecompositeParams};
+use shapecomp::core::recomposite::{recomposite, DiffuseOcclusion, RecompositeParams, ReflectionOcclusion};
 use shapecomp::core::reconstruct::{reconstruct, IdSelection, ReconstructOptions};
 use shapecomp::core::reflection::confidence::distance_to_known;
 use shapecomp::core::reflection::environment::{reconstruct_reflection, ReflectionOptions};
@@ -286,14 +286,20 @@ fn recompositing() {
     // One run of each kernel in turn, so that each ratio compares runs of the same moment:
     // this machine's speed drifts by up to 2× within minutes.
     let rounds = if full_run() { 63 } else { 1 };
-    let mut run = |e: &Environments| {
+    // The thesis' forms, with one reflection lookup a pixel (the default residual form makes two).
+    let blend = RecompositeParams {
+        reflection_occlusion: ReflectionOcclusion::Blend,
+        diffuse_occlusion: DiffuseOcclusion::AmbientOcclusion,
+        ..params
+    };
+    let mut run = |e: &Environments, p: &RecompositeParams| {
         time_once(&mut || {
-            recomposite(&frame, &f.modified.view(), e, &params, &mut out.view_mut()).expect("recomposite");
+            recomposite(&frame, &f.modified.view(), e, p, &mut out.view_mut()).expect("recomposite");
         })
     };
     let texel_maps = texel_maps(&envs);
     let footprints = reflection_footprints(&frame, &f.modified.view(), &envs);
-    let (mut floor, mut both, mut diffuse) = (Vec::new(), Vec::new(), Vec::new());
+    let (mut floor, mut both, mut diffuse, mut both_blend) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
     let (mut per_pixel, mut texels, mut texels_half) = (Vec::new(), Vec::new(), Vec::new());
     for _ in 0..rounds {
         floor.push(time_once(&mut || streaming_floor(&inputs, &mut floor_out)));
@@ -303,14 +309,17 @@ fn recompositing() {
         }));
         texels_half
             .push(time_once(&mut || texel_floor(&inputs, &mut floor_out, &texel_maps, &footprints, TexelBytes::Eight)));
-        both.push(run(&envs));
-        diffuse.push(run(&diffuse_only));
+        both.push(run(&envs, &params));
+        both_blend.push(run(&envs, &blend));
+        diffuse.push(run(&diffuse_only, &params));
     }
     let ratios = |k: &[f64]| -> Vec<f64> { k.iter().zip(&floor).map(|(k, f)| k / f).collect() };
     let r_per_pixel = Quartiles::of(ratios(&per_pixel));
     let (r_texels, r_texels_half) = (Quartiles::of(ratios(&texels)), Quartiles::of(ratios(&texels_half)));
     let (tx, txh) = (Quartiles::of(texels).median, Quartiles::of(texels_half).median);
     let (r_both, r_diffuse) = (Quartiles::of(ratios(&both)), Quartiles::of(ratios(&diffuse)));
+    let r_blend = Quartiles::of(ratios(&both_blend));
+    let bb = Quartiles::of(both_blend).median;
     let (fl, b, d) = (Quartiles::of(floor).median, Quartiles::of(both).median, Quartiles::of(diffuse).median);
     let pp = Quartiles::of(per_pixel).median;
     let mb = (W * H * (floats_in + 4) * 4) as f64 / 1e6;
@@ -346,11 +355,18 @@ fn recompositing() {
         println!("| {name} | {ms:.2} | {:.1} | {:.2} | {:.2}–{:.2} |", mb / ms, r.median, r.lower, r.upper);
     }
     println!(
-        "| recomposite, both terms reshaded | {b:.2} | {:.1} | {:.2} | {:.2}–{:.2} |",
+        "| recomposite, both terms reshaded (default: residual form, two lookups a pixel) | {b:.2} | {:.1} | {:.2} | {:.2}–{:.2} |",
         mb / b,
         r_both.median,
         r_both.lower,
         r_both.upper
+    );
+    println!(
+        "| recomposite, both terms, the thesis' blend (one lookup a pixel) | {bb:.2} | {:.1} | {:.2} | {:.2}–{:.2} |",
+        mb / bb,
+        r_blend.median,
+        r_blend.lower,
+        r_blend.upper
     );
     println!(
         "| recomposite, diffuse only (no maps) | {d:.2} | {:.1} | {:.2} | {:.2}–{:.2} |",

@@ -534,7 +534,7 @@ typedef struct ShapecompRecompositeReport {
 
 /**
  * Only the change of the looked-up environment moves, αR is not read:
- * `R~ = R0 + cR·S·(R(r~) − R(r))`.
+ * `R~ = max(0, R0 + cR·S·(R(r~) − R(r)))`.
  */
 #define SHAPECOMP_REFLECTION_OCCLUSION_RESIDUAL 2
 

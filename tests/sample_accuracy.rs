@@ -25,6 +25,8 @@ const DIR: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/data/sample");
 struct Errors {
     /// id → (sum of squared error ours, sum of squared error before, pixels)
     per_id: BTreeMap<i32, (f64, f64, usize)>,
+    /// The reconstructed ids.
+    reconstructed: Vec<f32>,
 }
 
 impl Errors {
@@ -83,7 +85,7 @@ fn run(reflection: bool) -> Errors {
             e.2 += 1;
         }
     }
-    Errors { per_id }
+    Errors { per_id, reconstructed: envs.ids() }
 }
 
 #[test]
@@ -113,12 +115,16 @@ fn reshading_the_sample_comes_closer_to_the_bumped_render() {
     assert!(sphere_d <= sphere_before * 1.001, "sphere, diffuse only: {sphere_d} vs {sphere_before}");
     let (sphere, _, _) = e.rmse(&[1]);
     assert!(sphere < 0.9 * sphere_d, "sphere with reflection: {sphere} vs diffuse only {sphere_d}");
-    // Known weakness: the ground and Suzanne count as edited only through silhouette pixels
-    // next to the bumped objects (Blender filters the normal pass over the pixel footprint,
-    // so a neighbour's bump leaks into them); reshading those blended normals with the
-    // ground's environment overshoots. Bounded here so that it cannot silently grow.
-    let (ground, ground_before, _) = e.rmse(&[4]);
-    assert!(ground < 3.0 * ground_before, "ground: {ground} vs {ground_before}");
+    // The ground and Suzanne are edited only through silhouette pixels next to the bumped
+    // objects (Blender filters the normal pass over the pixel footprint, so a neighbour's
+    // bump leaks into them): they are not reconstructed, and come back as rendered — no
+    // worse than doing nothing (reshading them with their own environments measured 1.65×
+    // and 1.91× doing nothing).
+    assert_eq!(e.reconstructed, vec![1.0, 3.0]);
+    for id in [2, 4] {
+        let (ours, before, n) = e.rmse(&[id]);
+        assert!(n > 0 && ours == before, "id {id}: {ours} vs {before}");
+    }
     // Overall: better than doing nothing, and the reflection term adds to the diffuse gain.
     assert!(ours < 0.99 * before, "all: {ours} vs {before}");
     assert!(ours < d_only, "all: with reflection {ours} vs diffuse only {d_only}");

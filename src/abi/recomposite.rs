@@ -35,7 +35,7 @@ pub const SHAPECOMP_REFLECTION_OCCLUSION_BLEND: ShapecompReflectionOcclusion = 0
 /// αR is not read: `R~ = R0 + ν·cR·(S·R(r~) − R0)`.
 pub const SHAPECOMP_REFLECTION_OCCLUSION_IGNORE: ShapecompReflectionOcclusion = 1;
 /// Only the change of the looked-up environment moves, αR is not read:
-/// `R~ = R0 + cR·S·(R(r~) − R(r))`.
+/// `R~ = max(0, R0 + cR·S·(R(r~) − R(r)))`.
 pub const SHAPECOMP_REFLECTION_OCCLUSION_RESIDUAL: ShapecompReflectionOcclusion = 2;
 
 /// What scales the reshaded diffuse change (one of the `SHAPECOMP_DIFFUSE_OCCLUSION_*`

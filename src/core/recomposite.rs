@@ -10,7 +10,7 @@
 //! D~ = D0 + cD·αD · (max(0, D0 + ρ·(D(ñ) − D(n))) − D0)      Eq. 5.3, rearranged
 //! R~ = R0 + cR·ν·αR · (S·R(r~) − R0),  ν = min(1, ∠(r, r~)/ε)  Eq. 5.4, rearranged
 //!    or R0 + cR·ν · (S·R(r~) − R0)                             αR ignored
-//!    or R0 + cR · S·(R(r~) − R(r))                             residual form
+//!    or max(0, R0 + cR · S·(R(r~) − R(r)))                     residual form
 //! out = I + α · ((kD·D~ − D0) + (kR·R~ − R0))                linear (delta) form
 //! out = α · max(0, kD·D~ + kR·R~)^(1/γ) + (1 − α) · I         the thesis' Eq. 5.5
 //! ```
@@ -127,7 +127,7 @@ pub enum ReflectionOcclusion {
     /// reflected, nearby geometry included, as if it were distant.
     Ignore,
     /// Only the change of the looked-up environment moves, and αR is not read:
-    /// `R~ = R0 + cR·S·(R(r~) − R(r))` (a second lookup, at the rendered direction r). What
+    /// `R~ = max(0, R0 + cR·S·(R(r~) − R(r)))` (a second lookup, at the rendered direction r). What
     /// the passes hold that the map does not (nearby geometry, detail finer than the map)
     /// stays where it was rendered; ν is not needed, the change vanishes with r~ − r.
     /// Weighting the change by αR measured worse on every ground-truth scene with an
@@ -727,7 +727,9 @@ impl Lanes {
                     self.blend_r[k] = blend > 0.0;
                     for c in 0..3 {
                         let change = self.r_env[c][k] - self.r_env_rendered[c][k];
-                        self.r_tilde[c][k] = self.r0[c][k] + blend * (self.spec[c][k] * change);
+                        let sum = self.r0[c][k] + blend * (self.spec[c][k] * change);
+                        // `Vec3::max`'s select: NaN and −0 give +0.
+                        self.r_tilde[c][k] = if sum > 0.0 { sum } else { 0.0 };
                     }
                 }
             }
@@ -1587,7 +1589,7 @@ mod tests {
                                     ReflectionOcclusion::Residual => {
                                         let blend = c_r;
                                         let change = r_env - renv.sample_with_distance(r).0;
-                                        (blend, r0 + blend * (rrow.color(x) * change))
+                                        (blend, (r0 + blend * (rrow.color(x) * change)).max(Vec3::ZERO))
                                     }
                                 };
                                 if blend > 0.0 {
