@@ -6,7 +6,7 @@ use glam::Vec3;
 use shapecomp::core::environments::Environments;
 use shapecomp::core::frame::{FrameInputs, ShadingInput};
 use shapecomp::core::image::{Image, ImageViewMut};
-use shapecomp::core::recomposite::{recomposite, Composition, RecompositeParams};
+use shapecomp::core::recomposite::{recomposite, Composition, DiffuseOcclusion, RecompositeParams};
 use shapecomp::core::reconstruct::{reconstruct, IdSelection, ReconstructOptions};
 use shapecomp::core::sh::ShRgb;
 
@@ -161,29 +161,34 @@ fn reshading_matches_the_analytic_answer() {
     // Only sphere 1 was edited, so only it is reconstructed.
     assert_eq!(envs.ids(), vec![1.0]);
     assert!(report.skipped_ids.contains(&2.0));
-    let mut out = Image::filled(W, H, 4, 0.0);
-    let rep = recomposite(&f, &m.view(), &envs, &RecompositeParams::default(), &mut out.view_mut()).unwrap();
-    assert!(rep.reshaded > 100, "{rep:?}");
-    let env = lighting();
-    let mut worst = 0.0f32;
-    for y in 0..H {
-        for x in 0..W {
-            let (n, nt) = (Vec3::from_slice(s.normal.pixel(x, y)), Vec3::from_slice(m.pixel(x, y)));
-            if n == nt {
-                assert_eq!(out.pixel(x, y), s.beauty.pixel(x, y), "unedited pixel ({x}, {y}) changed");
-                continue;
+    // The default scales the change by the pixel's visibility of the fit, min(1, L0 / D(n)):
+    // 1 here, where the fit reproduces the light; the thesis' form by the AO pass.
+    let ao_form = RecompositeParams { diffuse_occlusion: DiffuseOcclusion::AmbientOcclusion, ..Default::default() };
+    for (params, with_ao) in [(RecompositeParams::default(), false), (ao_form, true)] {
+        let mut out = Image::filled(W, H, 4, 0.0);
+        let rep = recomposite(&f, &m.view(), &envs, &params, &mut out.view_mut()).unwrap();
+        assert!(rep.reshaded > 100, "{rep:?}");
+        let env = lighting();
+        let mut worst = 0.0f32;
+        for y in 0..H {
+            for x in 0..W {
+                let (n, nt) = (Vec3::from_slice(s.normal.pixel(x, y)), Vec3::from_slice(m.pixel(x, y)));
+                if n == nt {
+                    assert_eq!(out.pixel(x, y), s.beauty.pixel(x, y), "unedited pixel ({x}, {y}) changed");
+                    continue;
+                }
+                // No occlusion residual in this scene, so D~ = D(ñ)·albedo up to the AO blend.
+                let albedo = Vec3::from_slice(s.color.pixel(x, y));
+                let d0 = env.eval(n) * albedo;
+                let a_d = if with_ao { s.ao.pixel(x, y)[0] } else { 1.0 };
+                let d_tilde = d0 + a_d * (env.eval(nt) * albedo - d0);
+                let expected = Vec3::from_slice(&s.beauty.pixel(x, y)[..3]) - d0 + d_tilde;
+                let got = Vec3::from_slice(&out.pixel(x, y)[..3]);
+                worst = worst.max(((got - expected) / expected).abs().max_element());
             }
-            // No occlusion residual in this scene, so D~ = D(ñ)·albedo up to the AO blend.
-            let albedo = Vec3::from_slice(s.color.pixel(x, y));
-            let d0 = env.eval(n) * albedo;
-            let a_d = s.ao.pixel(x, y)[0];
-            let d_tilde = d0 + a_d * (env.eval(nt) * albedo - d0);
-            let expected = Vec3::from_slice(&s.beauty.pixel(x, y)[..3]) - d0 + d_tilde;
-            let got = Vec3::from_slice(&out.pixel(x, y)[..3]);
-            worst = worst.max(((got - expected) / expected).abs().max_element());
         }
+        assert!(worst < 1e-4, "AO form {with_ao}: worst relative error {worst}");
     }
-    assert!(worst < 1e-4, "worst relative error {worst}");
 }
 
 #[test]
