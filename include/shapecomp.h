@@ -391,6 +391,12 @@ typedef struct ShapecompRecompositeParams {
      * A `SHAPECOMP_DIFFUSE_OCCLUSION_*` value. Added with `reflection_occlusion`.
      */
     ShapecompDiffuseOcclusion diffuse_occlusion;
+    /**
+     * κ in [0, 1] of `SHAPECOMP_REFLECTION_OCCLUSION_RESIDUAL` (default 1): the share of what
+     * the map does not hold at the rendered direction, `R0 − S·R(r)`, that stays where it
+     * was rendered; 0 replaces it by the lookup. Added with `reflection_occlusion`.
+     */
+    float residual_share;
 } ShapecompRecompositeParams;
 
 /**

@@ -192,7 +192,7 @@ fn struct_sizes_are_fixed() {
     assert_eq!(size_of::<ShapecompFrame>(), 376);
     assert_eq!(size_of::<ShapecompReconstructOptions>(), 80);
     assert_eq!(size_of::<ShapecompObjectInfo>(), 56);
-    assert_eq!(size_of::<ShapecompRecompositeParams>(), 32);
+    assert_eq!(size_of::<ShapecompRecompositeParams>(), 36);
     assert_eq!(RECOMPOSITE_PARAMS_V1_SIZE, 24);
     assert_eq!(size_of::<ShapecompRecompositeReport>(), 56);
 }
@@ -431,7 +431,7 @@ fn the_first_version_of_the_recomposite_params_gets_the_defaults() {
     // are never read, its own fields are.
     let mut p = ShapecompRecompositeParams::default();
     p.struct_size = RECOMPOSITE_PARAMS_V1_SIZE as u32;
-    (p.reflection_occlusion, p.diffuse_occlusion) = (77, 88);
+    (p.reflection_occlusion, p.diffuse_occlusion, p.residual_share) = (77, 88, f32::NAN);
     assert_eq!(run(&p), default);
     p.k_diffuse = 0.5;
     assert!(run(&p) != default);
@@ -523,6 +523,9 @@ fn out_of_range_parameters_and_struct_sizes() {
         &["'params.struct_size'", "shapecomp_recomposite_params_default"],
     );
     assert!(out.mem.iter().all(|&v| v == PAD_VALUE), "output written by a failed call");
+    let mut p = ShapecompRecompositeParams::default();
+    p.residual_share = 1.5;
+    expect(run(p), SHAPECOMP_STATUS_INVALID_PARAMETER, &["'residual_share'"]);
     let mut p = ShapecompRecompositeParams::default();
     p.struct_size = RECOMPOSITE_PARAMS_V1_SIZE as u32 + 4;
     expect(run(p), SHAPECOMP_STATUS_INVALID_PARAMETER, &["'params.struct_size'"]);
@@ -871,6 +874,7 @@ fn defaults_match_the_library() {
         epsilon: 0.0,
         reflection_occlusion: 9,
         diffuse_occlusion: 9,
+        residual_share: -1.0,
     };
     unsafe { assert_eq!(shapecomp_recomposite_params_default(&mut p), SHAPECOMP_STATUS_OK) };
     assert_eq!(

@@ -222,7 +222,8 @@ fn layouts() -> Vec<Layout> {
             gamma,
             epsilon,
             reflection_occlusion,
-            diffuse_occlusion
+            diffuse_occlusion,
+            residual_share
         }),
         layout!(ShapecompRecompositeReport {
             recomposited,

@@ -19,7 +19,7 @@ use scenes::{environment, environment_range, map_error, reshade_error, MapError,
 use scenes::{heightfield, rot_x, sphere, sphere_cap, torus, Lens, Shape};
 use shapecomp::core::environments::Environments;
 use shapecomp::core::image::Image;
-use shapecomp::core::recomposite::{recomposite, RecompositeParams, RecompositeReport};
+use shapecomp::core::recomposite::{recomposite, RecompositeParams, RecompositeReport, ReflectionOcclusion};
 use shapecomp::core::reconstruct::{reconstruct, IdSelection, ReconstructOptions};
 use shapecomp::core::reflection::environment::{reconstruct_reflection, ReflectionEnvironment, ReflectionOptions};
 
@@ -33,16 +33,34 @@ fn render(size: usize, lens: Lens, shape: Shape, albedo: f64) -> Scene {
     Scene::render(size, size, lens, &[(ID, shape)], DVec3::splat(albedo))
 }
 
+/// The map validated through the plain lookup: R~ = R0 + ν·cR·(S·R(r~) − R0).
+fn lookup_form() -> RecompositeParams {
+    RecompositeParams { reflection_occlusion: ReflectionOcclusion::Ignore, ..Default::default() }
+}
+
 fn recomposited(s: &Scene, split: bool, modified: &Image, envs: &Environments) -> (Image, RecompositeReport) {
+    recomposited_with(s, split, modified, envs, &lookup_form())
+}
+
+fn recomposited_with(
+    s: &Scene,
+    split: bool,
+    modified: &Image,
+    envs: &Environments,
+    params: &RecompositeParams,
+) -> (Image, RecompositeReport) {
     let mut out = Image::filled(s.width, s.height, 4, -1.0);
-    let report =
-        recomposite(&s.frame(split), &modified.view(), envs, &RecompositeParams::default(), &mut out.view_mut())
-            .unwrap();
+    let report = recomposite(&s.frame(split), &modified.view(), envs, params, &mut out.view_mut()).unwrap();
     (out, report)
 }
 
 /// Reconstructs every id of `s` (through `core::reconstruct`), recomposites `modified` and
-/// measures the map and the reshaded image; prints one line.
+/// measures the map and the reshaded image (through the plain lookup, which shows the map's
+/// error alone); prints one line. Also checks the default, residual form,
+/// R0 + S·(R(r~) − R(r)): where R0 = S·E(r) exactly (no noise, no occlusion) its error is
+/// the map's at r~ less the map's at r. Measured on these four scenes: mean 1.4–1.8×, p95
+/// 1.7–2.5× the lookup's (the price of keeping what the map does not hold, which the
+/// ground-truth scenes measure as a gain; docs/occlusion.md).
 fn validate(name: &str, s: &Scene, split: bool, modified: &Image) -> (ReflectionEnvironment, MapError, ReshadeError) {
     let (envs, _) = reconstruct(&s.frame(split), None, &all_ids(), &mut |_, _| {}).unwrap();
     let env = envs.get(ID).and_then(|o| o.reflection.clone()).expect("a reflection environment");
@@ -50,10 +68,22 @@ fn validate(name: &str, s: &Scene, split: bool, modified: &Image) -> (Reflection
     let (out, _) = recomposited(s, split, modified, &envs);
     assert!(out.data.iter().all(|v| v.is_finite()), "{name}: non-finite output");
     let r = reshade_error(s, modified, &out, ID, Some(&env));
+    let (out_default, _) = recomposited_with(s, split, modified, &envs, &RecompositeParams::default());
+    let d = reshade_error(s, modified, &out_default, ID, Some(&env));
+    assert!(out_default.data.iter().all(|v| v.is_finite()), "{name}: non-finite output (residual form)");
+    assert!(
+        d.covered.mean <= 2.0 * r.covered.mean && d.covered.p95 <= 2.7 * r.covered.p95,
+        "{name}: residual form mean {:e} p95 {:e} against the lookup's {:e} {:e}",
+        d.covered.mean,
+        d.covered.p95,
+        r.covered.mean,
+        r.covered.p95
+    );
+    assert!(d.covered.mean < 0.5 * d.covered_unedited.mean, "{name}: residual form {:e}", d.covered.mean);
     eprintln!(
         "{name}: {} px, map {s}²×2; map vs E over covered texels: mean {:.2e}, p95 {:.2e} ({:.1} % of directions \
          covered); reshaded vs E(r~) over {} edited px with covered r~: mean {:.2e}, p95 {:.2e} (unedited: mean \
-         {:.2e}, p95 {:.2e})",
+         {:.2e}, p95 {:.2e}); residual form: mean {:.2e}, p95 {:.2e}",
         s.pixels_of(ID),
         m.error.mean,
         m.error.p95,
@@ -63,6 +93,8 @@ fn validate(name: &str, s: &Scene, split: bool, modified: &Image) -> (Reflection
         r.covered.p95,
         r.covered_unedited.mean,
         r.covered_unedited.p95,
+        d.covered.mean,
+        d.covered.p95,
         s = env.size(),
     );
     (env, m, r)

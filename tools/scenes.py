@@ -317,14 +317,19 @@ def scene_sphere(bumped):
     return (0, 0, 0.8), 5.2, -60.0, 14.0
 
 
-def scene_suzanne(bumped):
+def add_red_suzanne(size, bumped):
+    """A subdivided red plastic Suzanne of `size` (IndexOB 1) standing on the ground."""
     b = dict(kind="noise", scale=6.0, strength=0.4, distance=0.1) if bumped else None
-    bpy.ops.mesh.primitive_monkey_add(size=1.8, location=(0, 0, 0.9),
+    bpy.ops.mesh.primitive_monkey_add(size=size, location=(0, 0, size / 2),
                                       rotation=(math.radians(-8), 0, math.radians(-70)))
     suz = bpy.context.active_object
     mod = suz.modifiers.new("Subsurf", "SUBSURF")
     mod.levels = mod.render_levels = 2
     finish(suz, "Suzanne", 1, make_material("RedPlastic", (0.70, 0.06, 0.04), 0.0, 0.28, 0.5, bump=b))
+
+
+def scene_suzanne(bumped):
+    add_red_suzanne(1.8, bumped)
     add_ground(2, ground_material())
     return (0, 0, 0.85), 4.6, -70.0, 12.0
 
@@ -392,13 +397,7 @@ def low_view(obj, horizontal, az_deg, height, pitch_up_deg):
 
 def scene_small(bumped):
     # A Suzanne of about 500 pixels: the bump lives on very few pixels.
-    b = dict(kind="noise", scale=6.0, strength=0.4, distance=0.1) if bumped else None
-    bpy.ops.mesh.primitive_monkey_add(size=0.5, location=(0, 0, 0.25),
-                                      rotation=(math.radians(-8), 0, math.radians(-70)))
-    suz = bpy.context.active_object
-    mod = suz.modifiers.new("Subsurf", "SUBSURF")
-    mod.levels = mod.render_levels = 2
-    finish(suz, "Suzanne", 1, make_material("RedPlastic", (0.70, 0.06, 0.04), 0.0, 0.28, 0.5, bump=b))
+    add_red_suzanne(0.5, bumped)
     add_ground(2, ground_material())
     return low_view((0, 0, 0.25), SMALL_DISTANCE, -70.0, 0.6, 9.0)
 

@@ -72,6 +72,10 @@ pub struct ShapecompRecompositeParams {
     pub reflection_occlusion: ShapecompReflectionOcclusion,
     /// A `SHAPECOMP_DIFFUSE_OCCLUSION_*` value. Added with `reflection_occlusion`.
     pub diffuse_occlusion: ShapecompDiffuseOcclusion,
+    /// κ in [0, 1] of `SHAPECOMP_REFLECTION_OCCLUSION_RESIDUAL` (default 1): the share of what
+    /// the map does not hold at the rendered direction, `R0 − S·R(r)`, that stays where it
+    /// was rendered; 0 replaces it by the lookup. Added with `reflection_occlusion`.
+    pub residual_share: f32,
 }
 
 /// `struct_size` of the first version of [`ShapecompRecompositeParams`], which ended at
@@ -111,6 +115,7 @@ impl Default for ShapecompRecompositeParams {
                 DiffuseOcclusion::AmbientOcclusion => SHAPECOMP_DIFFUSE_OCCLUSION_AMBIENT,
                 DiffuseOcclusion::FitVisibility => SHAPECOMP_DIFFUSE_OCCLUSION_FIT_VISIBILITY,
             },
+            residual_share: d.residual_share,
         }
     }
 }
@@ -161,6 +166,7 @@ impl ShapecompRecompositeParams {
             epsilon: self.epsilon,
             reflection_occlusion,
             diffuse_occlusion,
+            residual_share: self.residual_share,
             ..RecompositeParams::default()
         };
         p.validate()?;

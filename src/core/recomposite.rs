@@ -10,7 +10,7 @@
 //! D~ = D0 + cD·αD · (max(0, D0 + ρ·(D(ñ) − D(n))) − D0)      Eq. 5.3, rearranged
 //! R~ = R0 + cR·ν·αR · (S·R(r~) − R0),  ν = min(1, ∠(r, r~)/ε)  Eq. 5.4, rearranged
 //!    or R0 + cR·ν · (S·R(r~) − R0)                             αR ignored
-//!    or max(0, R0 + cR · S·(R(r~) − R(r)))                     residual form
+//!    or max(0, R0 + cR·(S·(R(r~) − R(r)) − (1 − κ)·(R0 − S·R(r))))  residual form
 //! out = I + α · ((kD·D~ − D0) + (kR·R~ − R0))                linear (delta) form
 //! out = α · max(0, kD·D~ + kR·R~)^(1/γ) + (1 − α) · I         the thesis' Eq. 5.5
 //! ```
@@ -171,6 +171,12 @@ pub struct RecompositeParams {
     pub reflection_occlusion: ReflectionOcclusion,
     /// What scales the diffuse change (see [`DiffuseOcclusion`]).
     pub diffuse_occlusion: DiffuseOcclusion,
+    /// κ ∈ [0, 1] of the residual form: the share of what the map does not hold at r,
+    /// `R0 − S·R(r)`, kept where it was rendered; the rest is replaced by the lookup, so
+    /// `R~ = max(0, R0 + cR·(S·(R(r~) − R(r)) − (1 − κ)·(R0 − S·R(r))))`. 1 (the default)
+    /// keeps all of it; 0 is the plain lookup S·R(r~). Read only by
+    /// [`ReflectionOcclusion::Residual`].
+    pub residual_share: f32,
 }
 
 impl Default for RecompositeParams {
@@ -184,6 +190,7 @@ impl Default for RecompositeParams {
             min_normal_length: 0.9,
             reflection_occlusion: ReflectionOcclusion::default(),
             diffuse_occlusion: DiffuseOcclusion::default(),
+            residual_share: 1.0,
         }
     }
 }
@@ -197,6 +204,12 @@ impl RecompositeParams {
         }
         if !(self.epsilon.is_finite() && self.epsilon > 0.0) {
             return Err(Error::invalid_parameter("epsilon", format!("{} must be finite and > 0", self.epsilon)));
+        }
+        if !(0.0..=1.0).contains(&self.residual_share) {
+            return Err(Error::invalid_parameter(
+                "residual_share",
+                format!("{} must be in [0, 1]", self.residual_share),
+            ));
         }
         if !(self.min_normal_length.is_finite() && (0.0..=1.0).contains(&self.min_normal_length)) {
             return Err(Error::invalid_parameter(
@@ -699,6 +712,7 @@ impl Lanes {
         k1: usize,
         falloff: Falloff,
         occlusion: ReflectionOcclusion,
+        drop_share: f32,
     ) -> [usize; 4] {
         let k1 = k1.min(CHUNK);
         let k0 = k0.min(k1);
@@ -726,8 +740,10 @@ impl Lanes {
                     let blend = c_r;
                     self.blend_r[k] = blend > 0.0;
                     for c in 0..3 {
-                        let change = self.r_env[c][k] - self.r_env_rendered[c][k];
-                        let sum = self.r0[c][k] + blend * (self.spec[c][k] * change);
+                        let (r0, spec) = (self.r0[c][k], self.spec[c][k]);
+                        let change = spec * (self.r_env[c][k] - self.r_env_rendered[c][k]);
+                        let dropped = drop_share * (r0 - spec * self.r_env_rendered[c][k]);
+                        let sum = r0 + blend * (change - dropped);
                         // `Vec3::max`'s select: NaN and −0 give +0.
                         self.r_tilde[c][k] = if sum > 0.0 { sum } else { 0.0 };
                     }
@@ -1432,7 +1448,13 @@ fn row_kernel(
             // Pass 5: the reflection term and composition, in lanes where the composition
             // is linear.
             for &(k0, k1, object) in runs {
-                let counts = lanes.shade_reflection(k0, k1, conf.reflection, params.reflection_occlusion);
+                let counts = lanes.shade_reflection(
+                    k0,
+                    k1,
+                    conf.reflection,
+                    params.reflection_occlusion,
+                    1.0 - params.residual_share,
+                );
                 count_id(&mut local_ids, object, counts);
             }
             match params.composition {
@@ -1588,8 +1610,10 @@ mod tests {
                                     }
                                     ReflectionOcclusion::Residual => {
                                         let blend = c_r;
-                                        let change = r_env - renv.sample_with_distance(r).0;
-                                        (blend, (r0 + blend * (rrow.color(x) * change)).max(Vec3::ZERO))
+                                        let rendered = renv.sample_with_distance(r).0;
+                                        let change = rrow.color(x) * (r_env - rendered);
+                                        let dropped = (1.0 - params.residual_share) * (r0 - rrow.color(x) * rendered);
+                                        (blend, (r0 + blend * (change - dropped)).max(Vec3::ZERO))
                                     }
                                 };
                                 if blend > 0.0 {
@@ -1796,6 +1820,7 @@ mod tests {
                 k_reflection: 1.3,
                 ..Default::default()
             },
+            RecompositeParams { residual_share: 0.4, ..Default::default() },
             RecompositeParams {
                 reflection_occlusion: ReflectionOcclusion::Residual,
                 composition: Composition::Gamma(2.2),

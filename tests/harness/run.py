@@ -79,15 +79,15 @@ PPD = 67.0
 # NAIVE_MARGINS["flip"] times its and PSNR at least NAIVE_MARGINS["psnr_db"] dB above it.
 REGRESSION_MARGIN = 0.05
 FLIP_RATIO_MEASURED = {
-    "coated": 0.700,
-    "flat": 0.752,
-    "glints": 0.658,
-    "mirror": 0.687,
+    "coated": 0.677,
+    "flat": 0.750,
+    "glints": 0.655,
+    "mirror": 0.682,
     "roughmetal": 0.519,
     "small": 0.828,
-    "sphere": 0.581,
-    "suzanne": 0.658,
-    "tabletop": 0.509,
+    "sphere": 0.564,
+    "suzanne": 0.657,
+    "tabletop": 0.502,
     "textured": 0.754,
     "vase": 0.676,
 }
@@ -374,6 +374,11 @@ VARIANTS = (
     ("refl_ignore", {}, {}, {"reflection_occlusion": sc.REFLECTION_OCCLUSION_IGNORE}),
     ("refl_drop", {}, {"min_reflection_visibility": 0.5}, {}),
     ("diffuse_ao", {}, {}, {"diffuse_occlusion": sc.DIFFUSE_OCCLUSION_AMBIENT}),
+    # The share kappa of R0 - S R(r) the residual form keeps (1 by default; 0 = the plain lookup).
+    ("kappa_0.75", {}, {}, {"residual_share": 0.75}),
+    ("kappa_0.5", {}, {}, {"residual_share": 0.5}),
+    ("kappa_0.25", {}, {}, {"residual_share": 0.25}),
+    ("kappa_0", {}, {}, {"residual_share": 0.0}),
     # The thesis' occlusion handling with the lobe-visibility convention of reflection occlusion
     # (ReflVis, where the scene has it) instead of AO about r.
     ("thesis_lobe", {"reflection_occlusion": "lobe"}, {"min_reflection_visibility": 0.5},

@@ -136,6 +136,7 @@ class RecompositeParams(C.Structure):
         ("epsilon", C.c_float),
         ("reflection_occlusion", C.c_uint32),
         ("diffuse_occlusion", C.c_uint32),
+        ("residual_share", C.c_float),
     ]
 
 
