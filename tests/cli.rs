@@ -712,3 +712,45 @@ fn demo_runs_on_a_sample_directory_and_on_the_embedded_sample() {
     let o = ok(&["demo", "--out", s(&out)]);
     assert!(stdout(&o).contains("embedded sample") && out.join("before_after.png").exists(), "{}", stdout(&o));
 }
+
+#[test]
+fn occlusion_forms_reach_the_library_and_bad_shares_are_refused() {
+    // The mirror scene of the ground-truth suite: a glossy torus reflecting itself and the
+    // ground, with AO and reflection occlusion passes.
+    let dir = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/data/scenes/mirror");
+    let (p, m, c) = (format!("{dir}/passes.exr"), format!("{dir}/bumped.exr"), format!("{dir}/camera.json"));
+    let d = tmp("occlusion-forms");
+    let render = |name: &str, extra: &[&str]| {
+        let out = d.join(name);
+        let mut args = vec!["recomposite", &p, "--modified", &m, "--camera", &c, "-o", s(&out)];
+        args.extend_from_slice(extra);
+        ok(&args);
+        read_rgba(&out)
+    };
+    let default = render("default.exr", &[]);
+    let explicit =
+        render("explicit.exr", &["--reflection-occlusion", "residual", "--diffuse-occlusion", "fit-visibility"]);
+    assert!(same_pixels(&default, &explicit), "the defaults are residual and fit-visibility");
+    for (name, extra) in [
+        ("blend.exr", &["--reflection-occlusion", "blend"][..]),
+        ("ignore.exr", &["--reflection-occlusion", "ignore"][..]),
+        ("ao.exr", &["--diffuse-occlusion", "ao"][..]),
+        ("share.exr", &["--residual-share", "0.5"][..]),
+        ("drop.exr", &["--min-reflection-visibility", "0.5"][..]),
+    ] {
+        assert!(!same_pixels(&default, &render(name, extra)), "{extra:?} changes nothing");
+    }
+    let o = run(&[
+        "recomposite",
+        &p,
+        "--modified",
+        &m,
+        "--camera",
+        &c,
+        "--residual-share",
+        "1.5",
+        "-o",
+        s(&d.join("x.exr")),
+    ]);
+    assert!(!o.status.success() && stderr(&o).contains("residual_share"), "{}", stderr(&o));
+}

@@ -237,6 +237,11 @@ pub struct RecompositeArgs {
     /// Default: the library's.
     #[arg(long, value_enum, value_name = "FORM")]
     pub reflection_occlusion: Option<ReflectionOcclusionArg>,
+    /// With `--reflection-occlusion residual`: the share (0 to 1) of what the reflection map
+    /// does not hold at the rendered direction that stays where it was rendered; 0 replaces it
+    /// by the lookup. Default: the library's (1).
+    #[arg(long, value_name = "K")]
+    pub residual_share: Option<f32>,
     /// What scales the reshaded diffuse change: `ao` (the thesis' Eq. 5.3: the ambient
     /// occlusion pass) or `fit-visibility` (the pixel's visibility of the fitted lighting,
     /// min(1, L0 / D(n)); the AO pass is not read). Default: the library's.

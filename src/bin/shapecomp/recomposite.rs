@@ -46,6 +46,7 @@ fn params(args: &RecompositeArgs) -> RecompositeParams {
             Some(DiffuseOcclusionArg::Ao) => DiffuseOcclusion::AmbientOcclusion,
             Some(DiffuseOcclusionArg::FitVisibility) => DiffuseOcclusion::FitVisibility,
         },
+        residual_share: args.residual_share.unwrap_or(RecompositeParams::default().residual_share),
         ..RecompositeParams::default()
     }
 }
