@@ -669,8 +669,8 @@ fn hdr_sun_reflection() {
     assert!(o.out_max <= 1.001 * o.beauty_max.max(2e4 * 0.25), "max out {} vs beauty {}", o.out_max, o.beauty_max);
     // The default, residual form adds the map's change, R(r~) − R(r): the 64² map holds the
     // 3° sun disc blurred, so the sharp disc of the beauty stays where it was rendered,
-    // less the blurred one. Measured: mean 0.46×, p95 1.00× doing nothing.
-    assert_error("HDR sun", &o, 0.55, 1.05);
+    // less the blurred one. Measured: mean 0.30×, p95 1.00× doing nothing.
+    assert_error("HDR sun", &o, 0.4, 1.05);
     // The thesis' and the αR-free lookup forms replace R0 by R(r~): the disc moves whole.
     // Measured: mean 0.066×, p95 0.27× doing nothing.
     let o = run_with("HDR sun, lookup", &r, &lookup_form());

@@ -35,7 +35,7 @@ image and over the edited pixels (normal differs between the two renders):
 Asserted (on error only): (d) leaves every unedited pixel bit-identical to the beauty; on the
 edited pixels of every scene its FLIP ratio to (a) stays within REGRESSION_MARGIN of the
 measured FLIP_RATIO_MEASURED (and the median too), it beats (b) by NAIVE_MARGINS, every
-reconstructed id's FLIP is at most (a)'s and every other id is left as rendered.
+reconstructed id's FLIP and RMSE are at most (a)'s and every other id is left as rendered.
 
 Error attribution (on by default; --no-attribution skips it): for every entry of VARIANTS
 (variants of (d) through the C ABI: the defaults, reflection occlusion left out, both occlusion
@@ -95,7 +95,8 @@ FLIP_RATIO_MEDIAN_MEASURED = 0.676
 # (The naive lookup's reflection is the `ignore` form's, so on scenes whose change is almost all
 # reflection, mirror and roughmetal, it comes within 5 % of ours.)
 NAIVE_MARGINS = {"flip": 0.99, "psnr_db": 0.2}
-# Per id, on its edited pixels: a reconstructed id's FLIP at most doing nothing's times this;
+# Per id, on its edited pixels: a reconstructed id's FLIP at most doing nothing's times this, and
+# its RMSE of display values at most doing nothing's;
 # an id not reconstructed must be left as rendered, bit for bit (FLIP spreads a neighbour's
 # error over a few pixels, so its FLIP is not what is compared there).
 ID_FLIP_TOLERANCE = 1.0
@@ -710,7 +711,7 @@ def write_report(path, rows, atts, id_lines, plot, version, wall):
             f"Machine: 2 cores (shared), shapecomp {version}, release build. Command: `bash tools/harness.sh "
             f"--report BENCHMARKS.md --plot docs/attribution.png`; whole run {wall:.1f} s after the build. "
             f"Asserted: on every scene FLIP(d)/FLIP(a) on the edited pixels within {REGRESSION_MARGIN} of the "
-            "ratio below (and the median), (d) beats (b), every reconstructed id's FLIP at most (a)'s, every other "
+            "ratio below (and the median), (d) beats (b), every reconstructed id's FLIP and RMSE at most (a)'s, every other "
             "id and every unedited pixel bit-identical to the beauty.", "",
             "| scene | edited px | FLIP (a) | FLIP (b) | FLIP (c) | FLIP (d) | (c)/(a) | **(d)/(a)** | PSNR (a) | "
             "PSNR (d) |",
@@ -841,9 +842,9 @@ def main(argv):
             m = s.edited & (s.id[..., 0] == oid)
             if not rec and not np.array_equal(info["ours_rgba"][m].view(np.uint32), s.beauty[m].view(np.uint32)):
                 failures.append(f"{name}: id {fmt_id(oid)} is not reconstructed but its pixels changed")
-            if rec and not f_ours <= ID_FLIP_TOLERANCE * f_nothing:
-                failures.append(f"{name}: id {fmt_id(oid)} ({count} edited pixels) FLIP ours {f_ours:.4f} "
-                                f"above doing nothing's {f_nothing:.4f}")
+            if rec and not (f_ours <= ID_FLIP_TOLERANCE * f_nothing and r_ours <= r_nothing):
+                failures.append(f"{name}: id {fmt_id(oid)} ({count} edited pixels) FLIP ours {f_ours:.4f}, RMSE "
+                                f"{r_ours:.5f} above doing nothing's {f_nothing:.4f}, {r_nothing:.5f}")
     med = float(np.median(list(ratios.values())))
     print(f"[harness] FLIP edited ours / nothing: " + ", ".join(f"{n} {r:.3f}" for n, r in ratios.items())
           + f"; median {med:.3f}")
