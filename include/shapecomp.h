@@ -545,6 +545,12 @@ typedef struct ShapecompRecompositeReport {
 #define SHAPECOMP_REFLECTION_OCCLUSION_RESIDUAL 2
 
 /**
+ * The residual form with the environment's change weighted by αR (for a reflection
+ * occlusion pass that gives the visible share of the glossy lobe).
+ */
+#define SHAPECOMP_REFLECTION_OCCLUSION_RESIDUAL_VISIBLE 3
+
+/**
  * The thesis' Eq. 5.3: the ambient occlusion pass αD.
  */
 #define SHAPECOMP_DIFFUSE_OCCLUSION_AMBIENT 0

@@ -37,6 +37,9 @@ pub const SHAPECOMP_REFLECTION_OCCLUSION_IGNORE: ShapecompReflectionOcclusion = 
 /// Only the change of the looked-up environment moves, αR is not read:
 /// `R~ = max(0, R0 + cR·S·(R(r~) − R(r)))`.
 pub const SHAPECOMP_REFLECTION_OCCLUSION_RESIDUAL: ShapecompReflectionOcclusion = 2;
+/// The residual form with the environment's change weighted by αR (for a reflection
+/// occlusion pass that gives the visible share of the glossy lobe).
+pub const SHAPECOMP_REFLECTION_OCCLUSION_RESIDUAL_VISIBLE: ShapecompReflectionOcclusion = 3;
 
 /// What scales the reshaded diffuse change (one of the `SHAPECOMP_DIFFUSE_OCCLUSION_*`
 /// values).
@@ -110,6 +113,7 @@ impl Default for ShapecompRecompositeParams {
                 ReflectionOcclusion::Blend => SHAPECOMP_REFLECTION_OCCLUSION_BLEND,
                 ReflectionOcclusion::Ignore => SHAPECOMP_REFLECTION_OCCLUSION_IGNORE,
                 ReflectionOcclusion::Residual => SHAPECOMP_REFLECTION_OCCLUSION_RESIDUAL,
+                ReflectionOcclusion::ResidualVisible => SHAPECOMP_REFLECTION_OCCLUSION_RESIDUAL_VISIBLE,
             },
             diffuse_occlusion: match d.diffuse_occlusion {
                 DiffuseOcclusion::AmbientOcclusion => SHAPECOMP_DIFFUSE_OCCLUSION_AMBIENT,
@@ -138,12 +142,14 @@ impl ShapecompRecompositeParams {
             SHAPECOMP_REFLECTION_OCCLUSION_BLEND => ReflectionOcclusion::Blend,
             SHAPECOMP_REFLECTION_OCCLUSION_IGNORE => ReflectionOcclusion::Ignore,
             SHAPECOMP_REFLECTION_OCCLUSION_RESIDUAL => ReflectionOcclusion::Residual,
+            SHAPECOMP_REFLECTION_OCCLUSION_RESIDUAL_VISIBLE => ReflectionOcclusion::ResidualVisible,
             other => {
                 return Err(AbiError::UnknownEnum {
                     name: "params.reflection_occlusion".into(),
                     value: other,
-                    expected: "SHAPECOMP_REFLECTION_OCCLUSION_BLEND = 0, SHAPECOMP_REFLECTION_OCCLUSION_IGNORE = 1 \
-                               or SHAPECOMP_REFLECTION_OCCLUSION_RESIDUAL = 2",
+                    expected: "SHAPECOMP_REFLECTION_OCCLUSION_BLEND = 0, SHAPECOMP_REFLECTION_OCCLUSION_IGNORE = 1, \
+                               SHAPECOMP_REFLECTION_OCCLUSION_RESIDUAL = 2 or \
+                               SHAPECOMP_REFLECTION_OCCLUSION_RESIDUAL_VISIBLE = 3",
                 })
             }
         };

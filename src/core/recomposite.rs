@@ -11,6 +11,7 @@
 //! R~ = R0 + cR·ν·αR · (S·R(r~) − R0),  ν = min(1, ∠(r, r~)/ε)  Eq. 5.4, rearranged
 //!    or R0 + cR·ν · (S·R(r~) − R0)                             αR ignored
 //!    or max(0, R0 + cR·(S·(R(r~) − R(r)) − (1 − κ)·(R0 − S·R(r))))  residual form
+//!       (its change S·(R(r~) − R(r)) weighted by αR in the residual-visible form)
 //! out = I + α · ((kD·D~ − D0) + (kR·R~ − R0))                linear (delta) form
 //! out = α · max(0, kD·D~ + kR·R~)^(1/γ) + (1 − α) · I         the thesis' Eq. 5.5
 //! ```
@@ -135,6 +136,10 @@ pub enum ReflectionOcclusion {
     /// it beat the thesis' blend on every scene, and ignoring αR on most.
     #[default]
     Residual,
+    /// The residual form with the environment's change weighted by αR, as the model above
+    /// asks where αR is the visible share of the lobe (the "lobe visibility" convention):
+    /// `R~ = max(0, R0 + cR·(αR·S·(R(r~) − R(r)) − (1 − κ)·(R0 − S·R(r))))`.
+    ResidualVisible,
 }
 
 /// What scales the diffuse change ρ·(D(ñ) − D(n)) at a pixel, besides the confidence cD.
@@ -171,11 +176,10 @@ pub struct RecompositeParams {
     pub reflection_occlusion: ReflectionOcclusion,
     /// What scales the diffuse change (see [`DiffuseOcclusion`]).
     pub diffuse_occlusion: DiffuseOcclusion,
-    /// κ ∈ [0, 1] of the residual form: the share of what the map does not hold at r,
+    /// κ ∈ [0, 1] of the residual forms: the share of what the map does not hold at r,
     /// `R0 − S·R(r)`, kept where it was rendered; the rest is replaced by the lookup, so
     /// `R~ = max(0, R0 + cR·(S·(R(r~) − R(r)) − (1 − κ)·(R0 − S·R(r))))`. 1 (the default)
-    /// keeps all of it; 0 is the plain lookup S·R(r~). Read only by
-    /// [`ReflectionOcclusion::Residual`].
+    /// keeps all of it; 0 is the plain lookup S·R(r~). Read only by the residual forms.
     pub residual_share: f32,
 }
 
@@ -736,12 +740,14 @@ impl Lanes {
                         self.r_tilde[c][k] = r0 + blend * (self.spec[c][k] * self.r_env[c][k] - r0);
                     }
                 }
-                ReflectionOcclusion::Residual => {
+                ReflectionOcclusion::Residual | ReflectionOcclusion::ResidualVisible => {
                     let blend = c_r;
                     self.blend_r[k] = blend > 0.0;
+                    let visible =
+                        if occlusion == ReflectionOcclusion::ResidualVisible { self.refl_occ[k] } else { 1.0 };
                     for c in 0..3 {
                         let (r0, spec) = (self.r0[c][k], self.spec[c][k]);
-                        let change = spec * (self.r_env[c][k] - self.r_env_rendered[c][k]);
+                        let change = visible * (spec * (self.r_env[c][k] - self.r_env_rendered[c][k]));
                         let dropped = drop_share * (r0 - spec * self.r_env_rendered[c][k]);
                         let sum = r0 + blend * (change - dropped);
                         // `Vec3::max`'s select: NaN and −0 give +0.
@@ -1260,7 +1266,8 @@ fn row_kernel(
     // Whether R0 enters a pixel's result when its reflection is not reshaded.
     let needs_r0 = params.k_reflection != 1.0 || matches!(params.composition, Composition::Gamma(_));
     // Whether R(r), at the rendered direction, is looked up too.
-    let reads_rendered_direction = params.reflection_occlusion == ReflectionOcclusion::Residual;
+    let reads_rendered_direction =
+        matches!(params.reflection_occlusion, ReflectionOcclusion::Residual | ReflectionOcclusion::ResidualVisible);
 
     let mut cached: Option<(u32, Option<usize>)> = None;
     let Scratch { batches, nd_values } = scratch;
@@ -1608,10 +1615,16 @@ mod tests {
                                         let blend = nu * c_r;
                                         (blend, r0 + blend * (rrow.color(x) * r_env - r0))
                                     }
-                                    ReflectionOcclusion::Residual => {
+                                    ReflectionOcclusion::Residual | ReflectionOcclusion::ResidualVisible => {
                                         let blend = c_r;
                                         let rendered = renv.sample_with_distance(r).0;
-                                        let change = rrow.color(x) * (r_env - rendered);
+                                        let visible =
+                                            if params.reflection_occlusion == ReflectionOcclusion::ResidualVisible {
+                                                refl_occ.at(x)
+                                            } else {
+                                                1.0
+                                            };
+                                        let change = visible * (rrow.color(x) * (r_env - rendered));
                                         let dropped = (1.0 - params.residual_share) * (r0 - rrow.color(x) * rendered);
                                         (blend, (r0 + blend * (change - dropped)).max(Vec3::ZERO))
                                     }
@@ -1821,6 +1834,11 @@ mod tests {
                 ..Default::default()
             },
             RecompositeParams { residual_share: 0.4, ..Default::default() },
+            RecompositeParams {
+                reflection_occlusion: ReflectionOcclusion::ResidualVisible,
+                residual_share: 0.7,
+                ..Default::default()
+            },
             RecompositeParams {
                 reflection_occlusion: ReflectionOcclusion::Residual,
                 composition: Composition::Gamma(2.2),

@@ -385,6 +385,10 @@ VARIANTS = (
     ("thesis_lobe", {"reflection_occlusion": "lobe"}, {"min_reflection_visibility": 0.5},
      {"reflection_occlusion": sc.REFLECTION_OCCLUSION_BLEND, "diffuse_occlusion": sc.DIFFUSE_OCCLUSION_AMBIENT}),
     ("refl_blend_lobe", {"reflection_occlusion": "lobe"}, {}, {"reflection_occlusion": sc.REFLECTION_OCCLUSION_BLEND}),
+    # The residual's change weighted by the reflection occlusion, in either convention.
+    ("res_visible_lobe", {"reflection_occlusion": "lobe"}, {},
+     {"reflection_occlusion": sc.REFLECTION_OCCLUSION_RESIDUAL_VISIBLE}),
+    ("res_visible_ao", {}, {}, {"reflection_occlusion": sc.REFLECTION_OCCLUSION_RESIDUAL_VISIBLE}),
 )
 # Variants drawn by --plot next to the default's four bars.
 PLOT_VARIANTS = ("thesis_occl", "occl_off")

@@ -191,6 +191,7 @@ pub enum ReflectionOcclusionArg {
     Blend,
     Ignore,
     Residual,
+    ResidualVisible,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum, Default)]
@@ -233,7 +234,8 @@ pub struct RecompositeArgs {
     /// How the reflection occlusion pass enters the reshaded reflection: `blend` (the
     /// thesis' Eq. 5.4: R0 + alphaR*(S*R(r~) - R0)), `ignore` (R0 + (S*R(r~) - R0)) or
     /// `residual` (R0 + S*(R(r~) - R(r)): only the change of the environment moves, alphaR
-    /// is not read).
+    /// is not read) or `residual-visible` (the residual's change weighted by alphaR, for a
+    /// pass that gives the visible share of the glossy lobe).
     /// Default: the library's.
     #[arg(long, value_enum, value_name = "FORM")]
     pub reflection_occlusion: Option<ReflectionOcclusionArg>,

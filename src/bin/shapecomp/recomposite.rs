@@ -40,6 +40,7 @@ fn params(args: &RecompositeArgs) -> RecompositeParams {
             Some(ReflectionOcclusionArg::Blend) => ReflectionOcclusion::Blend,
             Some(ReflectionOcclusionArg::Ignore) => ReflectionOcclusion::Ignore,
             Some(ReflectionOcclusionArg::Residual) => ReflectionOcclusion::Residual,
+            Some(ReflectionOcclusionArg::ResidualVisible) => ReflectionOcclusion::ResidualVisible,
         },
         diffuse_occlusion: match args.diffuse_occlusion {
             None => DiffuseOcclusion::default(),
