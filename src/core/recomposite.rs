@@ -117,7 +117,7 @@ pub const DEFAULT_EPSILON: f32 = 0.005 * std::f32::consts::PI;
 /// The passes hold, where reflected rays hit the scene, the reflection of nearby geometry
 /// beside that of the distant environment the map reconstructs. Under the model
 /// `R0 = S·(αR·E(r) + (1 − αR)·N)` (E the environment, N what the blocked rays see) the
-/// three choices differ in what they keep of R0 at an edited pixel:
+/// choices differ in what they keep of R0 at an edited pixel (docs/occlusion.md):
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub enum ReflectionOcclusion {
     /// The thesis' Eq. 5.4: `R~ = R0 + ν·cR·αR·(S·R(r~) − R0)`. Where 0 < αR < 1 the
@@ -128,12 +128,12 @@ pub enum ReflectionOcclusion {
     /// reflected, nearby geometry included, as if it were distant.
     Ignore,
     /// Only the change of the looked-up environment moves, and αR is not read:
-    /// `R~ = max(0, R0 + cR·S·(R(r~) − R(r)))` (a second lookup, at the rendered direction r). What
-    /// the passes hold that the map does not (nearby geometry, detail finer than the map)
-    /// stays where it was rendered; ν is not needed, the change vanishes with r~ − r.
-    /// Weighting the change by αR measured worse on every ground-truth scene with an
-    /// "AO about r" occlusion pass (BENCHMARKS.md). The default: on the ground-truth scenes
-    /// it beat the thesis' blend on every scene, and ignoring αR on most.
+    /// `R~ = max(0, R0 + cR·(S·(R(r~) − R(r)) − (1 − κ)·(R0 − S·R(r))))` with κ
+    /// [`RecompositeParams::residual_share`] (a second lookup, at the rendered direction r).
+    /// What the passes hold that the map does not (nearby geometry, detail finer than the
+    /// map, noise) stays where it was rendered; ν is not needed, the change vanishes with
+    /// r~ − r. The default: on the ground-truth scenes it beat the thesis' blend on all but
+    /// one scene (a tie) and ignoring αR on most (BENCHMARKS.md, "Ground-truth scenes").
     #[default]
     Residual,
     /// The residual form with the environment's change weighted by αR, as the model above
