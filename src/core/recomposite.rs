@@ -142,6 +142,13 @@ pub enum ReflectionOcclusion {
     ResidualVisible,
 }
 
+impl ReflectionOcclusion {
+    /// Whether this form reads the reflection occlusion pass αR.
+    pub fn reads_occlusion(self) -> bool {
+        matches!(self, ReflectionOcclusion::Blend | ReflectionOcclusion::ResidualVisible)
+    }
+}
+
 /// What scales the diffuse change ρ·(D(ñ) − D(n)) at a pixel, besides the confidence cD.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub enum DiffuseOcclusion {
@@ -1253,7 +1260,11 @@ fn row_kernel(
         diffuse: frame.diffuse.row(y),
         reflection: frame.reflection.as_ref().map(|r| r.row(y)),
         ao: WeightRow::of(&frame.ao, y),
-        refl_occ: WeightRow::of(&frame.reflection_occlusion, y),
+        // The occlusion pass is read (and its lines requested ahead) only by the forms that use it.
+        refl_occ: WeightRow::of(
+            &frame.reflection_occlusion.filter(|_| params.reflection_occlusion.reads_occlusion()),
+            y,
+        ),
         alpha: WeightRow::of_channel(&frame.alpha, y, frame.alpha_channel),
     };
     let RowInputs { beauty, normal, modified, ids, diffuse, reflection, ao, refl_occ, alpha } = &row;
