@@ -71,6 +71,11 @@ typedef struct ShapecompCamera {
 typedef uint32_t ShapecompIdSelection;
 
 /**
+ * Which fit of the diffuse environment (one of the `SHAPECOMP_DIFFUSE_FIT_*` values).
+ */
+typedef uint32_t ShapecompDiffuseFit;
+
+/**
  * Options of `shapecomp_reconstruct`. Initialize with
  * `shapecomp_reconstruct_options_default`, then change fields.
  */
@@ -89,7 +94,7 @@ typedef struct ShapecompReconstructOptions {
      */
     double regularization;
     /**
-     * Relative feasibility tolerance of the constrained fit, ≥ 0.
+     * Relative feasibility tolerance of the envelope fit, ≥ 0.
      */
     double tolerance;
     /**
@@ -143,9 +148,10 @@ typedef struct ShapecompReconstructOptions {
      */
     float min_reflection_visibility;
     /**
-     * Must be 0 (reserved; it keeps this version's size apart from the previous one's).
+     * A `SHAPECOMP_DIFFUSE_FIT_*` value (default least squares, 0). Added with
+     * `min_reflection_visibility`, where that version held a reserved field that had to be 0.
      */
-    uint32_t reserved;
+    ShapecompDiffuseFit diffuse_fit;
 } ShapecompReconstructOptions;
 
 /**
@@ -465,6 +471,17 @@ typedef struct ShapecompRecompositeReport {
 #define SHAPECOMP_IDS_LIST 2
 
 /**
+ * The regularised least-squares fit: the average lighting the object's pixels receive for
+ * each normal. The default.
+ */
+#define SHAPECOMP_DIFFUSE_FIT_LEAST_SQUARES 0
+
+/**
+ * The thesis' QP: the closest environment lying above every pixel (`tolerance` applies).
+ */
+#define SHAPECOMP_DIFFUSE_FIT_UPPER_ENVELOPE 1
+
+/**
  * The buffer is the term's full contribution to the beauty (for example D0); the colour
  * buffer is optional and, when given, lighting is reconstructed on `shading / colour`.
  */
@@ -549,6 +566,13 @@ typedef struct ShapecompRecompositeReport {
  * occlusion pass that gives the visible share of the glossy lobe).
  */
 #define SHAPECOMP_REFLECTION_OCCLUSION_RESIDUAL_VISIBLE 3
+
+/**
+ * The residual form with the environment's change scaled per channel by
+ * `min(1, R0 / (S·R(r)))`, what the pixel shows of the looked-up environment; αR is not
+ * read. The default.
+ */
+#define SHAPECOMP_REFLECTION_OCCLUSION_RESIDUAL_FIT 4
 
 /**
  * The thesis' Eq. 5.3: the ambient occlusion pass αD.

@@ -478,7 +478,7 @@ fn unknown_enum_values_are_rejected() {
         &["'params.composition'"],
     );
     let mut p = ShapecompRecompositeParams::default();
-    p.reflection_occlusion = 4;
+    p.reflection_occlusion = 5;
     expect(
         recomposite(envs, &frame, &modified, Some(&p), &o).0,
         SHAPECOMP_STATUS_UNKNOWN_ENUM,
@@ -883,7 +883,7 @@ fn defaults_match_the_library() {
     );
     let d = shapecomp::core::recomposite::RecompositeParams::default();
     assert_eq!(ShapecompRecompositeParams::default().to_params().unwrap(), d);
-    assert!(p.reflection_occlusion <= SHAPECOMP_REFLECTION_OCCLUSION_RESIDUAL_VISIBLE);
+    assert_eq!(p.reflection_occlusion, SHAPECOMP_REFLECTION_OCCLUSION_RESIDUAL_FIT);
     assert!(p.diffuse_occlusion <= SHAPECOMP_DIFFUSE_OCCLUSION_FIT_VISIBILITY);
     assert_eq!(p.to_params().unwrap(), d);
     let mut o = ShapecompReconstructOptions::default();

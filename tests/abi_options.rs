@@ -195,7 +195,7 @@ fn defaults_are_the_library_defaults() {
     assert_eq!((o.eta, o.seam_blur_sigma), (r.partial.eta, r.regularize.max_sigma));
     assert_eq!((o.eta, o.seam_blur_sigma), (200.0, 1.5));
     assert_eq!(o.min_reflection_visibility, r.partial.min_reflection_visibility);
-    assert_eq!(o.reserved, 0);
+    assert_eq!(o.diffuse_fit, SHAPECOMP_DIFFUSE_FIT_LEAST_SQUARES);
 }
 
 #[test]
@@ -212,10 +212,31 @@ fn min_reflection_visibility_reaches_the_library() {
     o.min_reflection_visibility = 1.5;
     assert_eq!(s.abi(&o).unwrap_err(), SHAPECOMP_STATUS_INVALID_PARAMETER);
     assert!(last_error_message().contains("min_reflection_visibility"), "{}", last_error_message());
+}
+
+#[test]
+fn the_diffuse_fit_reaches_the_library() {
+    // The diffuse light of the occlusion band darkened: the two fits differ there.
+    let mut s = Scene::new();
+    for i in 0..W * H {
+        if s.occlusion[i] < 1.0 {
+            for c in 0..3 {
+                let dark = 0.5 * s.diffuse[3 * i + c];
+                s.beauty[4 * i + c] -= dark;
+                s.diffuse[3 * i + c] -= dark;
+            }
+        }
+    }
+    let default = bits(&s.abi(&defaults()).unwrap());
     let mut o = defaults();
-    o.reserved = 1;
-    assert_eq!(s.abi(&o).unwrap_err(), SHAPECOMP_STATUS_INVALID_PARAMETER);
-    assert!(last_error_message().contains("reserved"), "{}", last_error_message());
+    o.diffuse_fit = SHAPECOMP_DIFFUSE_FIT_UPPER_ENVELOPE;
+    let envelope = bits(&s.abi(&o).unwrap());
+    assert!(envelope.0 != default.0, "the envelope fit reshades like least squares on this scene");
+    // The reflection map does not depend on the diffuse fit.
+    assert_eq!(envelope.1, default.1);
+    o.diffuse_fit = 2;
+    assert_eq!(s.abi(&o).unwrap_err(), SHAPECOMP_STATUS_UNKNOWN_ENUM);
+    assert!(last_error_message().contains("diffuse_fit"), "{}", last_error_message());
 }
 
 #[test]
@@ -227,7 +248,7 @@ fn the_second_version_of_the_struct_gets_the_defaults() {
     let mut o = defaults();
     o.struct_size = RECONSTRUCT_OPTIONS_V2_SIZE as u32;
     o.min_reflection_visibility = f32::NAN;
-    o.reserved = 7;
+    o.diffuse_fit = 7;
     assert_eq!(bits(&s.abi(&o).unwrap()), default);
     // Its own last field is still read.
     o.seam_blur_sigma = 0.0;
@@ -274,7 +295,7 @@ fn the_first_version_of_the_struct_gets_the_defaults() {
     o.eta = -1.0;
     o.seam_blur_sigma = f32::NAN;
     o.min_reflection_visibility = f32::NAN;
-    o.reserved = 7;
+    o.diffuse_fit = 7;
     assert_eq!(bits(&s.abi(&o).unwrap()), default);
     // Its other fields are still read.
     o.map_size = 16;

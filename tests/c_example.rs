@@ -211,7 +211,7 @@ fn layouts() -> Vec<Layout> {
             eta,
             seam_blur_sigma,
             min_reflection_visibility,
-            reserved,
+            diffuse_fit,
         }),
         layout!(ShapecompObjectInfo { id, sh_order, pixels, active_constraints, max_violation, rms_residual }),
         layout!(ShapecompRecompositeParams {
@@ -260,6 +260,9 @@ fn constants() -> Vec<(&'static str, u64)> {
         SHAPECOMP_REFLECTION_OCCLUSION_IGNORE,
         SHAPECOMP_REFLECTION_OCCLUSION_RESIDUAL,
         SHAPECOMP_REFLECTION_OCCLUSION_RESIDUAL_VISIBLE,
+        SHAPECOMP_REFLECTION_OCCLUSION_RESIDUAL_FIT,
+        SHAPECOMP_DIFFUSE_FIT_LEAST_SQUARES,
+        SHAPECOMP_DIFFUSE_FIT_UPPER_ENVELOPE,
         SHAPECOMP_DIFFUSE_OCCLUSION_AMBIENT,
         SHAPECOMP_DIFFUSE_OCCLUSION_FIT_VISIBILITY,
         SHAPECOMP_STATUS_OK,

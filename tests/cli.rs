@@ -729,9 +729,10 @@ fn occlusion_forms_reach_the_library_and_bad_shares_are_refused() {
     };
     let default = render("default.exr", &[]);
     let explicit =
-        render("explicit.exr", &["--reflection-occlusion", "residual", "--diffuse-occlusion", "fit-visibility"]);
-    assert!(same_pixels(&default, &explicit), "the defaults are residual and fit-visibility");
+        render("explicit.exr", &["--reflection-occlusion", "residual-fit", "--diffuse-occlusion", "fit-visibility"]);
+    assert!(same_pixels(&default, &explicit), "the defaults are residual-fit and fit-visibility");
     for (name, extra) in [
+        ("residual.exr", &["--reflection-occlusion", "residual"][..]),
         ("blend.exr", &["--reflection-occlusion", "blend"][..]),
         ("ignore.exr", &["--reflection-occlusion", "ignore"][..]),
         ("ao.exr", &["--diffuse-occlusion", "ao"][..]),

@@ -24,6 +24,7 @@
 //! Figures: `cargo test --release --test hard_cases -- --nocapture`.
 
 use glam::{DVec3, Vec3};
+use shapecomp::core::diffuse::{DiffuseFitForm, DiffuseOptions};
 use shapecomp::core::environments::Environments;
 use shapecomp::core::frame::{FrameInputs, ShadingInput};
 use shapecomp::core::image::Image;
@@ -464,9 +465,13 @@ fn run(name: &str, r: &Rendered) -> Outcome {
 
 /// [`run`] with these recompositing parameters.
 fn run_with(name: &str, r: &Rendered, params: &RecompositeParams) -> Outcome {
+    run_fitted(name, r, &ReconstructOptions::default(), params)
+}
+
+/// [`run`] with these reconstruction options and recompositing parameters.
+fn run_fitted(name: &str, r: &Rendered, opts: &ReconstructOptions, params: &RecompositeParams) -> Outcome {
     let frame = r.frame();
-    let (envs, reconstruction) =
-        reconstruct(&frame, Some(&r.modified.view()), &ReconstructOptions::default(), &mut |_, _| {}).unwrap();
+    let (envs, reconstruction) = reconstruct(&frame, Some(&r.modified.view()), opts, &mut |_, _| {}).unwrap();
     let mut out = Image::filled(r.width, r.height, 4, -1.0);
     let recomposition = recomposite(&frame, &r.modified.view(), &envs, params, &mut out.view_mut()).unwrap();
     let bad = out.data.iter().position(|v| !v.is_finite());
@@ -667,10 +672,17 @@ fn hdr_sun_reflection() {
     let map_min = env.values().fold(f32::INFINITY, |a, v| a.min(v.min_element()));
     assert!(map_max <= 2e4 * 1.001 && map_min >= 0.0, "map range [{map_min}, {map_max}]");
     assert!(o.out_max <= 1.001 * o.beauty_max.max(2e4 * 0.25), "max out {} vs beauty {}", o.out_max, o.beauty_max);
-    // The default, residual form adds the map's change, R(r~) − R(r): the 64² map holds the
-    // 3° sun disc blurred, so the sharp disc of the beauty stays where it was rendered,
-    // less the blurred one. Measured: mean 0.30×, p95 1.00× doing nothing.
-    assert_error("HDR sun", &o, 0.4, 1.05);
+    // The default, residual-fit form adds the map's change, R(r~) − R(r), scaled by
+    // min(1, R0 / R(r)): the 64² map holds the 3° sun disc blurred, so the sharp disc of the
+    // beauty stays where it was rendered, less the blurred one, and where the blurred disc
+    // reaches pixels the sharp one did not light, their change is scaled down, the arriving
+    // disc's too. Measured: mean 0.39×, p95 1.16× doing nothing: the one hard case where
+    // the scale costs (it won on every ground-truth scene).
+    assert_error("HDR sun", &o, 0.45, 1.25);
+    // The unscaled residual form: measured mean 0.30×, p95 1.00×.
+    let residual = RecompositeParams { reflection_occlusion: ReflectionOcclusion::Residual, ..Default::default() };
+    let o = run_with("HDR sun, residual", &r, &residual);
+    assert_error("HDR sun, residual", &o, 0.4, 1.05);
     // The thesis' and the αR-free lookup forms replace R0 by R(r~): the disc moves whole.
     // Measured: mean 0.066×, p95 0.27× doing nothing.
     let o = run_with("HDR sun, lookup", &r, &lookup_form());
@@ -695,12 +707,24 @@ fn noisy_passes() {
     let sigma = 0.3;
     let r = noisy_sphere(Noise { sigma, firefly_share: 0.0, firefly_gain: 1.0 });
     let o = run("noisy passes", &r);
-    // D(n) ≥ D0 on every pixel: the fitted envelope rides on the noise peaks (measured
-    // 1.8–1.95× the true lighting), but never above the largest noise factor, 1 + 2√3·σ.
-    let env = o.envs.get(ID).expect("reconstructed");
+    // The default least-squares fit averages the noise out: measured 0.9996–1.007× the true
+    // lighting at three normals.
     let lighting = diffuse_lighting();
-    for n in [DVec3::Z, DVec3::new(0.5, 0.5, 0.7), DVec3::new(-0.6, -0.3, 0.74)] {
-        let n = n.normalize();
+    let normals = [DVec3::Z, DVec3::new(0.5, 0.5, 0.7), DVec3::new(-0.6, -0.3, 0.74)].map(DVec3::normalize);
+    let env = o.envs.get(ID).expect("reconstructed");
+    for n in normals {
+        let ratio = env.diffuse.eval(n.as_vec3()).as_dvec3() / eval_sh(&lighting, n);
+        assert!(ratio.min_element() >= 0.97 && ratio.max_element() <= 1.03, "least squares: {ratio}");
+    }
+    // The thesis' envelope, D(n) ≥ D0 on every pixel, rides on the noise peaks (measured
+    // 1.8–1.95× the true lighting), but never above the largest noise factor, 1 + 2√3·σ.
+    let envelope = ReconstructOptions {
+        diffuse: DiffuseOptions { form: DiffuseFitForm::UpperEnvelope, ..Default::default() },
+        ..Default::default()
+    };
+    let e = run_fitted("noisy passes, envelope", &r, &envelope, &RecompositeParams::default());
+    let env = e.envs.get(ID).expect("reconstructed");
+    for n in normals {
         let ratio = env.diffuse.eval(n.as_vec3()).as_dvec3() / eval_sh(&lighting, n);
         assert!(ratio.min_element() >= 1.0 && ratio.max_element() <= 1.0 + 2.0 * 3f64.sqrt() * sigma, "{ratio}");
     }
@@ -816,11 +840,20 @@ fn occluded_object() {
     let obj = o.object(ID);
     let refl = obj.reflection.expect("a reflection map");
     // By default no polygon is dropped for its reflection occlusion (the map holds the front
-    // sphere's reflection as if it were distant); the AO-darkened pixels lie below the
-    // envelope (negative residuals), the envelope touches the unoccluded ones.
+    // sphere's reflection as if it were distant), and the diffuse fit is least squares (no
+    // constraint).
     assert_eq!(refl.partial.occluded_pixels, 0);
-    assert!(obj.stats.active_constraints.iter().all(|&a| a > 0));
-    assert!(obj.stats.max_violation < 1e-3);
+    assert!(obj.stats.active_constraints.iter().all(|&a| a == 0));
+    // With the thesis' envelope the AO-darkened pixels lie below it (negative residuals) and
+    // it touches the unoccluded ones.
+    let envelope = ReconstructOptions {
+        diffuse: DiffuseOptions { form: DiffuseFitForm::UpperEnvelope, ..Default::default() },
+        ..Default::default()
+    };
+    let e = run_fitted("occluded object, envelope", &r, &envelope, &RecompositeParams::default());
+    let stats = &e.object(ID).stats;
+    assert!(stats.active_constraints.iter().all(|&a| a > 0));
+    assert!(stats.max_violation < 1e-3);
     // Measured: mean 0.20×, p95 0.79× doing nothing (the p95 pixels are the window's edge
     // and the bump's steepest tilts).
     assert_error("occluded object", &o, 0.4, 1.0);

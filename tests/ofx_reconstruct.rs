@@ -25,6 +25,7 @@ mod common;
 mod host;
 
 use common::*;
+use glam::DVec3;
 use host::*;
 use shapecomp::core::environments::Environments;
 use shapecomp::core::frame::FrameInputs;
@@ -365,21 +366,21 @@ fn views_match_the_library(cp: &Plugin, comp: &Effect, scene: &Scene, f: &FrameI
         }
     }
     assert!(changed > 100, "the edit changes the image ({changed} samples)");
-    // Residual D0 − ρ·D(n): ≤ 0 (up to the fit's tolerance) on fitted pixels.
+    // Residual D0 − ρ·D(n); on fitted pixels the least-squares fit's light residual
+    // L0 − D(n) is zero on average (the constant term is not regularised).
     let res = render_view(3);
     let decoder = f.normal_decoder();
     let mut nonzero = 0;
+    let (mut light_residual, mut light_sum, mut fitted) = (DVec3::ZERO, 0.0, 0usize);
     for y in 0..h {
         for x in 0..w {
             let want = match (f.id_at(x, y).and_then(|id| envs.get(id)), decoder.decode(f.normal.pixel(x, y))) {
                 (Some(env), Ok((n, len))) => {
                     let r = f.diffuse.total_at(x, y) - f.diffuse.color_at(x, y) * env.diffuse.eval(n);
-                    if len >= 0.9 && f.diffuse.light_at(x, y).is_some() {
-                        let tol = env.stats.max_violation.max(0.0) + 1e-4;
-                        assert!(
-                            r.max_element() <= tol * (1.0 + f.diffuse.color_at(x, y).max_element()),
-                            "({x},{y}): {r}"
-                        );
+                    if let (true, Some(light)) = (len >= 0.9, f.diffuse.light_at(x, y)) {
+                        light_residual += (light - env.diffuse.eval(n)).as_dvec3();
+                        light_sum += f64::from(light.abs().element_sum());
+                        fitted += 1;
                     }
                     if r.is_finite() {
                         r.to_array()
@@ -394,6 +395,9 @@ fn views_match_the_library(cp: &Plugin, comp: &Effect, scene: &Scene, f: &FrameI
         }
     }
     assert!(nonzero > 100);
+    assert!(fitted > 100, "{fitted} fitted pixels");
+    let mean_residual = light_residual.abs().max_element() / fitted as f64;
+    assert!(mean_residual <= 1e-3 * light_sum / fitted as f64, "mean light residual {light_residual} / {fitted}");
     // LitSpheres of each id and kind: core::preview, centred.
     let side = w.min(h);
     for id in envs.ids() {

@@ -18,7 +18,7 @@ use super::frame::{check_view, Frame, ShapecompFrame};
 use super::handle::{read_versioned_or_older, try_opt_ref, ArcHandle, OlderVersion, Out, Versioned};
 use super::image::{Region, ShapecompImage};
 use super::status::ShapecompStatus;
-use crate::core::diffuse::DiffuseOptions;
+use crate::core::diffuse::{DiffuseFitForm, DiffuseOptions};
 use crate::core::environments::{Environments, ObjectEnvironment};
 use crate::core::image::ImageView;
 use crate::core::reconstruct::{reconstruct, IdSelection, ReconstructOptions};
@@ -36,6 +36,15 @@ pub const SHAPECOMP_IDS_ALL: ShapecompIdSelection = 1;
 /// The `id_count` ids at `ids` (ids absent from the frame are skipped, not an error).
 pub const SHAPECOMP_IDS_LIST: ShapecompIdSelection = 2;
 
+/// Which fit of the diffuse environment (one of the `SHAPECOMP_DIFFUSE_FIT_*` values).
+pub type ShapecompDiffuseFit = u32;
+
+/// The regularised least-squares fit: the average lighting the object's pixels receive for
+/// each normal. The default.
+pub const SHAPECOMP_DIFFUSE_FIT_LEAST_SQUARES: ShapecompDiffuseFit = 0;
+/// The thesis' QP: the closest environment lying above every pixel (`tolerance` applies).
+pub const SHAPECOMP_DIFFUSE_FIT_UPPER_ENVELOPE: ShapecompDiffuseFit = 1;
+
 /// Options of `shapecomp_reconstruct`. Initialize with
 /// `shapecomp_reconstruct_options_default`, then change fields.
 #[repr(C)]
@@ -48,7 +57,7 @@ pub struct ShapecompReconstructOptions {
     /// Smoothness regularization λ, ≥ 0 (0 disables it); it keeps fits to objects whose
     /// normals cover a small part of the sphere bounded.
     pub regularization: f64,
-    /// Relative feasibility tolerance of the constrained fit, ≥ 0.
+    /// Relative feasibility tolerance of the envelope fit, ≥ 0.
     pub tolerance: f64,
     /// Pixels whose stored normal is shorter than this (antialiased edges) are
     /// recomposited but not fitted; in [0, 1].
@@ -80,8 +89,9 @@ pub struct ShapecompReconstructOptions {
     /// nearby geometry the object reflects; 0.5 is the thesis' choice). Added after
     /// `seam_blur_sigma`.
     pub min_reflection_visibility: f32,
-    /// Must be 0 (reserved; it keeps this version's size apart from the previous one's).
-    pub reserved: u32,
+    /// A `SHAPECOMP_DIFFUSE_FIT_*` value (default least squares, 0). Added with
+    /// `min_reflection_visibility`, where that version held a reserved field that had to be 0.
+    pub diffuse_fit: ShapecompDiffuseFit,
 }
 
 /// `struct_size` of the first version of [`ShapecompReconstructOptions`], which ended at
@@ -130,7 +140,10 @@ impl Default for ShapecompReconstructOptions {
             eta: d.reflection.as_ref().map_or(200.0, |r| r.partial.eta),
             seam_blur_sigma: d.reflection.as_ref().map_or(1.5, |r| r.regularize.max_sigma),
             min_reflection_visibility: d.reflection.as_ref().map_or(0.0, |r| r.partial.min_reflection_visibility),
-            reserved: 0,
+            diffuse_fit: match d.diffuse.form {
+                DiffuseFitForm::LeastSquares => SHAPECOMP_DIFFUSE_FIT_LEAST_SQUARES,
+                DiffuseFitForm::UpperEnvelope => SHAPECOMP_DIFFUSE_FIT_UPPER_ENVELOPE,
+            },
         }
     }
 }
@@ -169,14 +182,23 @@ impl ShapecompReconstructOptions {
                 })
             }
         };
-        if self.reserved != 0 {
-            return Err(AbiError::invalid_parameter("options.reserved", format!("is {} but must be 0", self.reserved)));
-        }
+        let form = match self.diffuse_fit {
+            SHAPECOMP_DIFFUSE_FIT_LEAST_SQUARES => DiffuseFitForm::LeastSquares,
+            SHAPECOMP_DIFFUSE_FIT_UPPER_ENVELOPE => DiffuseFitForm::UpperEnvelope,
+            other => {
+                return Err(AbiError::UnknownEnum {
+                    name: "options.diffuse_fit".into(),
+                    value: other,
+                    expected: "SHAPECOMP_DIFFUSE_FIT_LEAST_SQUARES = 0 or SHAPECOMP_DIFFUSE_FIT_UPPER_ENVELOPE = 1",
+                })
+            }
+        };
         Ok(ReconstructOptions {
             diffuse: DiffuseOptions {
                 order: self.sh_order as usize,
                 regularization: self.regularization,
                 tolerance: self.tolerance,
+                form,
             },
             ids,
             min_fit_normal_length: self.min_fit_normal_length,

@@ -40,6 +40,10 @@ pub const SHAPECOMP_REFLECTION_OCCLUSION_RESIDUAL: ShapecompReflectionOcclusion 
 /// The residual form with the environment's change weighted by αR (for a reflection
 /// occlusion pass that gives the visible share of the glossy lobe).
 pub const SHAPECOMP_REFLECTION_OCCLUSION_RESIDUAL_VISIBLE: ShapecompReflectionOcclusion = 3;
+/// The residual form with the environment's change scaled per channel by
+/// `min(1, R0 / (S·R(r)))`, what the pixel shows of the looked-up environment; αR is not
+/// read. The default.
+pub const SHAPECOMP_REFLECTION_OCCLUSION_RESIDUAL_FIT: ShapecompReflectionOcclusion = 4;
 
 /// What scales the reshaded diffuse change (one of the `SHAPECOMP_DIFFUSE_OCCLUSION_*`
 /// values).
@@ -114,6 +118,7 @@ impl Default for ShapecompRecompositeParams {
                 ReflectionOcclusion::Ignore => SHAPECOMP_REFLECTION_OCCLUSION_IGNORE,
                 ReflectionOcclusion::Residual => SHAPECOMP_REFLECTION_OCCLUSION_RESIDUAL,
                 ReflectionOcclusion::ResidualVisible => SHAPECOMP_REFLECTION_OCCLUSION_RESIDUAL_VISIBLE,
+                ReflectionOcclusion::ResidualFit => SHAPECOMP_REFLECTION_OCCLUSION_RESIDUAL_FIT,
             },
             diffuse_occlusion: match d.diffuse_occlusion {
                 DiffuseOcclusion::AmbientOcclusion => SHAPECOMP_DIFFUSE_OCCLUSION_AMBIENT,
@@ -143,13 +148,15 @@ impl ShapecompRecompositeParams {
             SHAPECOMP_REFLECTION_OCCLUSION_IGNORE => ReflectionOcclusion::Ignore,
             SHAPECOMP_REFLECTION_OCCLUSION_RESIDUAL => ReflectionOcclusion::Residual,
             SHAPECOMP_REFLECTION_OCCLUSION_RESIDUAL_VISIBLE => ReflectionOcclusion::ResidualVisible,
+            SHAPECOMP_REFLECTION_OCCLUSION_RESIDUAL_FIT => ReflectionOcclusion::ResidualFit,
             other => {
                 return Err(AbiError::UnknownEnum {
                     name: "params.reflection_occlusion".into(),
                     value: other,
                     expected: "SHAPECOMP_REFLECTION_OCCLUSION_BLEND = 0, SHAPECOMP_REFLECTION_OCCLUSION_IGNORE = 1, \
-                               SHAPECOMP_REFLECTION_OCCLUSION_RESIDUAL = 2 or \
-                               SHAPECOMP_REFLECTION_OCCLUSION_RESIDUAL_VISIBLE = 3",
+                               SHAPECOMP_REFLECTION_OCCLUSION_RESIDUAL = 2, \
+                               SHAPECOMP_REFLECTION_OCCLUSION_RESIDUAL_VISIBLE = 3 or \
+                               SHAPECOMP_REFLECTION_OCCLUSION_RESIDUAL_FIT = 4",
                 })
             }
         };

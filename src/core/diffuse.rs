@@ -44,6 +44,22 @@ use glam::Vec3;
 /// Grid cells per axis of the candidate grid over the normals' (x, y), per hemisphere.
 const CELL_GRID: u32 = 16;
 
+/// Which fit of the diffuse environment reconstruction makes.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum DiffuseFitForm {
+    /// The regularised least-squares fit ([`fit_least_squares`]): `D(n)` is the lighting
+    /// the object's pixels receive on average for their normal, occlusion included. The
+    /// default: with recompositing's fit-visibility scale its change matched the re-renders
+    /// better than the envelope's on most ground-truth scenes and never lost by more than
+    /// 0.01 (BENCHMARKS.md, "Ground-truth scenes"); the envelope rides on the noise peaks
+    /// of a low-sample pass and on the brightest pixels of each normal.
+    #[default]
+    LeastSquares,
+    /// The thesis' QP ([`fit_diffuse`]): the closest environment lying above every pixel,
+    /// so that `D0 − D(n) ≤ 0` reads as occlusion (Eq. 5.3 with the ambient occlusion).
+    UpperEnvelope,
+}
+
 /// Options of the diffuse fit.
 #[derive(Debug, Clone, PartialEq)]
 pub struct DiffuseOptions {
@@ -51,8 +67,10 @@ pub struct DiffuseOptions {
     pub order: usize,
     /// Smoothness regularisation `λ` (see module docs); 0 disables it.
     pub regularization: f64,
-    /// Relative feasibility tolerance (see module docs).
+    /// Relative feasibility tolerance of the envelope (see module docs).
     pub tolerance: f64,
+    /// Least squares or the thesis' upper envelope.
+    pub form: DiffuseFitForm,
 }
 
 impl DiffuseOptions {
@@ -79,7 +97,7 @@ impl DiffuseOptions {
 
 impl Default for DiffuseOptions {
     fn default() -> Self {
-        DiffuseOptions { order: 2, regularization: 1e-6, tolerance: 1e-5 }
+        DiffuseOptions { order: 2, regularization: 1e-6, tolerance: 1e-5, form: DiffuseFitForm::default() }
     }
 }
 
@@ -217,6 +235,14 @@ pub fn fit_diffuse(normals: &[Vec3], shading: &[[f32; 3]], opts: &DiffuseOptions
     let eopts = EnvelopeOptions { tolerance: opts.tolerance, ..EnvelopeOptions::default() };
     let fits = qp::fit_upper_envelope_rows(&src, &reg, &eopts)?;
     to_fit(opts.order, normals.len(), &fits)
+}
+
+/// The fit `opts.form` names: [`fit_least_squares`] or the envelope of [`fit_diffuse`].
+pub fn fit_diffuse_form(normals: &[Vec3], shading: &[[f32; 3]], opts: &DiffuseOptions) -> Result<DiffuseFit> {
+    match opts.form {
+        DiffuseFitForm::LeastSquares => fit_least_squares(normals, shading, opts),
+        DiffuseFitForm::UpperEnvelope => fit_diffuse(normals, shading, opts),
+    }
 }
 
 /// The unconstrained (regularised) least-squares fit: the baseline of the thesis' figure 5.2.

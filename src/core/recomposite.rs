@@ -11,7 +11,8 @@
 //! R~ = R0 + cR·ν·αR · (S·R(r~) − R0),  ν = min(1, ∠(r, r~)/ε)  Eq. 5.4, rearranged
 //!    or R0 + cR·ν · (S·R(r~) − R0)                             αR ignored
 //!    or max(0, R0 + cR·(S·(R(r~) − R(r)) − (1 − κ)·(R0 − S·R(r))))  residual form
-//!       (its change S·(R(r~) − R(r)) weighted by αR in the residual-visible form)
+//!       (its change S·(R(r~) − R(r)) weighted per channel by V = min(1, R0 / (S·R(r)))
+//!       in the residual-fit form, the default, or by αR in the residual-visible form)
 //! out = I + α · ((kD·D~ − D0) + (kR·R~ − R0))                linear (delta) form
 //! out = α · max(0, kD·D~ + kR·R~)^(1/γ) + (1 − α) · I         the thesis' Eq. 5.5
 //! ```
@@ -132,10 +133,20 @@ pub enum ReflectionOcclusion {
     /// [`RecompositeParams::residual_share`] (a second lookup, at the rendered direction r).
     /// What the passes hold that the map does not (nearby geometry, detail finer than the
     /// map, noise) stays where it was rendered; ν is not needed, the change vanishes with
-    /// r~ − r. The default: on the ground-truth scenes it beat the thesis' blend on all but
-    /// one scene (a tie) and ignoring αR on most (BENCHMARKS.md, "Ground-truth scenes").
-    #[default]
+    /// r~ − r. On the ground-truth scenes it beat the thesis' blend on all but one scene (a
+    /// tie) and ignoring αR on most (BENCHMARKS.md, "Ground-truth scenes").
     Residual,
+    /// The residual form with the environment's change scaled, per channel, by what the
+    /// pixel shows of the looked-up environment, `V = min(1, R0 / (S·R(r)))` (1 where
+    /// S·R(r) ≤ 0), as the diffuse default scales its change by the light the pixel received:
+    /// `R~ = max(0, R0 + cR·(V·S·(R(r~) − R(r)) − (1 − κ)·(R0 − S·R(r))))`. Where the pixel
+    /// is darker than the map at r (blocked, shadowed, or the map's peak wider than the
+    /// rendered one) its change shrinks in proportion, so that moving a highlight off a pixel
+    /// cannot carve a black hole below what the pixel rendered; elsewhere it is the residual
+    /// form. αR is not read. The default: it beat [`ReflectionOcclusion::Residual`] on every
+    /// ground-truth scene (BENCHMARKS.md, "Ground-truth scenes").
+    #[default]
+    ResidualFit,
     /// The residual form with the environment's change weighted by αR, as the model above
     /// asks where αR is the visible share of the lobe (the "lobe visibility" convention):
     /// `R~ = max(0, R0 + cR·(αR·S·(R(r~) − R(r)) − (1 − κ)·(R0 − S·R(r))))`.
@@ -146,6 +157,35 @@ impl ReflectionOcclusion {
     /// Whether this form reads the reflection occlusion pass αR.
     pub fn reads_occlusion(self) -> bool {
         matches!(self, ReflectionOcclusion::Blend | ReflectionOcclusion::ResidualVisible)
+    }
+
+    /// Whether this form looks the map up at the rendered direction r too (the residual
+    /// forms).
+    pub fn reads_rendered_direction(self) -> bool {
+        matches!(
+            self,
+            ReflectionOcclusion::Residual | ReflectionOcclusion::ResidualFit | ReflectionOcclusion::ResidualVisible
+        )
+    }
+}
+
+/// V of [`ReflectionOcclusion::ResidualFit`] for one channel: `min(1, R0 / (S·R(r)))` with
+/// `looked_up` = S·R(r), not below 0; 1 where the lookup is not positive.
+#[inline(always)]
+fn reflection_fit_visibility(r0: f32, looked_up: f32) -> f32 {
+    if looked_up > 0.0 {
+        let v = r0 / looked_up;
+        if v < 1.0 {
+            if v > 0.0 {
+                v
+            } else {
+                0.0
+            }
+        } else {
+            1.0
+        }
+    } else {
+        1.0
     }
 }
 
@@ -747,15 +787,23 @@ impl Lanes {
                         self.r_tilde[c][k] = r0 + blend * (self.spec[c][k] * self.r_env[c][k] - r0);
                     }
                 }
-                ReflectionOcclusion::Residual | ReflectionOcclusion::ResidualVisible => {
+                ReflectionOcclusion::Residual
+                | ReflectionOcclusion::ResidualFit
+                | ReflectionOcclusion::ResidualVisible => {
                     let blend = c_r;
                     self.blend_r[k] = blend > 0.0;
                     let visible =
                         if occlusion == ReflectionOcclusion::ResidualVisible { self.refl_occ[k] } else { 1.0 };
                     for c in 0..3 {
                         let (r0, spec) = (self.r0[c][k], self.spec[c][k]);
+                        let looked_up = spec * self.r_env_rendered[c][k];
+                        let visible = if occlusion == ReflectionOcclusion::ResidualFit {
+                            reflection_fit_visibility(r0, looked_up)
+                        } else {
+                            visible
+                        };
                         let change = visible * (spec * (self.r_env[c][k] - self.r_env_rendered[c][k]));
-                        let dropped = drop_share * (r0 - spec * self.r_env_rendered[c][k]);
+                        let dropped = drop_share * (r0 - looked_up);
                         let sum = r0 + blend * (change - dropped);
                         // `Vec3::max`'s select: NaN and −0 give +0.
                         self.r_tilde[c][k] = if sum > 0.0 { sum } else { 0.0 };
@@ -1277,8 +1325,7 @@ fn row_kernel(
     // Whether R0 enters a pixel's result when its reflection is not reshaded.
     let needs_r0 = params.k_reflection != 1.0 || matches!(params.composition, Composition::Gamma(_));
     // Whether R(r), at the rendered direction, is looked up too.
-    let reads_rendered_direction =
-        matches!(params.reflection_occlusion, ReflectionOcclusion::Residual | ReflectionOcclusion::ResidualVisible);
+    let reads_rendered_direction = params.reflection_occlusion.reads_rendered_direction();
 
     let mut cached: Option<(u32, Option<usize>)> = None;
     let Scratch { batches, nd_values } = scratch;
@@ -1626,17 +1673,23 @@ mod tests {
                                         let blend = nu * c_r;
                                         (blend, r0 + blend * (rrow.color(x) * r_env - r0))
                                     }
-                                    ReflectionOcclusion::Residual | ReflectionOcclusion::ResidualVisible => {
+                                    ReflectionOcclusion::Residual
+                                    | ReflectionOcclusion::ResidualFit
+                                    | ReflectionOcclusion::ResidualVisible => {
                                         let blend = c_r;
                                         let rendered = renv.sample_with_distance(r).0;
-                                        let visible =
-                                            if params.reflection_occlusion == ReflectionOcclusion::ResidualVisible {
-                                                refl_occ.at(x)
-                                            } else {
-                                                1.0
-                                            };
+                                        let looked_up = rrow.color(x) * rendered;
+                                        let visible = match params.reflection_occlusion {
+                                            ReflectionOcclusion::ResidualVisible => Vec3::splat(refl_occ.at(x)),
+                                            ReflectionOcclusion::ResidualFit => Vec3::new(
+                                                reflection_fit_visibility(r0.x, looked_up.x),
+                                                reflection_fit_visibility(r0.y, looked_up.y),
+                                                reflection_fit_visibility(r0.z, looked_up.z),
+                                            ),
+                                            _ => Vec3::ONE,
+                                        };
                                         let change = visible * (rrow.color(x) * (r_env - rendered));
-                                        let dropped = (1.0 - params.residual_share) * (r0 - rrow.color(x) * rendered);
+                                        let dropped = (1.0 - params.residual_share) * (r0 - looked_up);
                                         (blend, (r0 + blend * (change - dropped)).max(Vec3::ZERO))
                                     }
                                 };
@@ -1848,6 +1901,12 @@ mod tests {
             RecompositeParams {
                 reflection_occlusion: ReflectionOcclusion::ResidualVisible,
                 residual_share: 0.7,
+                ..Default::default()
+            },
+            RecompositeParams {
+                reflection_occlusion: ReflectionOcclusion::ResidualFit,
+                residual_share: 0.6,
+                k_reflection: 0.8,
                 ..Default::default()
             },
             RecompositeParams {

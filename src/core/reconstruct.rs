@@ -1,7 +1,7 @@
 //! Per-id reconstruction of a frame's environments (thesis 5.1).
 //!
 //! Gathers each selected id's valid pixels (unit camera-space normal, albedo-free diffuse
-//! lighting) and fits its diffuse environment with [`super::diffuse::fit_diffuse`]. Only ids
+//! lighting) and fits its diffuse environment with [`super::diffuse::fit_diffuse_form`]. Only ids
 //! whose normals were edited are reconstructed unless all (or a list) are asked for:
 //! reconstruction is the expensive step and an unedited object comes back as rendered
 //! without it.
@@ -10,7 +10,7 @@
 //! every object's samples are in the same order whatever the thread count, and so are the
 //! fitted coefficients.
 
-use super::diffuse::{fit_diffuse, DiffuseOptions};
+use super::diffuse::{fit_diffuse_form, DiffuseOptions};
 use super::environments::{Environments, FitStats, ObjectEnvironment};
 use super::error::{Error, Result};
 use super::frame::{Channels, FrameInputs, MaskReport, NormalDefect};
@@ -375,7 +375,7 @@ fn reconstruct_object(
         regularization: opts.diffuse.regularization * coverage_regularization_gain(coverage),
         ..opts.diffuse.clone()
     };
-    let fit = fit_diffuse(&s.normals, &s.light, &diffuse_opts).map_err(|e| match e {
+    let fit = fit_diffuse_form(&s.normals, &s.light, &diffuse_opts).map_err(|e| match e {
         Error::Solver(m) => Error::Solver(format!("id {id}: {m}")),
         other => other,
     })?;

@@ -6,7 +6,7 @@
 //! | Result | `out`, the recomposited image (Eq. 5.5 or the delta form) | Source's |
 //! | D~ | `max(0, D~)`, the reshaded diffuse term of Eq. 5.3 before the gain kD; D0 on pixels of ids not reconstructed | Source's |
 //! | R~ | `max(0, R~)`, the reshaded reflection term of Eq. 5.4 before the gain kR; R0 (0 without a Reflection clip) elsewhere | Source's |
-//! | Residual | `D0 − ρ·D(n)` on pixels of reconstructed ids with a usable normal (≤ 0 where the fit holds: occlusion and what the environment does not explain); 0 elsewhere | Source's |
+//! | Residual | `D0 − ρ·D(n)` on pixels of reconstructed ids with a usable normal (what the fitted environment does not explain: occlusion, bounce light, noise; zero on average for the default least-squares fit, ≤ 0 for the envelope fit); 0 elsewhere | Source's |
 //! | Diffuse / Reflection / Combined LitSphere | the LitSphere of the chosen id (`core::preview`), a square of side min(width, height) centred in the frame; 0 around it | the sphere's coverage |
 //!
 //! D~ and R~ are what `core::recomposite` computes: the frame is recomposited with the

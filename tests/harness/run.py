@@ -7,7 +7,8 @@ render's Combined pass:
 (b) naive      -- a plain lookup on the edited pixels: rho * D(n~) + S * R(r~), no residual
                   D0 - rho * D(n), no occlusion, no Eq. 5.4 blending. The reflection part
                   comes from the library (shapecomp_recomposite with kD = 0, no occlusion
-                  buffers and epsilon = 1e-6 rad, so nu = 1 wherever the normal changed:
+                  buffers, the `ignore` form and epsilon = 1e-6 rad, so nu = 1 wherever the
+                  normal changed:
                   R~ = S * R(r~) up to the library's confidence falloff, which falls back to
                   the rendered reflection far from every direction the object showed); the
                   diffuse part rho * D(n~) is evaluated here from the SH coefficients the
@@ -15,8 +16,9 @@ render's Combined pass:
                   src/core/sh.rs in camera space). Unedited pixels keep the beauty;
 (c) thesis     -- Eq. 5.5 as in the thesis: shading passes in total form without colour
                   buffers (lighting fitted on D0 and R0 themselves, albedo included), the
-                  beauty display-encoded with gamma 2.2, SHAPECOMP_COMPOSITION_GAMMA, and
-                  the thesis' occlusion handling (polygons with a corner of reflection
+                  beauty display-encoded with gamma 2.2, SHAPECOMP_COMPOSITION_GAMMA, the
+                  thesis' diffuse fit (the upper envelope of its QP) and its
+                  occlusion handling (polygons with a corner of reflection
                   occlusion below 0.5 dropped, AO in Eq. 5.3, alphaR in Eq. 5.4); its
                   output is decoded with gamma 2.2 before comparison;
 (d) ours       -- the library's defaults, given every pass: split light/colour passes, AO
@@ -92,8 +94,6 @@ FLIP_RATIO_MEASURED = {
     "vase": 0.676,
 }
 FLIP_RATIO_MEDIAN_MEASURED = 0.676
-# (The naive lookup's reflection is the `ignore` form's, so on scenes whose change is almost all
-# reflection, mirror and roughmetal, it comes within 5 % of ours.)
 NAIVE_MARGINS = {"flip": 0.99, "psnr_db": 0.2}
 # Per id, on its edited pixels: a reconstructed id's FLIP at most doing nothing's times this, and
 # its RMSE of display values at most doing nothing's;
@@ -249,6 +249,7 @@ def run_methods(lib, s):
     pb = lib.recomposite_params_default()
     pb.k_diffuse = 0.0
     pb.epsilon = 1e-6
+    pb.reflection_occlusion = sc.REFLECTION_OCCLUSION_IGNORE
     no_diffuse, _ = recomposite(lib, envs, frame_b, mod, pb, s.beauty.shape)
     rot = s.c2w[:3, :3]
     n_cam = s.modified.reshape(-1, 3).astype(np.float64) @ np.linalg.inv(rot).T
@@ -278,6 +279,7 @@ def run_methods(lib, s):
     # ... and its occlusion handling: occluded polygons dropped, AO in Eq. 5.3, alphaR in Eq. 5.4.
     opts_c = lib.reconstruct_options_default()
     opts_c.min_reflection_visibility = 0.5
+    opts_c.diffuse_fit = sc.DIFFUSE_FIT_UPPER_ENVELOPE
     with lib.reconstruct(frame_c, mod, opts_c) as envs_c:
         pc = lib.recomposite_params_default()
         pc.composition = sc.COMPOSITION_GAMMA
@@ -361,16 +363,20 @@ def metrics(test, truth, edited):
 # reconstruction and the recompositing alike; the params tweak sets fields of
 # ShapecompRecompositeParams after the defaults. The first entry is the default ("ours").
 # (name, frame options, reconstruction options, recomposite parameters); the first is the defaults.
+# The thesis' reconstruction: occluded polygons dropped, the diffuse environment an upper envelope.
+THESIS_FIT = {"min_reflection_visibility": 0.5, "diffuse_fit": sc.DIFFUSE_FIT_UPPER_ENVELOPE}
 VARIANTS = (
     ("ours", {}, {}, {}),
     # The thesis' occlusion handling: polygons with an occluded corner dropped, Eq. 5.3 with AO,
     # Eq. 5.4 with the reflection occlusion.
-    ("thesis_occl", {}, {"min_reflection_visibility": 0.5},
+    ("thesis_occl", {}, THESIS_FIT,
      {"reflection_occlusion": sc.REFLECTION_OCCLUSION_BLEND, "diffuse_occlusion": sc.DIFFUSE_OCCLUSION_AMBIENT}),
     # Reflection occlusion left out (the CLI's --map reflection_occlusion=none), the thesis' forms.
-    ("occl_off", {"reflection_occlusion": False}, {},
+    ("occl_off", {"reflection_occlusion": False}, {"diffuse_fit": sc.DIFFUSE_FIT_UPPER_ENVELOPE},
      {"reflection_occlusion": sc.REFLECTION_OCCLUSION_BLEND, "diffuse_occlusion": sc.DIFFUSE_OCCLUSION_AMBIENT}),
     # One choice of the defaults changed at a time.
+    ("diffuse_envelope", {}, {"diffuse_fit": sc.DIFFUSE_FIT_UPPER_ENVELOPE}, {}),
+    ("refl_residual", {}, {}, {"reflection_occlusion": sc.REFLECTION_OCCLUSION_RESIDUAL}),
     ("refl_blend", {}, {}, {"reflection_occlusion": sc.REFLECTION_OCCLUSION_BLEND}),
     ("refl_ignore", {}, {}, {"reflection_occlusion": sc.REFLECTION_OCCLUSION_IGNORE}),
     ("refl_drop", {}, {"min_reflection_visibility": 0.5}, {}),
@@ -382,7 +388,7 @@ VARIANTS = (
     ("kappa_0", {}, {}, {"residual_share": 0.0}),
     # The thesis' occlusion handling with the lobe-visibility convention of reflection occlusion
     # (ReflVis, where the scene has it) instead of AO about r.
-    ("thesis_lobe", {"reflection_occlusion": "lobe"}, {"min_reflection_visibility": 0.5},
+    ("thesis_lobe", {"reflection_occlusion": "lobe"}, THESIS_FIT,
      {"reflection_occlusion": sc.REFLECTION_OCCLUSION_BLEND, "diffuse_occlusion": sc.DIFFUSE_OCCLUSION_AMBIENT}),
     ("refl_blend_lobe", {"reflection_occlusion": "lobe"}, {}, {"reflection_occlusion": sc.REFLECTION_OCCLUSION_BLEND}),
     # The residual's change weighted by the reflection occlusion, in either convention.

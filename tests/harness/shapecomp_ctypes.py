@@ -35,6 +35,9 @@ REFLECTION_OCCLUSION_BLEND = 0
 REFLECTION_OCCLUSION_IGNORE = 1
 REFLECTION_OCCLUSION_RESIDUAL = 2
 REFLECTION_OCCLUSION_RESIDUAL_VISIBLE = 3
+REFLECTION_OCCLUSION_RESIDUAL_FIT = 4
+DIFFUSE_FIT_LEAST_SQUARES = 0
+DIFFUSE_FIT_UPPER_ENVELOPE = 1
 DIFFUSE_OCCLUSION_AMBIENT = 0
 DIFFUSE_OCCLUSION_FIT_VISIBILITY = 1
 STATUS_OK = 0
@@ -69,7 +72,7 @@ class ReconstructOptions(C.Structure):
         ("eta", C.c_float),
         ("seam_blur_sigma", C.c_float),
         ("min_reflection_visibility", C.c_float),
-        ("reserved", C.c_uint32),
+        ("diffuse_fit", C.c_uint32),
     ]
 
 

@@ -141,9 +141,14 @@ pub struct FitArgs {
     /// Smoothness regularization lambda (default: the library's).
     #[arg(long, value_name = "LAMBDA")]
     pub regularization: Option<f64>,
-    /// Relative feasibility tolerance of the fit (default: the library's).
+    /// Relative feasibility tolerance of the envelope fit (default: the library's).
     #[arg(long, value_name = "TOL")]
     pub tolerance: Option<f64>,
+    /// The diffuse fit: `least-squares` (the average lighting for each normal) or
+    /// `envelope` (the thesis' QP: the closest environment above every pixel). Default: the
+    /// library's (`least-squares`).
+    #[arg(long, value_enum, value_name = "FORM")]
+    pub diffuse_fit: Option<DiffuseFitArg>,
     /// Do not reconstruct reflection environments (the reflection term stays as rendered).
     #[arg(long)]
     pub no_reflection: bool,
@@ -181,6 +186,12 @@ pub struct ReconstructArgs {
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum DiffuseFitArg {
+    LeastSquares,
+    Envelope,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
 pub enum DiffuseOcclusionArg {
     Ao,
     FitVisibility,
@@ -192,6 +203,7 @@ pub enum ReflectionOcclusionArg {
     Ignore,
     Residual,
     ResidualVisible,
+    ResidualFit,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum, Default)]
@@ -232,14 +244,15 @@ pub struct RecompositeArgs {
     #[arg(long = "epsilon", default_value_t = 0.9, value_name = "DEG")]
     pub epsilon_deg: f32,
     /// How the reflection occlusion pass enters the reshaded reflection: `blend` (the
-    /// thesis' Eq. 5.4: R0 + alphaR*(S*R(r~) - R0)), `ignore` (R0 + (S*R(r~) - R0)) or
+    /// thesis' Eq. 5.4: R0 + alphaR*(S*R(r~) - R0)), `ignore` (R0 + (S*R(r~) - R0)),
     /// `residual` (R0 + S*(R(r~) - R(r)): only the change of the environment moves, alphaR
-    /// is not read) or `residual-visible` (the residual's change weighted by alphaR, for a
-    /// pass that gives the visible share of the glossy lobe).
-    /// Default: the library's.
+    /// is not read), `residual-visible` (the residual's change weighted by alphaR, for a
+    /// pass that gives the visible share of the glossy lobe) or `residual-fit` (the
+    /// residual's change scaled by min(1, R0 / (S*R(r))), what the pixel shows of the map;
+    /// alphaR is not read). Default: the library's (`residual-fit`).
     #[arg(long, value_enum, value_name = "FORM")]
     pub reflection_occlusion: Option<ReflectionOcclusionArg>,
-    /// With `--reflection-occlusion residual`: the share (0 to 1) of what the reflection map
+    /// With the residual forms: the share (0 to 1) of what the reflection map
     /// does not hold at the rendered direction that stays where it was rendered; 0 replaces it
     /// by the lookup. Default: the library's (1).
     #[arg(long, value_name = "K")]

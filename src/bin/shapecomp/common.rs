@@ -1,11 +1,11 @@
 //! What the commands share: errors with context, cameras from flags, frame sequences,
 //! progress, loading passes and modified normals.
 
-use crate::cli::{CameraArgs, CameraType, FitArgs, FrameArgs, MappingArgs, ModifiedArgs, Space};
+use crate::cli::{CameraArgs, CameraType, DiffuseFitArg, FitArgs, FrameArgs, MappingArgs, ModifiedArgs, Space};
 use glam::DMat4;
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 use shapecomp::core::camera::{Camera, Projection};
-use shapecomp::core::diffuse::DiffuseOptions;
+use shapecomp::core::diffuse::{DiffuseFitForm, DiffuseOptions};
 use shapecomp::core::frame::NormalSpace;
 use shapecomp::core::image::Image;
 use shapecomp::core::reconstruct::{IdSelection, ReconstructOptions};
@@ -123,6 +123,11 @@ impl FitArgs {
             order: self.order,
             regularization: self.regularization.unwrap_or(d.regularization),
             tolerance: self.tolerance.unwrap_or(d.tolerance),
+            form: match self.diffuse_fit {
+                None => d.form,
+                Some(DiffuseFitArg::LeastSquares) => DiffuseFitForm::LeastSquares,
+                Some(DiffuseFitArg::Envelope) => DiffuseFitForm::UpperEnvelope,
+            },
         };
         let ids = if self.all_ids {
             IdSelection::All

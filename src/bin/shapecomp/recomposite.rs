@@ -41,6 +41,7 @@ fn params(args: &RecompositeArgs) -> RecompositeParams {
             Some(ReflectionOcclusionArg::Ignore) => ReflectionOcclusion::Ignore,
             Some(ReflectionOcclusionArg::Residual) => ReflectionOcclusion::Residual,
             Some(ReflectionOcclusionArg::ResidualVisible) => ReflectionOcclusion::ResidualVisible,
+            Some(ReflectionOcclusionArg::ResidualFit) => ReflectionOcclusion::ResidualFit,
         },
         diffuse_occlusion: match args.diffuse_occlusion {
             None => DiffuseOcclusion::default(),
