@@ -152,6 +152,17 @@ typedef struct ShapecompReconstructOptions {
      * `min_reflection_visibility`, where that version held a reserved field that had to be 0.
      */
     ShapecompDiffuseFit diffuse_fit;
+    /**
+     * Non-zero (the default): fit the passes balanced to the beauty, `b = I / (D0 + R0)`
+     * per pixel and channel, on the ids whose passes add up to their beauty (a denoised
+     * beauty's correction shared out over noisy passes); recompositing reads the passes as
+     * given. Zero: fit the passes as given. Added after `diffuse_fit`.
+     */
+    uint32_t beauty_balance;
+    /**
+     * Must be 0 (reserved; it keeps this version's size apart from the previous one's).
+     */
+    uint32_t reserved;
 } ShapecompReconstructOptions;
 
 /**

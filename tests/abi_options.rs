@@ -103,6 +103,11 @@ impl Scene {
 
     /// The library's output and raw reflection map with these reflection options.
     fn library(&self, reflection: ReflectionOptions) -> (Vec<f32>, Vec<f32>) {
+        self.library_with(reflection, true)
+    }
+
+    /// [`Self::library`], with the beauty balance on or off.
+    fn library_with(&self, reflection: ReflectionOptions, beauty_balance: bool) -> (Vec<f32>, Vec<f32>) {
         let mut frame = FrameInputs::new(
             Self::view(&self.beauty, 4),
             ShadingInput::Total { shading: Self::view(&self.diffuse, 3), color: None },
@@ -111,7 +116,12 @@ impl Scene {
         frame.reflection = Some(ShadingInput::Total { shading: Self::view(&self.reflection, 3), color: None });
         frame.reflection_occlusion = Some(Self::view(&self.occlusion, 1));
         let modified = Self::view(&self.modified, 3);
-        let opts = ReconstructOptions { ids: IdSelection::Edited, reflection: Some(reflection), ..Default::default() };
+        let opts = ReconstructOptions {
+            ids: IdSelection::Edited,
+            reflection: Some(reflection),
+            beauty_balance,
+            ..Default::default()
+        };
         let (envs, _): (Environments, _) = reconstruct(&frame, Some(&modified), &opts, &mut |_, _| {}).unwrap();
         let mut out = Image::filled(W, H, 4, 0.0);
         recomposite(&frame, &modified, &envs, &RecompositeParams::default(), &mut out.view_mut()).unwrap();
@@ -182,9 +192,10 @@ fn defaults() -> ShapecompReconstructOptions {
 #[test]
 #[cfg(target_pointer_width = "64")]
 fn sizes_of_every_version() {
-    assert_eq!(size_of::<ShapecompReconstructOptions>(), 80);
+    assert_eq!(size_of::<ShapecompReconstructOptions>(), 88);
     assert_eq!(RECONSTRUCT_OPTIONS_V1_SIZE, 64);
     assert_eq!(RECONSTRUCT_OPTIONS_V2_SIZE, 72);
+    assert_eq!(RECONSTRUCT_OPTIONS_V3_SIZE, 80);
 }
 
 #[test]
@@ -196,6 +207,7 @@ fn defaults_are_the_library_defaults() {
     assert_eq!((o.eta, o.seam_blur_sigma), (200.0, 1.5));
     assert_eq!(o.min_reflection_visibility, r.partial.min_reflection_visibility);
     assert_eq!(o.diffuse_fit, SHAPECOMP_DIFFUSE_FIT_LEAST_SQUARES);
+    assert_eq!((o.beauty_balance, o.reserved), (1, 0));
 }
 
 #[test]
@@ -240,6 +252,45 @@ fn the_diffuse_fit_reaches_the_library() {
 }
 
 #[test]
+fn the_beauty_balance_reaches_the_library() {
+    // The beauty 20 % above the passes' sum on a band of columns: balanced, the fit there
+    // follows the beauty.
+    let mut s = Scene::new();
+    for i in 0..W * H {
+        if (i % W) / 8 == 5 {
+            for c in 0..3 {
+                s.beauty[4 * i + c] *= 1.2;
+            }
+        }
+    }
+    let mut o = defaults();
+    let balanced = bits(&s.abi(&o).unwrap());
+    o.beauty_balance = 0;
+    let as_given = bits(&s.abi(&o).unwrap());
+    assert!(balanced.0 != as_given.0 && balanced.1 != as_given.1, "the balance changes nothing");
+    assert_eq!(as_given, bits(&s.library_with(ReflectionOptions::default(), false)));
+    assert_eq!(balanced, bits(&s.library_with(ReflectionOptions::default(), true)));
+    let mut o = defaults();
+    o.reserved = 1;
+    assert_eq!(s.abi(&o).unwrap_err(), SHAPECOMP_STATUS_INVALID_PARAMETER);
+    assert!(last_error_message().contains("reserved"), "{}", last_error_message());
+}
+
+#[test]
+fn the_third_version_of_the_struct_gets_the_defaults() {
+    let s = Scene::new();
+    let default = bits(&s.abi(&defaults()).unwrap());
+    let mut o = defaults();
+    o.struct_size = RECONSTRUCT_OPTIONS_V3_SIZE as u32;
+    o.beauty_balance = 0;
+    o.reserved = 7;
+    assert_eq!(bits(&s.abi(&o).unwrap()), default);
+    // Its own fields are still read.
+    o.map_size = 16;
+    assert!(bits(&s.abi(&o).unwrap()) != default);
+}
+
+#[test]
 fn the_second_version_of_the_struct_gets_the_defaults() {
     let s = Scene::new();
     let default = bits(&s.abi(&defaults()).unwrap());
@@ -249,6 +300,7 @@ fn the_second_version_of_the_struct_gets_the_defaults() {
     o.struct_size = RECONSTRUCT_OPTIONS_V2_SIZE as u32;
     o.min_reflection_visibility = f32::NAN;
     o.diffuse_fit = 7;
+    o.reserved = 7;
     assert_eq!(bits(&s.abi(&o).unwrap()), default);
     // Its own last field is still read.
     o.seam_blur_sigma = 0.0;
@@ -296,6 +348,7 @@ fn the_first_version_of_the_struct_gets_the_defaults() {
     o.seam_blur_sigma = f32::NAN;
     o.min_reflection_visibility = f32::NAN;
     o.diffuse_fit = 7;
+    o.reserved = 7;
     assert_eq!(bits(&s.abi(&o).unwrap()), default);
     // Its other fields are still read.
     o.map_size = 16;

@@ -212,6 +212,8 @@ fn layouts() -> Vec<Layout> {
             seam_blur_sigma,
             min_reflection_visibility,
             diffuse_fit,
+            beauty_balance,
+            reserved,
         }),
         layout!(ShapecompObjectInfo { id, sh_order, pixels, active_constraints, max_violation, rms_residual }),
         layout!(ShapecompRecompositeParams {

@@ -155,8 +155,10 @@ fn reshading_matches_the_analytic_answer() {
     let s = scene();
     let f = frame(&s);
     let m = bumped(&s);
-    // The diffuse term only (the reflection term has its own validation).
-    let opts = ReconstructOptions { reflection: None, ..Default::default() };
+    // The diffuse term only (the reflection term has its own validation), fitted on the
+    // passes as given: this beauty holds an emission the passes do not, and balancing the
+    // passes to it (the default) moves the fit by up to 0.45 % here.
+    let opts = ReconstructOptions { reflection: None, beauty_balance: false, ..Default::default() };
     let (envs, report) = reconstruct(&f, Some(&m.view()), &opts, &mut |_, _| {}).unwrap();
     // Only sphere 1 was edited, so only it is reconstructed.
     assert_eq!(envs.ids(), vec![1.0]);

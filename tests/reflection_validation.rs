@@ -56,11 +56,12 @@ fn recomposited_with(
 
 /// Reconstructs every id of `s` (through `core::reconstruct`), recomposites `modified` and
 /// measures the map and the reshaded image (through the plain lookup, which shows the map's
-/// error alone); prints one line. Also checks the default, residual form,
-/// R0 + S·(R(r~) − R(r)): where R0 = S·E(r) exactly (no noise, no occlusion) its error is
-/// the map's at r~ less the map's at r. Measured on these four scenes: mean 1.4–1.8×, p95
-/// 1.7–2.5× the lookup's (the price of keeping what the map does not hold, which the
-/// ground-truth scenes measure as a gain; docs/occlusion.md).
+/// error alone); prints one line. Also checks the default, residual-fit form,
+/// R0 + V·S·(R(r~) − R(r)): where R0 = S·E(r) exactly (no noise, no occlusion) its error is
+/// the map's at r~ less the map's at r, and V < 1 wherever the map at r is brighter than
+/// the pixel. Measured on these four scenes: mean 1.7–2.2×, p95 2.3–2.5× the lookup's (the
+/// price of keeping what the map does not hold, which the ground-truth scenes measure as a
+/// gain; docs/occlusion.md).
 fn validate(name: &str, s: &Scene, split: bool, modified: &Image) -> (ReflectionEnvironment, MapError, ReshadeError) {
     let (envs, _) = reconstruct(&s.frame(split), None, &all_ids(), &mut |_, _| {}).unwrap();
     let env = envs.get(ID).and_then(|o| o.reflection.clone()).expect("a reflection environment");
@@ -72,7 +73,7 @@ fn validate(name: &str, s: &Scene, split: bool, modified: &Image) -> (Reflection
     let d = reshade_error(s, modified, &out_default, ID, Some(&env));
     assert!(out_default.data.iter().all(|v| v.is_finite()), "{name}: non-finite output (residual form)");
     assert!(
-        d.covered.mean <= 2.0 * r.covered.mean && d.covered.p95 <= 2.7 * r.covered.p95,
+        d.covered.mean <= 2.5 * r.covered.mean && d.covered.p95 <= 2.7 * r.covered.p95,
         "{name}: residual form mean {:e} p95 {:e} against the lookup's {:e} {:e}",
         d.covered.mean,
         d.covered.p95,

@@ -92,6 +92,13 @@ pub struct ShapecompReconstructOptions {
     /// A `SHAPECOMP_DIFFUSE_FIT_*` value (default least squares, 0). Added with
     /// `min_reflection_visibility`, where that version held a reserved field that had to be 0.
     pub diffuse_fit: ShapecompDiffuseFit,
+    /// Non-zero (the default): fit the passes balanced to the beauty, `b = I / (D0 + R0)`
+    /// per pixel and channel, on the ids whose passes add up to their beauty (a denoised
+    /// beauty's correction shared out over noisy passes); recompositing reads the passes as
+    /// given. Zero: fit the passes as given. Added after `diffuse_fit`.
+    pub beauty_balance: u32,
+    /// Must be 0 (reserved; it keeps this version's size apart from the previous one's).
+    pub reserved: u32,
 }
 
 /// `struct_size` of the first version of [`ShapecompReconstructOptions`], which ended at
@@ -106,12 +113,20 @@ pub const RECONSTRUCT_OPTIONS_V2_SIZE: usize =
     std::mem::offset_of!(ShapecompReconstructOptions, min_reflection_visibility)
         .next_multiple_of(std::mem::align_of::<ShapecompReconstructOptions>());
 
+/// `struct_size` of the third version, which ended at `diffuse_fit` (80 on 64-bit targets).
+pub const RECONSTRUCT_OPTIONS_V3_SIZE: usize = std::mem::offset_of!(ShapecompReconstructOptions, beauty_balance)
+    .next_multiple_of(std::mem::align_of::<ShapecompReconstructOptions>());
+
 /// The older versions of [`ShapecompReconstructOptions`] still accepted.
-const RECONSTRUCT_OPTIONS_OLDER: [OlderVersion; 2] = [
+const RECONSTRUCT_OPTIONS_OLDER: [OlderVersion; 3] = [
     OlderVersion { size: RECONSTRUCT_OPTIONS_V1_SIZE, fields: std::mem::offset_of!(ShapecompReconstructOptions, eta) },
     OlderVersion {
         size: RECONSTRUCT_OPTIONS_V2_SIZE,
         fields: std::mem::offset_of!(ShapecompReconstructOptions, min_reflection_visibility),
+    },
+    OlderVersion {
+        size: RECONSTRUCT_OPTIONS_V3_SIZE,
+        fields: std::mem::offset_of!(ShapecompReconstructOptions, beauty_balance),
     },
 ];
 
@@ -144,6 +159,8 @@ impl Default for ShapecompReconstructOptions {
                 DiffuseFitForm::LeastSquares => SHAPECOMP_DIFFUSE_FIT_LEAST_SQUARES,
                 DiffuseFitForm::UpperEnvelope => SHAPECOMP_DIFFUSE_FIT_UPPER_ENVELOPE,
             },
+            beauty_balance: u32::from(d.beauty_balance),
+            reserved: 0,
         }
     }
 }
@@ -193,6 +210,9 @@ impl ShapecompReconstructOptions {
                 })
             }
         };
+        if self.reserved != 0 {
+            return Err(AbiError::invalid_parameter("options.reserved", format!("is {} but must be 0", self.reserved)));
+        }
         Ok(ReconstructOptions {
             diffuse: DiffuseOptions {
                 order: self.sh_order as usize,
@@ -213,6 +233,7 @@ impl ShapecompReconstructOptions {
                 r.partial.min_reflection_visibility = self.min_reflection_visibility;
                 r
             }),
+            beauty_balance: self.beauty_balance != 0,
         })
     }
 }

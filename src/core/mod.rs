@@ -4,6 +4,7 @@
 //! the reflection module) reconstructs per-id [`environments`], and [`recomposite`] turns
 //! environments plus an edited normal buffer back into an image.
 
+pub mod balance;
 pub mod camera;
 pub mod diffuse;
 pub mod edit;

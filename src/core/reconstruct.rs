@@ -10,6 +10,7 @@
 //! every object's samples are in the same order whatever the thread count, and so are the
 //! fitted coefficients.
 
+use super::balance::{BalanceReport, BalancedPasses};
 use super::diffuse::{fit_diffuse_form, DiffuseOptions};
 use super::environments::{Environments, FitStats, ObjectEnvironment};
 use super::error::{Error, Result};
@@ -44,6 +45,9 @@ pub struct ReconstructOptions {
     pub min_fit_normal_length: f32,
     /// Reflection environments; `None` skips them (R~ = R0 for every object).
     pub reflection: Option<ReflectionOptions>,
+    /// Fit the passes balanced to the beauty ([`super::balance`]): the denoiser's correction
+    /// of a denoised beauty, shared out over the noisy passes. Default on.
+    pub beauty_balance: bool,
 }
 
 impl Default for ReconstructOptions {
@@ -53,6 +57,7 @@ impl Default for ReconstructOptions {
             ids: IdSelection::Edited,
             min_fit_normal_length: 0.9,
             reflection: Some(ReflectionOptions::default()),
+            beauty_balance: true,
         }
     }
 }
@@ -85,6 +90,9 @@ pub struct ReconstructReport {
     pub skipped_ids: Vec<f32>,
     /// Ids asked for in a list but absent from the frame.
     pub missing_ids: Vec<f32>,
+    /// Which ids were fitted on passes balanced to the beauty (`None` when the option is
+    /// off).
+    pub beauty_balance: Option<BalanceReport>,
 }
 
 /// How far (in pixels) an edit of one object reaches into the normals of its neighbours'
@@ -249,6 +257,11 @@ pub fn reconstruct(
         }
     };
 
+    let balanced = if opts.beauty_balance { Some(BalancedPasses::new(frame)?) } else { None };
+    let frame = &match &balanced {
+        Some(b) => b.apply(frame),
+        None => *frame,
+    };
     let decoder = frame.normal_decoder();
     let min_len = opts.min_fit_normal_length;
     type Row = (MaskReport, Vec<(u32, Option<(Vec3, [f32; 3])>)>);
@@ -316,7 +329,8 @@ pub fn reconstruct(
         }
     }
 
-    let mut report = ReconstructReport { masks, ..Default::default() };
+    let mut report =
+        ReconstructReport { masks, beauty_balance: balanced.as_ref().map(|b| b.report.clone()), ..Default::default() };
     let total = objects.len();
     let mut envs = Vec::with_capacity(total);
     // Objects go by batches of one per thread, each object's reconstruction in parallel

@@ -73,6 +73,8 @@ class ReconstructOptions(C.Structure):
         ("seam_blur_sigma", C.c_float),
         ("min_reflection_visibility", C.c_float),
         ("diffuse_fit", C.c_uint32),
+        ("beauty_balance", C.c_uint32),
+        ("reserved", C.c_uint32),
     ]
 
 

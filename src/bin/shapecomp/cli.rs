@@ -149,6 +149,11 @@ pub struct FitArgs {
     /// library's (`least-squares`).
     #[arg(long, value_enum, value_name = "FORM")]
     pub diffuse_fit: Option<DiffuseFitArg>,
+    /// Fit the passes as given, not balanced to the beauty (by default each id whose passes
+    /// add up to its beauty is fitted on passes scaled per pixel by beauty / (diffuse +
+    /// reflection): a denoised beauty's correction shared out over noisy passes).
+    #[arg(long)]
+    pub no_beauty_balance: bool,
     /// Do not reconstruct reflection environments (the reflection term stays as rendered).
     #[arg(long)]
     pub no_reflection: bool,

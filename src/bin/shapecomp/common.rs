@@ -148,7 +148,13 @@ impl FitArgs {
             }
             r
         });
-        Ok(ReconstructOptions { diffuse, ids, reflection, ..ReconstructOptions::default() })
+        Ok(ReconstructOptions {
+            diffuse,
+            ids,
+            reflection,
+            beauty_balance: !self.no_beauty_balance,
+            ..ReconstructOptions::default()
+        })
     }
 }
 

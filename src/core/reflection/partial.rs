@@ -2310,14 +2310,18 @@ fn owned_per_face(g: &MapGeometry) -> usize {
     (0..g.size()).map(|j| (0..g.size()).filter(|&i| g.is_owned(i, j)).count()).sum()
 }
 
-/// Map size for an object covering `pixels` pixels: the power of two nearest below
-/// `0.8·√pixels`, in [64, 1024]. A sphere of diameter D pixels maps the reflections of its
-/// central disk of diameter ≈ 0.7·D onto the front face's unit disk, so this keeps about
-/// one texel per pixel where the object is least curved (where Eq. 5.2 draws its values).
+/// Map size for an object covering `pixels` pixels: the power of two nearest to
+/// `0.8·√pixels` (nearest in ratio: below √2 times it), in [64, 1024]. A sphere of diameter
+/// D pixels maps the reflections of its central disk of diameter ≈ 0.7·D onto the front
+/// face's unit disk, so this keeps about one texel per pixel where the object is least
+/// curved (where Eq. 5.2 draws its values). The power of two below it, as before, left
+/// objects of 10–25 thousand pixels at half a texel per pixel: on the ground-truth scenes
+/// the near-mirror torus and the table-top's metals lost most of their reflections' detail
+/// there (BENCHMARKS.md, "Ground-truth scenes").
 pub fn map_size_for_footprint(pixels: usize) -> usize {
     let target = 0.8 * (pixels as f64).sqrt();
     let mut size = 64;
-    while size * 2 <= 1024 && (size * 2) as f64 <= target {
+    while size * 2 <= 1024 && (size * 2) as f64 <= target * std::f64::consts::SQRT_2 {
         size *= 2;
     }
     size
@@ -2392,6 +2396,8 @@ mod tests {
     fn footprint_sizes_are_powers_of_two_in_range() {
         assert_eq!(map_size_for_footprint(0), 64);
         assert_eq!(map_size_for_footprint(300), 64);
+        assert_eq!(map_size_for_footprint(9_000), 64);
+        assert_eq!(map_size_for_footprint(16_000), 128);
         assert_eq!(map_size_for_footprint(800_000), 512);
         assert_eq!(map_size_for_footprint(100_000_000), 1024);
     }
