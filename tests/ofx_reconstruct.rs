@@ -35,6 +35,7 @@ use shapecomp::core::recomposite::{recomposite, Composition, RecompositeParams};
 use shapecomp::core::reconstruct::{reconstruct, IdSelection, ReconstructOptions};
 use shapecomp::core::reflection::environment::ReflectionOptions;
 use shapecomp::ofx::atlas;
+use shapecomp::ofx::recomposite::{DIFFUSE_SCALES, REFLECTION_FORMS};
 use shapecomp::ofx::bindings::*;
 use std::sync::atomic::Ordering;
 
@@ -262,6 +263,30 @@ fn reconstruct_node_feeds_recomposite_through_an_atlas() {
 
     // Views: each equals what the library gives.
     views_match_the_library(&cp, &comp, &scene, &f, &want);
+
+    // The reflection form and the diffuse scale reach the library.
+    set_param(&comp, "view", Value::Int(vec![0]));
+    for (form, scale) in [(3usize, 0usize), (1, 1)] {
+        set_param(&comp, "reflectionForm", Value::Int(vec![form as i32]));
+        set_param(&comp, "diffuseScale", Value::Int(vec![scale as i32]));
+        let (st, got) = render(&cp, &comp, w, h, 1.0, false);
+        assert_eq!(st, kOfxStatOK, "{}", last_error());
+        let p = RecompositeParams {
+            reflection_occlusion: REFLECTION_FORMS[form].1,
+            diffuse_occlusion: DIFFUSE_SCALES[scale].1,
+            ..params()
+        };
+        let mut lib_form = Image::filled(w, h, 4, 0.0);
+        recomposite(&f, &modified, &want, &p, &mut lib_form.view_mut()).unwrap();
+        assert_same(&format!("reflection form {form}, diffuse scale {scale}"), &got, &samples(&lib_form));
+        assert_ne!(samples(&lib_form), samples(&lib), "reflection form {form}, diffuse scale {scale} change nothing");
+    }
+    set_param(&comp, "reflectionForm", Value::Int(vec![REFLECTION_FORMS.len() as i32]));
+    let (st, _) = render(&cp, &comp, w, h, 1.0, false);
+    assert_eq!(st, kOfxStatFailed);
+    assert!(last_error().contains("reflectionForm"), "{}", last_error());
+    set_param(&comp, "reflectionForm", Value::Int(vec![0]));
+    set_param(&comp, "diffuseScale", Value::Int(vec![0]));
 
     // A damaged atlas: failed, with a message naming the clip and the fault.
     let mut bad = atlas_img.clone();

@@ -55,7 +55,9 @@ use super::passes::{
 use super::suites::{Effect, OfxError, OfxResult, PropSet};
 use super::views::{render_view, View, VIEW_OPTIONS};
 use crate::core::environments::Environments;
-use crate::core::recomposite::{recomposite, Composition, RecompositeParams, DEFAULT_EPSILON};
+use crate::core::recomposite::{
+    recomposite, Composition, DiffuseOcclusion, RecompositeParams, ReflectionOcclusion, DEFAULT_EPSILON,
+};
 use crate::core::reconstruct::{edited_ids, IdSelection};
 use std::ffi::CStr;
 use std::sync::Arc;
@@ -77,6 +79,32 @@ pub const P_COMPOSITION: &str = "composition";
 pub const P_GAMMA: &str = "gamma";
 pub const P_VIEW: &str = "view";
 pub const P_VIEW_ID: &str = "viewId";
+pub const P_REFLECTION_FORM: &str = "reflectionForm";
+pub const P_DIFFUSE_SCALE: &str = "diffuseScale";
+
+/// The choices of the reflection-form parameter, in order, and the forms they select.
+pub const REFLECTION_FORMS: [(&str, ReflectionOcclusion); 5] = [
+    ("Residual, fit-scaled (default)", ReflectionOcclusion::ResidualFit),
+    ("Residual", ReflectionOcclusion::Residual),
+    ("Residual, weighted by ReflOcc", ReflectionOcclusion::ResidualVisible),
+    ("Blend by ReflOcc (thesis Eq. 5.4)", ReflectionOcclusion::Blend),
+    ("Replace, ReflOcc ignored", ReflectionOcclusion::Ignore),
+];
+
+/// The choices of the diffuse-scale parameter, in order, and the forms they select.
+pub const DIFFUSE_SCALES: [(&str, DiffuseOcclusion); 2] = [
+    ("Fit visibility (default)", DiffuseOcclusion::FitVisibility),
+    ("AO (thesis Eq. 5.3)", DiffuseOcclusion::AmbientOcclusion),
+];
+
+/// The entry of `choices` that a choice parameter's index selects.
+fn chosen<T: Copy>(name: &str, choices: &[(&str, T)], index: i32) -> OfxResult<T> {
+    usize::try_from(index)
+        .ok()
+        .and_then(|i| choices.get(i))
+        .map(|c| c.1)
+        .ok_or_else(|| OfxError::failed(format!("{name}: choice {index} is out of range")))
+}
 pub use super::passes::P_NORMAL_SPACE;
 
 pub struct Recomposite;
@@ -105,6 +133,8 @@ fn read_params(effect: Effect, time: f64) -> OfxResult<Params> {
         k_reflection: ps.param(P_KR)?.double(time)? as f32,
         epsilon: (ps.param(P_EPSILON)?.double(time)? as f32).to_radians(),
         composition,
+        reflection_occlusion: chosen(P_REFLECTION_FORM, &REFLECTION_FORMS, ps.param(P_REFLECTION_FORM)?.int(time)?)?,
+        diffuse_occlusion: chosen(P_DIFFUSE_SCALE, &DIFFUSE_SCALES, ps.param(P_DIFFUSE_SCALE)?.int(time)?)?,
         ..RecompositeParams::default()
     };
     let map_size = match ps.param(P_MAP_SIZE)?.int(time)? {
@@ -237,6 +267,24 @@ impl Plugin for Recomposite {
             0,
         )?;
         define_double(ps, P_GAMMA, "γ", "Gamma of the Gamma composition", 2.2, (0.1, 10.0))?;
+        let forms: Vec<&str> = REFLECTION_FORMS.iter().map(|c| c.0).collect();
+        define_choice(
+            ps,
+            P_REFLECTION_FORM,
+            "reflection form",
+            "What stays of the rendered reflection at an edited pixel: only the environment's change is added (residual forms; fit-scaled shrinks it where the pixel shows less than the map), or the reflection is replaced by the map (blended by ReflOcc as in the thesis, or not)",
+            &forms,
+            0,
+        )?;
+        let scales: Vec<&str> = DIFFUSE_SCALES.iter().map(|c| c.0).collect();
+        define_choice(
+            ps,
+            P_DIFFUSE_SCALE,
+            "diffuse scale",
+            "What scales the diffuse change: the pixel's own share of the fitted lighting, or the AO clip (the thesis' Eq. 5.3)",
+            &scales,
+            0,
+        )?;
         define_reconstruct_params(
             ps,
             "ids to edit",
