@@ -35,8 +35,8 @@ use shapecomp::core::recomposite::{recomposite, Composition, RecompositeParams};
 use shapecomp::core::reconstruct::{reconstruct, IdSelection, ReconstructOptions};
 use shapecomp::core::reflection::environment::ReflectionOptions;
 use shapecomp::ofx::atlas;
-use shapecomp::ofx::recomposite::{DIFFUSE_SCALES, REFLECTION_FORMS};
 use shapecomp::ofx::bindings::*;
+use shapecomp::ofx::recomposite::{DIFFUSE_SCALES, REFLECTION_FORMS};
 use std::sync::atomic::Ordering;
 
 const MAP: usize = 128;
