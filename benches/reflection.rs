@@ -355,7 +355,7 @@ fn recompositing() {
         println!("| {name} | {ms:.2} | {:.1} | {:.2} | {:.2}–{:.2} |", mb / ms, r.median, r.lower, r.upper);
     }
     println!(
-        "| recomposite, both terms reshaded (default: residual form, two lookups a pixel) | {b:.2} | {:.1} | {:.2} | {:.2}–{:.2} |",
+        "| recomposite, both terms reshaded (default: residual-fit form, two lookups a pixel) | {b:.2} | {:.1} | {:.2} | {:.2}–{:.2} |",
         mb / b,
         r_both.median,
         r_both.lower,
