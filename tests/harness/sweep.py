@@ -64,8 +64,9 @@ def settings(max_map):
     return out
 
 
-QUICK = [DEFAULT, ("SH order", "1", (("sh_order", 1),)), ("map size", "128", (("map_size", 128),)),
-         ("hole-fill tolerance", "1e-2 at map 128", (("map_size", 128), ("hole_fill_tolerance", 1e-2))),
+# (The quick scene's footprint default is 128: the fixed size differs from it.)
+QUICK = [DEFAULT, ("SH order", "1", (("sh_order", 1),)), ("map size", "256", (("map_size", 256),)),
+         ("hole-fill tolerance", "1e-2 at map 256", (("map_size", 256), ("hole_fill_tolerance", 1e-2))),
          ("seam blur", "sigma 0", (("seam_blur_sigma", 0.0),)), ("eta", "25", (("eta", 25.0),))]
 
 
@@ -156,9 +157,9 @@ def check_quick(lib, s, rows):
         if r is not default and same_maps and np.array_equal(r["out"].view(np.uint32), default["out"].view(np.uint32)):
             failures.append(f"{name}: output and maps are the default's: the option did not reach the library")
     # The tolerance is compared with the same map size without it.
-    a, b = by_label[("hole-fill tolerance", "1e-2 at map 128")], by_label[("map size", "128")]
+    a, b = by_label[("hole-fill tolerance", "1e-2 at map 256")], by_label[("map size", "256")]
     if all(np.array_equal(x.view(np.uint32), y.view(np.uint32)) for x, y in zip(a["map_images"], b["map_images"])):
-        failures.append("hole-fill tolerance 1e-2 at map 128: the maps are those of the default tolerance")
+        failures.append("hole-fill tolerance 1e-2 at map 256: the maps are those of the default tolerance")
     # The default setting again: the same bytes.
     cam = s.camera(lib)
     frame, keep = s.frame(lib, cam)
@@ -166,8 +167,8 @@ def check_quick(lib, s, rows):
     del keep
     if not np.array_equal(again["out"].view(np.uint32), default["out"].view(np.uint32)):
         failures.append("default: a second run gives other bytes")
-    if by_label[("map size", "128")]["maps"] != [128] * len(default["maps"]):
-        failures.append(f"map size 128: maps {by_label[('map size', '128')]['maps']}")
+    if by_label[("map size", "256")]["maps"] != [256] * len(default["maps"]):
+        failures.append(f"map size 256: maps {by_label[('map size', '256')]['maps']}")
     return failures
 
 
