@@ -41,9 +41,98 @@ use std::fmt;
 use std::io::{BufReader, Cursor, Read, Seek, SeekFrom};
 use std::path::Path;
 
-/// Largest number of samples (all channels) a file may expand to, a guard against
-/// headers that describe absurd display windows (4 Gi samples = 16 GiB of `f32`).
-pub const MAX_SAMPLES: u64 = 1 << 32;
+/// Largest number of samples (all channels read, in the display-window planes and in the
+/// data windows the decoder fills) a file may expand to by default: 512 Mi samples, 2 GiB
+/// of `f32` planes. A 3840×2160 frame of 40 channels reads 332 Mi. The environment variable
+/// `SHAPECOMP_MAX_SAMPLES` (a number of samples) raises or lowers it ([`max_samples`]).
+pub const MAX_SAMPLES: u64 = 1 << 29;
+
+/// The sample budget of [`ChannelSet`] reads: `SHAPECOMP_MAX_SAMPLES` when it is set to a
+/// positive integer, else [`MAX_SAMPLES`].
+pub fn max_samples() -> u64 {
+    std::env::var("SHAPECOMP_MAX_SAMPLES")
+        .ok()
+        .and_then(|v| v.trim().parse::<u64>().ok())
+        .filter(|&n| n > 0)
+        .unwrap_or(MAX_SAMPLES)
+}
+
+/// The most a codec can shrink pixel data, as a ratio of raw to stored bytes, with a margin:
+/// a header whose data window holds more raw bytes than the file times this can hold is
+/// refused before anything is allocated. Deflate (ZIP, ZIPS, PXR24 after its conversion)
+/// stops at ~1032:1, RLE at 64:1 (a 128-byte run in 2 bytes), B44 at 32:14 and B44A at 32:3;
+/// PIZ and DWA, whose flat images can shrink further, are not bounded (the sample budget
+/// still is).
+fn max_compression_ratio(c: x::Compression) -> u64 {
+    match c {
+        x::Compression::Uncompressed => 1,
+        x::Compression::RLE => 130,
+        x::Compression::B44 => 3,
+        x::Compression::B44A => 11,
+        x::Compression::ZIP1 | x::Compression::ZIP16 | x::Compression::PXR24 => 1100,
+        _ => u64::MAX,
+    }
+}
+
+/// Refuses headers that cannot describe this file (checked before any allocation): each
+/// part's offset table (8 bytes a chunk) must fit in the file, and so must its data window's
+/// raw bytes shrunk by the best ratio its compression allows. `budget` bounds the samples
+/// the wanted channels' data windows decode to.
+fn check_headers(
+    source: &str,
+    file_len: u64,
+    headers: &[Header],
+    multi_part: bool,
+    wanted: &BTreeSet<String>,
+    budget: u64,
+) -> Result<()> {
+    let mut decoded: u64 = 0;
+    for (i, h) in headers.iter().enumerate() {
+        let part = h.own_attributes.layer_name.as_ref().map_or_else(|| format!("{i}"), |n| format!("'{n}'"));
+        let (lw, lh) = (h.layer_size.x() as u64, h.layer_size.y() as u64);
+        let area = lw.checked_mul(lh);
+        let table = (h.chunk_count as u64).checked_mul(8);
+        if table.is_none_or(|t| t > file_len) {
+            return Err(Error::io(
+                source,
+                format!(
+                    "part {part}: its header claims {} chunks ({lw}x{lh} data window), an offset table larger than the \
+                     {file_len}-byte file: the header is damaged",
+                    h.chunk_count
+                ),
+            ));
+        }
+        let bytes_per_pixel: u64 = h.channels.list.iter().map(|c| c.sample_type.bytes_per_sample() as u64).sum();
+        let raw = area.and_then(|a| a.checked_mul(bytes_per_pixel));
+        let ratio = max_compression_ratio(h.compression);
+        if raw.is_none_or(|r| r / ratio > file_len) {
+            return Err(Error::io(
+                source,
+                format!(
+                    "part {part}: its {lw}x{lh} data window of {} channels holds more pixel data than {} file of \
+                     {file_len} bytes can: the header is damaged",
+                    h.channels.list.len(),
+                    match h.compression {
+                        x::Compression::Uncompressed => "an uncompressed".to_string(),
+                        c => format!("a {c:?}-compressed"),
+                    }
+                ),
+            ));
+        }
+        let n = h.channels.list.iter().filter(|c| wanted.contains(&full_name(multi_part, h, c))).count() as u64;
+        decoded = area.and_then(|a| a.checked_mul(n)).and_then(|d| d.checked_add(decoded)).unwrap_or(u64::MAX);
+        if decoded > budget {
+            return Err(Error::io(
+                source,
+                format!(
+                    "part {part}: its {lw}x{lh} data window with the channels read is more than {budget} samples \
+                     (SHAPECOMP_MAX_SAMPLES raises the limit)"
+                ),
+            ));
+        }
+    }
+    Ok(())
+}
 
 /// How a channel is stored in the file it was read from.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -187,13 +276,20 @@ impl ChannelSet {
 
         let mut wanted = select(&set)?;
         wanted.retain(|n| set.kinds.contains_key(n));
+        let budget = max_samples();
         let total = (width as u64).checked_mul(height as u64).and_then(|a| a.checked_mul(wanted.len() as u64));
-        if total.is_none_or(|n| n > MAX_SAMPLES) {
+        if total.is_none_or(|n| n > budget) {
             return Err(Error::io(
                 &set.source,
-                format!("{width}x{height} pixels x {} channels is larger than this tool reads", wanted.len()),
+                format!(
+                    "{width}x{height} pixels x {} channels is more than {budget} samples, larger than this tool reads \
+                     by default (SHAPECOMP_MAX_SAMPLES raises the limit)",
+                    wanted.len()
+                ),
             ));
         }
+        let file_len = reader.seek(SeekFrom::End(0)).map_err(|e| Error::io(&source, e))?;
+        check_headers(&set.source, file_len, &meta.headers, multi_part, &wanted, budget)?;
         for header in &meta.headers {
             for channel in header.channels.list.iter().filter(|c| c.sampling != x::Vec2(1, 1)) {
                 let full = full_name(multi_part, header, channel);

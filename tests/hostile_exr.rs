@@ -1,0 +1,80 @@
+//! EXR headers that describe more than the file holds: refused with one clear message before
+//! anything is allocated (an allocation of the claimed size would abort the process, and
+//! this test with it), by the reader and by the CLI.
+
+use shapecomp::io::exr::ChannelSet;
+use std::path::PathBuf;
+use std::process::Command;
+
+const SAMPLE: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/data/sample/passes.exr");
+
+/// The offset of the value of the header attribute `name` (of type `kind`) in `bytes`.
+fn attribute_value(bytes: &[u8], name: &str, kind: &str) -> usize {
+    let key = [name.as_bytes(), b"\0", kind.as_bytes(), b"\0"].concat();
+    let at = bytes.windows(key.len()).position(|w| w == key.as_slice()).unwrap_or_else(|| panic!("no {name}"));
+    at + key.len() + 4
+}
+
+/// The sample passes with the box2i attribute `name` set to `bounds` (xmin, ymin, xmax,
+/// ymax), written to a file of its own.
+fn with_box(name: &str, bounds: [i32; 4]) -> PathBuf {
+    let mut bytes = std::fs::read(SAMPLE).unwrap();
+    let at = attribute_value(&bytes, name, "box2i");
+    for (i, v) in bounds.iter().enumerate() {
+        bytes[at + 4 * i..at + 4 * i + 4].copy_from_slice(&v.to_le_bytes());
+    }
+    write(&format!("{name}-{}x{}", bounds[2], bounds[3]), &bytes)
+}
+
+fn write(name: &str, bytes: &[u8]) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("shapecomp-hostile-exr-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let path = dir.join(format!("{name}.exr"));
+    std::fs::write(&path, bytes).unwrap();
+    path
+}
+
+/// The reader's error for `path`, and the CLI's `info` exits with status 1 and one line.
+fn refused(path: &PathBuf) -> String {
+    let err = ChannelSet::read(path).expect_err("a damaged header was read").to_string();
+    let out = Command::new(env!("CARGO_BIN_EXE_shapecomp")).arg("info").arg(path).output().unwrap();
+    assert_eq!(out.status.code(), Some(1), "info: {:?}", out);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(stderr.trim().lines().count(), 1, "info printed: {stderr}");
+    assert!(stderr.contains(&*path.display().to_string()), "info does not name the file: {stderr}");
+    err
+}
+
+#[test]
+fn the_sample_reads() {
+    let set = ChannelSet::read(SAMPLE).unwrap();
+    assert_eq!((set.width, set.height), (320, 240));
+}
+
+#[test]
+fn a_data_window_of_ten_billion_pixels_is_refused() {
+    let e = refused(&with_box("dataWindow", [0, 0, 99_999, 99_999]));
+    assert!(e.contains("100000x100000") && e.contains("damaged"), "{e}");
+}
+
+#[test]
+fn an_inverted_data_window_is_refused() {
+    let e = refused(&with_box("dataWindow", [1_048_576, 0, 319, 239]));
+    assert!(!e.is_empty());
+}
+
+#[test]
+fn a_display_window_beyond_the_sample_budget_is_refused() {
+    let e = refused(&with_box("displayWindow", [0, 0, 318, 65_534]));
+    assert!(e.contains("319x65535") && e.contains("SHAPECOMP_MAX_SAMPLES"), "{e}");
+}
+
+#[test]
+fn a_compressed_file_labelled_uncompressed_is_refused() {
+    let mut bytes = std::fs::read(SAMPLE).unwrap();
+    let at = attribute_value(&bytes, "compression", "compression");
+    assert_ne!(bytes[at], 0, "the sample is compressed");
+    bytes[at] = 0;
+    let e = refused(&write("uncompressed-label", &bytes));
+    assert!(e.contains("an uncompressed file") && e.contains("damaged"), "{e}");
+}
