@@ -726,15 +726,16 @@ ShapecompStatus shapecomp_reconstruct(const struct ShapecompFrame *frame,
  * Writes the number of reconstructed objects to `*out`.
  *
  * # Safety
- * `envs` must be NULL or a live handle; `out` must be NULL or point to a writable `size_t`.
+ * `envs` is any pointer (NULL, freed and foreign handles are detected); `out` must be NULL or point to a writable `size_t`.
  */
-ShapecompStatus shapecomp_environments_count(const struct ShapecompEnvironments *envs, size_t *out);
+ShapecompStatus shapecomp_environments_count(const struct ShapecompEnvironments *envs,
+                                             size_t *out);
 
 /**
  * Writes the id of object `index` (0-based, in increasing id order) to `*out`.
  *
  * # Safety
- * `envs` must be NULL or a live handle; `out` must be NULL or point to a writable `float`.
+ * `envs` is any pointer (NULL, freed and foreign handles are detected); `out` must be NULL or point to a writable `float`.
  */
 ShapecompStatus shapecomp_environments_id(const struct ShapecompEnvironments *envs,
                                           size_t index,
@@ -744,7 +745,7 @@ ShapecompStatus shapecomp_environments_id(const struct ShapecompEnvironments *en
  * Writes the fit statistics of object `index` to `*out`.
  *
  * # Safety
- * `envs` must be NULL or a live handle; `out` must be NULL or point to a writable
+ * `envs` is any pointer (NULL, freed and foreign handles are detected); `out` must be NULL or point to a writable
  * `ShapecompObjectInfo`.
  */
 ShapecompStatus shapecomp_environments_object_info(const struct ShapecompEnvironments *envs,
@@ -760,7 +761,7 @@ ShapecompStatus shapecomp_environments_object_info(const struct ShapecompEnviron
  * then untouched). `coeffs` may be NULL when `len` is 0, to query the size.
  *
  * # Safety
- * `envs` must be NULL or a live handle; `coeffs` must be NULL or valid for writes of `len`
+ * `envs` is any pointer (NULL, freed and foreign handles are detected); `coeffs` must be NULL or valid for writes of `len`
  * floats; `needed` must be NULL or point to a writable `size_t`.
  */
 ShapecompStatus shapecomp_environments_diffuse_sh(const struct ShapecompEnvironments *envs,
@@ -770,11 +771,17 @@ ShapecompStatus shapecomp_environments_diffuse_sh(const struct ShapecompEnvironm
                                                   size_t *needed);
 
 /**
- * Releases a handle. NULL is a no-op. Recomposite calls running on other threads with
- * the same handle must have returned.
+ * Releases a handle. NULL is a no-op. Calls running on other threads with the same handle
+ * keep their own reference until they return.
+ *
+ * A pointer that is not a live handle — freed already, or never returned by
+ * `shapecomp_reconstruct` — is detected and changes nothing; the message is left for
+ * `shapecomp_last_error` (a successful free clears it). Every call taking a handle detects
+ * the same and returns `SHAPECOMP_STATUS_INVALID_PARAMETER`: handles are tokens, never
+ * reused, not addresses.
  *
  * # Safety
- * `envs` must be NULL or a live handle from `shapecomp_reconstruct`, not used afterwards.
+ * None beyond the function's own: `envs` is never dereferenced.
  */
 void shapecomp_environments_free(struct ShapecompEnvironments *envs);
 
@@ -815,7 +822,7 @@ ShapecompStatus shapecomp_frame_default(struct ShapecompFrame *out);
  * Fails with `SHAPECOMP_STATUS_INVALID_PARAMETER` when `id` is not in the handle.
  *
  * # Safety
- * `envs` must be NULL or a live handle; `out_size` must be NULL or point to a writable
+ * `envs` is any pointer (NULL, freed and foreign handles are detected); `out_size` must be NULL or point to a writable
  * `uint32_t`.
  */
 ShapecompStatus shapecomp_environments_map_size(const struct ShapecompEnvironments *envs,
@@ -842,7 +849,7 @@ ShapecompStatus shapecomp_environments_map_size(const struct ShapecompEnvironmen
  * `SHAPECOMP_STATUS_PANIC` the output is untouched.
  *
  * # Safety
- * `envs` must be NULL or a live handle; `out` must be NULL or point to a readable
+ * `envs` is any pointer (NULL, freed and foreign handles are detected); `out` must be NULL or point to a readable
  * descriptor of memory that is writable for its whole extent and not accessed by another
  * thread during the call.
  */
@@ -873,7 +880,7 @@ ShapecompStatus shapecomp_recomposite_params_default(struct ShapecompRecomposite
  * depend on the thread count.
  *
  * # Safety
- * `envs` must be NULL or a live handle; `frame` and `modified_normal` must point to
+ * `envs` is any pointer (NULL, freed and foreign handles are detected); `frame` and `modified_normal` must point to
  * readable descriptors of readable memory; `params` and `report_out` must be NULL or
  * point to a readable (writable) struct; `out` must point to a readable descriptor of
  * memory that is writable for its whole extent. No buffer may be accessed by another

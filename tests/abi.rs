@@ -364,6 +364,49 @@ fn null_pointers_everywhere() {
 }
 
 #[test]
+fn stale_and_foreign_handles_are_detected() {
+    let s = Scene::new();
+    let frame = s.frame();
+    let modified = img(&s.modified, 3);
+    let not_live = ["'envs'", "not a live handle"];
+    unsafe {
+        let envs = reconstruct(&frame, Some(&modified), None).unwrap();
+        let mut n = 0usize;
+        expect(shapecomp_environments_count(envs, &mut n), SHAPECOMP_STATUS_OK, &[]);
+        assert!(n > 0);
+        shapecomp_environments_free(envs);
+        assert_eq!(last_error_message(), "", "a successful free leaves no message");
+        // Use after free: an error, the out-parameter untouched.
+        let mut after = usize::MAX;
+        expect(shapecomp_environments_count(envs, &mut after), SHAPECOMP_STATUS_INVALID_PARAMETER, &not_live);
+        assert_eq!(after, usize::MAX);
+        let mut out = OutBuf::new(4, 0, false);
+        let o = out.desc(4);
+        expect(recomposite(envs, &frame, &modified, None, &o).0, SHAPECOMP_STATUS_INVALID_PARAMETER, &not_live);
+        assert!(out.mem.iter().all(|&v| v == PAD_VALUE), "output written through a freed handle");
+        // Double free: nothing happens, the message is recorded.
+        shapecomp_environments_free(envs);
+        assert!(last_error_message().contains("not a live handle"), "{}", last_error_message());
+        // A new handle never takes a freed one's value, so the stale one stays detected.
+        let again = reconstruct(&frame, Some(&modified), None).unwrap();
+        assert_ne!(again, envs);
+        expect(shapecomp_environments_count(envs, &mut after), SHAPECOMP_STATUS_INVALID_PARAMETER, &not_live);
+        expect(shapecomp_environments_count(again, &mut n), SHAPECOMP_STATUS_OK, &[]);
+        // Pointers the library never returned, aligned or not, and a frame passed as a handle.
+        for foreign in [0x10usize, 0x1234, 0x7fff_0000_0000, usize::MAX - 15] {
+            let p = std::ptr::without_provenance_mut::<ShapecompEnvironments>(foreign);
+            expect(shapecomp_environments_count(p, &mut after), SHAPECOMP_STATUS_INVALID_PARAMETER, &not_live);
+            shapecomp_environments_free(p);
+            assert!(last_error_message().contains("not a live handle"), "{}", last_error_message());
+        }
+        let frame_ptr = (&frame as *const ShapecompFrame).cast::<ShapecompEnvironments>();
+        expect(shapecomp_environments_count(frame_ptr, &mut after), SHAPECOMP_STATUS_INVALID_PARAMETER, &not_live);
+        shapecomp_environments_free(again);
+        assert_eq!(last_error_message(), "");
+    }
+}
+
+#[test]
 fn bad_geometry_names_the_buffer() {
     let s = Scene::new();
     let frame = s.frame();

@@ -15,7 +15,7 @@
 use super::boundary::ffi_boundary;
 use super::error::{AbiError, AbiResult};
 use super::frame::{check_view, Frame, ShapecompFrame};
-use super::handle::{read_versioned_or_older, try_opt_ref, ArcHandle, OlderVersion, Out, Versioned};
+use super::handle::{read_versioned_or_older, try_opt_ref, ArcHandle, OlderVersion, Out, Registry, Versioned};
 use super::image::{Region, ShapecompImage};
 use super::status::ShapecompStatus;
 use crate::core::diffuse::{DiffuseFitForm, DiffuseOptions};
@@ -243,8 +243,20 @@ pub struct ShapecompEnvironments {
     _private: [u8; 0],
 }
 
+/// The live `ShapecompEnvironments` handles.
+static ENVIRONMENTS: Registry<Environments> = Registry::new();
+
 impl ArcHandle for ShapecompEnvironments {
     type Rust = Environments;
+
+    fn registry() -> &'static Registry<Environments> {
+        &ENVIRONMENTS
+    }
+}
+
+/// Number of live `ShapecompEnvironments` handles (for leak checks in tests).
+pub fn live_environments() -> usize {
+    ENVIRONMENTS.live()
 }
 
 /// Fit statistics of one reconstructed object.
@@ -360,7 +372,7 @@ fn object(envs: &Environments, index: usize) -> AbiResult<&ObjectEnvironment> {
 /// Writes the number of reconstructed objects to `*out`.
 ///
 /// # Safety
-/// `envs` must be NULL or a live handle; `out` must be NULL or point to a writable `size_t`.
+/// `envs` is any pointer (NULL, freed and foreign handles are detected); `out` must be NULL or point to a writable `size_t`.
 #[no_mangle]
 pub unsafe extern "C" fn shapecomp_environments_count(
     envs: *const ShapecompEnvironments,
@@ -368,7 +380,9 @@ pub unsafe extern "C" fn shapecomp_environments_count(
 ) -> ShapecompStatus {
     ffi_boundary(|| {
         // SAFETY: the caller's contract.
-        let envs = unsafe { ShapecompEnvironments::try_borrow(envs, "envs") }?;
+        // The call holds its own reference: a free elsewhere cannot pull it away.
+        let held = unsafe { ShapecompEnvironments::try_borrow(envs, "envs") }?;
+        let envs: &Environments = &held;
         let out = Out::required(out, "out")?;
         // SAFETY: checked non-NULL and aligned; writable per the contract.
         unsafe { out.write(envs.len()) };
@@ -379,7 +393,7 @@ pub unsafe extern "C" fn shapecomp_environments_count(
 /// Writes the id of object `index` (0-based, in increasing id order) to `*out`.
 ///
 /// # Safety
-/// `envs` must be NULL or a live handle; `out` must be NULL or point to a writable `float`.
+/// `envs` is any pointer (NULL, freed and foreign handles are detected); `out` must be NULL or point to a writable `float`.
 #[no_mangle]
 pub unsafe extern "C" fn shapecomp_environments_id(
     envs: *const ShapecompEnvironments,
@@ -388,7 +402,9 @@ pub unsafe extern "C" fn shapecomp_environments_id(
 ) -> ShapecompStatus {
     ffi_boundary(|| {
         // SAFETY: the caller's contract.
-        let envs = unsafe { ShapecompEnvironments::try_borrow(envs, "envs") }?;
+        // The call holds its own reference: a free elsewhere cannot pull it away.
+        let held = unsafe { ShapecompEnvironments::try_borrow(envs, "envs") }?;
+        let envs: &Environments = &held;
         let out = Out::required(out, "out")?;
         let id = object(envs, index)?.id;
         // SAFETY: checked non-NULL and aligned; writable per the contract.
@@ -400,7 +416,7 @@ pub unsafe extern "C" fn shapecomp_environments_id(
 /// Writes the fit statistics of object `index` to `*out`.
 ///
 /// # Safety
-/// `envs` must be NULL or a live handle; `out` must be NULL or point to a writable
+/// `envs` is any pointer (NULL, freed and foreign handles are detected); `out` must be NULL or point to a writable
 /// `ShapecompObjectInfo`.
 #[no_mangle]
 pub unsafe extern "C" fn shapecomp_environments_object_info(
@@ -410,7 +426,9 @@ pub unsafe extern "C" fn shapecomp_environments_object_info(
 ) -> ShapecompStatus {
     ffi_boundary(|| {
         // SAFETY: the caller's contract.
-        let envs = unsafe { ShapecompEnvironments::try_borrow(envs, "envs") }?;
+        // The call holds its own reference: a free elsewhere cannot pull it away.
+        let held = unsafe { ShapecompEnvironments::try_borrow(envs, "envs") }?;
+        let envs: &Environments = &held;
         let out = Out::required(out, "out")?;
         let o = object(envs, index)?;
         let info = ShapecompObjectInfo {
@@ -435,7 +453,7 @@ pub unsafe extern "C" fn shapecomp_environments_object_info(
 /// then untouched). `coeffs` may be NULL when `len` is 0, to query the size.
 ///
 /// # Safety
-/// `envs` must be NULL or a live handle; `coeffs` must be NULL or valid for writes of `len`
+/// `envs` is any pointer (NULL, freed and foreign handles are detected); `coeffs` must be NULL or valid for writes of `len`
 /// floats; `needed` must be NULL or point to a writable `size_t`.
 #[no_mangle]
 pub unsafe extern "C" fn shapecomp_environments_diffuse_sh(
@@ -447,7 +465,9 @@ pub unsafe extern "C" fn shapecomp_environments_diffuse_sh(
 ) -> ShapecompStatus {
     ffi_boundary(|| {
         // SAFETY: the caller's contract.
-        let envs = unsafe { ShapecompEnvironments::try_borrow(envs, "envs") }?;
+        // The call holds its own reference: a free elsewhere cannot pull it away.
+        let held = unsafe { ShapecompEnvironments::try_borrow(envs, "envs") }?;
+        let envs: &Environments = &held;
         let needed = Out::optional(needed, "needed")?;
         let o = object(envs, index)?;
         let flat: Vec<f32> = o.diffuse.coeffs().iter().flatten().copied().collect();
@@ -471,13 +491,19 @@ pub unsafe extern "C" fn shapecomp_environments_diffuse_sh(
     })
 }
 
-/// Releases a handle. NULL is a no-op. Recomposite calls running on other threads with
-/// the same handle must have returned.
+/// Releases a handle. NULL is a no-op. Calls running on other threads with the same handle
+/// keep their own reference until they return.
+///
+/// A pointer that is not a live handle — freed already, or never returned by
+/// `shapecomp_reconstruct` — is detected and changes nothing; the message is left for
+/// `shapecomp_last_error` (a successful free clears it). Every call taking a handle detects
+/// the same and returns `SHAPECOMP_STATUS_INVALID_PARAMETER`: handles are tokens, never
+/// reused, not addresses.
 ///
 /// # Safety
-/// `envs` must be NULL or a live handle from `shapecomp_reconstruct`, not used afterwards.
+/// None beyond the function's own: `envs` is never dereferenced.
 #[no_mangle]
 pub unsafe extern "C" fn shapecomp_environments_free(envs: *mut ShapecompEnvironments) {
-    // SAFETY: the caller's contract.
-    super::boundary::ffi_guard((), || unsafe { ShapecompEnvironments::free(envs) })
+    // The status is not returned (the function is void); the message is recorded.
+    let _ = ffi_boundary(|| unsafe { ShapecompEnvironments::free(envs, "envs") });
 }

@@ -5,53 +5,121 @@
 //! names the Rust type it produces and each NULL or misaligned pointer becomes an error
 //! that names the argument — never a dereference.
 //!
-//! Opaque handles follow rustls-ffi: the C type is an empty Rust struct (emitted by
-//! cbindgen as an incomplete `typedef struct X X;`), and [`ArcHandle`] ties it to the Rust
-//! value it stands for. The pointer handed to C is `Arc::into_raw` of that value, so the
-//! handle is immutable, thread-safe and can later be shared (`_clone`) without a copy.
+//! Opaque handles: the C type is an empty Rust struct (emitted by cbindgen as an
+//! incomplete `typedef struct X X;`), and [`ArcHandle`] ties it to the Rust value it stands
+//! for. The pointer handed to C is not an address: it encodes a token of the type's
+//! [`Registry`], which maps the live tokens to their values. Tokens count up and are never
+//! reused, so a handle used after it was freed, freed twice, or never returned by the library
+//! is not found — an error that names the argument, never a read of freed memory. Each call
+//! holds its own reference to the value, so a handle freed by another thread during a call
+//! stays valid until the call returns.
 
 use super::error::{AbiError, AbiResult};
+use std::collections::BTreeMap;
 use std::mem::size_of;
-use std::sync::Arc;
+use std::sync::{Arc, Mutex};
 
-/// An opaque C type whose pointers are `Arc<Self::Rust>` turned into raw pointers.
-pub trait ArcHandle: Sized {
-    /// The Rust value behind the handle.
-    type Rust: Send + Sync;
+/// Low bits of a handle pointer that are always zero (the token is shifted past them), so a
+/// handle looks like an aligned pointer to C.
+const TOKEN_SHIFT: u32 = 4;
 
-    /// Gives up ownership of `value` to C.
-    fn into_handle(value: Arc<Self::Rust>) -> *mut Self {
-        Arc::into_raw(value).cast_mut().cast::<Self>()
+/// The live handles of one type: token → value.
+pub struct Registry<T> {
+    state: Mutex<RegistryState<T>>,
+}
+
+struct RegistryState<T> {
+    next: u64,
+    live: BTreeMap<u64, Arc<T>>,
+}
+
+impl<T> Registry<T> {
+    pub const fn new() -> Registry<T> {
+        Registry { state: Mutex::new(RegistryState { next: 1, live: BTreeMap::new() }) }
     }
 
-    /// Borrows the value behind a handle; NULL or misaligned pointers are errors naming
-    /// the argument `name`.
+    fn lock(&self) -> std::sync::MutexGuard<'_, RegistryState<T>> {
+        // A panic while the lock was held left the map consistent (every operation on it is
+        // one insert, lookup or removal): the poison is ignored.
+        self.state.lock().unwrap_or_else(|e| e.into_inner())
+    }
+
+    /// Number of live handles (for tests and leak checks).
+    pub fn live(&self) -> usize {
+        self.lock().live.len()
+    }
+}
+
+impl<T> Default for Registry<T> {
+    fn default() -> Self {
+        Registry::new()
+    }
+}
+
+/// The token a handle pointer encodes, `None` for a pointer no handle can have.
+fn token_of<H>(ptr: *const H) -> Option<u64> {
+    let a = ptr as usize;
+    (a != 0 && a.trailing_zeros() >= TOKEN_SHIFT).then_some((a >> TOKEN_SHIFT) as u64)
+}
+
+/// An opaque C type whose pointers are tokens of a [`Registry`] of `Self::Rust` values.
+pub trait ArcHandle: Sized + 'static {
+    /// The Rust value behind the handle.
+    type Rust: Send + Sync + 'static;
+
+    /// The registry of this type's live handles.
+    fn registry() -> &'static Registry<Self::Rust>;
+
+    /// Gives up ownership of `value` to C: a new handle, never equal to an earlier one.
+    fn into_handle(value: Arc<Self::Rust>) -> *mut Self {
+        let mut st = Self::registry().lock();
+        let token = st.next;
+        st.next += 1;
+        st.live.insert(token, value);
+        let addr = usize::try_from(token)
+            .ok()
+            .and_then(|t| t.checked_shl(TOKEN_SHIFT))
+            .filter(|a| a >> TOKEN_SHIFT == token as usize);
+        // 2^60 handles on a 64-bit target; a 32-bit one runs out after 2^28 and gets NULL.
+        match addr {
+            Some(a) => std::ptr::without_provenance_mut(a),
+            None => {
+                st.live.remove(&token);
+                std::ptr::null_mut()
+            }
+        }
+    }
+
+    /// The value behind a handle; NULL and pointers that are not a live handle of this type
+    /// (freed, freed twice, or never returned) are errors naming the argument `name`.
     ///
     /// # Safety
-    /// `ptr` must be NULL or a live handle returned by [`ArcHandle::into_handle`] for this
-    /// type, not freed while the returned reference is used.
-    unsafe fn try_borrow<'a>(ptr: *const Self, name: &'static str) -> AbiResult<&'a Self::Rust> {
-        let p = ptr.cast::<Self::Rust>();
-        if p.is_null() {
+    /// None needed: the pointer is never dereferenced. (Kept `unsafe` as the other pointer
+    /// casts of this module.)
+    unsafe fn try_borrow(ptr: *const Self, name: &'static str) -> AbiResult<Arc<Self::Rust>> {
+        if ptr.is_null() {
             return Err(AbiError::NullArgument { name });
         }
-        if !p.is_aligned() {
-            return Err(AbiError::invalid_parameter(name, "is not a handle (misaligned pointer)"));
-        }
-        // SAFETY: per the contract, `p` came from `Arc::into_raw` and is still live.
-        Ok(unsafe { &*p })
+        let found = token_of(ptr).and_then(|t| Self::registry().lock().live.get(&t).cloned());
+        found.ok_or_else(|| {
+            AbiError::invalid_parameter(name, "is not a live handle (freed already, or not returned by this library)")
+        })
     }
 
-    /// Releases the reference C held; NULL is a no-op.
+    /// Releases the handle; NULL is a no-op. Returns an error (changing nothing) for a
+    /// pointer that is not a live handle of this type.
     ///
     /// # Safety
-    /// `ptr` must be NULL or a live handle returned by [`ArcHandle::into_handle`] for this
-    /// type; it must not be used afterwards.
-    unsafe fn free(ptr: *mut Self) {
-        if !ptr.is_null() {
-            // SAFETY: per the contract, this gives back the count `into_handle` gave away.
-            drop(unsafe { Arc::from_raw(ptr.cast_const().cast::<Self::Rust>()) });
+    /// None needed: the pointer is never dereferenced.
+    unsafe fn free(ptr: *mut Self, name: &'static str) -> AbiResult<()> {
+        if ptr.is_null() {
+            return Ok(());
         }
+        let removed = token_of(ptr).and_then(|t| Self::registry().lock().live.remove(&t));
+        // The value is dropped here, outside the lock.
+        removed.map(drop).ok_or_else(|| {
+            AbiError::invalid_parameter(name, "is not a live handle (freed already, or not returned by this library)")
+        })
     }
 }
 

@@ -24,6 +24,9 @@
 //!   `uint32_t struct_size`; initialize them with their `_default` function, which sets it.
 //!   This version accepts exactly its own sizes; a later one will accept older sizes too.
 //! - Handles are opaque pointers to immutable, thread-safe values; `_free` accepts NULL.
+//!   They are tokens, never reused, not addresses ([`handle`]): a handle used after its
+//!   `_free`, freed twice, or never returned by the library is detected (an error naming the
+//!   argument, or a recorded message from the void `_free`), never undefined behaviour.
 //! - Every export runs inside a panic-catching boundary ([`boundary`]): a Rust panic
 //!   becomes `SHAPECOMP_STATUS_PANIC`, never an abort of the host. Do not build this crate
 //!   with `panic = "abort"`.

@@ -67,7 +67,7 @@ fn kind(value: ShapecompPreviewKind) -> AbiResult<Option<PreviewKind>> {
 /// Fails with `SHAPECOMP_STATUS_INVALID_PARAMETER` when `id` is not in the handle.
 ///
 /// # Safety
-/// `envs` must be NULL or a live handle; `out_size` must be NULL or point to a writable
+/// `envs` is any pointer (NULL, freed and foreign handles are detected); `out_size` must be NULL or point to a writable
 /// `uint32_t`.
 #[no_mangle]
 pub unsafe extern "C" fn shapecomp_environments_map_size(
@@ -77,7 +77,9 @@ pub unsafe extern "C" fn shapecomp_environments_map_size(
 ) -> ShapecompStatus {
     ffi_boundary(|| {
         // SAFETY: the caller's contract.
-        let envs = unsafe { ShapecompEnvironments::try_borrow(envs, "envs") }?;
+        // The call holds its own reference: a free elsewhere cannot pull it away.
+        let held = unsafe { ShapecompEnvironments::try_borrow(envs, "envs") }?;
+        let envs: &Environments = &held;
         let out = Out::required(out_size, "out_size")?;
         let o = object_by_id(envs, id)?;
         // Map sizes are at most 4096 texels (`MAX_SIZE`).
@@ -107,7 +109,7 @@ pub unsafe extern "C" fn shapecomp_environments_map_size(
 /// `SHAPECOMP_STATUS_PANIC` the output is untouched.
 ///
 /// # Safety
-/// `envs` must be NULL or a live handle; `out` must be NULL or point to a readable
+/// `envs` is any pointer (NULL, freed and foreign handles are detected); `out` must be NULL or point to a readable
 /// descriptor of memory that is writable for its whole extent and not accessed by another
 /// thread during the call.
 #[no_mangle]
@@ -119,7 +121,9 @@ pub unsafe extern "C" fn shapecomp_environments_preview(
 ) -> ShapecompStatus {
     ffi_boundary(|| {
         // SAFETY (all below): the caller's contract for each argument.
-        let envs = unsafe { ShapecompEnvironments::try_borrow(envs, "envs") }?;
+        // The call holds its own reference: a free elsewhere cannot pull it away.
+        let held = unsafe { ShapecompEnvironments::try_borrow(envs, "envs") }?;
+        let envs: &Environments = &held;
         let out_desc = unsafe { try_ref(out, "out") }?;
         let kind = self::kind(kind)?;
         let o = object_by_id(envs, id)?;

@@ -13,6 +13,7 @@ use super::frame::{check_geometry, Frame, ShapecompFrame};
 use super::handle::{read_versioned_or_older, try_ref, ArcHandle, OlderVersion, Out, Versioned};
 use super::image::{ShapecompImage, ShapecompMutImage};
 use super::status::ShapecompStatus;
+use crate::core::environments::Environments;
 use crate::core::recomposite::{recomposite, Composition, DiffuseOcclusion, RecompositeParams, ReflectionOcclusion};
 use crate::Error;
 
@@ -239,7 +240,7 @@ pub unsafe extern "C" fn shapecomp_recomposite_params_default(out: *mut Shapecom
 /// depend on the thread count.
 ///
 /// # Safety
-/// `envs` must be NULL or a live handle; `frame` and `modified_normal` must point to
+/// `envs` is any pointer (NULL, freed and foreign handles are detected); `frame` and `modified_normal` must point to
 /// readable descriptors of readable memory; `params` and `report_out` must be NULL or
 /// point to a readable (writable) struct; `out` must point to a readable descriptor of
 /// memory that is writable for its whole extent. No buffer may be accessed by another
@@ -255,7 +256,9 @@ pub unsafe extern "C" fn shapecomp_recomposite(
 ) -> ShapecompStatus {
     ffi_boundary(|| {
         // SAFETY (all below): the caller's contract for each argument.
-        let envs = unsafe { ShapecompEnvironments::try_borrow(envs, "envs") }?;
+        // The call holds its own reference: a free elsewhere cannot pull it away.
+        let held = unsafe { ShapecompEnvironments::try_borrow(envs, "envs") }?;
+        let envs: &Environments = &held;
         let out_desc = unsafe { try_ref(out, "out") }?;
         let report_out = Out::optional(report_out, "report_out")?;
         let older = [OlderVersion { size: RECOMPOSITE_PARAMS_V1_SIZE, fields: RECOMPOSITE_PARAMS_V1_SIZE }];
