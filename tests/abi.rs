@@ -407,6 +407,28 @@ fn stale_and_foreign_handles_are_detected() {
 }
 
 #[test]
+fn an_id_buffer_with_many_channels_reads_its_first() {
+    // Ids 0 and 1 in channel 0 of a 64-channel buffer, garbage in the others: the same bytes
+    // as the one-channel id buffer (and no work in proportion to the channels claimed).
+    let s = Scene::new();
+    let modified = img(&s.modified, 3);
+    let ids: Vec<f32> = (0..W * H).map(|i| (i % W >= W / 2) as u32 as f32).collect();
+    let wide: Vec<f32> = ids.iter().flat_map(|&v| std::iter::once(v).chain((1..64).map(|c| c as f32 * 1e30))).collect();
+    let mut outputs = Vec::new();
+    for (data, channels) in [(&ids, 1u32), (&wide, 64)] {
+        let mut f = s.frame();
+        f.id = img(data, channels);
+        let envs = reconstruct(&f, Some(&modified), None).unwrap();
+        let mut out = OutBuf::new(4, 0, false);
+        let o = out.desc(4);
+        assert_eq!(recomposite(envs, &f, &modified, None, &o).0, SHAPECOMP_STATUS_OK, "{}", last_error_message());
+        unsafe { shapecomp_environments_free(envs) };
+        outputs.push(out.mem.iter().map(|v| v.to_bits()).collect::<Vec<_>>());
+    }
+    assert_eq!(outputs[0], outputs[1]);
+}
+
+#[test]
 fn bad_geometry_names_the_buffer() {
     let s = Scene::new();
     let frame = s.frame();

@@ -1176,7 +1176,8 @@ impl StreamPrefetch {
         let output = (out_row.as_ptr().wrapping_add(x * oc), n * oc);
         let mut p = Self::none();
         let mut lines = 0;
-        for span in streams.iter().flatten().map(|c| c.span_hint(x, n)).chain([output]) {
+        let spans = streams.iter().flatten().map(|c| c.span_hint(x, n)).chain([output]);
+        for span in spans.filter(|&(_, floats)| worth_requesting(floats, n)) {
             lines += span.1.div_ceil(FLOATS_PER_LINE);
             p.spans[p.count] = span;
             p.count += 1;
@@ -1201,6 +1202,18 @@ impl StreamPrefetch {
 
 /// f32 values per 64-byte cache line.
 const FLOATS_PER_LINE: usize = 16;
+
+/// Streams with more channels a pixel than this are left to the demand reads: the kernel
+/// reads a few of a pixel's channels, and requesting every line of the pixels would cost in
+/// proportion to the channels a buffer claims, not to the work (an id buffer of 2^30
+/// channels on a 4×1 frame took 20 s to recomposite).
+const PREFETCH_MAX_CHANNELS: usize = 8;
+
+/// Whether a stream span of `floats` over `n` pixels is requested ahead.
+#[inline(always)]
+fn worth_requesting(floats: usize, n: usize) -> bool {
+    floats <= n.saturating_mul(PREFETCH_MAX_CHANNELS)
+}
 
 /// How far ahead of the chunk being shaded the input streams are requested, in pixels.
 const STREAM_AHEAD: usize = 2 * CHUNK;
@@ -1556,6 +1569,20 @@ fn row_kernel(
         }
     }
     (local, local_ids)
+}
+
+#[cfg(test)]
+mod prefetch_tests {
+    use super::*;
+
+    #[test]
+    fn many_channel_streams_are_not_requested_ahead() {
+        assert!(worth_requesting(64 * 4, 64));
+        assert!(worth_requesting(64 * PREFETCH_MAX_CHANNELS, 64));
+        assert!(!worth_requesting(64 * (PREFETCH_MAX_CHANNELS + 1), 64));
+        assert!(!worth_requesting(4 << 30, 4));
+        assert!(worth_requesting(0, 0));
+    }
 }
 
 #[cfg(test)]
