@@ -709,7 +709,10 @@ ShapecompStatus shapecomp_reconstruct_options_default(struct ShapecompReconstruc
  * `modified_normal` (same space, size and ≥ 3 channels as `normal`) is needed with
  * `SHAPECOMP_IDS_EDITED` to find the edited ids, and validated if given otherwise; NULL or
  * an all-zero descriptor means absent. `options` NULL means the defaults. Ids with no
- * usable pixel are left out of the handle (their pixels recomposite as rendered).
+ * usable pixel are left out of the handle (their pixels recomposite as rendered). A frame
+ * with more than 10,000 selected ids is refused before any fit
+ * (`SHAPECOMP_STATUS_INVALID_PARAMETER`, the message naming the count); select fewer with
+ * `SHAPECOMP_IDS_LIST`.
  *
  * # Safety
  * `frame` must point to a readable `ShapecompFrame` whose image descriptors describe

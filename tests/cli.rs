@@ -755,3 +755,16 @@ fn occlusion_forms_reach_the_library_and_bad_shares_are_refused() {
     ]);
     assert!(!o.status.success() && stderr(&o).contains("residual_share"), "{}", stderr(&o));
 }
+
+#[test]
+fn more_edited_ids_than_max_ids_are_refused() {
+    // The sample's edited objects are the sphere and the torus.
+    let dir = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/data/sample");
+    let (p, m, c) = (format!("{dir}/passes.exr"), format!("{dir}/bumped.exr"), format!("{dir}/camera.json"));
+    let out = tmp("max-ids").join("out.exr");
+    let o = run(&["recomposite", &p, "--modified", &m, "--camera", &c, "-o", s(&out), "--max-ids", "1"]);
+    assert_eq!(o.status.code(), Some(1), "{}", stderr(&o));
+    assert!(stderr(&o).contains("2 ids to reconstruct") && stderr(&o).contains("limit of 1"), "{}", stderr(&o));
+    assert!(!out.exists(), "an output was written");
+    ok(&["recomposite", &p, "--modified", &m, "--camera", &c, "-o", s(&out), "--max-ids", "2"]);
+}

@@ -234,6 +234,8 @@ impl ShapecompReconstructOptions {
                 r
             }),
             beauty_balance: self.beauty_balance != 0,
+            // Not a field of this version of the struct: the library's default.
+            max_objects: crate::core::reconstruct::DEFAULT_MAX_OBJECTS,
         })
     }
 }
@@ -300,7 +302,10 @@ pub unsafe extern "C" fn shapecomp_reconstruct_options_default(
 /// `modified_normal` (same space, size and ≥ 3 channels as `normal`) is needed with
 /// `SHAPECOMP_IDS_EDITED` to find the edited ids, and validated if given otherwise; NULL or
 /// an all-zero descriptor means absent. `options` NULL means the defaults. Ids with no
-/// usable pixel are left out of the handle (their pixels recomposite as rendered).
+/// usable pixel are left out of the handle (their pixels recomposite as rendered). A frame
+/// with more than 10,000 selected ids is refused before any fit
+/// (`SHAPECOMP_STATUS_INVALID_PARAMETER`, the message naming the count); select fewer with
+/// `SHAPECOMP_IDS_LIST`.
 ///
 /// # Safety
 /// `frame` must point to a readable `ShapecompFrame` whose image descriptors describe

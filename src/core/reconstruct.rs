@@ -48,7 +48,14 @@ pub struct ReconstructOptions {
     /// Fit the passes balanced to the beauty ([`super::balance`]): the denoiser's correction
     /// of a denoised beauty, shared out over the noisy passes. Default on.
     pub beauty_balance: bool,
+    /// Most ids one reconstruction takes on (default [`DEFAULT_MAX_OBJECTS`]): a frame with
+    /// more selected ids is refused before any fit, with the count, so that a damaged id pass
+    /// (every pixel its own id) fails at once instead of fitting for minutes.
+    pub max_objects: usize,
 }
+
+/// Default of [`ReconstructOptions::max_objects`]: 10,000 ids.
+pub const DEFAULT_MAX_OBJECTS: usize = 10_000;
 
 impl Default for ReconstructOptions {
     fn default() -> Self {
@@ -58,6 +65,7 @@ impl Default for ReconstructOptions {
             min_fit_normal_length: 0.9,
             reflection: Some(ReflectionOptions::default()),
             beauty_balance: true,
+            max_objects: DEFAULT_MAX_OBJECTS,
         }
     }
 }
@@ -332,6 +340,15 @@ pub fn reconstruct(
     let mut report =
         ReconstructReport { masks, beauty_balance: balanced.as_ref().map(|b| b.report.clone()), ..Default::default() };
     let total = objects.len();
+    if total > opts.max_objects {
+        return Err(Error::invalid_parameter(
+            "max_objects",
+            format!(
+                "the frame has {total} ids to reconstruct, more than the limit of {} (select ids, or raise the limit)",
+                opts.max_objects
+            ),
+        ));
+    }
     let mut envs = Vec::with_capacity(total);
     // Objects go by batches of one per thread, each object's reconstruction in parallel
     // itself: the serial stretches of one (its reflection map's faces are filled one per
@@ -531,6 +548,28 @@ mod tests {
         assert_eq!(coverage_regularization_gain(c_sphere), 1.0);
         assert!(coverage_regularization_gain(c_plane) > 500.0);
         assert!(coverage_regularization_gain(0.0).is_finite());
+    }
+
+    #[test]
+    fn more_ids_than_the_limit_are_refused_before_any_fit() {
+        // Every pixel its own id, as a damaged id pass decodes.
+        let (w, h) = (16, 8);
+        let normal = Image { data: [0.0, 0.0, 1.0].repeat(w * h), width: w, height: h, channels: 3 };
+        let id = Image { data: (0..w * h).map(|i| i as f32).collect(), width: w, height: h, channels: 1 };
+        let (beauty, shading) = (Image::filled(w, h, 3, 0.5), Image::filled(w, h, 3, 0.5));
+        let mut frame = FrameInputs::new(
+            beauty.view(),
+            ShadingInput::Total { shading: shading.view(), color: None },
+            normal.view(),
+        );
+        frame.id = Some(id.view());
+        let opts =
+            ReconstructOptions { ids: IdSelection::All, reflection: None, max_objects: 100, ..Default::default() };
+        let e = reconstruct(&frame, None, &opts, &mut |_, _| {}).unwrap_err().to_string();
+        assert!(e.contains("128 ids") && e.contains("limit of 100"), "{e}");
+        let opts = ReconstructOptions { max_objects: 128, ..opts };
+        let (envs, _) = reconstruct(&frame, None, &opts, &mut |_, _| {}).unwrap();
+        assert_eq!(envs.ids().len(), 128);
     }
 
     #[test]

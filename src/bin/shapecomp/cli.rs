@@ -154,6 +154,10 @@ pub struct FitArgs {
     /// reflection): a denoised beauty's correction shared out over noisy passes).
     #[arg(long)]
     pub no_beauty_balance: bool,
+    /// Most ids one frame's reconstruction takes on; a frame with more selected ids is
+    /// refused before any fit (default 10000).
+    #[arg(long, value_name = "N")]
+    pub max_ids: Option<usize>,
     /// Do not reconstruct reflection environments (the reflection term stays as rendered).
     #[arg(long)]
     pub no_reflection: bool,

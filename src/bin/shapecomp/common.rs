@@ -153,6 +153,7 @@ impl FitArgs {
             ids,
             reflection,
             beauty_balance: !self.no_beauty_balance,
+            max_objects: self.max_ids.unwrap_or(shapecomp::core::reconstruct::DEFAULT_MAX_OBJECTS),
             ..ReconstructOptions::default()
         })
     }
