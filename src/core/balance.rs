@@ -33,6 +33,11 @@ pub const BALANCE_RANGE: (f32, f32) = (0.5, 2.0);
 /// Largest relative departure of an id's mean balance from 1 at which it is still applied.
 pub const BALANCE_GATE: f64 = 0.1;
 
+/// Largest |log2 b| that counts as no correction: 2^-8, a 0.27 % ratio, above what storing
+/// the beauty and the passes as half floats (2^-11 relative rounding each) leaves between a
+/// beauty that is the passes' sum and that sum.
+pub const NEGLIGIBLE_BALANCE: f32 = 1.0 / 256.0;
+
 /// Which ids were balanced.
 #[derive(Debug, Clone, PartialEq, Default)]
 pub struct BalanceReport {
@@ -46,7 +51,9 @@ pub struct BalanceReport {
 /// The frame's diffuse and reflection passes (their shading or light buffer, RGB) with the
 /// balance applied on the ids that pass the gate.
 pub struct BalancedPasses {
-    diffuse: Image,
+    /// The balanced buffers; `None` where no pixel's balance departs from 1 by more than
+    /// [`NEGLIGIBLE_BALANCE`] (a beauty that is the passes' sum): then nothing is copied.
+    diffuse: Option<Image>,
     reflection: Option<Image>,
     pub report: BalanceReport,
 }
@@ -88,13 +95,13 @@ impl BalancedPasses {
     pub fn new(frame: &FrameInputs) -> Result<BalancedPasses> {
         frame.validate()?;
         let (w, h) = (frame.width(), frame.height());
-        // Per row, per id: the sum of the pixels' mean log2 b and their count; merged in row
-        // order, so the sums do not depend on the thread count.
-        let rows: Vec<BTreeMap<u32, (f64, u64)>> = (0..h)
+        // Per row, per id: the sum of the pixels' mean log2 b, their count and the largest
+        // |log2 b|; merged in row order, so the sums do not depend on the thread count.
+        let rows: Vec<BTreeMap<u32, (f64, u64, f32)>> = (0..h)
             .into_par_iter()
             .map(|y| {
                 let (beauty, ids) = (Channels::of(&frame.beauty, y), frame.id_row(y));
-                let mut acc: BTreeMap<u32, (f64, u64)> = BTreeMap::new();
+                let mut acc: BTreeMap<u32, (f64, u64, f32)> = BTreeMap::new();
                 for x in 0..w {
                     let Some(id) = ids.at(x) else { continue };
                     let (b, known) = pixel_balance(&beauty, frame, y, x);
@@ -102,29 +109,34 @@ impl BalancedPasses {
                         continue;
                     }
                     let e = acc.entry(id.to_bits()).or_default();
-                    e.0 += f64::from(b.x.log2() + b.y.log2() + b.z.log2()) / 3.0;
+                    let l = Vec3::new(b.x.log2(), b.y.log2(), b.z.log2());
+                    e.0 += f64::from(l.x + l.y + l.z) / 3.0;
                     e.1 += 1;
+                    e.2 = e.2.max(l.abs().max_element());
                 }
                 acc
             })
             .collect();
-        let mut stats: BTreeMap<u32, (f64, u64)> = BTreeMap::new();
+        let mut stats: BTreeMap<u32, (f64, u64, f32)> = BTreeMap::new();
         for row in rows {
-            for (k, (s, n)) in row {
+            for (k, (s, n, m)) in row {
                 let e = stats.entry(k).or_default();
                 e.0 += s;
                 e.1 += n;
+                e.2 = e.2.max(m);
             }
         }
         let gate = (1.0 + BALANCE_GATE).log2();
         let mut report = BalanceReport::default();
         // The balanced ids and the factor that divides b by its geometric mean.
         let mut balanced: BTreeMap<u32, f32> = BTreeMap::new();
-        for (&k, &(s, n)) in &stats {
+        let mut any_correction = false;
+        for (&k, &(s, n, largest)) in &stats {
             let mean = s / n as f64;
             if mean.abs() <= gate {
                 balanced.insert(k, (-mean).exp2() as f32);
                 report.balanced.push(f32::from_bits(k));
+                any_correction |= largest > NEGLIGIBLE_BALANCE;
             } else {
                 report.unbalanced.push((f32::from_bits(k), mean.exp2()));
             }
@@ -144,7 +156,10 @@ impl BalancedPasses {
             });
             out
         };
-        let diffuse = scaled(first_buffer(&frame.diffuse));
+        if !any_correction {
+            return Ok(BalancedPasses { diffuse: None, reflection: None, report });
+        }
+        let diffuse = Some(scaled(first_buffer(&frame.diffuse)));
         let reflection = frame.reflection.as_ref().map(|r| scaled(first_buffer(r)));
         Ok(BalancedPasses { diffuse, reflection, report })
     }
@@ -157,7 +172,9 @@ impl BalancedPasses {
             ShadingInput::Split { color, .. } => ShadingInput::Split { light: image.view(), color },
         };
         let mut f = *frame;
-        f.diffuse = replace(&frame.diffuse, &self.diffuse);
+        if let Some(image) = &self.diffuse {
+            f.diffuse = replace(&frame.diffuse, image);
+        }
         if let (Some(r), Some(image)) = (&frame.reflection, &self.reflection) {
             f.reflection = Some(replace(r, image));
         }
@@ -253,6 +270,17 @@ mod tests {
     }
 
     #[test]
+    fn a_beauty_that_is_the_passes_sum_copies_nothing() {
+        let (b, d, r, n, ids) = buffers(1.0, 1.0);
+        let f = frame(&b, &d, &r, &n, &ids);
+        let bal = BalancedPasses::new(&f).unwrap();
+        assert_eq!(bal.report.balanced, vec![1.0, 2.0]);
+        assert!(bal.diffuse.is_none() && bal.reflection.is_none());
+        let g = bal.apply(&f);
+        assert!(g.diffuse.total_at(3, 2) == f.diffuse.total_at(3, 2));
+    }
+
+    #[test]
     fn the_ratio_is_clamped_and_unknown_channels_stay() {
         assert_eq!(channel_ratio(10.0, 1.0), Some(BALANCE_RANGE.1));
         assert_eq!(channel_ratio(0.1, 1.0), Some(BALANCE_RANGE.0));
@@ -270,12 +298,8 @@ mod tests {
             .map(|&t| {
                 let pool = rayon::ThreadPoolBuilder::new().num_threads(t).build().unwrap();
                 let bal = pool.install(|| BalancedPasses::new(&f).unwrap());
-                bal.diffuse
-                    .data
-                    .iter()
-                    .chain(bal.reflection.as_ref().unwrap().data.iter())
-                    .map(|v| v.to_bits())
-                    .collect()
+                let (d, r) = (bal.diffuse.as_ref().unwrap(), bal.reflection.as_ref().unwrap());
+                d.data.iter().chain(r.data.iter()).map(|v| v.to_bits()).collect()
             })
             .collect();
         assert_eq!(runs[0], runs[1]);
