@@ -792,15 +792,13 @@ impl Lanes {
                 | ReflectionOcclusion::ResidualVisible => {
                     let blend = c_r;
                     self.blend_r[k] = blend > 0.0;
-                    let visible =
-                        if occlusion == ReflectionOcclusion::ResidualVisible { self.refl_occ[k] } else { 1.0 };
                     for c in 0..3 {
                         let (r0, spec) = (self.r0[c][k], self.spec[c][k]);
                         let looked_up = spec * self.r_env_rendered[c][k];
-                        let visible = if occlusion == ReflectionOcclusion::ResidualFit {
-                            reflection_fit_visibility(r0, looked_up)
-                        } else {
-                            visible
+                        let visible = match occlusion {
+                            ReflectionOcclusion::ResidualFit => reflection_fit_visibility(r0, looked_up),
+                            ReflectionOcclusion::ResidualVisible => self.refl_occ[k],
+                            _ => 1.0,
                         };
                         let change = visible * (spec * (self.r_env[c][k] - self.r_env_rendered[c][k]));
                         let dropped = drop_share * (r0 - looked_up);
