@@ -306,7 +306,10 @@ fn reconstruct_and_recomposite_reproduce_the_analytic_edit() {
     let d = tmp("roundtrip");
     let (p, b) = scene_files(&d, Naming::Prefixed);
     let env = d.join("env.exr");
-    let o = ok(&["reconstruct", s(&p), "--modified", s(&b), "-o", s(&env)]);
+    // The object has fewer pixels than the default threshold of a reflection map.
+    let out = stdout(&ok(&["reconstruct", s(&p), "--modified", s(&b), "-o", s(&env)]));
+    assert!(out.contains("reflection: unchanged (too small for a map:"), "{out}");
+    let o = ok(&["reconstruct", s(&p), "--modified", s(&b), "--min-reflection-pixels", "0", "-o", s(&env)]);
     let out = stdout(&o);
     assert!(out.contains("id 1:") && !out.contains("id 2:"), "only the edited id is reconstructed:\n{out}");
     // The gloss of this scene is uniform: its reflection map is reconstructed (and flat).
@@ -362,7 +365,7 @@ fn reconstruct_and_recomposite_reproduce_the_analytic_edit() {
 
     // Without --environments the edited ids are reconstructed on the fly: same bytes.
     let out2 = d.join("out2.exr");
-    ok(&["recomposite", s(&p), "--modified", s(&b), "-o", s(&out2)]);
+    ok(&["recomposite", s(&p), "--modified", s(&b), "--min-reflection-pixels", "0", "-o", s(&out2)]);
     assert!(same_pixels(&read_rgba(&out2), &result));
 }
 

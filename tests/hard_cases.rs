@@ -32,6 +32,7 @@ use shapecomp::core::recomposite::{
     recomposite, IdFallback, RecompositeParams, RecompositeReport, ReflectionOcclusion,
 };
 use shapecomp::core::reconstruct::{reconstruct, ObjectReport, ReconstructOptions, ReconstructReport};
+use shapecomp::core::reflection::environment::NoReflection;
 use shapecomp::core::sh;
 
 // ------------------------------------------------------------------------------------------
@@ -593,16 +594,26 @@ fn tiny_object() {
     let spec = one_sphere(40, 1.0 / 7.0, Sphere::new(ID, DVec3::new(0.3, -0.2, -3.0), 1.0));
     let r = spec.render(&emboss(0.7));
     assert!(r.pixels_of(ID) < 200, "{} px", r.pixels_of(ID));
+    // By default an object this small gets no reflection map (MIN_REFLECTION_PIXELS): its
+    // reflection stays as rendered and only the diffuse term is reshaded. Measured: mean
+    // 0.93×, p95 0.89× doing nothing.
     let o = run("tiny object", &r);
     let obj = o.object(ID);
     assert!(obj.stats.pixels < obj.pixels, "edge pixels were fitted");
     assert!(obj.stats.max_violation.is_finite() && obj.stats.max_violation < 1e-3);
-    // Small enough that the smallest map is used and some reflected directions fall back.
+    assert!(matches!(obj.reflection, Err(NoReflection::TooFewPixels { pixels }) if pixels == obj.stats.pixels));
+    assert_eq!(o.fallback(ID).reflection_reshaded, 0);
+    assert_error("tiny object", &o, 1.0, 1.0);
+    // With the threshold off, the smallest map (64) is built and some reflected directions
+    // fall back. Measured: mean 0.51×, p95 0.91× doing nothing; 86 of 135 reshaded pixels
+    // fall back (partly) to R0. Ill-constrained (polygons 10–40° wide): asserted no worse
+    // at p95, better by a quarter on the mean. This analytic mirror is the best case for a
+    // map; on a real render of a ~700-pixel object the map lost (see MIN_REFLECTION_PIXELS).
+    let mut opts = ReconstructOptions::default();
+    opts.reflection.as_mut().unwrap().min_pixels = Some(0);
+    let o = run_fitted("tiny object, maps for any size", &r, &opts, &RecompositeParams::default());
     assert!(o.fallback(ID).reflection_fallback > 0);
-    // Measured: mean 0.48×, p95 0.91× doing nothing; 86 of 135 reshaded pixels fall back
-    // (partly) to R0. Ill-constrained (polygons 10–40° wide): asserted no worse at p95,
-    // better by a quarter on the mean.
-    assert_error("tiny object", &o, 0.75, 1.0);
+    assert_error("tiny object, maps for any size", &o, 0.75, 1.0);
 }
 
 fn near_flat_scene(specular: f64) -> SceneSpec {

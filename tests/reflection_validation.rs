@@ -250,8 +250,10 @@ fn a_small_patch_leaves_most_of_the_map_a_hole_yet_finite_and_smooth() {
 /// Error of recompositing an edit against its analytic image, next to leaving it out
 /// (mean and 95th percentile over every edited pixel), and the fallback counts.
 fn no_worse_than_unedited(name: &str, s: &Scene, modified: &Image) -> (ReshadeError, RecompositeReport) {
-    let (envs, _) =
-        reconstruct(&s.frame(true), Some(&modified.view()), &ReconstructOptions::default(), &mut |_, _| {}).unwrap();
+    // Maps for objects of any size: these cases test the map's confidence falloff.
+    let mut opts = ReconstructOptions::default();
+    opts.reflection.as_mut().unwrap().min_pixels = Some(0);
+    let (envs, _) = reconstruct(&s.frame(true), Some(&modified.view()), &opts, &mut |_, _| {}).unwrap();
     let env = envs.get(ID).expect("the edited id is reconstructed");
     let (out, report) = recomposited(s, true, modified, &envs);
     assert!(out.data.iter().all(|v| v.is_finite()), "{name}: non-finite output");

@@ -64,6 +64,9 @@ impl ObjectEnvironment {
             (None, Some(NoReflection::NoCoverage)) => {
                 "reflection: unchanged (no usable pixels: occluded, silhouette or too small)".into()
             }
+            (None, Some(NoReflection::TooFewPixels { pixels })) => {
+                format!("reflection: unchanged (too small for a map: {pixels} pixels)")
+            }
         }
     }
 }

@@ -70,9 +70,27 @@ impl Default for ReconstructOptions {
     }
 }
 
-/// Texels per face of the map of distances to the fitted normals (diffuse confidence):
-/// about 3° per texel, ample for a falloff of tens of degrees.
+/// Texels per face of the map of distances to the fitted normals (diffuse confidence) of an
+/// object of at least 3,200 pixels: about 3° per texel, ample for a falloff of tens of
+/// degrees. Smaller objects get smaller maps ([`normal_distance_map_size`]).
 pub const NORMAL_DISTANCE_MAP_SIZE: usize = 64;
+
+/// Texels per face of the normal-distance map of an object with `pixels` fitted normals:
+/// the power of two nearest to `0.8·√pixels` (as [`map_size_for_footprint`] sizes the
+/// reflection maps: about a texel per distinct normal), in [16, 64]. A 96-pixel object's
+/// map is 16 texels a side (11° a texel, finer than the spread of its few normals) and
+/// takes 3 KB instead of the 37 KB of a 64-texel one: ten thousand small ids then keep
+/// their maps in 32 MB.
+///
+/// [`map_size_for_footprint`]: super::reflection::partial::map_size_for_footprint
+pub fn normal_distance_map_size(pixels: usize) -> usize {
+    let target = 0.8 * (pixels as f64).sqrt();
+    let mut size = 16;
+    while size * 2 <= NORMAL_DISTANCE_MAP_SIZE && (size * 2) as f64 <= target * std::f64::consts::SQRT_2 {
+        size *= 2;
+    }
+    size
+}
 
 /// What reconstruction did for one id.
 #[derive(Debug, Clone, PartialEq)]
@@ -420,8 +438,10 @@ fn reconstruct_object(
     env.normal_distance = Some(normal_distance_map(&s.normals)?);
     // The fit samples are not needed past this point: free them before the reflection.
     let pixels = s.pixels;
+    let s_fit_pixels = s.normals.len();
     drop(s);
     let reflection = match &opts.reflection {
+        Some(r) if s_fit_pixels < r.min_pixels() => Err(NoReflection::TooFewPixels { pixels: s_fit_pixels }),
         Some(r) => reconstruct_reflection(frame, id, r)?,
         None => Err(NoReflection::NoPass),
     };
@@ -448,9 +468,9 @@ fn reconstruct_object(
 }
 
 /// Angular distance from every direction to the nearest of `normals` (see
-/// [`NORMAL_DISTANCE_MAP_SIZE`]), ghosts up to date.
+/// [`normal_distance_map_size`]), ghosts up to date.
 pub fn normal_distance_map(normals: &[Vec3]) -> Result<SphereMap<f32>> {
-    let g = MapGeometry::new(NORMAL_DISTANCE_MAP_SIZE)?;
+    let g = MapGeometry::new(normal_distance_map_size(normals.len()))?;
     let mut known = vec![false; g.len()];
     for n in normals {
         let (face, uv) = MapGeometry::locate(*n);

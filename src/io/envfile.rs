@@ -117,6 +117,7 @@ fn no_reflection_json(n: &Option<NoReflection>) -> Value {
         Some(NoReflection::NoPass) => json!("no_pass"),
         Some(NoReflection::Negligible { share }) => json!({"negligible": float_json(*share)}),
         Some(NoReflection::NoCoverage) => json!("no_coverage"),
+        Some(NoReflection::TooFewPixels { pixels }) => json!({"too_few_pixels": pixels}),
     }
 }
 
@@ -125,6 +126,9 @@ fn parse_no_reflection(v: &Value) -> Option<Option<NoReflection>> {
         Value::Null => Some(None),
         Value::String(s) if s == "no_pass" => Some(Some(NoReflection::NoPass)),
         Value::String(s) if s == "no_coverage" => Some(Some(NoReflection::NoCoverage)),
+        Value::Object(o) if o.contains_key("too_few_pixels") => Some(Some(NoReflection::TooFewPixels {
+            pixels: o.get("too_few_pixels").and_then(Value::as_u64).and_then(|p| usize::try_from(p).ok())?,
+        })),
         Value::Object(o) => {
             Some(Some(NoReflection::Negligible { share: o.get("negligible").and_then(stat_f32).unwrap_or(f32::NAN) }))
         }

@@ -157,6 +157,8 @@ pub fn encode(envs: &Environments, map_size: usize, slots: usize) -> Result<Imag
             Some(NoReflection::NoPass) => (1.0, 0.0),
             Some(NoReflection::Negligible { share }) => (2.0, share),
             Some(NoReflection::NoCoverage) => (3.0, 0.0),
+            // The pixel count as a float: exact up to 2^24, far beyond the threshold.
+            Some(NoReflection::TooFewPixels { pixels }) => (4.0, pixels as f32),
         };
         let s = &o.stats;
         let ac = s.active_constraints.map(|a| a as f32);
@@ -320,7 +322,8 @@ pub fn decode(v: &ImageView) -> Result<Environments> {
             1.0 => Some(NoReflection::NoPass),
             2.0 => Some(NoReflection::Negligible { share: d(1)[1] }),
             3.0 => Some(NoReflection::NoCoverage),
-            c => return Err(malformed(format!("id {id}: no-reflection reason {c} is not 0, 1, 2 or 3"))),
+            4.0 => Some(NoReflection::TooFewPixels { pixels: d(1)[1].max(0.0) as usize }),
+            c => return Err(malformed(format!("id {id}: no-reflection reason {c} is not 0, 1, 2, 3 or 4"))),
         };
         if rs > 0 {
             let g = MapGeometry::new(rs).map_err(|e| malformed(format!("id {id}: {e}")))?;

@@ -86,7 +86,7 @@ FLIP_RATIO_MEASURED = {
     "glints": 0.648,
     "mirror": 0.595,
     "roughmetal": 0.469,
-    "small": 0.795,
+    "small": 0.783,
     "sphere": 0.540,
     "suzanne": 0.636,
     "tabletop": 0.483,

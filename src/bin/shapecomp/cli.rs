@@ -172,6 +172,10 @@ pub struct FitArgs {
     /// below this, in [0, 1] (default: the library's; 0 keeps them all).
     #[arg(long, value_name = "ALPHA")]
     pub min_reflection_visibility: Option<f32>,
+    /// Objects with fewer pixels than this get no reflection map: their reflection stays
+    /// as rendered (default 1024; 0 gives every object a map).
+    #[arg(long, value_name = "N")]
+    pub min_reflection_pixels: Option<usize>,
 }
 
 #[derive(Debug, Args)]

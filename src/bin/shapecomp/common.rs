@@ -146,6 +146,7 @@ impl FitArgs {
             if let Some(v) = self.min_reflection_visibility {
                 r.partial.min_reflection_visibility = v;
             }
+            r.min_pixels = self.min_reflection_pixels;
             r
         });
         Ok(ReconstructOptions {

@@ -94,6 +94,9 @@ pub fn reconstruction(out: &mut String, r: &ReconstructReport) {
             Err(NoReflection::NoCoverage) => {
                 writeln!(out, "    reflection: unchanged (no usable pixels: occluded, silhouette or too small)")
             }
+            Err(NoReflection::TooFewPixels { pixels }) => {
+                writeln!(out, "    reflection: unchanged (too small for a map: {pixels} pixels)")
+            }
         };
     }
     if !r.skipped_ids.is_empty() {

@@ -17,10 +17,20 @@
 //! that propagation continues across the seam. Rounds repeat until nothing changes (two or
 //! three on usual masks; at most [`MAX_ROUNDS`]). Each pass is sequential within its face,
 //! so the result does not depend on the thread count.
+//!
+//! With few known texels (at most [`EXACT_SEEDS`], as a small object's normals give) every
+//! texel's nearest is found by trying them all instead: exact, and cheaper than the passes.
+//! The texel directions and the seam lookups of a geometry are built once and shared.
 
-use super::map::{Face, MapGeometry, SphereMap};
+use super::map::{shared_by_geometry, Face, MapGeometry, SphereMap};
 use glam::Vec3;
 use rayon::prelude::*;
+use std::sync::{Arc, Mutex};
+
+/// Known texels up to which [`distance_to_known`] compares every texel with every known one
+/// (exact) rather than propagating: below about this many, one comparison per pair costs
+/// less than the rounds of passes (`cargo bench --bench ids`).
+pub const EXACT_SEEDS: usize = 64;
 
 /// Upper bound on propagation rounds (each a forward and a backward pass plus a seam
 /// exchange); the loop stops as soon as a round changes nothing.
@@ -36,48 +46,86 @@ const NO_SEED: u32 = u32::MAX;
 pub fn distance_to_known(geometry: &MapGeometry, known: &[bool]) -> SphereMap<f32> {
     let g = *geometry;
     let n = g.face_len();
+    let grid = DistanceGrid::shared(&g);
     // The known texels' directions, in texel order; seed[p]: the index there of the nearest
     // known texel found so far (NO_SEED: none); best[p]: the cosine between p's direction
     // and its seed's. An index, not the direction, so that the passes move a third of the
     // bytes and compare seeds as integers.
-    let directions: Vec<Option<Vec3>> = (0..g.len())
-        .into_par_iter()
-        .map(|p| {
-            let (face, i, j) = g.texel(p);
-            (known.get(p) == Some(&true) && g.is_owned(i, j)).then(|| g.texel_direction(face, i, j))
-        })
-        .collect();
     let mut seeds = Vec::new();
     let mut seed = vec![NO_SEED; g.len()];
     let mut best = vec![-2.0f32; g.len()];
-    for (p, d) in directions.iter().enumerate() {
-        if let Some(d) = d {
+    for (p, k) in known.iter().enumerate().take(g.len()) {
+        if *k && grid.owned[p] {
             seed[p] = seeds.len() as u32;
-            seeds.push(*d);
+            seeds.push(grid.directions[p]);
             best[p] = 1.0;
         }
     }
     if seeds.is_empty() {
         return SphereMap::from_texels(g, vec![std::f32::consts::PI; g.len()]).expect("one value per texel");
     }
-    let ghosts = ghost_lookups(&g);
-    for _ in 0..MAX_ROUNDS {
-        let (sf, sb) = seed.split_at_mut(n);
-        let (bf, bb) = best.split_at_mut(n);
-        let (cf, cb) =
-            rayon::join(|| propagate(&g, Face::Front, &seeds, sf, bf), || propagate(&g, Face::Back, &seeds, sb, bb));
-        let exchanged = exchange(&ghosts, &seeds, &mut seed, &mut best);
-        if !(cf || cb || exchanged) {
-            break;
+    let texels = if seeds.len() <= EXACT_SEEDS {
+        // A known texel is its own nearest, at 0 (its cosine to itself may round below 1).
+        (grid.directions.iter().zip(&best))
+            .map(|(d, &b)| {
+                if b >= 1.0 {
+                    0.0
+                } else {
+                    seeds.iter().fold(-1.0f32, |c, s| c.max(d.dot(*s))).clamp(-1.0, 1.0).acos()
+                }
+            })
+            .collect()
+    } else {
+        for _ in 0..MAX_ROUNDS {
+            let (sf, sb) = seed.split_at_mut(n);
+            let (bf, bb) = best.split_at_mut(n);
+            let (df, db) = grid.directions.split_at(n);
+            let (cf, cb) = rayon::join(|| propagate(&g, df, &seeds, sf, bf), || propagate(&g, db, &seeds, sb, bb));
+            let exchanged = exchange(&grid.ghosts, &seeds, &mut seed, &mut best);
+            if !(cf || cb || exchanged) {
+                break;
+            }
         }
-    }
-    let texels = best.par_iter().map(|&c| c.clamp(-1.0, 1.0).acos()).collect();
+        best.par_iter().map(|&c| c.clamp(-1.0, 1.0).acos()).collect()
+    };
     SphereMap::from_texels(g, texels).expect("one value per texel")
+}
+
+/// What [`distance_to_known`] needs of a geometry besides the mask, built once per size.
+struct DistanceGrid {
+    geometry: MapGeometry,
+    /// Every texel's direction (ghosts included), in texel order.
+    directions: Vec<Vec3>,
+    /// Whether each texel is owned (only owned texels can be known).
+    owned: Vec<bool>,
+    ghosts: Vec<GhostLookup>,
+}
+
+impl DistanceGrid {
+    fn shared(g: &MapGeometry) -> Arc<DistanceGrid> {
+        static CACHE: Mutex<Vec<Arc<DistanceGrid>>> = Mutex::new(Vec::new());
+        shared_by_geometry(
+            &CACHE,
+            4,
+            g,
+            |d| d.geometry,
+            || {
+                let texels: Vec<(Face, usize, usize)> = (0..g.len()).map(|p| g.texel(p)).collect();
+                DistanceGrid {
+                    geometry: *g,
+                    directions: texels.par_iter().map(|&(f, i, j)| g.texel_direction(f, i, j)).collect(),
+                    owned: texels.iter().map(|&(_, i, j)| g.is_owned(i, j)).collect(),
+                    ghosts: ghost_lookups(g),
+                }
+            },
+        )
+    }
 }
 
 /// A forward and a backward raster pass over one face (`seed` and `best` are the face's);
 /// whether any texel improved.
-fn propagate(g: &MapGeometry, face: Face, seeds: &[Vec3], seed: &mut [u32], best: &mut [f32]) -> bool {
+/// `directions` are the face's texel directions.
+fn propagate(g: &MapGeometry, directions: &[Vec3], seeds: &[Vec3], seed: &mut [u32], best: &mut [f32]) -> bool {
     let s = g.size() as isize;
     let mut changed = false;
     let mut visit = |i: isize, j: isize, offsets: &[(isize, isize)]| {
@@ -87,7 +135,6 @@ fn propagate(g: &MapGeometry, face: Face, seeds: &[Vec3], seed: &mut [u32], best
         if best[p] >= 1.0 {
             return;
         }
-        let mut d: Option<Vec3> = None;
         for &(di, dj) in offsets {
             let (ni, nj) = (i + di, j + dj);
             if ni < 0 || nj < 0 || ni >= s || nj >= s {
@@ -98,8 +145,7 @@ fn propagate(g: &MapGeometry, face: Face, seeds: &[Vec3], seed: &mut [u32], best
             if candidate == NO_SEED || candidate == seed[p] {
                 continue;
             }
-            let dir = *d.get_or_insert_with(|| g.texel_direction(face, i as usize, j as usize));
-            let c = dir.dot(seeds[candidate as usize]);
+            let c = directions[p].dot(seeds[candidate as usize]);
             if c > best[p] {
                 best[p] = c;
                 seed[p] = candidate;
@@ -188,6 +234,41 @@ mod tests {
                 g.is_owned(i, j) && g.texel_direction(f, i, j).dot(axis) >= cos_cap
             })
             .collect()
+    }
+
+    #[test]
+    fn few_known_texels_give_the_exact_angle_and_many_come_close() {
+        // Known texels on a ring of directions; the truth is the angle to the nearest.
+        let g = MapGeometry::new(64).unwrap();
+        for count in [1usize, 5, EXACT_SEEDS, 4 * EXACT_SEEDS] {
+            let mut known = vec![false; g.len()];
+            let mut seeds = Vec::new();
+            for k in 0..count {
+                let a = k as f32 * 2.399; // golden angle: spread, not aligned with texels
+                let d = Vec3::new(a.cos() * 0.8, a.sin() * 0.8, 0.6 * (k as f32 * 0.7).cos()).normalize();
+                let (face, uv) = MapGeometry::locate(d);
+                let t = g.texel_coords(uv);
+                let (i, j) = (t.x.round() as usize, t.y.round() as usize);
+                if g.is_owned(i, j) && !known[g.index(face, i, j)] {
+                    known[g.index(face, i, j)] = true;
+                    seeds.push(g.texel_direction(face, i, j));
+                }
+            }
+            let d = distance_to_known(&g, &known);
+            let mut worst = 0.0f32;
+            for p in 0..g.len() {
+                let (f, i, j) = g.texel(p);
+                let dir = g.texel_direction(f, i, j);
+                let truth = if known[p] { 0.0 } else { seeds.iter().fold(-1.0f32, |c, s| c.max(dir.dot(*s))).acos() };
+                let err = (d.texels()[p] - truth).abs() / g.texel_angle(i.min(g.size() - 1), j.min(g.size() - 1));
+                worst = worst.max(err);
+            }
+            if seeds.len() <= EXACT_SEEDS {
+                assert!(worst < 1e-3, "{} seeds: worst {worst} texel angles", seeds.len());
+            } else {
+                assert!(worst < 3.0, "{} seeds: worst {worst} texel angles", seeds.len());
+            }
+        }
     }
 
     #[test]

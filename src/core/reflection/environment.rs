@@ -26,7 +26,19 @@ pub struct ReflectionOptions {
     /// (Σ R0 / Σ (D0 + R0), luminance, over its pixels) gets no reflection map: its R~ is R0.
     /// Default 0.002 (see [`NEGLIGIBLE_REFLECTION_SHARE`]).
     pub negligible_share: Option<f32>,
+    /// An object with fewer pixels of valid normal than this gets no reflection map from
+    /// [`crate::core::reconstruct::reconstruct`]: its R~ is R0. `None`: the default
+    /// [`MIN_REFLECTION_PIXELS`].
+    pub min_pixels: Option<usize>,
 }
+
+/// Default of [`ReflectionOptions::min_pixels`]: 1,024 pixels. A smaller object's normals
+/// cover too few directions for a map to tell its environment apart from the hole filling:
+/// on the ground-truth scene of a ~700-pixel Suzanne, the reshaded edit with its 64-texel
+/// map is further from the re-render (FLIP 0.794× doing nothing) than the same edit with
+/// the reflection left as rendered (0.780×). Skipping such maps is also what lets a frame
+/// of thousands of small ids reconstruct in seconds.
+pub const MIN_REFLECTION_PIXELS: usize = 1024;
 
 /// Default share of an object's shading below which its reflection is not modelled: 0.2 %,
 /// under the 8-bit quantization step of a mid-grey pixel.
@@ -48,6 +60,10 @@ impl ReflectionOptions {
             }
         }
         Ok(())
+    }
+
+    pub fn min_pixels(&self) -> usize {
+        self.min_pixels.unwrap_or(MIN_REFLECTION_PIXELS)
     }
 
     pub fn negligible_share(&self) -> f32 {
@@ -170,6 +186,8 @@ pub enum NoReflection {
     /// No polygon survived (every corner occluded, silhouette or edge, or fewer than 2×2
     /// usable pixels).
     NoCoverage,
+    /// The object has fewer pixels than [`ReflectionOptions::min_pixels`].
+    TooFewPixels { pixels: usize },
 }
 
 /// Reconstructs the reflection environment of the pixels of `id`. `Ok(Err(reason))` when

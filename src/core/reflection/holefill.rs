@@ -67,7 +67,7 @@
 //! rows of one colour, which read only the other colour) does not change what any update
 //! reads, so the result does not depend on the number of threads.
 
-use super::map::{Face, GhostTable, MapGeometry, SphereMap, Texel, MARGIN, MIN_SIZE};
+use super::map::{shared_by_geometry, Face, GhostTable, MapGeometry, SphereMap, Texel, MARGIN, MIN_SIZE};
 use crate::core::error::{Error, Result};
 use glam::{Vec2, Vec3};
 use rayon::prelude::*;
@@ -317,20 +317,7 @@ impl HoleFiller {
     /// A filler for `geometry` from a small process-wide cache of recent sizes.
     pub fn shared(geometry: &MapGeometry) -> Arc<HoleFiller> {
         static CACHE: Mutex<Vec<Arc<HoleFiller>>> = Mutex::new(Vec::new());
-        const KEEP: usize = 4;
-        if let Ok(cache) = CACHE.lock() {
-            if let Some(f) = cache.iter().find(|f| f.geometry() == geometry) {
-                return f.clone();
-            }
-        }
-        let filler = Arc::new(HoleFiller::new(geometry));
-        if let Ok(mut cache) = CACHE.lock() {
-            if cache.len() >= KEEP {
-                cache.remove(0);
-            }
-            cache.push(filler.clone());
-        }
-        filler
+        shared_by_geometry(&CACHE, 4, geometry, |f| *f.geometry(), || HoleFiller::new(geometry))
     }
 
     /// The geometry of the maps this filler fills.

@@ -34,6 +34,34 @@
 use crate::core::error::{Error, Result};
 use glam::{Vec2, Vec3};
 use std::ops::{Add, Mul};
+use std::sync::{Arc, Mutex};
+
+/// A value built once per map geometry (a ghost table, a hole-filling pyramid, a texel
+/// direction table), kept in `cache` for the `keep` geometries used last. A frame of
+/// thousands of small objects builds each of its tables once instead of once per object;
+/// building one never holds the lock, so threads that miss at once may each build it (the
+/// same value), and a poisoned lock only costs the caching.
+pub fn shared_by_geometry<T>(
+    cache: &Mutex<Vec<Arc<T>>>,
+    keep: usize,
+    geometry: &MapGeometry,
+    geometry_of: impl Fn(&T) -> MapGeometry,
+    build: impl FnOnce() -> T,
+) -> Arc<T> {
+    if let Ok(c) = cache.lock() {
+        if let Some(v) = c.iter().find(|v| geometry_of(v) == *geometry) {
+            return v.clone();
+        }
+    }
+    let value = Arc::new(build());
+    if let Ok(mut c) = cache.lock() {
+        if c.len() >= keep {
+            c.remove(0);
+        }
+        c.push(value.clone());
+    }
+    value
+}
 
 /// Texels kept outside the unit disk on each side of a face, so that bilinear lookups and
 /// five-point stencils at the seam stay inside the face.
@@ -367,7 +395,7 @@ impl<T: Texel> SphereMap<T> {
     /// Recomputes every ghost texel from the owned texels of the other face (see
     /// [`GhostTable`]); owned texels are not changed.
     pub fn update_ghosts(&mut self) {
-        let table = GhostTable::new(&self.geometry);
+        let table = GhostTable::shared(&self.geometry);
         self.update_ghosts_with(&table);
     }
 
@@ -401,6 +429,12 @@ pub struct GhostTable {
 }
 
 impl GhostTable {
+    /// The table of `g` from a small process-wide cache of recent geometries.
+    pub fn shared(g: &MapGeometry) -> Arc<GhostTable> {
+        static CACHE: Mutex<Vec<Arc<GhostTable>>> = Mutex::new(Vec::new());
+        shared_by_geometry(&CACHE, 8, g, |t| t.geometry, || GhostTable::new(g))
+    }
+
     pub fn new(g: &MapGeometry) -> GhostTable {
         let owned: Vec<bool> = (0..g.len())
             .map(|k| {
