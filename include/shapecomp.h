@@ -160,6 +160,19 @@ typedef struct ShapecompReconstructOptions {
      */
     uint32_t beauty_balance;
     /**
+     * Most ids one reconstruction takes on; a frame with more selected ids fails with
+     * `SHAPECOMP_STATUS_INVALID_PARAMETER` before any fit (a damaged id pass, every pixel
+     * its own id, fails at once instead of fitting for minutes). 0 (the default): 10,000.
+     * Added in place of the reserved field of the fourth version, which had to be 0.
+     */
+    uint32_t max_ids;
+    /**
+     * Objects with fewer pixels of valid normal than this get no reflection map (their
+     * reflection stays as rendered): default 1024, 0 gives every object a map. Added after
+     * `max_ids`: a caller whose `struct_size` ends at `max_ids` gets the default.
+     */
+    uint32_t min_reflection_pixels;
+    /**
      * Must be 0 (reserved; it keeps this version's size apart from the previous one's).
      */
     uint32_t reserved;

@@ -190,7 +190,7 @@ fn struct_sizes_are_fixed() {
     assert_eq!(size_of::<ShapecompMutImage>(), 32);
     assert_eq!(size_of::<ShapecompCamera>(), 160);
     assert_eq!(size_of::<ShapecompFrame>(), 376);
-    assert_eq!(size_of::<ShapecompReconstructOptions>(), 88);
+    assert_eq!(size_of::<ShapecompReconstructOptions>(), 96);
     assert_eq!(size_of::<ShapecompObjectInfo>(), 56);
     assert_eq!(size_of::<ShapecompRecompositeParams>(), 36);
     assert_eq!(RECOMPOSITE_PARAMS_V1_SIZE, 24);

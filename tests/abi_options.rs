@@ -192,7 +192,8 @@ fn defaults() -> ShapecompReconstructOptions {
 #[test]
 #[cfg(target_pointer_width = "64")]
 fn sizes_of_every_version() {
-    assert_eq!(size_of::<ShapecompReconstructOptions>(), 88);
+    assert_eq!(size_of::<ShapecompReconstructOptions>(), 96);
+    assert_eq!(RECONSTRUCT_OPTIONS_V4_SIZE, 88);
     assert_eq!(RECONSTRUCT_OPTIONS_V1_SIZE, 64);
     assert_eq!(RECONSTRUCT_OPTIONS_V2_SIZE, 72);
     assert_eq!(RECONSTRUCT_OPTIONS_V3_SIZE, 80);
@@ -207,7 +208,35 @@ fn defaults_are_the_library_defaults() {
     assert_eq!((o.eta, o.seam_blur_sigma), (200.0, 1.5));
     assert_eq!(o.min_reflection_visibility, r.partial.min_reflection_visibility);
     assert_eq!(o.diffuse_fit, SHAPECOMP_DIFFUSE_FIT_LEAST_SQUARES);
-    assert_eq!((o.beauty_balance, o.reserved), (1, 0));
+    assert_eq!((o.beauty_balance, o.max_ids, o.reserved), (1, 0, 0));
+    assert_eq!(o.min_reflection_pixels as usize, r.min_pixels());
+}
+
+#[test]
+fn min_reflection_pixels_and_max_ids_reach_the_library() {
+    // The 64×64 object has 4,096 pixels: a threshold above that leaves it without a map.
+    let s = Scene::new();
+    let mut o = defaults();
+    o.min_reflection_pixels = 5000;
+    let frame = s.abi_frame();
+    let modified = img(&s.modified, 3);
+    let mut envs = std::ptr::null_mut();
+    assert_eq!(unsafe { shapecomp_reconstruct(&frame, &modified, &o, &mut envs) }, SHAPECOMP_STATUS_OK);
+    let mut n = 0;
+    assert_eq!(unsafe { shapecomp_environments_map_size(envs, 0.0, &mut n) }, SHAPECOMP_STATUS_OK);
+    assert_eq!(n, 0, "a map was built below the threshold");
+    unsafe { shapecomp_environments_free(envs) };
+    o.min_reflection_pixels = 4096;
+    assert!(s.abi(&o).is_ok(), "no map at the threshold");
+    // One id and a limit of one: fine; the fourth version's callers (reserved = 0) get
+    // the default limit.
+    let mut o = defaults();
+    o.max_ids = 1;
+    assert!(s.abi(&o).is_ok());
+    o.struct_size = RECONSTRUCT_OPTIONS_V4_SIZE as u32;
+    o.min_reflection_pixels = 5000; // past a fourth-version struct: not read
+    o.max_ids = 0;
+    assert!(s.abi(&o).is_ok());
 }
 
 #[test]
@@ -274,6 +303,20 @@ fn the_beauty_balance_reaches_the_library() {
     o.reserved = 1;
     assert_eq!(s.abi(&o).unwrap_err(), SHAPECOMP_STATUS_INVALID_PARAMETER);
     assert!(last_error_message().contains("reserved"), "{}", last_error_message());
+}
+
+#[test]
+fn the_fourth_version_of_the_struct_gets_the_defaults() {
+    let s = Scene::new();
+    let default = bits(&s.abi(&defaults()).unwrap());
+    let mut o = defaults();
+    o.struct_size = RECONSTRUCT_OPTIONS_V4_SIZE as u32;
+    o.min_reflection_pixels = 0;
+    o.reserved = 7;
+    assert_eq!(bits(&s.abi(&o).unwrap()), default);
+    // Its own fields are still read.
+    o.map_size = 16;
+    assert!(bits(&s.abi(&o).unwrap()) != default);
 }
 
 #[test]

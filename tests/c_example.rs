@@ -213,6 +213,8 @@ fn layouts() -> Vec<Layout> {
             min_reflection_visibility,
             diffuse_fit,
             beauty_balance,
+            max_ids,
+            min_reflection_pixels,
             reserved,
         }),
         layout!(ShapecompObjectInfo { id, sh_order, pixels, active_constraints, max_violation, rms_residual }),

@@ -97,6 +97,15 @@ pub struct ShapecompReconstructOptions {
     /// beauty's correction shared out over noisy passes); recompositing reads the passes as
     /// given. Zero: fit the passes as given. Added after `diffuse_fit`.
     pub beauty_balance: u32,
+    /// Most ids one reconstruction takes on; a frame with more selected ids fails with
+    /// `SHAPECOMP_STATUS_INVALID_PARAMETER` before any fit (a damaged id pass, every pixel
+    /// its own id, fails at once instead of fitting for minutes). 0 (the default): 10,000.
+    /// Added in place of the reserved field of the fourth version, which had to be 0.
+    pub max_ids: u32,
+    /// Objects with fewer pixels of valid normal than this get no reflection map (their
+    /// reflection stays as rendered): default 1024, 0 gives every object a map. Added after
+    /// `max_ids`: a caller whose `struct_size` ends at `max_ids` gets the default.
+    pub min_reflection_pixels: u32,
     /// Must be 0 (reserved; it keeps this version's size apart from the previous one's).
     pub reserved: u32,
 }
@@ -117,8 +126,13 @@ pub const RECONSTRUCT_OPTIONS_V2_SIZE: usize =
 pub const RECONSTRUCT_OPTIONS_V3_SIZE: usize = std::mem::offset_of!(ShapecompReconstructOptions, beauty_balance)
     .next_multiple_of(std::mem::align_of::<ShapecompReconstructOptions>());
 
+/// `struct_size` of the fourth version, which ended at `max_ids`, then a reserved field
+/// that had to be 0 (88 on 64-bit targets).
+pub const RECONSTRUCT_OPTIONS_V4_SIZE: usize = std::mem::offset_of!(ShapecompReconstructOptions, min_reflection_pixels)
+    .next_multiple_of(std::mem::align_of::<ShapecompReconstructOptions>());
+
 /// The older versions of [`ShapecompReconstructOptions`] still accepted.
-const RECONSTRUCT_OPTIONS_OLDER: [OlderVersion; 3] = [
+const RECONSTRUCT_OPTIONS_OLDER: [OlderVersion; 4] = [
     OlderVersion { size: RECONSTRUCT_OPTIONS_V1_SIZE, fields: std::mem::offset_of!(ShapecompReconstructOptions, eta) },
     OlderVersion {
         size: RECONSTRUCT_OPTIONS_V2_SIZE,
@@ -127,6 +141,10 @@ const RECONSTRUCT_OPTIONS_OLDER: [OlderVersion; 3] = [
     OlderVersion {
         size: RECONSTRUCT_OPTIONS_V3_SIZE,
         fields: std::mem::offset_of!(ShapecompReconstructOptions, beauty_balance),
+    },
+    OlderVersion {
+        size: RECONSTRUCT_OPTIONS_V4_SIZE,
+        fields: std::mem::offset_of!(ShapecompReconstructOptions, min_reflection_pixels),
     },
 ];
 
@@ -160,6 +178,9 @@ impl Default for ShapecompReconstructOptions {
                 DiffuseFitForm::UpperEnvelope => SHAPECOMP_DIFFUSE_FIT_UPPER_ENVELOPE,
             },
             beauty_balance: u32::from(d.beauty_balance),
+            max_ids: 0,
+            min_reflection_pixels: u32::try_from(crate::core::reflection::environment::MIN_REFLECTION_PIXELS)
+                .unwrap_or(u32::MAX),
             reserved: 0,
         }
     }
@@ -231,11 +252,14 @@ impl ShapecompReconstructOptions {
                 r.partial.eta = self.eta;
                 r.regularize.max_sigma = self.seam_blur_sigma;
                 r.partial.min_reflection_visibility = self.min_reflection_visibility;
+                r.min_pixels = Some(self.min_reflection_pixels as usize);
                 r
             }),
             beauty_balance: self.beauty_balance != 0,
-            // Not a field of this version of the struct: the library's default.
-            max_objects: crate::core::reconstruct::DEFAULT_MAX_OBJECTS,
+            max_objects: match self.max_ids {
+                0 => crate::core::reconstruct::DEFAULT_MAX_OBJECTS,
+                n => n as usize,
+            },
         })
     }
 }

@@ -74,6 +74,8 @@ class ReconstructOptions(C.Structure):
         ("min_reflection_visibility", C.c_float),
         ("diffuse_fit", C.c_uint32),
         ("beauty_balance", C.c_uint32),
+        ("max_ids", C.c_uint32),
+        ("min_reflection_pixels", C.c_uint32),
         ("reserved", C.c_uint32),
     ]
 
