@@ -13,6 +13,15 @@
 #include <stdint.h>
 
 /**
+ * Most channels a pixel an image descriptor may claim. A host may point several
+ * descriptors into one interleaved multilayer frame (a descriptor's channels are then the
+ * frame's, of which the pass reads its first 1–4), and production frames hold up to a few
+ * hundred channels; a claim beyond this is a damaged descriptor, refused before any work
+ * that would scale with it.
+ */
+#define SHAPECOMP_MAX_CHANNELS 1024
+
+/**
  * Version of the C interface declared by this header.
  */
 #define SHAPECOMP_ABI_VERSION 1
@@ -215,7 +224,8 @@ typedef struct ShapecompImage {
      */
     int64_t row_stride_bytes;
     /**
-     * Interleaved samples per pixel.
+     * Interleaved samples per pixel, 1 to 1024 (a descriptor may point into an interleaved
+     * multilayer frame; more is refused as damaged).
      */
     uint32_t channels;
     /**

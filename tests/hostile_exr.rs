@@ -78,3 +78,35 @@ fn a_compressed_file_labelled_uncompressed_is_refused() {
     let e = refused(&write("uncompressed-label", &bytes));
     assert!(e.contains("an uncompressed file") && e.contains("damaged"), "{e}");
 }
+
+#[test]
+fn a_channel_name_with_control_characters_stays_on_one_line() {
+    // The alpha channel renamed "ViewLayer.Combined.\r" and subsampled 2×: the reader's
+    // error names the channel, and the CLI prints the carriage return escaped.
+    let mut bytes = std::fs::read(SAMPLE).unwrap();
+    let name = b"ViewLayer.Combined.A\0";
+    let at = bytes.windows(name.len()).position(|w| w == name).expect("the alpha channel");
+    bytes[at + name.len() - 2] = b'\r';
+    let sampling = at + name.len() + 8;
+    bytes[sampling..sampling + 4].copy_from_slice(&2i32.to_le_bytes());
+    let path = write("control-character-name", &bytes);
+    let e = refused(&path);
+    assert!(e.contains("subsampled"), "{e}");
+    let out = Command::new(env!("CARGO_BIN_EXE_shapecomp")).arg("info").arg(&path).output().unwrap();
+    assert!(String::from_utf8_lossy(&out.stderr).contains("Combined.\\r"), "{out:?}");
+}
+
+#[test]
+fn max_samples_sets_the_budget_of_the_cli() {
+    // The sample (320×240, 38 channels: 2.9 Mi samples) under a budget of 1 Mi samples.
+    let out = Command::new(env!("CARGO_BIN_EXE_shapecomp"))
+        .args(["info", SAMPLE, "--max-samples", "1048576"])
+        .env_remove("SHAPECOMP_MAX_SAMPLES")
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(1), "{out:?}");
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(stderr.contains("1048576 samples"), "{stderr}");
+    let out = Command::new(env!("CARGO_BIN_EXE_shapecomp")).args(["info", SAMPLE, "--max-samples", "4000000"]).output();
+    assert!(out.unwrap().status.success());
+}

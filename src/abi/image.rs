@@ -39,7 +39,8 @@ pub struct ShapecompImage {
     /// Bytes from the start of row y to the start of row y + 1; negative for bottom-up
     /// images (then `data` is the highest row in memory). A multiple of 4.
     pub row_stride_bytes: i64,
-    /// Interleaved samples per pixel.
+    /// Interleaved samples per pixel, 1 to 1024 (a descriptor may point into an interleaved
+    /// multilayer frame; more is refused as damaged).
     pub channels: u32,
     /// `SHAPECOMP_FORMAT_F32`; other values are rejected with
     /// `SHAPECOMP_STATUS_UNKNOWN_ENUM`.
@@ -105,6 +106,13 @@ impl Geometry {
     }
 }
 
+/// Most channels a pixel an image descriptor may claim. A host may point several
+/// descriptors into one interleaved multilayer frame (a descriptor's channels are then the
+/// frame's, of which the pass reads its first 1–4), and production frames hold up to a few
+/// hundred channels; a claim beyond this is a damaged descriptor, refused before any work
+/// that would scale with it.
+pub const SHAPECOMP_MAX_CHANNELS: usize = 1024;
+
 /// Validates descriptor fields (with `data` as an address) for the buffer called `name`.
 /// `Ok(None)` is the all-zero "absent" descriptor.
 pub fn geometry(
@@ -167,6 +175,12 @@ pub fn geometry(
         data
     };
     lowest.checked_add(span).ok_or_else(|| overflow("byte extent"))?;
+    if c > SHAPECOMP_MAX_CHANNELS {
+        return Err(bad(format!(
+            "{channels} channels a pixel is more than the {SHAPECOMP_MAX_CHANNELS} an interleaved frame can plausibly hold \
+             (the passes read at most 4 of them): the descriptor is damaged"
+        )));
+    }
     let layout = Layout {
         width: w,
         height: h,
@@ -270,5 +284,11 @@ mod tests {
         assert_eq!(geometry("alpha", 0, 0, 0, 0, 0, 0).unwrap(), None);
         // A single row does not need a stride as long as its row.
         assert!(geo(0, 2, 1, 4).unwrap().is_some());
+        // An interleaved frame of 1,024 channels passes; a claim beyond is refused.
+        let stride = |c: u32| i64::from(c) * 4;
+        assert!(geometry("id", 0x1000, 4, 1, stride(1024), 1024, 0).unwrap().is_some());
+        let m = msg(geometry("id", 0x1000, 4, 1, stride(1025), 1025, 0));
+        assert!(m.starts_with("buffer 'id'") && m.contains("1025 channels"), "{m}");
+        assert!(msg(geometry("id", 0x1000, 4, 1, stride(1 << 30), 1 << 30, 0)).contains("damaged"));
     }
 }

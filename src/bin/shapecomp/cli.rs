@@ -23,6 +23,11 @@ const SEQUENCE_HELP: &str = "Frame sequences: put #### (or %04d) in the input an
 pub struct Cli {
     #[command(subcommand)]
     pub command: Command,
+    /// Most samples (pixels × channels read) one EXR file may expand to; a file whose header
+    /// claims more is refused before anything is allocated (default 536870912, 2 GiB of
+    /// floats; the environment variable SHAPECOMP_MAX_SAMPLES sets it too).
+    #[arg(long, global = true, value_name = "N", value_parser = clap::value_parser!(u64).range(1..))]
+    pub max_samples: Option<u64>,
 }
 
 #[derive(Debug, Subcommand)]

@@ -21,6 +21,11 @@ use std::process::ExitCode;
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
+    if let Some(n) = cli.max_samples {
+        // Read by every EXR read of this process (`shapecomp::io::exr::max_samples`); set
+        // before any thread starts.
+        std::env::set_var("SHAPECOMP_MAX_SAMPLES", n.to_string());
+    }
     let result = match &cli.command {
         Command::Info(a) => info::run(a),
         Command::Reconstruct(a) => reconstruct::run(a),
@@ -43,8 +48,14 @@ fn main() -> ExitCode {
     match result {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
-            eprintln!("shapecomp: error: {e}");
+            eprintln!("shapecomp: error: {}", one_line(&e.to_string()));
             ExitCode::from(1)
         }
     }
+}
+
+/// `message` with its control characters escaped (`\n`, `\r`, `\u{1}`…): names read from a
+/// damaged file can hold any byte, and the error must stay one line.
+fn one_line(message: &str) -> String {
+    message.chars().map(|c| if c.is_control() { c.escape_default().to_string() } else { c.to_string() }).collect()
 }
