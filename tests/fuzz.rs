@@ -7,6 +7,9 @@
 //!   `ChannelSet::from_bytes` and the pass mapping the CLI uses.
 //! - `environments_file`: mutated environment files through `envfile::decode`.
 //! - `camera_json`: mutated camera files and arbitrary text through `Camera::from_json`.
+//! - `cli_arguments`: the CLI binary run on arbitrary argument lists (subcommands, flags,
+//!   paths of the sample, missing and damaged files, numbers in and out of range, text):
+//!   exit status 0, 1 with one error line, or 2 (usage).
 //! - `c_abi`: arbitrary frames through `shapecomp_reconstruct` and `shapecomp_recomposite`
 //!   (sizes, channel counts 0–6, positive, negative, padded, short and zero strides,
 //!   NaN / infinite / denormal / huge values, ids, invalid enum values and struct sizes),
@@ -537,6 +540,115 @@ fn c_abi_from(seed: Option<u64>) {
         assert_ne!(unsafe { shapecomp_environments_count(envs, &mut n) }, SHAPECOMP_STATUS_OK);
         drop((beauty.memory, diffuse.memory, reflection.memory, normal.memory, id.memory, ao.memory));
         Ok(status == SHAPECOMP_STATUS_OK)
+    });
+}
+
+// ------------------------------------------------------------------------------------------
+// CLI arguments
+// ------------------------------------------------------------------------------------------
+
+const SUBCOMMANDS: [&str; 6] = ["info", "reconstruct", "recomposite", "preview", "edit", "nonsense"];
+const FLAGS: [&str; 34] = [
+    "--modified",
+    "--modified-layer",
+    "--environments",
+    "--preview",
+    "--exposure",
+    "--kd",
+    "--kr",
+    "--epsilon",
+    "--reflection-occlusion",
+    "--residual-share",
+    "--diffuse-occlusion",
+    "--gamma",
+    "--precision",
+    "--all-ids",
+    "--ids",
+    "--order",
+    "--regularization",
+    "--tolerance",
+    "--diffuse-fit",
+    "--no-beauty-balance",
+    "--max-ids",
+    "--no-reflection",
+    "--map-size",
+    "--hole-tolerance",
+    "--min-reflection-pixels",
+    "--camera",
+    "--camera-type",
+    "--fov-x",
+    "--camera-to-world",
+    "--normal-space",
+    "--map",
+    "--preset",
+    "--frames",
+    "--max-samples",
+];
+
+/// A value for a flag or a positional argument: paths of the sample, of missing and
+/// damaged files, of the output; numbers in and out of range; arbitrary text.
+fn cli_value(u: &mut Unstructured<'_>, dir: &Path) -> arbitrary::Result<String> {
+    let sample = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/data/sample/");
+    Ok(match u.int_in_range(0..=13)? {
+        0 => format!("{sample}passes.exr"),
+        1 => format!("{sample}bumped.exr"),
+        2 => format!("{sample}camera.json"),
+        3 => dir.join("out.exr").display().to_string(),
+        4 => dir.join("out.png").display().to_string(),
+        5 => "/nonexistent/file.exr".into(),
+        6 => format!("{sample}README.md"),
+        7 => u.int_in_range(-3..=70_000)?.to_string(),
+        8 => format!("{}", u.arbitrary::<Value>()?.get()),
+        9 => ["nan", "inf", "-0", "1e400", "0x10", ""][u.int_in_range(0..=5)?].into(),
+        10 => ["diffuse=none", "normal=ViewLayer.Normal", "id=X", "=", "reflection_occlusion=none"]
+            [u.int_in_range(0..=4)?]
+        .into(),
+        11 => ["1-10", "1-3x0", "5-1", "1,2,3", "####"][u.int_in_range(0..=4)?].into(),
+        12 => ["residual-fit", "ignore", "blend", "least-squares", "envelope", "half", "float", "camera", "world"]
+            [u.int_in_range(0..=8)?]
+        .into(),
+        _ => u.arbitrary::<String>()?.chars().filter(|c| *c != '\0').take(40).collect(),
+    })
+}
+
+#[test]
+fn cli_arguments() {
+    cli_arguments_from(env_seed());
+}
+
+fn cli_arguments_from(seed: Option<u64>) {
+    let dir = std::env::temp_dir().join(format!("shapecomp-fuzz-cli-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    fuzz("cli_arguments", seed, |u| {
+        let mut args: Vec<String> = vec![SUBCOMMANDS[u.int_in_range(0..=SUBCOMMANDS.len() - 1)?].into()];
+        for _ in 0..u.int_in_range(0..=7)? {
+            if u.ratio(1, 3)? {
+                args.push(cli_value(u, &dir)?);
+            } else {
+                args.push(FLAGS[u.int_in_range(0..=FLAGS.len() - 1)?].into());
+                if u.ratio(3, 4)? {
+                    args.push(cli_value(u, &dir)?);
+                }
+            }
+        }
+        let out = std::process::Command::new(env!("CARGO_BIN_EXE_shapecomp"))
+            .args(&args)
+            .env("SHAPECOMP_MAX_SAMPLES", "100000000")
+            .output()
+            .expect("the CLI runs");
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert!(!stderr.contains("panicked"), "{args:?}: {stderr}");
+        match out.status.code() {
+            Some(0) => Ok(true),
+            Some(1) => {
+                // Exactly one error line after any notes.
+                let errors: Vec<&str> = stderr.lines().filter(|l| !l.starts_with("shapecomp: note:")).collect();
+                assert!(errors.len() == 1 && errors[0].starts_with("shapecomp: error: "), "{args:?}: {stderr}");
+                Ok(false)
+            }
+            Some(2) => Ok(false), // a usage error, reported by clap
+            other => panic!("{args:?}: exit {other:?}: {stderr}"),
+        }
     });
 }
 

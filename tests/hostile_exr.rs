@@ -110,3 +110,26 @@ fn max_samples_sets_the_budget_of_the_cli() {
     let out = Command::new(env!("CARGO_BIN_EXE_shapecomp")).args(["info", SAMPLE, "--max-samples", "4000000"]).output();
     assert!(out.unwrap().status.success());
 }
+
+#[test]
+fn a_zip_file_relabelled_pxr24_fails_at_once_on_its_ids() {
+    // PXR24 decodes the ZIP chunks into garbage whose id pass holds ~42,000 distinct ids:
+    // refused by the id limit before any fit (it used to fit for minutes).
+    let mut bytes = std::fs::read(SAMPLE).unwrap();
+    let at = attribute_value(&bytes, "compression", "compression");
+    bytes[at] = 5; // PXR24_COMPRESSION
+    let path = write("pxr24-label", &bytes);
+    let bumped = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/data/sample/bumped.exr");
+    let out_file = path.with_extension("out.exr");
+    let out = Command::new(env!("CARGO_BIN_EXE_shapecomp"))
+        .arg("recomposite")
+        .arg(&path)
+        .args(["--modified", bumped, "-o"])
+        .arg(&out_file)
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(1), "{out:?}");
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(stderr.contains("ids to reconstruct, more than the limit of 10000"), "{stderr}");
+    assert!(!out_file.exists());
+}
