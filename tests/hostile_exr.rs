@@ -133,3 +133,16 @@ fn a_zip_file_relabelled_pxr24_fails_at_once_on_its_ids() {
     assert!(stderr.contains("ids to reconstruct, more than the limit of 10000"), "{stderr}");
     assert!(!out_file.exists());
 }
+
+#[test]
+fn a_damaged_or_missing_chunk_is_named() {
+    let bytes = std::fs::read(SAMPLE).unwrap();
+    // A byte of the compressed data flipped a third of the way into the file.
+    let mut flipped = bytes.clone();
+    flipped[bytes.len() / 3] ^= 0x55;
+    let e = refused(&write("flipped-chunk", &flipped));
+    assert!(e.contains("part 0, chunk ") && e.contains("(scan lines from y = ") && e.contains("ZIP"), "{e}");
+    // Cut in the middle: the first chunk that is not there.
+    let e = refused(&write("truncated", &bytes[..bytes.len() / 2]));
+    assert!(e.contains("chunk ") && e.contains("cannot be read"), "{e}");
+}

@@ -57,6 +57,36 @@ pub fn max_samples() -> u64 {
         .unwrap_or(MAX_SAMPLES)
 }
 
+/// Where a file that failed to decode is damaged: "part P, chunk K (…): what", the first
+/// chunk (in file order) that cannot be read or decompressed, or `None` if every chunk
+/// decodes (the failure lies elsewhere). Runs only after a failed read, one chunk at a
+/// time: each block is decompressed and dropped, and the headers were checked against the
+/// file before, so its work is bounded by the file.
+fn first_damaged_chunk(reader: impl Read + Seek) -> Option<String> {
+    use ::exr::block::chunk::CompressedBlock;
+    use ::exr::block::UncompressedBlock;
+    let blocks = ::exr::block::read(reader, false).ok()?;
+    let meta = blocks.meta_data().clone();
+    let chunks = blocks.all_chunks(false).ok()?;
+    let total = chunks.size_hint().0;
+    for (k, chunk) in chunks.enumerate() {
+        let chunk = match chunk {
+            Ok(c) => c,
+            Err(e) => return Some(format!("chunk {k} of {total} (in file order) cannot be read: {e}")),
+        };
+        let part = chunk.layer_index;
+        let place = match &chunk.compressed_block {
+            CompressedBlock::ScanLine(b) => format!("scan lines from y = {}", b.y_coordinate),
+            CompressedBlock::Tile(t) => format!("tile {:?}", t.coordinates.tile_index),
+            _ => "deep data".to_string(),
+        };
+        if let Err(e) = UncompressedBlock::decompress_chunk(chunk, &meta, false) {
+            return Some(format!("part {part}, chunk {k} of {total} ({place}): {e}"));
+        }
+    }
+    None
+}
+
 /// The most a codec can shrink pixel data, as a ratio of raw to stored bytes, with a margin:
 /// a header whose data window holds more raw bytes than the file times this can hold is
 /// refused before anything is allocated. Deflate (ZIP, ZIPS, PXR24 after its conversion)
@@ -310,11 +340,21 @@ impl ChannelSet {
         }
 
         reader.seek(SeekFrom::Start(0)).map_err(|e| Error::io(&source, e))?;
-        let image = ReadAnyChannels { read_samples: ReadWanted { multi_part, wanted } }
+        let read = ReadAnyChannels { read_samples: ReadWanted { multi_part, wanted } }
             .all_layers()
             .all_attributes()
-            .from_buffered(reader)
-            .map_err(unreadable)?;
+            .from_buffered(&mut reader);
+        let image = match read {
+            Ok(image) => image,
+            // The decoder does not say where it failed: find the chunk for the message.
+            Err(e) => {
+                let at = reader.seek(SeekFrom::Start(0)).ok().and_then(|_| first_damaged_chunk(&mut reader));
+                return Err(match at {
+                    Some(at) => Error::io(&source, format!("not a readable OpenEXR file: {at}")),
+                    None => unreadable(e),
+                });
+            }
+        };
         // Each plane is converted (and its file samples freed) in turn, so the file's samples
         // and the planes are never all held twice.
         for layer in image.layer_data {
