@@ -121,6 +121,17 @@ pub struct ReconstructReport {
     pub beauty_balance: Option<BalanceReport>,
 }
 
+impl ReconstructReport {
+    /// Of the reconstructed objects: how many got a reflection map, and how many got none
+    /// because they have fewer pixels than [`ReflectionOptions::min_pixels`].
+    pub fn reflection_maps(&self) -> (usize, usize) {
+        let built = self.objects.iter().filter(|o| o.reflection.is_ok()).count();
+        let small =
+            self.objects.iter().filter(|o| matches!(o.reflection, Err(NoReflection::TooFewPixels { .. }))).count();
+        (built, small)
+    }
+}
+
 /// How far (in pixels) an edit of one object reaches into the normals of its neighbours'
 /// pixels: the pixel filter spreads each sample over about two pixels (Cycles' default,
 /// Blackman–Harris 1.5 px, measured so on the sample scene: no pixel of an unedited object
@@ -590,6 +601,33 @@ mod tests {
         let opts = ReconstructOptions { max_objects: 128, ..opts };
         let (envs, _) = reconstruct(&frame, None, &opts, &mut |_, _| {}).unwrap();
         assert_eq!(envs.ids().len(), 128);
+    }
+
+    #[test]
+    fn objects_under_the_threshold_get_no_reflection_map_and_are_counted() {
+        // Two ids, 24 and 40 pixels, with a reflection pass; a threshold of 30 pixels.
+        let (w, h) = (8, 8);
+        let normal = Image { data: [0.0, 0.0, 1.0].repeat(w * h), width: w, height: h, channels: 3 };
+        let id = Image {
+            data: (0..w * h).map(|i| if i < 24 { 1.0 } else { 2.0 }).collect(),
+            width: w,
+            height: h,
+            channels: 1,
+        };
+        let (beauty, shading) = (Image::filled(w, h, 3, 0.8), Image::filled(w, h, 3, 0.4));
+        let mut frame = FrameInputs::new(
+            beauty.view(),
+            ShadingInput::Total { shading: shading.view(), color: None },
+            normal.view(),
+        );
+        frame.reflection = Some(ShadingInput::Total { shading: shading.view(), color: None });
+        frame.id = Some(id.view());
+        let reflection = ReflectionOptions { min_pixels: Some(30), ..Default::default() };
+        let opts = ReconstructOptions { ids: IdSelection::All, reflection: Some(reflection), ..Default::default() };
+        let (_, report) = reconstruct(&frame, None, &opts, &mut |_, _| {}).unwrap();
+        assert_eq!(report.objects[0].reflection, Err(NoReflection::TooFewPixels { pixels: 24 }));
+        assert!(!matches!(report.objects[1].reflection, Err(NoReflection::TooFewPixels { .. })));
+        assert_eq!(report.reflection_maps().1, 1);
     }
 
     #[test]

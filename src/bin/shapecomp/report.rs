@@ -99,6 +99,14 @@ pub fn reconstruction(out: &mut String, r: &ReconstructReport) {
             }
         };
     }
+    let (built, small) = r.reflection_maps();
+    if !r.objects.is_empty() {
+        let _ = writeln!(
+            out,
+            "  reconstructed: {} id(s), {built} with a reflection map, {small} too small for one",
+            r.objects.len()
+        );
+    }
     if !r.skipped_ids.is_empty() {
         let _ = writeln!(
             out,
