@@ -31,7 +31,8 @@
 //! with `b_k = 1 + N + k·(1 + 64 + S)` the first row of slot k. Slots are used in id
 //! order from slot 0; unused slots and unused pixels are 0. The no-reflection reason is 0
 //! (none: the object has a map, or nothing was recorded), 1 (no reflection pass),
-//! 2 (negligible: the share follows) or 3 (no usable pixels). Map texel `(i, j)` of a face
+//! 2 (negligible: the share follows), 3 (no usable pixels) or 4 (too few pixels for a map:
+//! the pixel count follows in the share's place). Map texel `(i, j)` of a face
 //! is at column `face·size + i` of the map's row `j`, as in the file.
 //!
 //! [`decode`] checks every field (magic, version, sizes against the image, slot flags,
