@@ -16,29 +16,16 @@
 mod common;
 #[path = "common/scenes.rs"]
 mod scenes;
+#[path = "common/strips.rs"]
+mod strips;
 
 use common::{full_run, machine, time_ms};
-use glam::DVec3;
-use scenes::{heightfield_rect, Lens, Scene, Shape};
 use shapecomp::core::image::Image;
 use shapecomp::core::reconstruct::{reconstruct, IdSelection, ReconstructOptions};
 use shapecomp::core::reflection::environment::ReflectionOptions;
 
 const W: usize = 1200;
 const H: usize = 800;
-
-fn strips() -> Scene {
-    let pixel = 2.0 / H as f64;
-    let half_w = W as f64 * 0.5 * pixel;
-    let strip = 2.0 * half_w / 4.0;
-    let objects: Vec<(f32, Shape)> = (0..4)
-        .map(|k| {
-            let cx = -half_w + strip * (k as f64 + 0.5);
-            ((k + 1) as f32, heightfield_rect(-2.0, DVec3::new(cx, 0.0, 0.0), 0.5 * strip, 1.0))
-        })
-        .collect();
-    Scene::render(W, H, Lens::Orthographic { pixel }, &objects, DVec3::splat(0.3))
-}
 
 /// The id buffer cut into `cols × rows` cells, ids 1.. in row order.
 fn cells(cols: usize, rows: usize) -> Image {
@@ -53,7 +40,7 @@ fn cells(cols: usize, rows: usize) -> Image {
 }
 
 fn main() {
-    let mut scene = strips();
+    let mut scene = strips::strip_scene(W, H);
     let modified = scene.embossed(0.7);
     let strips_id = scene.id.clone();
     let runs = if full_run() { 5 } else { 1 };

@@ -23,9 +23,11 @@ pub struct StripFrame {
     pub alpha: Image,
 }
 
-pub fn strip_frame() -> StripFrame {
-    let pixel = 2.0 / H as f64;
-    let half_w = W as f64 * 0.5 * pixel;
+/// Four bumpy heightfield strips (ids 1–4) side by side, covering every pixel of a
+/// `width × height` orthographic frame.
+pub fn strip_scene(width: usize, height: usize) -> Scene {
+    let pixel = 2.0 / height as f64;
+    let half_w = width as f64 * 0.5 * pixel;
     let strip = 2.0 * half_w / 4.0;
     let objects: Vec<(f32, Shape)> = (0..4)
         .map(|k| {
@@ -33,7 +35,11 @@ pub fn strip_frame() -> StripFrame {
             ((k + 1) as f32, heightfield_rect(-2.0, DVec3::new(cx, 0.0, 0.0), 0.5 * strip, 1.0))
         })
         .collect();
-    let scene = Scene::render(W, H, Lens::Orthographic { pixel }, &objects, DVec3::splat(0.3));
+    Scene::render(width, height, Lens::Orthographic { pixel }, &objects, DVec3::splat(0.3))
+}
+
+pub fn strip_frame() -> StripFrame {
+    let scene = strip_scene(W, H);
     let modified = scene.embossed(0.7);
     let mut rng = Rng(0x5eed);
     let mut img = |lo: f32, hi: f32| {
