@@ -34,15 +34,31 @@ fn write(name: &str, bytes: &[u8]) -> PathBuf {
     path
 }
 
-/// The reader's error for `path`, and the CLI's `info` exits with status 1 and one line.
+/// The reader's error for `path`; the CLI's `recomposite` exits with status 1 and one error
+/// line naming the file. (`info` reads the header alone: whether it refuses the file too
+/// depends on what is damaged.)
 fn refused(path: &PathBuf) -> String {
     let err = ChannelSet::read(path).expect_err("a damaged header was read").to_string();
-    let out = Command::new(env!("CARGO_BIN_EXE_shapecomp")).arg("info").arg(path).output().unwrap();
-    assert_eq!(out.status.code(), Some(1), "info: {:?}", out);
+    let bumped = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/data/sample/bumped.exr");
+    let out = Command::new(env!("CARGO_BIN_EXE_shapecomp"))
+        .arg("recomposite")
+        .arg(path)
+        .args(["--modified", bumped, "-o"])
+        .arg(path.with_extension("out.exr"))
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(1), "recomposite: {:?}", out);
     let stderr = String::from_utf8_lossy(&out.stderr);
-    assert_eq!(stderr.trim().lines().count(), 1, "info printed: {stderr}");
-    assert!(stderr.contains(&*path.display().to_string()), "info does not name the file: {stderr}");
+    let errors: Vec<&str> = stderr.lines().filter(|l| !l.starts_with("shapecomp: note:")).collect();
+    assert_eq!(errors.len(), 1, "recomposite printed: {stderr}");
+    assert!(errors[0].contains(&*path.display().to_string()), "recomposite does not name the file: {stderr}");
     err
+}
+
+/// `shapecomp info` on `path`: (exit status, stdout, stderr).
+fn info(path: &PathBuf) -> (Option<i32>, String, String) {
+    let out = Command::new(env!("CARGO_BIN_EXE_shapecomp")).arg("info").arg(path).output().unwrap();
+    (out.status.code(), String::from_utf8_lossy(&out.stdout).into(), String::from_utf8_lossy(&out.stderr).into())
 }
 
 #[test]
@@ -92,23 +108,37 @@ fn a_channel_name_with_control_characters_stays_on_one_line() {
     let path = write("control-character-name", &bytes);
     let e = refused(&path);
     assert!(e.contains("subsampled"), "{e}");
-    let out = Command::new(env!("CARGO_BIN_EXE_shapecomp")).arg("info").arg(&path).output().unwrap();
+    let bumped = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/data/sample/bumped.exr");
+    let out = Command::new(env!("CARGO_BIN_EXE_shapecomp"))
+        .arg("recomposite")
+        .arg(&path)
+        .args(["--modified", bumped, "-o"])
+        .arg(path.with_extension("out.exr"))
+        .output()
+        .unwrap();
     assert!(String::from_utf8_lossy(&out.stderr).contains("Combined.\\r"), "{out:?}");
 }
 
 #[test]
 fn max_samples_sets_the_budget_of_the_cli() {
     // The sample (320×240, 38 channels: 2.9 Mi samples) under a budget of 1 Mi samples.
+    let bumped = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/data/sample/bumped.exr");
+    let out_file = std::env::temp_dir().join(format!("shapecomp-max-samples-{}.exr", std::process::id()));
     let out = Command::new(env!("CARGO_BIN_EXE_shapecomp"))
-        .args(["info", SAMPLE, "--max-samples", "1048576"])
+        .args(["recomposite", SAMPLE, "--modified", bumped, "--max-samples", "1048576", "-o"])
+        .arg(&out_file)
         .env_remove("SHAPECOMP_MAX_SAMPLES")
         .output()
         .unwrap();
     assert_eq!(out.status.code(), Some(1), "{out:?}");
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert!(stderr.contains("1048576 samples"), "{stderr}");
-    let out = Command::new(env!("CARGO_BIN_EXE_shapecomp")).args(["info", SAMPLE, "--max-samples", "4000000"]).output();
+    let out = Command::new(env!("CARGO_BIN_EXE_shapecomp"))
+        .args(["recomposite", SAMPLE, "--modified", bumped, "--max-samples", "4000000", "-o"])
+        .arg(&out_file)
+        .output();
     assert!(out.unwrap().status.success());
+    let _ = std::fs::remove_file(&out_file);
 }
 
 #[test]
@@ -137,12 +167,46 @@ fn a_zip_file_relabelled_pxr24_fails_at_once_on_its_ids() {
 #[test]
 fn a_damaged_or_missing_chunk_is_named() {
     let bytes = std::fs::read(SAMPLE).unwrap();
+    let bumped = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/data/sample/bumped.exr");
+    // `recomposite` fails with the reader's one line; `info` reads the header only, so it
+    // still lists the file.
+    let check = |name: &str, damaged: &[u8]| {
+        let path = write(name, damaged);
+        let e = ChannelSet::read(&path).expect_err("a damaged file was read").to_string();
+        let out = Command::new(env!("CARGO_BIN_EXE_shapecomp"))
+            .arg("recomposite")
+            .arg(&path)
+            .args(["--modified", bumped, "-o"])
+            .arg(path.with_extension("out.exr"))
+            .output()
+            .unwrap();
+        assert_eq!(out.status.code(), Some(1), "{out:?}");
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        let errors: Vec<&str> = stderr.lines().filter(|l| !l.starts_with("shapecomp: note:")).collect();
+        assert!(errors.len() == 1 && errors[0].contains(&e), "{stderr}");
+        let info = Command::new(env!("CARGO_BIN_EXE_shapecomp")).arg("info").arg(&path).output().unwrap();
+        assert!(info.status.success() && String::from_utf8_lossy(&info.stdout).contains("usable: yes"), "{info:?}");
+        e
+    };
     // A byte of the compressed data flipped a third of the way into the file.
     let mut flipped = bytes.clone();
     flipped[bytes.len() / 3] ^= 0x55;
-    let e = refused(&write("flipped-chunk", &flipped));
+    let e = check("flipped-chunk", &flipped);
     assert!(e.contains("part 0, chunk ") && e.contains("(scan lines from y = ") && e.contains("ZIP"), "{e}");
     // Cut in the middle: the first chunk that is not there.
-    let e = refused(&write("truncated", &bytes[..bytes.len() / 2]));
+    let e = check("truncated", &bytes[..bytes.len() / 2]);
     assert!(e.contains("chunk ") && e.contains("cannot be read"), "{e}");
+}
+
+#[test]
+fn info_reads_the_header_only() {
+    // Damaged pixels (a chunk cut off) do not stop `info`, which reads no pixel; a damaged
+    // header still does.
+    let bytes = std::fs::read(SAMPLE).unwrap();
+    let (code, stdout, _) = info(&write("info-truncated", &bytes[..bytes.len() / 2]));
+    assert_eq!(code, Some(0));
+    assert!(stdout.contains("320x240") && stdout.contains("usable: yes (by the header"), "{stdout}");
+    let (code, _, stderr) = info(&with_box("dataWindow", [0, 0, 99_999, 99_999]));
+    assert_eq!(code, Some(1));
+    assert!(stderr.contains("damaged") && stderr.trim().lines().count() == 1, "{stderr}");
 }

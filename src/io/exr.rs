@@ -323,7 +323,8 @@ impl ChannelSet {
         for header in &meta.headers {
             for channel in header.channels.list.iter().filter(|c| c.sampling != x::Vec2(1, 1)) {
                 let full = full_name(multi_part, header, channel);
-                if wanted.contains(&full) {
+                // The decoder refuses a file with any subsampled channel, read or not.
+                if !wanted.is_empty() {
                     return Err(Error::io(
                         &set.source,
                         format!(

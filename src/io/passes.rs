@@ -93,6 +93,17 @@ pub struct PassSet {
     pub warnings: Vec<String>,
 }
 
+/// What [`PassSet::summary`] tells of a file's passes without reading them.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PassSummary {
+    /// [`ShadingPasses::form`] of the diffuse term.
+    pub diffuse_form: &'static str,
+    /// [`ShadingPasses::form`] of the reflection term, if the file has one.
+    pub reflection_form: Option<&'static str>,
+    pub has_id: bool,
+    pub warnings: Vec<String>,
+}
+
 fn missing(set: &ChannelSet, m: &Mapping, role: Role, extra: &str) -> Error {
     Error::missing(
         role.key(),
@@ -107,23 +118,35 @@ fn missing(set: &ChannelSet, m: &Mapping, role: Role, extra: &str) -> Error {
     )
 }
 
-/// Where a pass set's images are taken from: a borrowed channel set (copied), or an owned
-/// one whose planes are freed as soon as the last image that needs them is built.
+/// Where a pass set's images are taken from: a borrowed channel set (copied), an owned one
+/// whose planes are freed as soon as the last image that needs them is built, or the
+/// channel names alone (no plane read; every image an empty placeholder, for
+/// [`PassSet::summary`]).
 enum Planes<'a> {
     Borrowed(&'a ChannelSet),
     Owned { set: ChannelSet, uses: BTreeMap<String, usize> },
+    Names(&'a ChannelSet),
 }
 
 impl Planes<'_> {
     fn set(&self) -> &ChannelSet {
         match self {
-            Planes::Borrowed(set) => set,
+            Planes::Borrowed(set) | Planes::Names(set) => set,
             Planes::Owned { set, .. } => set,
         }
     }
 
     fn take(&mut self, b: &Binding) -> Result<Image> {
         let names: Vec<&str> = b.channels.iter().map(String::as_str).collect();
+        if let Planes::Names(set) = self {
+            if let Some(n) = names.iter().find(|n| !set.contains(n)) {
+                return Err(Error::missing(
+                    b.role.key(),
+                    format!("{} has no channel '{n}'; layers in the file: {}", set.source, set.layer_summary()),
+                ));
+            }
+            return Ok(Image { data: Vec::new(), width: 0, height: 0, channels: names.len() });
+        }
         let image = self.set().image(b.role.key(), &names)?;
         if let Planes::Owned { set, uses } = self {
             for n in &names {
@@ -204,6 +227,19 @@ impl PassSet {
         })?;
         let m = mapping.ok_or_else(|| Error::io(&set.source, "the channel mapping was not resolved"))?;
         PassSet::from_owned_channels(set, &m)
+    }
+
+    /// What a pass set built from `set` by `m` would be, decided from the channel names
+    /// alone: no plane is read (a set read with an empty selection will do), and the same
+    /// errors as [`PassSet::from_channels`] for missing passes.
+    pub fn summary(set: &ChannelSet, m: &Mapping) -> Result<PassSummary> {
+        let p = PassSet::build(Planes::Names(set), m)?;
+        Ok(PassSummary {
+            diffuse_form: p.diffuse.form(),
+            reflection_form: p.reflection.as_ref().map(ShadingPasses::form),
+            has_id: p.id.is_some(),
+            warnings: p.warnings,
+        })
     }
 
     /// Takes the mapped channels out of a channel set (copying them).

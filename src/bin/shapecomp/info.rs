@@ -1,15 +1,17 @@
-//! `shapecomp info FILE.exr`: layers, channels, the preset and the role mapping.
+//! `shapecomp info FILE.exr`: layers, channels, the preset and the role mapping, from the
+//! file's header alone (no pixel is read).
 
 use crate::cli::InfoArgs;
 use crate::common::{in_file, CliResult};
 use shapecomp::io::exr::ChannelSet;
 use shapecomp::io::passes::PassSet;
-use shapecomp::io::presets::{detect, is_usable, preset, Origin, Role};
+use shapecomp::io::presets::{detect, is_usable, preset, Origin};
 use std::fmt::Write;
 
 pub fn run(args: &InfoArgs) -> CliResult<()> {
     let path = args.file.display().to_string();
-    let set = ChannelSet::read(&args.file)?;
+    // The header only: the listing and the mapping need the channel names, not their pixels.
+    let set = ChannelSet::read_with(&args.file, |_| Ok(Default::default()))?;
     let layers = set.layers();
     let mut out = String::new();
     let _ = writeln!(out, "{path}: {}x{}, {} channels in {} layers", set.width, set.height, set.len(), layers.len());
@@ -55,12 +57,12 @@ pub fn run(args: &InfoArgs) -> CliResult<()> {
             let _ = writeln!(out, "  {:<21} {}: {}", role.key(), role.description(), mapping.looked_for(role));
         }
     }
-    match PassSet::from_channels(&set, &mapping) {
+    match PassSet::summary(&set, &mapping) {
         Ok(p) => {
-            let _ = writeln!(out, "usable: yes");
-            let _ = writeln!(out, "  diffuse: {}", p.diffuse.form());
-            let _ = writeln!(out, "  reflection: {}", p.reflection.as_ref().map_or("none", |r| r.form()));
-            if p.mapping.get(Role::Id).is_none() {
+            let _ = writeln!(out, "usable: yes (by the header; the pixels are not read)");
+            let _ = writeln!(out, "  diffuse: {}", p.diffuse_form);
+            let _ = writeln!(out, "  reflection: {}", p.reflection_form.unwrap_or("none"));
+            if !p.has_id {
                 let _ = writeln!(out, "  id: none (one object, id 0)");
             }
             for w in &p.warnings {
