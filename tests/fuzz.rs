@@ -6,6 +6,7 @@
 //!   EXRs written with every compression, and of the embedded sample, through
 //!   `ChannelSet::from_bytes` and the pass mapping the CLI uses.
 //! - `environments_file`: mutated environment files through `envfile::decode`.
+//! - `ofx_atlas`: mutated samples of the Reconstruct node's atlas through `atlas::decode`.
 //! - `camera_json`: mutated camera files and arbitrary text through `Camera::from_json`.
 //! - `cli_arguments`: the CLI binary run on arbitrary argument lists (subcommands, flags,
 //!   paths of the sample, missing and damaged files, numbers in and out of range, text):
@@ -271,6 +272,61 @@ fn environments_file_from(seed: Option<u64>) {
             }
             Err(e) => {
                 assert!(e.to_string().contains("fuzz.exr"), "{e}");
+                false
+            }
+        })
+    });
+}
+
+// ------------------------------------------------------------------------------------------
+// OFX atlas
+// ------------------------------------------------------------------------------------------
+
+#[derive(Debug, Arbitrary)]
+enum PixelMutation {
+    /// A sample of the header and descriptor rows set to a value (first: what arbitrary
+    /// picks when the input runs short).
+    Header { row: u8, sample: u8, value: Value },
+    /// A sample (as a fraction of the image) set to a value.
+    Set { at: u16, value: Value },
+    /// A sample scaled.
+    Scale { at: u16, by: i8 },
+}
+
+#[test]
+fn ofx_atlas() {
+    ofx_atlas_from(env_seed());
+}
+
+fn ofx_atlas_from(seed: Option<u64>) {
+    use shapecomp::ofx::atlas;
+    let envs = envfile::decode(&environments_seed(), "seed.exr").unwrap();
+    let image = atlas::encode(&envs, 8, 3).unwrap();
+    assert_eq!(atlas::decode(&image.view()).unwrap().ids(), envs.ids());
+    fuzz("ofx_atlas", seed, |u| {
+        let mut img = image.clone();
+        let n = img.data.len();
+        let row = img.width * img.channels;
+        for _ in 0..u.int_in_range(1..=6)? {
+            match u.arbitrary::<PixelMutation>()? {
+                PixelMutation::Set { at, value } => img.data[at as usize * n / 65_536] = value.get(),
+                PixelMutation::Scale { at, by } => img.data[at as usize * n / 65_536] *= by as f32,
+                // Atlas rows 0–3 (the header and the slots' descriptors) are the image's top
+                // rows, the last in memory (OFX images are bottom-up).
+                PixelMutation::Header { row: r, sample, value } => {
+                    let r = img.height - 1 - (r as usize % 4);
+                    img.data[r * row + (sample as usize % 40)] = value.get();
+                }
+            }
+        }
+        Ok(match atlas::decode(&img.view()) {
+            Ok(decoded) => {
+                // What decodes is a valid set of environments: it encodes again.
+                assert!(atlas::encode(&decoded, 8, 3).is_ok() || decoded.len() > 3);
+                true
+            }
+            Err(e) => {
+                assert!(!e.to_string().is_empty());
                 false
             }
         })
