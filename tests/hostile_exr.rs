@@ -3,8 +3,8 @@
 //! this test with it), by the reader and by the CLI.
 
 use shapecomp::io::exr::ChannelSet;
-use std::path::PathBuf;
-use std::process::Command;
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
 
 const SAMPLE: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/data/sample/passes.exr");
 
@@ -34,19 +34,24 @@ fn write(name: &str, bytes: &[u8]) -> PathBuf {
     path
 }
 
-/// The reader's error for `path`; the CLI's `recomposite` exits with status 1 and one error
-/// line naming the file. (`info` reads the header alone: whether it refuses the file too
-/// depends on what is damaged.)
-fn refused(path: &PathBuf) -> String {
-    let err = ChannelSet::read(path).expect_err("a damaged header was read").to_string();
+/// `shapecomp recomposite PATH --modified <the sample's bumped normals> -o PATH.out.exr`.
+fn recomposite(path: &Path) -> Output {
     let bumped = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/data/sample/bumped.exr");
-    let out = Command::new(env!("CARGO_BIN_EXE_shapecomp"))
+    Command::new(env!("CARGO_BIN_EXE_shapecomp"))
         .arg("recomposite")
         .arg(path)
         .args(["--modified", bumped, "-o"])
         .arg(path.with_extension("out.exr"))
         .output()
-        .unwrap();
+        .unwrap()
+}
+
+/// The reader's error for `path`; the CLI's `recomposite` exits with status 1 and one error
+/// line naming the file. (`info` reads the header alone: whether it refuses the file too
+/// depends on what is damaged.)
+fn refused(path: &PathBuf) -> String {
+    let err = ChannelSet::read(path).expect_err("a damaged header was read").to_string();
+    let out = recomposite(path);
     assert_eq!(out.status.code(), Some(1), "recomposite: {:?}", out);
     let stderr = String::from_utf8_lossy(&out.stderr);
     let errors: Vec<&str> = stderr.lines().filter(|l| !l.starts_with("shapecomp: note:")).collect();
@@ -108,14 +113,7 @@ fn a_channel_name_with_control_characters_stays_on_one_line() {
     let path = write("control-character-name", &bytes);
     let e = refused(&path);
     assert!(e.contains("subsampled"), "{e}");
-    let bumped = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/data/sample/bumped.exr");
-    let out = Command::new(env!("CARGO_BIN_EXE_shapecomp"))
-        .arg("recomposite")
-        .arg(&path)
-        .args(["--modified", bumped, "-o"])
-        .arg(path.with_extension("out.exr"))
-        .output()
-        .unwrap();
+    let out = recomposite(&path);
     assert!(String::from_utf8_lossy(&out.stderr).contains("Combined.\\r"), "{out:?}");
 }
 
@@ -149,15 +147,8 @@ fn a_zip_file_relabelled_pxr24_fails_at_once_on_its_ids() {
     let at = attribute_value(&bytes, "compression", "compression");
     bytes[at] = 5; // PXR24_COMPRESSION
     let path = write("pxr24-label", &bytes);
-    let bumped = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/data/sample/bumped.exr");
     let out_file = path.with_extension("out.exr");
-    let out = Command::new(env!("CARGO_BIN_EXE_shapecomp"))
-        .arg("recomposite")
-        .arg(&path)
-        .args(["--modified", bumped, "-o"])
-        .arg(&out_file)
-        .output()
-        .unwrap();
+    let out = recomposite(&path);
     assert_eq!(out.status.code(), Some(1), "{out:?}");
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert!(stderr.contains("ids to reconstruct, more than the limit of 10000"), "{stderr}");
@@ -167,19 +158,12 @@ fn a_zip_file_relabelled_pxr24_fails_at_once_on_its_ids() {
 #[test]
 fn a_damaged_or_missing_chunk_is_named() {
     let bytes = std::fs::read(SAMPLE).unwrap();
-    let bumped = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/data/sample/bumped.exr");
     // `recomposite` fails with the reader's one line; `info` reads the header only, so it
     // still lists the file.
     let check = |name: &str, damaged: &[u8]| {
         let path = write(name, damaged);
         let e = ChannelSet::read(&path).expect_err("a damaged file was read").to_string();
-        let out = Command::new(env!("CARGO_BIN_EXE_shapecomp"))
-            .arg("recomposite")
-            .arg(&path)
-            .args(["--modified", bumped, "-o"])
-            .arg(path.with_extension("out.exr"))
-            .output()
-            .unwrap();
+        let out = recomposite(&path);
         assert_eq!(out.status.code(), Some(1), "{out:?}");
         let stderr = String::from_utf8_lossy(&out.stderr);
         let errors: Vec<&str> = stderr.lines().filter(|l| !l.starts_with("shapecomp: note:")).collect();
