@@ -84,12 +84,7 @@ pub const NORMAL_DISTANCE_MAP_SIZE: usize = 64;
 ///
 /// [`map_size_for_footprint`]: super::reflection::partial::map_size_for_footprint
 pub fn normal_distance_map_size(pixels: usize) -> usize {
-    let target = 0.8 * (pixels as f64).sqrt();
-    let mut size = 16;
-    while size * 2 <= NORMAL_DISTANCE_MAP_SIZE && (size * 2) as f64 <= target * std::f64::consts::SQRT_2 {
-        size *= 2;
-    }
-    size
+    super::reflection::partial::footprint_size(pixels, 16, NORMAL_DISTANCE_MAP_SIZE)
 }
 
 /// What reconstruction did for one id.
@@ -554,6 +549,36 @@ mod tests {
     use crate::core::frame::ShadingInput;
     use crate::core::image::Image;
 
+    /// A `w × h` frame facing the camera (normal +z everywhere) with these ids, a flat
+    /// beauty and a flat total diffuse shading.
+    struct FlatFrame {
+        normal: Image,
+        id: Image,
+        beauty: Image,
+        shading: Image,
+    }
+
+    impl FlatFrame {
+        fn new(w: usize, h: usize, ids: Vec<f32>, beauty: f32, shading: f32) -> FlatFrame {
+            FlatFrame {
+                normal: Image { data: [0.0, 0.0, 1.0].repeat(w * h), width: w, height: h, channels: 3 },
+                id: Image { data: ids, width: w, height: h, channels: 1 },
+                beauty: Image::filled(w, h, 3, beauty),
+                shading: Image::filled(w, h, 3, shading),
+            }
+        }
+
+        fn inputs(&self) -> FrameInputs<'_> {
+            let mut frame = FrameInputs::new(
+                self.beauty.view(),
+                ShadingInput::Total { shading: self.shading.view(), color: None },
+                self.normal.view(),
+            );
+            frame.id = Some(self.id.view());
+            frame
+        }
+    }
+
     #[test]
     fn coverage_tells_a_plane_from_a_sphere_and_ignores_stray_normals() {
         // A plane facing the camera, with 0.05 % stray border normals spread over 20°.
@@ -585,15 +610,8 @@ mod tests {
     fn more_ids_than_the_limit_are_refused_before_any_fit() {
         // Every pixel its own id, as a damaged id pass decodes.
         let (w, h) = (16, 8);
-        let normal = Image { data: [0.0, 0.0, 1.0].repeat(w * h), width: w, height: h, channels: 3 };
-        let id = Image { data: (0..w * h).map(|i| i as f32).collect(), width: w, height: h, channels: 1 };
-        let (beauty, shading) = (Image::filled(w, h, 3, 0.5), Image::filled(w, h, 3, 0.5));
-        let mut frame = FrameInputs::new(
-            beauty.view(),
-            ShadingInput::Total { shading: shading.view(), color: None },
-            normal.view(),
-        );
-        frame.id = Some(id.view());
+        let flat = FlatFrame::new(w, h, (0..w * h).map(|i| i as f32).collect(), 0.5, 0.5);
+        let frame = flat.inputs();
         let opts =
             ReconstructOptions { ids: IdSelection::All, reflection: None, max_objects: 100, ..Default::default() };
         let e = reconstruct(&frame, None, &opts, &mut |_, _| {}).unwrap_err().to_string();
@@ -607,21 +625,9 @@ mod tests {
     fn objects_under_the_threshold_get_no_reflection_map_and_are_counted() {
         // Two ids, 24 and 40 pixels, with a reflection pass; a threshold of 30 pixels.
         let (w, h) = (8, 8);
-        let normal = Image { data: [0.0, 0.0, 1.0].repeat(w * h), width: w, height: h, channels: 3 };
-        let id = Image {
-            data: (0..w * h).map(|i| if i < 24 { 1.0 } else { 2.0 }).collect(),
-            width: w,
-            height: h,
-            channels: 1,
-        };
-        let (beauty, shading) = (Image::filled(w, h, 3, 0.8), Image::filled(w, h, 3, 0.4));
-        let mut frame = FrameInputs::new(
-            beauty.view(),
-            ShadingInput::Total { shading: shading.view(), color: None },
-            normal.view(),
-        );
-        frame.reflection = Some(ShadingInput::Total { shading: shading.view(), color: None });
-        frame.id = Some(id.view());
+        let flat = FlatFrame::new(w, h, (0..w * h).map(|i| if i < 24 { 1.0 } else { 2.0 }).collect(), 0.8, 0.4);
+        let mut frame = flat.inputs();
+        frame.reflection = Some(ShadingInput::Total { shading: flat.shading.view(), color: None });
         let reflection = ReflectionOptions { min_pixels: Some(30), ..Default::default() };
         let opts = ReconstructOptions { ids: IdSelection::All, reflection: Some(reflection), ..Default::default() };
         let (_, report) = reconstruct(&frame, None, &opts, &mut |_, _| {}).unwrap();
@@ -643,7 +649,8 @@ mod tests {
                 ids[y * w + x] = 1.0;
             }
         }
-        let normal = Image { data: [0.0, 0.0, 1.0].repeat(w * h), width: w, height: h, channels: 3 };
+        let flat = FlatFrame::new(w, h, ids, 0.5, 0.5);
+        let normal = flat.normal.clone();
         let edit = |img: &mut Image, x: usize, y: usize| img.data[3 * (y * w + x)] = 0.3;
         let mut modified = normal.clone();
         for y in 4..13 {
@@ -651,14 +658,7 @@ mod tests {
                 edit(&mut modified, x, y);
             }
         }
-        let id = Image { data: ids, width: w, height: h, channels: 1 };
-        let (beauty, shading) = (Image::filled(w, h, 3, 0.5), Image::filled(w, h, 3, 0.5));
-        let mut frame = FrameInputs::new(
-            beauty.view(),
-            ShadingInput::Total { shading: shading.view(), color: None },
-            normal.view(),
-        );
-        frame.id = Some(id.view());
+        let frame = flat.inputs();
         let edited = |m: &Image| edited_ids(&frame, &m.view()).unwrap();
         assert_eq!(edited(&modified), vec![1.0]);
         // Within two pixels of the frame's border the background is not inside, but no other

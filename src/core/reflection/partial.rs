@@ -2319,9 +2319,15 @@ fn owned_per_face(g: &MapGeometry) -> usize {
 /// the near-mirror torus and the table-top's metals lost most of their reflections' detail
 /// there (BENCHMARKS.md, "Ground-truth scenes").
 pub fn map_size_for_footprint(pixels: usize) -> usize {
+    footprint_size(pixels, 64, 1024)
+}
+
+/// The power of two nearest to `0.8·√pixels` (nearest in ratio: below √2 times it), in
+/// `[min, max]` (powers of two): about a texel per pixel of an object of `pixels` pixels.
+pub fn footprint_size(pixels: usize, min: usize, max: usize) -> usize {
     let target = 0.8 * (pixels as f64).sqrt();
-    let mut size = 64;
-    while size * 2 <= 1024 && (size * 2) as f64 <= target * std::f64::consts::SQRT_2 {
+    let mut size = min;
+    while size * 2 <= max && (size * 2) as f64 <= target * std::f64::consts::SQRT_2 {
         size *= 2;
     }
     size
