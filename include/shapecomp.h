@@ -437,6 +437,14 @@ typedef struct ShapecompRecompositeParams {
      * was rendered; 0 replaces it by the lookup. Added with `reflection_occlusion`.
      */
     float residual_share;
+    /**
+     * Farthest pixel, in pixels, from which an edited pixel's reflection is read off the
+     * rendered image: where the same object shows the edited reflected direction that
+     * close, its (denoised) rendered reflection replaces the map's change. 0 turns it off;
+     * finite and at most 64 (default 8). Added after `residual_share`: a caller whose
+     * `struct_size` ends there gets the default.
+     */
+    float transport_distance;
 } ShapecompRecompositeParams;
 
 /**

@@ -84,7 +84,17 @@ pub struct ShapecompRecompositeParams {
     /// the map does not hold at the rendered direction, `R0 − S·R(r)`, that stays where it
     /// was rendered; 0 replaces it by the lookup. Added with `reflection_occlusion`.
     pub residual_share: f32,
+    /// Farthest pixel, in pixels, from which an edited pixel's reflection is read off the
+    /// rendered image: where the same object shows the edited reflected direction that
+    /// close, its (denoised) rendered reflection replaces the map's change. 0 turns it off;
+    /// finite and at most 64 (default 8). Added after `residual_share`: a caller whose
+    /// `struct_size` ends there gets the default.
+    pub transport_distance: f32,
 }
+
+/// `struct_size` of the second version of [`ShapecompRecompositeParams`], which ended at
+/// `residual_share` (36 bytes): still accepted, with `transport_distance` at its default.
+pub const RECOMPOSITE_PARAMS_V2_SIZE: usize = std::mem::offset_of!(ShapecompRecompositeParams, transport_distance);
 
 /// `struct_size` of the first version of [`ShapecompRecompositeParams`], which ended at
 /// `epsilon` (24 bytes): still accepted, with the later fields at their defaults.
@@ -126,6 +136,7 @@ impl Default for ShapecompRecompositeParams {
                 DiffuseOcclusion::FitVisibility => SHAPECOMP_DIFFUSE_OCCLUSION_FIT_VISIBILITY,
             },
             residual_share: d.residual_share,
+            transport_distance: d.transport_distance,
         }
     }
 }
@@ -181,6 +192,7 @@ impl ShapecompRecompositeParams {
             reflection_occlusion,
             diffuse_occlusion,
             residual_share: self.residual_share,
+            transport_distance: self.transport_distance,
             ..RecompositeParams::default()
         };
         p.validate()?;
@@ -261,7 +273,10 @@ pub unsafe extern "C" fn shapecomp_recomposite(
         let envs: &Environments = &held;
         let out_desc = unsafe { try_ref(out, "out") }?;
         let report_out = Out::optional(report_out, "report_out")?;
-        let older = [OlderVersion { size: RECOMPOSITE_PARAMS_V1_SIZE, fields: RECOMPOSITE_PARAMS_V1_SIZE }];
+        let older = [
+            OlderVersion { size: RECOMPOSITE_PARAMS_V1_SIZE, fields: RECOMPOSITE_PARAMS_V1_SIZE },
+            OlderVersion { size: RECOMPOSITE_PARAMS_V2_SIZE, fields: RECOMPOSITE_PARAMS_V2_SIZE },
+        ];
         let params = match unsafe { read_versioned_or_older(params, "params", &older) }? {
             Some(p) => p.to_params()?,
             None => RecompositeParams::default(),

@@ -18,5 +18,6 @@ pub mod recomposite;
 pub mod reconstruct;
 pub mod reflection;
 pub mod sh;
+pub mod transport;
 
 pub use error::{Error, Result};

@@ -42,6 +42,7 @@ use super::image::{ImageView, ImageViewMut};
 use super::reconstruct::check_modified;
 use super::reflection::map::{Footprint, MapGeometry, SphereMap, Texel};
 use super::sh::ShRgb;
+use super::transport::{transport, Transport, TransportOptions, DEFAULT_MAX_DISTANCE, MAX_DISTANCE_LIMIT};
 use glam::{Mat3, Vec3, Vec4};
 use std::sync::atomic::{AtomicUsize, Ordering::Relaxed};
 
@@ -228,6 +229,12 @@ pub struct RecompositeParams {
     /// `R~ = max(0, R0 + cR·(S·(R(r~) − R(r)) − (1 − κ)·(R0 − S·R(r))))`. 1 (the default)
     /// keeps all of it; 0 is the plain lookup S·R(r~). Read only by the residual forms.
     pub residual_share: f32,
+    /// Farthest pixel, in pixels, from which the edited reflection is read off the rendered
+    /// image (see [`super::transport`]): where the object shows the edited direction r~ that
+    /// close, `R~ = max(0, R0 + S·(T(q) − T(p)))` replaces the map's change, whatever the
+    /// form. 0 turns it off. Default [`DEFAULT_MAX_DISTANCE`] (BENCHMARKS.md, "Ground-truth
+    /// scenes").
+    pub transport_distance: f32,
 }
 
 impl Default for RecompositeParams {
@@ -242,6 +249,7 @@ impl Default for RecompositeParams {
             reflection_occlusion: ReflectionOcclusion::default(),
             diffuse_occlusion: DiffuseOcclusion::default(),
             residual_share: 1.0,
+            transport_distance: DEFAULT_MAX_DISTANCE,
         }
     }
 }
@@ -260,6 +268,12 @@ impl RecompositeParams {
             return Err(Error::invalid_parameter(
                 "residual_share",
                 format!("{} must be in [0, 1]", self.residual_share),
+            ));
+        }
+        if !(self.transport_distance.is_finite() && (0.0..=MAX_DISTANCE_LIMIT).contains(&self.transport_distance)) {
+            return Err(Error::invalid_parameter(
+                "transport_distance",
+                format!("{} must be in [0, {MAX_DISTANCE_LIMIT}] pixels", self.transport_distance),
             ));
         }
         if !(self.min_normal_length.is_finite() && (0.0..=1.0).contains(&self.min_normal_length)) {
@@ -298,6 +312,9 @@ pub struct IdFallback {
 pub struct RecompositeReport {
     /// Pixels of reconstructed ids (the ones recomposited).
     pub recomposited: usize,
+    /// Edited pixels whose reflection change was read off the rendered image (see
+    /// [`RecompositeParams::transport_distance`]).
+    pub transported: usize,
     /// Of those, pixels whose modified normal differs from the original.
     pub reshaded: usize,
     /// Pixels whose modified normal differs but whose id has no environment: left as rendered.
@@ -346,6 +363,9 @@ pub fn recomposite(
     let oc = out.channels();
     let reshades_reflection = objects.iter().any(|t| t.reflection.is_some());
     let alpha_apart = !frame.alpha.is_some_and(|a| a.shares_samples_with(&frame.beauty));
+    let transport_options =
+        TransportOptions { max_distance: params.transport_distance, min_normal_length: params.min_normal_length };
+    let transported = transport(frame, modified, envs, &transport_options, &decoder, &views);
     out.par_rows_mut_with(Scratch::new, |scratch, y, out_row| {
         let ctx = RowContext {
             frame,
@@ -357,6 +377,7 @@ pub fn recomposite(
             views: &views,
             reshades_reflection,
             alpha_apart,
+            transport: transported.as_ref(),
         };
         let (local, local_ids) = recomposite_row(&ctx, scratch, y, out_row, oc);
         for (c, v) in counters.iter().zip(local) {
@@ -380,6 +401,7 @@ pub fn recomposite(
         .collect();
     Ok(RecompositeReport {
         recomposited: a,
+        transported: transported.map_or(0, |t| t.transported),
         reshaded: b,
         edited_without_environment: c,
         invalid_modified_normal: d,
@@ -432,6 +454,8 @@ struct RowContext<'a, 'f> {
     /// Whether the coverage is a buffer of its own, not the beauty's alpha read in place
     /// (whose lines are the beauty's).
     alpha_apart: bool,
+    /// The reflection changes read off the rendered image, where there are any.
+    transport: Option<&'a Transport>,
 }
 
 /// Per-id counters of one row: (object index, [reshaded, diffuse fallback, reflection
@@ -810,6 +834,22 @@ impl Lanes {
             }
         }
         [n, diffuse_fallback, reflection_fallback, n]
+    }
+
+    /// R~ = max(0, R0 + S·(T(q) − T(p))) in lanes `..np` whose pixel (of row `y`) has a
+    /// transported change (see [`super::transport`]); R0 and S are read there.
+    #[inline(always)]
+    fn transport(&mut self, np: usize, pending: &[Pending], y: usize, t: &Transport) {
+        for (k, p) in pending.iter().enumerate().take(np.min(CHUNK)) {
+            if let Some(change) = t.at(p.x, y) {
+                self.blend_r[k] = true;
+                for (c, &d) in change.iter().enumerate() {
+                    let sum = self.r0[c][k] + self.spec[c][k] * d;
+                    // `Vec3::max`'s select: NaN and −0 give +0.
+                    self.r_tilde[c][k] = if sum > 0.0 { sum } else { 0.0 };
+                }
+            }
+        }
     }
 
     /// The linear (delta) composition of lanes `..np` ([`compose`]'s linear form, operation
@@ -1308,7 +1348,8 @@ fn row_kernel(
     out_row: &mut [f32],
     oc: usize,
 ) -> ([usize; 6], IdCounts) {
-    let RowContext { frame, modified, envs, objects, params, decoder, views, reshades_reflection, alpha_apart } = *ctx;
+    let RowContext { frame, modified, envs, objects, params, decoder, views, reshades_reflection, alpha_apart, transport } =
+        *ctx;
     let mut local = [0usize; 6];
     let mut local_ids: IdCounts = Vec::new();
     let row = RowInputs {
@@ -1335,6 +1376,8 @@ fn row_kernel(
     let r0_at = |x: usize| reflection.as_ref().map_or(Vec3::ZERO, |r| r.total(x));
     // Whether R0 enters a pixel's result when its reflection is not reshaded.
     let needs_r0 = params.k_reflection != 1.0 || matches!(params.composition, Composition::Gamma(_));
+    // Whether R0 and S are read at every reshaded pixel (the transport reads them).
+    let reads_r0 = needs_r0 || transport.is_some();
     // Whether R(r), at the rendered direction, is looked up too.
     let reads_rendered_direction = params.reflection_occlusion.reads_rendered_direction();
 
@@ -1361,7 +1404,7 @@ fn row_kernel(
             // Pass 1, inside an edited object: every pixel of the chunk is reshaded.
             let uniform = ids.uniform(x0, x1 - x0).and_then(|id| env_of(envs, &mut cached, id));
             let filled = uniform.is_some_and(|object| {
-                batch.fill_uniform(&row, x0, x1 - x0, object, &objects[object], params.min_normal_length, needs_r0)
+                batch.fill_uniform(&row, x0, x1 - x0, object, &objects[object], params.min_normal_length, reads_r0)
             });
             let Batch { lanes, pending, np, any_reflection, runs, n_runs } = batch;
             let lanes = &mut **lanes;
@@ -1418,7 +1461,7 @@ fn row_kernel(
                             let has_map = t.reflection.is_some() && reflection.is_some();
                             lanes.has_map[k] = has_map;
                             match &reflection {
-                                Some(r) if has_map => {
+                                Some(r) if has_map || transport.is_some() => {
                                     let (r0, spec) = (r.total(x), r.color(x));
                                     for c in 0..3 {
                                         (lanes.r0[c][k], lanes.spec[c][k]) = (r0[c], spec[c]);
@@ -1532,6 +1575,9 @@ fn row_kernel(
                     1.0 - params.residual_share,
                 );
                 count_id(&mut local_ids, object, counts);
+            }
+            if let Some(t) = transport {
+                lanes.transport(np, &pending[..np], y, t);
             }
             match params.composition {
                 Composition::Linear => lanes.compose_linear(np, params.k_diffuse, params.k_reflection),

@@ -145,6 +145,7 @@ class RecompositeParams(C.Structure):
         ("reflection_occlusion", C.c_uint32),
         ("diffuse_occlusion", C.c_uint32),
         ("residual_share", C.c_float),
+        ("transport_distance", C.c_float),
     ]
 
 
