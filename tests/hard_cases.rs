@@ -683,20 +683,29 @@ fn hdr_sun_reflection() {
     let map_min = env.values().fold(f32::INFINITY, |a, v| a.min(v.min_element()));
     assert!(map_max <= 2e4 * 1.001 && map_min >= 0.0, "map range [{map_min}, {map_max}]");
     assert!(o.out_max <= 1.001 * o.beauty_max.max(2e4 * 0.25), "max out {} vs beauty {}", o.out_max, o.beauty_max);
-    // The default, residual-fit form adds the map's change, R(r~) − R(r), scaled by
+    // The default reads the edited reflection off the image where the sphere shows r~ within
+    // 8 px (`transport`): the sharp disc moves whole. Measured: mean 0.14×, p95 0.077× doing
+    // nothing.
+    assert_error("HDR sun", &o, 0.2, 0.15);
+    // Without it, the residual-fit form adds the map's change, R(r~) − R(r), scaled by
     // min(1, R0 / R(r)): the 64² map holds the 3° sun disc blurred, so the sharp disc of the
     // beauty stays where it was rendered, less the blurred one, and where the blurred disc
     // reaches pixels the sharp one did not light, their change is scaled down, the arriving
-    // disc's too. Measured: mean 0.39×, p95 1.16× doing nothing: the one hard case where
-    // the scale costs (it won on every ground-truth scene).
-    assert_error("HDR sun", &o, 0.45, 1.25);
-    // The unscaled residual form: measured mean 0.30×, p95 1.00×.
-    let residual = RecompositeParams { reflection_occlusion: ReflectionOcclusion::Residual, ..Default::default() };
+    // disc's too. Measured: mean 0.39×, p95 1.16× doing nothing.
+    let without = RecompositeParams { transport_distance: 0.0, ..Default::default() };
+    let o = run_with("HDR sun, no transport", &r, &without);
+    assert_error("HDR sun, no transport", &o, 0.45, 1.25);
+    // The unscaled residual form, without the transport: measured mean 0.30×, p95 1.00×.
+    let residual = RecompositeParams {
+        reflection_occlusion: ReflectionOcclusion::Residual,
+        transport_distance: 0.0,
+        ..Default::default()
+    };
     let o = run_with("HDR sun, residual", &r, &residual);
     assert_error("HDR sun, residual", &o, 0.4, 1.05);
     // The thesis' and the αR-free lookup forms replace R0 by R(r~): the disc moves whole.
-    // Measured: mean 0.066×, p95 0.27× doing nothing.
-    let o = run_with("HDR sun, lookup", &r, &lookup_form());
+    // Measured without the transport: mean 0.066×, p95 0.27× doing nothing.
+    let o = run_with("HDR sun, lookup", &r, &RecompositeParams { transport_distance: 0.0, ..lookup_form() });
     assert_error("HDR sun, lookup", &o, 0.2, 0.5);
 }
 
@@ -744,6 +753,12 @@ fn noisy_passes() {
     // 0.73×, p95 0.94× doing nothing; against the truth carrying the render's own noise,
     // 0.98× (2.04e-2 against 2.09e-2).
     assert_error("noisy passes", &o, 0.8, 0.97);
+    // Where the beauty carries the passes' noise (not denoised), the transport moves that
+    // noise with the reflection: against the truth carrying the render's own noise, measured
+    // 1.59× doing nothing (3.33e-2 against 2.09e-2); without it, 0.98×.
+    assert!(o.ours_with_noise.mean <= 1.7 * o.nothing_with_noise.mean, "{:?}", o.ours_with_noise);
+    let no_transport = RecompositeParams { transport_distance: 0.0, ..Default::default() };
+    let o = run_with("noisy passes, no transport", &r, &no_transport);
     assert!(o.ours_with_noise.mean <= 1.02 * o.nothing_with_noise.mean, "{:?}", o.ours_with_noise);
     // The lookup form replaces the noisy R0 by the map: against the noise-free truth,
     // measured mean 0.55×, p95 0.72× doing nothing (the envelope's gain, ~1.9×, overshoots

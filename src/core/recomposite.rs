@@ -1671,6 +1671,9 @@ mod tests {
         let mut local = [0usize; 6];
         let decoder = frame.normal_decoder();
         let views = frame.view_vectors();
+        let options =
+            TransportOptions { max_distance: params.transport_distance, min_normal_length: params.min_normal_length };
+        let transported = transport(frame, modified, envs, &options, &decoder, &views);
         let conf = params.confidence;
         let cos_epsilon = params.epsilon.min(std::f32::consts::PI).cos();
         let (oc, bc) = (out.channels, frame.beauty.channels());
@@ -1767,6 +1770,11 @@ mod tests {
                                 if blend > 0.0 {
                                     r_pair = Some((r0, r_tilde));
                                 }
+                            }
+                            let change = transported.as_ref().and_then(|t| t.at(x, y));
+                            if let (Some(change), Some(rrow)) = (change, &reflection) {
+                                let r0 = rrow.total(x);
+                                r_pair = Some((r0, (r0 + rrow.color(x) * Vec3::from_array(change)).max(Vec3::ZERO)));
                             }
                         }
                         Err(_) => local[3] += 1,

@@ -12,9 +12,12 @@
 //!
 //! with S the specular colour and F an edge-preserving denoiser of the reflection pass: the
 //! guided filter of He, Sun and Tang (ECCV 2010) with the beauty as guide, per channel, over a
-//! (2·[`FILTER_RADIUS`] + 1)² window of the object's own pixels. The beauty is what a
-//! production render denoises; the light passes keep their Monte Carlo noise, which moving
-//! by a few pixels would otherwise double.
+//! (2·[`FILTER_RADIUS`] + 1)² window of the object's own pixels, clamped to the window's
+//! range of R0 (no halo at a strong edge). The beauty is what a production render denoises;
+//! the light passes keep their Monte Carlo noise, which moving by a few pixels would
+//! otherwise double. Where the beauty is the passes' sum (not denoised, see
+//! [`DENOISED_BEAUTY`]) F is the identity. Pixels brighter than their neighbours by
+//! [`OUTLIER_FACTOR`] (fireflies) are no source.
 //!
 //! q is found by Newton's method on r(q) = r~ from q = p, with r(q) interpolated bilinearly
 //! between pixel centres and its Jacobian by central differences. The transport is used only
@@ -40,7 +43,7 @@ pub const FILTER_RADIUS: usize = 2;
 /// per channel: ε = FILTER_EPSILON·mean(I)².
 pub const FILTER_EPSILON: f64 = 1e-3;
 /// Largest angle (radians) between r(q) and r~ at which q is used: 1°.
-pub const TOLERANCE: f32 = 1.0 * std::f32::consts::PI / 180.0;
+pub const TOLERANCE: f32 = 0.25 * std::f32::consts::PI / 180.0;
 /// Newton steps of the search for q.
 pub const ITERATIONS: usize = 6;
 /// Longest Newton step, in pixels.
@@ -147,26 +150,28 @@ pub fn transport(
 
     let coverage = |x: usize, y: usize| frame.alpha.as_ref().map_or(1.0, |a| a.pixel(x, y)[frame.alpha_channel]);
     // The samples, the beauty I, the reflection term P = R0 and its colour S.
-    let pixels: Vec<(Sample, [Vec3; 3])> = (0..w * h)
+    let pixels: Vec<(Sample, [Vec3; 4])> = (0..w * h)
         .into_par_iter()
         .map(|i| {
             let (x, y) = (x0 + i % w, y0 + i / w);
-            let none = (Sample { object: NONE, r: Vec3::ZERO }, [Vec3::ZERO; 3]);
+            let none = (Sample { object: NONE, r: Vec3::ZERO }, [Vec3::ZERO; 4]);
             let Some(k) = object_at(x, y) else { return none };
             let Ok((n, len)) = decoder.decode(frame.normal.pixel(x, y)) else { return none };
             let i_rgb = Vec3::from_slice(&frame.beauty.pixel(x, y)[..3]);
             let p = reflection.total_at(x, y);
             let s = reflection.color_at(x, y);
+            let d0 = frame.diffuse.total_at(x, y);
             let whole = len >= INNER_NORMAL_LENGTH && coverage(x, y) >= INNER_COVERAGE;
-            if !(whole && i_rgb.is_finite() && p.is_finite() && s.is_finite()) {
+            if !(whole && i_rgb.is_finite() && p.is_finite() && s.is_finite() && d0.is_finite()) {
                 return none;
             }
-            (Sample { object: k as u32, r: reflect_view(n, views.at(x, y)) }, [i_rgb, p, s])
+            (Sample { object: k as u32, r: reflect_view(n, views.at(x, y)) }, [i_rgb, p, s, d0])
         })
         .collect();
-    let samples: Vec<Sample> = pixels.iter().map(|p| p.0).collect();
+    let mut samples: Vec<Sample> = pixels.iter().map(|p| p.0).collect();
     let source = denoised_light(&pixels, w, h, envs.len());
     drop(pixels);
+    reject_outliers(&mut samples, &source, w, h);
 
     let max_distance = options.max_distance;
     let change: Vec<[f32; 3]> = (0..w * h)
@@ -297,16 +302,77 @@ impl Grid<'_> {
     }
 }
 
+/// Relative difference between the beauty and the passes' sum from which the beauty counts
+/// as denoised (and the reflection pass is filtered with it as guide).
+pub const DENOISED_BEAUTY: f32 = 1.0 / 256.0;
+
+/// A pixel whose T is brighter than [`OUTLIER_FACTOR`] times the median of its 3×3
+/// neighbours of the same object (a firefly the guide kept) is no source of the transport.
+pub const OUTLIER_FACTOR: f32 = 4.0;
+
+/// Takes the outliers of T (see [`OUTLIER_FACTOR`]) out of the samples.
+fn reject_outliers(samples: &mut [Sample], source: &[[f32; 3]], w: usize, h: usize) {
+    let luminance = |t: &[f32; 3]| t[0] + t[1] + t[2];
+    let outlier: Vec<bool> = (0..w * h)
+        .into_par_iter()
+        .map(|i| {
+            let object = samples[i].object;
+            let own = luminance(&source[i]);
+            if object == NONE || !(own > 0.0) {
+                return false;
+            }
+            let (x, y) = ((i % w) as isize, (i / w) as isize);
+            let mut around = [0f32; 8];
+            let mut n = 0;
+            for (dx, dy) in [(-1, -1), (0, -1), (1, -1), (-1, 0), (1, 0), (-1, 1), (0, 1), (1, 1)] {
+                let (xx, yy) = (x + dx, y + dy);
+                if xx < 0 || yy < 0 || xx >= w as isize || yy >= h as isize {
+                    continue;
+                }
+                let j = yy as usize * w + xx as usize;
+                let l = luminance(&source[j]);
+                if samples[j].object == object && l.is_finite() {
+                    around[n] = l;
+                    n += 1;
+                }
+            }
+            if n < 3 {
+                return false;
+            }
+            let around = &mut around[..n];
+            around.sort_unstable_by(f32::total_cmp);
+            own > OUTLIER_FACTOR * around[n / 2]
+        })
+        .collect();
+    for (s, o) in samples.iter_mut().zip(outlier) {
+        if o {
+            s.object = NONE;
+        }
+    }
+}
+
 /// T = F(R0) / S over the box (NaN where it is not known): F the guided filter of R0 with
 /// the beauty as guide, per channel, over the window's pixels of the centre's object.
-fn denoised_light(pixels: &[(Sample, [Vec3; 3])], w: usize, h: usize, objects: usize) -> Vec<[f32; 3]> {
+fn denoised_light(pixels: &[(Sample, [Vec3; 4])], w: usize, h: usize, objects: usize) -> Vec<[f32; 3]> {
     // ε per object and channel, from the object's mean beauty.
     let mut sums = vec![(DVec3::ZERO, 0usize); objects];
-    for (s, [i, _, _]) in pixels {
+    for (s, [i, ..]) in pixels {
         if s.object != NONE {
             let e = &mut sums[s.object as usize];
             e.0 += i.as_dvec3();
             e.1 += 1;
+        }
+    }
+    // Objects whose beauty is the passes' sum (not denoised) have nothing to gain from the
+    // filter: T is R0 / S there.
+    let mut filters = vec![false; objects];
+    for (s, [i, p, _, d0]) in pixels {
+        if s.object != NONE {
+            let sum = *p + *d0;
+            let off = (*i - sum).abs().max_element();
+            if off > DENOISED_BEAUTY * i.abs().max_element().max(1e-6) {
+                filters[s.object as usize] = true;
+            }
         }
     }
     let eps: Vec<DVec3> = sums
@@ -362,17 +428,25 @@ fn denoised_light(pixels: &[(Sample, [Vec3; 3])], w: usize, h: usize, objects: u
     (0..w * h)
         .into_par_iter()
         .map(|i| {
-            let (sample, [guide, _, colour]) = pixels[i];
+            let (sample, [guide, _, colour, _]) = pixels[i];
             if sample.object == NONE {
                 return [f32::NAN; 3];
             }
+            if !filters[sample.object as usize] {
+                let p = pixels[i].1[1];
+                return std::array::from_fn(|c| if colour[c] > 1e-6 { p[c] / colour[c] } else { f32::NAN });
+            }
             let (mut n, mut sa, mut sb) = (0.0, DVec3::ZERO, DVec3::ZERO);
+            let (mut lo, mut hi) = (DVec3::INFINITY, DVec3::NEG_INFINITY);
             window(i % w, i / w, sample.object, &mut |j| {
                 n += 1.0;
                 sa += coefficients[j].0;
                 sb += coefficients[j].1;
+                let p = pixels[j].1[1].as_dvec3();
+                (lo, hi) = (lo.min(p), hi.max(p));
             });
-            let filtered = (sa / n) * guide.as_dvec3() + sb / n;
+            // Within the window's own range: no halo at a strong edge of the guide.
+            let filtered = ((sa / n) * guide.as_dvec3() + sb / n).clamp(lo, hi);
             let mut t = [f32::NAN; 3];
             for c in 0..3 {
                 let s = colour[c] as f64;

@@ -81,19 +81,19 @@ PPD = 67.0
 # NAIVE_MARGINS["flip"] times its and PSNR at least NAIVE_MARGINS["psnr_db"] dB above it.
 REGRESSION_MARGIN = 0.05
 FLIP_RATIO_MEASURED = {
-    "coated": 0.667,
+    "coated": 0.662,
     "flat": 0.565,
-    "glints": 0.648,
-    "mirror": 0.595,
-    "roughmetal": 0.469,
-    "small": 0.783,
-    "sphere": 0.540,
-    "suzanne": 0.636,
-    "tabletop": 0.483,
-    "textured": 0.722,
+    "glints": 0.647,
+    "mirror": 0.471,
+    "roughmetal": 0.437,
+    "small": 0.770,
+    "sphere": 0.531,
+    "suzanne": 0.630,
+    "tabletop": 0.463,
+    "textured": 0.725,
     "vase": 0.499,
 }
-FLIP_RATIO_MEDIAN_MEASURED = 0.595
+FLIP_RATIO_MEDIAN_MEASURED = 0.565
 # (The naive lookup is the `ignore` form's reflection with rho * D(n~): on the table-top, whose
 # change is almost all reflection of near geometry, it ties in PSNR (27.28 dB both) and comes
 # within 2 % in FLIP ratio, 0.491 against 0.483; so PSNR may fall short of it by 0.1 dB.)

@@ -275,6 +275,11 @@ pub struct RecompositeArgs {
     /// by the lookup. Default: the library's (1).
     #[arg(long, value_name = "K")]
     pub residual_share: Option<f32>,
+    /// Farthest pixel (0 to 64) from which an edited pixel's reflection is read off the
+    /// rendered image, where the same object shows the edited reflected direction that close;
+    /// 0 turns it off. Default: the library's (8).
+    #[arg(long, value_name = "PIXELS")]
+    pub transport_distance: Option<f32>,
     /// What scales the reshaded diffuse change: `ao` (the thesis' Eq. 5.3: the ambient
     /// occlusion pass) or `fit-visibility` (the pixel's visibility of the fitted lighting,
     /// min(1, L0 / D(n)); the AO pass is not read). Default: the library's.

@@ -49,6 +49,7 @@ fn params(args: &RecompositeArgs) -> RecompositeParams {
             Some(DiffuseOcclusionArg::FitVisibility) => DiffuseOcclusion::FitVisibility,
         },
         residual_share: args.residual_share.unwrap_or(RecompositeParams::default().residual_share),
+        transport_distance: args.transport_distance.unwrap_or(RecompositeParams::default().transport_distance),
         ..RecompositeParams::default()
     }
 }
