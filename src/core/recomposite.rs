@@ -1348,8 +1348,18 @@ fn row_kernel(
     out_row: &mut [f32],
     oc: usize,
 ) -> ([usize; 6], IdCounts) {
-    let RowContext { frame, modified, envs, objects, params, decoder, views, reshades_reflection, alpha_apart, transport } =
-        *ctx;
+    let RowContext {
+        frame,
+        modified,
+        envs,
+        objects,
+        params,
+        decoder,
+        views,
+        reshades_reflection,
+        alpha_apart,
+        transport,
+    } = *ctx;
     let mut local = [0usize; 6];
     let mut local_ids: IdCounts = Vec::new();
     let row = RowInputs {

@@ -263,7 +263,8 @@ impl Grid<'_> {
         if x == 0 || y == 0 {
             return None;
         }
-        let ok = self.ours(x, y) && self.ours(x - 1, y) && self.ours(x + 1, y) && self.ours(x, y - 1) && self.ours(x, y + 1);
+        let ok =
+            self.ours(x, y) && self.ours(x - 1, y) && self.ours(x + 1, y) && self.ours(x, y - 1) && self.ours(x, y + 1);
         if !ok {
             return None;
         }

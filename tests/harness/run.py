@@ -253,6 +253,7 @@ def run_methods(lib, s):
     pb.k_diffuse = 0.0
     pb.epsilon = 1e-6
     pb.reflection_occlusion = sc.REFLECTION_OCCLUSION_IGNORE
+    pb.transport_distance = 0.0
     no_diffuse, _ = recomposite(lib, envs, frame_b, mod, pb, s.beauty.shape)
     rot = s.c2w[:3, :3]
     n_cam = s.modified.reshape(-1, 3).astype(np.float64) @ np.linalg.inv(rot).T
@@ -290,6 +291,7 @@ def run_methods(lib, s):
         pc.gamma = gamma
         pc.reflection_occlusion = sc.REFLECTION_OCCLUSION_BLEND
         pc.diffuse_occlusion = sc.DIFFUSE_OCCLUSION_AMBIENT
+        pc.transport_distance = 0.0
         thesis, _ = recomposite(lib, envs_c, frame_c, mod, pc, s.beauty.shape)
     results["thesis"] = np.power(np.maximum(thesis[..., :3], 0.0), gamma)
     del keep, keep_b, keep_c
@@ -374,11 +376,14 @@ VARIANTS = (
     # The thesis' occlusion handling: polygons with an occluded corner dropped, Eq. 5.3 with AO,
     # Eq. 5.4 with the reflection occlusion.
     ("thesis_occl", {}, THESIS_FIT,
-     {"reflection_occlusion": sc.REFLECTION_OCCLUSION_BLEND, "diffuse_occlusion": sc.DIFFUSE_OCCLUSION_AMBIENT}),
+     {"reflection_occlusion": sc.REFLECTION_OCCLUSION_BLEND, "diffuse_occlusion": sc.DIFFUSE_OCCLUSION_AMBIENT,
+      "transport_distance": 0.0}),
     # Reflection occlusion left out (the CLI's --map reflection_occlusion=none), the thesis' forms.
     ("occl_off", {"reflection_occlusion": False}, {"diffuse_fit": sc.DIFFUSE_FIT_UPPER_ENVELOPE, "beauty_balance": 0},
-     {"reflection_occlusion": sc.REFLECTION_OCCLUSION_BLEND, "diffuse_occlusion": sc.DIFFUSE_OCCLUSION_AMBIENT}),
+     {"reflection_occlusion": sc.REFLECTION_OCCLUSION_BLEND, "diffuse_occlusion": sc.DIFFUSE_OCCLUSION_AMBIENT,
+      "transport_distance": 0.0}),
     # One choice of the defaults changed at a time.
+    ("no_transport", {}, {}, {"transport_distance": 0.0}),
     ("diffuse_envelope", {}, {"diffuse_fit": sc.DIFFUSE_FIT_UPPER_ENVELOPE}, {}),
     ("no_balance", {}, {"beauty_balance": 0}, {}),
     ("refl_residual", {}, {}, {"reflection_occlusion": sc.REFLECTION_OCCLUSION_RESIDUAL}),
@@ -394,7 +399,8 @@ VARIANTS = (
     # The thesis' occlusion handling with the lobe-visibility convention of reflection occlusion
     # (ReflVis, where the scene has it) instead of AO about r.
     ("thesis_lobe", {"reflection_occlusion": "lobe"}, THESIS_FIT,
-     {"reflection_occlusion": sc.REFLECTION_OCCLUSION_BLEND, "diffuse_occlusion": sc.DIFFUSE_OCCLUSION_AMBIENT}),
+     {"reflection_occlusion": sc.REFLECTION_OCCLUSION_BLEND, "diffuse_occlusion": sc.DIFFUSE_OCCLUSION_AMBIENT,
+      "transport_distance": 0.0}),
     ("refl_blend_lobe", {"reflection_occlusion": "lobe"}, {}, {"reflection_occlusion": sc.REFLECTION_OCCLUSION_BLEND}),
     # The residual's change weighted by the reflection occlusion, in either convention.
     ("res_visible_lobe", {"reflection_occlusion": "lobe"}, {},
