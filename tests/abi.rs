@@ -940,8 +940,10 @@ fn defaults_match_the_library() {
         reflection_occlusion: 9,
         diffuse_occlusion: 9,
         residual_share: -1.0,
+        transport_distance: -1.0,
     };
     unsafe { assert_eq!(shapecomp_recomposite_params_default(&mut p), SHAPECOMP_STATUS_OK) };
+    assert_eq!(p.transport_distance, 8.0);
     assert_eq!(
         (p.struct_size as usize, p.k_diffuse, p.k_reflection, p.composition, p.epsilon),
         (size_of::<ShapecompRecompositeParams>(), 1.0, 1.0, SHAPECOMP_COMPOSITION_LINEAR, 0.005 * std::f32::consts::PI)

@@ -227,7 +227,8 @@ fn layouts() -> Vec<Layout> {
             epsilon,
             reflection_occlusion,
             diffuse_occlusion,
-            residual_share
+            residual_share,
+            transport_distance
         }),
         layout!(ShapecompRecompositeReport {
             recomposited,

@@ -285,7 +285,7 @@ impl Grid<'_> {
             let (a, b, c) = (jx.dot(jx) + 1e-9, jx.dot(jy), jy.dot(jy) + 1e-9);
             let (gx, gy) = (jx.dot(e), jy.dot(e));
             let det = a * c - b * b;
-            if !(det > 0.0) {
+            if det.is_nan() || det <= 0.0 {
                 return None;
             }
             let (mut dx, mut dy) = ((c * gx - b * gy) / det, (a * gy - b * gx) / det);
@@ -319,7 +319,7 @@ fn reject_outliers(samples: &mut [Sample], source: &[[f32; 3]], w: usize, h: usi
         .map(|i| {
             let object = samples[i].object;
             let own = luminance(&source[i]);
-            if object == NONE || !(own > 0.0) {
+            if object == NONE || own.is_nan() || own <= 0.0 {
                 return false;
             }
             let (x, y) = ((i % w) as isize, (i / w) as isize);
