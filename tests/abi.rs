@@ -192,7 +192,8 @@ fn struct_sizes_are_fixed() {
     assert_eq!(size_of::<ShapecompFrame>(), 376);
     assert_eq!(size_of::<ShapecompReconstructOptions>(), 96);
     assert_eq!(size_of::<ShapecompObjectInfo>(), 56);
-    assert_eq!(size_of::<ShapecompRecompositeParams>(), 36);
+    assert_eq!(size_of::<ShapecompRecompositeParams>(), 40);
+    assert_eq!(RECOMPOSITE_PARAMS_V2_SIZE, 36);
     assert_eq!(RECOMPOSITE_PARAMS_V1_SIZE, 24);
     assert_eq!(size_of::<ShapecompRecompositeReport>(), 56);
 }
