@@ -31,7 +31,7 @@ use shapecomp::core::environments::Environments;
 use shapecomp::core::frame::FrameInputs;
 use shapecomp::core::image::Image;
 use shapecomp::core::preview::{lit_sphere, PreviewKind};
-use shapecomp::core::recomposite::{recomposite, Composition, RecompositeParams};
+use shapecomp::core::recomposite::{recomposite, recomposite_term, RecompositeParams, Term};
 use shapecomp::core::reconstruct::{reconstruct, IdSelection, ReconstructOptions};
 use shapecomp::core::reflection::environment::ReflectionOptions;
 use shapecomp::ofx::atlas;
@@ -348,28 +348,11 @@ fn views_match_the_library(cp: &Plugin, comp: &Effect, scene: &Scene, f: &FrameI
         assert_eq!(st, kOfxStatOK, "view {v}: {}", last_error());
         image_of(&out, w, h)
     };
-    // D~ and R~: core::recomposite with the beauty replaced by D0 (R0), unit coverage, the
-    // gamma form with γ = 1 and the other gain 0.
+    // D~ and R~: core::recomposite_term (what the Result holds, checked below).
     let term = |diffuse: bool| {
-        let mut base = Image::filled(w, h, 4, 0.0);
-        for y in 0..h {
-            for x in 0..w {
-                let v = if diffuse { f.diffuse.total_at(x, y) } else { f.reflection.as_ref().unwrap().total_at(x, y) };
-                let a = f.beauty.pixel(x, y)[3];
-                base.pixel_mut(x, y).copy_from_slice(&[v.x, v.y, v.z, a]);
-            }
-        }
-        let mut g = *f;
-        g.beauty = base.view();
-        g.alpha = None;
-        let p = RecompositeParams {
-            k_diffuse: if diffuse { 1.0 } else { 0.0 },
-            k_reflection: if diffuse { 0.0 } else { 1.0 },
-            composition: Composition::Gamma(1.0),
-            ..params()
-        };
+        let term = if diffuse { Term::Diffuse } else { Term::Reflection };
         let mut out = Image::filled(w, h, 4, 0.0);
-        recomposite(&g, &modified, envs, &p, &mut out.view_mut()).unwrap();
+        recomposite_term(f, &modified, envs, &params(), term, &mut out.view_mut()).unwrap();
         out
     };
     let (d_view, r_view) = (render_view(1), render_view(2));

@@ -165,8 +165,11 @@ fn reshading_matches_the_analytic_answer() {
     assert!(report.skipped_ids.contains(&2.0));
     // The default scales the change by the pixel's visibility of the fit, min(1, L0 / D(n)):
     // 1 here, where the fit reproduces the light; the thesis' form by the AO pass.
-    let ao_form = RecompositeParams { diffuse_occlusion: DiffuseOcclusion::AmbientOcclusion, ..Default::default() };
-    for (params, with_ao) in [(RecompositeParams::default(), false), (ao_form, true)] {
+    // The reflection transport (on by default) would move this scene's reflection pass
+    // where a neighbour shows the edited direction; it has its own validation, so it is off.
+    let diffuse_only = RecompositeParams { transport_distance: 0.0, ..Default::default() };
+    let ao_form = RecompositeParams { diffuse_occlusion: DiffuseOcclusion::AmbientOcclusion, ..diffuse_only };
+    for (params, with_ao) in [(diffuse_only, false), (ao_form, true)] {
         let mut out = Image::filled(W, H, 4, 0.0);
         let rep = recomposite(&f, &m.view(), &envs, &params, &mut out.view_mut()).unwrap();
         assert!(rep.reshaded > 100, "{rep:?}");

@@ -48,7 +48,9 @@ fn display(v: f32) -> f64 {
     f64::from(shapecomp::io::png::linear_to_srgb(v))
 }
 
-fn run(reflection: bool) -> Errors {
+/// `reflection`: reconstruct reflection maps; `transport_distance`: the reflection
+/// transport's reach (0 turns it off).
+fn run(reflection: bool, transport_distance: f32) -> Errors {
     let passes = PassSet::read(format!("{DIR}/passes.exr"), &MappingOptions::default()).unwrap();
     let bumped = ChannelSet::read(format!("{DIR}/bumped.exr")).unwrap();
     let modified = modified_normals(&bumped, None, None).unwrap();
@@ -65,8 +67,9 @@ fn run(reflection: bool) -> Errors {
         assert!(envs.get(1.0).unwrap().reflection.is_some(), "the glossy sphere needs a reflection map: {report:?}");
     }
     assert!(envs.get(1.0).is_some() && envs.get(3.0).is_some(), "bumped ids must be reconstructed: {report:?}");
+    let params = RecompositeParams { transport_distance, ..Default::default() };
     let mut out = Image::filled(passes.width, passes.height, 4, 0.0);
-    let rep = recomposite(&frame, &modified.view(), &envs, &RecompositeParams::default(), &mut out.view_mut()).unwrap();
+    let rep = recomposite(&frame, &modified.view(), &envs, &params, &mut out.view_mut()).unwrap();
     assert!(rep.reshaded > 7000, "{rep:?}");
     let ids = passes.id.as_ref().unwrap();
     let mut per_id = BTreeMap::new();
@@ -90,13 +93,17 @@ fn run(reflection: bool) -> Errors {
 
 #[test]
 fn reshading_the_sample_comes_closer_to_the_bumped_render() {
-    let diffuse_only = run(false);
-    let e = run(true);
+    let default_transport = RecompositeParams::default().transport_distance;
+    let diffuse_only = run(false, 0.0);
+    let maps_only = run(true, 0.0);
+    let e = run(true, default_transport);
     for (id, name) in [(1, "sphere"), (2, "suzanne"), (3, "torus"), (4, "ground")] {
         let (ours, before, n) = e.rmse(&[id]);
         let (d_only, _, _) = diffuse_only.rmse(&[id]);
+        let (m_only, _, _) = maps_only.rmse(&[id]);
         eprintln!(
-            "id {id} ({name}): {n} edited pixels, RMSE ours {ours:.5}, diffuse only {d_only:.5}, unedited {before:.5}"
+            "id {id} ({name}): {n} edited pixels, RMSE ours {ours:.5}, maps without transport {m_only:.5}, \
+             diffuse only {d_only:.5}, unedited {before:.5}"
         );
     }
     let all = [0, 1, 2, 3, 4];
@@ -115,6 +122,10 @@ fn reshading_the_sample_comes_closer_to_the_bumped_render() {
     assert!(sphere_d <= sphere_before * 1.001, "sphere, diffuse only: {sphere_d} vs {sphere_before}");
     let (sphere, _, _) = e.rmse(&[1]);
     assert!(sphere < 0.9 * sphere_d, "sphere with reflection: {sphere} vs diffuse only {sphere_d}");
+    // The transport reads the edited reflection off the image where a neighbour shows it:
+    // it must not undo what the maps recover.
+    let (sphere_m, _, _) = maps_only.rmse(&[1]);
+    assert!(sphere <= sphere_m * 1.02, "sphere: with transport {sphere} vs maps alone {sphere_m}");
     // The ground and Suzanne are edited only through silhouette pixels next to the bumped
     // objects (Blender filters the normal pass over the pixel footprint, so a neighbour's
     // bump leaks into them): they are not reconstructed, and come back as rendered — no

@@ -342,6 +342,71 @@ pub fn recomposite(
     params: &RecompositeParams,
     out: &mut ImageViewMut,
 ) -> Result<RecompositeReport> {
+    recomposite_reading_transport_from(frame, frame, modified, envs, params, out)
+}
+
+/// One reshaded shading term on its own.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Term {
+    /// `max(0, D~)`, before the gain kD.
+    Diffuse,
+    /// `max(0, R~)`, before the gain kR.
+    Reflection,
+}
+
+/// Writes one reshaded term, `max(0, D~)` or `max(0, R~)`, exactly as [`recomposite`]
+/// computes it for its result, into `out`'s RGB (the beauty's fourth channel, or 1, after
+/// them): D0 (R0, 0 without a reflection pass) on every pixel it leaves as rendered.
+///
+/// The frame is recomposited with the beauty replaced by D0 (or R0), unit coverage and the
+/// gamma composition with γ = 1, the other gain 0; the reflection transport still reads
+/// the frame as rendered (its beauty guides the denoiser, its coverage picks the sources),
+/// so the term is the one the result holds.
+pub fn recomposite_term(
+    frame: &FrameInputs,
+    modified: &ImageView,
+    envs: &Environments,
+    params: &RecompositeParams,
+    term: Term,
+    out: &mut ImageViewMut,
+) -> Result<RecompositeReport> {
+    frame.validate()?;
+    let (w, h) = (frame.width(), frame.height());
+    let mut base = super::image::Image::filled(w, h, 4, 0.0);
+    let src = frame.beauty;
+    base.view_mut().par_rows_mut(|y, row| {
+        for x in 0..w {
+            let v = match term {
+                Term::Diffuse => frame.diffuse.total_at(x, y),
+                Term::Reflection => frame.reflection.as_ref().map_or(Vec3::ZERO, |r| r.total_at(x, y)),
+            };
+            let a = if src.channels() >= 4 { src.pixel(x, y)[3] } else { 1.0 };
+            row[x * 4..x * 4 + 4].copy_from_slice(&[v.x, v.y, v.z, a]);
+        }
+    });
+    let mut f = *frame;
+    f.beauty = base.view();
+    f.alpha = None;
+    let diffuse = term == Term::Diffuse;
+    let p = RecompositeParams {
+        k_diffuse: if diffuse { 1.0 } else { 0.0 },
+        k_reflection: if diffuse { 0.0 } else { 1.0 },
+        composition: Composition::Gamma(1.0),
+        ..*params
+    };
+    recomposite_reading_transport_from(&f, frame, modified, envs, &p, out)
+}
+
+/// [`recomposite`], with the reflection transport reading `transport_frame` (the same
+/// passes as `frame`, with the rendered beauty and coverage).
+fn recomposite_reading_transport_from(
+    frame: &FrameInputs,
+    transport_frame: &FrameInputs,
+    modified: &ImageView,
+    envs: &Environments,
+    params: &RecompositeParams,
+    out: &mut ImageViewMut,
+) -> Result<RecompositeReport> {
     frame.validate()?;
     params.validate()?;
     check_modified(frame, modified)?;
@@ -365,7 +430,7 @@ pub fn recomposite(
     let alpha_apart = !frame.alpha.is_some_and(|a| a.shares_samples_with(&frame.beauty));
     let transport_options =
         TransportOptions { max_distance: params.transport_distance, min_normal_length: params.min_normal_length };
-    let transported = transport(frame, modified, envs, &transport_options, &decoder, &views);
+    let transported = transport(transport_frame, modified, envs, &transport_options, &decoder, &views);
     out.par_rows_mut_with(Scratch::new, |scratch, y, out_row| {
         let ctx = RowContext {
             frame,

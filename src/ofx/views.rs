@@ -9,16 +9,17 @@
 //! | Residual | `D0 − ρ·D(n)` on pixels of reconstructed ids with a usable normal (what the fitted environment does not explain: occlusion, bounce light, noise; zero on average for the default least-squares fit, ≤ 0 for the envelope fit); 0 elsewhere | Source's |
 //! | Diffuse / Reflection / Combined LitSphere | the LitSphere of the chosen id (`core::preview`), a square of side min(width, height) centred in the frame; 0 around it | the sphere's coverage |
 //!
-//! D~ and R~ are what `core::recomposite` computes: the frame is recomposited with the
-//! beauty replaced by D0 (or R0), unit coverage and the gamma composition with γ = 1, with
-//! kR = 0 (or kD = 0), so that its output is exactly `max(0, D~)` (or `max(0, R~)`).
+//! D~ and R~ are what `core::recomposite::recomposite_term` writes: the terms the Result
+//! holds (the frame recomposited with the beauty replaced by D0 or R0, unit coverage, the
+//! gamma composition with γ = 1 and the other gain 0, the reflection transport reading the
+//! frame as rendered).
 
 use super::suites::{OfxError, OfxResult};
 use crate::core::environments::Environments;
 use crate::core::frame::FrameInputs;
 use crate::core::image::{Image, ImageView};
 use crate::core::preview::{lit_sphere, PreviewKind};
-use crate::core::recomposite::{recomposite, Composition, RecompositeParams};
+use crate::core::recomposite::{recomposite, recomposite_term, RecompositeParams, Term};
 
 /// The choices of the view parameter, in order.
 pub const VIEW_OPTIONS: [&str; 7] = [
@@ -82,25 +83,9 @@ fn term(
     params: &RecompositeParams,
     diffuse: bool,
 ) -> OfxResult<Image> {
-    let base = with_source_alpha(frame, |x, y| {
-        let v = if diffuse {
-            frame.diffuse.total_at(x, y)
-        } else {
-            frame.reflection.as_ref().map_or(glam::Vec3::ZERO, |r| r.total_at(x, y))
-        };
-        v.to_array()
-    });
-    let mut f = *frame;
-    f.beauty = base.view();
-    f.alpha = None;
-    let p = RecompositeParams {
-        k_diffuse: if diffuse { 1.0 } else { 0.0 },
-        k_reflection: if diffuse { 0.0 } else { 1.0 },
-        composition: Composition::Gamma(1.0),
-        ..*params
-    };
+    let term = if diffuse { Term::Diffuse } else { Term::Reflection };
     let mut out = Image::filled(frame.width(), frame.height(), 4, 0.0);
-    recomposite(&f, modified, envs, &p, &mut out.view_mut())?;
+    recomposite_term(frame, modified, envs, params, term, &mut out.view_mut())?;
     Ok(out)
 }
 
