@@ -292,6 +292,8 @@ fn recompositing() {
         diffuse_occlusion: DiffuseOcclusion::AmbientOcclusion,
         ..params
     };
+    // The reflection transport (on by default) turned off: what it costs.
+    let no_transport = RecompositeParams { transport_distance: 0.0, ..params };
     let mut run = |e: &Environments, p: &RecompositeParams| {
         time_once(&mut || {
             recomposite(&frame, &f.modified.view(), e, p, &mut out.view_mut()).expect("recomposite");
@@ -300,6 +302,7 @@ fn recompositing() {
     let texel_maps = texel_maps(&envs);
     let footprints = reflection_footprints(&frame, &f.modified.view(), &envs);
     let (mut floor, mut both, mut diffuse, mut both_blend) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
+    let mut both_no_transport = Vec::new();
     let (mut per_pixel, mut texels, mut texels_half) = (Vec::new(), Vec::new(), Vec::new());
     for _ in 0..rounds {
         floor.push(time_once(&mut || streaming_floor(&inputs, &mut floor_out)));
@@ -311,7 +314,8 @@ fn recompositing() {
             .push(time_once(&mut || texel_floor(&inputs, &mut floor_out, &texel_maps, &footprints, TexelBytes::Eight)));
         both.push(run(&envs, &params));
         both_blend.push(run(&envs, &blend));
-        diffuse.push(run(&diffuse_only, &params));
+        both_no_transport.push(run(&envs, &no_transport));
+        diffuse.push(run(&diffuse_only, &no_transport));
     }
     let ratios = |k: &[f64]| -> Vec<f64> { k.iter().zip(&floor).map(|(k, f)| k / f).collect() };
     let r_per_pixel = Quartiles::of(ratios(&per_pixel));
@@ -319,6 +323,8 @@ fn recompositing() {
     let (tx, txh) = (Quartiles::of(texels).median, Quartiles::of(texels_half).median);
     let (r_both, r_diffuse) = (Quartiles::of(ratios(&both)), Quartiles::of(ratios(&diffuse)));
     let r_blend = Quartiles::of(ratios(&both_blend));
+    let r_no_transport = Quartiles::of(ratios(&both_no_transport));
+    let bnt = Quartiles::of(both_no_transport).median;
     let bb = Quartiles::of(both_blend).median;
     let (fl, b, d) = (Quartiles::of(floor).median, Quartiles::of(both).median, Quartiles::of(diffuse).median);
     let pp = Quartiles::of(per_pixel).median;
@@ -332,8 +338,8 @@ fn recompositing() {
     );
     println!(
         "{} px reshaded, {refl} with a reflection map, of which {fallback} with reflection confidence < 1; \
-         output fingerprint {fingerprint:016x}.\n",
-        report.reshaded
+         {} transported (their reflection read off the image); output fingerprint {fingerprint:016x}.\n",
+        report.reshaded, report.transported
     );
     println!(
         "{rounds} rounds of one run of each kernel in turn; ratios are the medians (quartiles) of each round's.\n"
@@ -369,7 +375,14 @@ fn recompositing() {
         r_blend.upper
     );
     println!(
-        "| recomposite, diffuse only (no maps) | {d:.2} | {:.1} | {:.2} | {:.2}–{:.2} |",
+        "| recomposite, both terms, the reflection transport off | {bnt:.2} | {:.1} | {:.2} | {:.2}–{:.2} |",
+        mb / bnt,
+        r_no_transport.median,
+        r_no_transport.lower,
+        r_no_transport.upper
+    );
+    println!(
+        "| recomposite, diffuse only (no maps, the transport off) | {d:.2} | {:.1} | {:.2} | {:.2}–{:.2} |",
         mb / d,
         r_diffuse.median,
         r_diffuse.lower,

@@ -1,5 +1,5 @@
 //! The QP solver against an independent reference, the screened envelope fit against the
-//! dense solve, and the hard cases of DESIGN.md (near-flat objects, a few pixels,
+//! dense solve, and the hard cases of docs/conventions.md (near-flat objects, a few pixels,
 //! duplicate normals, HDR values, fireflies), through the public API only.
 
 use glam::{DVec3, Vec3};

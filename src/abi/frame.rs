@@ -1,7 +1,7 @@
 //! The frame descriptor: one rendered frame's passes, as image descriptors.
 //!
 //! Required: `beauty` (RGB or RGBA), `diffuse`, `normal` (xyz in the first three channels).
-//! Optional (all-zero descriptor = absent, with the defaults of DESIGN.md): `diffuse_color`
+//! Optional (all-zero descriptor = absent, with the defaults of docs/conventions.md): `diffuse_color`
 //! (required when `diffuse_form` is SPLIT), `reflection` and `reflection_color` (no
 //! reflection pass = no reflection term), `id` (absent = one object, id 0), `ao` and
 //! `reflection_occlusion` (absent = 1, unoccluded), `alpha` (absent = 1 on every pixel with

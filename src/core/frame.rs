@@ -405,7 +405,7 @@ impl<'a> IdRow<'a> {
     }
 }
 
-/// One frame's passes. Optional buffers default as DESIGN.md says: no ids = one object
+/// One frame's passes. Optional buffers default as docs/conventions.md says: no ids = one object
 /// (id 0), no AO / reflection occlusion = 1 (unoccluded), no alpha = 1 on every valid pixel,
 /// no reflection pass = no reflection term.
 #[derive(Debug, Clone, Copy)]

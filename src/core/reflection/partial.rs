@@ -3,7 +3,7 @@
 //! # Polygons
 //!
 //! Every pixel of the object gets its reflected view vector `r = 2(n·v)n − v` and its
-//! *rectified normal* `n' = (r + z)/|r + z|` (so `r = reflect(z, n')`, DESIGN.md). Two
+//! *rectified normal* `n' = (r + z)/|r + z|` (so `r = reflect(z, n')`, docs/conventions.md). Two
 //! neighbouring pixels (sides and diagonals of a 2×2 block) are *smoothly connected* when
 //! their normals differ by at most [`PartialOptions::max_normal_step`] and, with a depth
 //! pass, their depths by at most [`PartialOptions::max_depth_step`] relative. A smooth

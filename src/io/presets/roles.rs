@@ -2,7 +2,7 @@
 
 use std::fmt;
 
-/// An input of the frame model (see DESIGN.md, "Inputs per frame").
+/// An input of the frame model (see docs/conventions.md, "Inputs of one frame").
 #[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash)]
 pub enum Role {
     /// The image to edit, RGB(A).
