@@ -182,6 +182,17 @@ fn reconstruct_node_feeds_recomposite_through_an_atlas() {
     let mut lib = Image::filled(w, h, 4, 0.0);
     recomposite(&f, &modified, &want, &params(), &mut lib.view_mut()).unwrap();
     assert_same("internal reconstruction vs library", &internal, &samples(&lib));
+    // The reflection transport's reach: 0 turns it off, as in the library.
+    set_param(&comp, "transportDistance", Value::Dbl(vec![0.0]));
+    let (st, no_transport) = render(&cp, &comp, w, h, 1.0, false);
+    assert_eq!(st, kOfxStatOK, "{}", last_error());
+    let mut lib_nt = Image::filled(w, h, 4, 0.0);
+    let p_nt = RecompositeParams { transport_distance: 0.0, ..params() };
+    let rep = recomposite(&f, &modified, &want, &p_nt, &mut lib_nt.view_mut()).unwrap();
+    assert_eq!(rep.transported, 0);
+    assert_same("transportDistance 0 vs library", &no_transport, &samples(&lib_nt));
+    assert_ne!(samples(&lib_nt), samples(&lib), "the transport changes the sample's edit");
+    set_param(&comp, "transportDistance", Value::Dbl(vec![f64::from(RecompositeParams::default().transport_distance)]));
 
     // Environments reported connected with nothing behind it (no region of definition):
     // the regions of interest of the passes are still given.
@@ -327,6 +338,15 @@ fn reconstruct_node_feeds_recomposite_through_an_atlas() {
     let (st, half_from_atlas) = render(&cp, &comp, half.w, half.h, 0.5, false);
     assert_eq!(st, kOfxStatOK, "{}", last_error());
     assert_same("scale 0.5 from the atlas", &half_from_atlas, &half_internal);
+    // The transport distance is set in full-resolution pixels: half as many at scale 0.5.
+    let half_alpha = half.alpha();
+    let hf = half.sample_frame(&half_alpha, &[]);
+    let half_modified = half.get("ModifiedNormal").unwrap().view();
+    let half_params =
+        RecompositeParams { transport_distance: 0.5 * RecompositeParams::default().transport_distance, ..params() };
+    let mut lib_half = Image::filled(half.w, half.h, 4, 0.0);
+    recomposite(&hf, &half_modified, &library_envs(&half), &half_params, &mut lib_half.view_mut()).unwrap();
+    assert_same("scale 0.5 vs the library with half the transport distance", &half_from_atlas, &samples(&lib_half));
 
     abort_is_honoured(&rp, &rec, &scene, frame_ids);
 

@@ -390,7 +390,12 @@ impl Grid<'_> {
         // |r − target| below this chord: within half the tolerance.
         let converged = (0.5 * TOLERANCE) * (0.5 * TOLERANCE);
         for iteration in 0..ITERATIONS {
-            let r = self.direction(object, qx, qy)?;
+            // At the start, q is p's centre: r is p's own sample.
+            let r = if iteration == 0 {
+                self.samples[py as usize * self.w + px as usize].r
+            } else {
+                self.direction(object, qx, qy)?
+            };
             let e = target - r;
             if e.length_squared() < converged {
                 break;

@@ -59,6 +59,9 @@ use crate::core::recomposite::{
     recomposite, Composition, DiffuseOcclusion, RecompositeParams, ReflectionOcclusion, DEFAULT_EPSILON,
 };
 use crate::core::reconstruct::{edited_ids, IdSelection};
+use crate::core::transport::{
+    DEFAULT_MAX_DISTANCE as DEFAULT_TRANSPORT_DISTANCE, MAX_DISTANCE_LIMIT as MAX_TRANSPORT_DISTANCE,
+};
 use std::ffi::CStr;
 use std::sync::Arc;
 
@@ -81,6 +84,7 @@ pub const P_VIEW: &str = "view";
 pub const P_VIEW_ID: &str = "viewId";
 pub const P_REFLECTION_FORM: &str = "reflectionForm";
 pub const P_DIFFUSE_SCALE: &str = "diffuseScale";
+pub const P_TRANSPORT_DISTANCE: &str = "transportDistance";
 
 /// The choices of the reflection-form parameter, in order, and the forms they select.
 pub const REFLECTION_FORMS: [(&str, ReflectionOcclusion); 5] = [
@@ -122,7 +126,9 @@ struct Params {
     view_id: f32,
 }
 
-fn read_params(effect: Effect, time: f64) -> OfxResult<Params> {
+/// `scale`: the render scale (x), by which the transport distance, set in full-resolution
+/// pixels, is multiplied.
+fn read_params(effect: Effect, time: f64, scale: f64) -> OfxResult<Params> {
     let ps = effect.params()?;
     let composition = match ps.param(P_COMPOSITION)?.int(time)? {
         0 => Composition::Linear,
@@ -135,6 +141,8 @@ fn read_params(effect: Effect, time: f64) -> OfxResult<Params> {
         composition,
         reflection_occlusion: chosen(P_REFLECTION_FORM, &REFLECTION_FORMS, ps.param(P_REFLECTION_FORM)?.int(time)?)?,
         diffuse_occlusion: chosen(P_DIFFUSE_SCALE, &DIFFUSE_SCALES, ps.param(P_DIFFUSE_SCALE)?.int(time)?)?,
+        transport_distance: ((ps.param(P_TRANSPORT_DISTANCE)?.double(time)? * scale) as f32)
+            .clamp(0.0, MAX_TRANSPORT_DISTANCE),
         ..RecompositeParams::default()
     };
     let map_size = match ps.param(P_MAP_SIZE)?.int(time)? {
@@ -175,7 +183,7 @@ fn render(inst: &Instance, a: &Args) -> OfxResult<()> {
     let in_args = a.input()?;
     let time = in_args.get_double(kOfxPropTime, 0)?;
     let scale = in_args.get_doubles::<2>(kOfxImageEffectPropRenderScale).unwrap_or([1.0, 1.0]);
-    let params = read_params(effect, time)?;
+    let params = read_params(effect, time, scale[0])?;
     let mut clips = passes::pass_clip_list();
     clips.push((MODIFIED_NORMAL, false));
     let fetched = fetch(effect, time, &clips)?;
@@ -275,6 +283,14 @@ impl Plugin for Recomposite {
             "What stays of the rendered reflection at an edited pixel: only the environment's change is added (residual forms; fit-scaled shrinks it where the pixel shows less than the map), or the reflection is replaced by the map (blended by ReflOcc as in the thesis, or not)",
             &forms,
             0,
+        )?;
+        define_double(
+            ps,
+            P_TRANSPORT_DISTANCE,
+            "transport distance",
+            "Farthest pixel (at full resolution) from which an edited pixel's reflection is read off the rendered image, where its object shows the edited direction nearby; 0 turns this off (faster: the reflection map alone)",
+            f64::from(DEFAULT_TRANSPORT_DISTANCE),
+            (0.0, f64::from(MAX_TRANSPORT_DISTANCE)),
         )?;
         let scales: Vec<&str> = DIFFUSE_SCALES.iter().map(|c| c.0).collect();
         define_choice(
