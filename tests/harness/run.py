@@ -84,7 +84,7 @@ FLIP_RATIO_MEASURED = {
     "coated": 0.662,
     "flat": 0.565,
     "glints": 0.647,
-    "mirror": 0.471,
+    "mirror": 0.464,
     "roughmetal": 0.437,
     "small": 0.770,
     "sphere": 0.531,
