@@ -18,6 +18,8 @@ pub mod recomposite;
 pub mod reconstruct;
 pub mod reflection;
 pub mod sh;
+#[cfg(test)]
+pub(crate) mod test_rng;
 pub mod transport;
 
 pub use error::{Error, Result};

@@ -680,17 +680,18 @@ fn plain_light(sample: Sample, l: Light) -> [f32; 3] {
 mod tests {
     use super::*;
 
-    /// A deterministic value in [0, 1) for test data (an integer hash of `i` and `k`).
-    fn hashed(i: usize, k: u64) -> f32 {
-        let mut z = (i as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ k.wrapping_mul(0xBF58_476D_1CE4_E5B9);
-        z = (z ^ (z >> 29)).wrapping_mul(0x94D0_49BB_1331_11EB);
-        ((z ^ (z >> 32)) >> 40) as f32 / (1u64 << 24) as f32
+    use crate::core::test_rng::Rng;
+
+    /// `n` values in [0, 1), the same for the same seed.
+    fn values(n: usize, seed: u64) -> Vec<f32> {
+        let mut rng = Rng(seed);
+        (0..n).map(|_| rng.unit()).collect()
     }
 
     #[test]
     fn dilation_is_the_square_around_every_set_pixel() {
         let (w, h, r) = (23, 17, 2);
-        let mask: Vec<bool> = (0..w * h).map(|i| hashed(i, 1) < 0.05).collect();
+        let mask: Vec<bool> = values(w * h, 1).iter().map(|&v| v < 0.05).collect();
         let got = dilate(&mask, w, h, r);
         for y in 0..h {
             for x in 0..w {
@@ -706,9 +707,11 @@ mod tests {
     #[test]
     fn sparse_filter_matches_the_dense_definition() {
         let (w, h) = (31, 19);
+        let v: Vec<Vec<f32>> = (2..=10).map(|seed| values(w * h, seed)).collect();
+        let value = |i: usize, seed: usize| v[seed - 2][i];
         let object_of = |i: usize| -> u32 {
             let (x, y) = (i % w, i / w);
-            if (x == 9 && y > 3) || hashed(i, 2) < 0.03 {
+            if (x == 9 && y > 3) || value(i, 2) < 0.03 {
                 NONE
             } else if x < 14 {
                 0
@@ -718,11 +721,11 @@ mod tests {
         };
         let samples: Vec<Sample> = (0..w * h).map(|i| Sample { object: object_of(i), r: Vec3::Z }).collect();
         let light_at = |i: usize| Light {
-            guide: Vec3::new(hashed(i, 3), hashed(i, 4), hashed(i, 5)) * 4.0 + Vec3::splat((i % w) as f32 * 0.1),
-            p: Vec3::new(hashed(i, 6), hashed(i, 7), hashed(i, 8)) + Vec3::splat((i % w) as f32 * 0.05),
-            colour: Vec3::new(0.5 + hashed(i, 9) * 0.5, 0.8, if i % 7 == 0 { 0.0 } else { 0.9 }),
+            guide: Vec3::new(value(i, 3), value(i, 4), value(i, 5)) * 4.0 + Vec3::splat((i % w) as f32 * 0.1),
+            p: Vec3::new(value(i, 6), value(i, 7), value(i, 8)) + Vec3::splat((i % w) as f32 * 0.05),
+            colour: Vec3::new(0.5 + value(i, 9) * 0.5, 0.8, if i % 7 == 0 { 0.0 } else { 0.9 }),
         };
-        let needed: Vec<bool> = (0..w * h).map(|i| hashed(i, 10) < 0.2).collect();
+        let needed: Vec<bool> = (0..w * h).map(|i| value(i, 10) < 0.2).collect();
         let denoised = [true, false];
         let got = denoised_light(&samples, &light_at, &needed, &denoised, w, h, 2);
 
