@@ -32,11 +32,23 @@ use std::sync::{Arc, Mutex};
 impl Scene {
     /// What the library gives on these inputs (kD as given, other parameters default).
     fn library(&self, k_diffuse: f32, without: &[&str]) -> Vec<f32> {
+        self.library_at_scale(k_diffuse, without, 1.0)
+    }
+
+    /// [`Self::library`] for passes rendered at `render_scale`: the node's transport
+    /// distance is in full-resolution pixels.
+    fn library_at_scale(&self, k_diffuse: f32, without: &[&str], render_scale: f32) -> Vec<f32> {
         let alpha = self.alpha();
         let f = self.sample_frame(&alpha, without);
         let modified = self.get("ModifiedNormal").unwrap().view();
         let (envs, _) = reconstruct(&f, Some(&modified), &ReconstructOptions::default(), &mut |_, _| {}).unwrap();
-        let params = RecompositeParams { k_diffuse, epsilon: node_default_epsilon(), ..RecompositeParams::default() };
+        let defaults = RecompositeParams::default();
+        let params = RecompositeParams {
+            k_diffuse,
+            epsilon: node_default_epsilon(),
+            transport_distance: defaults.transport_distance * render_scale,
+            ..defaults
+        };
         let mut out = Image::filled(self.w, self.h, 4, 0.0);
         recomposite(&f, &modified, &envs, &params, &mut out.view_mut()).unwrap();
         let v = out.view();
@@ -181,7 +193,7 @@ fn recomposite_node_in_a_test_host_matches_the_library() {
     connect_scene(&inst, &half, false, &[]);
     let (st, got) = render(&p, &inst, half.w, half.h, 0.5, false);
     assert_eq!(st, kOfxStatOK, "{}", last_error());
-    assert_same("render scale 0.5", &got, &half.library(1.0, &[]));
+    assert_same("render scale 0.5", &got, &half.library_at_scale(1.0, &[], 0.5));
     assert_eq!(PROGRESS_STARTS.load(Ordering::SeqCst), starts + 2);
 
     // An optional clip connected but without an image (Resolve) counts as absent.

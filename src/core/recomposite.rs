@@ -420,7 +420,7 @@ fn recomposite_reading_transport_from(
     if out.channels() < 3 {
         return Err(Error::TooFewChannels { buffer: "output".into(), needed: 3, found: out.channels() });
     }
-    let counters: [AtomicUsize; 6] = Default::default();
+    let counters: [AtomicUsize; RowCounts::FIELDS] = Default::default();
     let per_id: Vec<[AtomicUsize; 4]> = envs.objects().iter().map(|_| Default::default()).collect();
     let decoder = frame.normal_decoder();
     let views = frame.view_vectors();
@@ -445,7 +445,7 @@ fn recomposite_reading_transport_from(
             transport: transported.as_ref(),
         };
         let (local, local_ids) = recomposite_row(&ctx, scratch, y, out_row, oc);
-        for (c, v) in counters.iter().zip(local) {
+        for (c, v) in counters.iter().zip(local.fields()) {
             c.fetch_add(v, Relaxed);
         }
         for (k, counts) in local_ids {
@@ -454,7 +454,7 @@ fn recomposite_reading_transport_from(
             }
         }
     });
-    let [a, b, c, d, e, edge] = counters.map(|c| c.into_inner());
+    let rows = RowCounts::from_fields(counters.map(|c| c.into_inner()));
     let per_id = envs
         .objects()
         .iter()
@@ -465,15 +465,54 @@ fn recomposite_reading_transport_from(
         })
         .collect();
     Ok(RecompositeReport {
-        recomposited: a,
+        recomposited: rows.recomposited,
         transported: transported.map_or(0, |t| t.transported),
-        reshaded: b,
-        edited_without_environment: c,
-        invalid_modified_normal: d,
-        masked: e,
-        edge_pixels_kept: edge,
+        reshaded: rows.reshaded,
+        edited_without_environment: rows.edited_without_environment,
+        invalid_modified_normal: rows.invalid_modified_normal,
+        masked: rows.masked,
+        edge_pixels_kept: rows.edge_pixels_kept,
         per_id,
     })
+}
+
+/// What happened to one row's pixels: the [`RecompositeReport`] fields the row kernel counts.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+struct RowCounts {
+    recomposited: usize,
+    reshaded: usize,
+    edited_without_environment: usize,
+    invalid_modified_normal: usize,
+    masked: usize,
+    edge_pixels_kept: usize,
+}
+
+impl RowCounts {
+    const FIELDS: usize = 6;
+
+    /// The counts in field order (to sum them over rows).
+    fn fields(self) -> [usize; Self::FIELDS] {
+        [
+            self.recomposited,
+            self.reshaded,
+            self.edited_without_environment,
+            self.invalid_modified_normal,
+            self.masked,
+            self.edge_pixels_kept,
+        ]
+    }
+
+    fn from_fields(f: [usize; Self::FIELDS]) -> Self {
+        let [recomposited, reshaded, edited_without_environment, invalid_modified_normal, masked, edge_pixels_kept] = f;
+        RowCounts {
+            recomposited,
+            reshaded,
+            edited_without_environment,
+            invalid_modified_normal,
+            masked,
+            edge_pixels_kept,
+        }
+    }
 }
 
 /// What the pixel loop needs of one object, hoisted out of it.
@@ -1368,8 +1407,8 @@ fn copy_beauty(beauty: &Channels, bc: usize, x0: usize, x1: usize, out_row: &mut
     }
 }
 
-/// Recomposites row `y` into `out_row` (`oc` channels per pixel); returns the report's
-/// counters in field order and the per-id counters.
+/// Recomposites row `y` into `out_row` (`oc` channels per pixel); returns the row's
+/// counters and the per-id counters.
 ///
 /// The row is compiled for the widest vector unit of the CPU (found at run time); no
 /// operation is fused or reordered, so every instruction set gives the same bytes.
@@ -1379,7 +1418,7 @@ fn recomposite_row(
     y: usize,
     out_row: &mut [f32],
     oc: usize,
-) -> ([usize; 6], IdCounts) {
+) -> (RowCounts, IdCounts) {
     struct Row<'c, 'a, 'f, 'o, 's> {
         ctx: &'c RowContext<'a, 'f>,
         scratch: &'s mut Scratch,
@@ -1388,7 +1427,7 @@ fn recomposite_row(
         oc: usize,
     }
     impl pulp::WithSimd for Row<'_, '_, '_, '_, '_> {
-        type Output = ([usize; 6], IdCounts);
+        type Output = (RowCounts, IdCounts);
         #[inline(always)]
         fn with_simd<S: pulp::Simd>(self, _: S) -> Self::Output {
             row_kernel(self.ctx, self.scratch, self.y, self.out_row, self.oc)
@@ -1412,7 +1451,7 @@ fn row_kernel(
     y: usize,
     out_row: &mut [f32],
     oc: usize,
-) -> ([usize; 6], IdCounts) {
+) -> (RowCounts, IdCounts) {
     let RowContext {
         frame,
         modified,
@@ -1425,7 +1464,7 @@ fn row_kernel(
         alpha_apart,
         transport,
     } = *ctx;
-    let mut local = [0usize; 6];
+    let mut local = RowCounts::default();
     let mut local_ids: IdCounts = Vec::new();
     let row = RowInputs {
         beauty: Channels::of(&frame.beauty, y),
@@ -1484,8 +1523,8 @@ fn row_kernel(
             let Batch { lanes, pending, np, any_reflection, runs, n_runs } = batch;
             let lanes = &mut **lanes;
             if filled {
-                local[0] += *np;
-                local[1] += *np;
+                local.recomposited += *np;
+                local.reshaded += *np;
             } else {
                 *np = 0;
                 *any_reflection = false;
@@ -1499,23 +1538,23 @@ fn row_kernel(
                     let edited = n_raw != m_raw;
                     let Some(env_index) = env_index else {
                         if edited && decoder.length_squared(n_raw).is_ok() {
-                            local[2] += 1;
+                            local.edited_without_environment += 1;
                         }
                         continue;
                     };
                     let Ok(n_len2) = decoder.length_squared(n_raw) else { continue };
                     let d0 = diffuse.total(x);
                     if !d0.is_finite() {
-                        local[4] += 1;
+                        local.masked += 1;
                         continue;
                     }
-                    local[0] += 1;
+                    local.recomposited += 1;
                     if edited {
                         let n_len = n_len2.sqrt();
                         if n_len < params.min_normal_length {
-                            local[5] += 1;
+                            local.edge_pixels_kept += 1;
                         } else if let Ok(m_len2) = decoder.length_squared(m_raw) {
-                            local[1] += 1;
+                            local.reshaded += 1;
                             let k = *np;
                             pending[k] = Pending { x, object: env_index };
                             let rho = diffuse.color(x);
@@ -1555,7 +1594,7 @@ fn row_kernel(
                             *np += 1;
                             continue;
                         } else {
-                            local[3] += 1;
+                            local.invalid_modified_normal += 1;
                         }
                     }
                     let i = beauty.xyz(x);
@@ -1564,8 +1603,8 @@ fn row_kernel(
                         out_row[x * oc..x * oc + 3].copy_from_slice(&result.to_array());
                     } else {
                         // Only reachable with a non-finite beauty or reflection pass: keep the pixel.
-                        local[0] -= 1;
-                        local[4] += 1;
+                        local.recomposited -= 1;
+                        local.masked += 1;
                     }
                 }
             }
@@ -1681,8 +1720,8 @@ fn row_kernel(
                 if result.iter().all(|v| v.is_finite()) {
                     out_row[p.x * oc..p.x * oc + 3].copy_from_slice(&result);
                 } else {
-                    local[0] -= 1;
-                    local[4] += 1;
+                    local.recomposited -= 1;
+                    local.masked += 1;
                 }
             }
         }
@@ -1742,8 +1781,8 @@ mod tests {
         envs: &Environments,
         params: &RecompositeParams,
         out: &mut Image,
-    ) -> [usize; 6] {
-        let mut local = [0usize; 6];
+    ) -> RowCounts {
+        let mut local = RowCounts::default();
         let decoder = frame.normal_decoder();
         let views = frame.view_vectors();
         let options =
@@ -1773,25 +1812,25 @@ mod tests {
                 let edited = n_raw != m_raw;
                 let Some(env) = envs.get(id) else {
                     if edited && decoder.decode(n_raw).is_ok() {
-                        local[2] += 1;
+                        local.edited_without_environment += 1;
                     }
                     continue;
                 };
                 let Ok((n, n_len)) = decoder.decode(n_raw) else { continue };
                 let d0 = diffuse.total(x);
                 if !d0.is_finite() {
-                    local[4] += 1;
+                    local.masked += 1;
                     continue;
                 }
-                local[0] += 1;
+                local.recomposited += 1;
                 let mut d_tilde = d0;
                 let mut r_pair = None;
                 if edited && n_len < params.min_normal_length {
-                    local[5] += 1;
+                    local.edge_pixels_kept += 1;
                 } else if edited {
                     match decoder.decode(m_raw) {
                         Ok((m, _)) => {
-                            local[1] += 1;
+                            local.reshaded += 1;
                             let c_d = env.normal_distance.as_ref().map_or(1.0, |nd| conf.diffuse.at(nd.sample(m)));
                             if c_d > 0.0 {
                                 let rho = diffuse.color(x);
@@ -1852,7 +1891,7 @@ mod tests {
                                 r_pair = Some((r0, (r0 + rrow.color(x) * Vec3::from_array(change)).max(Vec3::ZERO)));
                             }
                         }
-                        Err(_) => local[3] += 1,
+                        Err(_) => local.invalid_modified_normal += 1,
                     }
                 }
                 let r0 = || reflection.as_ref().map_or(Vec3::ZERO, |r| r.total(x));
@@ -1860,8 +1899,8 @@ mod tests {
                 if result.is_finite() {
                     o[..3].copy_from_slice(&result.to_array());
                 } else {
-                    local[0] -= 1;
-                    local[4] += 1;
+                    local.recomposited -= 1;
+                    local.masked += 1;
                 }
             }
         }
@@ -2105,7 +2144,7 @@ mod tests {
                                     r.masked,
                                     r.edge_pixels_kept
                                 ],
-                                counts
+                                counts.fields()
                             );
                             let per_id: usize = r.per_id.iter().map(|c| c.reshaded).sum();
                             assert_eq!(per_id, r.reshaded);
