@@ -28,6 +28,7 @@ use common::{
 use glam::DVec3;
 use scenes::{map_error, reshade_error, sphere, Lens, Scene};
 use shapecomp::core::environments::Environments;
+use shapecomp::core::frame::FrameInputs;
 use shapecomp::core::image::Image;
 use shapecomp::core::recomposite::{recomposite, DiffuseOcclusion, RecompositeParams, ReflectionOcclusion};
 use shapecomp::core::reconstruct::{reconstruct, IdSelection, ReconstructOptions};
@@ -294,6 +295,14 @@ fn recompositing() {
     };
     // The reflection transport (on by default) turned off: what it costs.
     let no_transport = RecompositeParams { transport_distance: 0.0, ..params };
+    // The same frame with a beauty 2 % off the passes' sum, as a denoiser leaves it: the
+    // transport's guided filter then runs wherever it reads the reflection.
+    let mut denoised_beauty = f.scene.beauty.clone();
+    for px in denoised_beauty.data.chunks_exact_mut(4) {
+        px[..3].iter_mut().for_each(|v| *v *= 1.02);
+    }
+    let denoised_frame = FrameInputs { beauty: denoised_beauty.view(), ..frame };
+    let mut denoised_out = Image::filled(W, H, 4, 0.0);
     let mut run = |e: &Environments, p: &RecompositeParams| {
         time_once(&mut || {
             recomposite(&frame, &f.modified.view(), e, p, &mut out.view_mut()).expect("recomposite");
@@ -302,7 +311,7 @@ fn recompositing() {
     let texel_maps = texel_maps(&envs);
     let footprints = reflection_footprints(&frame, &f.modified.view(), &envs);
     let (mut floor, mut both, mut diffuse, mut both_blend) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
-    let mut both_no_transport = Vec::new();
+    let (mut both_no_transport, mut both_denoised) = (Vec::new(), Vec::new());
     let (mut per_pixel, mut texels, mut texels_half) = (Vec::new(), Vec::new(), Vec::new());
     for _ in 0..rounds {
         floor.push(time_once(&mut || streaming_floor(&inputs, &mut floor_out)));
@@ -315,6 +324,10 @@ fn recompositing() {
         both.push(run(&envs, &params));
         both_blend.push(run(&envs, &blend));
         both_no_transport.push(run(&envs, &no_transport));
+        both_denoised.push(time_once(&mut || {
+            recomposite(&denoised_frame, &f.modified.view(), &envs, &params, &mut denoised_out.view_mut())
+                .expect("recomposite");
+        }));
         diffuse.push(run(&diffuse_only, &no_transport));
     }
     let ratios = |k: &[f64]| -> Vec<f64> { k.iter().zip(&floor).map(|(k, f)| k / f).collect() };
@@ -325,6 +338,8 @@ fn recompositing() {
     let r_blend = Quartiles::of(ratios(&both_blend));
     let r_no_transport = Quartiles::of(ratios(&both_no_transport));
     let bnt = Quartiles::of(both_no_transport).median;
+    let r_denoised = Quartiles::of(ratios(&both_denoised));
+    let bd = Quartiles::of(both_denoised).median;
     let bb = Quartiles::of(both_blend).median;
     let (fl, b, d) = (Quartiles::of(floor).median, Quartiles::of(both).median, Quartiles::of(diffuse).median);
     let pp = Quartiles::of(per_pixel).median;
@@ -380,6 +395,13 @@ fn recompositing() {
         r_no_transport.median,
         r_no_transport.lower,
         r_no_transport.upper
+    );
+    println!(
+        "| recomposite, both terms, a denoised beauty (the transport's guided filter runs) | {bd:.2} | {:.1} | {:.2} | {:.2}–{:.2} |",
+        mb / bd,
+        r_denoised.median,
+        r_denoised.lower,
+        r_denoised.upper
     );
     println!(
         "| recomposite, diffuse only (no maps, the transport off) | {d:.2} | {:.1} | {:.2} | {:.2}–{:.2} |",
