@@ -8,17 +8,18 @@
 use glam::{DVec3, Vec3};
 use shapecomp::core::sh;
 
-/// SplitMix64 in [-1, 1).
-pub struct Rng(pub u64);
-impl Rng {
-    pub fn next(&mut self) -> f64 {
-        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
-        let mut z = self.0;
-        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-        ((z ^ (z >> 31)) >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0
-    }
-    pub fn dir(&mut self) -> DVec3 {
+/// The unit tests' generator (SplitMix64 in [-1, 1)), shared with the library's own tests.
+#[path = "../../src/core/test_rng.rs"]
+mod test_rng;
+pub use test_rng::Rng;
+
+/// Uniformly distributed unit directions from a generator.
+pub trait Directions {
+    fn dir(&mut self) -> DVec3;
+}
+
+impl Directions for Rng {
+    fn dir(&mut self) -> DVec3 {
         loop {
             let v = DVec3::new(self.next(), self.next(), self.next());
             let l = v.length();
