@@ -75,15 +75,14 @@ fn with_source_alpha(frame: &FrameInputs, rgb: impl Fn(usize, usize) -> [f32; 3]
     img
 }
 
-/// `max(0, D~)` (`diffuse`) or `max(0, R~)` through `core::recomposite`.
+/// `max(0, D~)` or `max(0, R~)`, as the Result holds it.
 fn term(
     frame: &FrameInputs,
     modified: &ImageView,
     envs: &Environments,
     params: &RecompositeParams,
-    diffuse: bool,
+    term: Term,
 ) -> OfxResult<Image> {
-    let term = if diffuse { Term::Diffuse } else { Term::Reflection };
     let mut out = Image::filled(frame.width(), frame.height(), 4, 0.0);
     recomposite_term(frame, modified, envs, params, term, &mut out.view_mut())?;
     Ok(out)
@@ -142,8 +141,8 @@ pub fn render_view(
             recomposite(frame, modified, envs, params, &mut out.view_mut())?;
             Ok(out)
         }
-        View::DiffuseTerm => term(frame, modified, envs, params, true),
-        View::ReflectionTerm => term(frame, modified, envs, params, false),
+        View::DiffuseTerm => term(frame, modified, envs, params, Term::Diffuse),
+        View::ReflectionTerm => term(frame, modified, envs, params, Term::Reflection),
         View::Residual => Ok(residual(frame, envs)),
         View::LitSphere(kind) => lit_sphere_view(envs, kind, view_id, w, h),
     }
