@@ -461,6 +461,26 @@ impl<'a> FrameInputs<'a> {
         self.beauty.height()
     }
 
+    /// Checks that an edited normal buffer covers the frame with at least three channels
+    /// (its values are checked per pixel, as the frame's normals are).
+    pub fn check_modified(&self, modified: &ImageView) -> Result<()> {
+        if (modified.width(), modified.height()) != (self.width(), self.height()) {
+            return Err(Error::SizeMismatch {
+                buffer: "modified normal".into(),
+                expected: (self.width(), self.height()),
+                found: (modified.width(), modified.height()),
+            });
+        }
+        if modified.channels() < 3 {
+            return Err(Error::TooFewChannels {
+                buffer: "modified normal".into(),
+                needed: 3,
+                found: modified.channels(),
+            });
+        }
+        Ok(())
+    }
+
     /// Checks that every buffer covers the frame with enough channels and that the camera
     /// can serve the normal space. Values are checked per pixel later (and masked).
     pub fn validate(&self) -> Result<()> {

@@ -1,8 +1,9 @@
 //! Numerics and image logic: safe Rust, no raw pointers, no host types.
 //!
-//! Data flows one way: [`frame`] validates and converts the passes, [`diffuse`] (and later
-//! the reflection module) reconstructs per-id [`environments`], and [`recomposite`] turns
-//! environments plus an edited normal buffer back into an image.
+//! Data flows one way: [`frame`] validates and converts the passes, [`reconstruct`] fits
+//! per-id [`environments`] from them ([`diffuse`] on [`qp`] and [`sh`], [`reflection`] maps),
+//! and [`recomposite`] (with [`transport`]) turns environments plus an edited normal buffer
+//! back into an image. [`edit`] makes edited normal buffers; [`preview`] draws environments.
 
 pub mod balance;
 pub mod camera;
@@ -12,6 +13,7 @@ pub mod environments;
 pub mod error;
 pub mod frame;
 pub mod image;
+pub(crate) mod lane_math;
 pub mod preview;
 pub mod qp;
 pub mod recomposite;

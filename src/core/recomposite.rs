@@ -13,7 +13,7 @@
 //!    or max(0, R0 + cR·(S·(R(r~) − R(r)) − (1 − κ)·(R0 − S·R(r))))  residual form
 //!       (its change S·(R(r~) − R(r)) weighted per channel by V = min(1, R0 / (S·R(r)))
 //!       in the residual-fit form, the default, or by αR in the residual-visible form)
-//! out = I + α · ((kD·D~ − D0) + (kR·R~ − R0))                linear (delta) form
+//! out = max(min(I, 0), I + α · ((kD·D~ − D0) + (kR·R~ − R0)))  linear (delta) form
 //! out = α · max(0, kD·D~ + kR·R~)^(1/γ) + (1 − α) · I         the thesis' Eq. 5.5
 //! ```
 //!
@@ -39,7 +39,7 @@ use super::frame::{
     rotate_lanes, usable_length_squared, Channels, FrameInputs, IdRow, NormalDecoder, ShadingRow, WeightRow,
 };
 use super::image::{ImageView, ImageViewMut};
-use super::reconstruct::check_modified;
+use super::lane_math::{clamp, floor_in, small_int};
 use super::reflection::map::{Footprint, MapGeometry, SphereMap, Texel};
 use super::sh::ShRgb;
 use super::transport::{transport, Transport, TransportOptions, DEFAULT_MAX_DISTANCE, MAX_DISTANCE_LIMIT};
@@ -409,7 +409,7 @@ fn recomposite_reading_transport_from(
 ) -> Result<RecompositeReport> {
     frame.validate()?;
     params.validate()?;
-    check_modified(frame, modified)?;
+    frame.check_modified(modified)?;
     if (out.width(), out.height()) != (frame.width(), frame.height()) {
         return Err(Error::SizeMismatch {
             buffer: "output".into(),
@@ -638,43 +638,6 @@ impl FootprintLanes {
     #[inline(always)]
     fn get(&self, k: usize) -> Footprint {
         Footprint { base: self.base[k] as usize, fx: self.fx[k], fy: self.fy[k] }
-    }
-}
-
-/// 2²³: from there on every f32 is an integer.
-const TWO_POW_23: f32 = 8_388_608.0;
-
-/// `clamp(v, 0, max) as usize as f32` for `0 ≤ max < 2²³` ([`MapGeometry::footprint`]'s
-/// texel), in operations that vectorize (a float-to-integer cast saturates lane by lane).
-/// NaN gives 0, as the cast does.
-#[inline(always)]
-fn floor_in(v: f32, max: f32) -> f32 {
-    // `max`/`min` drop NaN, so the result is always in [0, max].
-    let v = v.max(0.0).min(max);
-    // Adding and removing 2²³ rounds to the nearest integer; one less if that rounded up.
-    let r = (v + TWO_POW_23) - TWO_POW_23;
-    if r > v {
-        r - 1.0
-    } else {
-        r
-    }
-}
-
-/// The integer value of a float holding an integer in [0, 2²³) (see [`floor_in`]): its
-/// mantissa bits once 2²³ is added.
-#[inline(always)]
-pub(crate) fn small_int(v: f32) -> i32 {
-    ((v + TWO_POW_23).to_bits() - TWO_POW_23.to_bits()) as i32
-}
-
-/// `f32::clamp` for `lo ≤ hi` (NaN stays NaN), written as selects so that it vectorizes.
-#[inline(always)]
-fn clamp(v: f32, lo: f32, hi: f32) -> f32 {
-    let v = if v < lo { lo } else { v };
-    if v > hi {
-        hi
-    } else {
-        v
     }
 }
 
@@ -974,7 +937,7 @@ impl Lanes {
                 };
                 let delta = self.alpha[k] * ((k_diffuse * self.d_tilde[c][k] - self.d0[c][k]) + r_delta);
                 let i = self.beauty[c][k];
-                self.out[c][k] = if delta == 0.0 { i } else { i + delta };
+                self.out[c][k] = if delta == 0.0 { i } else { light_floor(i, i + delta) };
             }
         }
     }
@@ -1043,6 +1006,25 @@ fn misalignment(r: Vec3, r_new: Vec3, epsilon: f32, cos_epsilon: f32) -> f32 {
     }
 }
 
+/// The linear form's output `I + Δ` of a changed channel, never below `min(I, 0)`.
+///
+/// `I + α·(D~ + R~ − D0 − R0)` with D~, R~ ≥ 0 is at least α·(D~ + R~) ≥ 0 when the beauty
+/// is the sum of its passes; a denoised beauty is not (the denoiser takes a noisy
+/// highlight's excess away, so I < α·(D0 + R0) there), and removing the rendered R0 of a
+/// moved highlight could then leave negative light (−14 on a sun glint of the mirror
+/// scene), which every later blur or grade spreads as a dark halo. A channel the beauty
+/// already holds negative is left no lower than it was.
+#[inline(always)]
+fn light_floor(beauty: f32, changed: f32) -> f32 {
+    // A comparison, not `f32::max`: a NaN stays NaN, for the callers' finiteness checks.
+    let floor = if beauty < 0.0 { beauty } else { 0.0 };
+    if changed < floor {
+        floor
+    } else {
+        changed
+    }
+}
+
 /// Combines the reshaded terms with the beauty `iv` at coverage `a` (see the module
 /// documentation). `r_pair` is (R0, R~) where the reflection is reshaded, `None` where
 /// R~ = R0; `r0` reads R0, only called when a gain or the gamma form needs it.
@@ -1067,7 +1049,12 @@ fn compose(
             };
             let delta = a * ((params.k_diffuse * d_tilde - d0) + r_delta);
             // `I + 0` would turn a −0 sample into +0: keep I itself where nothing changes.
-            Vec3::select(delta.cmpeq(Vec3::ZERO), iv, iv + delta)
+            let floored = Vec3::new(
+                light_floor(iv.x, iv.x + delta.x),
+                light_floor(iv.y, iv.y + delta.y),
+                light_floor(iv.z, iv.z + delta.z),
+            );
+            Vec3::select(delta.cmpeq(Vec3::ZERO), iv, floored)
         }
         Composition::Gamma(g) => {
             let r_tilde = r_pair.map_or_else(r0, |p| p.1);
@@ -2158,23 +2145,6 @@ mod tests {
     }
 
     #[test]
-    fn floor_in_is_the_clamped_truncation() {
-        let mut rng = Rng(3);
-        let mut values: Vec<f32> = (0..100_000).map(|_| rng.range(-10.0, 600.0)).collect();
-        values.extend((0..520).map(|i| i as f32));
-        values.extend([-0.0, 0.5, 1.0 - f32::EPSILON, 509.99997, 510.0, 511.0, 1e30, -1e30, f32::INFINITY]);
-        values.extend([f32::NEG_INFINITY, f32::NAN, 8.0 - 1e-6, 4094.9998, 4094.0]);
-        for max in [510.0f32, 4094.0, 6.0] {
-            for &v in &values {
-                let want = v.clamp(0.0, max) as usize;
-                let got = floor_in(v, max);
-                assert_eq!(got, want as f32, "{v} in [0, {max}]");
-                assert_eq!(small_int(got), want as i32, "{v}");
-            }
-        }
-    }
-
-    #[test]
     fn output_bytes_do_not_depend_on_the_thread_count() {
         let mut rng = Rng(99);
         let envs = environments(&mut rng);
@@ -2241,5 +2211,38 @@ mod tests {
         let mut out = Image::filled(w, h, 4, 0.0);
         recomposite(&f, &p.normal.view(), &envs, &RecompositeParams::default(), &mut out.view_mut()).unwrap();
         assert!(bits(&out) == bits(&p.beauty));
+    }
+
+    #[test]
+    fn reshaded_light_is_never_below_zero_or_the_beauty_where_that_is_negative() {
+        let mut rng = Rng(11);
+        let envs = environments(&mut rng);
+        let (w, h) = (CHUNK * 2 + 5, 9);
+        let mut p = passes(&mut rng, w, h, 4.0);
+        // A denoised-looking beauty: below its passes' sum (so that removing R0 overshoots),
+        // and negative on some channels (a denoiser's ringing, a grade).
+        for (k, v) in p.beauty.data.iter_mut().enumerate() {
+            if k % 4 != 3 {
+                *v = if k % 7 == 0 { -0.25 * *v } else { 0.2 * *v };
+            }
+        }
+        let f = frame(&p, None, Some(true));
+        let mut floored = 0;
+        for params in [
+            RecompositeParams::default(),
+            RecompositeParams { k_diffuse: 0.0, k_reflection: 0.0, ..Default::default() },
+        ] {
+            let mut out = Image::filled(w, h, 4, 0.0);
+            recomposite(&f, &p.modified.view(), &envs, &params, &mut out.view_mut()).unwrap();
+            for (k, (&o, &i)) in out.data.iter().zip(&p.beauty.data).enumerate() {
+                if k % 4 == 3 || !o.is_finite() || o.to_bits() == i.to_bits() {
+                    continue;
+                }
+                assert!(o >= i.min(0.0), "sample {k}: {o} from a beauty of {i}");
+                floored += (o == 0.0 || o == i) as usize;
+            }
+        }
+        // The floor is reached, so the test sees the case it is about.
+        assert!(floored > 10, "{floored}");
     }
 }

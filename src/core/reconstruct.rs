@@ -146,7 +146,7 @@ pub const EDIT_SPILL_RADIUS: usize = 2;
 /// edited; an id without any inside pixel (a thin or tiny object) counts wherever it is
 /// edited.
 pub fn edited_ids(frame: &FrameInputs, modified: &ImageView) -> Result<Vec<f32>> {
-    check_modified(frame, modified)?;
+    frame.check_modified(modified)?;
     let decoder = frame.normal_decoder();
     let (w, h) = (frame.width(), frame.height());
     let r = EDIT_SPILL_RADIUS;
@@ -237,20 +237,6 @@ pub fn edited_ids(frame: &FrameInputs, modified: &ImageView) -> Result<Vec<f32>>
         .collect();
     ids.sort_by(f32::total_cmp);
     Ok(ids)
-}
-
-pub(crate) fn check_modified(frame: &FrameInputs, modified: &ImageView) -> Result<()> {
-    if (modified.width(), modified.height()) != (frame.width(), frame.height()) {
-        return Err(Error::SizeMismatch {
-            buffer: "modified normal".into(),
-            expected: (frame.width(), frame.height()),
-            found: (modified.width(), modified.height()),
-        });
-    }
-    if modified.channels() < 3 {
-        return Err(Error::TooFewChannels { buffer: "modified normal".into(), needed: 3, found: modified.channels() });
-    }
-    Ok(())
 }
 
 /// One object's fit samples.

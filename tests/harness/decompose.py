@@ -5,7 +5,7 @@ loses by averaging within a pixel.
 
 For the interior edited pixels of the bumped object (id 1, |n| > 0.9, full coverage):
 
-* diffuse: ours = recomposite with the reflection term off minus the beauty; truth = the
+* diffuse: ours = recomposite without the reflection passes (R~ = R0) minus the beauty; truth = the
   bumped render's (DiffDir + DiffInd) * DiffCol minus the unbumped one's;
 * glossy: ours = the default recomposite minus the diffuse-only one; truth likewise from the
   Glossy passes;
@@ -50,15 +50,17 @@ def main(argv):
         cam = s.camera(lib)
         frame, keep = s.frame(lib, cam)
         mod = sc.image(s.modified)
-        outs = {}
-        for refl in (1, 0):
-            o = lib.reconstruct_options_default()
-            o.reflection = refl
-            with lib.reconstruct(frame, mod, o) as envs:
-                outs[refl], _ = H.recomposite(lib, envs, frame, mod, lib.recomposite_params_default(), s.beauty.shape)
-        del keep
-        ours_d = outs[0][..., :3] - s.beauty[..., :3]
-        ours_r = outs[1][..., :3] - outs[0][..., :3]
+        # The reflection term off with the reconstruction unchanged, as the harness' attribution
+        # does it: the same environments and parameters with a frame without the reflection
+        # passes (R~ = R0), so that the diffuse and glossy changes sum to the default output's.
+        frame_nr, keep_nr = s.frame(lib, cam, reflection=False)
+        params = lib.recomposite_params_default()
+        with lib.reconstruct(frame, mod) as envs:
+            full, _ = H.recomposite(lib, envs, frame, mod, params, s.beauty.shape)
+            no_r, _ = H.recomposite(lib, envs, frame_nr, mod, params, s.beauty.shape)
+        del keep, keep_nr
+        ours_d = no_r[..., :3] - s.beauty[..., :3]
+        ours_r = full[..., :3] - no_r[..., :3]
         nl, ml = np.linalg.norm(s.normal, axis=-1), np.linalg.norm(s.modified, axis=-1)
         m = s.edited & (s.id[..., 0] == 1) & (nl > 0.9) & (s.alpha[..., 0] > 0.99)
         def corr(a, t):

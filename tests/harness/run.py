@@ -247,14 +247,21 @@ def run_methods(lib, s):
     info["ours_rgba"] = ours
     results["ours"] = ours[..., :3]
 
-    # (b) naive lookup
-    frame_b, keep_b = s.frame(lib, cam, occlusion=False)
+    # (b) naive lookup. Its reflection half comes from a recomposite with kD = 0, whose output
+    # I - a D0 + a (R~ - R0) the library floors at 0 (a denoised beauty can lie below its
+    # passes); the beauty is lifted by a (D0 + R0) for that call, so that the floor is never
+    # reached and the formula stays the formula, and the lift is taken off again.
+    lift = (s.alpha * (s.dlight * s.dcol + s.glight * s.gcol)).astype(np.float64)
+    lifted = s.beauty.copy()
+    lifted[..., :3] = (s.beauty[..., :3] + lift).astype(np.float32)
+    frame_b, keep_b = s.frame(lib, cam, occlusion=False, beauty=np.ascontiguousarray(lifted))
     pb = lib.recomposite_params_default()
     pb.k_diffuse = 0.0
     pb.epsilon = 1e-6
     pb.reflection_occlusion = sc.REFLECTION_OCCLUSION_IGNORE
     pb.transport_distance = 0.0
     no_diffuse, _ = recomposite(lib, envs, frame_b, mod, pb, s.beauty.shape)
+    no_diffuse = no_diffuse[..., :3].astype(np.float64) - (lifted[..., :3].astype(np.float64) - s.beauty[..., :3])
     rot = s.c2w[:3, :3]
     n_cam = s.modified.reshape(-1, 3).astype(np.float64) @ np.linalg.inv(rot).T
     n_cam /= np.maximum(np.linalg.norm(n_cam, axis=1, keepdims=True), 1e-12)
@@ -269,7 +276,7 @@ def run_methods(lib, s):
             raise RuntimeError(f"expected order-2 SH, got {coeffs.shape[0]} coefficients")
         m = (ids == oid) & s.edited
         d_new = np.maximum(basis[m] @ coeffs, 0.0)
-        naive[m] = no_diffuse[m][:, :3] + s.alpha[m] * s.dcol[m] * d_new
+        naive[m] = no_diffuse[m] + s.alpha[m] * s.dcol[m] * d_new
         reconstructed.append(oid)
     results["naive"] = naive.astype(np.float32)
     info["ids"] = reconstructed
@@ -523,15 +530,19 @@ def attribute(lib, s, cam, mod, envs, ours_rgba, flip_maps, failures):
             if not fopts and not ropts and not tweak:
                 # The default variant is run_methods' (d), and the reflection term off agrees with
                 # a second way to turn it off, whatever the reflection occlusion mode: kR = 0 on the
-                # full frame gives I + a (D~ - D0 - R0) on the edited pixels of reconstructed ids.
+                # full frame gives I + a (D~ - D0 - R0) on the edited pixels of reconstructed ids,
+                # floored at min(I, 0) as every reshaded output (a denoised beauty can lie below
+                # a R0; where the output without reflection is itself floored, the two differ).
                 if not same(full, ours_rgba):
                     failures.append(f"{s.name}/{name}: differs from (d) ours")
                 p0 = variant_params(lib, dict(tweak, k_reflection=0.0))
                 out0, _ = recomposite(lib, cache[key], frame, mod, p0, shape)
                 r0 = s.alpha.astype(np.float64) * s.glight * s.gcol
                 rec = [cache[key].id(i) for i in range(cache[key].count())]
-                m = s.edited & np.isin(s.id[..., 0], np.array(rec, np.float32))
-                got, want = (out0[..., :3] + r0)[m], no_r[..., :3][m].astype(np.float64)
+                floor = np.minimum(s.beauty[..., :3], 0.0).astype(np.float64)
+                m = s.edited & np.isin(s.id[..., 0], np.array(rec, np.float32)) & (no_r[..., :3] > floor).all(-1)
+                got = out0[..., :3][m].astype(np.float64)
+                want = np.maximum(no_r[..., :3].astype(np.float64) - r0, floor)[m]
                 err = float(np.abs(got - want).max())
                 scale = max(1.0, float(np.abs(want).max()), float(np.abs(r0).max()))
                 if not err <= 1e-5 * scale:

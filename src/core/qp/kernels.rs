@@ -3,8 +3,8 @@
 //! the violation scan. Both work on [`Block`]s of [`BLOCK`] rows (see the parent module's
 //! docs on accumulation and determinism).
 
-use super::envelope::{Block, EnvelopeRows};
 use super::quadratic::{residual_lanes, residuals32_block, MomentSums, QBlock, QBlock32, Quadratic, MONOMIALS};
+use super::rows::{Block, EnvelopeRows};
 use super::{BLOCK, CHUNK_ROWS, MAX_TARGETS, MAX_UNKNOWNS, NO_CELL};
 use crate::core::error::{Error, Result};
 use rayon::prelude::*;

@@ -71,13 +71,15 @@ mod dense;
 mod envelope;
 mod kernels;
 mod quadratic;
+mod rows;
 
 pub use dense::{solve_qp, GoldfarbIdnani, QpSolution, DEPENDENCE_EPS};
 pub use envelope::{
-    fit_least_squares_rows, fit_upper_envelope, fit_upper_envelope_rows, fit_upper_envelope_with_cells, Block,
-    DesignRows, EnvelopeFit, EnvelopeOptions, EnvelopeRows,
+    fit_least_squares_rows, fit_upper_envelope, fit_upper_envelope_rows, fit_upper_envelope_with_cells, EnvelopeFit,
+    EnvelopeOptions,
 };
 pub use quadratic::{Quadratic, MONOMIALS};
+pub use rows::{Block, DesignRows, EnvelopeRows};
 
 /// Largest number of unknowns (order-4 SH: 25 coefficients).
 pub const MAX_UNKNOWNS: usize = 25;

@@ -15,7 +15,7 @@
 //! treated as one. The recomposited image keeps the pass as rendered wherever the
 //! reflection is not reshaded.
 
-use super::partial::ObjectPixels;
+use super::pixels::ObjectPixels;
 use glam::Vec3;
 use rayon::prelude::*;
 
@@ -94,7 +94,7 @@ fn median(values: &[Vec3]) -> Vec3 {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::core::reflection::partial::PartialReport;
+    use crate::core::reflection::pixels::PartialReport;
 
     /// A `w × h` object, every pixel usable, with the given brightness per pixel.
     fn object(w: usize, h: usize, value: impl Fn(usize, usize) -> f32) -> ObjectPixels {

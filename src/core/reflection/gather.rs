@@ -13,7 +13,7 @@
 //! [`crate::core::frame::ShadingRow::light`]) in the same order, so every instruction set
 //! gives the same bits; then one short loop sorts the pixels by outcome.
 
-use super::partial::{ObjectPixels, PartialOptions, PartialReport, SILHOUETTE_EPSILON};
+use super::pixels::{ObjectPixels, PartialOptions, PartialReport, SILHOUETTE_EPSILON};
 use crate::core::camera::ViewVectors;
 use crate::core::error::Result;
 use crate::core::frame::{

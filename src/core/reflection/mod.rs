@@ -13,6 +13,7 @@ pub mod map;
 pub mod partial;
 #[cfg(test)]
 mod partial_reference;
+pub mod pixels;
 pub mod regularize;
 
 pub use map::{Face, MapGeometry, SphereMap};
