@@ -28,6 +28,23 @@ pub enum Projection {
     Perspective { fov_x: f64 },
 }
 
+impl Projection {
+    /// A pinhole camera's projection from its focal length and the width of its sensor
+    /// (film back), in one unit (millimetres in the camera JSON).
+    pub fn from_focal_length(focal: f64, sensor_width: f64) -> Result<Projection> {
+        if !(focal > 0.0 && sensor_width > 0.0) {
+            return Err(Error::Camera(format!("focal_mm {focal} and sensor_width_mm {sensor_width} must be positive")));
+        }
+        Ok(Projection::Perspective { fov_x: 2.0 * (0.5 * sensor_width / focal).atan() })
+    }
+}
+
+/// The camera-to-world matrix of 16 numbers in row-major order (translation in the last
+/// column), the order of the camera JSON and of a host's 4×4 matrix parameter.
+pub fn pose_from_row_major(m: &[f64; 16]) -> DMat4 {
+    DMat4::from_cols_array(m).transpose()
+}
+
 /// A camera: projection, pose and the image size its intrinsics refer to.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Camera {
@@ -93,10 +110,7 @@ impl Camera {
                 if let Some(f) = num("fov_x_deg") {
                     Projection::Perspective { fov_x: f.to_radians() }
                 } else if let (Some(focal), Some(sensor)) = (num("focal_mm"), num("sensor_width_mm")) {
-                    if !(focal > 0.0 && sensor > 0.0) {
-                        return Err(Error::Camera("focal_mm and sensor_width_mm must be positive".into()));
-                    }
-                    Projection::Perspective { fov_x: 2.0 * (0.5 * sensor / focal).atan() }
+                    Projection::from_focal_length(focal, sensor)?
                 } else {
                     return Err(Error::Camera(
                         "a perspective camera needs 'fov_x_deg', or 'focal_mm' and 'sensor_width_mm'".into(),
@@ -125,13 +139,8 @@ impl Camera {
                 flat.len()
             )));
         }
-        let mut cols = [0.0; 16];
-        for r in 0..4 {
-            for c in 0..4 {
-                cols[c * 4 + r] = flat[r * 4 + c];
-            }
-        }
-        Camera::new(projection, DMat4::from_cols_array(&cols), width, height)
+        let row_major: [f64; 16] = flat.try_into().expect("16 numbers, checked above");
+        Camera::new(projection, pose_from_row_major(&row_major), width, height)
     }
 
     /// Rotation taking world-space directions to camera space (the inverse of the pose's

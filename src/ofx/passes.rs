@@ -9,9 +9,8 @@
 //! object and nothing is cached.
 //!
 //! The camera: with World normals the camera file when it is set, or else the camera
-//! parameters ([`CameraParams`]), which are written as the CLI's camera JSON (the frame's
-//! size, `camera_to_world`, `fov_x_deg` or `focal_mm` + `sensor_width_mm`, `ortho_scale`)
-//! and read by [`Camera::from_json`], so they are checked and built as a camera file is.
+//! parameters ([`CameraParams`]: the pose, a field of view or a focal length and aperture,
+//! an orthographic scale), built and checked by [`Camera::new`] as a camera file is.
 //! The rotate angles are degrees about the world X, Y, Z axes applied in the rotation
 //! order, the first letter first, as Nuke's rot order: ZXY (the default) gives
 //! camera-to-world = Ry·Rx·Rz.
@@ -20,7 +19,7 @@ use super::bindings::*;
 use super::dispatch::{Args, Reply};
 use super::image::{layout, view, HostLayout};
 use super::suites::{self, Effect, OfxError, OfxResult, ParamSet, Progress, PropSet};
-use crate::core::camera::Camera;
+use crate::core::camera::{pose_from_row_major, Camera, Projection};
 use crate::core::environments::{Environments, ObjectEnvironment};
 use crate::core::frame::{FrameInputs, NormalSpace, ShadingInput};
 use crate::core::image::{Image, ImageView};
@@ -481,8 +480,8 @@ pub enum Lens {
     FieldOfView { degrees: f64 },
 }
 
-/// A camera given by parameters. It is turned into the camera JSON of the CLI and read by
-/// [`Camera::from_json`], so it is checked and built exactly as a camera file is.
+/// A camera given by parameters, built and checked as a camera file's is
+/// ([`CameraParams::camera`]).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct CameraParams {
     pub orthographic: bool,
@@ -571,33 +570,21 @@ impl CameraParams {
         Ok(CameraParams { orthographic, camera_to_world, lens, ortho_scale: finite(P_ORTHO_SCALE)? })
     }
 
-    /// The camera JSON of the CLI for a frame of `width` × `height` pixels.
-    pub fn json(&self, width: usize, height: usize) -> String {
-        let mut o = serde_json::Map::new();
-        o.insert("width".into(), width.into());
-        o.insert("height".into(), height.into());
-        o.insert("camera_to_world".into(), self.camera_to_world.to_vec().into());
-        if self.orthographic {
-            o.insert("type".into(), "orthographic".into());
-            o.insert("ortho_scale".into(), self.ortho_scale.into());
-        } else {
-            o.insert("type".into(), "perspective".into());
-            match self.lens {
-                Lens::Focal { focal_mm, aperture_mm } => {
-                    o.insert("focal_mm".into(), focal_mm.into());
-                    o.insert("sensor_width_mm".into(), aperture_mm.into());
-                }
-                Lens::FieldOfView { degrees } => {
-                    o.insert("fov_x_deg".into(), degrees.into());
-                }
-            }
-        }
-        serde_json::Value::Object(o).to_string()
-    }
-
-    /// The camera for a frame of `width` × `height` pixels, read from [`Self::json`].
+    /// The camera for a frame of `width` × `height` pixels: built and checked by
+    /// [`Camera::new`] as a camera file's is (the same projection from a focal length and
+    /// aperture, [`Projection::from_focal_length`]).
     pub fn camera(&self, width: usize, height: usize) -> OfxResult<Camera> {
-        Camera::from_json(&self.json(width, height)).map_err(|e| OfxError::failed(format!("camera parameters: {e}")))
+        let projection = if self.orthographic {
+            Ok(Projection::Orthographic { scale: self.ortho_scale })
+        } else {
+            match self.lens {
+                Lens::Focal { focal_mm, aperture_mm } => Projection::from_focal_length(focal_mm, aperture_mm),
+                Lens::FieldOfView { degrees } => Ok(Projection::Perspective { fov_x: degrees.to_radians() }),
+            }
+        };
+        projection
+            .and_then(|p| Camera::new(p, pose_from_row_major(&self.camera_to_world), width, height))
+            .map_err(|e| OfxError::failed(format!("camera parameters: {e}")))
     }
 }
 
