@@ -49,6 +49,14 @@ impl ObjectEnvironment {
         ObjectEnvironment { id, diffuse, stats, normal_distance: None, reflection: None, no_reflection: None }
     }
 
+    /// Whether recompositing moves this object's reflection: it has a reflection map, or it
+    /// was too small for one (the reflection transport then reshades it from the image).
+    /// Not where reconstruction left the reflection out (turned off, no pass, a negligible
+    /// share of the shading, no usable pixels): there R~ = R0.
+    pub fn reshades_reflection(&self) -> bool {
+        self.reflection.is_some() || matches!(self.no_reflection, Some(NoReflection::TooFewPixels { .. }))
+    }
+
     /// One line saying what the reflection term does for this object.
     pub fn reflection_status(&self) -> String {
         match (&self.reflection, &self.no_reflection) {

@@ -2245,4 +2245,39 @@ mod tests {
         // The floor is reached, so the test sees the case it is about.
         assert!(floored > 10, "{floored}");
     }
+
+    /// The transport reshades the reflection of objects with a map or too small for one, and
+    /// leaves alone those whose reflection reconstruction left out (here: turned off).
+    #[test]
+    fn the_transport_runs_only_for_objects_whose_reflection_is_reshaded() {
+        use crate::core::reflection::environment::NoReflection;
+        use crate::core::transport::{transport, TransportOptions};
+        let mut rng = Rng(23);
+        let (w, h) = (CHUNK + 3, 11);
+        let p = passes(&mut rng, w, h, 8.0);
+        let f = frame(&p, None, Some(true));
+        let diffuse_only: Vec<ObjectEnvironment> = environments(&mut rng)
+            .objects()
+            .iter()
+            .map(|o| ObjectEnvironment { reflection: None, no_reflection: None, ..o.clone() })
+            .collect();
+        let options = TransportOptions { max_distance: 8.0, min_normal_length: 0.0 };
+        let run = |envs: &Environments| {
+            transport(&f, &p.modified.view(), envs, &options, &f.normal_decoder(), &f.view_vectors())
+        };
+        let off = Environments::new(diffuse_only.clone());
+        assert!(run(&off).is_none(), "reflection reconstruction turned off: nothing to transport");
+        let mut out = Image::filled(w, h, 4, 0.0);
+        let mut out0 = Image::filled(w, h, 4, 0.0);
+        let params = RecompositeParams::default();
+        recomposite(&f, &p.modified.view(), &off, &params, &mut out.view_mut()).unwrap();
+        let no_transport = RecompositeParams { transport_distance: 0.0, ..params };
+        recomposite(&f, &p.modified.view(), &off, &no_transport, &mut out0.view_mut()).unwrap();
+        assert!(bits(&out) == bits(&out0));
+        let small: Vec<ObjectEnvironment> = diffuse_only
+            .into_iter()
+            .map(|o| ObjectEnvironment { no_reflection: Some(NoReflection::TooFewPixels { pixels: 100 }), ..o })
+            .collect();
+        assert!(run(&Environments::new(small)).is_some(), "objects too small for a map are transported");
+    }
 }

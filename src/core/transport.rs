@@ -130,9 +130,13 @@ struct Sample {
 
 const NONE: u32 = u32::MAX;
 
-/// The transport of every edited pixel of the objects of `envs`, or `None` when there is
-/// nothing to transport (transport off, no reflection pass, no object). Objects without a
-/// reflection map (too few pixels for one) are transported too: the image is what they have.
+/// The transport of every edited pixel of the objects of `envs` whose reflection is reshaded
+/// ([`ObjectEnvironment::reshades_reflection`]), or `None` when there is nothing to
+/// transport (transport off, no reflection pass, no such object). Objects without a
+/// reflection map because they were too small for one are transported too: the image is
+/// what they have.
+///
+/// [`ObjectEnvironment::reshades_reflection`]: super::environments::ObjectEnvironment::reshades_reflection
 ///
 /// The search runs first, on the rendered directions alone; the denoised light T is then
 /// computed only where a found q or its pixel p reads it (and the filter's coefficients only
@@ -146,14 +150,13 @@ pub fn transport(
     views: &ViewVectors,
 ) -> Option<Transport> {
     let reflection = frame.reflection.as_ref()?;
-    if options.max_distance <= 0.0 || envs.is_empty() {
+    let reshaded: Vec<bool> = envs.objects().iter().map(|o| o.reshades_reflection()).collect();
+    if options.max_distance <= 0.0 || !reshaded.contains(&true) {
         return None;
     }
+    let index_of = |id: f32| envs.index_of(id).filter(|&k| reshaded[k]);
     let (width, height) = (frame.width(), frame.height());
-    let object_at = |x: usize, y: usize| -> Option<usize> {
-        let id = frame.id_at(x, y)?;
-        envs.index_of(id)
-    };
+    let object_at = |x: usize, y: usize| -> Option<usize> { index_of(frame.id_at(x, y)?) };
     // The box of the objects' pixels, grown by the search distance.
     let rows: Vec<Option<(usize, usize)>> = (0..height)
         .into_par_iter()
@@ -200,7 +203,7 @@ pub fn transport(
             let Some(id) = ids.at(x) else { continue };
             let k = match last {
                 Some((bits, k)) if bits == id.to_bits() => k,
-                _ => envs.index_of(id),
+                _ => index_of(id),
             };
             last = Some((id.to_bits(), k));
             let Some(k) = k else { continue };

@@ -598,12 +598,17 @@ def attribution_table(name, att):
     return lines
 
 
-def attribution_summary(atts):
+def attribution_summary(atts, rows=None, region_rows=None):
+    """The summary tables of the attribution: per scene (the rows labelled `rows`, all when
+    None) and the median by region (the rows `region_rows`, all when None)."""
     names = list(atts)
-    labels = [label for label, _ in next(iter(atts.values()))["rows"][1:]]
+    all_labels = [label for label, _ in next(iter(atts.values()))["rows"][1:]]
+    index = {label: i for i, label in enumerate(all_labels)}
+    labels = all_labels if rows is None else [r for r in rows if r in index]
     lines = ["#### Error attribution: summary (FLIP ratio to doing nothing on the edited pixels)", "",
              "| row | " + " | ".join(names) + " | median |", "| --- |" + " ---: |" * (len(names) + 1)]
-    for i, label in enumerate(labels):
+    for label in labels:
+        i = index[label]
         vals = [atts[n]["rows"][i + 1][1]["edited"] for n in names]
         vals = [v[0] if v else None for v in vals]
         fin = [v for v in vals if v is not None and math.isfinite(v)]
@@ -615,7 +620,8 @@ def attribution_summary(atts):
     med = lambda xs: float(np.median(xs)) if xs else None  # noqa: E731
     lines.append("| share | " + " | ".join(
         f"{med([atts[n]['regions'][r] for n in names]) * 100:.0f}%" for r in REGIONS) + " |")
-    for i, label in enumerate(labels):
+    for label in all_labels if region_rows is None else [r for r in region_rows if r in index]:
+        i = index[label]
         cells = []
         for r in REGIONS:
             v = [atts[n]["rows"][i + 1][1][r] for n in names]
@@ -640,7 +646,26 @@ def worse_than_nothing(atts):
     return out
 
 
-def write_attribution_report(path, atts, version, wall):
+ID_TABLE_HEAD = ["Per id, on its edited pixels: FLIP (d)/(a) and RMSE of display values. An id whose only edits "
+                 "spill over from a neighbour's silhouette is not reconstructed (left as rendered, checked bit for "
+                 "bit; its FLIP still carries the neighbour's error, which FLIP spreads over a few pixels).", "",
+                 "| scene | id | reconstructed | edited px | FLIP (d)/(a) | RMSE (d) | RMSE (a) |",
+                 "| --- | ---: | --- | ---: | ---: | ---: | ---: |"]
+
+
+def key_rows():
+    """The rows of the attribution BENCHMARKS.md shows: the defaults with each oracle, every
+    variant's own output, both oracle."""
+    base = VARIANTS[0][0]
+    return [base, f"{base} + oracle D", f"{base} + oracle R"] + [v[0] for v in VARIANTS[1:]] + ["both oracle"]
+
+
+def key_region_rows():
+    base = VARIANTS[0][0]
+    return [base, f"{base} + oracle D", f"{base} + oracle R"] + list(PLOT_VARIANTS) + ["both oracle"]
+
+
+def write_attribution_report(path, atts, version, wall, id_lines=()):
     body = ["# Error attribution on the ground-truth scenes", "",
             f"Written by `tests/harness/run.py --attribution-report` (shapecomp {version}; whole harness run "
             f"{wall:.1f} s). Each term of our output — the diffuse change dD = out(no reflection) - I and the "
@@ -658,6 +683,8 @@ def write_attribution_report(path, atts, version, wall):
             "Variants: " + "; ".join(f"`{n}` frame {fo or 'defaults'} reconstruction {ro or 'defaults'} "
                                      f"params {tw or 'defaults'}" for n, fo, ro, tw in VARIANTS) + ".", ""]
     body += attribution_summary(atts)
+    if id_lines:
+        body += ID_TABLE_HEAD + list(id_lines) + [""]
     for n, a in atts.items():
         body += attribution_table(n, a)
     with open(path, "w") as f:
@@ -730,7 +757,7 @@ def table(name, res, s, info):
     return lines
 
 
-def write_report(path, rows, atts, id_lines, plot, version, wall):
+def write_report(path, rows, atts, plot, attribution_report, version, wall):
     head = "## Ground-truth scenes"
     body = [head, "",
             "The scenes of tests/data/scenes (tools/scenes.py: Cycles renders at 384x288 and twins with a 3D bump), "
@@ -741,7 +768,8 @@ def write_report(path, rows, atts, id_lines, plot, version, wall):
             "residual, no occlusion, no Eq. 5.4 blending); (c) the thesis (Eq. 5.5 on total passes without colour "
             "buffers, gamma 2.2, its occlusion handling); (d) the library's defaults.", "",
             f"Machine: 2 cores (shared), shapecomp {version}, release build. Command: `bash tools/harness.sh "
-            f"--report BENCHMARKS.md --plot docs/attribution.png`; whole run {wall:.1f} s after the build. "
+            f"--report BENCHMARKS.md --attribution-report docs/attribution.md --plot docs/attribution.png`; whole "
+            f"run {wall:.1f} s after the build. "
             f"Asserted: on every scene FLIP(d)/FLIP(a) on the edited pixels within {REGRESSION_MARGIN} of the "
             "ratio below (and the median), (d) beats (b), every reconstructed id's FLIP and RMSE at most (a)'s, every other "
             "id and every unedited pixel bit-identical to the beauty.", "",
@@ -752,15 +780,15 @@ def write_report(path, rows, atts, id_lines, plot, version, wall):
     ratios = [float(r.split("|")[8].strip().strip("*")) for r in rows]
     thesis = [float(r.split("|")[7].strip()) for r in rows]
     body += [f"| median | | | | | | {np.median(thesis):.3f} | **{np.median(ratios):.3f}** | | |", ""]
+    rel = lambda p: os.path.relpath(p, os.path.dirname(os.path.abspath(path)))  # noqa: E731
     if atts:
-        body += attribution_summary(atts)
+        body += attribution_summary(atts, key_rows(), key_region_rows())
+        if attribution_report:
+            body += [f"Every variant with each oracle, the regions of every scene and the per-id table (every "
+                     f"reconstructed id at most doing nothing's FLIP and RMSE, asserted): "
+                     f"[{rel(attribution_report)}]({rel(attribution_report)}).", ""]
     if plot:
-        body += [f"![error attribution]({os.path.relpath(plot, os.path.dirname(os.path.abspath(path)))})", ""]
-    body += ["Per id, on its edited pixels: FLIP (d)/(a) and RMSE of display values. An id whose only edits "
-             "spill over from a neighbour's silhouette is not reconstructed (left as rendered, checked bit for bit; "
-             "its FLIP still carries the neighbour's error, which FLIP spreads over a few pixels).", "",
-             "| scene | id | reconstructed | edited px | FLIP (d)/(a) | RMSE (d) | RMSE (a) |",
-             "| --- | ---: | --- | ---: | ---: | ---: | ---: |"] + id_lines + [""]
+        body += [f"![error attribution]({rel(plot)})", ""]
     text = open(path).read() if os.path.exists(path) else ""
     start = text.find("\n" + head + "\n")
     if start < 0:
@@ -892,13 +920,13 @@ def main(argv):
         t_att = sum(a["time_s"] for a in atts.values())
         print(f"[harness] attribution: {t_att:.1f} s of the run")
     if args.attribution_report and atts:
-        write_attribution_report(args.attribution_report, atts, lib.version(), wall)
+        write_attribution_report(args.attribution_report, atts, lib.version(), wall, id_lines)
         print(f"[harness] wrote {args.attribution_report}")
     if args.plot and atts:
         plot_attribution(args.plot, atts)
         print(f"[harness] wrote {args.plot}")
     if args.report:
-        write_report(args.report, rows, atts, id_lines, args.plot, lib.version(), wall)
+        write_report(args.report, rows, atts, args.plot, args.attribution_report, lib.version(), wall)
         print(f"[harness] wrote section 'Ground-truth scenes' of {args.report}")
     print(f"[harness] {len(names)} scenes in {wall:.1f} s; images in {out_dir}")
     if failures:

@@ -253,7 +253,7 @@ def embedded(path, what):
 def write_report(path, lib, results, args, wall, load0, load1, plots):
     d = lib.reconstruct_options_default()
     body = [HEAD, "",
-            "Each tunable of reconstruction changed alone around the defaults, on the six scenes of "
+            f"Each tunable of reconstruction changed alone around the defaults, on the {len(results)} scenes of "
             "tests/data/scenes, through the C ABI (tests/harness/sweep.py, ctypes on the cdylib): reconstruction "
             f"time (median of {args.repeats} calls of `shapecomp_reconstruct`, all edited ids of the scene) and, in "
             "the same run, the error of the default recomposite against the bumped re-render on the edited pixels "
@@ -265,25 +265,19 @@ def write_report(path, lib, results, args, wall, load0, load1, plots):
             f"{platform.python_version()}, shapecomp {lib.version()}, release build. Run of "
             f"{datetime.datetime.now(datetime.timezone.utc):%Y-%m-%d %H:%M} UTC, {wall:.0f} s in all; load average "
             f"(1 min) {load0:.2f} at the start and {load1:.2f} at the end: times are inflated by whatever else "
-            "ran, errors are exact. Command: `bash tools/sweep.sh` (writes this section and docs/plots/).", ""]
-    body += ["### All scenes", "", "Sum of the six scenes' reconstruction times and the mean over scenes of the "
+            "ran, errors are exact. Command: `bash tools/sweep.sh` (writes this section, docs/sweep.md and "
+            "docs/plots/).", ""]
+    body += [f"Sum of the {len(results)} scenes' reconstruction times and the mean over scenes of the "
              "error ratios (worst scene in the third column).", ""]
     body += summary_table(results)
     if plots:
         body += ["Plots (reconstruction time against FLIP on the edited pixels, one point per setting): "
                  + ", ".join(f"[{os.path.splitext(os.path.basename(p))[0]}](docs/plots/{os.path.basename(p)})"
                              for p in plots) + ".", ""]
-    for name, s, rows, nothing in results:
-        body += scene_table(lib, name, s, rows, nothing)
-    rb = embedded(args.recomposite_bench, "Recompositing against the floor")
-    pm = embedded(args.peak_memory, "Peak memory")
-    if rb or pm:
-        body += ["### Recompositing against the memory-streaming floor, and peak memory", "",
-                 "Measured in the same run by `cargo bench --bench recomposite` (a 1920x1080 frame, 10 objects, every "
-                 "pixel reshaded; see \"Recompositing a 1920x1080 frame against the memory-streaming floor\") and "
-                 "`bash tools/peak_memory.sh` (see \"Peak memory of a CLI recomposite\"). On the 160x120 scenes "
-                 "above recompositing takes the milliseconds of the \"recomposite ms\" column.", ""]
-        body += rb + pm
+    if args.scene_report:
+        rel = os.path.relpath(args.scene_report, os.path.dirname(os.path.abspath(path)))
+        body += [f"Every scene's table: [{rel}]({rel}).", ""]
+        write_scene_report(args.scene_report, lib, results, args)
     text = open(path).read() if os.path.exists(path) else ""
     start = text.find("\n" + HEAD + "\n")
     new = "\n".join(body).rstrip("\n") + "\n"
@@ -295,6 +289,25 @@ def write_report(path, lib, results, args, wall, load0, load1, plots):
         text = text[:start + 1] + new + rest
     with open(path, "w") as f:
         f.write(text.rstrip("\n") + "\n")
+
+
+def write_scene_report(path, lib, results, args):
+    """Every scene's table of the sweep, and the recompositing bench and peak memory measured
+    in the same run (tools/sweep.sh), as a standalone markdown file."""
+    body = ["# Speed against error of the reconstruction tunables, per scene", "",
+            f"Written by `bash tools/sweep.sh` with BENCHMARKS.md's section \"{HEAD[3:]}\" (same run, same "
+            "columns).", ""]
+    for name, s, rows, nothing in results:
+        body += scene_table(lib, name, s, rows, nothing)
+    rb = embedded(args.recomposite_bench, "Recompositing against the floor")
+    pm = embedded(args.peak_memory, "Peak memory")
+    if rb or pm:
+        body += ["### Recompositing against the memory-streaming floor, and peak memory", "",
+                 "Measured in the same run by `cargo bench --bench recomposite` (a 1920x1080 frame, 10 objects, every "
+                 "pixel reshaded) and `bash tools/peak_memory.sh`.", ""]
+        body += rb + pm
+    with open(path, "w") as f:
+        f.write("\n".join(body).rstrip("\n") + "\n")
 
 
 GROUP_STYLE = {"default": ("k", "*"), "SH order": ("tab:blue", "o"), "map size": ("tab:orange", "s"),
@@ -370,6 +383,8 @@ def main(argv):
     ap.add_argument("--lib", default=H.default_lib())
     ap.add_argument("--report", default=None, help="write the sweep section of this file")
     ap.add_argument("--plots", default=None, help="directory for the PNG plots")
+    ap.add_argument("--scene-report", default=None, metavar="PATH.md",
+                    help="with --report: write every scene's table (and the embedded benches) to this file")
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--max-map-size", type=int, default=1024)
     ap.add_argument("--recomposite-bench", default=None, help="output of `cargo bench --bench recomposite`")
