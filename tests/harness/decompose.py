@@ -9,7 +9,8 @@ For the interior edited pixels of the bumped object (id 1, |n| > 0.9, full cover
   bumped render's (DiffDir + DiffInd) * DiffCol minus the unbumped one's;
 * glossy: ours = the default recomposite minus the diffuse-only one; truth likewise from the
   Glossy passes;
-* rms of each, rms error, correlation (linear RGB, all channels);
+* rms of each, correlation and the least-squares slope of the truth on ours (linear RGB,
+  all channels);
 * the sub-pixel spread of the normals, sqrt(2 (1 - |n|)) in degrees (|n| is the length of
   the stored, sample-averaged normal), for the unbumped and the bumped Normal pass, and the
   pixel-mean tilt between them.
@@ -35,7 +36,7 @@ def main(argv):
     args = ap.parse_args(argv)
     lib = sc.Library(args.lib)
     rms = lambda a: float(np.sqrt((a ** 2).mean()))  # noqa: E731
-    print("| scene | px | diffuse rms truth / ours | diffuse corr | glossy rms truth / ours | glossy corr | "
+    print("| scene | px | diffuse rms truth / ours | diffuse corr / slope | glossy rms truth / ours | glossy corr / slope | "
           "sub-pixel spread unbumped / bumped (deg) | pixel-mean tilt (deg) |")
     print("| --- | ---: | --- | ---: | --- | ---: | --- | ---: |")
     for name in sorted(os.listdir(args.scenes)):
@@ -65,7 +66,12 @@ def main(argv):
         m = s.edited & (s.id[..., 0] == 1) & (nl > 0.9) & (s.alpha[..., 0] > 0.99)
         def corr(a, t):
             a, t = a[m].ravel(), t[m].ravel()
-            return f"{np.corrcoef(a, t)[0, 1]:.2f}" if a.std() > 0 and t.std() > 1e-6 else "-"
+            if not (a.std() > 0 and t.std() > 1e-6):
+                return "- / -"
+            # The least-squares slope of the truth on ours: 1 when our change has the truth's
+            # scale, whatever noise the truth carries (noise uncorrelated with ours).
+            slope = float((a.astype(np.float64) * t).sum() / (a.astype(np.float64) ** 2).sum())
+            return f"{np.corrcoef(a, t)[0, 1]:.2f} / {slope:.2f}"
 
         spread = lambda length: float(np.degrees(np.sqrt(2 * np.maximum(1 - length[m], 0))).mean())  # noqa: E731
         cos = (s.normal[m] * s.modified[m]).sum(-1) / (nl[m] * ml[m])
