@@ -464,19 +464,18 @@ impl<'a> FrameInputs<'a> {
     /// Checks that an edited normal buffer covers the frame with at least three channels
     /// (its values are checked per pixel, as the frame's normals are).
     pub fn check_modified(&self, modified: &ImageView) -> Result<()> {
-        if (modified.width(), modified.height()) != (self.width(), self.height()) {
-            return Err(Error::SizeMismatch {
-                buffer: "modified normal".into(),
-                expected: (self.width(), self.height()),
-                found: (modified.width(), modified.height()),
-            });
+        self.check_covers("modified normal", (modified.width(), modified.height()), modified.channels(), 3)
+    }
+
+    /// Checks that a buffer of `size` pixels and `channels` channels covers the frame with at
+    /// least `needed` channels; the error names the buffer.
+    pub fn check_covers(&self, name: &str, size: (usize, usize), channels: usize, needed: usize) -> Result<()> {
+        let expected = (self.width(), self.height());
+        if size != expected {
+            return Err(Error::SizeMismatch { buffer: name.to_string(), expected, found: size });
         }
-        if modified.channels() < 3 {
-            return Err(Error::TooFewChannels {
-                buffer: "modified normal".into(),
-                needed: 3,
-                found: modified.channels(),
-            });
+        if channels < needed {
+            return Err(Error::TooFewChannels { buffer: name.to_string(), needed, found: channels });
         }
         Ok(())
     }
@@ -486,17 +485,7 @@ impl<'a> FrameInputs<'a> {
     pub fn validate(&self) -> Result<()> {
         let (w, h) = (self.width(), self.height());
         let check = |name: &str, view: &ImageView, needed: usize| -> Result<()> {
-            if (view.width(), view.height()) != (w, h) {
-                return Err(Error::SizeMismatch {
-                    buffer: name.to_string(),
-                    expected: (w, h),
-                    found: (view.width(), view.height()),
-                });
-            }
-            if view.channels() < needed {
-                return Err(Error::TooFewChannels { buffer: name.to_string(), needed, found: view.channels() });
-            }
-            Ok(())
+            self.check_covers(name, (view.width(), view.height()), view.channels(), needed)
         };
         check("beauty", &self.beauty, 3)?;
         check("normal", &self.normal, 3)?;

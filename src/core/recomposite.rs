@@ -410,16 +410,7 @@ fn recomposite_reading_transport_from(
     frame.validate()?;
     params.validate()?;
     frame.check_modified(modified)?;
-    if (out.width(), out.height()) != (frame.width(), frame.height()) {
-        return Err(Error::SizeMismatch {
-            buffer: "output".into(),
-            expected: (frame.width(), frame.height()),
-            found: (out.width(), out.height()),
-        });
-    }
-    if out.channels() < 3 {
-        return Err(Error::TooFewChannels { buffer: "output".into(), needed: 3, found: out.channels() });
-    }
+    frame.check_covers("output", (out.width(), out.height()), out.channels(), 3)?;
     let counters: [AtomicUsize; RowCounts::FIELDS] = Default::default();
     let per_id: Vec<[AtomicUsize; 4]> = envs.objects().iter().map(|_| Default::default()).collect();
     let decoder = frame.normal_decoder();
