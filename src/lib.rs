@@ -7,11 +7,14 @@
 //! pixels come back bit for bit.
 //!
 //! Layout: [`core`] holds all numerics (safe Rust); [`io`] reads and writes EXR/PNG files
-//! and maps renderer channel names onto the inputs; [`abi`] is the C ABI.
+//! and maps renderer channel names onto the inputs; [`abi`] is the C ABI; [`ofx`] the
+//! OpenFX plug-in; [`host_memory`] views the images of either host.
 #![deny(unsafe_code)]
 
 pub mod abi;
 pub mod core;
+#[allow(unsafe_code)]
+pub mod host_memory;
 pub mod io;
 #[allow(unsafe_code)]
 pub mod ofx;

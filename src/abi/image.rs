@@ -8,17 +8,19 @@
 //!
 //! Validation ([`geometry`], pure arithmetic on the address, unit-tested without memory)
 //! rejects, with a message naming the buffer: NULL data with other fields set, an unknown
-//! format, zero width/height/channels, misaligned data, a stride that is not a multiple of
-//! 4 or (for more than one row) smaller than a row, and byte extents that overflow or wrap
-//! the address space. The view then covers the slice from the lowest row in memory to the
-//! end of the highest one.
+//! format, and what [`crate::host_memory::geometry`] refuses for every host (zero
+//! width/height/channels, misaligned data, a stride that is not a multiple of 4 or, for
+//! more than one row, smaller than a row, and byte extents that overflow or wrap the
+//! address space). The view then covers the slice from the lowest row in memory to the end
+//! of the highest one.
 //!
 //! A descriptor whose fields are all zero (data NULL) means "absent" where a buffer is
 //! optional.
 
 use super::error::{AbiError, AbiResult};
-use crate::core::image::{ImageView, ImageViewMut, Layout};
-use std::mem::{align_of, size_of};
+use crate::core::image::{ImageView, ImageViewMut};
+use crate::host_memory;
+pub use crate::host_memory::{Geometry, Region};
 
 /// Sample format of an image descriptor (one of the `SHAPECOMP_FORMAT_*` values).
 pub type ShapecompFormat = u32;
@@ -77,35 +79,6 @@ impl ShapecompImage {
     };
 }
 
-/// Bytes `[start, end)` of caller memory an image covers, to detect aliasing.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub struct Region {
-    pub start: usize,
-    pub end: usize,
-}
-
-impl Region {
-    pub fn overlaps(&self, other: &Region) -> bool {
-        self.start < other.end && other.start < self.end
-    }
-}
-
-/// A validated descriptor: where the slice starts, how long it is, and the view layout.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub struct Geometry {
-    /// Address of the lowest sample in memory.
-    pub lowest: usize,
-    /// Samples from `lowest` to the end of the highest row.
-    pub samples: usize,
-    pub layout: Layout,
-}
-
-impl Geometry {
-    pub fn region(&self) -> Region {
-        Region { start: self.lowest, end: self.lowest + self.samples * size_of::<f32>() }
-    }
-}
-
 /// Most channels a pixel an image descriptor may claim. A host may point several
 /// descriptors into one interleaved multilayer frame (a descriptor's channels are then the
 /// frame's, of which the pass reads its first 1–4), and production frames hold up to a few
@@ -113,8 +86,9 @@ impl Geometry {
 /// that would scale with it.
 pub const SHAPECOMP_MAX_CHANNELS: usize = 1024;
 
-/// Validates descriptor fields (with `data` as an address) for the buffer called `name`.
-/// `Ok(None)` is the all-zero "absent" descriptor.
+/// Validates descriptor fields (with `data` as an address) for the buffer called `name`
+/// ([`crate::host_memory::geometry`], plus the C ABI's own rules: the all-zero "absent"
+/// descriptor, `Ok(None)`, and the sample format).
 pub fn geometry(
     name: &str,
     data: usize,
@@ -124,14 +98,16 @@ pub fn geometry(
     channels: u32,
     format: u32,
 ) -> AbiResult<Option<Geometry>> {
-    let bad = |reason: String| AbiError::invalid_buffer(name, reason);
     if data == 0 {
         if (width, height, row_stride_bytes, channels, format) == (0, 0, 0, 0, 0) {
             return Ok(None);
         }
-        return Err(bad(format!(
-            "data is NULL but the descriptor is not all zero ({width}x{height}, {channels} channel(s)); an absent buffer has every field zero"
-        )));
+        return Err(AbiError::invalid_buffer(
+            name,
+            format!(
+                "data is NULL but the descriptor is not all zero ({width}x{height}, {channels} channel(s)); an absent buffer has every field zero"
+            ),
+        ));
     }
     if format != SHAPECOMP_FORMAT_F32 {
         return Err(AbiError::UnknownEnum {
@@ -140,55 +116,9 @@ pub fn geometry(
             expected: "SHAPECOMP_FORMAT_F32 = 0",
         });
     }
-    if width == 0 || height == 0 {
-        return Err(bad(format!("empty size {width}x{height}")));
-    }
-    if channels == 0 {
-        return Err(bad("zero channels".into()));
-    }
-    const SAMPLE: usize = size_of::<f32>();
-    if data % align_of::<f32>() != 0 {
-        return Err(bad(format!("data pointer {data:#x} is not aligned to {} bytes", align_of::<f32>())));
-    }
-    if row_stride_bytes % SAMPLE as i64 != 0 {
-        return Err(bad(format!(
-            "row stride of {row_stride_bytes} bytes is not a multiple of {SAMPLE} (sizeof(float))"
-        )));
-    }
-    let (w, h, c) = (width as usize, height as usize, channels as usize);
-    let overflow =
-        |what: &str| bad(format!("{what} of a {width}x{height}x{channels} image overflows the address space"));
-    let row_bytes = w.checked_mul(c).and_then(|n| n.checked_mul(SAMPLE)).ok_or_else(|| overflow("row size"))?;
-    let stride = isize::try_from(row_stride_bytes).map_err(|_| overflow("row stride"))?;
-    let abs_stride = stride.unsigned_abs();
-    if h > 1 && abs_stride < row_bytes {
-        return Err(bad(format!(
-            "row stride of {row_stride_bytes} bytes is smaller than a row ({width} pixels x {channels} channels x {SAMPLE} bytes = {row_bytes} bytes)"
-        )));
-    }
-    let back = (h - 1).checked_mul(abs_stride).ok_or_else(|| overflow("byte extent"))?;
-    let span =
-        back.checked_add(row_bytes).filter(|&s| s <= isize::MAX as usize).ok_or_else(|| overflow("byte extent"))?;
-    let lowest = if stride < 0 {
-        data.checked_sub(back).filter(|&l| l != 0).ok_or_else(|| overflow("byte extent below data"))?
-    } else {
-        data
-    };
-    lowest.checked_add(span).ok_or_else(|| overflow("byte extent"))?;
-    if c > SHAPECOMP_MAX_CHANNELS {
-        return Err(bad(format!(
-            "{channels} channels a pixel is more than the {SHAPECOMP_MAX_CHANNELS} an interleaved frame can plausibly hold \
-             (the passes read at most 4 of them): the descriptor is damaged"
-        )));
-    }
-    let layout = Layout {
-        width: w,
-        height: h,
-        channels: c,
-        row_stride: stride / SAMPLE as isize,
-        first_row: if stride < 0 { back / SAMPLE } else { 0 },
-    };
-    Ok(Some(Geometry { lowest, samples: span / SAMPLE, layout }))
+    host_memory::geometry(data, width, height, row_stride_bytes, channels)
+        .map(Some)
+        .map_err(|reason| AbiError::invalid_buffer(name, reason))
 }
 
 impl ShapecompImage {
@@ -203,14 +133,9 @@ impl ShapecompImage {
         else {
             return Ok(None);
         };
-        // SAFETY: `g.lowest` is non-NULL, aligned, and `g.samples` floats fit in the
-        // address space (checked); readability is the caller's contract. The pointer is
-        // derived from `data` so it keeps its provenance.
-        let slice = unsafe {
-            let lowest = d.data.wrapping_byte_sub(d.data as usize - g.lowest);
-            std::slice::from_raw_parts(lowest, g.samples)
-        };
-        Ok(Some((ImageView::new(name, slice, g.layout)?, g.region())))
+        // SAFETY: `g` is the geometry of `d.data`; readability is the caller's contract.
+        let view = unsafe { host_memory::view(name, d.data, &g) }?;
+        Ok(Some((view, g.region())))
     }
 }
 
@@ -230,20 +155,20 @@ impl ShapecompMutImage {
         if let Some((input, _)) = inputs.iter().find(|(_, r)| r.overlaps(&g.region())) {
             return Err(AbiError::Aliased { output: name.to_string(), input });
         }
-        // SAFETY: as in `ShapecompImage::view`; exclusivity per the contract, and no input
-        // view shares these bytes (checked above).
-        let slice = unsafe {
-            let lowest = d.data.wrapping_byte_sub(d.data as usize - g.lowest);
-            std::slice::from_raw_parts_mut(lowest, g.samples)
-        };
-        let l = g.layout;
-        Ok(ImageViewMut::new(name, slice, l.width, l.height, l.channels, l.row_stride)?)
+        // SAFETY: `g` is the geometry of `d.data`; exclusivity per the contract, and no
+        // input view shares these bytes (checked above).
+        Ok(unsafe { host_memory::view_mut(name, d.data, &g) }?)
     }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_header_states_the_channel_limit_every_host_gets() {
+        assert_eq!(SHAPECOMP_MAX_CHANNELS, host_memory::MAX_CHANNELS);
+    }
 
     fn geo(stride: i64, w: u32, h: u32, c: u32) -> AbiResult<Option<Geometry>> {
         geometry("normal", 0x1000_0000, w, h, stride, c, SHAPECOMP_FORMAT_F32)

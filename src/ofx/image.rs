@@ -5,13 +5,13 @@
 //! `kOfxImagePropRowBytes`, the signed byte offset from row `y` to row `y + 1` (negative
 //! when rows go down in memory). The library's views are top-down: row 0 is the top row
 //! `y2 − 1`, at `data + (h − 1)·rowBytes`, and the view's stride is `−rowBytes`. The
-//! descriptor then goes through the same validation as the C ABI's images
-//! ([`crate::abi::image`]: alignment, overflow, extent).
+//! image then goes through the validation every host's images go through
+//! ([`crate::host_memory`]: alignment, overflow, extent).
 
 use super::bindings::*;
 use super::suites::{Effect, Image, OfxError, OfxResult, PropSet};
-use crate::abi::image::{ShapecompImage, ShapecompMutImage, SHAPECOMP_FORMAT_F32};
 use crate::core::image::{Image as Pixels, ImageView, ImageViewMut};
+use crate::host_memory;
 
 /// Where an image lies in pixel coordinates and how its memory is laid out.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -69,37 +69,31 @@ pub fn layout(img: &Image) -> OfxResult<HostLayout> {
     Ok(HostLayout { bounds: OfxRectI { x1, y1, x2, y2 }, row_bytes, channels, data })
 }
 
+/// The geometry of a fetched image, checked as every host's images are
+/// ([`host_memory::geometry`]), the error naming the clip.
+fn geometry(clip: &str, l: &HostLayout, top: usize, stride: i64) -> OfxResult<host_memory::Geometry> {
+    host_memory::geometry(top, l.width() as u32, l.height() as u32, stride, l.channels)
+        .map_err(|reason| OfxError::failed(format!("clip {clip}: {reason}")))
+}
+
 /// A read-only top-down view of a fetched image.
 pub fn view<'a>(img: &'a Image, l: &HostLayout) -> OfxResult<ImageView<'a>> {
     let (top, stride) = l.top_down();
-    let d = ShapecompImage {
-        data: top,
-        width: l.width() as u32,
-        height: l.height() as u32,
-        row_stride_bytes: stride,
-        channels: l.channels,
-        format: SHAPECOMP_FORMAT_F32,
-    };
-    // SAFETY: the host guarantees the image memory (bounds × rowBytes from data) is
-    // readable until the image is released, which `'a` (a borrow of `img`) outlives.
-    let v = unsafe { d.view(&img.clip) }.map_err(|e| OfxError::failed(e.to_string()))?;
-    v.map(|(v, _)| v).ok_or_else(|| OfxError::failed(format!("clip {}: no image data", img.clip)))
+    let g = geometry(&img.clip, l, top as usize, stride)?;
+    // SAFETY: `g` is the geometry of `top`; the host guarantees the image memory (bounds ×
+    // rowBytes from data) is readable until the image is released, which `'a` (a borrow of
+    // `img`) outlives.
+    unsafe { host_memory::view(&img.clip, top, &g) }.map_err(|e| OfxError::failed(e.to_string()))
 }
 
 /// A writable top-down view of the output image.
 pub fn view_mut<'a>(img: &'a mut Image, l: &HostLayout) -> OfxResult<ImageViewMut<'a>> {
     let (top, stride) = l.top_down();
-    let d = ShapecompMutImage {
-        data: top,
-        width: l.width() as u32,
-        height: l.height() as u32,
-        row_stride_bytes: stride,
-        channels: l.channels,
-        format: SHAPECOMP_FORMAT_F32,
-    };
-    // SAFETY: the output image is writable and ours alone until released (the host never
-    // hands the same output image to two renders); `'a` borrows `img` mutably.
-    unsafe { d.view_mut(&img.clip, &[]) }.map_err(|e| OfxError::failed(e.to_string()))
+    let g = geometry(&img.clip, l, top as usize, stride)?;
+    // SAFETY: `g` is the geometry of `top`; the output image is writable and ours alone until
+    // released (the host never hands the same output image to two renders); `'a` borrows
+    // `img` mutably.
+    unsafe { host_memory::view_mut(&img.clip, top, &g) }.map_err(|e| OfxError::failed(e.to_string()))
 }
 
 /// The host's output image at `time` and its layout, which must be RGBA.
