@@ -1732,21 +1732,11 @@ mod tests {
     use crate::core::reflection::holefill::HoleFillReport;
     use glam::{DMat4, DVec3};
 
-    /// xorshift64*, uniform in [0, 1).
-    struct Rng(u64);
-    impl Rng {
-        fn f(&mut self) -> f32 {
-            self.0 ^= self.0 >> 12;
-            self.0 ^= self.0 << 25;
-            self.0 ^= self.0 >> 27;
-            ((self.0.wrapping_mul(0x2545_f491_4f6c_dd1d) >> 40) as f32) / (1u64 << 24) as f32
-        }
-        fn range(&mut self, lo: f32, hi: f32) -> f32 {
-            lo + (hi - lo) * self.f()
-        }
-        fn unit(&mut self) -> Vec3 {
-            Vec3::new(self.range(-1.0, 1.0), self.range(-1.0, 1.0), self.range(-1.0, 1.0)).normalize_or(Vec3::Z)
-        }
+    use crate::core::test_rng::Rng;
+
+    /// A direction drawn uniformly in the cube, normalized.
+    fn unit_vector(rng: &mut Rng) -> Vec3 {
+        Vec3::new(rng.range(-1.0, 1.0), rng.range(-1.0, 1.0), rng.range(-1.0, 1.0)).normalize_or(Vec3::Z)
     }
 
     /// The per-pixel formulas of the module documentation, one pixel at a time through the
@@ -1887,7 +1877,8 @@ mod tests {
 
     fn reflection_env(rng: &mut Rng, size: usize) -> ReflectionEnvironment {
         let g = MapGeometry::new(size).unwrap();
-        let map = SphereMap::from_texels(g, (0..g.len()).map(|_| Vec3::new(rng.f(), rng.f(), rng.f())).collect());
+        let map =
+            SphereMap::from_texels(g, (0..g.len()).map(|_| Vec3::new(rng.unit(), rng.unit(), rng.unit())).collect());
         let distance = SphereMap::from_texels(g, (0..g.len()).map(|_| rng.range(0.0, 0.4)).collect());
         let stats = ReflectionStats {
             partial: Default::default(),
@@ -1963,22 +1954,22 @@ mod tests {
         };
         for y in 0..h {
             for x in 0..w {
-                let defect = rng.f() * defect_rate < 1.0;
+                let defect = rng.unit() * defect_rate < 1.0;
                 let id = match (defect, defect_rate > 2.0) {
-                    (true, _) if rng.f() < 0.1 => (rng.f() * 7.0).floor(),
+                    (true, _) if rng.unit() < 0.1 => (rng.unit() * 7.0).floor(),
                     // Whole rows of one object: every chunk may be reshaded as a whole.
                     (_, true) => ((y / 3) % 6) as f32,
                     _ => ((x / 23 + y / 5) % 6) as f32,
                 };
-                p.id.pixel_mut(x, y)[0] = match (defect, (rng.f() * 100.0) as u32) {
+                p.id.pixel_mut(x, y)[0] = match (defect, (rng.unit() * 100.0) as u32) {
                     (true, 0) => f32::NAN,
                     (true, 1) => f32::INFINITY,
                     (_, 2) => -0.0,
                     _ => id,
                 };
-                let n = rng.unit() * if defect && rng.f() < 0.2 { rng.range(0.5, 1.0) } else { 1.0 };
-                let edit = (n + 0.3 * rng.unit()).normalize_or(Vec3::X) * rng.range(0.9, 1.0);
-                let m = match (defect, (rng.f() * 10.0) as u32) {
+                let n = unit_vector(rng) * if defect && rng.unit() < 0.2 { rng.range(0.5, 1.0) } else { 1.0 };
+                let edit = (n + 0.3 * unit_vector(rng)).normalize_or(Vec3::X) * rng.range(0.9, 1.0);
+                let m = match (defect, (rng.unit() * 10.0) as u32) {
                     (true, 0..=5) => n,
                     (true, 6) => Vec3::ZERO,
                     (true, 7) => Vec3::new(f32::NAN, 0.0, 1.0),
@@ -1986,7 +1977,7 @@ mod tests {
                     (true, 9) => n * 3.0,
                     _ => edit,
                 };
-                let n = match (defect, (rng.f() * 25.0) as u32) {
+                let n = match (defect, (rng.unit() * 25.0) as u32) {
                     (true, 0) => Vec3::ZERO,
                     (true, 1) => Vec3::new(0.0, f32::NAN, 0.0),
                     (true, 2) => Vec3::splat(1e-5),
@@ -1994,7 +1985,7 @@ mod tests {
                 };
                 p.normal.pixel_mut(x, y).copy_from_slice(&n.to_array());
                 p.modified.pixel_mut(x, y).copy_from_slice(&m.to_array());
-                let rare = |rng: &mut Rng| defect && rng.f() < 0.02;
+                let rare = |rng: &mut Rng| defect && rng.unit() < 0.02;
                 if rare(rng) {
                     p.light.pixel_mut(x, y)[1] = f32::NAN;
                 }

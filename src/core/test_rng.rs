@@ -16,4 +16,9 @@ impl Rng {
     pub fn unit(&mut self) -> f32 {
         (0.5 * (self.next() + 1.0)) as f32
     }
+
+    /// A value in [lo, hi) as `f32`.
+    pub fn range(&mut self, lo: f32, hi: f32) -> f32 {
+        lo + (hi - lo) * self.unit()
+    }
 }

@@ -396,15 +396,7 @@ mod tests {
         Ok(Some(out))
     }
 
-    /// A small deterministic generator.
-    struct Rng(u64);
-
-    impl Rng {
-        fn f(&mut self) -> f32 {
-            self.0 = self.0.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
-            (self.0 >> 40) as f32 / (1u64 << 24) as f32
-        }
-    }
+    use crate::core::test_rng::Rng;
 
     /// Buffers of a `w`×`h` frame whose pixels carry every defect the gather sorts out (no
     /// or bad id, zero, NaN and short normals, grazing normals, occlusion below the
@@ -429,29 +421,29 @@ mod tests {
             depth: vec![0.0; n],
         };
         for k in 0..n {
-            let defect = |rng: &mut Rng| rng.f() * rate < 1.0;
-            b.id[k] = match (rng.f() * 8.0) as u32 {
+            let defect = |rng: &mut Rng| rng.unit() * rate < 1.0;
+            b.id[k] = match (rng.unit() * 8.0) as u32 {
                 0 => 2.0,
                 1 if defect(rng) => f32::NAN,
                 2 if defect(rng) => -0.0,
                 _ => 0.0,
             };
-            let nrm = Vec3::new(rng.f() * 2.0 - 1.0, rng.f() * 2.0 - 1.0, rng.f() + 0.05).normalize();
-            let len = if defect(rng) { rng.f() } else { 1.0 + 0.01 * rng.f() };
+            let nrm = Vec3::new(rng.unit() * 2.0 - 1.0, rng.unit() * 2.0 - 1.0, rng.unit() + 0.05).normalize();
+            let len = if defect(rng) { rng.unit() } else { 1.0 + 0.01 * rng.unit() };
             let mut stored = (nrm * len).to_array();
             if defect(rng) {
                 stored = [0.0; 3];
             } else if defect(rng) {
-                stored[(rng.f() * 3.0) as usize % 3] = f32::NAN;
+                stored[(rng.unit() * 3.0) as usize % 3] = f32::NAN;
             } else if defect(rng) {
                 // Grazing: the normal at right angles to the view, r ≈ −z.
-                stored = Vec3::new(rng.f() - 0.5, 0.5, 1e-4 * rng.f()).normalize().to_array();
+                stored = Vec3::new(rng.unit() - 0.5, 0.5, 1e-4 * rng.unit()).normalize().to_array();
             }
             b.normal[k * 4..k * 4 + 3].copy_from_slice(&stored);
-            b.normal[k * 4 + 3] = rng.f();
+            b.normal[k * 4 + 3] = rng.unit();
             for c in 0..3 {
-                b.light[k * 3 + c] = 4.0 * rng.f();
-                b.color[k * 3 + c] = if defect(rng) { 1e-4 * rng.f() } else { 0.1 + rng.f() };
+                b.light[k * 3 + c] = 4.0 * rng.unit();
+                b.color[k * 3 + c] = if defect(rng) { 1e-4 * rng.unit() } else { 0.1 + rng.unit() };
             }
             if defect(rng) {
                 b.light[k * 3] = f32::INFINITY;
@@ -459,8 +451,8 @@ mod tests {
             if defect(rng) {
                 b.color[k * 3 + 1] = f32::NAN;
             }
-            b.occlusion[k] = if defect(rng) { f32::NAN } else { 1.2 * rng.f() - 0.1 };
-            b.depth[k] = if defect(rng) { -rng.f() } else { 1.0 + rng.f() };
+            b.occlusion[k] = if defect(rng) { f32::NAN } else { 1.2 * rng.unit() - 0.1 };
+            b.depth[k] = if defect(rng) { -rng.unit() } else { 1.0 + rng.unit() };
         }
         b
     }
@@ -563,9 +555,9 @@ mod tests {
         // Sparse rows: a few object pixels (or none) at random places, some at the ends.
         for y in 0..h {
             let row = &mut b.id[y * w..(y + 1) * w];
-            row.iter_mut().for_each(|v| *v = if rng.f() < 0.5 { 0.0 } else { 5.0 });
+            row.iter_mut().for_each(|v| *v = if rng.unit() < 0.5 { 0.0 } else { 5.0 });
             for _ in 0..(y % 4) {
-                row[(rng.f() * w as f32) as usize % w] = 2.0;
+                row[(rng.unit() * w as f32) as usize % w] = 2.0;
             }
             match y % 7 {
                 0 => row[0] = 2.0,

@@ -1167,13 +1167,8 @@ mod tests {
     #[test]
     fn the_banded_smoother_is_plain_red_black_gauss_seidel() {
         // Reference: the sweeps written out over whole faces in raster order.
-        let mut seed = 0x2545_f491_4f6c_dd1du64;
-        let mut rnd = move || {
-            seed ^= seed << 13;
-            seed ^= seed >> 7;
-            seed ^= seed << 17;
-            (seed >> 40) as f32 / (1u64 << 24) as f32
-        };
+        let mut rng = crate::core::test_rng::Rng(0x2545_f491_4f6c_dd1d);
+        let mut rnd = move || rng.unit();
         for size in [40, 200, 333] {
             let g = MapGeometry::new(size).unwrap();
             let lev = Level::new(g, &GhostTable::new(&g));

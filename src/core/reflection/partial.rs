@@ -2386,13 +2386,8 @@ mod tests {
     #[test]
     fn quick_rejection_keeps_every_covered_texel() {
         let g = MapGeometry::new(64).unwrap();
-        let mut state = 0x2545_f491_4f6c_dd1du64;
-        let mut rand = || {
-            state ^= state >> 12;
-            state ^= state << 25;
-            state ^= state >> 27;
-            (state.wrapping_mul(0x2545_f491_4f6c_dd1d) >> 11) as f64 / (1u64 << 53) as f64
-        };
+        let mut rng = crate::core::test_rng::Rng(0x2545_f491_4f6c_dd1d);
+        let mut rand = || 0.5 * (rng.next() + 1.0);
         let (mut checked, mut skipped_faces) = (0, 0);
         for k in 0..3000 {
             let theta = (1.0 + 88.9 * rand()).to_radians();
@@ -2466,13 +2461,8 @@ mod tests {
     /// where the exact test agrees, within an eighth of its margin of the exact weights.
     #[test]
     fn quick_interpolation_agrees_with_the_exact_one() {
-        let mut state = 0x9e37_79b9_7f4a_7c15u64;
-        let mut rand = || {
-            state ^= state >> 12;
-            state ^= state << 25;
-            state ^= state >> 27;
-            (state.wrapping_mul(0x2545_f491_4f6c_dd1d) >> 11) as f64 / (1u64 << 53) as f64
-        };
+        let mut rng = crate::core::test_rng::Rng(0x9e37_79b9_7f4a_7c15);
+        let mut rand = || 0.5 * (rng.next() + 1.0);
         let limits = FastLimits { cos_max: PartialOptions::default().max_polygon_angle.cos(), eta: 200.0 };
         let grid = Grid::new(&MapGeometry::new(64).unwrap());
         let (mut decided, mut undecided, mut inside, mut worst) = (0usize, 0usize, 0usize, 0.0f64);
