@@ -445,6 +445,14 @@ typedef struct ShapecompRecompositeParams {
      * `struct_size` ends there gets the default.
      */
     float transport_distance;
+    /**
+     * Nonzero (the default): scale the specular and diffuse colours of each edited pixel by
+     * its object's fitted curves of each colour over the angle between the normal and the
+     * view (Fresnel), from the rendered normal's angle to the edited one's. 0 keeps the
+     * colours as rendered (the thesis). Added after `transport_distance`: a caller whose
+     * `struct_size` ends there gets the default.
+     */
+    uint32_t fresnel;
 } ShapecompRecompositeParams;
 
 /**

@@ -192,7 +192,8 @@ fn struct_sizes_are_fixed() {
     assert_eq!(size_of::<ShapecompFrame>(), 376);
     assert_eq!(size_of::<ShapecompReconstructOptions>(), 96);
     assert_eq!(size_of::<ShapecompObjectInfo>(), 56);
-    assert_eq!(size_of::<ShapecompRecompositeParams>(), 40);
+    assert_eq!(size_of::<ShapecompRecompositeParams>(), 44);
+    assert_eq!(RECOMPOSITE_PARAMS_V3_SIZE, 40);
     assert_eq!(RECOMPOSITE_PARAMS_V2_SIZE, 36);
     assert_eq!(RECOMPOSITE_PARAMS_V1_SIZE, 24);
     assert_eq!(size_of::<ShapecompRecompositeReport>(), 56);
@@ -942,9 +943,10 @@ fn defaults_match_the_library() {
         diffuse_occlusion: 9,
         residual_share: -1.0,
         transport_distance: -1.0,
+        fresnel: 9,
     };
     unsafe { assert_eq!(shapecomp_recomposite_params_default(&mut p), SHAPECOMP_STATUS_OK) };
-    assert_eq!(p.transport_distance, 8.0);
+    assert_eq!((p.transport_distance, p.fresnel), (8.0, 1));
     assert_eq!(
         (p.struct_size as usize, p.k_diffuse, p.k_reflection, p.composition, p.epsilon),
         (size_of::<ShapecompRecompositeParams>(), 1.0, 1.0, SHAPECOMP_COMPOSITION_LINEAR, 0.005 * std::f32::consts::PI)

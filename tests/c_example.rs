@@ -228,7 +228,8 @@ fn layouts() -> Vec<Layout> {
             reflection_occlusion,
             diffuse_occlusion,
             residual_share,
-            transport_distance
+            transport_distance,
+            fresnel
         }),
         layout!(ShapecompRecompositeReport {
             recomposited,

@@ -155,6 +155,7 @@ fn maps_round_trip_bit_for_bit_in_the_atlas() {
     use shapecomp::core::reflection::environment::{NoReflection, ReflectionEnvironment, ReflectionStats};
     use shapecomp::core::reflection::holefill::HoleFillReport;
     use shapecomp::core::reflection::partial::PartialReport;
+    use shapecomp::core::reflection::view_angle::AngleCurve;
     use shapecomp::core::reflection::{MapGeometry, SphereMap};
     let mut e = envs(2, &[1.0, 2.0, 5.0]).objects().to_vec();
     let g16 = MapGeometry::new(16).unwrap();
@@ -183,8 +184,10 @@ fn maps_round_trip_bit_for_bit_in_the_atlas() {
             &SphereMap::from_texels(g32, dist).unwrap(),
             stats,
         )
-        .unwrap(),
+        .unwrap()
+        .with_specular_curve(Some(AngleCurve { f0: 0.04, f90: 1.0 / 3.0 })),
     );
+    e[1].diffuse_curve = Some(AngleCurve { f0: 0.8, f90: -0.1 });
     e[2].no_reflection = Some(NoReflection::Negligible { share: 0.001 });
     let envs = Environments::new(e);
     let bytes = encode(&envs, "atlas.exr").unwrap();
@@ -205,9 +208,36 @@ fn maps_round_trip_bit_for_bit_in_the_atlas() {
             };
             assert_eq!(vb(ra), vb(rb));
             assert_eq!(ra.stats, rb.stats);
+            assert_eq!(ra.specular_curve, rb.specular_curve);
         }
         assert_eq!(a.no_reflection, b.no_reflection);
+        assert_eq!(a.diffuse_curve, b.diffuse_curve);
     }
+    assert!(
+        back.objects()[1].diffuse_curve.is_some()
+            && back.objects()[1].reflection.as_ref().unwrap().specular_curve.is_some()
+    );
+    // A file written before the curves (no curve keys) reads without them.
+    let mut old = set.clone();
+    let blocks = match old.attributes.get("shapecomp.blocks") {
+        Some(exr::prelude::AttributeValue::Text(t)) => t.to_string(),
+        other => panic!("{other:?}"),
+    };
+    let mut parsed: serde_json::Value = serde_json::from_str(&blocks).unwrap();
+    for b in parsed.as_array_mut().unwrap() {
+        let b = b.as_object_mut().unwrap();
+        b.remove("specular_curve");
+        b.remove("diffuse_curve");
+    }
+    old.attributes.insert(
+        "shapecomp.blocks".into(),
+        exr::prelude::AttributeValue::Text(exr::prelude::Text::from(parsed.to_string().as_str())),
+    );
+    let back = decode(&encode_channels("old.exr", &old, Precision::Float).unwrap(), "old.exr").unwrap();
+    assert!(back
+        .objects()
+        .iter()
+        .all(|o| o.diffuse_curve.is_none() && o.reflection.as_ref().is_none_or(|r| r.specular_curve.is_none())));
     // A block that does not fit is refused with the reason.
     let mut bad = set.clone();
     let blocks = match bad.attributes.get("shapecomp.blocks") {

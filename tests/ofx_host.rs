@@ -113,7 +113,18 @@ fn recomposite_node_in_a_test_host_matches_the_library() {
     }
     assert_eq!(desc.clip("Normal").unwrap().props.int(kOfxImageClipPropOptional, 0), Some(0));
     assert_eq!(desc.clip("ReflOcc").unwrap().props.int(kOfxImageClipPropOptional, 0), Some(1));
-    for n in ["kD", "kR", "epsilon", "transportDistance", "composition", "gamma", "normalSpace", "cameraFile", "ids"] {
+    for n in [
+        "kD",
+        "kR",
+        "epsilon",
+        "transportDistance",
+        "fresnel",
+        "composition",
+        "gamma",
+        "normalSpace",
+        "cameraFile",
+        "ids",
+    ] {
         assert!(desc.param(n).is_some(), "parameter {n} not defined");
     }
 

@@ -193,6 +193,16 @@ fn reconstruct_node_feeds_recomposite_through_an_atlas() {
     assert_same("transportDistance 0 vs library", &no_transport, &samples(&lib_nt));
     assert_ne!(samples(&lib_nt), samples(&lib), "the transport changes the sample's edit");
     set_param(&comp, "transportDistance", Value::Dbl(vec![f64::from(RecompositeParams::default().transport_distance)]));
+    // Fresnel off: the colours as rendered, as in the library.
+    set_param(&comp, "fresnel", Value::Int(vec![1]));
+    let (st, no_fresnel) = render(&cp, &comp, w, h, 1.0, false);
+    assert_eq!(st, kOfxStatOK, "{}", last_error());
+    let mut lib_nf = Image::filled(w, h, 4, 0.0);
+    recomposite(&f, &modified, &want, &RecompositeParams { fresnel: false, ..params() }, &mut lib_nf.view_mut())
+        .unwrap();
+    assert_same("fresnel off vs library", &no_fresnel, &samples(&lib_nf));
+    assert_ne!(samples(&lib_nf), samples(&lib), "the colour curves change the sample's edit");
+    set_param(&comp, "fresnel", Value::Int(vec![0]));
 
     // Environments reported connected with nothing behind it (no region of definition):
     // the regions of interest of the passes are still given.

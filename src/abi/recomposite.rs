@@ -90,7 +90,17 @@ pub struct ShapecompRecompositeParams {
     /// finite and at most 64 (default 8). Added after `residual_share`: a caller whose
     /// `struct_size` ends there gets the default.
     pub transport_distance: f32,
+    /// Nonzero (the default): scale the specular and diffuse colours of each edited pixel by
+    /// its object's fitted curves of each colour over the angle between the normal and the
+    /// view (Fresnel), from the rendered normal's angle to the edited one's. 0 keeps the
+    /// colours as rendered (the thesis). Added after `transport_distance`: a caller whose
+    /// `struct_size` ends there gets the default.
+    pub fresnel: u32,
 }
+
+/// `struct_size` of the third version of [`ShapecompRecompositeParams`], which ended at
+/// `transport_distance` (40 bytes): still accepted, with `fresnel` at its default.
+pub const RECOMPOSITE_PARAMS_V3_SIZE: usize = std::mem::offset_of!(ShapecompRecompositeParams, fresnel);
 
 /// `struct_size` of the second version of [`ShapecompRecompositeParams`], which ended at
 /// `residual_share` (36 bytes): still accepted, with `transport_distance` at its default.
@@ -137,6 +147,7 @@ impl Default for ShapecompRecompositeParams {
             },
             residual_share: d.residual_share,
             transport_distance: d.transport_distance,
+            fresnel: d.fresnel as u32,
         }
     }
 }
@@ -193,6 +204,7 @@ impl ShapecompRecompositeParams {
             diffuse_occlusion,
             residual_share: self.residual_share,
             transport_distance: self.transport_distance,
+            fresnel: self.fresnel != 0,
             ..RecompositeParams::default()
         };
         p.validate()?;
@@ -276,6 +288,7 @@ pub unsafe extern "C" fn shapecomp_recomposite(
         let older = [
             OlderVersion { size: RECOMPOSITE_PARAMS_V1_SIZE, fields: RECOMPOSITE_PARAMS_V1_SIZE },
             OlderVersion { size: RECOMPOSITE_PARAMS_V2_SIZE, fields: RECOMPOSITE_PARAMS_V2_SIZE },
+            OlderVersion { size: RECOMPOSITE_PARAMS_V3_SIZE, fields: RECOMPOSITE_PARAMS_V3_SIZE },
         ];
         let params = match unsafe { read_versioned_or_older(params, "params", &older) }? {
             Some(p) => p.to_params()?,

@@ -10,6 +10,7 @@
 //! reflection, no usable pixels) keep R~ = R0.
 
 use super::reflection::environment::{NoReflection, ReflectionEnvironment};
+use super::reflection::view_angle::AngleCurve;
 use super::reflection::SphereMap;
 use super::sh::ShRgb;
 
@@ -41,12 +42,25 @@ pub struct ObjectEnvironment {
     pub reflection: Option<ReflectionEnvironment>,
     /// Why there is no reflection environment (when there is none).
     pub no_reflection: Option<NoReflection>,
+    /// How the diffuse colour ρ varies with the angle of the normal to the view
+    /// ([`crate::core::reflection::view_angle`]): a layered material's diffuse gets what its
+    /// specular layer does not reflect, so ρ falls towards grazing where S rises. `None`
+    /// where it does not vary or there is no colour pass: ρ is kept as rendered.
+    pub diffuse_curve: Option<AngleCurve>,
 }
 
 impl ObjectEnvironment {
     /// An object with a diffuse environment only, trusted in every direction.
     pub fn diffuse_only(id: f32, diffuse: ShRgb, stats: FitStats) -> ObjectEnvironment {
-        ObjectEnvironment { id, diffuse, stats, normal_distance: None, reflection: None, no_reflection: None }
+        ObjectEnvironment {
+            id,
+            diffuse,
+            stats,
+            normal_distance: None,
+            reflection: None,
+            no_reflection: None,
+            diffuse_curve: None,
+        }
     }
 
     /// Whether recompositing moves this object's reflection: it has a reflection map, or it

@@ -42,6 +42,11 @@ pub enum ShadingInput<'a> {
 pub const MIN_COLOR_FOR_DIVISION: f32 = 1e-3;
 
 impl<'a> ShadingInput<'a> {
+    /// Whether the term comes with its colour (albedo, specular colour).
+    pub fn has_color(&self) -> bool {
+        !matches!(self, ShadingInput::Total { color: None, .. })
+    }
+
     /// Row `y` of the term, for per-pixel loops.
     #[inline]
     pub fn row(&self, y: usize) -> ShadingRow<'a> {

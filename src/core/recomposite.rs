@@ -17,6 +17,12 @@
 //! out = α · max(0, kD·D~ + kR·R~)^(1/γ) + (1 − α) · I         the thesis' Eq. 5.5
 //! ```
 //!
+//! With [`RecompositeParams::fresnel`] (the default), D~ and R~ are then multiplied by
+//! gD = Cρ(ñ·v) / Cρ(n·v) and gS = CS(ñ·v) / CS(n·v), the ratios of the object's curves of
+//! its diffuse and specular colour over the angle to the view
+//! ([`super::reflection::view_angle`]), where it has them: the reflectance change the
+//! rendered colour passes cannot show.
+//!
 //! cD and cR ∈ [0, 1] are the confidences of the looked-up directions (graceful
 //! degradation, see [`Confidence`]): 1 where the object's pixels saw that direction or one
 //! close to it, falling to 0 — the original shading — far from every direction they saw, so
@@ -41,6 +47,7 @@ use super::frame::{
 use super::image::{ImageView, ImageViewMut};
 use super::lane_math::{clamp, floor_in, small_int};
 use super::reflection::map::{Footprint, MapGeometry, SphereMap, Texel};
+use super::reflection::view_angle::AngleCurve;
 use super::sh::ShRgb;
 use super::transport::{transport, Transport, TransportOptions, DEFAULT_MAX_DISTANCE, MAX_DISTANCE_LIMIT};
 use glam::{Mat3, Vec3, Vec4};
@@ -235,6 +242,13 @@ pub struct RecompositeParams {
     /// form. 0 turns it off. Default [`DEFAULT_MAX_DISTANCE`] (BENCHMARKS.md, "Ground-truth
     /// scenes").
     pub transport_distance: f32,
+    /// Fresnel: scale the specular colour S and the diffuse colour ρ by the object's fitted
+    /// curves of each over the angle to the view, from the rendered normal's angle to the
+    /// edited one's, `S~ = S·S(ñ·v)/S(n·v)` (see [`super::reflection::view_angle`]): the
+    /// change of reflectance the rendered colour passes cannot show. The factors multiply
+    /// the whole R~ and D~ of the pixel, what the maps and the transport reshade and what
+    /// they keep. Objects without curves keep their colours. Default on.
+    pub fresnel: bool,
 }
 
 impl Default for RecompositeParams {
@@ -250,6 +264,7 @@ impl Default for RecompositeParams {
             diffuse_occlusion: DiffuseOcclusion::default(),
             residual_share: 1.0,
             transport_distance: DEFAULT_MAX_DISTANCE,
+            fresnel: true,
         }
     }
 }
@@ -415,7 +430,7 @@ fn recomposite_reading_transport_from(
     let per_id: Vec<[AtomicUsize; 4]> = envs.objects().iter().map(|_| Default::default()).collect();
     let decoder = frame.normal_decoder();
     let views = frame.view_vectors();
-    let objects: Vec<ObjectTables> = envs.objects().iter().map(ObjectTables::of).collect();
+    let objects: Vec<ObjectTables> = envs.objects().iter().map(|o| ObjectTables::of(o, params)).collect();
     let oc = out.channels();
     let reshades_reflection = objects.iter().any(|t| t.reflection.is_some());
     let alpha_apart = !frame.alpha.is_some_and(|a| a.shares_samples_with(&frame.beauty));
@@ -512,13 +527,17 @@ struct ObjectTables<'a> {
     normal_distance: Option<&'a SphereMap<f32>>,
     /// R in `xyz`, the distance to covered directions in `w`.
     reflection: Option<&'a SphereMap<Vec4>>,
+    /// The specular and diffuse colours' curves over the angle to the view, where they
+    /// are applied.
+    specular_curve: Option<AngleCurve>,
+    diffuse_curve: Option<AngleCurve>,
     /// The maps' footprint constants (those of the smallest grid where there is no map).
     normal_distance_grid: GridConstants,
     reflection_grid: GridConstants,
 }
 
 impl<'a> ObjectTables<'a> {
-    fn of(o: &'a ObjectEnvironment) -> Self {
+    fn of(o: &'a ObjectEnvironment, params: &RecompositeParams) -> Self {
         let normal_distance = o.normal_distance.as_ref();
         let reflection = o.reflection.as_ref().map(|r| r.packed());
         // Without a map the footprints are computed but never read.
@@ -528,6 +547,8 @@ impl<'a> ObjectTables<'a> {
             diffuse: &o.diffuse,
             normal_distance,
             reflection,
+            specular_curve: o.reflection.as_ref().and_then(|r| r.specular_curve).filter(|_| params.fresnel),
+            diffuse_curve: o.diffuse_curve.filter(|_| params.fresnel),
             normal_distance_grid: grid(normal_distance.map(|m| m.geometry())),
             reflection_grid: grid(reflection.map(|m| m.geometry())),
         }
@@ -644,6 +665,9 @@ struct Lanes {
     px: [f32; CHUNK],
     /// View vectors, then reflected directions r~.
     v: [[f32; CHUNK]; 3],
+    /// n·v and ñ·v (unit n, ñ, v), where the reflection is reshaded.
+    mu_n: [f32; CHUNK],
+    mu_m: [f32; CHUNK],
     nu: [f32; CHUNK],
     /// D0, the diffuse colour ρ and the ambient occlusion αD.
     d0: [[f32; CHUNK]; 3],
@@ -687,6 +711,8 @@ impl Lanes {
             m_len2: [1.0; CHUNK],
             px: [0.0; CHUNK],
             v: [[0.0; CHUNK]; 3],
+            mu_n: [0.0; CHUNK],
+            mu_m: [0.0; CHUNK],
             nu: [0.0; CHUNK],
             d0: [[0.0; CHUNK]; 3],
             rho: [[0.0; CHUNK]; 3],
@@ -910,6 +936,32 @@ impl Lanes {
         }
     }
 
+    /// R~ and D~ of lanes `k0..k1`, all of one object, scaled by its curves' gains
+    /// `curve.gain(n·v, ñ·v)` ([`RecompositeParams::fresnel`]); R~ = R0 where it was not
+    /// reshaded. R~ only where the object has a map.
+    #[inline(always)]
+    fn scale_colours(&mut self, k0: usize, k1: usize, specular: Option<AngleCurve>, diffuse: Option<AngleCurve>) {
+        let k1 = k1.min(CHUNK);
+        for k in k0.min(k1)..k1 {
+            if let (Some(curve), true) = (specular, self.has_map[k]) {
+                let gain = curve.gain(self.mu_n[k], self.mu_m[k]);
+                if gain != 1.0 {
+                    for c in 0..3 {
+                        let r = if self.blend_r[k] { self.r_tilde[c][k] } else { self.r0[c][k] };
+                        self.r_tilde[c][k] = gain * r;
+                    }
+                    self.blend_r[k] = true;
+                }
+            }
+            if let Some(curve) = diffuse {
+                let gain = curve.gain(self.mu_n[k], self.mu_m[k]);
+                for c in 0..3 {
+                    self.d_tilde[c][k] *= gain;
+                }
+            }
+        }
+    }
+
     /// The linear (delta) composition of lanes `..np` ([`compose`]'s linear form, operation
     /// for operation).
     #[allow(clippy::needless_range_loop)]
@@ -930,6 +982,17 @@ impl Lanes {
                 let i = self.beauty[c][k];
                 self.out[c][k] = if delta == 0.0 { i } else { light_floor(i, i + delta) };
             }
+        }
+    }
+
+    /// n·v and ñ·v of lanes `..np`, before [`Self::reflect`] overwrites v.
+    #[inline(always)]
+    fn view_cosines(&mut self, np: usize) {
+        let np = np.min(CHUNK);
+        for k in 0..np {
+            let (vx, vy, vz) = (self.v[0][k], self.v[1][k], self.v[2][k]);
+            self.mu_n[k] = (self.n[0][k] * vx + self.n[1][k] * vy) + self.n[2][k] * vz;
+            self.mu_m[k] = (self.m[0][k] * vx + self.m[1][k] * vy) + self.m[2][k] * vz;
         }
     }
 
@@ -1598,8 +1661,12 @@ fn row_kernel(
             if *np > 0 {
                 // Pass 2: decoding, reflected directions, ν and footprints, in lanes.
                 lanes.decode(*np, rotation);
-                if *any_reflection {
+                let curves = runs[..*n_runs].iter().any(|r| objects[r.2].diffuse_curve.is_some());
+                if *any_reflection || curves {
                     views.lanes_into(y, &lanes.px, *np, &mut lanes.v);
+                    lanes.view_cosines(*np);
+                }
+                if *any_reflection {
                     lanes.reflect(*np, params.epsilon, cos_epsilon);
                 }
                 // The footprints, one run of pixels of one object at a time; the cache lines
@@ -1670,6 +1737,12 @@ fn row_kernel(
             }
             if let Some(t) = transport {
                 lanes.transport(np, &pending[..np], y, t);
+            }
+            for &(k0, k1, object) in runs {
+                let t = &objects[object];
+                if t.diffuse_curve.is_some() || (any_reflection && t.specular_curve.is_some()) {
+                    lanes.scale_colours(k0, k1, t.specular_curve, t.diffuse_curve);
+                }
             }
             match params.composition {
                 Composition::Linear => lanes.compose_linear(np, params.k_diffuse, params.k_reflection),
@@ -1858,6 +1931,21 @@ mod tests {
                                 let r0 = rrow.total(x);
                                 r_pair = Some((r0, (r0 + rrow.color(x) * Vec3::from_array(change)).max(Vec3::ZERO)));
                             }
+                            if params.fresnel {
+                                let v = views.at(x, y);
+                                let (mu_n, mu_m) = (n.dot(v), m.dot(v));
+                                let specular = env.reflection.as_ref().and_then(|r| r.specular_curve);
+                                if let (Some(curve), Some(rrow)) = (specular, &reflection) {
+                                    let gain = curve.gain(mu_n, mu_m);
+                                    if gain != 1.0 {
+                                        let r0 = rrow.total(x);
+                                        r_pair = Some((r0, gain * r_pair.map_or(r0, |p| p.1)));
+                                    }
+                                }
+                                if let Some(curve) = env.diffuse_curve {
+                                    d_tilde *= curve.gain(mu_n, mu_m);
+                                }
+                            }
                         }
                         Err(_) => local.invalid_modified_normal += 1,
                     }
@@ -1890,7 +1978,8 @@ mod tests {
     }
 
     /// Ids 1–4 reconstructed (1: diffuse only; 2: with a normal-distance map; 3: with a
-    /// reflection map; 4: with both, of another size); ids 5 and 0 are not.
+    /// reflection map; 4: with both, of another size, and colour curves); ids 5
+    /// and 0 are not.
     fn environments(rng: &mut Rng) -> Environments {
         let objects = (1..=4)
             .map(|id| {
@@ -1901,13 +1990,18 @@ mod tests {
                     ShRgb::from_coeffs(2, coeffs).unwrap(),
                     FitStats::default(),
                 );
+                // Ids 2 and 4: the diffuse colour varies with the angle to the view.
                 if id % 2 == 0 {
+                    o.diffuse_curve = Some(AngleCurve { f0: 0.8, f90: 0.1 * id as f32 });
                     let g = MapGeometry::new(16).unwrap();
                     o.normal_distance =
                         Some(SphereMap::from_texels(g, (0..g.len()).map(|_| rng.range(0.0, 1.0)).collect()).unwrap());
                 }
                 if id >= 3 {
-                    o.reflection = Some(reflection_env(rng, if id == 3 { 32 } else { 20 }));
+                    // Id 4's specular colour varies with the angle to the view.
+                    let specular = (id == 4).then_some(AngleCurve { f0: 0.05, f90: 0.9 });
+                    o.reflection =
+                        Some(reflection_env(rng, if id == 3 { 32 } else { 20 }).with_specular_curve(specular));
                 }
                 o
             })

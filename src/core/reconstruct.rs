@@ -18,6 +18,7 @@ use super::frame::{Channels, FrameInputs, MaskReport, NormalDefect};
 use super::image::ImageView;
 use super::reflection::confidence::distance_to_known;
 use super::reflection::environment::{reconstruct_reflection, NoReflection, ReflectionOptions, ReflectionStats};
+use super::reflection::view_angle::AngleSums;
 use super::reflection::{MapGeometry, SphereMap};
 use glam::Vec3;
 use rayon::prelude::*;
@@ -245,6 +246,8 @@ struct Samples {
     pixels: usize,
     normals: Vec<Vec3>,
     light: Vec<[f32; 3]>,
+    /// The diffuse colour over the angle to the view, on the fitted pixels.
+    diffuse_colour: AngleSums,
 }
 
 /// Reconstructs the environments of the selected ids. `modified` is needed to find edited
@@ -282,12 +285,17 @@ pub fn reconstruct(
     };
     let decoder = frame.normal_decoder();
     let min_len = opts.min_fit_normal_length;
-    type Row = (MaskReport, Vec<(u32, Option<(Vec3, [f32; 3])>)>);
+    let views = frame.view_vectors();
+    let fit_colour = frame.diffuse.has_color();
+    // Per row: the masks, every pixel's id and fit sample, and the diffuse colour's sums per
+    // run of one id.
+    type Row = (MaskReport, Vec<(u32, Option<(Vec3, [f32; 3])>)>, Vec<(u32, AngleSums)>);
     let rows: Vec<Row> = (0..frame.height())
         .into_par_iter()
         .map(|y| {
             let mut masks = MaskReport { pixels: frame.width(), ..Default::default() };
             let mut out = Vec::new();
+            let mut colour_runs: Vec<(u32, AngleSums)> = Vec::new();
             let (normals, ids, diffuse) = (Channels::of(&frame.normal, y), frame.id_row(y), frame.diffuse.row(y));
             for x in 0..frame.width() {
                 let (n, len) = match decoder.decode(normals.pixel(x)) {
@@ -317,22 +325,35 @@ pub fn reconstruct(
                     continue;
                 }
                 match diffuse.light(x) {
-                    Some(l) => out.push((key, Some((n, l.to_array())))),
+                    Some(l) => {
+                        out.push((key, Some((n, l.to_array()))));
+                        if fit_colour {
+                            if colour_runs.last().is_none_or(|r| r.0 != key) {
+                                colour_runs.push((key, AngleSums::default()));
+                            }
+                            if let Some(run) = colour_runs.last_mut() {
+                                run.1.add(n, views.at(x, y), diffuse.color(x));
+                            }
+                        }
+                    }
                     None => {
                         masks.unusable_shading += 1;
                         out.push((key, None));
                     }
                 }
             }
-            (masks, out)
+            (masks, out, colour_runs)
         })
         .collect();
 
     let mut masks = MaskReport::default();
     let mut objects: BTreeMap<u32, Samples> = BTreeMap::new();
     let mut present: BTreeSet<u32> = BTreeSet::new();
-    for (m, samples) in rows {
+    for (m, samples, colour_runs) in rows {
         masks.merge(&m);
+        for (key, sums) in colour_runs {
+            objects.entry(key).or_default().diffuse_colour.merge(&sums);
+        }
         for (key, sample) in samples {
             present.insert(key);
             if wanted.as_ref().is_some_and(|w| !w.contains(&key)) {
@@ -428,6 +449,7 @@ fn reconstruct_object(
     };
     let mut env = ObjectEnvironment::diffuse_only(id, fit.sh, stats);
     env.normal_distance = Some(normal_distance_map(&s.normals)?);
+    env.diffuse_curve = s.diffuse_colour.fit();
     // The fit samples are not needed past this point: free them before the reflection.
     let pixels = s.pixels;
     let s_fit_pixels = s.normals.len();

@@ -32,7 +32,7 @@
 //! | `shapecomp.ids` | string | per row, the id's `f32` bit pattern as 8 hex digits, space separated (exact) |
 //! | `shapecomp.idValues` | string | per row, the id in decimal (for people; not read) |
 //! | `shapecomp.fitStats` | string | JSON array, per row `{"pixels", "active_constraints": [r,g,b], "max_violation", "rms_residual": [r,g,b]}`; non-finite floats are `null` |
-//! | `shapecomp.blocks` | string | JSON array, per object `{"row", "normal_distance_size", "reflection_size", "no_reflection", "reflection_stats"}` (sizes 0 when absent) |
+//! | `shapecomp.blocks` | string | JSON array, per object `{"row", "normal_distance_size", "reflection_size", "no_reflection", "reflection_stats", "specular_curve", "diffuse_curve"}` (sizes 0 when absent; each curve `[f0, f90]` of `core::reflection::view_angle`, or `null`; files without the curve keys read as `null`) |
 //! | `shapecomp.reflection` | string | per object, what its reflection term does (informational) |
 //!
 //! Coefficients and ids round-trip bit for bit; fit statistics round-trip exactly when
@@ -42,6 +42,7 @@ use super::exr::{encode_channels, ChannelSet, Precision, SampleKind};
 use crate::core::environments::{Environments, FitStats, ObjectEnvironment};
 use crate::core::error::{Error, Result};
 use crate::core::reflection::environment::{NoReflection, ReflectionEnvironment, ReflectionStats};
+use crate::core::reflection::view_angle::AngleCurve;
 use crate::core::reflection::{MapGeometry, SphereMap};
 use crate::core::sh::{num_coeffs, ShRgb, MAX_ORDER};
 use ::exr::prelude::{AttributeValue, Text};
@@ -180,6 +181,28 @@ fn parse_reflection_stats(v: &Value) -> Option<ReflectionStats> {
     })
 }
 
+fn curve_json(c: Option<AngleCurve>) -> Value {
+    c.map_or(Value::Null, |c| json!([f64::from(c.f0), f64::from(c.f90)]))
+}
+
+/// A colour curve of a block: absent (files written before curves) or null is `None`;
+/// anything but two numbers forming a usable curve is malformed (`Err`).
+fn parse_curve(v: Option<&Value>) -> std::result::Result<Option<AngleCurve>, ()> {
+    match v {
+        None | Some(Value::Null) => Ok(None),
+        Some(Value::Array(a)) if a.len() == 2 => {
+            let f = |i: usize| a[i].as_f64().map(|v| v as f32).ok_or(());
+            let c = AngleCurve { f0: f(0)?, f90: f(1)? };
+            if c.is_usable() {
+                Ok(Some(c))
+            } else {
+                Err(())
+            }
+        }
+        Some(_) => Err(()),
+    }
+}
+
 fn text_attr(s: &str) -> Result<AttributeValue> {
     Text::new_or_none(s)
         .map(AttributeValue::Text)
@@ -245,6 +268,8 @@ pub fn encode(envs: &Environments, file: &str) -> Result<Vec<u8>> {
             "reflection_size": r_size,
             "no_reflection": no_reflection_json(&o.no_reflection),
             "reflection_stats": o.reflection.as_ref().map_or(Value::Null, |r| reflection_stats_json(&r.stats)),
+            "specular_curve": curve_json(o.reflection.as_ref().and_then(|r| r.specular_curve)),
+            "diffuse_curve": curve_json(o.diffuse_curve),
         }));
         row = next;
     }
@@ -460,8 +485,13 @@ pub fn decode(bytes: &[u8], file: &str) -> Result<Environments> {
             finite_map("the reflection map", &texels.iter().flat_map(|v| v.truncate().to_array()).collect::<Vec<_>>())?;
             finite_map("the reflection distance map", &texels.iter().map(|v| v.w).collect::<Vec<_>>())?;
             let stats = block.get("reflection_stats").and_then(parse_reflection_stats).ok_or_else(malformed)?;
-            o.reflection = Some(ReflectionEnvironment::from_packed(SphereMap::from_texels(g, texels)?, stats));
+            let curve = parse_curve(block.get("specular_curve")).map_err(|_| malformed())?;
+            o.reflection = Some(
+                ReflectionEnvironment::from_packed(SphereMap::from_texels(g, texels)?, stats)
+                    .with_specular_curve(curve),
+            );
         }
+        o.diffuse_curve = parse_curve(block.get("diffuse_curve")).map_err(|_| malformed())?;
         o.no_reflection = block.get("no_reflection").and_then(parse_no_reflection).ok_or_else(malformed)?;
         objects.push(o);
     }

@@ -7,7 +7,7 @@
 //! depends on two parameters only (map size `S` and slot count `N`) and a host knows it
 //! before anything is rendered.
 //!
-//! # Layout (atlas version 1)
+//! # Layout (atlas version 2)
 //!
 //! RGBA, float32, `W × H` pixels with `W = 2·S` (at least 128) and
 //! `H = 1 + N + N·(1 + 64 + S)`. Atlas row `r` is the image row `y = H − 1 − r` (OFX images
@@ -24,6 +24,7 @@
 //! | 1 + k | 2 | active constraints (RGB) | | | |
 //! | 1 + k | 3 | rms residual (RGB) | | | |
 //! | 1 + k | 4–8 | reflection statistics (see [`STATS_LAYOUT`]) | | | |
+//! | 1 + k | 9 | specular curve f0 | specular curve f90 | diffuse curve f0 | diffuse curve f90 |
 //! | `b_k` | i | SH coefficient `i = l(l+1)+m` of the diffuse environment (RGB) | | | 0 |
 //! | `b_k + 1` … `+ d` | | normal-distance map, front face `x < d`, back face `d ≤ x < 2d` | 0 | 0 | 0 | angle (rad) |
 //! | `b_k + 1 + d` … `+ s` | | reflection map, front `x < s`, back `s ≤ x < 2s`, ghosts included | R | G | B | angle to the nearest covered texel (rad) |
@@ -35,6 +36,9 @@
 //! the pixel count follows in the share's place). Map texel `(i, j)` of a face
 //! is at column `face·size + i` of the map's row `j`, as in the file.
 //!
+//! The colour curves are those of `core::reflection::view_angle`; a curve's two values are 0
+//! where the object has none. Version 1 (without them) still decodes, with no curves.
+//!
 //! [`decode`] checks every field (magic, version, sizes against the image, slot flags,
 //! ids in increasing order, finite coefficients and maps) and says which one is wrong.
 
@@ -45,6 +49,7 @@ use crate::core::reconstruct::NORMAL_DISTANCE_MAP_SIZE;
 use crate::core::reflection::environment::{NoReflection, ReflectionEnvironment, ReflectionStats};
 use crate::core::reflection::holefill::HoleFillReport;
 use crate::core::reflection::partial::PartialReport;
+use crate::core::reflection::view_angle::AngleCurve;
 use crate::core::reflection::{MapGeometry, SphereMap};
 use crate::core::sh::{num_coeffs, ShRgb, MAX_ORDER};
 use glam::Vec4;
@@ -52,7 +57,11 @@ use glam::Vec4;
 /// Pixel (0, 0).R of every atlas: "SCA" as a whole number.
 pub const MAGIC: f32 = 5_456_705.0;
 /// The atlas version this build writes and reads.
-pub const VERSION: f32 = 1.0;
+pub const VERSION: f32 = 2.0;
+/// The oldest atlas version this build reads (1: no colour curves).
+pub const OLDEST_VERSION: f32 = 1.0;
+/// Descriptor pixel of the colour curves.
+const CURVES_PIXEL: usize = 9;
 /// Largest count stored exactly.
 const MAX_EXACT: f32 = 16_777_216.0;
 
@@ -183,6 +192,10 @@ pub fn encode(envs: &Environments, map_size: usize, slots: usize) -> Result<Imag
         for (x, p) in desc.iter().enumerate() {
             img.pixel_mut(x, 1 + k).copy_from_slice(p);
         }
+        let ends = |c: Option<AngleCurve>| c.map_or([0.0; 2], |c| [c.f0, c.f90]);
+        let ([s0, s90], [d0, d90]) =
+            (ends(o.reflection.as_ref().and_then(|r| r.specular_curve)), ends(o.diffuse_curve));
+        img.pixel_mut(CURVES_PIXEL, 1 + k).copy_from_slice(&[s0, s90, d0, d90]);
         let row = first_row(slots, map_size, k);
         for (i, c) in o.diffuse.coeffs().iter().enumerate() {
             img.pixel_mut(i, row).copy_from_slice(&[c[0], c[1], c[2], 0.0]);
@@ -228,9 +241,13 @@ pub fn decode(v: &ImageView) -> Result<Environments> {
             h0[0]
         )));
     }
-    if h0[1] != VERSION {
-        return Err(malformed(format!("atlas version {}; this build reads version {VERSION}", h0[1])));
+    if !(h0[1] == VERSION || h0[1] == OLDEST_VERSION) {
+        return Err(malformed(format!(
+            "atlas version {}; this build reads versions {OLDEST_VERSION} to {VERSION}",
+            h0[1]
+        )));
     }
+    let has_curves = h0[1] >= 2.0;
     let order = count(h0[2], "the SH order")?;
     if order > MAX_ORDER {
         return Err(malformed(format!("SH order {order} is outside 0..={MAX_ORDER}")));
@@ -308,6 +325,19 @@ pub fn decode(v: &ImageView) -> Result<Environments> {
             return Err(malformed(format!("SH coefficient {i} of id {id} is not finite")));
         }
         let mut o = ObjectEnvironment::diffuse_only(id, ShRgb::from_coeffs(order, coeffs)?, stats);
+        let curves = if has_curves { d(CURVES_PIXEL) } else { &[0.0; 4] };
+        let curve = |f0: f32, f90: f32, what: &str| -> Result<Option<AngleCurve>> {
+            if (f0, f90) == (0.0, 0.0) {
+                return Ok(None);
+            }
+            let c = AngleCurve { f0, f90 };
+            if c.is_usable() {
+                Ok(Some(c))
+            } else {
+                Err(malformed(format!("id {id}: the {what} colour curve ({f0}, {f90}) is not usable")))
+            }
+        };
+        o.diffuse_curve = curve(curves[2], curves[3], "diffuse")?;
         let finite = |what: &str, values: &[f32]| match values.iter().position(|x| !x.is_finite()) {
             Some(t) => Err(malformed(format!("{what} of id {id} holds a non-finite value (texel {t})"))),
             None => Ok(()),
@@ -357,7 +387,11 @@ pub fn decode(v: &ImageView) -> Result<Environments> {
                 blurred_texels: c(p6[2], STATS_LAYOUT[10])?,
                 coverage: p6[3],
             };
-            o.reflection = Some(ReflectionEnvironment::from_packed(SphereMap::from_texels(g, texels)?, stats));
+            let specular = curve(curves[0], curves[1], "specular")?;
+            o.reflection = Some(
+                ReflectionEnvironment::from_packed(SphereMap::from_texels(g, texels)?, stats)
+                    .with_specular_curve(specular),
+            );
         }
         out.push(o);
     }
@@ -418,7 +452,10 @@ mod tests {
                         coverage: 0.75,
                     };
                     stats.partial.pixels = 1000;
-                    o.reflection = Some(ReflectionEnvironment::new(&map, &distance, stats).unwrap());
+                    let specular = Some(AngleCurve { f0: 0.04, f90: 1.0 / 3.0 });
+                    o.reflection =
+                        Some(ReflectionEnvironment::new(&map, &distance, stats).unwrap().with_specular_curve(specular));
+                    o.diffuse_curve = Some(AngleCurve { f0: 0.8, f90: -0.1 });
                 } else {
                     o.no_reflection =
                         Some(if k == 0 { NoReflection::Negligible { share: 0.001 } } else { NoReflection::NoPass });

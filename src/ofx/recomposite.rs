@@ -85,6 +85,12 @@ pub const P_VIEW_ID: &str = "viewId";
 pub const P_REFLECTION_FORM: &str = "reflectionForm";
 pub const P_DIFFUSE_SCALE: &str = "diffuseScale";
 pub const P_TRANSPORT_DISTANCE: &str = "transportDistance";
+pub const P_FRESNEL: &str = "fresnel";
+
+/// The choices of the Fresnel parameter, in order: whether the colours follow the fitted
+/// curves over the angle to the view ([`RecompositeParams::fresnel`]).
+pub const FRESNEL_CHOICES: [(&str, bool); 2] =
+    [("Fitted to the colour passes (default)", true), ("Off: colours as rendered (thesis)", false)];
 
 /// The choices of the reflection-form parameter, in order, and the forms they select.
 pub const REFLECTION_FORMS: [(&str, ReflectionOcclusion); 5] = [
@@ -143,6 +149,7 @@ fn read_params(effect: Effect, time: f64, scale: f64) -> OfxResult<Params> {
         diffuse_occlusion: chosen(P_DIFFUSE_SCALE, &DIFFUSE_SCALES, ps.param(P_DIFFUSE_SCALE)?.int(time)?)?,
         transport_distance: ((ps.param(P_TRANSPORT_DISTANCE)?.double(time)? * scale) as f32)
             .clamp(0.0, MAX_TRANSPORT_DISTANCE),
+        fresnel: chosen(P_FRESNEL, &FRESNEL_CHOICES, ps.param(P_FRESNEL)?.int(time)?)?,
         ..RecompositeParams::default()
     };
     let map_size = match ps.param(P_MAP_SIZE)?.int(time)? {
@@ -291,6 +298,15 @@ impl Plugin for Recomposite {
             "Farthest pixel (at full resolution) from which an edited pixel's reflection is read off the rendered image, where its object shows the edited direction nearby; 0 turns this off (faster: the reflection map alone)",
             f64::from(DEFAULT_TRANSPORT_DISTANCE),
             (0.0, f64::from(MAX_TRANSPORT_DISTANCE)),
+        )?;
+        let fresnel: Vec<&str> = FRESNEL_CHOICES.iter().map(|c| c.0).collect();
+        define_choice(
+            ps,
+            P_FRESNEL,
+            "fresnel",
+            "Whether an edited pixel's specular and diffuse colours follow each object's curve of the colour passes over the angle to the view (a dielectric reflects more towards grazing), or stay as rendered",
+            &fresnel,
+            0,
         )?;
         let scales: Vec<&str> = DIFFUSE_SCALES.iter().map(|c| c.0).collect();
         define_choice(

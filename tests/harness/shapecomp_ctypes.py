@@ -146,6 +146,7 @@ class RecompositeParams(C.Structure):
         ("diffuse_occlusion", C.c_uint32),
         ("residual_share", C.c_float),
         ("transport_distance", C.c_float),
+        ("fresnel", C.c_uint32),
     ]
 
 

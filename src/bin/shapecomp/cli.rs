@@ -280,6 +280,11 @@ pub struct RecompositeArgs {
     /// 0 turns it off. Default: the library's (8).
     #[arg(long, value_name = "PIXELS")]
     pub transport_distance: Option<f32>,
+    /// Keep the specular and diffuse colours as rendered where the normal changes, instead of
+    /// scaling them by each object's fitted curve of colour over the angle to the view
+    /// (Fresnel, the default).
+    #[arg(long)]
+    pub no_fresnel: bool,
     /// What scales the reshaded diffuse change: `ao` (the thesis' Eq. 5.3: the ambient
     /// occlusion pass) or `fit-visibility` (the pixel's visibility of the fitted lighting,
     /// min(1, L0 / D(n)); the AO pass is not read). Default: the library's.

@@ -15,5 +15,6 @@ pub mod partial;
 mod partial_reference;
 pub mod pixels;
 pub mod regularize;
+pub mod view_angle;
 
 pub use map::{Face, MapGeometry, SphereMap};
