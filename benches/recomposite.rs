@@ -11,6 +11,7 @@ use shapecomp::core::environments::{Environments, FitStats, ObjectEnvironment};
 use shapecomp::core::frame::{FrameInputs, NormalSpace, ShadingInput};
 use shapecomp::core::image::Image;
 use shapecomp::core::recomposite::{recomposite, RecompositeParams};
+use shapecomp::core::reflection::view_angle::AngleCurve;
 use shapecomp::core::sh::ShRgb;
 
 const W: usize = 1920;
@@ -113,6 +114,14 @@ fn environments() -> Environments {
 fn main() {
     let p = passes();
     let envs = environments();
+    // The same with a diffuse-colour curve over the angle to the view on every object (as a
+    // Cycles render's layered materials get): the view vectors and cosines are computed too.
+    let with_curves = Environments::new(
+        envs.objects()
+            .iter()
+            .map(|o| ObjectEnvironment { diffuse_curve: Some(AngleCurve { f0: 0.8, f90: 0.05 }), ..o.clone() })
+            .collect(),
+    );
     let mut frame = FrameInputs::new(
         p.beauty.view(),
         ShadingInput::Split { light: p.diffuse_light.view(), color: p.diffuse_color.view() },
@@ -133,6 +142,7 @@ fn main() {
     let runs = 31;
     let mut floor = Vec::new();
     let mut ours = Vec::new();
+    let mut curves = Vec::new();
     // Interleave the two measurements so both see the same machine state.
     for _ in 0..if common::full_run() { 3 } else { 1 } {
         floor.push(time_ms(runs, || streaming_floor(&inputs, &mut floor_out)).0);
@@ -142,10 +152,17 @@ fn main() {
             })
             .0,
         );
+        curves.push(
+            time_ms(runs, || {
+                recomposite(&frame, &modified, &with_curves, &params, &mut out.view_mut()).expect("recomposite");
+            })
+            .0,
+        );
     }
-    floor.sort_by(f64::total_cmp);
-    ours.sort_by(f64::total_cmp);
-    let (f, o) = (floor[floor.len() / 2], ours[ours.len() / 2]);
+    for v in [&mut floor, &mut ours, &mut curves] {
+        v.sort_by(f64::total_cmp);
+    }
+    let (f, o, c) = (floor[floor.len() / 2], ours[ours.len() / 2], curves[curves.len() / 2]);
     let floats_in: usize = 4 + 3 + 3 + 3 + 3 + 3 + 3 + 1 + 1 + 1 + 1;
     let mb = (W * H * (floats_in + 4) * 4) as f64 / 1e6;
     println!("machine: {}", machine());
@@ -153,4 +170,9 @@ fn main() {
     println!("|---|---:|---:|---:|");
     println!("| streaming floor (read {floats_in} + write 4 floats/pixel) | {f:.2} | {:.1} | 1.00 |", mb / f);
     println!("| recomposite, linear, diffuse reshaded, reflection unchanged | {o:.2} | {:.1} | {:.2} |", mb / o, o / f);
+    println!(
+        "| the same with a Fresnel curve of the diffuse colour on every object | {c:.2} | {:.1} | {:.2} |",
+        mb / c,
+        c / f
+    );
 }

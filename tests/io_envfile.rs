@@ -184,10 +184,12 @@ fn maps_round_trip_bit_for_bit_in_the_atlas() {
             &SphereMap::from_texels(g32, dist).unwrap(),
             stats,
         )
-        .unwrap()
-        .with_specular_curve(Some(AngleCurve { f0: 0.04, f90: 1.0 / 3.0 })),
+        .unwrap(),
     );
+    e[1].specular_curve = Some(AngleCurve { f0: 0.04, f90: 1.0 / 3.0 });
     e[1].diffuse_curve = Some(AngleCurve { f0: 0.8, f90: -0.1 });
+    // A curve without a map (an object too small for one).
+    e[2].specular_curve = Some(AngleCurve { f0: 0.05, f90: 0.5 });
     e[2].no_reflection = Some(NoReflection::Negligible { share: 0.001 });
     let envs = Environments::new(e);
     let bytes = encode(&envs, "atlas.exr").unwrap();
@@ -208,15 +210,12 @@ fn maps_round_trip_bit_for_bit_in_the_atlas() {
             };
             assert_eq!(vb(ra), vb(rb));
             assert_eq!(ra.stats, rb.stats);
-            assert_eq!(ra.specular_curve, rb.specular_curve);
         }
         assert_eq!(a.no_reflection, b.no_reflection);
-        assert_eq!(a.diffuse_curve, b.diffuse_curve);
+        assert_eq!((a.diffuse_curve, a.specular_curve), (b.diffuse_curve, b.specular_curve));
     }
-    assert!(
-        back.objects()[1].diffuse_curve.is_some()
-            && back.objects()[1].reflection.as_ref().unwrap().specular_curve.is_some()
-    );
+    let o = back.objects();
+    assert!(o[1].diffuse_curve.is_some() && o[1].specular_curve.is_some() && o[2].specular_curve.is_some());
     // A file written before the curves (no curve keys) reads without them.
     let mut old = set.clone();
     let blocks = match old.attributes.get("shapecomp.blocks") {
@@ -234,10 +233,7 @@ fn maps_round_trip_bit_for_bit_in_the_atlas() {
         exr::prelude::AttributeValue::Text(exr::prelude::Text::from(parsed.to_string().as_str())),
     );
     let back = decode(&encode_channels("old.exr", &old, Precision::Float).unwrap(), "old.exr").unwrap();
-    assert!(back
-        .objects()
-        .iter()
-        .all(|o| o.diffuse_curve.is_none() && o.reflection.as_ref().is_none_or(|r| r.specular_curve.is_none())));
+    assert!(back.objects().iter().all(|o| o.diffuse_curve.is_none() && o.specular_curve.is_none()));
     // A block that does not fit is refused with the reason.
     let mut bad = set.clone();
     let blocks = match bad.attributes.get("shapecomp.blocks") {

@@ -47,6 +47,9 @@ pub struct ObjectEnvironment {
     /// specular layer does not reflect, so ρ falls towards grazing where S rises. `None`
     /// where it does not vary or there is no colour pass: ρ is kept as rendered.
     pub diffuse_curve: Option<AngleCurve>,
+    /// The same for the specular colour S (its Fresnel factor): `None` where it does not
+    /// vary (a metal), there is no colour pass or the reflection is not reconstructed.
+    pub specular_curve: Option<AngleCurve>,
 }
 
 impl ObjectEnvironment {
@@ -60,6 +63,7 @@ impl ObjectEnvironment {
             reflection: None,
             no_reflection: None,
             diffuse_curve: None,
+            specular_curve: None,
         }
     }
 

@@ -547,7 +547,7 @@ impl<'a> ObjectTables<'a> {
             diffuse: &o.diffuse,
             normal_distance,
             reflection,
-            specular_curve: o.reflection.as_ref().and_then(|r| r.specular_curve).filter(|_| params.fresnel),
+            specular_curve: o.specular_curve.filter(|_| params.fresnel),
             diffuse_curve: o.diffuse_curve.filter(|_| params.fresnel),
             normal_distance_grid: grid(normal_distance.map(|m| m.geometry())),
             reflection_grid: grid(reflection.map(|m| m.geometry())),
@@ -938,12 +938,13 @@ impl Lanes {
 
     /// R~ and D~ of lanes `k0..k1`, all of one object, scaled by its curves' gains
     /// `curve.gain(n·v, ñ·v)` ([`RecompositeParams::fresnel`]); R~ = R0 where it was not
-    /// reshaded. R~ only where the object has a map.
+    /// reshaded. `specular` only where the frame has a reflection pass (R0 and S are then
+    /// in the lanes).
     #[inline(always)]
     fn scale_colours(&mut self, k0: usize, k1: usize, specular: Option<AngleCurve>, diffuse: Option<AngleCurve>) {
         let k1 = k1.min(CHUNK);
         for k in k0.min(k1)..k1 {
-            if let (Some(curve), true) = (specular, self.has_map[k]) {
+            if let Some(curve) = specular {
                 let gain = curve.gain(self.mu_n[k], self.mu_m[k]);
                 if gain != 1.0 {
                     for c in 0..3 {
@@ -1243,7 +1244,7 @@ impl Batch {
         let has_map = tables.reflection.is_some() && row.reflection.is_some();
         lanes.has_map[..n].fill(has_map);
         match &row.reflection {
-            Some(r) if has_map || needs_r0 => {
+            Some(r) if has_map || needs_r0 || tables.specular_curve.is_some() => {
                 r.lanes_into(x0, n, &mut lanes.r0, &mut lanes.spec);
                 if has_map {
                     row.refl_occ.lanes_into(x0, &mut lanes.refl_occ[..n]);
@@ -1616,7 +1617,7 @@ fn row_kernel(
                             let has_map = t.reflection.is_some() && reflection.is_some();
                             lanes.has_map[k] = has_map;
                             match &reflection {
-                                Some(r) if has_map || transport.is_some() => {
+                                Some(r) if has_map || transport.is_some() || t.specular_curve.is_some() => {
                                     let (r0, spec) = (r.total(x), r.color(x));
                                     for c in 0..3 {
                                         (lanes.r0[c][k], lanes.spec[c][k]) = (r0[c], spec[c]);
@@ -1661,7 +1662,9 @@ fn row_kernel(
             if *np > 0 {
                 // Pass 2: decoding, reflected directions, ν and footprints, in lanes.
                 lanes.decode(*np, rotation);
-                let curves = runs[..*n_runs].iter().any(|r| objects[r.2].diffuse_curve.is_some());
+                let curves = runs[..*n_runs]
+                    .iter()
+                    .any(|r| objects[r.2].diffuse_curve.is_some() || objects[r.2].specular_curve.is_some());
                 if *any_reflection || curves {
                     views.lanes_into(y, &lanes.px, *np, &mut lanes.v);
                     lanes.view_cosines(*np);
@@ -1740,8 +1743,9 @@ fn row_kernel(
             }
             for &(k0, k1, object) in runs {
                 let t = &objects[object];
-                if t.diffuse_curve.is_some() || (any_reflection && t.specular_curve.is_some()) {
-                    lanes.scale_colours(k0, k1, t.specular_curve, t.diffuse_curve);
+                let specular = t.specular_curve.filter(|_| frame.reflection.is_some());
+                if t.diffuse_curve.is_some() || specular.is_some() {
+                    lanes.scale_colours(k0, k1, specular, t.diffuse_curve);
                 }
             }
             match params.composition {
@@ -1934,8 +1938,7 @@ mod tests {
                             if params.fresnel {
                                 let v = views.at(x, y);
                                 let (mu_n, mu_m) = (n.dot(v), m.dot(v));
-                                let specular = env.reflection.as_ref().and_then(|r| r.specular_curve);
-                                if let (Some(curve), Some(rrow)) = (specular, &reflection) {
+                                if let (Some(curve), Some(rrow)) = (env.specular_curve, &reflection) {
                                     let gain = curve.gain(mu_n, mu_m);
                                     if gain != 1.0 {
                                         let r0 = rrow.total(x);
@@ -1990,18 +1993,18 @@ mod tests {
                     ShRgb::from_coeffs(2, coeffs).unwrap(),
                     FitStats::default(),
                 );
-                // Ids 2 and 4: the diffuse colour varies with the angle to the view.
+                // Ids 2 and 4: the diffuse colour varies with the angle to the view; ids 2 (no
+                // map) and 4 (a map): the specular colour too.
                 if id % 2 == 0 {
                     o.diffuse_curve = Some(AngleCurve { f0: 0.8, f90: 0.1 * id as f32 });
+                    o.specular_curve = Some(AngleCurve { f0: 0.05, f90: 0.3 * id as f32 });
                     let g = MapGeometry::new(16).unwrap();
                     o.normal_distance =
                         Some(SphereMap::from_texels(g, (0..g.len()).map(|_| rng.range(0.0, 1.0)).collect()).unwrap());
                 }
                 if id >= 3 {
                     // Id 4's specular colour varies with the angle to the view.
-                    let specular = (id == 4).then_some(AngleCurve { f0: 0.05, f90: 0.9 });
-                    o.reflection =
-                        Some(reflection_env(rng, if id == 3 { 32 } else { 20 }).with_specular_curve(specular));
+                    o.reflection = Some(reflection_env(rng, if id == 3 { 32 } else { 20 }));
                 }
                 o
             })

@@ -246,8 +246,9 @@ struct Samples {
     pixels: usize,
     normals: Vec<Vec3>,
     light: Vec<[f32; 3]>,
-    /// The diffuse colour over the angle to the view, on the fitted pixels.
+    /// The diffuse and the specular colour over the angle to the view, on the fitted pixels.
     diffuse_colour: AngleSums,
+    specular_colour: AngleSums,
 }
 
 /// Reconstructs the environments of the selected ids. `modified` is needed to find edited
@@ -286,16 +287,20 @@ pub fn reconstruct(
     let decoder = frame.normal_decoder();
     let min_len = opts.min_fit_normal_length;
     let views = frame.view_vectors();
-    let fit_colour = frame.diffuse.has_color();
-    // Per row: the masks, every pixel's id and fit sample, and the diffuse colour's sums per
-    // run of one id.
-    type Row = (MaskReport, Vec<(u32, Option<(Vec3, [f32; 3])>)>, Vec<(u32, AngleSums)>);
+    let fit_diffuse_colour = frame.diffuse.has_color();
+    // The specular colour only where the reflection is reconstructed.
+    let specular_colour = frame.reflection.as_ref().filter(|r| r.has_color() && opts.reflection.is_some());
+    let fit_colour = fit_diffuse_colour || specular_colour.is_some();
+    // Per row: the masks, every pixel's id and fit sample, and the colours' sums (diffuse,
+    // specular) per run of one id.
+    type Row = (MaskReport, Vec<(u32, Option<(Vec3, [f32; 3])>)>, Vec<(u32, [AngleSums; 2])>);
     let rows: Vec<Row> = (0..frame.height())
         .into_par_iter()
         .map(|y| {
             let mut masks = MaskReport { pixels: frame.width(), ..Default::default() };
             let mut out = Vec::new();
-            let mut colour_runs: Vec<(u32, AngleSums)> = Vec::new();
+            let mut colour_runs: Vec<(u32, [AngleSums; 2])> = Vec::new();
+            let specular_row = specular_colour.map(|r| r.row(y));
             let (normals, ids, diffuse) = (Channels::of(&frame.normal, y), frame.id_row(y), frame.diffuse.row(y));
             for x in 0..frame.width() {
                 let (n, len) = match decoder.decode(normals.pixel(x)) {
@@ -329,10 +334,16 @@ pub fn reconstruct(
                         out.push((key, Some((n, l.to_array()))));
                         if fit_colour {
                             if colour_runs.last().is_none_or(|r| r.0 != key) {
-                                colour_runs.push((key, AngleSums::default()));
+                                colour_runs.push((key, Default::default()));
                             }
-                            if let Some(run) = colour_runs.last_mut() {
-                                run.1.add(n, views.at(x, y), diffuse.color(x));
+                            if let Some((_, [d, s])) = colour_runs.last_mut() {
+                                let v = views.at(x, y);
+                                if fit_diffuse_colour {
+                                    d.add(n, v, diffuse.color(x));
+                                }
+                                if let Some(row) = &specular_row {
+                                    s.add(n, v, row.color(x));
+                                }
                             }
                         }
                     }
@@ -351,8 +362,10 @@ pub fn reconstruct(
     let mut present: BTreeSet<u32> = BTreeSet::new();
     for (m, samples, colour_runs) in rows {
         masks.merge(&m);
-        for (key, sums) in colour_runs {
-            objects.entry(key).or_default().diffuse_colour.merge(&sums);
+        for (key, [d, s]) in colour_runs {
+            let o = objects.entry(key).or_default();
+            o.diffuse_colour.merge(&d);
+            o.specular_colour.merge(&s);
         }
         for (key, sample) in samples {
             present.insert(key);
@@ -450,6 +463,7 @@ fn reconstruct_object(
     let mut env = ObjectEnvironment::diffuse_only(id, fit.sh, stats);
     env.normal_distance = Some(normal_distance_map(&s.normals)?);
     env.diffuse_curve = s.diffuse_colour.fit();
+    env.specular_curve = s.specular_colour.fit();
     // The fit samples are not needed past this point: free them before the reflection.
     let pixels = s.pixels;
     let s_fit_pixels = s.normals.len();

@@ -268,7 +268,7 @@ pub fn encode(envs: &Environments, file: &str) -> Result<Vec<u8>> {
             "reflection_size": r_size,
             "no_reflection": no_reflection_json(&o.no_reflection),
             "reflection_stats": o.reflection.as_ref().map_or(Value::Null, |r| reflection_stats_json(&r.stats)),
-            "specular_curve": curve_json(o.reflection.as_ref().and_then(|r| r.specular_curve)),
+            "specular_curve": curve_json(o.specular_curve),
             "diffuse_curve": curve_json(o.diffuse_curve),
         }));
         row = next;
@@ -485,13 +485,10 @@ pub fn decode(bytes: &[u8], file: &str) -> Result<Environments> {
             finite_map("the reflection map", &texels.iter().flat_map(|v| v.truncate().to_array()).collect::<Vec<_>>())?;
             finite_map("the reflection distance map", &texels.iter().map(|v| v.w).collect::<Vec<_>>())?;
             let stats = block.get("reflection_stats").and_then(parse_reflection_stats).ok_or_else(malformed)?;
-            let curve = parse_curve(block.get("specular_curve")).map_err(|_| malformed())?;
-            o.reflection = Some(
-                ReflectionEnvironment::from_packed(SphereMap::from_texels(g, texels)?, stats)
-                    .with_specular_curve(curve),
-            );
+            o.reflection = Some(ReflectionEnvironment::from_packed(SphereMap::from_texels(g, texels)?, stats));
         }
         o.diffuse_curve = parse_curve(block.get("diffuse_curve")).map_err(|_| malformed())?;
+        o.specular_curve = parse_curve(block.get("specular_curve")).map_err(|_| malformed())?;
         o.no_reflection = block.get("no_reflection").and_then(parse_no_reflection).ok_or_else(malformed)?;
         objects.push(o);
     }

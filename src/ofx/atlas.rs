@@ -193,8 +193,7 @@ pub fn encode(envs: &Environments, map_size: usize, slots: usize) -> Result<Imag
             img.pixel_mut(x, 1 + k).copy_from_slice(p);
         }
         let ends = |c: Option<AngleCurve>| c.map_or([0.0; 2], |c| [c.f0, c.f90]);
-        let ([s0, s90], [d0, d90]) =
-            (ends(o.reflection.as_ref().and_then(|r| r.specular_curve)), ends(o.diffuse_curve));
+        let ([s0, s90], [d0, d90]) = (ends(o.specular_curve), ends(o.diffuse_curve));
         img.pixel_mut(CURVES_PIXEL, 1 + k).copy_from_slice(&[s0, s90, d0, d90]);
         let row = first_row(slots, map_size, k);
         for (i, c) in o.diffuse.coeffs().iter().enumerate() {
@@ -338,6 +337,7 @@ pub fn decode(v: &ImageView) -> Result<Environments> {
             }
         };
         o.diffuse_curve = curve(curves[2], curves[3], "diffuse")?;
+        o.specular_curve = curve(curves[0], curves[1], "specular")?;
         let finite = |what: &str, values: &[f32]| match values.iter().position(|x| !x.is_finite()) {
             Some(t) => Err(malformed(format!("{what} of id {id} holds a non-finite value (texel {t})"))),
             None => Ok(()),
@@ -387,11 +387,7 @@ pub fn decode(v: &ImageView) -> Result<Environments> {
                 blurred_texels: c(p6[2], STATS_LAYOUT[10])?,
                 coverage: p6[3],
             };
-            let specular = curve(curves[0], curves[1], "specular")?;
-            o.reflection = Some(
-                ReflectionEnvironment::from_packed(SphereMap::from_texels(g, texels)?, stats)
-                    .with_specular_curve(specular),
-            );
+            o.reflection = Some(ReflectionEnvironment::from_packed(SphereMap::from_texels(g, texels)?, stats));
         }
         out.push(o);
     }
@@ -452,9 +448,8 @@ mod tests {
                         coverage: 0.75,
                     };
                     stats.partial.pixels = 1000;
-                    let specular = Some(AngleCurve { f0: 0.04, f90: 1.0 / 3.0 });
-                    o.reflection =
-                        Some(ReflectionEnvironment::new(&map, &distance, stats).unwrap().with_specular_curve(specular));
+                    o.reflection = Some(ReflectionEnvironment::new(&map, &distance, stats).unwrap());
+                    o.specular_curve = Some(AngleCurve { f0: 0.04, f90: 1.0 / 3.0 });
                     o.diffuse_curve = Some(AngleCurve { f0: 0.8, f90: -0.1 });
                 } else {
                     o.no_reflection =

@@ -86,7 +86,7 @@ FLIP_RATIO_MEASURED = {
     "glints": 0.600,
     "mirror": 0.464,
     "roughmetal": 0.437,
-    "small": 0.769,
+    "small": 0.739,
     "sphere": 0.492,
     "suzanne": 0.604,
     "tabletop": 0.463,
@@ -399,6 +399,8 @@ VARIANTS = (
     # The specular and diffuse colours kept as rendered (the thesis) instead of following the
     # fitted Fresnel curves.
     ("no_fresnel", {}, {}, {"fresnel": 0}),
+    # Reflection maps for objects of 256 pixels or more (1,024 by default).
+    ("maps_from_256px", {}, {"min_reflection_pixels": 256}, {}),
     ("diffuse_envelope", {}, {"diffuse_fit": sc.DIFFUSE_FIT_UPPER_ENVELOPE}, {}),
     ("no_balance", {}, {"beauty_balance": 0}, {}),
     ("refl_residual", {}, {}, {"reflection_occlusion": sc.REFLECTION_OCCLUSION_RESIDUAL}),

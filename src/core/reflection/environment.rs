@@ -9,9 +9,8 @@ use super::holefill::{fill_holes, HoleFillOptions, HoleFillReport};
 use super::map::{MapGeometry, SphereMap};
 use super::partial::{gather_object, map_size_for_footprint, partial_reconstruction, PartialOptions, PartialReport};
 use super::regularize::{regularize, RegularizeOptions};
-use super::view_angle::{AngleCurve, AngleSums};
 use crate::core::error::{Error, Result};
-use crate::core::frame::{FrameInputs, ShadingInput};
+use crate::core::frame::FrameInputs;
 use glam::{Vec3, Vec4};
 
 /// Options of reflection reconstruction.
@@ -97,10 +96,6 @@ pub struct ReflectionEnvironment {
     /// radians) from each texel to the nearest covered texel; ghosts are up to date.
     texels: SphereMap<Vec4>,
     pub stats: ReflectionStats,
-    /// How the object's specular colour S varies with the angle of the normal to the view
-    /// (its Fresnel factor, [`super::view_angle`]); `None` where it does not (a metal, no
-    /// colour pass) or could not be told: S is then kept as rendered.
-    pub specular_curve: Option<AngleCurve>,
 }
 
 impl ReflectionEnvironment {
@@ -114,23 +109,12 @@ impl ReflectionEnvironment {
             )));
         }
         let texels = map.texels().iter().zip(distance.texels()).map(|(v, &d)| v.extend(d)).collect();
-        Ok(ReflectionEnvironment {
-            texels: SphereMap::from_texels(*map.geometry(), texels)?,
-            stats,
-            specular_curve: None,
-        })
+        Ok(ReflectionEnvironment { texels: SphereMap::from_texels(*map.geometry(), texels)?, stats })
     }
 
     /// An environment from packed texels (R in `xyz`, distance in `w`).
     pub fn from_packed(texels: SphereMap<Vec4>, stats: ReflectionStats) -> Self {
-        ReflectionEnvironment { texels, stats, specular_curve: None }
-    }
-
-    /// The same environment with the curve of the specular colour over the angle to the
-    /// view (kept only if usable).
-    pub fn with_specular_curve(mut self, curve: Option<AngleCurve>) -> Self {
-        self.specular_curve = curve.filter(AngleCurve::is_usable);
-        self
+        ReflectionEnvironment { texels, stats }
     }
 
     /// The packed texels: R in `xyz`, the distance in `w`.
@@ -220,7 +204,6 @@ pub fn reconstruct_reflection(
         return Ok(Err(NoReflection::Negligible { share }));
     }
     let Some(mut px) = gather_object(frame, id, &opts.partial)? else { return Ok(Err(NoReflection::NoCoverage)) };
-    let specular = specular_curve(frame, reflection, &px);
     reject_fireflies(&mut px);
     let size = opts.map_size.unwrap_or_else(|| map_size_for_footprint(px.report.pixels));
     let geometry = MapGeometry::new(size)?;
@@ -238,33 +221,7 @@ pub fn reconstruct_reflection(
     let distance = distance_to_known(&geometry, &partial.known);
     let coverage = partial.report.known_texels as f32 / partial.report.owned_texels.max(1) as f32;
     let stats = ReflectionStats { partial: partial.report, hole_fill, blurred_texels: blur.blurred_texels, coverage };
-    Ok(Ok(ReflectionEnvironment::new(&partial.values, &distance, stats)?.with_specular_curve(specular)))
-}
-
-/// The object's specular colour over the angle to the view, fitted on the pixels that
-/// reconstruct its map (unit normals); `None` without a colour pass.
-fn specular_curve(
-    frame: &FrameInputs,
-    reflection: &ShadingInput,
-    px: &crate::core::reflection::pixels::ObjectPixels,
-) -> Option<AngleCurve> {
-    if !reflection.has_color() {
-        return None;
-    }
-    let views = frame.view_vectors();
-    let mut sums = AngleSums::default();
-    for j in 0..px.height {
-        let y = px.y0 + j;
-        let row = reflection.row(y);
-        for i in 0..px.width {
-            let n = px.normal[j * px.width + i];
-            if n != Vec3::ZERO {
-                let x = px.x0 + i;
-                sums.add(n, views.at(x, y), row.color(x));
-            }
-        }
-    }
-    sums.fit()
+    Ok(Ok(ReflectionEnvironment::new(&partial.values, &distance, stats)?))
 }
 
 /// Share of the object's shading (luminance) that its reflection pass carries.
