@@ -1,0 +1,112 @@
+//! The per-pixel formulas of recompositing that the lanes and the reference both follow.
+
+use super::*;
+
+/// V of [`ReflectionOcclusion::ResidualFit`] for one channel: `min(1, R0 / (S·R(r)))` with
+/// `looked_up` = S·R(r), not below 0; 1 where the lookup is not positive.
+#[inline(always)]
+pub(super) fn reflection_fit_visibility(r0: f32, looked_up: f32) -> f32 {
+    if looked_up > 0.0 {
+        let v = r0 / looked_up;
+        if v < 1.0 {
+            if v > 0.0 {
+                v
+            } else {
+                0.0
+            }
+        } else {
+            1.0
+        }
+    } else {
+        1.0
+    }
+}
+
+/// ρ·V of [`DiffuseOcclusion::FitVisibility`] for one channel: `min(ρ, D0 / D(n))` (D0 = ρ·L0,
+/// so `D0 / D(n) = ρ·L0 / D(n)`), not below 0; ρ where the fit is not positive.
+#[inline(always)]
+pub(super) fn visible_colour(d0: f32, rho: f32, lit: f32) -> f32 {
+    if lit > 0.0 {
+        let v = d0 / lit;
+        let v = if v < rho { v } else { rho };
+        if v > 0.0 {
+            v
+        } else {
+            0.0
+        }
+    } else {
+        rho
+    }
+}
+
+/// ν = min(1, ∠(r, r~)/ε) for unit r, r~: 1 from cos ε down; below ε the angle is |r × r~|
+/// to within θ²/6 relative (< 5e-5 for ε = 0.005π) when ε ≤ [`SMALL_EPSILON`].
+#[inline(always)]
+pub(super) fn misalignment(r: Vec3, r_new: Vec3, epsilon: f32, cos_epsilon: f32) -> f32 {
+    let c = r.dot(r_new);
+    if c <= cos_epsilon {
+        1.0
+    } else if epsilon <= SMALL_EPSILON {
+        (r.cross(r_new).length() / epsilon).min(1.0)
+    } else {
+        (r.cross(r_new).length().atan2(c) / epsilon).min(1.0)
+    }
+}
+
+/// The linear form's output `I + Δ` of a changed channel, never below `min(I, 0)`.
+///
+/// `I + α·(D~ + R~ − D0 − R0)` with D~, R~ ≥ 0 is at least α·(D~ + R~) ≥ 0 when the beauty
+/// is the sum of its passes; a denoised beauty is not (the denoiser takes a noisy
+/// highlight's excess away, so I < α·(D0 + R0) there), and removing the rendered R0 of a
+/// moved highlight could then leave negative light (−14 on a sun glint of the mirror
+/// scene), which every later blur or grade spreads as a dark halo. A channel the beauty
+/// already holds negative is left no lower than it was.
+#[inline(always)]
+pub(super) fn light_floor(beauty: f32, changed: f32) -> f32 {
+    // A comparison, not `f32::max`: a NaN stays NaN, for the callers' finiteness checks.
+    let floor = if beauty < 0.0 { beauty } else { 0.0 };
+    if changed < floor {
+        floor
+    } else {
+        changed
+    }
+}
+
+/// Combines the reshaded terms with the beauty `iv` at coverage `a` (see the module
+/// documentation). `r_pair` is (R0, R~) where the reflection is reshaded, `None` where
+/// R~ = R0; `r0` reads R0, only called when a gain or the gamma form needs it.
+#[inline(always)]
+pub(super) fn compose(
+    params: &RecompositeParams,
+    iv: Vec3,
+    a: f32,
+    d0: Vec3,
+    d_tilde: Vec3,
+    r_pair: Option<(Vec3, Vec3)>,
+    r0: impl Fn() -> Vec3,
+) -> Vec3 {
+    match params.composition {
+        Composition::Linear => {
+            // With an unedited pixel and kR = 1, kR·R~ − R0 is exactly 0: the reflection
+            // passes only matter where the pixel is reshaded or the gain changes.
+            let r_delta = match r_pair {
+                Some((r0, r_tilde)) => params.k_reflection * r_tilde - r0,
+                None if params.k_reflection != 1.0 => (params.k_reflection - 1.0) * r0(),
+                None => Vec3::ZERO,
+            };
+            let delta = a * ((params.k_diffuse * d_tilde - d0) + r_delta);
+            // `I + 0` would turn a −0 sample into +0: keep I itself where nothing changes.
+            let floored = Vec3::new(
+                light_floor(iv.x, iv.x + delta.x),
+                light_floor(iv.y, iv.y + delta.y),
+                light_floor(iv.z, iv.z + delta.z),
+            );
+            Vec3::select(delta.cmpeq(Vec3::ZERO), iv, floored)
+        }
+        Composition::Gamma(g) => {
+            let r_tilde = r_pair.map_or_else(r0, |p| p.1);
+            let lin = (params.k_diffuse * d_tilde + params.k_reflection * r_tilde).max(Vec3::ZERO);
+            a * lin.powf(1.0 / g) + (1.0 - a) * iv
+        }
+    }
+}
