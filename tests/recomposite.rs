@@ -267,3 +267,72 @@ fn same_bytes_whatever_the_thread_count() {
         assert!(bits(&o1) == bits(&o), "{threads} threads");
     }
 }
+
+/// Schlick's curve of a dielectric's specular colour over μ = n·v.
+fn schlick(mu: f32) -> f32 {
+    0.04 + 0.96 * (1.0 - mu.clamp(0.0, 1.0)).powi(5)
+}
+
+#[test]
+fn colours_follow_their_fresnel_curves_to_the_analytic_answer() {
+    // Uniform lighting and a uniform reflected environment: moving a normal changes nothing
+    // but the colours, S(μ) (Schlick) and ρ(μ) = 0.8·(1 − S(μ)) (what a layered material's
+    // specular layer lets through), as a renderer writes them at each pixel's own normal.
+    let (diffuse_light, reflected) = (0.3f32, 2.0f32);
+    let base = scene();
+    let n_px = W * H;
+    let mut light = Image::filled(W, H, 3, 0.0);
+    let mut rho = Image::filled(W, H, 3, 0.0);
+    let mut r_light = Image::filled(W, H, 3, 0.0);
+    let mut spec = Image::filled(W, H, 3, 0.0);
+    let mut beauty = Image::filled(W, H, 4, 0.0);
+    let truth_at = |n: Vec3| 0.8 * (1.0 - schlick(n.z)) * diffuse_light + schlick(n.z) * reflected;
+    for y in 0..H {
+        for x in 0..W {
+            let Some((_, n)) = sphere_normal(x, y) else { continue };
+            light.pixel_mut(x, y).fill(diffuse_light);
+            rho.pixel_mut(x, y).fill(0.8 * (1.0 - schlick(n.z)));
+            r_light.pixel_mut(x, y).fill(reflected);
+            spec.pixel_mut(x, y).fill(schlick(n.z));
+            let b = truth_at(n);
+            beauty.pixel_mut(x, y).copy_from_slice(&[b, b, b, 1.0]);
+        }
+    }
+    let mut f = FrameInputs::new(
+        beauty.view(),
+        ShadingInput::Split { light: light.view(), color: rho.view() },
+        base.normal.view(),
+    );
+    f.reflection = Some(ShadingInput::Split { light: r_light.view(), color: spec.view() });
+    f.id = Some(base.id.view());
+    f.alpha = Some(base.alpha.view());
+    let modified = bumped(&base);
+    let (envs, _) = reconstruct(&f, Some(&modified.view()), &all_ids(), &mut |_, _| {}).unwrap();
+    let sphere = envs.get(1.0).unwrap();
+    assert!(sphere.reflection.is_some(), "the sphere gets a reflection map");
+    let (s_curve, d_curve) = (sphere.specular_curve.unwrap(), sphere.diffuse_curve.unwrap());
+    assert!((s_curve.f0 - 0.04).abs() < 1e-3 && (s_curve.f90 - 1.0).abs() < 1e-2, "{s_curve:?}");
+    assert!((d_curve.f0 - 0.768).abs() < 1e-3 && d_curve.f90.abs() < 1e-2, "{d_curve:?}");
+    let with = run(&f, &modified, &envs, &RecompositeParams::default());
+    let without = run(&f, &modified, &envs, &RecompositeParams { fresnel: false, ..Default::default() });
+    let (mut err_with, mut err_without, mut count) = (0.0f32, 0.0f32, 0);
+    for k in 0..n_px {
+        let (x, y) = (k % W, k / W);
+        let n = Vec3::from_slice(base.normal.pixel(x, y));
+        let m = Vec3::from_slice(modified.pixel(x, y));
+        // Edited pixels away from grazing, where the colours' ratio stays within the gain's
+        // bounds.
+        if n == m || n.z < 0.3 || m.z < 0.3 {
+            continue;
+        }
+        let truth = truth_at(m);
+        err_with = err_with.max((with.pixel(x, y)[0] - truth).abs());
+        err_without = err_without.max((without.pixel(x, y)[0] - truth).abs());
+        count += 1;
+    }
+    assert!(count > 100, "{count} edited pixels");
+    // The fitted curves give the edited colours; the colours as rendered are off by the
+    // change of reflectance.
+    assert!(err_with < 1e-4, "max error with the curves {err_with}");
+    assert!(err_without > 100.0 * err_with, "max error with the colours as rendered {err_without} vs {err_with}");
+}

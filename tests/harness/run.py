@@ -82,8 +82,8 @@ PPD = 67.0
 REGRESSION_MARGIN = 0.05
 FLIP_RATIO_MEASURED = {
     "coated": 0.644,
-    "flat": 0.518,
-    "glints": 0.600,
+    "flat": 0.501,
+    "glints": 0.587,
     "mirror": 0.464,
     "roughmetal": 0.437,
     "small": 0.739,
@@ -91,9 +91,9 @@ FLIP_RATIO_MEASURED = {
     "suzanne": 0.604,
     "tabletop": 0.463,
     "textured": 0.711,
-    "vase": 0.478,
+    "vase": 0.476,
 }
-FLIP_RATIO_MEDIAN_MEASURED = 0.518
+FLIP_RATIO_MEDIAN_MEASURED = 0.501
 # (The naive lookup is the `ignore` form's reflection with rho * D(n~), colours as rendered: on
 # the table-top, whose change is almost all reflection of near geometry and of a lamp's highlight
 # on the cylinder's flat cap (which the bump spreads: the cap's glossy light falls 37 %, at

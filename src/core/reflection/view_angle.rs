@@ -40,13 +40,16 @@ impl AngleCurve {
         lo.is_finite() && hi.is_finite() && hi > 0.0 && lo > -0.25 * hi && hi - lo > 1e-3 * hi
     }
 
-    /// S(μ), μ clamped to [0, 1], not below 1/16 of the curve's larger end.
+    /// S(μ), μ clamped to [0, 1]. A curve whose smaller end is not positive (a diffuse
+    /// colour fitted to fall to 0 at grazing) is held at 1/16 of its larger end, so that its
+    /// ratios stay finite; one with both ends positive runs between them as fitted (a
+    /// dielectric's S goes from 0.04 to 1).
     #[inline(always)]
     pub fn at(&self, mu: f32) -> f32 {
         let t = 1.0 - mu.clamp(0.0, 1.0);
         let t2 = t * t;
         let s = self.f0 + (self.f90 - self.f0) * (t2 * t2 * t);
-        let floor = self.f0.max(self.f90) * (1.0 / 16.0);
+        let floor = if self.f0.min(self.f90) > 0.0 { 0.0 } else { self.f0.max(self.f90) * (1.0 / 16.0) };
         if s > floor {
             s
         } else {
@@ -164,6 +167,13 @@ mod tests {
         assert!((fit.gain(1.0, 0.5) - truth.at(0.5) / 0.08).abs() < 1e-2);
         assert_eq!(fit.gain(1.0, 0.0), MAX_GAIN);
         assert_eq!(fit.gain(0.7, 0.7), 1.0);
+        // Near normal incidence, far below the grazing end: still the curve's own ratio.
+        let dielectric = AngleCurve { f0: 0.04, f90: 1.0 };
+        assert!((dielectric.gain(0.8, 0.65) - dielectric.at(0.65) / dielectric.at(0.8)).abs() < 1e-6);
+        assert!(dielectric.gain(0.8, 0.65) > 1.03);
+        // A curve that falls to 0 is held at 1/16 of its larger end.
+        let falling = AngleCurve { f0: 0.8, f90: -0.05 };
+        assert_eq!(falling.at(0.0), 0.05);
     }
 
     #[test]
