@@ -25,7 +25,7 @@
 //! | name | type | value |
 //! | --- | --- | --- |
 //! | `shapecomp.format` | string | `shapecomp-environments` |
-//! | `shapecomp.version` | int | `1` |
+//! | `shapecomp.version` | int | `2` ([`VERSION`]; version-2 files with the colour curves of each block read in builds without them, which ignore the keys) |
 //! | `shapecomp.shOrder` | int | SH order of every row |
 //! | `shapecomp.shConvention` | string | [`SH_CONVENTION`] (checked on load) |
 //! | `shapecomp.objectCount` | int | `H` (0 for an empty set) |
