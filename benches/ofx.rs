@@ -1,5 +1,5 @@
 //! An interactive edit through the OpenFX Recomposite node: the plugin binary loaded by the
-//! test host of `tests/ofx_host/`, rendering a 1920 × 1080 frame of four objects (each
+//! test host of `tests/ofx/host.rs`, rendering a 1920 × 1080 frame of four objects (each
 //! with a reflection map, every pixel edited) whose environments it has already
 //! reconstructed and cached, as a host renders again after an edit parameter moved. Measured
 //! in turn with the memory-streaming floor of the clips it reads and with the library's
@@ -13,9 +13,9 @@
 //! node's output equals the library's.
 
 mod common;
-#[path = "../tests/ofx_host/host.rs"]
+#[path = "../tests/ofx/host.rs"]
 mod host;
-#[path = "../tests/ofx_host/common.rs"]
+#[path = "../tests/ofx/common.rs"]
 #[allow(unused_imports)]
 mod host_common;
 #[path = "common/scenes.rs"]

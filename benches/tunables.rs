@@ -15,7 +15,7 @@
 //!
 //! Run: `cargo bench --bench tunables`. Prints markdown tables for BENCHMARKS.md.
 
-#[path = "../tests/caps/mod.rs"]
+#[path = "../tests/numerics/caps.rs"]
 mod caps;
 mod common;
 

@@ -3,7 +3,7 @@
 //! distant lighting, no occlusion, no prefiltering), rendered by ray casting; plus the
 //! normal edits, the analytic reshading of an edit and the error measures.
 //!
-//! Shared by `tests/reflection_validation.rs` and `benches/reflection.rs`, so that the bench
+//! Shared by `tests/numerics/reflection_validation.rs` and `benches/reflection.rs`, so that the bench
 //! reports the validation's error figures on the same scenes.
 #![allow(dead_code)]
 

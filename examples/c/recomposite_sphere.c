@@ -9,7 +9,7 @@
  *   - edited pixels follow the known light for the edited normals.
  * Returns 0 on success, 1 on any failure.
  *
- * Build (after `cargo build`; tests/c_example.rs does this):
+ * Build (after `cargo build`; tests/abi/c_example.rs does this):
  *   cc -std=c99 -Wall -Wextra -Werror -pedantic -Iinclude examples/c/recomposite_sphere.c \
  *      -Ltarget/debug -lshapecomp -Wl,-rpath,target/debug -lm -o recomposite_sphere
  */

@@ -1,7 +1,7 @@
 //! The C ABI: descriptors → safe views, opaque handles, status codes, last error.
 //!
 //! The header `include/shapecomp.h` is generated from this module by cbindgen (config
-//! `cbindgen.toml`, checked by `tests/c_header.rs`; `SHAPECOMP_BLESS=1 cargo test --test
+//! `cbindgen.toml`, checked by `tests/abi/c_header.rs`; `SHAPECOMP_BLESS=1 cargo test --test abi
 //! c_header` rewrites it). This layer only translates host memory into the public Rust API
 //! ([`crate::core`]) and back; it holds no numerics.
 //!

@@ -1,5 +1,5 @@
 //! OpenFX behaviour of the editing nodes (Emboss, Bump, Smooth) in the test host
-//! (`tests/ofx_host/host.rs`), beyond their numerics (`tests/ofx_edit.rs`):
+//! (`tests/ofx/host.rs`), beyond their numerics (`tests/ofx/edit.rs`):
 //!
 //! - regions of interest asked before any clip is connected get the host's default;
 //! - tiles are declared unsupported on the effect and on every clip; a render window
@@ -18,13 +18,8 @@
 //!   a host message naming the clip; an image of another depth than float is refused
 //!   (kOfxStatErrUnsupported), naming the clip.
 
-#[path = "ofx_host/common.rs"]
-mod common;
-#[path = "ofx_host/host.rs"]
-mod host;
-
-use common::*;
-use host::*;
+use crate::common::*;
+use crate::host::*;
 use shapecomp::core::edit::{bump, emboss, ripple, smooth, value_noise};
 use shapecomp::core::image::Image;
 use shapecomp::io::passes::{MappingOptions, PassSet};
@@ -120,6 +115,7 @@ fn rois_unconnected(p: &Plugin, inst: &Effect) -> OfxStatus {
 
 #[test]
 fn editing_nodes_behave_like_ofx_nodes() {
+    let _host = crate::common::one_host_at_a_time();
     let bin = Binary::load("ofx_edit_behaviour");
     for case in cases() {
         let id = case.id;

@@ -21,7 +21,7 @@
 //! pixels of the edited object, relative to the 99th percentile of the beauty over covered
 //! pixels, next to the same error of the beauty ("doing nothing").
 //!
-//! Figures: `cargo test --release --test hard_cases -- --nocapture`.
+//! Figures: `cargo test --release --test numerics hard_cases -- --nocapture`.
 
 use glam::{DVec3, Vec3};
 use shapecomp::core::diffuse::{DiffuseFitForm, DiffuseOptions};

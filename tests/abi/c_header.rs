@@ -40,7 +40,7 @@ fn committed_header_matches_cbindgen() {
             .unwrap_or_else(|| committed.lines().count().min(fresh.lines().count()));
         panic!(
             "include/shapecomp.h is out of date with src/abi (first difference at line {}):\n  committed: {:?}\n  generated: {:?}\n\
-             Regenerate it with `SHAPECOMP_BLESS=1 cargo test --test c_header`, review the diff and commit it.",
+             Regenerate it with `SHAPECOMP_BLESS=1 cargo test --test abi c_header`, review the diff and commit it.",
             first + 1,
             committed.lines().nth(first).unwrap_or("<end of file>"),
             fresh.lines().nth(first).unwrap_or("<end of file>"),

@@ -1,20 +1,15 @@
-//! The editing nodes of the OpenFX bundle driven by the test host (`tests/ofx_host/host.rs`):
+//! The editing nodes of the OpenFX bundle driven by the test host (`tests/ofx/host.rs`):
 //! the Emboss node rendered on the sample's normal pass must equal, bit for bit,
 //! `core::edit::emboss` on the same float RGBA input, with and without a mask, with
 //! positive and negative row bytes; a bad β fails with a message. The Bump (ripple height
 //! field) and Smooth (sample depth) nodes likewise match `core::edit::bump` and
 //! `core::edit::smooth`, and declare the whole frame as every clip's region of interest.
 //!
-//! The library and the host shim are found or built by `tests/ofx_host/common.rs`.
+//! The library and the host shim are found or built by `tests/ofx/common.rs`.
 
-#[path = "ofx_host/common.rs"]
-mod common;
-#[path = "ofx_host/host.rs"]
-mod host;
+use crate::common::{assert_same, build_shim, connect, dlopen, lib_path, render, sym, Plugin, DIR};
 
-use common::{assert_same, build_shim, connect, dlopen, lib_path, render, sym, Plugin, DIR};
-
-use host::*;
+use crate::host::*;
 use shapecomp::core::edit::{bump, emboss, ripple, smooth};
 use shapecomp::core::image::Image;
 use shapecomp::io::passes::{MappingOptions, PassSet};
@@ -27,9 +22,10 @@ type Case<'a> = (&'a str, Vec<(&'a str, &'a Image)>, Vec<(&'a str, f64)>, &'a Im
 
 #[test]
 fn emboss_node_in_a_test_host_matches_the_library() {
+    let _host = crate::common::one_host_at_a_time();
     let lib = dlopen(&lib_path());
     let shim = dlopen(&build_shim("ofx_edit"));
-    let suites = host::init(shim);
+    let suites = crate::host::init(shim);
     let host = OfxHost { host: suites.host_props.handle(), fetchSuite: Some(fetch_suite) };
     let set_host: unsafe extern "C" fn(*const OfxHost) -> OfxStatus = unsafe { sym(lib, "OfxSetHost") };
     assert_eq!(unsafe { set_host(&host) }, kOfxStatOK);

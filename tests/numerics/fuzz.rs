@@ -23,7 +23,7 @@
 //! Each target runs for `SHAPECOMP_FUZZ_MS` milliseconds (default 3,000) from a random seed,
 //! which it prints; `SHAPECOMP_FUZZ_SEED=<seed>` replays one input. The long mode for
 //! nightly use is the same binary with a larger budget, e.g.
-//! `SHAPECOMP_FUZZ_MS=3600000 cargo test --release --test fuzz -- --test-threads 1`.
+//! `SHAPECOMP_FUZZ_MS=3600000 cargo test --release --test numerics fuzz -- --test-threads 1`.
 //! A failing seed becomes a regression test below (`regressions`).
 
 use arbitrary::{Arbitrary, Unstructured};

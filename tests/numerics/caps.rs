@@ -1,5 +1,5 @@
 //! Diffuse environments and caps of normals with known answers, shared by the QP hard-case
-//! tests (`tests/qp_hard_cases.rs`) and the regularization calibration of
+//! tests (`tests/numerics/qp_hard_cases.rs`) and the regularization calibration of
 //! `benches/tunables.rs`.
 
 // Each of the two crates that include this module uses part of it.

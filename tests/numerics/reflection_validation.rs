@@ -9,9 +9,9 @@
 //!
 //! Errors are absolute differences (largest over channels) relative to the range of E
 //! (max − min over directions and channels, ≈ 50). Figures:
-//! `cargo test --release --test reflection_validation -- --nocapture`.
+//! `cargo test --release --test numerics reflection_validation -- --nocapture`.
 
-#[path = "../benches/common/scenes.rs"]
+#[path = "../../benches/common/scenes.rs"]
 mod scenes;
 
 use glam::{DVec3, Vec3};

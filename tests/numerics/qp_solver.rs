@@ -7,8 +7,7 @@ use shapecomp::core::diffuse::{fit_diffuse, DiffuseOptions};
 use shapecomp::core::qp::{fit_upper_envelope, fit_upper_envelope_with_cells, solve_qp, EnvelopeOptions};
 use shapecomp::core::sh;
 
-mod caps;
-use caps::{cap_samples, environment, eval_env, max_abs_over_sphere, sphere_dirs, Directions, Rng};
+use crate::caps::{cap_samples, environment, eval_env, max_abs_over_sphere, sphere_dirs, Directions, Rng};
 
 fn dot(a: &[f64], b: &[f64]) -> f64 {
     a.iter().zip(b).map(|(x, y)| x * y).sum()

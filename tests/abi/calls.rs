@@ -185,7 +185,7 @@ fn recomposite(
 #[test]
 #[cfg(target_pointer_width = "64")]
 fn struct_sizes_are_fixed() {
-    // Mirrored by `_Static_assert`s in the C test (tests/c_example.rs).
+    // Mirrored by `_Static_assert`s in the C test (tests/abi/c_example.rs).
     assert_eq!(size_of::<ShapecompImage>(), 32);
     assert_eq!(size_of::<ShapecompMutImage>(), 32);
     assert_eq!(size_of::<ShapecompCamera>(), 160);

@@ -1,4 +1,4 @@
-//! The OpenFX bundle's binary driven by a test host (`tests/ofx_host/host.rs`): load →
+//! The OpenFX bundle's binary driven by a test host (`tests/ofx/host.rs`): load →
 //! describe → describe in context → create instance → clip preferences → region of
 //! definition → render → instance changed → destroy → unload, on the committed sample scene.
 //!
@@ -9,18 +9,13 @@
 //! value) return kOfxStatFailed with a message through the message suite, and an optional
 //! clip reported connected but returning no image counts as absent.
 //!
-//! The library and the host shim are found or built by `tests/ofx_host/common.rs`.
+//! The library and the host shim are found or built by `tests/ofx/common.rs`.
 
-#[path = "ofx_host/common.rs"]
-mod common;
-#[path = "ofx_host/host.rs"]
-mod host;
-
-use common::{
+use crate::common::{
     assert_same, build_shim, connect_scene, dlopen, last_error, lib_path, load_scene, node_default_epsilon, render,
     sym, Plugin, Scene, DIR,
 };
-use host::*;
+use crate::host::*;
 use shapecomp::core::image::Image;
 use shapecomp::core::recomposite::{recomposite, RecompositeParams};
 use shapecomp::core::reconstruct::{reconstruct, ReconstructOptions};
@@ -58,9 +53,10 @@ impl Scene {
 
 #[test]
 fn recomposite_node_in_a_test_host_matches_the_library() {
+    let _host = crate::common::one_host_at_a_time();
     let lib = dlopen(&lib_path());
     let shim = dlopen(&build_shim("ofx_host"));
-    let suites = host::init(shim);
+    let suites = crate::host::init(shim);
     let host = OfxHost { host: suites.host_props.handle(), fetchSuite: Some(fetch_suite) };
 
     // OfxSetHost (1.5), then the plugin table.

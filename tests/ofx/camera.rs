@@ -1,5 +1,5 @@
 //! The camera parameters of Recomposite and Reconstruct, driven by the test host
-//! (`tests/ofx_host/host.rs`) on the committed sample scene with world-space normals and no
+//! (`tests/ofx/host.rs`) on the committed sample scene with world-space normals and no
 //! camera file:
 //!
 //! - the sample camera given as parameters (its camera-to-world matrix and horizontal field
@@ -14,14 +14,9 @@
 //!   reconstructs, the same values again are served from the cache), a camera file wins
 //!   over them, and bad values fail with a message naming the parameter.
 
-#[path = "ofx_host/common.rs"]
-mod common;
-#[path = "ofx_host/host.rs"]
-mod host;
-
-use common::*;
+use crate::common::*;
+use crate::host::*;
 use glam::{DMat3, DVec3};
-use host::*;
 use shapecomp::core::camera::Camera;
 use shapecomp::core::environments::Environments;
 use shapecomp::core::image::Image;
@@ -92,6 +87,7 @@ fn instance_changed(p: &Plugin, inst: &Effect, name: &str) -> OfxStatus {
 
 #[test]
 fn camera_parameters_give_the_library_camera() {
+    let _host = crate::common::one_host_at_a_time();
     let bin = Binary::load("ofx_camera");
     let scene = load_scene();
     let (w, h) = (scene.w, scene.h);

@@ -1,5 +1,5 @@
 //! The Reconstruct node and Recomposite's Environments input, views and progress, driven
-//! by the test host (`tests/ofx_host/host.rs`) on the committed sample scene:
+//! by the test host (`tests/ofx/host.rs`) on the committed sample scene:
 //!
 //! - Reconstruct declares no tiles (effect and clips) and an opaque RGBA output, its region
 //!   of definition is the atlas size of its two layout parameters (divided by the render
@@ -19,14 +19,9 @@
 //!   abort asked through the progress suite or the effect suite stops it after an object
 //!   (objects are reconstructed one per thread at a time): nothing written, nothing cached.
 
-#[path = "ofx_host/common.rs"]
-mod common;
-#[path = "ofx_host/host.rs"]
-mod host;
-
-use common::*;
+use crate::common::*;
+use crate::host::*;
 use glam::DVec3;
-use host::*;
 use shapecomp::core::environments::Environments;
 use shapecomp::core::frame::FrameInputs;
 use shapecomp::core::image::Image;
@@ -74,6 +69,7 @@ fn progress_since(n: usize) -> Vec<(&'static str, String)> {
 
 #[test]
 fn reconstruct_node_feeds_recomposite_through_an_atlas() {
+    let _host = crate::common::one_host_at_a_time();
     let bin = Binary::load("ofx_reconstruct");
     let rp = bin.plugin("org.shapecomp.Reconstruct");
     let desc = describe(&rp);

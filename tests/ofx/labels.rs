@@ -1,16 +1,11 @@
 //! The Recomposite node's cache of reconstructions against the host's labels of the pass
-//! images (`kOfxImagePropUniqueIdentifier`), in the test host of `tests/ofx_host/`: labels
+//! images (`kOfxImagePropUniqueIdentifier`), in the test host of `tests/ofx/host.rs`: labels
 //! seen before find the environments without hashing the pixels; new labels over the same
 //! pixels find them through the hash; changed pixels under a new label reconstruct; and a
 //! host that does not label every pass image gets the pixel hash alone.
 
-#[path = "ofx_host/common.rs"]
-mod common;
-#[path = "ofx_host/host.rs"]
-mod host;
-
-use common::*;
-use host::*;
+use crate::common::*;
+use crate::host::*;
 use shapecomp::ofx::bindings::*;
 use std::sync::atomic::Ordering;
 
@@ -20,6 +15,7 @@ fn reconstructions() -> usize {
 
 #[test]
 fn the_cache_finds_reconstructions_by_the_hosts_labels_then_by_the_pixels() {
+    let _host = crate::common::one_host_at_a_time();
     let bin = Binary::load("ofx_labels");
     let p = bin.plugin("org.shapecomp.Recomposite");
     let desc = describe(&p);

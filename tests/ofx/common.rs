@@ -16,6 +16,14 @@ use std::path::{Path, PathBuf};
 use std::process::Command;
 use std::sync::{Arc, Mutex};
 
+/// Serialises the tests of this crate: the host's suites, messages and counters are
+/// process-wide, so one test drives the host at a time. A test that failed while holding
+/// the guard does not stop the others.
+pub fn one_host_at_a_time() -> std::sync::MutexGuard<'static, ()> {
+    static HOST: Mutex<()> = Mutex::new(());
+    HOST.lock().unwrap_or_else(|poisoned| poisoned.into_inner())
+}
+
 pub const DIR: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/data/sample");
 
 /// The library's ε as the nodes use it by default: their parameter holds it in degrees, as
@@ -53,7 +61,7 @@ pub fn build_shim(dir: &str) -> PathBuf {
     let dir = Path::new(env!("CARGO_TARGET_TMPDIR")).join(dir);
     std::fs::create_dir_all(&dir).unwrap();
     let out = dir.join("libofxshim.so");
-    let src = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/ofx_host/varargs.c");
+    let src = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/ofx/varargs.c");
     let cc = std::env::var("CC").unwrap_or_else(|_| "cc".into());
     let st = Command::new(&cc)
         .args(["-std=c99", "-Wall", "-Wextra", "-Werror", "-O2", "-shared", "-fPIC", "-o"])

@@ -1,0 +1,6 @@
+//! The `shapecomp` binary end to end: its commands on synthetic multilayer EXRs and on the
+//! embedded sample.
+
+mod commands;
+mod edit;
+mod preview;

@@ -1,0 +1,12 @@
+//! The numerics through the public API: analytic and hard cases of the diffuse fit, the
+//! reflection maps, recompositing and the whole pipeline, fuzz targets, and the accuracy on
+//! the embedded Cycles sample.
+
+mod caps;
+mod diffuse_validation;
+mod fuzz;
+mod hard_cases;
+mod qp_solver;
+mod recomposite;
+mod reflection_validation;
+mod sample_accuracy;
