@@ -1,9 +1,9 @@
 #!/usr/bin/env bash
 # Ground-truth harness: creates a Python virtual environment (once) with OpenImageIO,
-# flip-evaluator, numpy and matplotlib, builds the C library, and runs tests/harness/run.py
-# over the scenes of tests/data/scenes through the C ABI, then the quick mode of
-# tests/harness/sweep.py (checks that every reconstruction tunable of the C ABI reaches the
-# library; writes nothing). Extra arguments go to run.py (for example
+# flip-evaluator and numpy (and matplotlib when a plot is asked for), builds the C library,
+# and runs tests/harness/run.py over the scenes of tests/data/scenes through the C ABI, then
+# the quick mode of tests/harness/sweep.py (checks that every reconstruction tunable of the
+# C ABI reaches the library; writes nothing). Extra arguments go to run.py (for example
 # `--report BENCHMARKS.md` to rewrite the "Ground-truth scenes" section).
 #
 #   bash tools/harness.sh --sweep ARGS...   runs sweep.py with ARGS instead (tools/sweep.sh)
@@ -13,13 +13,22 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 target="${CARGO_TARGET_DIR:-target}"
 venv="$target/harness-venv"
-reqs="openimageio==3.2.2.0 flip-evaluator==1.7 numpy==2.4.6 matplotlib==3.11.2"
+reqs="openimageio==3.2.2.0 flip-evaluator==1.7 numpy==2.4.6"
+plot_reqs="matplotlib==3.11.2"
 if [ ! -x "$venv/bin/python" ] || [ "$(cat "$venv/requirements" 2>/dev/null)" != "$reqs" ]; then
   rm -rf "$venv"
   python3 -m venv "$venv"
   # shellcheck disable=SC2086
   "$venv/bin/python" -m pip install --quiet --disable-pip-version-check $reqs
   echo "$reqs" > "$venv/requirements"
+fi
+# The plots (run.py --plot, the sweep's figures) need matplotlib; the test command does not.
+if [ "${1:-}" = "--sweep" ] || [[ " $* " == *" --plot "* ]]; then
+  if [ "$(cat "$venv/plot-requirements" 2>/dev/null)" != "$plot_reqs" ]; then
+    # shellcheck disable=SC2086
+    "$venv/bin/python" -m pip install --quiet --disable-pip-version-check $plot_reqs
+    echo "$plot_reqs" > "$venv/plot-requirements"
+  fi
 fi
 cargo build --release --lib
 lib="$target/release/libshapecomp.so"
