@@ -1,10 +1,17 @@
 #!/usr/bin/env bash
 # The whole test suite: formatting, lints, then every test (unit, integration, the C
-# example and header checks) in release mode.
+# example and header checks, the benches' quick checks) in release mode, then the
+# ground-truth harness. Each stage prints its wall time.
 set -euo pipefail
 cd "$(dirname "$0")/.."
-cargo fmt --all -- --check
-cargo clippy --release --all-targets -- -D warnings
-cargo test --release --all-targets
-cargo test --release --doc
-bash tools/harness.sh
+stage() {
+  local start=$SECONDS
+  "$@"
+  echo "[test.sh] $* — $((SECONDS - start)) s" >&2
+}
+stage cargo fmt --all -- --check
+stage cargo clippy --release --all-targets -- -D warnings
+stage cargo test --release --all-targets
+stage cargo test --release --doc
+stage bash tools/harness.sh
+echo "[test.sh] all stages passed in $SECONDS s" >&2
