@@ -703,7 +703,48 @@ fn encode(
     x::WritableImage::write(&image)
         .to_buffered(&mut out)
         .map_err(|e| Error::io(file, format!("writing OpenEXR failed: {e}")))?;
-    Ok(out.into_inner())
+    let mut bytes = out.into_inner();
+    sort_header_attributes(&mut bytes);
+    Ok(bytes)
+}
+
+/// Puts the attributes of a single-part file's header in name order, in place.
+///
+/// The exr crate keeps custom attributes in a `HashMap` and writes them in its iteration
+/// order, which changes from one map to the next: the same image would otherwise be written
+/// as different bytes. The header keeps its length, so the offset table after it stays
+/// valid. A header that does not parse as expected (multi-part, truncated) is left as it is.
+fn sort_header_attributes(bytes: &mut [u8]) {
+    const MULTI_PART: u8 = 0x10; // bit 12 of the version field: byte 5, bit 4
+    if bytes.len() < 8 || bytes[..4] != [0x76, 0x2f, 0x31, 0x01] || bytes[5] & MULTI_PART != 0 {
+        return;
+    }
+    let nul = |from: usize| bytes.get(from..)?.iter().position(|&b| b == 0).map(|p| from + p);
+    let mut spans = Vec::new();
+    let mut at = 8;
+    loop {
+        match bytes.get(at) {
+            None => return,
+            Some(0) => break,
+            Some(_) => {}
+        }
+        let Some(name_end) = nul(at) else { return };
+        let Some(type_end) = nul(name_end + 1) else { return };
+        let Some(size) = bytes.get(type_end + 1..type_end + 5) else { return };
+        let size = i32::from_le_bytes([size[0], size[1], size[2], size[3]]);
+        let Ok(size) = usize::try_from(size) else { return };
+        let end = type_end + 5 + size;
+        if end > bytes.len() {
+            return;
+        }
+        spans.push((at, name_end, end));
+        at = end;
+    }
+    let (start, header_end) = (8, at);
+    let mut sorted: Vec<&(usize, usize, usize)> = spans.iter().collect();
+    sorted.sort_by(|a, b| bytes[a.0..a.1].cmp(&bytes[b.0..b.1]));
+    let reordered: Vec<u8> = sorted.iter().flat_map(|&&(s, _, e)| bytes[s..e].iter().copied()).collect();
+    bytes[start..header_end].copy_from_slice(&reordered);
 }
 
 #[cfg(test)]
@@ -720,6 +761,24 @@ mod tests {
         assert_eq!(p, vec![0.0, 0.0, 0.0, 2.0, 0.0, 0.0]);
         assert_eq!(place(v.to_vec(), 2, 2, 5, 0, 3, 2), vec![0.0; 6]);
         assert_eq!(place(v.to_vec(), 2, 2, 0, 0, 2, 2), v.to_vec());
+    }
+
+    #[test]
+    fn the_same_set_is_always_written_as_the_same_bytes() {
+        // Custom attributes go through a HashMap of the exr crate, whose order changes
+        // from one map to the next.
+        let mut set = ChannelSet::new(3, 2, "mem.exr");
+        set.insert("R", vec![0.5; 6], SampleKind::Float).unwrap();
+        for k in 0..12 {
+            set.attributes.insert(format!("test.attribute{k}"), x::AttributeValue::I32(k));
+        }
+        let first = encode_channels("mem.exr", &set, Precision::Float).unwrap();
+        for _ in 0..16 {
+            assert_eq!(encode_channels("mem.exr", &set, Precision::Float).unwrap(), first);
+        }
+        let back = ChannelSet::from_bytes(&first, "mem.exr").unwrap();
+        assert_eq!(back.attributes.len(), 12);
+        assert_eq!(back.get("R").unwrap(), &[0.5; 6][..]);
     }
 
     #[test]
