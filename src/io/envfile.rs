@@ -5,7 +5,8 @@
 //! One single-part scan-line EXR, ZIP compressed, no layer name, data window = display
 //! window = `(0, 0)`–`(W−1, H−1)`, channels `R`, `G`, `B` and (when any object has a map)
 //! `A`, all **float32**. Objects are stacked top to bottom in id order, each in a block of
-//! rows starting at its `row` (see `shapecomp.blocks`):
+//! rows starting at its `row` (see `shapecomp.blocks`), laid out as [`super::blocks`]
+//! describes (the layout the OpenFX atlas shares):
 //!
 //! - the block's first row holds the SH coefficients: pixel `(i, row)` is coefficient
 //!   `i = l(l+1)+m` (red, green, blue) of the diffuse environment;
@@ -32,21 +33,20 @@
 //! | `shapecomp.ids` | string | per row, the id's `f32` bit pattern as 8 hex digits, space separated (exact) |
 //! | `shapecomp.idValues` | string | per row, the id in decimal (for people; not read) |
 //! | `shapecomp.fitStats` | string | JSON array, per row `{"pixels", "active_constraints": [r,g,b], "max_violation", "rms_residual": [r,g,b]}`; non-finite floats are `null` |
-//! | `shapecomp.blocks` | string | JSON array, per object `{"row", "normal_distance_size", "reflection_size", "no_reflection", "reflection_stats", "specular_curve", "diffuse_curve"}` (sizes 0 when absent; each curve `[f0, f90]` of `core::reflection::view_angle`, or `null`; files without the curve keys read as `null`) |
+//! | `shapecomp.blocks` | string | JSON array, per object `{"row", "normal_distance_size", "reflection_size", "no_reflection", "reflection_stats", "specular_curve", "diffuse_curve"}` (sizes 0 when absent; `reflection_stats` holds the fields of `io::blocks::REFLECTION_STATS` by key; each curve `[f0, f90]` of `core::reflection::view_angle`, or `null`; files without the curve keys read as `null`) |
 //! | `shapecomp.reflection` | string | per object, what its reflection term does (informational) |
 //!
 //! Coefficients and ids round-trip bit for bit; fit statistics round-trip exactly when
 //! finite (an `f32` widened to `f64` prints and parses back exactly).
 
+use super::blocks::{self, MapSizes, StatKind, REFLECTION_STATS};
 use super::exr::{encode_channels, ChannelSet, Precision, SampleKind};
 use crate::core::environments::{Environments, FitStats, ObjectEnvironment};
 use crate::core::error::{Error, Result};
 use crate::core::reflection::environment::{NoReflection, ReflectionEnvironment, ReflectionStats};
 use crate::core::reflection::view_angle::AngleCurve;
-use crate::core::reflection::{MapGeometry, SphereMap};
-use crate::core::sh::{num_coeffs, ShRgb, MAX_ORDER};
+use crate::core::sh::{num_coeffs, MAX_ORDER};
 use ::exr::prelude::{AttributeValue, Text};
-use glam::Vec4;
 use serde_json::{json, Value};
 use std::collections::BTreeMap;
 use std::path::Path;
@@ -73,43 +73,30 @@ const K_STATS: &str = "shapecomp.fitStats";
 const K_REFLECTION: &str = "shapecomp.reflection";
 const K_BLOCKS: &str = "shapecomp.blocks";
 
-/// Rows of an object's block: its SH row and its maps.
-fn block_height(o: &ObjectEnvironment) -> usize {
-    1 + o.normal_distance.as_ref().map_or(0, |m| m.size()) + o.reflection.as_ref().map_or(0, |r| r.size())
+/// The file's four planes (R, G, B, A; A empty when no object has a map) as a block grid.
+struct Planes<P> {
+    planes: P,
+    width: usize,
 }
 
-/// Writes a map into atlas rows starting at `row`: `value(texel)` gives RGB, `alpha(texel)`
-/// gives A.
-fn put_map<T: crate::core::reflection::map::Texel>(
-    planes: &mut [Vec<f32>; 4],
-    width: usize,
-    row: usize,
-    map: &SphereMap<T>,
-    mut rgba: impl FnMut(usize, T) -> [Option<f32>; 4],
-) {
-    let g = *map.geometry();
-    let s = g.size();
-    for (k, &t) in map.texels().iter().enumerate() {
-        let (face, i, j) = g.texel(k);
-        let at = (row + j) * width + face as usize * s + i;
-        for (plane, v) in planes.iter_mut().zip(rgba(k, t)) {
-            if let Some(v) = v {
-                plane[at] = v;
+impl blocks::GridMut for Planes<&mut [Vec<f32>; 4]> {
+    fn set_rgba(&mut self, x: usize, row: usize, rgba: [f32; 4]) {
+        let at = row * self.width + x;
+        for (plane, v) in self.planes.iter_mut().zip(rgba) {
+            // A is absent when no object has a map, and only maps write it.
+            if let Some(p) = plane.get_mut(at) {
+                *p = v;
             }
         }
     }
 }
 
-/// Reads a map from atlas rows starting at `row`.
-fn get_map<T>(planes: &[&[f32]], width: usize, row: usize, g: MapGeometry, f: impl Fn([f32; 4]) -> T) -> Vec<T> {
-    let s = g.size();
-    (0..g.len())
-        .map(|k| {
-            let (face, i, j) = g.texel(k);
-            let at = (row + j) * width + face as usize * s + i;
-            f([planes[0][at], planes[1][at], planes[2][at], planes.get(3).map_or(0.0, |p| p[at])])
-        })
-        .collect()
+impl blocks::Grid for Planes<&[&[f32]]> {
+    fn rgba(&self, x: usize, row: usize) -> [f32; 4] {
+        let at = row * self.width + x;
+        let p = &self.planes;
+        [p[0][at], p[1][at], p[2][at], p.get(3).map_or(0.0, |a| a[at])]
+    }
 }
 
 fn no_reflection_json(n: &Option<NoReflection>) -> Value {
@@ -137,69 +124,55 @@ fn parse_no_reflection(v: &Value) -> Option<Option<NoReflection>> {
     }
 }
 
+/// The reflection statistics as JSON: [`REFLECTION_STATS`] by key, `hole_fill/x` nested.
 fn reflection_stats_json(s: &ReflectionStats) -> Value {
-    let p = &s.partial;
-    json!({
-        "pixels": p.pixels, "corners": p.corners, "occluded_pixels": p.occluded_pixels,
-        "silhouette_pixels": p.silhouette_pixels, "edge_pixels": p.edge_pixels, "quads": p.quads,
-        "triangles": p.triangles, "oversized_polygons": p.oversized_polygons,
-        "known_texels": p.known_texels, "owned_texels": p.owned_texels,
-        "hole_fill": {
-            "unknowns": s.hole_fill.unknowns, "iterations": s.hole_fill.iterations,
-            "change": float_json(s.hole_fill.change), "residual": float_json(s.hole_fill.residual),
-            "converged": s.hole_fill.converged,
-        },
-        "blurred_texels": s.blurred_texels, "coverage": float_json(s.coverage),
-    })
+    let mut top = serde_json::Map::new();
+    let mut hole_fill = serde_json::Map::new();
+    for (v, (key, kind)) in blocks::reflection_stats_values(s).into_iter().zip(REFLECTION_STATS) {
+        let value = match kind {
+            StatKind::Count => json!(v as u64),
+            StatKind::Value => float_json(v as f32),
+            StatKind::Flag => json!(v != 0.0),
+        };
+        match key.strip_prefix("hole_fill/") {
+            Some(k) => hole_fill.insert(k.into(), value),
+            None => top.insert(key.into(), value),
+        };
+    }
+    top.insert("hole_fill".into(), Value::Object(hole_fill));
+    Value::Object(top)
 }
 
 fn parse_reflection_stats(v: &Value) -> Option<ReflectionStats> {
-    let u = |v: &Value, k: &str| v.get(k).and_then(Value::as_u64).and_then(|n| usize::try_from(n).ok());
-    let h = v.get("hole_fill")?;
-    Some(ReflectionStats {
-        partial: crate::core::reflection::partial::PartialReport {
-            pixels: u(v, "pixels")?,
-            corners: u(v, "corners")?,
-            occluded_pixels: u(v, "occluded_pixels")?,
-            silhouette_pixels: u(v, "silhouette_pixels")?,
-            edge_pixels: u(v, "edge_pixels")?,
-            quads: u(v, "quads")?,
-            triangles: u(v, "triangles")?,
-            oversized_polygons: u(v, "oversized_polygons")?,
-            known_texels: u(v, "known_texels")?,
-            owned_texels: u(v, "owned_texels")?,
-        },
-        hole_fill: crate::core::reflection::holefill::HoleFillReport {
-            unknowns: u(h, "unknowns")?,
-            iterations: u(h, "iterations")?,
-            change: stat_f32(h.get("change")?)?,
-            residual: stat_f32(h.get("residual")?)?,
-            converged: h.get("converged")?.as_bool()?,
-        },
-        blurred_texels: u(v, "blurred_texels")?,
-        coverage: stat_f32(v.get("coverage")?)?,
-    })
+    let mut values = [0.0f64; 17];
+    for (x, (key, kind)) in values.iter_mut().zip(REFLECTION_STATS) {
+        let field = match key.strip_prefix("hole_fill/") {
+            Some(k) => v.get("hole_fill")?.get(k)?,
+            None => v.get(key)?,
+        };
+        *x = match kind {
+            StatKind::Count => field.as_u64()? as f64,
+            StatKind::Value => f64::from(stat_f32(field)?),
+            StatKind::Flag => f64::from(u8::from(field.as_bool()?)),
+        };
+    }
+    blocks::reflection_stats_from(values).ok()
 }
 
 fn curve_json(c: Option<AngleCurve>) -> Value {
     c.map_or(Value::Null, |c| json!([f64::from(c.f0), f64::from(c.f90)]))
 }
 
-/// A colour curve of a block: absent (files written before curves) or null is `None`;
-/// anything but two numbers forming a usable curve is malformed (`Err`).
-fn parse_curve(v: Option<&Value>) -> std::result::Result<Option<AngleCurve>, ()> {
+/// A colour curve of a block: absent (files written before curves) or null is `None`; two
+/// numbers are checked as [`blocks::curve_from_ends`] checks them; anything else is malformed.
+fn parse_curve(v: Option<&Value>, what: &str, id: f32) -> std::result::Result<Option<AngleCurve>, String> {
     match v {
         None | Some(Value::Null) => Ok(None),
-        Some(Value::Array(a)) if a.len() == 2 => {
-            let f = |i: usize| a[i].as_f64().map(|v| v as f32).ok_or(());
-            let c = AngleCurve { f0: f(0)?, f90: f(1)? };
-            if c.is_usable() {
-                Ok(Some(c))
-            } else {
-                Err(())
-            }
-        }
-        Some(_) => Err(()),
+        Some(Value::Array(a)) if a.len() == 2 => match (a[0].as_f64(), a[1].as_f64()) {
+            (Some(f0), Some(f90)) => blocks::curve_from_ends([f0 as f32, f90 as f32], what, id),
+            _ => Err(format!("id {id}: the {what} colour curve is not two numbers")),
+        },
+        Some(_) => Err(format!("id {id}: the {what} colour curve is not two numbers")),
     }
 }
 
@@ -239,30 +212,16 @@ pub fn encode(envs: &Environments, file: &str) -> Result<Vec<u8>> {
         .flatten()
         .max();
     let width = widest_map.map_or(n, |s| n.max(2 * s));
-    let height = objects.iter().map(block_height).sum::<usize>().max(1);
+    let height = objects.iter().map(|o| MapSizes::of(o).rows()).sum::<usize>().max(1);
     let with_alpha = widest_map.is_some();
     let mut planes: [Vec<f32>; 4] =
         std::array::from_fn(|c| vec![0.0f32; if c < 3 || with_alpha { width * height } else { 0 }]);
-    let mut blocks = Vec::with_capacity(objects.len());
+    let mut block_list = Vec::with_capacity(objects.len());
     let mut row = 0;
     for o in objects {
-        for (i, c) in o.diffuse.coeffs().iter().enumerate() {
-            for (plane, v) in planes.iter_mut().zip(c) {
-                plane[row * width + i] = *v;
-            }
-        }
-        let mut next = row + 1;
-        let nd_size = o.normal_distance.as_ref().map_or(0, |m| {
-            put_map(&mut planes, width, next, m, |_, d| [None, None, None, Some(d)]);
-            next += m.size();
-            m.size()
-        });
-        let r_size = o.reflection.as_ref().map_or(0, |r| {
-            put_map(&mut planes, width, next, r.packed(), |_, v: Vec4| v.to_array().map(Some));
-            next += r.size();
-            r.size()
-        });
-        blocks.push(json!({
+        let sizes = blocks::write(&mut Planes { planes: &mut planes, width }, row, o);
+        let (nd_size, r_size) = (sizes.normal_distance, sizes.reflection);
+        block_list.push(json!({
             "row": row,
             "normal_distance_size": nd_size,
             "reflection_size": r_size,
@@ -271,7 +230,7 @@ pub fn encode(envs: &Environments, file: &str) -> Result<Vec<u8>> {
             "specular_curve": curve_json(o.specular_curve),
             "diffuse_curve": curve_json(o.diffuse_curve),
         }));
-        row = next;
+        row += sizes.rows();
     }
     let mut set = ChannelSet::new(width, height, file);
     let [r, g, b, alpha] = planes;
@@ -305,7 +264,7 @@ pub fn encode(envs: &Environments, file: &str) -> Result<Vec<u8>> {
     a.insert(K_IDS.into(), text_attr(&ids.join(" "))?);
     a.insert(K_ID_VALUES.into(), text_attr(&id_values.join(" "))?);
     a.insert(K_STATS.into(), text_attr(&Value::Array(stats).to_string())?);
-    a.insert(K_BLOCKS.into(), text_attr(&Value::Array(blocks).to_string())?);
+    a.insert(K_BLOCKS.into(), text_attr(&Value::Array(block_list).to_string())?);
     a.insert(K_REFLECTION.into(), text_attr(&reflection.join("; ").replace(['×', '—'], "x"))?);
     encode_channels(file, &set, Precision::Float)
 }
@@ -443,8 +402,9 @@ pub fn decode(bytes: &[u8], file: &str) -> Result<Environments> {
         else {
             return Err(malformed());
         };
-        let block_rows = 1 + nd_size + r_size;
-        if row != expected_row || row + block_rows > height || 2 * nd_size.max(r_size) > width {
+        let sizes = MapSizes { normal_distance: nd_size, reflection: r_size };
+        let block_rows = sizes.rows();
+        if row != expected_row || row + block_rows > height || sizes.map_width() > width {
             return Err(Error::io(
                 file,
                 format!("block of id {id} (rows {row}..{}) does not fit the atlas", row + block_rows),
@@ -454,41 +414,18 @@ pub fn decode(bytes: &[u8], file: &str) -> Result<Environments> {
             return Err(Error::io(file, "channel 'A' is missing"));
         }
         expected_row = row + block_rows;
-        let mut coeffs = Vec::with_capacity(n);
-        for i in 0..n {
-            let at = row * width + i;
-            let c = [planes[0][at], planes[1][at], planes[2][at]];
-            if !c.iter().all(|v| v.is_finite()) {
-                return Err(Error::io(file, format!("coefficient {i} of id {id} (row {row}) is not finite")));
-            }
-            coeffs.push(c);
-        }
         let stats = parse_stats(stats)
             .ok_or_else(|| Error::io(file, format!("'{K_STATS}' entry {k} (id {id}) is malformed")))?;
-        let mut o = ObjectEnvironment::diffuse_only(id, ShRgb::from_coeffs(order, coeffs)?, stats);
-        let finite_map = |what: &str, values: &[f32]| -> Result<()> {
-            match values.iter().position(|v| !v.is_finite()) {
-                Some(p) => Err(Error::io(file, format!("{what} of id {id} holds a non-finite value (texel {p})"))),
-                None => Ok(()),
-            }
-        };
-        if nd_size > 0 {
-            let g = MapGeometry::new(nd_size).map_err(|e| Error::io(file, e))?;
-            let d = get_map(&planes, width, row + 1, g, |p| p[3]);
-            finite_map("the normal-distance map", &d)?;
-            o.normal_distance = Some(SphereMap::from_texels(g, d)?);
-        }
-        if r_size > 0 {
-            let g = MapGeometry::new(r_size).map_err(|e| Error::io(file, e))?;
-            let r0 = row + 1 + nd_size;
-            let texels = get_map(&planes, width, r0, g, |p| Vec4::new(p[0], p[1], p[2], p[3]));
-            finite_map("the reflection map", &texels.iter().flat_map(|v| v.truncate().to_array()).collect::<Vec<_>>())?;
-            finite_map("the reflection distance map", &texels.iter().map(|v| v.w).collect::<Vec<_>>())?;
+        let grid = Planes { planes: planes.as_slice(), width };
+        let read = blocks::read(&grid, row, sizes, order, id).map_err(|e| Error::io(file, e))?;
+        let mut o = ObjectEnvironment::diffuse_only(id, read.diffuse, stats);
+        o.normal_distance = read.normal_distance;
+        if let Some(texels) = read.reflection {
             let stats = block.get("reflection_stats").and_then(parse_reflection_stats).ok_or_else(malformed)?;
-            o.reflection = Some(ReflectionEnvironment::from_packed(SphereMap::from_texels(g, texels)?, stats));
+            o.reflection = Some(ReflectionEnvironment::from_packed(texels, stats));
         }
-        o.diffuse_curve = parse_curve(block.get("diffuse_curve")).map_err(|_| malformed())?;
-        o.specular_curve = parse_curve(block.get("specular_curve")).map_err(|_| malformed())?;
+        o.diffuse_curve = parse_curve(block.get("diffuse_curve"), "diffuse", id).map_err(|e| Error::io(file, e))?;
+        o.specular_curve = parse_curve(block.get("specular_curve"), "specular", id).map_err(|e| Error::io(file, e))?;
         o.no_reflection = block.get("no_reflection").and_then(parse_no_reflection).ok_or_else(malformed)?;
         objects.push(o);
     }
@@ -508,6 +445,7 @@ pub fn decode(bytes: &[u8], file: &str) -> Result<Environments> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::core::sh::ShRgb;
 
     fn sample(order: usize) -> Environments {
         let n = num_coeffs(order);

@@ -8,6 +8,7 @@
 //! - [`envfile`]: [`crate::core::environments::Environments`] as an EXR with metadata.
 //! - [`sequence`]: frame-numbered paths (`####`, `%04d`) and frame lists (`1-10x2`).
 
+pub mod blocks;
 pub mod envfile;
 pub mod exr;
 pub mod passes;

@@ -3,7 +3,7 @@
 //!
 //! A clip carries pixels only, so what the environments file (`io::envfile`, format
 //! version 2) keeps in its header travels here in header rows. Every object's block is laid
-//! out exactly like a block of the file; blocks sit in fixed slots, so that the atlas size
+//! out exactly like a block of the file (`io::blocks`); blocks sit in fixed slots, so that the atlas size
 //! depends on two parameters only (map size `S` and slot count `N`) and a host knows it
 //! before anything is rendered.
 //!
@@ -23,7 +23,7 @@
 //! | 1 + k | 1 | no-reflection reason | negligible share | fit pixels | max violation |
 //! | 1 + k | 2 | active constraints (RGB) | | | |
 //! | 1 + k | 3 | rms residual (RGB) | | | |
-//! | 1 + k | 4–8 | reflection statistics (see [`STATS_LAYOUT`]) | | | |
+//! | 1 + k | 4–8 | reflection statistics: [`REFLECTION_STATS`](crate::io::blocks::REFLECTION_STATS) in order, channel by channel | | | |
 //! | 1 + k | 9 | specular curve f0 | specular curve f90 | diffuse curve f0 | diffuse curve f90 |
 //! | `b_k` | i | SH coefficient `i = l(l+1)+m` of the diffuse environment (RGB) | | | 0 |
 //! | `b_k + 1` … `+ d` | | normal-distance map, front face `x < d`, back face `d ≤ x < 2d` | 0 | 0 | 0 | angle (rad) |
@@ -46,13 +46,10 @@ use crate::core::environments::{Environments, FitStats, ObjectEnvironment};
 use crate::core::error::{Error, Result};
 use crate::core::image::{Image, ImageView};
 use crate::core::reconstruct::NORMAL_DISTANCE_MAP_SIZE;
-use crate::core::reflection::environment::{NoReflection, ReflectionEnvironment, ReflectionStats};
-use crate::core::reflection::holefill::HoleFillReport;
-use crate::core::reflection::partial::PartialReport;
-use crate::core::reflection::view_angle::AngleCurve;
-use crate::core::reflection::{MapGeometry, SphereMap};
-use crate::core::sh::{num_coeffs, ShRgb, MAX_ORDER};
-use glam::Vec4;
+use crate::core::reflection::environment::{NoReflection, ReflectionEnvironment};
+use crate::core::reflection::MapGeometry;
+use crate::core::sh::MAX_ORDER;
+use crate::io::blocks::{self, MapSizes};
 
 /// Pixel (0, 0).R of every atlas: "SCA" as a whole number.
 pub const MAGIC: f32 = 5_456_705.0;
@@ -65,29 +62,9 @@ const CURVES_PIXEL: usize = 9;
 /// Largest count stored exactly.
 const MAX_EXACT: f32 = 16_777_216.0;
 
-/// The reflection statistics of a descriptor row, pixels 4 to 8, channel by channel.
-pub const STATS_LAYOUT: [&str; 20] = [
-    "partial pixels",
-    "corners",
-    "occluded pixels",
-    "silhouette pixels",
-    "edge pixels",
-    "quads",
-    "triangles",
-    "oversized polygons",
-    "known texels",
-    "owned texels",
-    "blurred texels",
-    "coverage",
-    "hole-fill unknowns",
-    "iterations",
-    "change",
-    "residual",
-    "converged (0/1)",
-    "",
-    "",
-    "",
-];
+/// Descriptor pixel of the first reflection statistic: [`REFLECTION_STATS`](crate::io::blocks::REFLECTION_STATS) fill pixels 4
+/// to 8 channel by channel, in the table's order.
+const STATS_PIXEL: usize = 4;
 
 /// Size of an atlas of `slots` objects whose reflection maps have `map_size` texels per
 /// face side: (width, height) in pixels.
@@ -104,26 +81,17 @@ fn first_row(slots: usize, map_size: usize, k: usize) -> usize {
     1 + slots + k * slot_height(map_size)
 }
 
-fn put_map<T: crate::core::reflection::map::Texel>(
-    img: &mut Image,
-    row: usize,
-    map: &SphereMap<T>,
-    rgba: impl Fn(usize, T) -> [f32; 4],
-) {
-    let g = *map.geometry();
-    for (k, &t) in map.texels().iter().enumerate() {
-        let (face, i, j) = g.texel(k);
-        img.pixel_mut(face as usize * g.size() + i, row + j).copy_from_slice(&rgba(k, t));
+impl blocks::GridMut for Image {
+    fn set_rgba(&mut self, x: usize, row: usize, rgba: [f32; 4]) {
+        self.pixel_mut(x, row).copy_from_slice(&rgba);
     }
 }
 
-fn get_map<T>(v: &ImageView, row: usize, g: MapGeometry, f: impl Fn(&[f32]) -> T) -> Vec<T> {
-    (0..g.len())
-        .map(|k| {
-            let (face, i, j) = g.texel(k);
-            f(v.pixel(face as usize * g.size() + i, row + j))
-        })
-        .collect()
+impl blocks::Grid for ImageView<'_> {
+    fn rgba(&self, x: usize, row: usize) -> [f32; 4] {
+        let p = self.pixel(x, row);
+        [p[0], p[1], p[2], p[3]]
+    }
 }
 
 /// Writes `envs` into an atlas of `slots` slots with reflection maps of `map_size` texels
@@ -172,39 +140,23 @@ pub fn encode(envs: &Environments, map_size: usize, slots: usize) -> Result<Imag
         };
         let s = &o.stats;
         let ac = s.active_constraints.map(|a| a as f32);
-        let mut desc = vec![
+        let desc = [
             [1.0, o.id, nd as f32, rs as f32],
             [code, share, s.pixels as f32, s.max_violation],
             [ac[0], ac[1], ac[2], 0.0],
             [s.rms_residual[0], s.rms_residual[1], s.rms_residual[2], 0.0],
         ];
-        if let Some(r) = &o.reflection {
-            let (p, hf) = (&r.stats.partial, &r.stats.hole_fill);
-            let n = |v: usize| v as f32;
-            desc.extend([
-                [n(p.pixels), n(p.corners), n(p.occluded_pixels), n(p.silhouette_pixels)],
-                [n(p.edge_pixels), n(p.quads), n(p.triangles), n(p.oversized_polygons)],
-                [n(p.known_texels), n(p.owned_texels), n(r.stats.blurred_texels), r.stats.coverage],
-                [n(hf.unknowns), n(hf.iterations), hf.change, hf.residual],
-                [f32::from(u8::from(hf.converged)), 0.0, 0.0, 0.0],
-            ]);
-        }
         for (x, p) in desc.iter().enumerate() {
             img.pixel_mut(x, 1 + k).copy_from_slice(p);
         }
-        let ends = |c: Option<AngleCurve>| c.map_or([0.0; 2], |c| [c.f0, c.f90]);
-        let ([s0, s90], [d0, d90]) = (ends(o.specular_curve), ends(o.diffuse_curve));
-        img.pixel_mut(CURVES_PIXEL, 1 + k).copy_from_slice(&[s0, s90, d0, d90]);
-        let row = first_row(slots, map_size, k);
-        for (i, c) in o.diffuse.coeffs().iter().enumerate() {
-            img.pixel_mut(i, row).copy_from_slice(&[c[0], c[1], c[2], 0.0]);
-        }
-        if let Some(m) = &o.normal_distance {
-            put_map(&mut img, row + 1, m, |_, d| [0.0, 0.0, 0.0, d]);
-        }
         if let Some(r) = &o.reflection {
-            put_map(&mut img, row + 1 + nd, r.packed(), |_, v: Vec4| v.to_array());
+            for (i, v) in blocks::reflection_stats_values(&r.stats).into_iter().enumerate() {
+                img.pixel_mut(STATS_PIXEL + i / 4, 1 + k)[i % 4] = v as f32;
+            }
         }
+        let ([s0, s90], [d0, d90]) = (blocks::curve_ends(o.specular_curve), blocks::curve_ends(o.diffuse_curve));
+        img.pixel_mut(CURVES_PIXEL, 1 + k).copy_from_slice(&[s0, s90, d0, d90]);
+        blocks::write(&mut img, first_row(slots, map_size, k), o);
     }
     Ok(img)
 }
@@ -220,6 +172,18 @@ fn count(v: f32, what: &str) -> Result<usize> {
     } else {
         Err(malformed(format!("{what} is {v}, not a count")))
     }
+}
+
+/// The no-reflection reason of descriptor pixel 1 (code, then share or pixel count).
+fn no_reflection(p: &[f32], id: f32) -> Result<Option<NoReflection>> {
+    Ok(match p[0] {
+        0.0 => None,
+        1.0 => Some(NoReflection::NoPass),
+        2.0 => Some(NoReflection::Negligible { share: p[1] }),
+        3.0 => Some(NoReflection::NoCoverage),
+        4.0 => Some(NoReflection::TooFewPixels { pixels: p[1].max(0.0) as usize }),
+        c => return Err(malformed(format!("id {id}: no-reflection reason {c} is not 0, 1, 2, 3 or 4"))),
+    })
 }
 
 /// Reads the environments back from an atlas (RGBA, top-down rows, exactly the atlas
@@ -272,7 +236,6 @@ pub fn decode(v: &ImageView) -> Result<Environments> {
     if objects > slots {
         return Err(malformed(format!("{objects} objects in {slots} slots")));
     }
-    let n = num_coeffs(order);
     let mut out: Vec<ObjectEnvironment> = Vec::with_capacity(objects);
     for k in 0..slots {
         let d = |x: usize| v.pixel(x, 1 + k);
@@ -313,81 +276,18 @@ pub fn decode(v: &ImageView) -> Result<Environments> {
             max_violation: d(1)[3],
             rms_residual: [d(3)[0], d(3)[1], d(3)[2]],
         };
-        let row = first_row(slots, map_size, k);
-        let coeffs: Vec<[f32; 3]> = (0..n)
-            .map(|i| {
-                let p = v.pixel(i, row);
-                [p[0], p[1], p[2]]
-            })
-            .collect();
-        if let Some(i) = coeffs.iter().position(|c| !c.iter().all(|x| x.is_finite())) {
-            return Err(malformed(format!("SH coefficient {i} of id {id} is not finite")));
-        }
-        let mut o = ObjectEnvironment::diffuse_only(id, ShRgb::from_coeffs(order, coeffs)?, stats);
+        let sizes = MapSizes { normal_distance: nd, reflection: rs };
+        let block = blocks::read(v, first_row(slots, map_size, k), sizes, order, id).map_err(malformed)?;
+        let mut o = ObjectEnvironment::diffuse_only(id, block.diffuse, stats);
+        o.normal_distance = block.normal_distance;
         let curves = if has_curves { d(CURVES_PIXEL) } else { &[0.0; 4] };
-        let curve = |f0: f32, f90: f32, what: &str| -> Result<Option<AngleCurve>> {
-            if (f0, f90) == (0.0, 0.0) {
-                return Ok(None);
-            }
-            let c = AngleCurve { f0, f90 };
-            if c.is_usable() {
-                Ok(Some(c))
-            } else {
-                Err(malformed(format!("id {id}: the {what} colour curve ({f0}, {f90}) is not usable")))
-            }
-        };
-        o.diffuse_curve = curve(curves[2], curves[3], "diffuse")?;
-        o.specular_curve = curve(curves[0], curves[1], "specular")?;
-        let finite = |what: &str, values: &[f32]| match values.iter().position(|x| !x.is_finite()) {
-            Some(t) => Err(malformed(format!("{what} of id {id} holds a non-finite value (texel {t})"))),
-            None => Ok(()),
-        };
-        if nd > 0 {
-            let g = MapGeometry::new(nd).map_err(|e| malformed(format!("id {id}: {e}")))?;
-            let m = get_map(v, row + 1, g, |p| p[3]);
-            finite("the normal-distance map", &m)?;
-            o.normal_distance = Some(SphereMap::from_texels(g, m)?);
-        }
-        o.no_reflection = match d(1)[0] {
-            0.0 => None,
-            1.0 => Some(NoReflection::NoPass),
-            2.0 => Some(NoReflection::Negligible { share: d(1)[1] }),
-            3.0 => Some(NoReflection::NoCoverage),
-            4.0 => Some(NoReflection::TooFewPixels { pixels: d(1)[1].max(0.0) as usize }),
-            c => return Err(malformed(format!("id {id}: no-reflection reason {c} is not 0, 1, 2, 3 or 4"))),
-        };
-        if rs > 0 {
-            let g = MapGeometry::new(rs).map_err(|e| malformed(format!("id {id}: {e}")))?;
-            let r0 = row + 1 + nd;
-            let texels = get_map(v, r0, g, |p| Vec4::new(p[0], p[1], p[2], p[3]));
-            finite("the reflection map", &texels.iter().flat_map(|c| c.truncate().to_array()).collect::<Vec<_>>())?;
-            finite("the reflection distance map", &texels.iter().map(|c| c.w).collect::<Vec<_>>())?;
-            let [p4, p5, p6, p7, p8] = [d(4), d(5), d(6), d(7), d(8)];
-            let c = |x: f32, what: &str| count(x, what);
-            let stats = ReflectionStats {
-                partial: PartialReport {
-                    pixels: c(p4[0], STATS_LAYOUT[0])?,
-                    corners: c(p4[1], STATS_LAYOUT[1])?,
-                    occluded_pixels: c(p4[2], STATS_LAYOUT[2])?,
-                    silhouette_pixels: c(p4[3], STATS_LAYOUT[3])?,
-                    edge_pixels: c(p5[0], STATS_LAYOUT[4])?,
-                    quads: c(p5[1], STATS_LAYOUT[5])?,
-                    triangles: c(p5[2], STATS_LAYOUT[6])?,
-                    oversized_polygons: c(p5[3], STATS_LAYOUT[7])?,
-                    known_texels: c(p6[0], STATS_LAYOUT[8])?,
-                    owned_texels: c(p6[1], STATS_LAYOUT[9])?,
-                },
-                hole_fill: HoleFillReport {
-                    unknowns: c(p7[0], STATS_LAYOUT[12])?,
-                    iterations: c(p7[1], STATS_LAYOUT[13])?,
-                    change: p7[2],
-                    residual: p7[3],
-                    converged: p8[0] != 0.0,
-                },
-                blurred_texels: c(p6[2], STATS_LAYOUT[10])?,
-                coverage: p6[3],
-            };
-            o.reflection = Some(ReflectionEnvironment::from_packed(SphereMap::from_texels(g, texels)?, stats));
+        o.specular_curve = blocks::curve_from_ends([curves[0], curves[1]], "specular", id).map_err(malformed)?;
+        o.diffuse_curve = blocks::curve_from_ends([curves[2], curves[3]], "diffuse", id).map_err(malformed)?;
+        o.no_reflection = no_reflection(d(1), id)?;
+        if let Some(texels) = block.reflection {
+            let values = std::array::from_fn(|i| f64::from(d(STATS_PIXEL + i / 4)[i % 4]));
+            let stats = blocks::reflection_stats_from(values).map_err(|e| malformed(format!("id {id}: {e}")))?;
+            o.reflection = Some(ReflectionEnvironment::from_packed(texels, stats));
         }
         out.push(o);
     }
@@ -397,7 +297,13 @@ pub fn decode(v: &ImageView) -> Result<Environments> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::core::reflection::environment::ReflectionStats;
+    use crate::core::reflection::holefill::HoleFillReport;
+    use crate::core::reflection::partial::PartialReport;
+    use crate::core::reflection::view_angle::AngleCurve;
     use crate::core::reflection::MapGeometry;
+    use crate::core::reflection::SphereMap;
+    use crate::core::sh::ShRgb;
     use glam::Vec3;
 
     fn sample() -> Environments {
