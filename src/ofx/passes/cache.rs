@@ -1,0 +1,257 @@
+//! The per-instance cache of reconstructions: keys of the pass pixels (a parallel hash) and
+//! of the host's labels of the pass images, and the reconstruction of the ids with progress
+//! and abort.
+
+use super::*;
+use crate::core::environments::{Environments, ObjectEnvironment};
+use crate::core::frame::FrameInputs;
+use crate::core::image::ImageView;
+use crate::core::reconstruct::{objects_side_by_side, reconstruct, IdSelection};
+use crate::ofx::suites::{Effect, OfxResult, Progress};
+use std::sync::{Arc, Mutex};
+
+/// Environments kept per instance (frames × render scales).
+const CACHE_ENTRIES: usize = 4;
+
+/// One cached reconstruction: the key of its passes' pixels, the key of the host's labels of
+/// its pass images (when the host labels them), and the environments.
+struct CacheEntry {
+    pixels: u64,
+    labels: Option<u64>,
+    envs: Arc<Environments>,
+}
+
+/// A per-instance cache of reconstructed environments.
+#[derive(Default)]
+pub struct Cache {
+    entries: Mutex<Vec<CacheEntry>>,
+}
+
+impl Cache {
+    /// The environments of the frame `key` describes, made by `make` on a miss (`Ok(None)`:
+    /// the render was aborted, nothing is cached). An entry is found by the host's labels of
+    /// the pass images when they are the ones it was last found by, else by the hash of the
+    /// pixels, computed only then (see [`ReconstructionKey`]). The lock is held while
+    /// reconstructing, so concurrent renders of one frame reconstruct it once.
+    pub fn get_or_make(
+        &self,
+        key: &ReconstructionKey,
+        make: impl FnOnce() -> OfxResult<Option<Environments>>,
+    ) -> OfxResult<Option<Arc<Environments>>> {
+        let mut cache = self.entries.lock().unwrap_or_else(|e| e.into_inner());
+        // Moves entry `i` to the back (the most recently used) and gives its environments.
+        let take = |cache: &mut Vec<CacheEntry>, i: usize, relabel: bool| {
+            let mut hit = cache.remove(i);
+            if relabel {
+                // The same pixels under new labels: found by these from now on.
+                hit.labels = unclaimed(cache, key.labels);
+            }
+            let envs = hit.envs.clone();
+            cache.push(hit);
+            envs
+        };
+        if let Some(i) = key.labels.and_then(|l| cache.iter().position(|e| e.labels == Some(l))) {
+            return Ok(Some(take(&mut cache, i, false)));
+        }
+        let pixels = key.pixels()?;
+        if let Some(i) = cache.iter().position(|e| e.pixels == pixels) {
+            return Ok(Some(take(&mut cache, i, true)));
+        }
+        let Some(envs) = make()? else { return Ok(None) };
+        let envs = Arc::new(envs);
+        if cache.len() >= CACHE_ENTRIES {
+            cache.remove(0);
+        }
+        let labels = unclaimed(&mut cache, key.labels);
+        cache.push(CacheEntry { pixels, labels, envs: envs.clone() });
+        Ok(Some(envs))
+    }
+
+    pub fn clear(&self) {
+        self.entries.lock().unwrap_or_else(|e| e.into_inner()).clear();
+    }
+}
+
+/// `labels`, taken from any other entry that holds them (one entry per set of labels), for
+/// the entry about to receive them.
+fn unclaimed(cache: &mut [CacheEntry], labels: Option<u64>) -> Option<u64> {
+    if labels.is_some() {
+        cache.iter_mut().filter(|e| e.labels == labels).for_each(|e| e.labels = None);
+    }
+    labels
+}
+
+// ---- cache key -------------------------------------------------------------------------
+
+/// Independent hash states per row of [`hash_view`]: the multiplications of one state wait
+/// on each other, those of different states overlap, so that hashing runs at memory speed
+/// (one state hashed a 1080p frame's passes at ~4 GB/s; BENCHMARKS.md).
+const HASH_LANES: usize = 8;
+
+/// A 64-bit hash of sample bits: rows hashed in parallel, combined in row order (the same
+/// value whatever the thread count). Each row is hashed in [`HASH_LANES`] states, two
+/// samples per step; every step of a state is a bijection, so that changing one sample
+/// changes its state. Not cryptographic: it tells frames apart.
+pub fn hash_view(v: &ImageView) -> u64 {
+    const K: u64 = 0x9E37_79B9_7F4A_7C15;
+    let step = |h: u64, x: u64| (h ^ x).wrapping_mul(K).rotate_left(29);
+    let rows: Vec<u64> = (0..v.height())
+        .into_par_iter()
+        .map(|y| {
+            let mut h: [u64; HASH_LANES] =
+                std::array::from_fn(|l| ((y * HASH_LANES + l) as u64).wrapping_mul(K) ^ 0x51_7CC1_B727_220A);
+            let row = v.row(y);
+            let mut pairs = row.chunks_exact(2 * HASH_LANES);
+            for c in &mut pairs {
+                for (l, h) in h.iter_mut().enumerate() {
+                    *h = step(*h, u64::from(c[2 * l].to_bits()) | (u64::from(c[2 * l + 1].to_bits()) << 32));
+                }
+            }
+            let rest = pairs.remainder().iter().fold(h[0], |h, s| step(h, u64::from(s.to_bits())));
+            h[1..].iter().fold(step(rest, row.len() as u64), |a, &h| step(a, h))
+        })
+        .collect();
+    rows.iter().fold(v.width() as u64 ^ ((v.channels() as u64) << 32), |h, r| (h ^ r).wrapping_mul(K).rotate_left(31))
+}
+
+/// A cache key under construction.
+pub struct Key(pub u64);
+
+impl Key {
+    pub fn new() -> Key {
+        Key(0xCBF2_9CE4_8422_2325)
+    }
+    pub fn add(&mut self, x: u64) {
+        self.0 = (self.0 ^ x).wrapping_mul(0x1000_0000_01B3).rotate_left(27);
+    }
+    pub fn add_str(&mut self, s: &str) {
+        self.add(s.len() as u64);
+        s.bytes().for_each(|b| self.add(u64::from(b)));
+    }
+}
+
+impl Default for Key {
+    fn default() -> Self {
+        Key::new()
+    }
+}
+
+/// What a frame's reconstruction is cached under: everything reconstruction reads (the
+/// passes except the beauty's colour, the coverage, the render scale, the reconstruction
+/// parameters and, for the edited ids, which ids were edited, not ñ itself, so that moving an
+/// edit that keeps the same ids only recomposites).
+///
+/// The passes enter in one of two ways. Where the host labels every fetched pass image
+/// (`kOfxImagePropUniqueIdentifier`, which the OpenFX specification defines for this: a
+/// plug-in that caches what it analysed of an image detects a changed image by a changed
+/// label), the labels give a key of their own, compared first. Otherwise, and whenever the
+/// labels are new, the pixels are hashed ([`hash_view`]): a host that labels each fetch
+/// afresh costs the hash, as one without labels does, and a label change over the same
+/// pixels finds the same environments. A host that kept a label over changed pixels would
+/// keep its environments: the specification rules that out.
+pub struct ReconstructionKey<'a> {
+    /// The parameters, render scale and edited ids.
+    common: u64,
+    labels: Option<u64>,
+    fetched: &'a Fetched,
+}
+
+impl<'a> ReconstructionKey<'a> {
+    pub fn new(
+        fetched: &'a Fetched,
+        params: &ReconstructParams,
+        edited: Option<&[f32]>,
+        scale: [f64; 2],
+    ) -> ReconstructionKey<'a> {
+        let mut key = Key::new();
+        key.add(scale[0].to_bits());
+        key.add(scale[1].to_bits());
+        key.add_str(&format!(
+            "{:?}|{:?}|{}|{:?}",
+            params.ids, params.normal_space, params.camera_file, params.map_size
+        ));
+        key.add_str(params.camera_json.as_deref().unwrap_or(""));
+        // Debug prints every f64 so that it reads back the same: equal strings, equal cameras.
+        key.add_str(&format!("{:?}", params.camera_params));
+        if let Some(ids) = edited {
+            key.add(ids.len() as u64);
+            ids.iter().for_each(|id| key.add(u64::from(id.to_bits())));
+        }
+        let common = key.0;
+        // Every pass clip by name, with its image's label or as absent; Source's label
+        // covers the coverage, which comes from it.
+        let mut labels = Key(common);
+        let labelled = PASS_CLIPS.iter().all(|&(name, _, _)| {
+            labels.add_str(name);
+            match fetched.get(name) {
+                None => {
+                    labels.add(0);
+                    true
+                }
+                Some((img, _)) => match img.props.get_string(kOfxImagePropUniqueIdentifier, 0) {
+                    Ok(label) if !label.is_empty() => {
+                        labels.add(1);
+                        labels.add_str(&label);
+                        true
+                    }
+                    _ => false,
+                },
+            }
+        });
+        ReconstructionKey { common, labels: labelled.then_some(labels.0), fetched }
+    }
+
+    /// The key of the pixels: every pass but Source hashed, and the coverage.
+    pub fn pixels(&self) -> OfxResult<u64> {
+        let mut key = Key(self.common);
+        for (name, _, _) in PASS_CLIPS {
+            if name == SOURCE {
+                continue;
+            }
+            key.add_str(name);
+            if let Some(v) = self.fetched.view(name)? {
+                key.add(hash_view(&v));
+            }
+        }
+        if let Some(a) = source_alpha(&self.fetched.required(SOURCE)?) {
+            key.add(hash_view(&a.view()));
+        }
+        Ok(key.0)
+    }
+}
+
+/// Reconstructs `ids`, a batch of one per thread at a time, with a progress bar; `Ok(None)`
+/// when the host asked to stop.
+pub fn reconstruct_ids(
+    effect: Effect,
+    frame: &FrameInputs,
+    ids: &[f32],
+    params: &ReconstructParams,
+) -> OfxResult<Option<Environments>> {
+    let progress = Progress::start(effect, "Shapecomp: reconstructing lighting");
+    let mut objects: Vec<ObjectEnvironment> = Vec::with_capacity(ids.len());
+    let total = ids.len().max(1) as f64;
+    if !progress.update(0.0) || effect.aborted() {
+        return Ok(None);
+    }
+    // As many ids at a time as the library reconstructs side by side, so that the host can
+    // stop the render between batches; the progress bar advances once per id.
+    let batch = objects_side_by_side();
+    let mut done = 0;
+    for group in ids.chunks(batch) {
+        let opts = params.options(IdSelection::List(group.to_vec()));
+        let (envs, _report) = reconstruct(frame, None, &opts, &mut |_, _| {})?;
+        // In the order of `ids`.
+        for id in group {
+            objects.extend(envs.objects().iter().find(|o| o.id.to_bits() == id.to_bits()).cloned());
+            done += 1;
+            if !progress.update(done as f64 / total) {
+                return Ok(None);
+            }
+        }
+        if effect.aborted() {
+            return Ok(None);
+        }
+    }
+    Ok(Some(Environments::new(objects)))
+}
