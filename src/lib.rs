@@ -10,13 +10,13 @@
 //! and maps renderer channel names onto the inputs; [`abi`] is the C ABI; [`ofx`] the
 //! OpenFX plug-in; [`host_memory`] views the images of either host.
 #![deny(unsafe_code)]
+#![warn(clippy::undocumented_unsafe_blocks)]
 
 pub mod abi;
 pub mod core;
 #[allow(unsafe_code)]
 pub mod host_memory;
 pub mod io;
-#[allow(unsafe_code)]
 pub mod ofx;
 
 pub use crate::core::error::{Error, Result};

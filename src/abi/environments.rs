@@ -345,10 +345,13 @@ pub unsafe extern "C" fn shapecomp_reconstruct(
 ) -> ShapecompStatus {
     ffi_boundary(|| {
         let out = Out::required(out, "out")?;
-        // SAFETY (all below): the caller's contract for each argument.
+        // SAFETY: `frame` is null or a valid descriptor whose images the caller guarantees (this function's contract).
         let frame = unsafe { Frame::from_ptr(frame) }?;
+        // SAFETY: `modified_normal` is null or a valid image descriptor (this function's contract).
         let modified = unsafe { modified_view(modified_normal, &frame) }?;
+        // SAFETY: `options` is null or a valid, versioned options struct (this function's contract).
         let opts = match unsafe { read_options(options) }? {
+            // SAFETY: the pointers inside `options` are covered by the same contract.
             Some(o) => unsafe { o.to_options() }?,
             None => ReconstructOptions::default(),
         };
@@ -534,5 +537,6 @@ pub unsafe extern "C" fn shapecomp_environments_diffuse_sh(
 #[no_mangle]
 pub unsafe extern "C" fn shapecomp_environments_free(envs: *mut ShapecompEnvironments) {
     // The status is not returned (the function is void); the message is recorded.
+    // SAFETY: `envs` is never dereferenced: handles are tokens, looked up in the registry.
     let _ = ffi_boundary(|| unsafe { ShapecompEnvironments::free(envs, "envs") });
 }

@@ -149,18 +149,28 @@ impl<'a> Frame<'a> {
     /// As [`Frame::from_ptr`], for a descriptor already read.
     pub unsafe fn from_desc(d: &ShapecompFrame) -> AbiResult<Frame<'a>> {
         let mut regions = Regions(Vec::new());
-        // SAFETY (every `req`/`opt` below): the caller guarantees each descriptor's memory.
+        // SAFETY: the caller guarantees the memory `d.beauty` describes (this function's contract).
         let beauty = unsafe { regions.req(&d.beauty, "beauty", "the image to edit") }?;
         let size = (beauty.width(), beauty.height());
+        // SAFETY: the caller guarantees the memory `d.diffuse` describes (this function's contract).
         let diffuse = unsafe { regions.req(&d.diffuse, "diffuse", "the diffuse shading pass") }?;
+        // SAFETY: the caller guarantees the memory `d.diffuse_color` describes (this function's contract).
         let diffuse_color = unsafe { regions.opt(&d.diffuse_color, "diffuse_color") }?;
+        // SAFETY: the caller guarantees the memory `d.reflection` describes (this function's contract).
         let reflection = unsafe { regions.opt(&d.reflection, "reflection") }?;
+        // SAFETY: the caller guarantees the memory `d.reflection_color` describes (this function's contract).
         let reflection_color = unsafe { regions.opt(&d.reflection_color, "reflection_color") }?;
+        // SAFETY: the caller guarantees the memory `d.normal` describes (this function's contract).
         let normal = unsafe { regions.req(&d.normal, "normal", "the normal pass") }?;
+        // SAFETY: the caller guarantees the memory `d.id` describes (this function's contract).
         let id = unsafe { regions.opt(&d.id, "id") }?;
+        // SAFETY: the caller guarantees the memory `d.ao` describes (this function's contract).
         let ao = unsafe { regions.opt(&d.ao, "ao") }?;
+        // SAFETY: the caller guarantees the memory `d.reflection_occlusion` describes (this function's contract).
         let reflection_occlusion = unsafe { regions.opt(&d.reflection_occlusion, "reflection_occlusion") }?;
+        // SAFETY: the caller guarantees the memory `d.alpha` describes (this function's contract).
         let alpha = unsafe { regions.opt(&d.alpha, "alpha") }?;
+        // SAFETY: the caller guarantees the memory `d.depth` describes (this function's contract).
         let depth = unsafe { regions.opt(&d.depth, "depth") }?;
 
         // Sizes and channels, named by field (the core check names its own roles).

@@ -120,13 +120,15 @@ pub unsafe extern "C" fn shapecomp_environments_preview(
     out: *const ShapecompMutImage,
 ) -> ShapecompStatus {
     ffi_boundary(|| {
-        // SAFETY (all below): the caller's contract for each argument.
         // The call holds its own reference: a free elsewhere cannot pull it away.
+        // SAFETY: `envs` is a token looked up in the registry, never dereferenced.
         let held = unsafe { ShapecompEnvironments::try_borrow(envs, "envs") }?;
         let envs: &Environments = &held;
+        // SAFETY: `out` is null or a valid image descriptor (this function's contract).
         let out_desc = unsafe { try_ref(out, "out") }?;
         let kind = self::kind(kind)?;
         let o = object_by_id(envs, id)?;
+        // SAFETY: the caller guarantees the memory `out` describes, not shared with any input (this function's contract).
         let mut view = unsafe { out_desc.view_mut("out", &[]) }?;
         match kind {
             Some(k) => render_lit_sphere(o, k, &mut view)?,

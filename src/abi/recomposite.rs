@@ -279,10 +279,11 @@ pub unsafe extern "C" fn shapecomp_recomposite(
     report_out: *mut ShapecompRecompositeReport,
 ) -> ShapecompStatus {
     ffi_boundary(|| {
-        // SAFETY (all below): the caller's contract for each argument.
         // The call holds its own reference: a free elsewhere cannot pull it away.
+        // SAFETY: `envs` is a token looked up in the registry, never dereferenced.
         let held = unsafe { ShapecompEnvironments::try_borrow(envs, "envs") }?;
         let envs: &Environments = &held;
+        // SAFETY: `out` is null or a valid image descriptor (this function's contract).
         let out_desc = unsafe { try_ref(out, "out") }?;
         let report_out = Out::optional(report_out, "report_out")?;
         let older = [
@@ -290,18 +291,22 @@ pub unsafe extern "C" fn shapecomp_recomposite(
             OlderVersion { size: RECOMPOSITE_PARAMS_V2_SIZE, fields: RECOMPOSITE_PARAMS_V2_SIZE },
             OlderVersion { size: RECOMPOSITE_PARAMS_V3_SIZE, fields: RECOMPOSITE_PARAMS_V3_SIZE },
         ];
+        // SAFETY: `params` is null or a valid, versioned parameter struct (this function's contract).
         let params = match unsafe { read_versioned_or_older(params, "params", &older) }? {
             Some(p) => p.to_params()?,
             None => RecompositeParams::default(),
         };
+        // SAFETY: `frame` is null or a valid descriptor whose images the caller guarantees (this function's contract).
         let frame = unsafe { Frame::from_ptr(frame) }?;
         if modified_normal.is_null() {
             return Err(AbiError::NullArgument { name: "modified_normal" });
         }
+        // SAFETY: `modified_normal` is null or a valid image descriptor (this function's contract).
         let (modified, modified_region) = unsafe { modified_view(modified_normal, &frame) }?
             .ok_or_else(|| Error::missing("modified_normal", "the edited normals to reshade"))?;
         let mut inputs = frame.regions.clone();
         inputs.push(("modified_normal", modified_region));
+        // SAFETY: the caller guarantees the memory `out` describes, not shared with any input (this function's contract).
         let mut view = unsafe { out_desc.view_mut("out", &inputs) }?;
         check_geometry("out", (view.width(), view.height()), view.channels(), frame.size(), 3)?;
         let report = recomposite(&frame.inputs, &modified, envs, &params, &mut view)?;

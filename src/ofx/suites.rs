@@ -81,6 +81,7 @@ pub struct Suites {
 // SAFETY: suites are tables of function pointers that the OFX API defines as callable from
 // any thread (thread-safety of individual calls is the host's contract, ofxCore.h).
 unsafe impl Send for Suites {}
+// SAFETY: as for Send: the tables are read-only once the host set them.
 unsafe impl Sync for Suites {}
 
 static HOST: AtomicPtr<OfxHost> = AtomicPtr::new(ptr::null_mut());
@@ -296,6 +297,7 @@ pub struct Effect(pub OfxImageEffectHandle);
 
 // SAFETY: an effect handle is an opaque token; the OFX API lets any render thread use it.
 unsafe impl Send for Effect {}
+// SAFETY: as for Send: the handle is copied, never dereferenced here.
 unsafe impl Sync for Effect {}
 
 impl Effect {
@@ -478,8 +480,8 @@ impl Param {
         let s = suites()?;
         let mut v = [0.0f64; 3];
         let [a, b, c] = &mut v;
-        // SAFETY: a 3D double parameter takes three `double*` (ofxParam.h).
         check(
+            // SAFETY: a 3D double parameter takes three `double*` (ofxParam.h); each points to one of `v`.
             unsafe { (s.param.paramGetValueAtTime)(self.handle, time, a as *mut f64, b as *mut f64, c as *mut f64) },
             || format!("reading parameter {}", self.name),
         )?;
@@ -606,8 +608,8 @@ impl HostMemory {
     pub fn alloc(instance: Option<Effect>, bytes: usize) -> OfxResult<Option<HostMemory>> {
         let Some(suite) = suites()?.memory else { return Ok(None) };
         let mut p = ptr::null_mut();
-        // SAFETY: a valid out pointer.
         let instance = instance.map_or(ptr::null_mut(), |e| e.0);
+        // SAFETY: the host's memory suite; `p` is a valid out pointer.
         check(unsafe { (suite.memoryAlloc)(instance, bytes, &mut p) }, || format!("allocating {bytes} bytes"))?;
         if p.is_null() {
             return Err(OfxError::status(kOfxStatErrMemory, format!("allocating {bytes} bytes")));
