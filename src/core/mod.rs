@@ -1,27 +1,28 @@
 //! Numerics and image logic: safe Rust, no raw pointers, no host types.
 //!
-//! Data flows one way: [`frame`] validates and converts the passes, [`reconstruct`] fits
+//! Data flows one way, in the order of the folders: [`inputs`] ([`frame`] validates and
+//! converts the passes, with their [`image`]s and [`camera`]), [`reconstruct`] fits
 //! per-id [`environments`] from them ([`diffuse`] on [`qp`] and [`sh`], [`reflection`] maps),
 //! and [`recomposite`] (with [`transport`]) turns environments plus an edited normal buffer
 //! back into an image. [`edit`] makes edited normal buffers; [`preview`] draws environments.
 
 pub mod balance;
-pub mod camera;
 pub mod diffuse;
 pub mod edit;
 pub mod environments;
 pub mod error;
-pub mod frame;
-pub mod image;
+pub mod inputs;
 pub(crate) mod lane_math;
 pub mod preview;
-pub mod qp;
 pub mod recomposite;
 pub mod reconstruct;
 pub mod reflection;
-pub mod sh;
 #[cfg(test)]
 pub(crate) mod test_rng;
 pub mod transport;
+
+// The inputs and the diffuse fit's parts, also at their short paths.
+pub use diffuse::{qp, sh};
+pub use inputs::{camera, frame, image};
 
 pub use error::{Error, Result};

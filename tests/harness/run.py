@@ -13,7 +13,7 @@ render's Combined pass:
                   the rendered reflection far from every direction the object showed); the
                   diffuse part rho * D(n~) is evaluated here from the SH coefficients the
                   library returns (shapecomp_environments_diffuse_sh, order 2, the basis of
-                  src/core/sh.rs in camera space). Unedited pixels keep the beauty;
+                  src/core/diffuse/sh.rs in camera space). Unedited pixels keep the beauty;
 (c) thesis     -- Eq. 5.5 as in the thesis: shading passes in total form without colour
                   buffers (lighting fitted on D0 and R0 themselves, albedo included), the
                   beauty display-encoded with gamma 2.2, SHAPECOMP_COMPOSITION_GAMMA, the
@@ -218,7 +218,7 @@ SH_K = (0.28209479177387814, 0.4886025119029199, 1.0925484305920792, 0.315391565
 
 
 def sh2_basis(d):
-    """Order-2 real SH (src/core/sh.rs convention) of unit directions d (..., 3)."""
+    """Order-2 real SH (src/core/diffuse/sh.rs convention) of unit directions d (..., 3)."""
     x, y, z = d[..., 0], d[..., 1], d[..., 2]
     k00, k1, k2n2, k20, k22 = SH_K
     return np.stack([np.full_like(x, k00), k1 * y, k1 * z, k1 * x, k2n2 * x * y, k2n2 * y * z,

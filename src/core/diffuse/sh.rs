@@ -23,7 +23,7 @@
 // Index loops over several arrays in lockstep read like the equations they implement.
 #![allow(clippy::needless_range_loop)]
 
-use super::error::{Error, Result};
+use crate::core::error::{Error, Result};
 use glam::{DVec3, Vec3, Vec4};
 
 /// Highest supported SH order (band index).

@@ -9,7 +9,7 @@
 //! Views are validated once at construction: every row lies inside the slice and rows do
 //! not overlap. After that, row and pixel access is plain slice indexing.
 
-use super::error::{Error, Result};
+use crate::core::error::{Error, Result};
 use rayon::prelude::*;
 
 /// Geometry shared by read-only and mutable views.

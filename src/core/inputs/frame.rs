@@ -11,8 +11,8 @@
 //! left exactly as rendered — and counted in a [`MaskReport`], never silently used.
 
 use super::camera::{Camera, ViewVectors};
-use super::error::{Error, Result};
 use super::image::ImageView;
+use crate::core::error::{Error, Result};
 use glam::{Mat3, Vec3};
 
 /// Space the normal buffers are expressed in.

@@ -15,7 +15,7 @@
 //! the last column. Perspective cameras give `fov_x_deg`, or `focal_mm` and
 //! `sensor_width_mm`; orthographic ones give `ortho_scale` (view width in world units).
 
-use super::error::{Error, Result};
+use crate::core::error::{Error, Result};
 use glam::{DMat3, DMat4, DVec3, Mat3, Vec3};
 use serde_json::Value;
 

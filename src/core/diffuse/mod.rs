@@ -36,10 +36,13 @@
 // Index loops over several arrays in lockstep read like the equations they implement.
 #![allow(clippy::needless_range_loop)]
 
+pub mod qp;
+pub mod sh;
+
 use super::error::{Error, Result};
-use super::qp::{self, Block, EnvelopeFit, EnvelopeOptions, EnvelopeRows, Quadratic, BLOCK};
-use super::sh::{self, ShRgb};
 use glam::Vec3;
+use qp::{Block, EnvelopeFit, EnvelopeOptions, EnvelopeRows, Quadratic, BLOCK};
+use sh::ShRgb;
 
 /// Grid cells per axis of the candidate grid over the normals' (x, y), per hemisphere.
 const CELL_GRID: u32 = 16;
