@@ -5,7 +5,7 @@
 //! its camera-space normal, its albedo-free reflection shading R0 and its depth, or is
 //! counted as the reason it cannot be a polygon corner (see [`PartialReport`]).
 //!
-//! The pixels of a row are decoded [`GATHER_LANES`] at a time in structure-of-arrays lanes
+//! The pixels of a row are decoded `GATHER_LANES` at a time in structure-of-arrays lanes
 //! compiled for the CPU's widest vector unit (found at run time): the normal decoding, the
 //! view vectors, the reflected directions and the lighting run over whole lanes, with the
 //! operations of the per-pixel formulas ([`crate::core::frame::NormalDecoder::decode`],
@@ -30,7 +30,7 @@ const GATHER_LANES: usize = 64;
 /// reflection pass or the id has no pixel.
 ///
 /// Two passes: the first finds each row's first and last pixel of the object
-/// ([`object_box`]); the second decodes every pixel of each row's span once, in parallel rows
+/// (`object_box`); the second decodes every pixel of each row's span once, in parallel rows
 /// written in place.
 pub fn gather_object(frame: &FrameInputs, id: f32, opts: &PartialOptions) -> Result<Option<ObjectPixels>> {
     frame.validate()?;

@@ -89,7 +89,7 @@ fn unclaimed(cache: &mut [CacheEntry], labels: Option<u64>) -> Option<u64> {
 const HASH_LANES: usize = 8;
 
 /// A 64-bit hash of sample bits: rows hashed in parallel, combined in row order (the same
-/// value whatever the thread count). Each row is hashed in [`HASH_LANES`] states, two
+/// value whatever the thread count). Each row is hashed in `HASH_LANES` states, two
 /// samples per step; every step of a state is a bijection, so that changing one sample
 /// changes its state. Not cryptographic: it tells frames apart.
 pub fn hash_view(v: &ImageView) -> u64 {
