@@ -9,6 +9,7 @@
 #   bash tools/harness.sh --sweep ARGS...   runs sweep.py with ARGS instead (tools/sweep.sh)
 #
 # Honours CARGO_TARGET_DIR (default: target/); the venv lives in <target>/harness-venv.
+# SHAPECOMP_LIB=/path/to/libshapecomp.so runs the harness on that build instead of building.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 target="${CARGO_TARGET_DIR:-target}"
@@ -30,8 +31,15 @@ if [ "${1:-}" = "--sweep" ] || [[ " $* " == *" --plot "* ]]; then
     echo "$plot_reqs" > "$venv/plot-requirements"
   fi
 fi
-cargo build --release --lib
-lib="$target/release/libshapecomp.so"
+# SHAPECOMP_LIB names a library already built (the test command passes the one its test
+# stage built: `cargo build` resolves the dependencies' features without the
+# dev-dependencies, so it would compile the crate once more).
+if [ -n "${SHAPECOMP_LIB:-}" ]; then
+  lib="$SHAPECOMP_LIB"
+else
+  cargo build --release --lib
+  lib="$target/release/libshapecomp.so"
+fi
 if [ "${1:-}" = "--sweep" ]; then
   shift
   exec "$venv/bin/python" tests/harness/sweep.py --lib "$lib" "$@"

@@ -13,5 +13,6 @@ stage cargo fmt --all -- --check
 stage cargo clippy --release --all-targets -- -D warnings
 stage cargo test --release --all-targets
 stage cargo test --release --doc
-stage bash tools/harness.sh
+# The harness runs on the C library the test stage built (the same sources and profile).
+stage env SHAPECOMP_LIB="${CARGO_TARGET_DIR:-target}/release/libshapecomp.so" bash tools/harness.sh
 echo "[test.sh] all stages passed in $SECONDS s" >&2
