@@ -266,7 +266,70 @@ pub fn reconstruct(
     if !(opts.min_fit_normal_length.is_finite() && (0.0..=1.0).contains(&opts.min_fit_normal_length)) {
         return Err(Error::invalid_parameter("min_fit_normal_length", "must be in [0, 1]"));
     }
-    let wanted: Option<BTreeSet<u32>> = match &opts.ids {
+    let wanted = wanted_ids(frame, modified, opts)?;
+
+    let balanced = if opts.beauty_balance { Some(BalancedPasses::new(frame)?) } else { None };
+    let frame = &match &balanced {
+        Some(b) => b.apply(frame),
+        None => *frame,
+    };
+    let (masks, objects, present) = fit_samples(frame, wanted.as_ref(), opts);
+
+    let mut report =
+        ReconstructReport { masks, beauty_balance: balanced.as_ref().map(|b| b.report.clone()), ..Default::default() };
+    let total = objects.len();
+    if total > opts.max_objects {
+        return Err(Error::invalid_parameter(
+            "max_objects",
+            format!(
+                "the frame has {total} ids to reconstruct, more than the limit of {} (select ids, or raise the limit)",
+                opts.max_objects
+            ),
+        ));
+    }
+    let mut envs = Vec::with_capacity(total);
+    // Objects go by batches of one per thread, each object's reconstruction in parallel
+    // itself: the serial stretches of one (its reflection map's faces are filled one per
+    // thread, and one face often carries most of the work) then overlap with another's
+    // work, where one object at a time left a core idle a quarter of the time. Each object's
+    // result does not depend on the others or on the thread count; the results are taken in
+    // id order, and `progress` is called for each, in order, once its batch is done.
+    let batch = objects_side_by_side();
+    let mut objects = objects.into_iter().peekable();
+    let mut done = 0;
+    while objects.peek().is_some() {
+        let group: Vec<(u32, Samples)> = objects.by_ref().take(batch).collect();
+        let outcomes: Vec<Result<Option<(ObjectEnvironment, ObjectReport)>>> =
+            group.into_par_iter().map(|(key, s)| reconstruct_object(frame, f32::from_bits(key), s, opts)).collect();
+        for outcome in outcomes {
+            // `None`: nothing to fit; the id is listed with the skipped ones below.
+            if let Some((env, object_report)) = outcome? {
+                report.objects.push(object_report);
+                envs.push(env);
+            }
+            done += 1;
+            progress(done, total);
+        }
+    }
+    let reconstructed: BTreeSet<u32> = envs.iter().map(|e| e.id.to_bits()).collect();
+    report.skipped_ids.extend(present.iter().filter(|k| !reconstructed.contains(k)).map(|&k| f32::from_bits(k)));
+    report.skipped_ids.sort_by(f32::total_cmp);
+    report.skipped_ids.dedup_by(|a, b| a.to_bits() == b.to_bits());
+    if let Some(w) = &wanted {
+        if matches!(opts.ids, IdSelection::List(_)) {
+            report.missing_ids = w.iter().filter(|k| !present.contains(k)).map(|&k| f32::from_bits(k)).collect();
+        }
+    }
+    Ok((Environments::new(envs), report))
+}
+
+/// The ids `opts.ids` selects, as bit patterns; `None` for every id of the frame.
+fn wanted_ids(
+    frame: &FrameInputs,
+    modified: Option<&ImageView>,
+    opts: &ReconstructOptions,
+) -> Result<Option<BTreeSet<u32>>> {
+    Ok(match &opts.ids {
         IdSelection::All => None,
         IdSelection::List(ids) => {
             Some(ids.iter().filter_map(|&v| super::frame::canonical_id(v)).map(f32::to_bits).collect())
@@ -277,13 +340,17 @@ pub fn reconstruct(
             })?;
             Some(edited_ids(frame, m)?.into_iter().map(f32::to_bits).collect())
         }
-    };
+    })
+}
 
-    let balanced = if opts.beauty_balance { Some(BalancedPasses::new(frame)?) } else { None };
-    let frame = &match &balanced {
-        Some(b) => b.apply(frame),
-        None => *frame,
-    };
+/// One pass over the frame's rows: the masks, the fit samples of each selected id (its
+/// normals and albedo-free light; its colours' sums over the angle to the view), and every
+/// id present.
+fn fit_samples(
+    frame: &FrameInputs,
+    wanted: Option<&BTreeSet<u32>>,
+    opts: &ReconstructOptions,
+) -> (MaskReport, BTreeMap<u32, Samples>, BTreeSet<u32>) {
     let decoder = frame.normal_decoder();
     let min_len = opts.min_fit_normal_length;
     let views = frame.view_vectors();
@@ -319,7 +386,7 @@ pub fn reconstruct(
                     continue;
                 };
                 let key = id.to_bits();
-                let selected = wanted.as_ref().is_none_or(|w| w.contains(&key));
+                let selected = wanted.is_none_or(|w| w.contains(&key));
                 if !selected {
                     out.push((key, None));
                     continue;
@@ -369,7 +436,7 @@ pub fn reconstruct(
         }
         for (key, sample) in samples {
             present.insert(key);
-            if wanted.as_ref().is_some_and(|w| !w.contains(&key)) {
+            if wanted.is_some_and(|w| !w.contains(&key)) {
                 continue;
             }
             let s = objects.entry(key).or_default();
@@ -380,53 +447,7 @@ pub fn reconstruct(
             }
         }
     }
-
-    let mut report =
-        ReconstructReport { masks, beauty_balance: balanced.as_ref().map(|b| b.report.clone()), ..Default::default() };
-    let total = objects.len();
-    if total > opts.max_objects {
-        return Err(Error::invalid_parameter(
-            "max_objects",
-            format!(
-                "the frame has {total} ids to reconstruct, more than the limit of {} (select ids, or raise the limit)",
-                opts.max_objects
-            ),
-        ));
-    }
-    let mut envs = Vec::with_capacity(total);
-    // Objects go by batches of one per thread, each object's reconstruction in parallel
-    // itself: the serial stretches of one (its reflection map's faces are filled one per
-    // thread, and one face often carries most of the work) then overlap with another's
-    // work, where one object at a time left a core idle a quarter of the time. Each object's
-    // result does not depend on the others or on the thread count; the results are taken in
-    // id order, and `progress` is called for each, in order, once its batch is done.
-    let batch = objects_side_by_side();
-    let mut objects = objects.into_iter().peekable();
-    let mut done = 0;
-    while objects.peek().is_some() {
-        let group: Vec<(u32, Samples)> = objects.by_ref().take(batch).collect();
-        let outcomes: Vec<Result<Option<(ObjectEnvironment, ObjectReport)>>> =
-            group.into_par_iter().map(|(key, s)| reconstruct_object(frame, f32::from_bits(key), s, opts)).collect();
-        for outcome in outcomes {
-            // `None`: nothing to fit; the id is listed with the skipped ones below.
-            if let Some((env, object_report)) = outcome? {
-                report.objects.push(object_report);
-                envs.push(env);
-            }
-            done += 1;
-            progress(done, total);
-        }
-    }
-    let reconstructed: BTreeSet<u32> = envs.iter().map(|e| e.id.to_bits()).collect();
-    report.skipped_ids.extend(present.iter().filter(|k| !reconstructed.contains(k)).map(|&k| f32::from_bits(k)));
-    report.skipped_ids.sort_by(f32::total_cmp);
-    report.skipped_ids.dedup_by(|a, b| a.to_bits() == b.to_bits());
-    if let Some(w) = &wanted {
-        if matches!(opts.ids, IdSelection::List(_)) {
-            report.missing_ids = w.iter().filter(|k| !present.contains(k)).map(|&k| f32::from_bits(k)).collect();
-        }
-    }
-    Ok((Environments::new(envs), report))
+    (masks, objects, present)
 }
 
 /// How many objects [`reconstruct`] reconstructs side by side: one per thread of the pool.
