@@ -157,27 +157,8 @@ pub fn transport(
     let index_of = |id: f32| envs.index_of(id).filter(|&k| reshaded[k]);
     let (width, height) = (frame.width(), frame.height());
     let object_at = |x: usize, y: usize| -> Option<usize> { index_of(frame.id_at(x, y)?) };
-    // The box of the objects' pixels, grown by the search distance.
-    let rows: Vec<Option<(usize, usize)>> = (0..height)
-        .into_par_iter()
-        .map(|y| {
-            let mut span: Option<(usize, usize)> = None;
-            for x in 0..width {
-                if object_at(x, y).is_some() {
-                    span = Some(span.map_or((x, x), |(a, _)| (a, x)));
-                }
-            }
-            span
-        })
-        .collect();
-    let ys: Vec<usize> = (0..height).filter(|&y| rows[y].is_some()).collect();
-    let (&ya, &yb) = (ys.first()?, ys.last()?);
-    let xa = rows.iter().flatten().map(|s| s.0).min()?;
-    let xb = rows.iter().flatten().map(|s| s.1).max()?;
     let grow = options.max_distance.ceil() as usize + FILTER_RADIUS + 2;
-    let (x0, y0) = (xa.saturating_sub(grow), ya.saturating_sub(grow));
-    let (x1, y1) = ((xb + grow + 1).min(width), (yb + grow + 1).min(height));
-    let (w, h) = (x1 - x0, y1 - y0);
+    let (x0, y0, w, h) = window(width, height, grow, &object_at)?;
     let n = w * h;
 
     // The samples: the object and rendered direction of every whole-surface pixel.
@@ -255,8 +236,50 @@ pub fn transport(
         })
         .collect();
 
-    // Where T is read: at p and around q's footprint (the 3×3 neighbours of each pixel the
-    // bilinear lookup or the outlier test reads).
+    let needed = light_needed(&found, &grid, n);
+    let t = denoised_light(&samples, &light_at, &needed, &denoised, w, h, envs.len());
+
+    let changes = transported_changes(&found, &samples, &grid, &t);
+    let mut change = Change::new(n);
+    for (i, c) in &changes {
+        change.set(*i, *c);
+    }
+    Some(Transport { x0, y0, w, h, change, transported: changes.len() })
+}
+
+/// The box of the pixels `object_at` finds an object at, grown by `grow` and cut to the
+/// frame: `(x0, y0, w, h)`; `None` when no pixel has one.
+fn window(
+    width: usize,
+    height: usize,
+    grow: usize,
+    object_at: &(impl Fn(usize, usize) -> Option<usize> + Sync),
+) -> Option<(usize, usize, usize, usize)> {
+    let rows: Vec<Option<(usize, usize)>> = (0..height)
+        .into_par_iter()
+        .map(|y| {
+            let mut span: Option<(usize, usize)> = None;
+            for x in 0..width {
+                if object_at(x, y).is_some() {
+                    span = Some(span.map_or((x, x), |(a, _)| (a, x)));
+                }
+            }
+            span
+        })
+        .collect();
+    let ys: Vec<usize> = (0..height).filter(|&y| rows[y].is_some()).collect();
+    let (&ya, &yb) = (ys.first()?, ys.last()?);
+    let xa = rows.iter().flatten().map(|s| s.0).min()?;
+    let xb = rows.iter().flatten().map(|s| s.1).max()?;
+    let (x0, y0) = (xa.saturating_sub(grow), ya.saturating_sub(grow));
+    let (x1, y1) = ((xb + grow + 1).min(width), (yb + grow + 1).min(height));
+    Some((x0, y0, x1 - x0, y1 - y0))
+}
+
+/// Where the denoised light T is read: at each found pixel p and around its q's footprint
+/// (the 3×3 neighbours of each pixel the bilinear lookup or the outlier test reads).
+fn light_needed(found: &[(usize, f32, f32)], grid: &Grid, n: usize) -> Vec<bool> {
+    let (w, h) = (grid.w, grid.h);
     let needed: Vec<AtomicBool> = (0..n).map(|_| AtomicBool::new(false)).collect();
     found.par_iter().for_each(|&(i, qx, qy)| {
         let (px, py) = (i % w, i / w);
@@ -269,32 +292,36 @@ pub fn transport(
             }
         }
     });
-    let needed: Vec<bool> = needed.into_iter().map(AtomicBool::into_inner).collect();
-    let t = denoised_light(&samples, &light_at, &needed, &denoised, w, h, envs.len());
+    needed.into_iter().map(AtomicBool::into_inner).collect()
+}
 
-    let mut change = Change::new(n);
-    let changes: Vec<(usize, [f32; 3])> = found
+/// The change T(q) − T(p) of every found pixel whose p and q's four corners are no
+/// outliers and whose change is finite, in the order of `found`.
+fn transported_changes(
+    found: &[(usize, f32, f32)],
+    samples: &[Sample],
+    grid: &Grid,
+    t: &[[f32; 3]],
+) -> Vec<(usize, [f32; 3])> {
+    let (w, h) = (grid.w, grid.h);
+    found
         .par_iter()
         .filter_map(|&(i, qx, qy)| {
-            if outlier(&samples, &t, w, h, i) {
+            if outlier(samples, t, w, h, i) {
                 return None;
             }
             let (cx, cy) = grid.corner(qx, qy);
             for j in [cy * w + cx, cy * w + cx + 1, (cy + 1) * w + cx, (cy + 1) * w + cx + 1] {
-                if outlier(&samples, &t, w, h, j) {
+                if outlier(samples, t, w, h, j) {
                     return None;
                 }
             }
-            let tq = grid.bilinear(samples[i].object, &t, qx, qy)?;
+            let tq = grid.bilinear(samples[i].object, t, qx, qy)?;
             let tp = t[i];
             let change: [f32; 3] = std::array::from_fn(|c| tq[c] - tp[c]);
             change.iter().all(|v| v.is_finite()).then_some((i, change))
         })
-        .collect();
-    for (i, c) in &changes {
-        change.set(*i, *c);
-    }
-    Some(Transport { x0, y0, w, h, change, transported: changes.len() })
+        .collect()
 }
 
 /// What the denoiser reads of a pixel: the beauty (its guide), R0 and the specular colour.
