@@ -581,51 +581,7 @@ fn denoised_light(
     drop(light_needed);
     let guide = |j: usize| DVec3::new(light[j][0] as f64, light[j][1] as f64, light[j][2] as f64);
     let reflected = |j: usize| DVec3::new(light[j][3] as f64, light[j][4] as f64, light[j][5] as f64);
-    // ε per filtered object and channel, from the object's mean beauty; summed per row,
-    // then over the rows in order (the same sums whatever the thread count).
-    let row_sums: Vec<Vec<(u32, DVec3, usize)>> = (0..h)
-        .into_par_iter()
-        .map(|y| {
-            let mut sums: Vec<(u32, DVec3, usize)> = Vec::new();
-            for (x, sample) in samples[y * w..(y + 1) * w].iter().enumerate() {
-                let i = y * w + x;
-                if !filtered(i) {
-                    continue;
-                }
-                let g = light_at(i).guide.as_dvec3();
-                if !g.is_finite() {
-                    continue;
-                }
-                // Pixels of one object come in runs: the last entry first.
-                let entry = match sums.last() {
-                    Some(last) if last.0 == sample.object => sums.len() - 1,
-                    _ => match sums.iter().position(|s| s.0 == sample.object) {
-                        Some(k) => k,
-                        None => {
-                            sums.push((sample.object, DVec3::ZERO, 0));
-                            sums.len() - 1
-                        }
-                    },
-                };
-                sums[entry].1 += g;
-                sums[entry].2 += 1;
-            }
-            sums
-        })
-        .collect();
-    let mut sums = vec![(DVec3::ZERO, 0usize); objects];
-    for (object, sum, count) in row_sums.into_iter().flatten() {
-        let e = &mut sums[object as usize];
-        e.0 += sum;
-        e.1 += count;
-    }
-    let eps: Vec<DVec3> = sums
-        .iter()
-        .map(|(sum, n)| {
-            let mean = *sum / (*n).max(1) as f64;
-            FILTER_EPSILON * mean * mean + DVec3::splat(1e-12)
-        })
-        .collect();
+    let eps = filter_epsilons(samples, &filtered, light_at, w, h, objects);
     // The linear coefficients (a, b) of each needed window, P ≈ a·I + b.
     let mut coefficients = vec![[0f32; 6]; n];
     coefficients.par_chunks_mut(w).enumerate().for_each(|(y, row)| {
@@ -690,6 +646,61 @@ fn denoised_light(
         }
     });
     t
+}
+
+/// The guided filter's ε per object and channel, from the object's mean beauty over its
+/// filtered pixels; summed per row, then over the rows in order (the same sums whatever the
+/// thread count).
+fn filter_epsilons(
+    samples: &[Sample],
+    filtered: &(impl Fn(usize) -> bool + Sync),
+    light_at: &(impl Fn(usize) -> Light + Sync),
+    w: usize,
+    h: usize,
+    objects: usize,
+) -> Vec<DVec3> {
+    let row_sums: Vec<Vec<(u32, DVec3, usize)>> = (0..h)
+        .into_par_iter()
+        .map(|y| {
+            let mut sums: Vec<(u32, DVec3, usize)> = Vec::new();
+            for (x, sample) in samples[y * w..(y + 1) * w].iter().enumerate() {
+                let i = y * w + x;
+                if !filtered(i) {
+                    continue;
+                }
+                let g = light_at(i).guide.as_dvec3();
+                if !g.is_finite() {
+                    continue;
+                }
+                // Pixels of one object come in runs: the last entry first.
+                let entry = match sums.last() {
+                    Some(last) if last.0 == sample.object => sums.len() - 1,
+                    _ => match sums.iter().position(|s| s.0 == sample.object) {
+                        Some(k) => k,
+                        None => {
+                            sums.push((sample.object, DVec3::ZERO, 0));
+                            sums.len() - 1
+                        }
+                    },
+                };
+                sums[entry].1 += g;
+                sums[entry].2 += 1;
+            }
+            sums
+        })
+        .collect();
+    let mut sums = vec![(DVec3::ZERO, 0usize); objects];
+    for (object, sum, count) in row_sums.into_iter().flatten() {
+        let e = &mut sums[object as usize];
+        e.0 += sum;
+        e.1 += count;
+    }
+    sums.iter()
+        .map(|(sum, n)| {
+            let mean = *sum / (*n).max(1) as f64;
+            FILTER_EPSILON * mean * mean + DVec3::splat(1e-12)
+        })
+        .collect()
 }
 
 /// T = R0 / S of one pixel (NaN outside every object or where S is too dark to divide by).
