@@ -447,6 +447,12 @@ fn fit_samples(
             }
         }
     }
+    // The samples stay while every object is reconstructed: give back what the pushes'
+    // doubling reserved beyond them (up to as much again).
+    for s in objects.values_mut() {
+        s.normals.shrink_to_fit();
+        s.light.shrink_to_fit();
+    }
     (masks, objects, present)
 }
 
