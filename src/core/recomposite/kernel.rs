@@ -95,9 +95,39 @@ pub(super) struct RowContext<'a, 'f> {
     pub(super) transport: Option<&'a Transport>,
 }
 
-/// Per-id counters of one row: (object index, [reshaded, diffuse fallback, reflection
-/// fallback, reflection reshaded]).
-pub(super) type IdCounts = Vec<(usize, [usize; 4])>;
+/// What happened to the reshaded pixels of one object (a run of a chunk, a row, the frame).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub(super) struct IdShading {
+    pub(super) reshaded: usize,
+    /// Pixels whose diffuse term fell back towards D0 (confidence below 1).
+    pub(super) diffuse_fallback: usize,
+    /// Pixels whose reflection term fell back towards R0.
+    pub(super) reflection_fallback: usize,
+    pub(super) reflection_reshaded: usize,
+}
+
+impl IdShading {
+    /// The counters in declaration order (for per-id atomics).
+    pub(super) fn fields(self) -> [usize; 4] {
+        [self.reshaded, self.diffuse_fallback, self.reflection_fallback, self.reflection_reshaded]
+    }
+
+    pub(super) fn from_fields(
+        [reshaded, diffuse_fallback, reflection_fallback, reflection_reshaded]: [usize; 4],
+    ) -> Self {
+        IdShading { reshaded, diffuse_fallback, reflection_fallback, reflection_reshaded }
+    }
+
+    fn add(&mut self, o: IdShading) {
+        self.reshaded += o.reshaded;
+        self.diffuse_fallback += o.diffuse_fallback;
+        self.reflection_fallback += o.reflection_fallback;
+        self.reflection_reshaded += o.reflection_reshaded;
+    }
+}
+
+/// Per-id counters of one row: (object index, its counters), in runs of one object.
+pub(super) type IdCounts = Vec<(usize, IdShading)>;
 
 /// Pixels per chunk of a row. A chunk's reshaded pixels are collected first; their
 /// arithmetic then runs over structure-of-arrays lanes (which vectorizes), and their map
@@ -153,13 +183,9 @@ pub(super) fn env_of(envs: &Environments, cached: &mut Option<(u32, Option<usize
 
 /// Adds one reshaded pixel's counters to the row's per-id list.
 #[inline(always)]
-pub(super) fn count_id(local_ids: &mut IdCounts, object: usize, counts: [usize; 4]) {
+pub(super) fn count_id(local_ids: &mut IdCounts, object: usize, counts: IdShading) {
     match local_ids.last_mut() {
-        Some((k, c)) if *k == object => {
-            for (a, b) in c.iter_mut().zip(counts) {
-                *a += b;
-            }
-        }
+        Some((k, c)) if *k == object => c.add(counts),
         _ => local_ids.push((object, counts)),
     }
 }

@@ -286,14 +286,14 @@ impl Lanes {
         falloff: Falloff,
         occlusion: ReflectionOcclusion,
         drop_share: f32,
-    ) -> [usize; 4] {
+    ) -> IdShading {
         let k1 = k1.min(CHUNK);
         let k0 = k0.min(k1);
         let n = k1 - k0;
         let diffuse_fallback = self.c_d[k0..k1].iter().filter(|&&c| c < 1.0).count();
         if !self.has_map[k0] {
             self.blend_r[k0..k1].fill(false);
-            return [n, diffuse_fallback, 0, 0];
+            return IdShading { reshaded: n, diffuse_fallback, ..IdShading::default() };
         }
         let mut reflection_fallback = 0;
         for k in k0..k1 {
@@ -331,7 +331,7 @@ impl Lanes {
                 }
             }
         }
-        [n, diffuse_fallback, reflection_fallback, n]
+        IdShading { reshaded: n, diffuse_fallback, reflection_fallback, reflection_reshaded: n }
     }
 
     /// R~ = max(0, R0 + S·(T(q) − T(p))) in lanes `..np` whose pixel (of row `y`) has a

@@ -447,7 +447,7 @@ fn recomposite_reading_transport_from(
             c.fetch_add(v, Relaxed);
         }
         for (k, counts) in local_ids {
-            for (c, v) in per_id[k].iter().zip(counts) {
+            for (c, v) in per_id[k].iter().zip(counts.fields()) {
                 c.fetch_add(v, Relaxed);
             }
         }
@@ -458,7 +458,8 @@ fn recomposite_reading_transport_from(
         .iter()
         .zip(per_id)
         .map(|(o, c)| {
-            let [reshaded, diffuse_fallback, reflection_fallback, reflection_reshaded] = c.map(|c| c.into_inner());
+            let IdShading { reshaded, diffuse_fallback, reflection_fallback, reflection_reshaded } =
+                IdShading::from_fields(c.map(|c| c.into_inner()));
             IdFallback { id: o.id, reshaded, diffuse_fallback, reflection_fallback, reflection_reshaded }
         })
         .collect();
