@@ -1,35 +1,7 @@
 //! `shapecomp edit` end to end on the embedded sample: emboss the normal pass, then
 //! reshade it with `recomposite --modified` and check that pixels were reshaded.
 
-use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
-
-const DIR: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/data/sample");
-
-fn run(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_shapecomp")).args(args).output().expect("the binary runs")
-}
-
-fn text(b: &[u8]) -> String {
-    String::from_utf8_lossy(b).into_owned()
-}
-
-fn ok(args: &[&str]) -> String {
-    let o = run(args);
-    assert!(o.status.success(), "shapecomp {args:?} failed:\n{}\n{}", text(&o.stdout), text(&o.stderr));
-    text(&o.stdout)
-}
-
-fn tmp(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("shapecomp-cli-edit-{}-{name}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
-}
-
-fn s(p: &Path) -> &str {
-    p.to_str().unwrap()
-}
+use crate::sample_run::{ok, run, s, text, tmp, DIR};
 
 /// The number before " reshaded" in recomposite's report.
 fn reshaded(report: &str) -> usize {
@@ -40,7 +12,7 @@ fn reshaded(report: &str) -> usize {
 
 #[test]
 fn embossed_sample_normals_are_reshaded_by_recomposite() {
-    let d = tmp("emboss");
+    let d = tmp("edit-emboss");
     let passes = format!("{DIR}/passes.exr");
     let camera = format!("{DIR}/camera.json");
     let edited = d.join("embossed.exr");
@@ -66,7 +38,7 @@ fn embossed_sample_normals_are_reshaded_by_recomposite() {
 
 #[test]
 fn bump_and_smooth_write_normals_and_bad_parameters_fail() {
-    let d = tmp("tools");
+    let d = tmp("edit-tools");
     let passes = format!("{DIR}/passes.exr");
     let camera = format!("{DIR}/camera.json");
     for (tool, extra) in [("bump", ["--strength", "3"]), ("smooth", ["--radius", "2"])] {

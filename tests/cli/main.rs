@@ -4,3 +4,4 @@
 mod commands;
 mod edit;
 mod preview;
+mod sample_run;

@@ -2,35 +2,8 @@
 //! write their LitSpheres and reflection maps and check the PNGs (they exist, decode, have
 //! the stated size and show something).
 
+use crate::sample_run::{ok, run, s, text, tmp, DIR};
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
-
-const DIR: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/data/sample");
-
-fn run(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_shapecomp")).args(args).output().expect("the binary runs")
-}
-
-fn text(b: &[u8]) -> String {
-    String::from_utf8_lossy(b).into_owned()
-}
-
-fn ok(args: &[&str]) -> String {
-    let o = run(args);
-    assert!(o.status.success(), "shapecomp {args:?} failed:\n{}\n{}", text(&o.stdout), text(&o.stderr));
-    text(&o.stdout)
-}
-
-fn tmp(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("shapecomp-cli-preview-{}-{name}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
-}
-
-fn s(p: &Path) -> &str {
-    p.to_str().unwrap()
-}
 
 /// Decodes an 8-bit RGB PNG: `(width, height, bytes)`.
 fn decode(path: &Path) -> (u32, u32, Vec<u8>) {
@@ -61,7 +34,7 @@ fn reconstruct(dir: &Path) -> PathBuf {
 
 #[test]
 fn previews_of_the_sample_decode_with_their_sizes() {
-    let d = tmp("sample");
+    let d = tmp("preview-sample");
     let env = reconstruct(&d);
     let out = d.join("previews");
     let printed = ok(&["preview", s(&env), "-o", s(&out), "--size", "96", "--exposure", "-1"]);
@@ -95,7 +68,7 @@ fn previews_of_the_sample_decode_with_their_sizes() {
 
 #[test]
 fn ids_select_and_bad_arguments_are_reported() {
-    let d = tmp("ids");
+    let d = tmp("preview-ids");
     let env = reconstruct(&d);
     let out = d.join("one");
     ok(&["preview", s(&env), "-o", s(&out), "--ids", "3", "--size", "16"]);
