@@ -13,6 +13,15 @@ stage cargo fmt --all -- --check
 stage cargo clippy --release --all-targets -- -D warnings
 stage cargo test --release --all-targets
 stage cargo test --release --doc
-# The harness runs on the C library the test stage built (the same sources and profile).
-stage env SHAPECOMP_LIB="${CARGO_TARGET_DIR:-target}/release/libshapecomp.so" bash tools/harness.sh
+# The harness runs on the C library the test stage built, which `cargo test` leaves in
+# deps/ (the same sources and profile; `cargo build` would compile the crate once more,
+# resolving the dependencies' features without the dev-dependencies).
+target="${CARGO_TARGET_DIR:-target}"
+case "$target" in /*) ;; *) target="$(pwd)/$target" ;; esac
+lib="$target/release/deps/libshapecomp.so"
+if [ -f "$lib" ]; then
+  stage env SHAPECOMP_LIB="$lib" bash tools/harness.sh
+else
+  stage bash tools/harness.sh
+fi
 echo "[test.sh] all stages passed in $SECONDS s" >&2
