@@ -472,34 +472,7 @@ pub(super) fn row_kernel(
             let Batch { lanes, pending, np, any_reflection, runs, n_runs } = &mut batches[(c - 1) % 2];
             let runs = &runs[..*n_runs];
             let (lanes, np, any_reflection) = (&mut **lanes, *np, *any_reflection);
-            // Passes 3 and 4, one run of pixels of one object at a time: the normal-distance
-            // texels, the diffuse term in lanes, the reflection texels.
-            for &(k0, k1, o) in runs {
-                let t = &objects[o];
-                if let Some(nd) = t.normal_distance {
-                    for k in k0..k1 {
-                        nd_values[k] = nd.sample_footprint(lanes.normal_distance.get(k));
-                    }
-                }
-                let nd = t.normal_distance.map(|_| &**nd_values);
-                lanes.diffuse(k0, k1, t.diffuse, nd, conf.diffuse, params.diffuse_occlusion);
-                if let (Some(map), true) = (t.reflection, any_reflection) {
-                    for k in k0..k1 {
-                        let v = map.sample_footprint(lanes.reflection.get(k));
-                        for c in 0..4 {
-                            lanes.r_env[c][k] = v[c];
-                        }
-                    }
-                    if reads_rendered_direction {
-                        for k in k0..k1 {
-                            let v = map.sample_footprint(lanes.rendered_reflection.get(k));
-                            for c in 0..3 {
-                                lanes.r_env_rendered[c][k] = v[c];
-                            }
-                        }
-                    }
-                }
-            }
+            read_texels(lanes, runs, objects, nd_values, any_reflection, params, reads_rendered_direction);
             ahead.issue_quarter(&prefetch);
             // Pass 5: the reflection term and composition, in lanes where the composition
             // is linear.
@@ -557,4 +530,46 @@ pub(super) fn row_kernel(
         }
     }
     (local, local_ids)
+}
+
+/// Passes 3 and 4 of a located chunk, one run of pixels of one object at a time: the
+/// normal-distance texels, the diffuse term in lanes, the reflection texels (at the
+/// rendered direction too where the occlusion form reads it).
+#[allow(clippy::needless_range_loop)]
+#[inline(always)]
+fn read_texels(
+    lanes: &mut Lanes,
+    runs: &[(usize, usize, usize)],
+    objects: &[ObjectTables],
+    nd_values: &mut [f32; CHUNK],
+    any_reflection: bool,
+    params: &RecompositeParams,
+    reads_rendered_direction: bool,
+) {
+    for &(k0, k1, o) in runs {
+        let t = &objects[o];
+        if let Some(nd) = t.normal_distance {
+            for k in k0..k1 {
+                nd_values[k] = nd.sample_footprint(lanes.normal_distance.get(k));
+            }
+        }
+        let nd = t.normal_distance.map(|_| &*nd_values);
+        lanes.diffuse(k0, k1, t.diffuse, nd, params.confidence.diffuse, params.diffuse_occlusion);
+        if let (Some(map), true) = (t.reflection, any_reflection) {
+            for k in k0..k1 {
+                let v = map.sample_footprint(lanes.reflection.get(k));
+                for c in 0..4 {
+                    lanes.r_env[c][k] = v[c];
+                }
+            }
+            if reads_rendered_direction {
+                for k in k0..k1 {
+                    let v = map.sample_footprint(lanes.rendered_reflection.get(k));
+                    for c in 0..3 {
+                        lanes.r_env_rendered[c][k] = v[c];
+                    }
+                }
+            }
+        }
+    }
 }
