@@ -206,14 +206,11 @@ pub fn encode(envs: &Environments, file: &str) -> Result<Vec<u8>> {
         ));
     }
     let n = num_coeffs(order);
-    let widest_map = objects
-        .iter()
-        .flat_map(|o| [o.normal_distance.as_ref().map(|m| m.size()), o.reflection.as_ref().map(|r| r.size())])
-        .flatten()
-        .max();
-    let width = widest_map.map_or(n, |s| n.max(2 * s));
+    let map_width = objects.iter().map(|o| MapSizes::of(o).map_width()).max().unwrap_or(0);
+    let width = n.max(map_width);
     let height = objects.iter().map(|o| MapSizes::of(o).rows()).sum::<usize>().max(1);
-    let with_alpha = widest_map.is_some();
+    // A is written only by maps.
+    let with_alpha = map_width > 0;
     let mut planes: [Vec<f32>; 4] =
         std::array::from_fn(|c| vec![0.0f32; if c < 3 || with_alpha { width * height } else { 0 }]);
     let mut block_list = Vec::with_capacity(objects.len());

@@ -119,10 +119,8 @@ impl IdShading {
     }
 
     fn add(&mut self, o: IdShading) {
-        self.reshaded += o.reshaded;
-        self.diffuse_fallback += o.diffuse_fallback;
-        self.reflection_fallback += o.reflection_fallback;
-        self.reflection_reshaded += o.reflection_reshaded;
+        let (a, b) = (self.fields(), o.fields());
+        *self = IdShading::from_fields(std::array::from_fn(|i| a[i] + b[i]));
     }
 }
 
