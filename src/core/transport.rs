@@ -410,9 +410,13 @@ impl Grid<'_> {
     /// Newton's method on r(q) = `target` from pixel (px, py) of `object`; the point found,
     /// if it is within [`TOLERANCE`] of the target and `max_distance` of the start.
     ///
-    /// The iterations stop once r(q) is within half the tolerance of the target, and the
-    /// search gives up at once when its first step, uncapped, would leave the reach by
-    /// more than a capped step can return.
+    /// The iterations stop once r(q) is within half the tolerance of the target. The search
+    /// gives up as soon as the steps left, each at most [`MAX_STEP`], could no longer bring q
+    /// within reach (which changes no result), and at once when its first step, uncapped,
+    /// would leave the reach by more than one capped step: a first step that long almost
+    /// never ends within reach (on the ground-truth scenes, 1–3 % of the transported pixels
+    /// of the concave objects and none elsewhere; FLIP moves by at most 0.001), and such
+    /// searches were most of the transport's time where a strong edit tilts every pixel.
     fn find(&self, object: u32, px: usize, py: usize, target: Vec3, max_distance: f32) -> Option<(f32, f32)> {
         let (px, py) = (px as f32, py as f32);
         let (mut qx, mut qy) = (px, py);
@@ -440,7 +444,7 @@ impl Grid<'_> {
             }
             let (mut dx, mut dy) = ((c * gx - b * gy) / det, (a * gy - b * gx) / det);
             let step = (dx * dx + dy * dy).sqrt();
-            if iteration == 0 && step > max_distance + MAX_STEP * (ITERATIONS - 1) as f32 {
+            if iteration == 0 && step > max_distance + MAX_STEP {
                 return None;
             }
             if step > MAX_STEP {
@@ -448,6 +452,11 @@ impl Grid<'_> {
             }
             qx = (qx + dx).clamp(0.0, wmax);
             qy = (qy + dy).clamp(0.0, hmax);
+            // The steps left, each at most MAX_STEP, cannot bring q back within reach.
+            let left = (ITERATIONS - 1 - iteration) as f32;
+            if (qx - px).hypot(qy - py) > max_distance + MAX_STEP * left {
+                return None;
+            }
         }
         let r = self.direction(object, qx, qy)?.normalize_or_zero();
         let close = r.dot(target).clamp(-1.0, 1.0).acos() < TOLERANCE;
