@@ -31,8 +31,6 @@ fn reference(
     let options =
         TransportOptions { max_distance: params.transport_distance, min_normal_length: params.min_normal_length };
     let transported = transport(frame, modified, envs, &options, &decoder, &views);
-    let conf = params.confidence;
-    let cos_epsilon = params.epsilon.min(std::f32::consts::PI).cos();
     let (oc, bc) = (out.channels, frame.beauty.channels());
     for y in 0..frame.height() {
         let beauty = Channels::of(&frame.beauty, y);
@@ -74,59 +72,15 @@ fn reference(
                 match decoder.decode(m_raw) {
                     Ok((m, _)) => {
                         local.reshaded += 1;
-                        let c_d = env.normal_distance.as_ref().map_or(1.0, |nd| conf.diffuse.at(nd.sample(m)));
-                        if c_d > 0.0 {
-                            let rho = diffuse.color(x);
-                            let (weight, scale) = match params.diffuse_occlusion {
-                                DiffuseOcclusion::AmbientOcclusion => (c_d * ao.at(x), rho),
-                                DiffuseOcclusion::FitVisibility => {
-                                    let lit = env.diffuse.eval(n);
-                                    let v = |c: usize| visible_colour(d0[c], rho[c], lit[c]);
-                                    (c_d, Vec3::new(v(0), v(1), v(2)))
-                                }
-                            };
-                            let delta = env.diffuse.eval_difference(m, n) * scale;
-                            d_tilde = d0 + weight * ((d0 + delta).max(Vec3::ZERO) - d0);
-                        }
+                        d_tilde = reference_diffuse(env, params, n, m, d0, diffuse.color(x), ao.at(x));
                         if let (Some(renv), Some(rrow)) = (&env.reflection, &reflection) {
-                            let v = views.at(x, y);
-                            let (r, r_new) = (reflect_view(n, v), reflect_view(m, v));
-                            let nu = misalignment(r, r_new, params.epsilon, cos_epsilon);
-                            let (r_env, dist) = renv.sample_with_distance(r_new);
-                            let c_r = conf.reflection.at(dist);
-                            let r0 = rrow.total(x);
-                            let (blend, r_tilde) = match params.reflection_occlusion {
-                                ReflectionOcclusion::Blend => {
-                                    let blend = nu * c_r * refl_occ.at(x);
-                                    (blend, r0 + blend * (rrow.color(x) * r_env - r0))
-                                }
-                                ReflectionOcclusion::Ignore => {
-                                    let blend = nu * c_r;
-                                    (blend, r0 + blend * (rrow.color(x) * r_env - r0))
-                                }
-                                ReflectionOcclusion::Residual
-                                | ReflectionOcclusion::ResidualFit
-                                | ReflectionOcclusion::ResidualVisible => {
-                                    let blend = c_r;
-                                    let rendered = renv.sample_with_distance(r).0;
-                                    let looked_up = rrow.color(x) * rendered;
-                                    let visible = match params.reflection_occlusion {
-                                        ReflectionOcclusion::ResidualVisible => Vec3::splat(refl_occ.at(x)),
-                                        ReflectionOcclusion::ResidualFit => Vec3::new(
-                                            reflection_fit_visibility(r0.x, looked_up.x),
-                                            reflection_fit_visibility(r0.y, looked_up.y),
-                                            reflection_fit_visibility(r0.z, looked_up.z),
-                                        ),
-                                        _ => Vec3::ONE,
-                                    };
-                                    let change = visible * (rrow.color(x) * (r_env - rendered));
-                                    let dropped = (1.0 - params.residual_share) * (r0 - looked_up);
-                                    (blend, (r0 + blend * (change - dropped)).max(Vec3::ZERO))
-                                }
+                            let rendered = Rendered {
+                                r0: rrow.total(x),
+                                colour: rrow.color(x),
+                                occlusion: refl_occ.at(x),
+                                view: views.at(x, y),
                             };
-                            if blend > 0.0 {
-                                r_pair = Some((r0, r_tilde));
-                            }
+                            r_pair = reference_reflection(renv, params, n, m, &rendered);
                         }
                         let change = transported.as_ref().and_then(|t| t.at(x, y));
                         if let (Some(change), Some(rrow)) = (change, &reflection) {
@@ -162,6 +116,85 @@ fn reference(
         }
     }
     local
+}
+
+/// D~ of [`reference`] at an edited pixel of rendered normal `n` and edited normal `m`.
+fn reference_diffuse(
+    env: &ObjectEnvironment,
+    params: &RecompositeParams,
+    n: Vec3,
+    m: Vec3,
+    d0: Vec3,
+    rho: Vec3,
+    ao: f32,
+) -> Vec3 {
+    let c_d = env.normal_distance.as_ref().map_or(1.0, |nd| params.confidence.diffuse.at(nd.sample(m)));
+    if c_d <= 0.0 {
+        return d0;
+    }
+    let (weight, scale) = match params.diffuse_occlusion {
+        DiffuseOcclusion::AmbientOcclusion => (c_d * ao, rho),
+        DiffuseOcclusion::FitVisibility => {
+            let lit = env.diffuse.eval(n);
+            let v = |c: usize| visible_colour(d0[c], rho[c], lit[c]);
+            (c_d, Vec3::new(v(0), v(1), v(2)))
+        }
+    };
+    let delta = env.diffuse.eval_difference(m, n) * scale;
+    d0 + weight * ((d0 + delta).max(Vec3::ZERO) - d0)
+}
+
+/// What [`reference_reflection`] reads of the rendered pixel.
+struct Rendered {
+    r0: Vec3,
+    colour: Vec3,
+    occlusion: f32,
+    view: Vec3,
+}
+
+/// (R0, R~) of [`reference`] from the map at an edited pixel, or `None` where the map's
+/// weight is zero (R~ = R0).
+fn reference_reflection(
+    renv: &ReflectionEnvironment,
+    params: &RecompositeParams,
+    n: Vec3,
+    m: Vec3,
+    px: &Rendered,
+) -> Option<(Vec3, Vec3)> {
+    let cos_epsilon = params.epsilon.min(std::f32::consts::PI).cos();
+    let (r, r_new) = (reflect_view(n, px.view), reflect_view(m, px.view));
+    let nu = misalignment(r, r_new, params.epsilon, cos_epsilon);
+    let (r_env, dist) = renv.sample_with_distance(r_new);
+    let c_r = params.confidence.reflection.at(dist);
+    let r0 = px.r0;
+    let (blend, r_tilde) = match params.reflection_occlusion {
+        ReflectionOcclusion::Blend => {
+            let blend = nu * c_r * px.occlusion;
+            (blend, r0 + blend * (px.colour * r_env - r0))
+        }
+        ReflectionOcclusion::Ignore => {
+            let blend = nu * c_r;
+            (blend, r0 + blend * (px.colour * r_env - r0))
+        }
+        ReflectionOcclusion::Residual | ReflectionOcclusion::ResidualFit | ReflectionOcclusion::ResidualVisible => {
+            let blend = c_r;
+            let rendered = renv.sample_with_distance(r).0;
+            let looked_up = px.colour * rendered;
+            let visible = match params.reflection_occlusion {
+                ReflectionOcclusion::ResidualVisible => Vec3::splat(px.occlusion),
+                ReflectionOcclusion::ResidualFit => Vec3::new(
+                    reflection_fit_visibility(r0.x, looked_up.x),
+                    reflection_fit_visibility(r0.y, looked_up.y),
+                    reflection_fit_visibility(r0.z, looked_up.z),
+                ),
+                _ => Vec3::ONE,
+            };
+            let change = visible * (px.colour * (r_env - rendered));
+            let dropped = (1.0 - params.residual_share) * (r0 - looked_up);
+            (blend, (r0 + blend * (change - dropped)).max(Vec3::ZERO))
+        }
+    };
+    (blend > 0.0).then_some((r0, r_tilde))
 }
 
 fn reflection_env(rng: &mut Rng, size: usize) -> ReflectionEnvironment {

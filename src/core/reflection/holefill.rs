@@ -342,6 +342,30 @@ impl HoleFiller {
         known: &[bool],
         opts: &HoleFillOptions,
     ) -> Result<HoleFillReport> {
+        self.check_inputs(map, known, opts)?;
+        let (known0, scale, unknowns) = self.known_mask(map, known)?;
+        let (g, s) = (self.levels[0].geometry, self.levels[0].geometry.size());
+        // The finest iterate lives in the map's own storage: known values stay, every other
+        // texel starts at zero.
+        map.texels_mut()
+            .par_chunks_mut(s)
+            .zip(known0.par_chunks(s))
+            .with_min_len(PARALLEL_TEXELS / s + 1)
+            .for_each(|(row, kr)| row.iter_mut().zip(kr).filter(|(_, &k)| !k).for_each(|(v, _)| *v = T::default()));
+        let mut report = HoleFillReport { unknowns, iterations: 0, change: 0.0, residual: 0.0, converged: true };
+        if scale == 0.0 || unknowns == 0 {
+            map.update_ghosts_with(&self.ghosts);
+            return Ok(report);
+        }
+        let x = self.solve(take_texels(map), known0, scale, opts, &mut report);
+        *map = SphereMap::from_texels(g, x)?;
+        map.update_ghosts_with(&self.ghosts);
+        Ok(report)
+    }
+
+    /// The errors [`Self::fill`] reports before any work: a map or mask of another size, a
+    /// negative tolerance.
+    fn check_inputs<T: FillValue>(&self, map: &SphereMap<T>, known: &[bool], opts: &HoleFillOptions) -> Result<()> {
         let g = self.levels[0].geometry;
         if map.geometry() != &g {
             return Err(Error::invalid_parameter(
@@ -358,6 +382,14 @@ impl HoleFiller {
         if opts.tolerance.is_nan() || opts.tolerance < 0.0 {
             return Err(Error::invalid_parameter("tolerance", "must be a non-negative number"));
         }
+        Ok(())
+    }
+
+    /// The known texels the solve keeps (`known` on owned texels), the largest known
+    /// component (the scale of the stopping test) and the unknown owned texels; an error
+    /// names a known texel that is not finite, or says that none is known.
+    fn known_mask<T: FillValue>(&self, map: &SphereMap<T>, known: &[bool]) -> Result<(Vec<bool>, f32, usize)> {
+        let g = self.levels[0].geometry;
         let fine = &self.levels[0];
         let s = g.size();
         let texels = map.texels();
@@ -396,20 +428,24 @@ impl HoleFiller {
         if !known0.par_iter().any(|&k| k) {
             return Err(Error::invalid_parameter("known", "no known texel: nothing to interpolate"));
         }
-        // The finest iterate lives in the map's own storage: known values stay, every other
-        // texel starts at zero.
-        map.texels_mut()
-            .par_chunks_mut(s)
-            .zip(known0.par_chunks(s))
-            .with_min_len(PARALLEL_TEXELS / s + 1)
-            .for_each(|(row, kr)| row.iter_mut().zip(kr).filter(|(_, &k)| !k).for_each(|(v, _)| *v = T::default()));
-        let mut report = HoleFillReport { unknowns, iterations: 0, change: 0.0, residual: 0.0, converged: true };
-        if scale == 0.0 || unknowns == 0 {
-            map.update_ghosts_with(&self.ghosts);
-            return Ok(report);
-        }
-        let x0 = take_texels(map);
+        Ok((known0, scale, unknowns))
+    }
 
+    /// The multigrid solve from the finest iterate `x0` (known values in place, zero
+    /// elsewhere): the pyramid, a full-multigrid start, then V-cycles until the change falls
+    /// to the tolerance. Returns the finest iterate; `report` gets the iterations, the last
+    /// change and the residual.
+    fn solve<T: FillValue>(
+        &self,
+        x0: Vec<T>,
+        known0: Vec<bool>,
+        scale: f32,
+        opts: &HoleFillOptions,
+        report: &mut HoleFillReport,
+    ) -> Vec<T> {
+        let fine = &self.levels[0];
+        let g = fine.geometry;
+        let s = g.size();
         // Pull the known set and values down the pyramid. Buffers start as zero pages (see
         // `zeroed`): the solver writes only the rows' unknown spans of most of them.
         let active = unknown_spans(fine, &known0);
@@ -455,10 +491,7 @@ impl HoleFiller {
         let s0 = &mut states[0];
         fine.ring.refresh(&mut s0.x);
         report.residual = residual(fine, &s0.x, &s0.f, &s0.known, &s0.active, &mut s0.r) / scale;
-        let x = std::mem::take(&mut s0.x);
-        *map = SphereMap::from_texels(g, x)?;
-        map.update_ghosts_with(&self.ghosts);
-        Ok(report)
+        std::mem::take(&mut s0.x)
     }
 
     /// Known mask and values of level `l` from level `l − 1` ("any child known", weighted

@@ -81,10 +81,63 @@ pub(super) fn reference_reconstruction(
     opts.validate()?;
     let refs = polygons(px, opts);
     let g = geometry;
-    let tiles_per_side = g.size().div_ceil(TILE);
-    let tiles_per_face = tiles_per_side * tiles_per_side;
-    let cos_max = opts.max_polygon_angle.cos();
-    // Bin polygons into tiles: (tile, polygon) pairs in polygon order.
+    let tiles = Tiles::of(&g);
+    let (per_tile, counts) = bin_polygons(px, &refs, &g, &tiles, opts.max_polygon_angle.cos());
+    let mut report = px.report;
+    (report.quads, report.triangles, report.oversized_polygons) = counts;
+
+    // Fill tiles in parallel; each returns its texels' (index, value, position).
+    let filled: Vec<Texels> = per_tile
+        .par_iter()
+        .enumerate()
+        .map(|(tile, list)| fill_tile(px, &refs, opts, &g, &tiles, tile, list))
+        .collect();
+
+    let mut values = SphereMap::<Vec3>::new(g);
+    let mut positions = SphereMap::<Vec2>::new(g);
+    let mut known = vec![false; g.len()];
+    for tile in filled {
+        for (idx, v, p) in tile {
+            values.texels_mut()[idx] = v;
+            positions.texels_mut()[idx] = p;
+            known[idx] = true;
+            report.known_texels += 1;
+        }
+    }
+    report.owned_texels = (0..g.len())
+        .filter(|&k| {
+            let (_, i, j) = g.texel(k);
+            g.is_owned(i, j)
+        })
+        .count();
+    Ok(PartialMap { values, positions, known, report })
+}
+
+/// The tiles of [`TILE`]² texels the reference bins polygons into, both faces.
+struct Tiles {
+    per_side: usize,
+    per_face: usize,
+}
+
+impl Tiles {
+    fn of(g: &MapGeometry) -> Tiles {
+        let per_side = g.size().div_ceil(TILE);
+        Tiles { per_side, per_face: per_side * per_side }
+    }
+}
+
+/// A tile's filled texels: (index, value, position).
+type Texels = Vec<(usize, Vec3, Vec2)>;
+
+/// The polygons (indices into `refs`, in polygon order) whose texel bounds meet each tile,
+/// and the (quad, triangle, oversized) counts.
+fn bin_polygons(
+    px: &ObjectPixels,
+    refs: &[PolygonRef],
+    g: &MapGeometry,
+    tiles: &Tiles,
+    cos_max: f32,
+) -> (Vec<Vec<u32>>, (usize, usize, usize)) {
     /// (tile, polygon) pairs of a chunk of polygons, and its quad, triangle and oversized
     /// counts.
     type Binned = (Vec<(u32, u32)>, usize, usize, usize);
@@ -107,10 +160,10 @@ pub(super) fn reference_reconstruction(
                     tris += 1;
                 }
                 for face in Face::BOTH {
-                    if let Some((i0, j0, i1, j1)) = texel_bounds(&pts[..count], &g, face) {
+                    if let Some((i0, j0, i1, j1)) = texel_bounds(&pts[..count], g, face) {
                         for tj in j0 / TILE..=j1 / TILE {
                             for ti in i0 / TILE..=i1 / TILE {
-                                let tile = face as usize * tiles_per_face + tj * tiles_per_side + ti;
+                                let tile = face as usize * tiles.per_face + tj * tiles.per_side + ti;
                                 pairs.push((tile as u32, index));
                             }
                         }
@@ -120,86 +173,72 @@ pub(super) fn reference_reconstruction(
             (pairs, quads, tris, oversized)
         })
         .collect();
-    let mut report = px.report;
-    let mut per_tile: Vec<Vec<u32>> = vec![Vec::new(); 2 * tiles_per_face];
+    let mut counts = (0, 0, 0);
+    let mut per_tile: Vec<Vec<u32>> = vec![Vec::new(); 2 * tiles.per_face];
     for (pairs, q, t, o) in binned {
-        report.quads += q;
-        report.triangles += t;
-        report.oversized_polygons += o;
+        counts.0 += q;
+        counts.1 += t;
+        counts.2 += o;
         for (tile, index) in pairs {
             per_tile[tile as usize].push(index);
         }
     }
+    (per_tile, counts)
+}
 
-    // Fill tiles in parallel; each returns its texels' (index, value, position).
-    type Texels = Vec<(usize, Vec3, Vec2)>;
-    let filled: Vec<Texels> = per_tile
-        .par_iter()
-        .enumerate()
-        .map(|(tile, list)| {
-            if list.is_empty() {
-                return Vec::new();
-            }
-            let face = if tile < tiles_per_face { Face::Front } else { Face::Back };
-            let t = tile % tiles_per_face;
-            let (ti, tj) = (t % tiles_per_side, t / tiles_per_side);
-            let (ti0, tj0) = (ti * TILE, tj * TILE);
-            let (ti1, tj1) = ((ti0 + TILE).min(g.size()), (tj0 + TILE).min(g.size()));
-            let tw = ti1 - ti0;
-            // Per texel of the tile: Σw, Σw·R, Σw·x.
-            let mut acc = vec![(0.0f64, DVec3::ZERO, DVec2::ZERO); tw * (tj1 - tj0)];
-            for &index in list {
-                let Some(poly) = Polygon::new(px, refs[index as usize], opts) else { continue };
-                let Some((i0, j0, i1, j1)) = poly.texel_bounds(&g, face) else { continue };
-                for j in j0.max(tj0)..=j1.min(tj1 - 1) {
-                    for i in i0.max(ti0)..=i1.min(ti1 - 1) {
-                        if !g.is_owned(i, j) {
-                            continue;
-                        }
-                        let Some(p) = texel_rectified(&g, face, i, j) else { continue };
-                        let Some(lambda) = poly.coordinates(p) else { continue };
-                        let mut value = DVec3::ZERO;
-                        let mut pos = DVec2::ZERO;
-                        for (&c, &l) in poly.corners[..poly.count].iter().zip(&lambda) {
-                            value += px.value[c].as_dvec3() * l;
-                            let (cx, cy) = (c % px.width + px.x0, c / px.width + px.y0);
-                            pos += DVec2::new(cx as f64 + 0.5, cy as f64 + 0.5) * l;
-                        }
-                        let a = &mut acc[(j - tj0) * tw + (i - ti0)];
-                        let weight = poly.weight(opts.eta);
-                        a.0 += weight;
-                        a.1 += value * weight;
-                        a.2 += pos * weight;
-                    }
+/// The owned texels of tile `tile` that its polygons `list` cover, each the weighted mean of
+/// the polygons' interpolated values and pixel positions.
+fn fill_tile(
+    px: &ObjectPixels,
+    refs: &[PolygonRef],
+    opts: &PartialOptions,
+    g: &MapGeometry,
+    tiles: &Tiles,
+    tile: usize,
+    list: &[u32],
+) -> Texels {
+    if list.is_empty() {
+        return Vec::new();
+    }
+    let face = if tile < tiles.per_face { Face::Front } else { Face::Back };
+    let t = tile % tiles.per_face;
+    let (ti, tj) = (t % tiles.per_side, t / tiles.per_side);
+    let (ti0, tj0) = (ti * TILE, tj * TILE);
+    let (ti1, tj1) = ((ti0 + TILE).min(g.size()), (tj0 + TILE).min(g.size()));
+    let tw = ti1 - ti0;
+    // Per texel of the tile: Σw, Σw·R, Σw·x.
+    let mut acc = vec![(0.0f64, DVec3::ZERO, DVec2::ZERO); tw * (tj1 - tj0)];
+    for &index in list {
+        let Some(poly) = Polygon::new(px, refs[index as usize], opts) else { continue };
+        let Some((i0, j0, i1, j1)) = poly.texel_bounds(g, face) else { continue };
+        for j in j0.max(tj0)..=j1.min(tj1 - 1) {
+            for i in i0.max(ti0)..=i1.min(ti1 - 1) {
+                if !g.is_owned(i, j) {
+                    continue;
                 }
-            }
-            let mut out = Vec::new();
-            for (k, a) in acc.iter().enumerate() {
-                if a.0 > 0.0 {
-                    let (i, j) = (ti0 + k % tw, tj0 + k / tw);
-                    out.push((g.index(face, i, j), (a.1 / a.0).as_vec3(), (a.2 / a.0).as_vec2()));
+                let Some(p) = texel_rectified(g, face, i, j) else { continue };
+                let Some(lambda) = poly.coordinates(p) else { continue };
+                let mut value = DVec3::ZERO;
+                let mut pos = DVec2::ZERO;
+                for (&c, &l) in poly.corners[..poly.count].iter().zip(&lambda) {
+                    value += px.value[c].as_dvec3() * l;
+                    let (cx, cy) = (c % px.width + px.x0, c / px.width + px.y0);
+                    pos += DVec2::new(cx as f64 + 0.5, cy as f64 + 0.5) * l;
                 }
+                let a = &mut acc[(j - tj0) * tw + (i - ti0)];
+                let weight = poly.weight(opts.eta);
+                a.0 += weight;
+                a.1 += value * weight;
+                a.2 += pos * weight;
             }
-            out
-        })
-        .collect();
-
-    let mut values = SphereMap::<Vec3>::new(g);
-    let mut positions = SphereMap::<Vec2>::new(g);
-    let mut known = vec![false; g.len()];
-    for tile in filled {
-        for (idx, v, p) in tile {
-            values.texels_mut()[idx] = v;
-            positions.texels_mut()[idx] = p;
-            known[idx] = true;
-            report.known_texels += 1;
         }
     }
-    report.owned_texels = (0..g.len())
-        .filter(|&k| {
-            let (_, i, j) = g.texel(k);
-            g.is_owned(i, j)
-        })
-        .count();
-    Ok(PartialMap { values, positions, known, report })
+    let mut out = Vec::new();
+    for (k, a) in acc.iter().enumerate() {
+        if a.0 > 0.0 {
+            let (i, j) = (ti0 + k % tw, tj0 + k / tw);
+            out.push((g.index(face, i, j), (a.1 / a.0).as_vec3(), (a.2 / a.0).as_vec2()));
+        }
+    }
+    out
 }
