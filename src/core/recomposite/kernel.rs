@@ -267,18 +267,7 @@ pub(super) fn row_kernel(
     out_row: &mut [f32],
     oc: usize,
 ) -> (RowCounts, IdCounts) {
-    let RowContext {
-        frame,
-        modified,
-        envs,
-        objects,
-        params,
-        decoder,
-        views,
-        reshades_reflection,
-        alpha_apart,
-        transport,
-    } = *ctx;
+    let RowContext { frame, modified, envs, objects, params, reshades_reflection, alpha_apart, transport, .. } = *ctx;
     let mut local = RowCounts::default();
     let mut local_ids: IdCounts = Vec::new();
     let row = RowInputs {
@@ -296,15 +285,10 @@ pub(super) fn row_kernel(
         ),
         alpha: WeightRow::of_channel(&frame.alpha, y, frame.alpha_channel),
     };
-    let RowInputs { beauty, normal, modified, ids, diffuse, reflection, ao, refl_occ, alpha } = &row;
     let bc = frame.beauty.channels();
-    let conf = params.confidence;
     let cos_epsilon = params.epsilon.min(std::f32::consts::PI).cos();
     let width = frame.width();
-    let rotation = decoder.rotation();
-    let r0_at = |x: usize| reflection.as_ref().map_or(Vec3::ZERO, |r| r.total(x));
-    // Whether R0 enters a pixel's result when its reflection is not reshaded.
-    let needs_r0 = params.k_reflection != 1.0 || matches!(params.composition, Composition::Gamma(_));
+    let needs_r0 = needs_r0(params);
     // Whether R0 and S are read at every reshaded pixel (the transport reads them).
     let reads_r0 = needs_r0 || transport.is_some();
     // Whether R(r), at the rendered direction, is looked up too.
@@ -325,209 +309,262 @@ pub(super) fn row_kernel(
             let (x0, x1) = (c * CHUNK, ((c + 1) * CHUNK).min(width));
             // The beauty goes out first, a chunk at a time so that its lines are still in
             // cache when the chunk's recomposited pixels overwrite it.
-            copy_beauty(beauty, bc, x0, x1, out_row, oc);
+            copy_beauty(&row.beauty, bc, x0, x1, out_row, oc);
             let read = (reflection_read, alpha_apart);
             ahead = StreamPrefetch::of(&row, read, (out_row, oc), x0 + STREAM_AHEAD, CHUNK);
             ahead.issue_quarter(&prefetch);
             let batch = &mut batches[c % 2];
             // Pass 1, inside an edited object: every pixel of the chunk is reshaded.
-            let uniform = ids.uniform(x0, x1 - x0).and_then(|id| env_of(envs, &mut cached, id));
+            let uniform = row.ids.uniform(x0, x1 - x0).and_then(|id| env_of(envs, &mut cached, id));
             let filled = uniform.is_some_and(|object| {
                 batch.fill_uniform(&row, x0, x1 - x0, object, &objects[object], params.min_normal_length, reads_r0)
             });
-            let Batch { lanes, pending, np, any_reflection, runs, n_runs } = batch;
-            let lanes = &mut **lanes;
             if filled {
-                local.recomposited += *np;
-                local.reshaded += *np;
+                local.recomposited += batch.np;
+                local.reshaded += batch.np;
             } else {
-                *np = 0;
-                *any_reflection = false;
-            }
-            // Pass 1 otherwise: classify; finish every recomposited pixel that is not reshaded.
-            if !filled {
-                for x in x0..x1 {
-                    let Some(id) = ids.at(x) else { continue };
-                    let env_index = env_of(envs, &mut cached, id);
-                    let (n_raw, m_raw) = (normal.xyz(x), modified.xyz(x));
-                    let edited = n_raw != m_raw;
-                    let Some(env_index) = env_index else {
-                        if edited && decoder.length_squared(n_raw).is_ok() {
-                            local.edited_without_environment += 1;
-                        }
-                        continue;
-                    };
-                    let Ok(n_len2) = decoder.length_squared(n_raw) else { continue };
-                    let d0 = diffuse.total(x);
-                    if !d0.is_finite() {
-                        local.masked += 1;
-                        continue;
-                    }
-                    local.recomposited += 1;
-                    if edited {
-                        let n_len = n_len2.sqrt();
-                        if n_len < params.min_normal_length {
-                            local.edge_pixels_kept += 1;
-                        } else if let Ok(m_len2) = decoder.length_squared(m_raw) {
-                            local.reshaded += 1;
-                            let k = *np;
-                            pending[k] = Pending { x, object: env_index };
-                            let rho = diffuse.color(x);
-                            for c in 0..3 {
-                                (lanes.d0[c][k], lanes.rho[c][k]) = (d0[c], rho[c]);
-                            }
-                            lanes.ao[k] = ao.at(x);
-                            for c in 0..3 {
-                                (lanes.n[c][k], lanes.m[c][k]) = (n_raw[c], m_raw[c]);
-                            }
-                            (lanes.n_len[k], lanes.m_len2[k], lanes.px[k]) = (n_len, m_len2, x as f32);
-                            let t = &objects[env_index];
-                            for (lane, &i) in lanes.beauty.iter_mut().zip(beauty.xyz(x)) {
-                                lane[k] = i;
-                            }
-                            lanes.alpha[k] = alpha.at(x);
-                            // The reflection passes are read only where the result needs them.
-                            let has_map = t.reflection.is_some() && reflection.is_some();
-                            lanes.has_map[k] = has_map;
-                            match &reflection {
-                                Some(r) if has_map || transport.is_some() || t.specular_curve.is_some() => {
-                                    let (r0, spec) = (r.total(x), r.color(x));
-                                    for c in 0..3 {
-                                        (lanes.r0[c][k], lanes.spec[c][k]) = (r0[c], spec[c]);
-                                    }
-                                    lanes.refl_occ[k] = refl_occ.at(x);
-                                }
-                                _ if needs_r0 => {
-                                    let r0 = r0_at(x);
-                                    for c in 0..3 {
-                                        lanes.r0[c][k] = r0[c];
-                                    }
-                                }
-                                _ => {}
-                            }
-                            *any_reflection |= has_map;
-                            *np += 1;
-                            continue;
-                        } else {
-                            local.invalid_modified_normal += 1;
-                        }
-                    }
-                    let i = beauty.xyz(x);
-                    let result = compose(params, Vec3::from_slice(i), alpha.at(x), d0, d0, None, || r0_at(x));
-                    if result.is_finite() {
-                        out_row[x * oc..x * oc + 3].copy_from_slice(&result.to_array());
-                    } else {
-                        // Only reachable with a non-finite beauty or reflection pass: keep the pixel.
-                        local.recomposited -= 1;
-                        local.masked += 1;
-                    }
-                }
+                // Pass 1 otherwise: classify; finish every recomposited pixel that is not reshaded.
+                batch.np = 0;
+                batch.any_reflection = false;
+                classify_chunk(ctx, &row, (x0, x1), &mut cached, batch, &mut local, (out_row, oc));
             }
             ahead.issue_quarter(&prefetch);
             // A chunk filled whole from one object is one run, without a scan.
-            *n_runs = match uniform.filter(|_| filled) {
+            batch.n_runs = match uniform.filter(|_| filled) {
                 Some(object) => {
-                    runs[0] = (0, *np, object);
+                    batch.runs[0] = (0, batch.np, object);
                     1
                 }
-                None => find_runs(&pending[..*np], runs),
+                None => find_runs(&batch.pending[..batch.np], &mut batch.runs),
             };
-            if *np > 0 {
-                // Pass 2: decoding, reflected directions, ν and footprints, in lanes.
-                lanes.decode(*np, rotation);
-                let curves = runs[..*n_runs]
-                    .iter()
-                    .any(|r| objects[r.2].diffuse_curve.is_some() || objects[r.2].specular_curve.is_some());
-                if *any_reflection || curves {
-                    views.lanes_into(y, &lanes.px, *np, &mut lanes.v);
-                    lanes.view_cosines(*np);
-                }
-                if *any_reflection {
-                    lanes.reflect(*np, params.epsilon, cos_epsilon);
-                }
-                // The footprints, one run of pixels of one object at a time; the cache lines
-                // of the reflection footprints are asked for at once. The normal-distance
-                // maps (NORMAL_DISTANCE_MAP_SIZE² texels a face) stay in cache.
-                for &(k0, k1, o) in &runs[..*n_runs] {
-                    let t = &objects[o];
-                    lanes.normal_distance.locate(&lanes.m, k0, k1, t.normal_distance_grid);
-                    if let (Some(map), true) = (t.reflection, *any_reflection) {
-                        lanes.reflection.locate(&lanes.v, k0, k1, t.reflection_grid);
-                        for &base in &lanes.reflection.base[k0..k1] {
-                            prefetch.footprint(map, base);
-                        }
-                        if reads_rendered_direction {
-                            lanes.rendered_reflection.locate(&lanes.r_dir, k0, k1, t.reflection_grid);
-                            for &base in &lanes.rendered_reflection.base[k0..k1] {
-                                prefetch.footprint(map, base);
-                            }
-                        }
-                    }
-                }
-            }
+            locate_chunk(ctx, y, batch, &prefetch, cos_epsilon);
         }
         if c >= 1 {
-            let Batch { lanes, pending, np, any_reflection, runs, n_runs } = &mut batches[(c - 1) % 2];
+            let batch = &mut batches[(c - 1) % 2];
+            let Batch { lanes, runs, n_runs, any_reflection, .. } = batch;
             let runs = &runs[..*n_runs];
-            let (lanes, np, any_reflection) = (&mut **lanes, *np, *any_reflection);
-            read_texels(lanes, runs, objects, nd_values, any_reflection, params, reads_rendered_direction);
+            read_texels(lanes, runs, objects, nd_values, *any_reflection, params, reads_rendered_direction);
             ahead.issue_quarter(&prefetch);
-            // Pass 5: the reflection term and composition, in lanes where the composition
-            // is linear.
-            for &(k0, k1, object) in runs {
-                let counts = lanes.shade_reflection(
-                    k0,
-                    k1,
-                    conf.reflection,
-                    params.reflection_occlusion,
-                    1.0 - params.residual_share,
-                );
-                count_id(&mut local_ids, object, counts);
+            shade_chunk(ctx, y, batch, &mut local, &mut local_ids, (&mut ahead, &prefetch), (out_row, oc));
+        }
+    }
+    (local, local_ids)
+}
+
+/// Whether R0 enters a pixel's result when its reflection is not reshaded.
+#[inline(always)]
+fn needs_r0(params: &RecompositeParams) -> bool {
+    params.k_reflection != 1.0 || matches!(params.composition, Composition::Gamma(_))
+}
+
+/// Pass 1 of a chunk that is not filled whole from one object: every pixel of `x0..x1`
+/// classified; the reshaded ones go to the batch's lanes, every other recomposited pixel is
+/// finished here.
+#[inline(always)]
+fn classify_chunk(
+    ctx: &RowContext,
+    row: &RowInputs,
+    (x0, x1): (usize, usize),
+    cached: &mut Option<(u32, Option<usize>)>,
+    batch: &mut Batch,
+    local: &mut RowCounts,
+    (out_row, oc): (&mut [f32], usize),
+) {
+    let RowContext { envs, objects, params, decoder, transport, .. } = *ctx;
+    let RowInputs { beauty, normal, modified, ids, diffuse, reflection, ao, refl_occ, alpha } = row;
+    let Batch { lanes, pending, np, any_reflection, .. } = batch;
+    let lanes = &mut **lanes;
+    let r0_at = |x: usize| reflection.as_ref().map_or(Vec3::ZERO, |r| r.total(x));
+    let needs_r0 = needs_r0(params);
+    for x in x0..x1 {
+        let Some(id) = ids.at(x) else { continue };
+        let env_index = env_of(envs, cached, id);
+        let (n_raw, m_raw) = (normal.xyz(x), modified.xyz(x));
+        let edited = n_raw != m_raw;
+        let Some(env_index) = env_index else {
+            if edited && decoder.length_squared(n_raw).is_ok() {
+                local.edited_without_environment += 1;
             }
-            if let Some(t) = transport {
-                lanes.transport(np, &pending[..np], y, t);
-            }
-            for &(k0, k1, object) in runs {
-                let t = &objects[object];
-                let specular = t.specular_curve.filter(|_| frame.reflection.is_some());
-                if t.diffuse_curve.is_some() || specular.is_some() {
-                    lanes.scale_colours(k0, k1, specular, t.diffuse_curve);
+            continue;
+        };
+        let Ok(n_len2) = decoder.length_squared(n_raw) else { continue };
+        let d0 = diffuse.total(x);
+        if !d0.is_finite() {
+            local.masked += 1;
+            continue;
+        }
+        local.recomposited += 1;
+        if edited {
+            let n_len = n_len2.sqrt();
+            if n_len < params.min_normal_length {
+                local.edge_pixels_kept += 1;
+            } else if let Ok(m_len2) = decoder.length_squared(m_raw) {
+                local.reshaded += 1;
+                let k = *np;
+                pending[k] = Pending { x, object: env_index };
+                let rho = diffuse.color(x);
+                for c in 0..3 {
+                    (lanes.d0[c][k], lanes.rho[c][k]) = (d0[c], rho[c]);
                 }
-            }
-            match params.composition {
-                Composition::Linear => lanes.compose_linear(np, params.k_diffuse, params.k_reflection),
-                Composition::Gamma(_) => {
-                    for k in 0..np {
-                        let lane = |a: &[[f32; CHUNK]; 3]| Vec3::new(a[0][k], a[1][k], a[2][k]);
-                        let r_pair = lanes.blend_r[k].then(|| (lane(&lanes.r0), lane(&lanes.r_tilde)));
-                        let result = compose(
-                            params,
-                            lane(&lanes.beauty),
-                            lanes.alpha[k],
-                            lane(&lanes.d0),
-                            lane(&lanes.d_tilde),
-                            r_pair,
-                            || lane(&lanes.r0),
-                        );
+                lanes.ao[k] = ao.at(x);
+                for c in 0..3 {
+                    (lanes.n[c][k], lanes.m[c][k]) = (n_raw[c], m_raw[c]);
+                }
+                (lanes.n_len[k], lanes.m_len2[k], lanes.px[k]) = (n_len, m_len2, x as f32);
+                let t = &objects[env_index];
+                for (lane, &i) in lanes.beauty.iter_mut().zip(beauty.xyz(x)) {
+                    lane[k] = i;
+                }
+                lanes.alpha[k] = alpha.at(x);
+                // The reflection passes are read only where the result needs them.
+                let has_map = t.reflection.is_some() && reflection.is_some();
+                lanes.has_map[k] = has_map;
+                match &reflection {
+                    Some(r) if has_map || transport.is_some() || t.specular_curve.is_some() => {
+                        let (r0, spec) = (r.total(x), r.color(x));
                         for c in 0..3 {
-                            lanes.out[c][k] = result[c];
+                            (lanes.r0[c][k], lanes.spec[c][k]) = (r0[c], spec[c]);
+                        }
+                        lanes.refl_occ[k] = refl_occ.at(x);
+                    }
+                    _ if needs_r0 => {
+                        let r0 = r0_at(x);
+                        for c in 0..3 {
+                            lanes.r0[c][k] = r0[c];
                         }
                     }
+                    _ => {}
                 }
+                *any_reflection |= has_map;
+                *np += 1;
+                continue;
+            } else {
+                local.invalid_modified_normal += 1;
             }
-            ahead.issue_quarter(&prefetch);
-            for (k, p) in pending[..np].iter().enumerate() {
-                let result = [lanes.out[0][k], lanes.out[1][k], lanes.out[2][k]];
-                if result.iter().all(|v| v.is_finite()) {
-                    out_row[p.x * oc..p.x * oc + 3].copy_from_slice(&result);
-                } else {
-                    local.recomposited -= 1;
-                    local.masked += 1;
+        }
+        let i = beauty.xyz(x);
+        let result = compose(params, Vec3::from_slice(i), alpha.at(x), d0, d0, None, || r0_at(x));
+        if result.is_finite() {
+            out_row[x * oc..x * oc + 3].copy_from_slice(&result.to_array());
+        } else {
+            // Only reachable with a non-finite beauty or reflection pass: keep the pixel.
+            local.recomposited -= 1;
+            local.masked += 1;
+        }
+    }
+}
+
+/// Pass 2 of a classified chunk: the normals decoded, the view vectors and reflected
+/// directions, ν, and the map footprints located, one run of pixels of one object at a time;
+/// the cache lines of the reflection footprints are asked for at once.
+#[inline(always)]
+fn locate_chunk(ctx: &RowContext, y: usize, batch: &mut Batch, prefetch: &Prefetch, cos_epsilon: f32) {
+    let RowContext { objects, params, decoder, views, .. } = *ctx;
+    let Batch { lanes, np, any_reflection, runs, n_runs, .. } = batch;
+    let lanes = &mut **lanes;
+    let rotation = decoder.rotation();
+    let reads_rendered_direction = params.reflection_occlusion.reads_rendered_direction();
+    if *np == 0 {
+        return;
+    }
+    // Pass 2: decoding, reflected directions, ν and footprints, in lanes.
+    lanes.decode(*np, rotation);
+    let curves =
+        runs[..*n_runs].iter().any(|r| objects[r.2].diffuse_curve.is_some() || objects[r.2].specular_curve.is_some());
+    if *any_reflection || curves {
+        views.lanes_into(y, &lanes.px, *np, &mut lanes.v);
+        lanes.view_cosines(*np);
+    }
+    if *any_reflection {
+        lanes.reflect(*np, params.epsilon, cos_epsilon);
+    }
+    // The footprints, one run of pixels of one object at a time; the cache lines
+    // of the reflection footprints are asked for at once. The normal-distance
+    // maps (NORMAL_DISTANCE_MAP_SIZE² texels a face) stay in cache.
+    for &(k0, k1, o) in &runs[..*n_runs] {
+        let t = &objects[o];
+        lanes.normal_distance.locate(&lanes.m, k0, k1, t.normal_distance_grid);
+        if let (Some(map), true) = (t.reflection, *any_reflection) {
+            lanes.reflection.locate(&lanes.v, k0, k1, t.reflection_grid);
+            for &base in &lanes.reflection.base[k0..k1] {
+                prefetch.footprint(map, base);
+            }
+            if reads_rendered_direction {
+                lanes.rendered_reflection.locate(&lanes.r_dir, k0, k1, t.reflection_grid);
+                for &base in &lanes.rendered_reflection.base[k0..k1] {
+                    prefetch.footprint(map, base);
                 }
             }
         }
     }
-    (local, local_ids)
+}
+
+/// Pass 5 of a chunk whose texels are read: the reflection term (the map's, then the
+/// transported changes), the colour curves and the composition, in lanes where the
+/// composition is linear; the results written out.
+#[inline(always)]
+fn shade_chunk(
+    ctx: &RowContext,
+    y: usize,
+    batch: &mut Batch,
+    local: &mut RowCounts,
+    local_ids: &mut IdCounts,
+    (ahead, prefetch): (&mut StreamPrefetch, &Prefetch),
+    (out_row, oc): (&mut [f32], usize),
+) {
+    let RowContext { frame, objects, params, transport, .. } = *ctx;
+    let conf = params.confidence;
+    let Batch { lanes, pending, np, runs, n_runs, .. } = batch;
+    let runs = &runs[..*n_runs];
+    let (lanes, np) = (&mut **lanes, *np);
+    // Pass 5: the reflection term and composition, in lanes where the composition
+    // is linear.
+    for &(k0, k1, object) in runs {
+        let counts =
+            lanes.shade_reflection(k0, k1, conf.reflection, params.reflection_occlusion, 1.0 - params.residual_share);
+        count_id(local_ids, object, counts);
+    }
+    if let Some(t) = transport {
+        lanes.transport(np, &pending[..np], y, t);
+    }
+    for &(k0, k1, object) in runs {
+        let t = &objects[object];
+        let specular = t.specular_curve.filter(|_| frame.reflection.is_some());
+        if t.diffuse_curve.is_some() || specular.is_some() {
+            lanes.scale_colours(k0, k1, specular, t.diffuse_curve);
+        }
+    }
+    match params.composition {
+        Composition::Linear => lanes.compose_linear(np, params.k_diffuse, params.k_reflection),
+        Composition::Gamma(_) => {
+            for k in 0..np {
+                let lane = |a: &[[f32; CHUNK]; 3]| Vec3::new(a[0][k], a[1][k], a[2][k]);
+                let r_pair = lanes.blend_r[k].then(|| (lane(&lanes.r0), lane(&lanes.r_tilde)));
+                let result = compose(
+                    params,
+                    lane(&lanes.beauty),
+                    lanes.alpha[k],
+                    lane(&lanes.d0),
+                    lane(&lanes.d_tilde),
+                    r_pair,
+                    || lane(&lanes.r0),
+                );
+                for c in 0..3 {
+                    lanes.out[c][k] = result[c];
+                }
+            }
+        }
+    }
+    ahead.issue_quarter(prefetch);
+    for (k, p) in pending[..np].iter().enumerate() {
+        let result = [lanes.out[0][k], lanes.out[1][k], lanes.out[2][k]];
+        if result.iter().all(|v| v.is_finite()) {
+            out_row[p.x * oc..p.x * oc + 3].copy_from_slice(&result);
+        } else {
+            local.recomposited -= 1;
+            local.masked += 1;
+        }
+    }
 }
 
 /// Passes 3 and 4 of a located chunk, one run of pixels of one object at a time: the
