@@ -343,11 +343,76 @@ pub(super) fn lane_root(t: f32, p: [(f32, f32); 4], q: (f32, f32), m: f32) -> (u
 #[inline(always)]
 #[allow(clippy::needless_range_loop)] // lanes are indexed alike in every array
 pub(super) fn quads_in_lanes(c: &GroupCorners, quad: &[bool; LANES], r: &Raster, out: &mut GroupQuads) {
-    const PAIRS: [(usize, usize); 6] = [(0, 1), (0, 2), (0, 3), (1, 2), (1, 3), (2, 3)];
-    let grid = &r.grid;
     // Only the slots marked in `texels` are read: the rest of `code` and `st` may hold an
     // earlier group's values.
     out.texels = [0; LANES];
+    let (spans, busy, min_dot) = lane_sizes_and_spans(c, quad, r, out);
+    if !busy.iter().flatten().any(|&b| b) {
+        return;
+    }
+    let hull = &lane_hulls(c);
+    let polygons = &lane_polygons(c, &min_dot, r);
+    let grid = &r.grid;
+    // The texels of the spans (the loop of `rasterize`).
+    for f in 0..2 {
+        // Per lane, bit `slot` set for the slots its span holds (at most `LANE_SPAN` ×
+        // `LANE_SPAN` where busy), and the slots some lane holds.
+        const _: () = assert!(2 * SLOTS <= 32, "both faces' slots are bits of one u32");
+        let mut slots = [0u32; LANES];
+        let [last_i, last_j] = &spans[f].last;
+        for l in 0..LANES {
+            let (wi, wj) = (last_i[l] - out.origin[f][0][l], last_j[l] - out.origin[f][1][l]);
+            // One row of wi + 1 columns, shifted to each of the wj + 1 rows.
+            let columns = (1u32 << (wi + 1).clamp(0, LANE_SPAN)) - 1;
+            let rows = (wj + 1).clamp(0, LANE_SPAN);
+            let mut mask = 0;
+            for row in 0..LANE_SPAN {
+                mask |= if rows > row { columns << (row * LANE_SPAN) } else { 0 };
+            }
+            slots[l] = if busy[f][l] { mask } else { 0 };
+        }
+        let any = slots.iter().fold(0, |a, &s| a | s);
+        for slot in 0..SLOTS {
+            if any & (1 << slot) == 0 {
+                continue;
+            }
+            test_slot(f, slot, &slots, hull, polygons, grid, out);
+        }
+    }
+}
+
+/// The hull of each lane's quad (`Hull::new`): per edge its corner, direction and the side
+/// the other corners lie on, and the scale of the coordinates.
+struct LaneHulls {
+    /// Per edge: corner x, y, direction x, y, sign.
+    edge: [[[f32; LANES]; 5]; 4],
+    scale: [f32; LANES],
+}
+
+/// The f32 polygon of each lane's quad (`FastPolygon::new`).
+struct LanePolygons {
+    /// The plane's normal and its two axes.
+    basis: [[[f32; LANES]; 3]; 3],
+    /// The corners projected on the plane.
+    plane: [[[f32; LANES]; 2]; 4],
+    margin: [f32; LANES],
+    /// Whether the f32 polygon may decide (else every texel is undecided).
+    fast_ok: [bool; LANES],
+}
+
+/// The size test of [`quads_in_lanes`] (its verdicts in `out.oversized` and `out.done`, the
+/// spans' origins in `out.origin`): the spans of both faces, per face the lanes with texels
+/// to test, and the smallest dot product between corner normals.
+#[inline(always)]
+#[allow(clippy::needless_range_loop)]
+fn lane_sizes_and_spans(
+    c: &GroupCorners,
+    quad: &[bool; LANES],
+    r: &Raster,
+    out: &mut GroupQuads,
+) -> ([LaneSpans; 2], [[bool; LANES]; 2], [f32; LANES]) {
+    const PAIRS: [(usize, usize); 6] = [(0, 1), (0, 2), (0, 3), (1, 2), (1, 3), (2, 3)];
+    let grid = &r.grid;
     // Size test (and the smallest dot product, in `FastPolygon::new`'s order).
     let mut oversized = [false; LANES];
     let mut min_dot = [1.0f32; LANES];
@@ -424,10 +489,13 @@ pub(super) fn quads_in_lanes(c: &GroupCorners, quad: &[bool; LANES], r: &Raster,
             busy[f][l] = out.done[l] & (spans[f].kind[l] == 1);
         }
     }
-    if !busy.iter().flatten().any(|&b| b) {
-        return;
-    }
-    // The hull's edges (`Hull::new`).
+    (spans, busy, min_dot)
+}
+
+/// [`LaneHulls`] of a group's corners.
+#[inline(always)]
+#[allow(clippy::needless_range_loop)]
+fn lane_hulls(c: &GroupCorners) -> LaneHulls {
     let mut edge = [[[0.0f32; LANES]; 5]; 4];
     let mut scale = [0.0f32; LANES];
     for k in 0..4 {
@@ -456,7 +524,13 @@ pub(super) fn quads_in_lanes(c: &GroupCorners, quad: &[bool; LANES], r: &Raster,
             scale[l] = lane_max(scale[l], if ax > ay { ax } else { ay });
         }
     }
-    // The f32 polygon (`FastPolygon::new`).
+    LaneHulls { edge, scale }
+}
+
+/// [`LanePolygons`] of a group's corners.
+#[inline(always)]
+#[allow(clippy::needless_range_loop)]
+fn lane_polygons(c: &GroupCorners, min_dot: &[f32; LANES], r: &Raster) -> LanePolygons {
     let mut sum = [[0.0f32; LANES]; 3];
     for k in 0..4 {
         for a in 0..3 {
@@ -524,121 +598,113 @@ pub(super) fn quads_in_lanes(c: &GroupCorners, quad: &[bool; LANES], r: &Raster,
         fast_ok[l] &= m <= FAST_MAX_MARGIN;
         margin[l] = m;
     }
-    // The texels of the spans (the loop of `rasterize`).
-    for f in 0..2 {
-        // Per lane, bit `slot` set for the slots its span holds (at most `LANE_SPAN` ×
-        // `LANE_SPAN` where busy), and the slots some lane holds.
-        const _: () = assert!(2 * SLOTS <= 32, "both faces' slots are bits of one u32");
-        let mut slots = [0u32; LANES];
-        let [last_i, last_j] = &spans[f].last;
+    LanePolygons { basis, plane, margin, fast_ok }
+}
+
+/// One slot of face `f` in every lane that holds it (`slots`): the texel's hull test and
+/// the f32 polygon's verdict, into `out.code`, `out.st` and `out.texels`.
+#[inline(always)]
+#[allow(clippy::needless_range_loop)]
+fn test_slot(
+    f: usize,
+    slot: usize,
+    slots: &[u32; LANES],
+    hull: &LaneHulls,
+    polygons: &LanePolygons,
+    grid: &Grid,
+    out: &mut GroupQuads,
+) {
+    let LaneHulls { edge, scale } = hull;
+    let LanePolygons { basis, plane, margin, fast_ok } = polygons;
+    let (di, dj) = (slot as i32 % LANE_SPAN, slot as i32 / LANE_SPAN);
+    let mut wanted = [false; LANES];
+    for l in 0..LANES {
+        wanted[l] = slots[l] & (1 << slot) != 0;
+    }
+    let mut uv = [[0.0f32; LANES]; 3];
+    let mut at = [[0.0f32; LANES]; 2];
+    for l in 0..LANES {
+        let (i, j) = ((out.origin[f][0][l] + di) as f32, (out.origin[f][1][l] + dj) as f32);
+        let (u, v) = ((i - grid.c) * grid.h, (grid.c - j) * grid.h);
+        uv[0][l] = u;
+        uv[1][l] = v;
+        uv[2][l] = u * u + v * v;
+        at[0][l] = i;
+        at[1][l] = j;
+    }
+    if f == 1 {
         for l in 0..LANES {
-            let (wi, wj) = (last_i[l] - out.origin[f][0][l], last_j[l] - out.origin[f][1][l]);
-            // One row of wi + 1 columns, shifted to each of the wj + 1 rows.
-            let columns = (1u32 << (wi + 1).clamp(0, LANE_SPAN)) - 1;
-            let rows = (wj + 1).clamp(0, LANE_SPAN);
-            let mut mask = 0;
-            for row in 0..LANE_SPAN {
-                mask |= if rows > row { columns << (row * LANE_SPAN) } else { 0 };
-            }
-            slots[l] = if busy[f][l] { mask } else { 0 };
+            let (u, v, r2) = (uv[0][l], uv[1][l], uv[2][l]);
+            at[0][l] = (u / r2) * grid.inv_h + grid.c;
+            at[1][l] = grid.c - (v / r2) * grid.inv_h;
         }
-        let any = slots.iter().fold(0, |a, &s| a | s);
-        for slot in 0..SLOTS {
-            if any & (1 << slot) == 0 {
-                continue;
-            }
-            let (di, dj) = (slot as i32 % LANE_SPAN, slot as i32 / LANE_SPAN);
-            let mut wanted = [false; LANES];
-            for l in 0..LANES {
-                wanted[l] = slots[l] & (1 << slot) != 0;
-            }
-            let mut uv = [[0.0f32; LANES]; 3];
-            let mut at = [[0.0f32; LANES]; 2];
-            for l in 0..LANES {
-                let (i, j) = ((out.origin[f][0][l] + di) as f32, (out.origin[f][1][l] + dj) as f32);
-                let (u, v) = ((i - grid.c) * grid.h, (grid.c - j) * grid.h);
-                uv[0][l] = u;
-                uv[1][l] = v;
-                uv[2][l] = u * u + v * v;
-                at[0][l] = i;
-                at[1][l] = j;
-            }
-            if f == 1 {
-                for l in 0..LANES {
-                    let (u, v, r2) = (uv[0][l], uv[1][l], uv[2][l]);
-                    at[0][l] = (u / r2) * grid.inv_h + grid.c;
-                    at[1][l] = grid.c - (v / r2) * grid.inv_h;
-                }
-            }
-            let mut excluded = [false; LANES];
-            for e in &edge {
-                for l in 0..LANES {
-                    let (a, d, sign) = ((e[0][l], e[1][l]), (e[2][l], e[3][l]), e[4][l]);
-                    let rr = (at[0][l] - a.0, at[1][l] - a.1);
-                    let ev = (d.0 * rr.1 - d.1 * rr.0) * sign;
-                    let (ld, lr) = (d.0.abs() + d.1.abs(), rr.0.abs() + rr.1.abs());
-                    let tol = 1e-5 * (scale[l] + ld + lr) * (ld + lr);
-                    excluded[l] |= ev < -tol;
-                }
-            }
-            // `FastPolygon::coordinates` and `fast_bilinear`, in short loops that compile
-            // to vector instructions.
-            let mut q = [[0.0f32; LANES]; 2];
-            let mut undecided = [false; LANES];
-            for l in 0..LANES {
-                let r2 = uv[2][l];
-                let dir = (uv[0][l], uv[1][l], if f == 0 { 1.0 } else { r2 });
-                let dot = |b: &[[f32; LANES]; 3]| dir.0 * b[0][l] + dir.1 * b[1][l] + dir.2 * b[2][l];
-                let d = dot(&basis[0]);
-                let near_polygon = (d > 0.0) & (d * d > 0.25 * (dir.0 * dir.0 + dir.1 * dir.1 + dir.2 * dir.2));
-                undecided[l] = !near_polygon;
-                q[0][l] = dot(&basis[1]) / d;
-                q[1][l] = dot(&basis[2]) / d;
-            }
-            let mut roots = [[0.0f32; LANES]; 2];
-            for l in 0..LANES {
-                let pt = |k: usize| (plane[k][0][l], plane[k][1][l]);
-                let (p0, p1, p2, p3) = (pt(0), pt(1), pt(2), pt(3));
-                let e = (p1.0 - p0.0, p1.1 - p0.1);
-                let fv = (p3.0 - p0.0, p3.1 - p0.1);
-                let g = (p0.0 - p1.0 + p2.0 - p3.0, p0.1 - p1.1 + p2.1 - p3.1);
-                let h = (q[0][l] - p0.0, q[1][l] - p0.1);
-                let perp = |a: (f32, f32), b: (f32, f32)| a.0 * b.1 - a.1 * b.0;
-                let k2 = perp(g, fv);
-                let k1 = perp(e, fv) + perp(h, g);
-                let k0 = perp(h, e);
-                let disc = k1 * k1 - 4.0 * k0 * k2;
-                undecided[l] |= disc.is_nan() | (disc < 0.01 * k1 * k1);
-                let w = disc.sqrt();
-                let big = -0.5 * (k1 + w.copysign(k1));
-                let (near, far) = (k0 / big, big / k2);
-                let first_far = k1 >= 0.0;
-                roots[0][l] = if first_far { far } else { near };
-                roots[1][l] = if first_far { near } else { far };
-            }
-            let mut found = [[0u32; LANES]; 2];
-            let mut st = [[0.0f32; LANES]; 2];
-            for ((found, st), roots) in found.iter_mut().zip(&mut st).zip(&roots) {
-                for l in 0..LANES {
-                    let pt = |k: usize| (plane[k][0][l], plane[k][1][l]);
-                    (found[l], st[l]) =
-                        lane_root(roots[l], [pt(0), pt(1), pt(2), pt(3)], (q[0][l], q[1][l]), margin[l]);
-                }
-            }
-            for l in 0..LANES {
-                let (c0, c1, s0, s1) = (found[0][l], found[1][l], st[0][l], st[1][l]);
-                let first = c0 != 0;
-                let code = if first { c0 } else { c1 };
-                // 0 outside, 1 inside, 2 undecided, as `Fast` says; 2 too without an f32
-                // polygon.
-                let decided = if undecided[l] | !fast_ok[l] { 2 } else { code };
-                let take = wanted[l] & (uv[2][l] <= 1.0) & !excluded[l];
-                let code = if take { decided } else { 0 };
-                out.code[f][slot][l] = code;
-                out.texels[l] |= ((code != 0) as u32) << (f * SLOTS + slot);
-                out.st[f][slot][0][l] = if first { s0 } else { s1 };
-                out.st[f][slot][1][l] = if first { roots[0][l] } else { roots[1][l] };
-            }
+    }
+    let mut excluded = [false; LANES];
+    for e in edge {
+        for l in 0..LANES {
+            let (a, d, sign) = ((e[0][l], e[1][l]), (e[2][l], e[3][l]), e[4][l]);
+            let rr = (at[0][l] - a.0, at[1][l] - a.1);
+            let ev = (d.0 * rr.1 - d.1 * rr.0) * sign;
+            let (ld, lr) = (d.0.abs() + d.1.abs(), rr.0.abs() + rr.1.abs());
+            let tol = 1e-5 * (scale[l] + ld + lr) * (ld + lr);
+            excluded[l] |= ev < -tol;
         }
+    }
+    // `FastPolygon::coordinates` and `fast_bilinear`, in short loops that compile
+    // to vector instructions.
+    let mut q = [[0.0f32; LANES]; 2];
+    let mut undecided = [false; LANES];
+    for l in 0..LANES {
+        let r2 = uv[2][l];
+        let dir = (uv[0][l], uv[1][l], if f == 0 { 1.0 } else { r2 });
+        let dot = |b: &[[f32; LANES]; 3]| dir.0 * b[0][l] + dir.1 * b[1][l] + dir.2 * b[2][l];
+        let d = dot(&basis[0]);
+        let near_polygon = (d > 0.0) & (d * d > 0.25 * (dir.0 * dir.0 + dir.1 * dir.1 + dir.2 * dir.2));
+        undecided[l] = !near_polygon;
+        q[0][l] = dot(&basis[1]) / d;
+        q[1][l] = dot(&basis[2]) / d;
+    }
+    let mut roots = [[0.0f32; LANES]; 2];
+    for l in 0..LANES {
+        let pt = |k: usize| (plane[k][0][l], plane[k][1][l]);
+        let (p0, p1, p2, p3) = (pt(0), pt(1), pt(2), pt(3));
+        let e = (p1.0 - p0.0, p1.1 - p0.1);
+        let fv = (p3.0 - p0.0, p3.1 - p0.1);
+        let g = (p0.0 - p1.0 + p2.0 - p3.0, p0.1 - p1.1 + p2.1 - p3.1);
+        let h = (q[0][l] - p0.0, q[1][l] - p0.1);
+        let perp = |a: (f32, f32), b: (f32, f32)| a.0 * b.1 - a.1 * b.0;
+        let k2 = perp(g, fv);
+        let k1 = perp(e, fv) + perp(h, g);
+        let k0 = perp(h, e);
+        let disc = k1 * k1 - 4.0 * k0 * k2;
+        undecided[l] |= disc.is_nan() | (disc < 0.01 * k1 * k1);
+        let w = disc.sqrt();
+        let big = -0.5 * (k1 + w.copysign(k1));
+        let (near, far) = (k0 / big, big / k2);
+        let first_far = k1 >= 0.0;
+        roots[0][l] = if first_far { far } else { near };
+        roots[1][l] = if first_far { near } else { far };
+    }
+    let mut found = [[0u32; LANES]; 2];
+    let mut st = [[0.0f32; LANES]; 2];
+    for ((found, st), roots) in found.iter_mut().zip(&mut st).zip(&roots) {
+        for l in 0..LANES {
+            let pt = |k: usize| (plane[k][0][l], plane[k][1][l]);
+            (found[l], st[l]) = lane_root(roots[l], [pt(0), pt(1), pt(2), pt(3)], (q[0][l], q[1][l]), margin[l]);
+        }
+    }
+    for l in 0..LANES {
+        let (c0, c1, s0, s1) = (found[0][l], found[1][l], st[0][l], st[1][l]);
+        let first = c0 != 0;
+        let code = if first { c0 } else { c1 };
+        // 0 outside, 1 inside, 2 undecided, as `Fast` says; 2 too without an f32
+        // polygon.
+        let decided = if undecided[l] | !fast_ok[l] { 2 } else { code };
+        let take = wanted[l] & (uv[2][l] <= 1.0) & !excluded[l];
+        let code = if take { decided } else { 0 };
+        out.code[f][slot][l] = code;
+        out.texels[l] |= ((code != 0) as u32) << (f * SLOTS + slot);
+        out.st[f][slot][0][l] = if first { s0 } else { s1 };
+        out.st[f][slot][1][l] = if first { roots[0][l] } else { roots[1][l] };
     }
 }
