@@ -12,7 +12,7 @@
 //! problem at tolerance 1e-7, relative to the largest known value. The solver's grids are
 //! built once per size (timed separately as "setup"), as [`HoleFiller::shared`] does.
 //!
-//! Run: `cargo bench --bench holefill` (`HOLEFILL_SIZES=256,512` for some sizes only). Prints markdown tables for BENCHMARKS.md.
+//! Run: `cargo bench --bench holefill` (`HOLEFILL_SIZES=256,512` for some sizes only). Prints markdown tables for docs/speed.md (and the rows of BENCHMARKS.md).
 
 mod common;
 

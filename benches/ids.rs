@@ -11,7 +11,7 @@
 //! `ReflectionOptions::min_pixels` (1,024 by default) get no reflection map, so the frame of
 //! 960-pixel ids builds none; the 4 strips build one each.
 //!
-//! Run: `cargo bench --bench ids`. Prints a markdown table for BENCHMARKS.md.
+//! Run: `cargo bench --bench ids`. Prints a markdown table for docs/speed.md (and the rows of BENCHMARKS.md).
 
 mod common;
 #[path = "common/scenes.rs"]

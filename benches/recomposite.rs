@@ -1,7 +1,7 @@
 //! Recompositing a 1920×1080 frame with 10 objects, against a memory-streaming floor that
 //! reads the same input bytes and writes the same output bytes, measured in the same run.
 //!
-//! Run: `cargo bench --bench recomposite`. Prints markdown table rows for BENCHMARKS.md.
+//! Run: `cargo bench --bench recomposite`. Prints markdown table rows for docs/speed.md (and the rows of BENCHMARKS.md).
 
 mod common;
 

@@ -10,7 +10,7 @@
 //!    maps, every pixel edited) next to a memory-streaming floor that reads the same inputs
 //!    and writes the same output, measured in the same run.
 //!
-//! Run: `cargo bench --bench reflection`. Prints markdown tables for BENCHMARKS.md. The
+//! Run: `cargo bench --bench reflection`. Prints markdown tables for docs/speed.md (and the rows of BENCHMARKS.md). The
 //! `partial` part (`-- partial`) times gather and partial reconstruction alone; the
 //! `map-sizes` part (`-- map-sizes`) recomposites both terms with maps of 64–512 texels a
 //! side, each against the floor, to show what the maps' texel traffic costs.

@@ -13,7 +13,7 @@
 //! the data maximum (how far the fit extrapolates) and the largest error over the sphere
 //! against the true environment, per λ, with the fit time.
 //!
-//! Run: `cargo bench --bench tunables`. Prints markdown tables for BENCHMARKS.md.
+//! Run: `cargo bench --bench tunables`. Prints markdown tables for docs/accuracy.md.
 
 #[path = "../tests/numerics/caps.rs"]
 mod caps;

@@ -4,7 +4,8 @@
 # and runs tests/harness/run.py over the scenes of tests/data/scenes through the C ABI, then
 # the quick mode of tests/harness/sweep.py (checks that every reconstruction tunable of the
 # C ABI reaches the library; writes nothing). Extra arguments go to run.py (for example
-# `--report BENCHMARKS.md` to rewrite the "Ground-truth scenes" section).
+# `--report docs/accuracy.md --targets BENCHMARKS.md` to rewrite the "Ground-truth scenes"
+# section and the ground-truth rows of the targets table).
 #
 #   bash tools/harness.sh --sweep ARGS...   runs sweep.py with ARGS instead (tools/sweep.sh)
 #

@@ -8,7 +8,7 @@
 #    SWEEP_SKIP_BENCHES=1; a command that fails is reported as not measured.
 # 2. tests/harness/sweep.py through tools/harness.sh (same venv and library build): every
 #    tunable on the ground-truth scenes, time and error from one run; rewrites the section
-#    "Speed against error on the ground-truth scenes" of BENCHMARKS.md (the rest of the file
+#    "Speed against error on the ground-truth scenes" of docs/accuracy.md (the rest of the file
 #    is left as it is), every scene's table in docs/sweep.md and the PNG plots in docs/plots/.
 # Takes a few minutes on 2 cores. Honours CARGO_TARGET_DIR.
 set -euo pipefail
@@ -25,5 +25,5 @@ if [ "${SWEEP_SKIP_BENCHES:-0}" != 1 ]; then
   bash tools/peak_memory.sh > "$tmp/peak_memory.txt" 2> "$tmp/peak_memory.err" \
     || { tail -20 "$tmp/peak_memory.err" >&2; : > "$tmp/peak_memory.txt"; }
 fi
-bash tools/harness.sh --sweep --report BENCHMARKS.md --scene-report docs/sweep.md --plots docs/plots \
+bash tools/harness.sh --sweep --report docs/accuracy.md --scene-report docs/sweep.md --plots docs/plots \
   --recomposite-bench "$tmp/recomposite.txt" --peak-memory "$tmp/peak_memory.txt" "$@"

@@ -110,7 +110,7 @@ const FLOOR_LANES: usize = 16;
 /// more arithmetic than a sum in [`FLOOR_LANES`] independent lanes. On a machine whose
 /// caches hold the whole frame, a per-pixel sum over each image's channels (the floor's
 /// first form) was bound by its own additions at 6 GB/s where this one streams at
-/// twice that (BENCHMARKS.md).
+/// twice that (docs/speed.md).
 pub fn streaming_floor(inputs: &[&Image], out: &mut Image) {
     let (w, c_out) = (out.width, out.channels);
     out.data.par_chunks_mut(w * c_out).enumerate().for_each(|(y, row)| {

@@ -6,7 +6,7 @@
 //! correction; reconstruction multiplies both passes by it, so that the passes it fits sum
 //! to the beauty and carry less of the noise. On the ground-truth scenes (denoised beauty,
 //! 32-sample passes) this lowered the error of nine of eleven scenes, the rough metal most
-//! (BENCHMARKS.md, "Ground-truth scenes"); where the beauty is not denoised, `b` is 1 up to
+//! (docs/accuracy.md, "Ground-truth scenes"); where the beauty is not denoised, `b` is 1 up to
 //! rounding and nothing changes. Recompositing reads the passes as given, so every untouched
 //! pixel still comes back exactly.
 //!

@@ -52,7 +52,7 @@ variant with and without reflection, I + dD + dR = out, the default variant = (d
 reflection off by absent passes = by kR = 0 plus a R0, and FLIP on the cropped window = FLIP on
 the whole image (edited pixels).
 
-Usage: run.py [--scenes DIR] [--out DIR] [--lib PATH] [--report BENCHMARKS.md]
+Usage: run.py [--scenes DIR] [--out DIR] [--lib PATH] [--report docs/accuracy.md] [--targets BENCHMARKS.md]
               [--attribution-report PATH.md] [--plot PATH.png] [--no-attribution]
 """
 
@@ -75,7 +75,7 @@ METHODS = ("nothing", "naive", "thesis", "ours")
 PPD = 67.0
 
 # Asserted on the edited pixels of every scene: FLIP(ours) / FLIP(doing nothing) at most
-# FLIP_RATIO_LIMITS[scene], each the ratio measured in BENCHMARKS.md ("Ground-truth scenes")
+# FLIP_RATIO_LIMITS[scene], each the ratio measured in docs/accuracy.md ("Ground-truth scenes")
 # plus REGRESSION_MARGIN, so that a regression of that size fails; and the median of the ratios
 # at most the measured median plus the margin. Against the naive lookup, FLIP at most
 # NAIVE_MARGINS["flip"] times its and PSNR at least NAIVE_MARGINS["psnr_db"] dB above it.
@@ -664,7 +664,7 @@ ID_TABLE_HEAD = ["Per id, on its edited pixels: FLIP (d)/(a) and RMSE of display
 
 
 def key_rows():
-    """The rows of the attribution BENCHMARKS.md shows: the defaults with each oracle, every
+    """The rows of the attribution docs/accuracy.md shows: the defaults with each oracle, every
     variant's own output, both oracle."""
     base = VARIANTS[0][0]
     return [base, f"{base} + oracle D", f"{base} + oracle R"] + [v[0] for v in VARIANTS[1:]] + ["both oracle"]
@@ -778,7 +778,7 @@ def write_report(path, rows, atts, plot, attribution_report, version, wall):
             "residual, no occlusion, no Eq. 5.4 blending); (c) the thesis (Eq. 5.5 on total passes without colour "
             "buffers, gamma 2.2, its occlusion handling); (d) the library's defaults.", "",
             f"Machine: 2 cores (shared), shapecomp {version}, release build. Command: `bash tools/harness.sh "
-            f"--report BENCHMARKS.md --attribution-report docs/attribution.md --plot docs/attribution.png`; whole "
+            f"--report docs/accuracy.md --targets BENCHMARKS.md --attribution-report docs/attribution.md --plot docs/attribution.png`; whole "
             f"run {wall:.1f} s after the build. "
             f"Asserted: on every scene FLIP(d)/FLIP(a) on the edited pixels within {REGRESSION_MARGIN} of the "
             "ratio below (and the median), (d) beats (b), every reconstructed id's FLIP and RMSE at most (a)'s, every other "
@@ -811,6 +811,31 @@ def write_report(path, rows, atts, plot, attribution_report, version, wall):
         f.write(text.rstrip("\n") + "\n")
 
 
+# The targets table's rows that the harness measures: (first cell, target on the ratios).
+MEDIAN_TARGET, SCENE_TARGET = 0.40, 0.75
+TARGET_ROWS = (
+    (f"ground truth: FLIP ours / doing nothing ≤ {MEDIAN_TARGET:.2f} median (edited pixels)",
+     lambda r: (f"{np.median(list(r.values())):.3f}", np.median(list(r.values())) <= MEDIAN_TARGET)),
+    (f"ground truth: ≤ {SCENE_TARGET:.2f} on every scene",
+     lambda r: (f"{min(r.values()):.3f}–{max(r.values()):.3f}", max(r.values()) <= SCENE_TARGET)),
+)
+
+
+def write_targets(path, ratios):
+    """Rewrites the rows of TARGET_ROWS in the targets table of `path` (a row is found by its first
+    cell) from the scenes' FLIP ratios {scene: (d)/(a)}; the other rows stay as they are."""
+    lines = open(path).read().split("\n")
+    for label, measure in TARGET_ROWS:
+        now, met = measure(ratios)
+        row = f"| {label} | {now} | {'yes' if met else 'no'} | `bash tools/harness.sh` |"
+        at = [i for i, line in enumerate(lines) if line.startswith(f"| {label} |")]
+        if not at:
+            raise SystemExit(f"[harness] {path}: no targets row '{label}' to rewrite")
+        lines[at[0]] = row
+    with open(path, "w") as f:
+        f.write("\n".join(lines))
+
+
 def per_id(images, res, s):
     """{id: (RMSE ours, RMSE doing nothing, FLIP ours, FLIP doing nothing, edited pixels)} on
     each id's edited pixels (RMSE of display values)."""
@@ -836,6 +861,8 @@ def main(argv):
     ap.add_argument("--out", default=None, help="result images (default: <target>/harness-out)")
     ap.add_argument("--lib", default=default_lib())
     ap.add_argument("--report", default=None, help="write the 'Ground-truth scenes' section of this file")
+    ap.add_argument("--targets", default=None, metavar="BENCHMARKS.md",
+                    help="rewrite the ground-truth rows of this file's targets table")
     ap.add_argument("--attribution-report", default=None, metavar="PATH.md",
                     help="write the error attribution tables to this (standalone) markdown file")
     ap.add_argument("--plot", default=None, metavar="PATH.png", help="bar plot of the error attribution")
@@ -938,6 +965,9 @@ def main(argv):
     if args.report:
         write_report(args.report, rows, atts, args.plot, args.attribution_report, lib.version(), wall)
         print(f"[harness] wrote section 'Ground-truth scenes' of {args.report}")
+    if args.targets:
+        write_targets(args.targets, ratios)
+        print(f"[harness] wrote the ground-truth rows of {args.targets}")
     print(f"[harness] {len(names)} scenes in {wall:.1f} s; images in {out_dir}")
     if failures:
         print("[harness] FAILED:\n  " + "\n  ".join(failures), file=sys.stderr)

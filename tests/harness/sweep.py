@@ -14,7 +14,7 @@ or 2048 texels per face side); hole-filling tolerance at the footprint size and 
 seam blur off / default / wider (seam_blur_sigma); eta of the polygon weights; and the
 reflection term off (diffuse only) as a reference.
 
-Writes the section "Speed against error on the ground-truth scenes" of BENCHMARKS.md
+Writes the section "Speed against error on the ground-truth scenes" of docs/accuracy.md
 (`--report`), PNG plots under docs/plots/ (`--plots`; time on x, FLIP on y), and can embed
 the output of `cargo bench --bench recomposite` and `tools/peak_memory.sh` (files given
 with `--recomposite-bench` and `--peak-memory`; tools/sweep.sh runs them).
@@ -24,7 +24,7 @@ reporting, that every option reaches the library: unedited pixels bit-identical 
 setting, the default setting reproducible bit for bit, each changed option changing the
 output, every figure finite. tools/harness.sh runs it after run.py.
 
-Usage: sweep.py [--lib PATH] [--scenes DIR] [--report BENCHMARKS.md] [--plots DIR]
+Usage: sweep.py [--lib PATH] [--scenes DIR] [--report docs/accuracy.md] [--plots DIR]
                 [--repeats N] [--max-map-size N] [--quick]
 """
 
@@ -272,7 +272,8 @@ def write_report(path, lib, results, args, wall, load0, load1, plots):
     body += summary_table(results)
     if plots:
         body += ["Plots (reconstruction time against FLIP on the edited pixels, one point per setting): "
-                 + ", ".join(f"[{os.path.splitext(os.path.basename(p))[0]}](docs/plots/{os.path.basename(p)})"
+                 + ", ".join(f"[{os.path.splitext(os.path.basename(p))[0]}]"
+                             f"({os.path.relpath(os.path.abspath(p), os.path.dirname(os.path.abspath(path)))})"
                              for p in plots) + ".", ""]
     if args.scene_report:
         rel = os.path.relpath(args.scene_report, os.path.dirname(os.path.abspath(path)))
@@ -295,7 +296,7 @@ def write_scene_report(path, lib, results, args):
     """Every scene's table of the sweep, and the recompositing bench and peak memory measured
     in the same run (tools/sweep.sh), as a standalone markdown file."""
     body = ["# Speed against error of the reconstruction tunables, per scene", "",
-            f"Written by `bash tools/sweep.sh` with BENCHMARKS.md's section \"{HEAD[3:]}\" (same run, same "
+            f"Written by `bash tools/sweep.sh` with docs/accuracy.md's section \"{HEAD[3:]}\" (same run, same "
             "columns).", ""]
     for name, s, rows, nothing in results:
         body += scene_table(lib, name, s, rows, nothing)

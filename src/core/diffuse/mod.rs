@@ -23,7 +23,7 @@
 //! with the pixel count like the data term and `λ` is independent of the object's size.
 //! It only matters where the normals do not determine the fit (small caps of the sphere:
 //! near-flat objects, few pixels). The default `λ = 1e-6` comes from the calibration in
-//! `benches/tunables.rs` (its second table, in BENCHMARKS.md): on a 2° cap of normals with
+//! `benches/tunables.rs` (its second table, in docs/accuracy.md): on a 2° cap of normals with
 //! ±0.1 % render noise, λ = 0 extrapolates to 80x the data maximum (±1 %: 508x), λ = 1e-6
 //! to 1.45x whatever the noise (λ = 1e-7 lets ±1 % noise reach 1.7x); on well-covered
 //! objects λ = 1e-6 moves the fit by ~1e-5 of the coefficients and ~2e-6 of the values
@@ -54,7 +54,7 @@ pub enum DiffuseFitForm {
     /// the object's pixels receive on average for their normal, occlusion included. The
     /// default: with recompositing's fit-visibility scale its change matched the re-renders
     /// better than the envelope's on most ground-truth scenes and never lost by more than
-    /// 0.01 (BENCHMARKS.md, "Ground-truth scenes"); the envelope rides on the noise peaks
+    /// 0.01 (docs/accuracy.md, "Ground-truth scenes"); the envelope rides on the noise peaks
     /// of a low-sample pass and on the brightest pixels of each normal.
     #[default]
     LeastSquares,

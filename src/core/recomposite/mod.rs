@@ -154,7 +154,7 @@ pub enum ReflectionOcclusion {
     /// What the passes hold that the map does not (nearby geometry, detail finer than the
     /// map, noise) stays where it was rendered; ν is not needed, the change vanishes with
     /// r~ − r. On the ground-truth scenes it beat the thesis' blend on all but one scene (a
-    /// tie) and ignoring αR on most (BENCHMARKS.md, "Ground-truth scenes").
+    /// tie) and ignoring αR on most (docs/accuracy.md, "Ground-truth scenes").
     Residual,
     /// The residual form with the environment's change scaled, per channel, by what the
     /// pixel shows of the looked-up environment, `V = min(1, R0 / (S·R(r)))` (1 where
@@ -164,7 +164,7 @@ pub enum ReflectionOcclusion {
     /// rendered one) its change shrinks in proportion, so that moving a highlight off a pixel
     /// cannot carve a black hole below what the pixel rendered; elsewhere it is the residual
     /// form. αR is not read. The default: it beat [`ReflectionOcclusion::Residual`] on every
-    /// ground-truth scene (BENCHMARKS.md, "Ground-truth scenes").
+    /// ground-truth scene (docs/accuracy.md, "Ground-truth scenes").
     #[default]
     ResidualFit,
     /// The residual form with the environment's change weighted by αR, as the model above
@@ -197,7 +197,7 @@ pub enum DiffuseOcclusion {
     /// The pixel's own visibility of the fitted lighting, `V = min(1, L0 / D(n))` with L0
     /// the rendered diffuse light (`D0 / ρ`): the fit is an upper envelope of the light, so
     /// a pixel in shadow (L0 below D(n)) changes in proportion to the light it receives,
-    /// `D~ = D0 + ρ·V·(D(ñ) − D(n))`. αD is not read. The default (BENCHMARKS.md).
+    /// `D~ = D0 + ρ·V·(D(ñ) − D(n))`. αD is not read. The default (docs/accuracy.md).
     #[default]
     FitVisibility,
 }
@@ -231,7 +231,7 @@ pub struct RecompositeParams {
     /// Farthest pixel, in pixels, from which the edited reflection is read off the rendered
     /// image (see [`super::transport`]): where the object shows the edited direction r~ that
     /// close, `R~ = max(0, R0 + S·(T(q) − T(p)))` replaces the map's change, whatever the
-    /// form. 0 turns it off. Default [`DEFAULT_MAX_DISTANCE`] (BENCHMARKS.md, "Ground-truth
+    /// form. 0 turns it off. Default [`DEFAULT_MAX_DISTANCE`] (docs/accuracy.md, "Ground-truth
     /// scenes").
     pub transport_distance: f32,
     /// Fresnel: scale the specular colour S and the diffuse colour ρ by the object's fitted

@@ -51,7 +51,7 @@ impl Prefetch {
 /// faster for both terms, and the output's lines ~4 % more. With the diffuse term alone the
 /// same requests measured ~5 % slower on one machine (AVX2) and 18–27 % faster on another
 /// (AVX-512, slower memory for its speed), so they are always made; the reflection passes'
-/// lines only where the pixels' reflection is read (BENCHMARKS.md).
+/// lines only where the pixels' reflection is read (docs/speed.md).
 pub(super) struct StreamPrefetch {
     /// (start, floats) of each stream's pixels: at most one per input buffer, and the output.
     pub(super) spans: [(*const f32, usize); 12],

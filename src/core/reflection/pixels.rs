@@ -26,7 +26,7 @@ pub struct PartialOptions {
     /// Corners with reflection occlusion αR below this drop their polygons. Default 0: every
     /// polygon is kept, so the map holds the nearby geometry the object reflects as if it
     /// were distant (the thesis drops them, at 0.5; that measured worse on the ground-truth
-    /// scenes with the residual form of recompositing, BENCHMARKS.md).
+    /// scenes with the residual form of recompositing, docs/accuracy.md).
     pub min_reflection_visibility: f32,
     /// Normals shorter than this (antialiased edge samples) drop their polygons. Default 0.9.
     pub min_normal_length: f32,

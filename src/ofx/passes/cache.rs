@@ -85,7 +85,7 @@ fn unclaimed(cache: &mut [CacheEntry], labels: Option<u64>) -> Option<u64> {
 
 /// Independent hash states per row of [`hash_view`]: the multiplications of one state wait
 /// on each other, those of different states overlap, so that hashing runs at memory speed
-/// (one state hashed a 1080p frame's passes at ~4 GB/s; BENCHMARKS.md).
+/// (one state hashed a 1080p frame's passes at ~4 GB/s; docs/speed.md).
 const HASH_LANES: usize = 8;
 
 /// A 64-bit hash of sample bits: rows hashed in parallel, combined in row order (the same

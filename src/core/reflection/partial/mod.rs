@@ -1541,7 +1541,7 @@ fn owned_per_face(g: &MapGeometry) -> usize {
 /// curved (where Eq. 5.2 draws its values). The power of two below it, as before, left
 /// objects of 10–25 thousand pixels at half a texel per pixel: on the ground-truth scenes
 /// the near-mirror torus and the table-top's metals lost most of their reflections' detail
-/// there (BENCHMARKS.md, "Ground-truth scenes").
+/// there (docs/accuracy.md, "Ground-truth scenes").
 pub fn map_size_for_footprint(pixels: usize) -> usize {
     footprint_size(pixels, 64, 1024)
 }
