@@ -33,7 +33,7 @@ use std::ffi::CStr;
 pub const IDENTIFIER: &CStr = c"org.shapecomp.Bump";
 
 pub const HEIGHT: &str = "Height";
-pub const MASK: &str = "Mask";
+pub use super::passes::MASK;
 
 /// Parameter names.
 pub const P_STRENGTH: &str = "strength";

@@ -20,6 +20,11 @@ pub enum Reply {
     Ok,
     /// `kOfxStatReplyDefault`: the host's default behaviour applies.
     Default,
+    /// `kOfxStatErrMissingHostFeature` without a message: the answer to describing the
+    /// effect in a context it does not support, which the host then leaves out
+    /// (ofxImageEffect.h, kOfxImageEffectActionDescribeInContext). Hosts try the contexts
+    /// one after the other, so this is not an error to show the artist.
+    UnsupportedContext,
 }
 
 /// The arguments of an instance action.
@@ -93,7 +98,16 @@ fn dispatch<P: Plugin>(action: &str, handle: *const c_void, in_args: PropSet, ou
     let args = Args { effect, in_args: opt(in_args), out_args: opt(out_args) };
     match action {
         kOfxActionDescribe => P::describe(effect).map(|_| Reply::Ok),
-        kOfxImageEffectActionDescribeInContext => P::describe_in_context(effect, args.input()?).map(|_| Reply::Ok),
+        kOfxImageEffectActionDescribeInContext => {
+            let in_args = args.input()?;
+            // A host that does not say the context gets the one context every node has.
+            match in_args.get_string(kOfxImageEffectPropContext, 0) {
+                Ok(context) if !crate::ofx::SUPPORTED_CONTEXTS.contains(&context.as_str()) => {
+                    Ok(Reply::UnsupportedContext)
+                }
+                _ => P::describe_in_context(effect, in_args).map(|_| Reply::Ok),
+            }
+        }
         kOfxActionCreateInstance => {
             let inst = Box::new(P::create_instance(effect)?);
             let raw = Box::into_raw(inst);
@@ -160,6 +174,7 @@ pub unsafe fn main_entry<P: Plugin>(
     let (error, action) = match outcome {
         Ok((Ok(Reply::Ok), _)) => return kOfxStatOK,
         Ok((Ok(Reply::Default), _)) => return kOfxStatReplyDefault,
+        Ok((Ok(Reply::UnsupportedContext), _)) => return kOfxStatErrMissingHostFeature,
         Ok((Err(e), action)) => (e, action),
         Err(payload) => {
             let what = payload

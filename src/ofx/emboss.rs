@@ -26,7 +26,7 @@ use std::ffi::CStr;
 /// The plugin identifier.
 pub const IDENTIFIER: &CStr = c"org.shapecomp.Emboss";
 
-pub const MASK: &str = "Mask";
+pub use super::passes::MASK;
 
 /// Parameter names.
 pub const P_BETA: &str = "beta";

@@ -42,3 +42,7 @@ pub use entry::{OfxGetNumberOfPlugins, OfxGetPlugin, OfxSetHost};
 
 /// The grouping every node appears under in the host's menus.
 pub const GROUPING: &str = "Shapecomp";
+
+/// The contexts every node supports: the General context (any number of named input
+/// clips). Describing a node in another context answers kOfxStatErrMissingHostFeature.
+pub const SUPPORTED_CONTEXTS: &[&str] = &[bindings::kOfxImageEffectContextGeneral];

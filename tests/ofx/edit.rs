@@ -51,7 +51,23 @@ fn emboss_node_in_a_test_host_matches_the_library() {
     assert_eq!(p.call(kOfxImageEffectActionDescribeInContext, desc.handle(), Some(&ctx), None), kOfxStatOK);
     assert_eq!(desc.clip("Source").unwrap().props.int(kOfxImageClipPropOptional, 0), Some(0));
     assert_eq!(desc.clip("Mask").unwrap().props.int(kOfxImageClipPropOptional, 0), Some(1));
+    // The blend weight is a mask clip, so that hosts show it as one; the normals are not.
+    assert_eq!(desc.clip("Mask").unwrap().props.int(kOfxImageClipPropIsMask, 0), Some(1));
+    assert_eq!(desc.clip("Source").unwrap().props.int(kOfxImageClipPropIsMask, 0), Some(0));
     assert!(desc.param("beta").is_some());
+    // Another context than General: the host is told the node does not exist there
+    // (kOfxStatErrMissingHostFeature), nothing is defined and the artist sees no message.
+    let messages = MESSAGES.lock().unwrap().len();
+    for context in ["OfxImageEffectContextFilter", "OfxImageEffectContextGenerator"] {
+        let other = Box::new(Effect::default());
+        assert_eq!(p.call(kOfxActionDescribe, other.handle(), None, None), kOfxStatOK);
+        let ctx = Props::default();
+        ctx.set_str(kOfxImageEffectPropContext, &[context]);
+        let st = p.call(kOfxImageEffectActionDescribeInContext, other.handle(), Some(&ctx), None);
+        assert_eq!(st, kOfxStatErrMissingHostFeature, "{context}");
+        assert!(other.clip("Source").is_none() && other.param("beta").is_none(), "{context}");
+    }
+    assert_eq!(MESSAGES.lock().unwrap().len(), messages);
 
     let inst = Box::new(desc.instantiate(kOfxImageEffectContextGeneral));
     assert_eq!(p.call(kOfxActionCreateInstance, inst.handle(), None, None), kOfxStatOK);

@@ -155,7 +155,51 @@ pub fn frame<'a>(fetched: &'a Fetched, params: &ReconstructParams) -> OfxResult<
         (None, None) => None,
     };
     frame.validate()?;
+    check_unfiltered_ids(&frame)?;
     Ok(frame)
+}
+
+/// Refuses an ID clip that the host has filtered. A host that box-filters the ID pass (a
+/// render scale below 1, a proxy, a transform upstream) writes the average of two objects'
+/// ids on the pixels between them: new ids, each reconstructed as an object of its own (on
+/// the sample at render scale 0.5, 13 objects instead of 4). Such a clip is told by its ids:
+/// mostly integers, as renderers write them, with some that are not. Ids that are not
+/// integers by design (hashes) are nearly all non-integer, and are read as they are.
+pub fn check_unfiltered_ids(frame: &FrameInputs) -> OfxResult<()> {
+    if frame.id.is_none() {
+        return Ok(());
+    }
+    /// A row's pixels with an id, of them those not integers, and the first of those
+    /// (column, id).
+    type RowIds = (usize, usize, Option<(usize, f32)>);
+    let rows: Vec<RowIds> = (0..frame.height())
+        .into_par_iter()
+        .map(|y| {
+            let ids = frame.id_row(y);
+            let (mut with_id, mut fractional, mut first) = (0, 0, None);
+            for x in 0..frame.width() {
+                let Some(id) = ids.at(x) else { continue };
+                with_id += 1;
+                if id.fract() != 0.0 {
+                    fractional += 1;
+                    first = first.or(Some((x, id)));
+                }
+            }
+            (with_id, fractional, first)
+        })
+        .collect();
+    let with_id: usize = rows.iter().map(|r| r.0).sum();
+    let fractional: usize = rows.iter().map(|r| r.1).sum();
+    if fractional == 0 || 2 * fractional > with_id {
+        return Ok(());
+    }
+    let (y, (x, id)) = rows.iter().enumerate().find_map(|(y, r)| r.2.map(|f| (y, f))).unwrap_or((0, (0, 0.0)));
+    Err(OfxError::failed(format!(
+        "the {ID} clip holds {fractional} non-integer ids among {with_id} pixels of integer ones (the first, {id}, \
+         at column {x}, row {y} from the top): the host has filtered it, which makes new ids between neighbouring \
+         objects. Read the {ID} clip unfiltered: nearest (impulse) filtering, no proxy or render scale below 1 \
+         on it, no transform upstream"
+    )))
 }
 
 // ---- reconstruction --------------------------------------------------------------------

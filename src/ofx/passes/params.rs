@@ -104,6 +104,9 @@ pub fn define_pass_clips(effect: Effect) -> OfxResult<()> {
     define_input_clips(effect, &PASS_CLIPS)
 }
 
+/// The clip of a node's blend weight (first channel), declared a mask clip.
+pub const MASK: &str = "Mask";
+
 /// Defines input clips `(name, optional, accepts Alpha)`: RGBA (or Alpha) float, whole
 /// frames, no temporal access.
 pub fn define_input_clips(effect: Effect, clips: &[(&str, bool, bool)]) -> OfxResult<()> {
@@ -115,6 +118,8 @@ pub fn define_input_clips(effect: Effect, clips: &[(&str, bool, bool)]) -> OfxRe
             c.set_strings(kOfxImageEffectPropSupportedComponents, &[kOfxImageComponentRGBA])?;
         }
         c.set_int(kOfxImageClipPropOptional, 0, optional as i32)?;
+        // The blend weight of the editing nodes: hosts show it as a mask input.
+        c.set_int(kOfxImageClipPropIsMask, 0, (name == MASK) as i32)?;
         c.set_int(kOfxImageEffectPropSupportsTilesClip, 0, 0)?;
         c.set_int(kOfxImageEffectPropTemporalClipAccess, 0, 0)?;
     }
@@ -150,7 +155,7 @@ pub fn describe_effect(effect: Effect, label: &str, description: &str) -> OfxRes
     p.set_string(kOfxPropLabel, 0, label)?;
     p.set_string(kOfxImageEffectPluginPropGrouping, 0, crate::ofx::GROUPING)?;
     p.set_string(kOfxPropPluginDescription, 0, description)?;
-    p.set_strings(kOfxImageEffectPropSupportedContexts, &[kOfxImageEffectContextGeneral])?;
+    p.set_strings(kOfxImageEffectPropSupportedContexts, crate::ofx::SUPPORTED_CONTEXTS)?;
     p.set_strings(kOfxImageEffectPropSupportedPixelDepths, &[kOfxBitDepthFloat])?;
     p.set_int(kOfxImageEffectPluginPropSingleInstance, 0, 0)?;
     p.set_string(kOfxImageEffectPluginRenderThreadSafety, 0, kOfxImageEffectRenderInstanceSafe)?;

@@ -100,3 +100,39 @@ fn hashes_tell_frames_apart_and_ignore_threads() {
     assert_ne!(hash_view(&Image::filled(5, 7, 4, 0.5).view()), h);
     assert_ne!(hash_view(&Image::filled(14, 5, 2, 0.5).view()), h);
 }
+
+#[test]
+fn a_filtered_id_clip_is_refused_with_where_and_what_to_do() {
+    // Two objects side by side, ids 1 and 2, on an 8 × 4 frame.
+    let (w, h) = (8, 4);
+    let beauty = Image::filled(w, h, 4, 0.5);
+    let normal = Image::filled(w, h, 4, 0.0);
+    let mut ids = Image::filled(w, h, 1, 1.0);
+    for y in 0..h {
+        for x in w / 2..w {
+            ids.pixel_mut(x, y)[0] = 2.0;
+        }
+    }
+    let check = |ids: &Image| {
+        let mut frame =
+            FrameInputs::new(beauty.view(), ShadingInput::Total { shading: beauty.view(), color: None }, normal.view());
+        frame.id = Some(ids.view());
+        check_unfiltered_ids(&frame)
+    };
+    assert!(check(&ids).is_ok(), "integer ids");
+    // A box filter averaged the column between them: ids 1.5, new objects that do not exist.
+    let mut filtered = ids.clone();
+    for y in 1..h {
+        filtered.pixel_mut(w / 2, y)[0] = 1.5;
+    }
+    let e = check(&filtered).unwrap_err();
+    for words in ["ID clip", "3 non-integer ids among 32", "1.5", "column 4, row 1", "nearest"] {
+        assert!(e.message.contains(words), "{words:?} in {}", e.message);
+    }
+    // Ids that are not integers by design (hashes): read as they are.
+    let mut hashes = ids.clone();
+    for (k, v) in hashes.data.iter_mut().enumerate() {
+        *v = 0.123 + (k % 3) as f32 * 0.5;
+    }
+    assert!(check(&hashes).is_ok(), "hash ids");
+}
