@@ -85,8 +85,6 @@ pub struct PassSet {
     pub reflection_occlusion: Option<Image>,
     pub alpha: Option<Image>,
     pub depth: Option<Image>,
-    /// xyz.
-    pub position: Option<Image>,
     /// The mapping the images were taken by.
     pub mapping: Mapping,
     /// Things worth telling the user (a missing indirect pass, ...).
@@ -252,7 +250,7 @@ impl PassSet {
     /// every image.
     pub fn from_owned_channels(set: ChannelSet, m: &Mapping) -> Result<PassSet> {
         let mut uses = BTreeMap::new();
-        for b in m.bindings.values() {
+        for b in m.bindings.values().filter(|b| b.role.is_read()) {
             for c in &b.channels {
                 *uses.entry(c.clone()).or_insert(0) += 1;
             }
@@ -299,7 +297,6 @@ impl PassSet {
             reflection_occlusion: planes.take_opt(m, Role::ReflectionOcclusion)?,
             alpha: planes.take_opt(m, Role::Alpha)?,
             depth: planes.take_opt(m, Role::Depth)?,
-            position: planes.take_opt(m, Role::Position)?,
             mapping: m.clone(),
             warnings,
         })

@@ -45,7 +45,8 @@ pub fn run(args: &InfoArgs) -> CliResult<()> {
     let _ = writeln!(out, "mapping:");
     for (role, b) in &mapping.bindings {
         let by = if b.origin == Origin::User { "  (--map)" } else { "" };
-        let _ = writeln!(out, "  {:<21} {}{by}", role.key(), b.describe());
+        let read = if role.is_read() { "" } else { "  (not read: no command uses it)" };
+        let _ = writeln!(out, "  {:<21} {}{by}{read}", role.key(), b.describe());
     }
     for role in &mapping.dropped {
         let _ = writeln!(out, "  {:<21} (dropped with --map {role}=none)", role.key());

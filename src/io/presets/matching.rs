@@ -88,9 +88,10 @@ impl Mapping {
         self.bindings.get(&role)
     }
 
-    /// Every channel some role is bound to (what a frame needs read from the file).
+    /// Every channel a role that some stage reads is bound to (what a frame needs read
+    /// from the file; see [`Role::is_read`]).
     pub fn channels(&self) -> BTreeSet<String> {
-        self.bindings.values().flat_map(|b| b.channels.iter().cloned()).collect()
+        self.bindings.iter().filter(|(r, _)| r.is_read()).flat_map(|(_, b)| b.channels.iter().cloned()).collect()
     }
 
     /// Roles the preset knows but the file does not have (and the user did not map/drop).
@@ -398,6 +399,18 @@ mod tests {
             assert!(m.get(Role::Id).is_some());
             assert!(m.missing().contains(&Role::GlossyDirect));
         }
+    }
+
+    #[test]
+    fn a_mapped_position_pass_is_not_read() {
+        let mut names = cycles("ViewLayer", false);
+        names.extend(["X", "Y", "Z"].iter().map(|c| format!("ViewLayer.Position.{c}")));
+        let s = set_with(&names.iter().map(String::as_str).collect::<Vec<_>>());
+        let m = resolve(&s, None, &[]).unwrap();
+        assert!(m.get(Role::Position).is_some(), "recognised: {:?}", m.bindings.keys());
+        let read = m.channels();
+        assert!(read.iter().all(|c| !c.contains("Position")), "{read:?}");
+        assert!(read.contains("ViewLayer.Normal.X") && read.contains("ViewLayer.IndexOB.X"), "{read:?}");
     }
 
     #[test]

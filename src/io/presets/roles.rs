@@ -31,7 +31,16 @@ pub enum Role {
     /// Coverage α.
     Alpha,
     Depth,
+    /// World-space position: recognised in a file (and shown by `info`) but read by no
+    /// stage, so never decoded.
     Position,
+}
+
+impl Role {
+    /// Whether some stage reads the role's pass (every role but [`Role::Position`]).
+    pub fn is_read(self) -> bool {
+        self != Role::Position
+    }
 }
 
 /// How many channels a role has and how they are named.
