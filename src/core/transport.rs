@@ -231,7 +231,7 @@ pub fn transport(
                 }
                 let (m, _) = decoder.decode(m_raw).ok()?;
                 let target = reflect_view(m, views.at(x, y));
-                grid.find(here.object, bx, by, target, max_distance).map(|(qx, qy)| (i, qx, qy))
+                grid.find(here.object, (bx, by), target, max_distance).map(|(qx, qy)| (i, qx, qy))
             })
         })
         .collect();
@@ -391,7 +391,12 @@ impl Grid<'_> {
     /// ∂r/∂x and ∂r/∂y at the pixel nearest (qx, qy), by central differences over the
     /// object's pixels.
     fn jacobian(&self, object: u32, qx: f32, qy: f32) -> Option<(Vec3, Vec3)> {
-        let (x, y) = (qx.round() as usize, qy.round() as usize);
+        self.jacobian_at(object, qx.round() as usize, qy.round() as usize)
+    }
+
+    /// [`Self::jacobian`] at pixel (x, y).
+    #[inline]
+    fn jacobian_at(&self, object: u32, x: usize, y: usize) -> Option<(Vec3, Vec3)> {
         if x == 0 || y == 0 {
             return None;
         }
@@ -417,24 +422,21 @@ impl Grid<'_> {
     /// never ends within reach (on the ground-truth scenes, 1–3 % of the transported pixels
     /// of the concave objects and none elsewhere; FLIP moves by at most 0.001), and such
     /// searches were most of the transport's time where a strong edit tilts every pixel.
-    fn find(&self, object: u32, px: usize, py: usize, target: Vec3, max_distance: f32) -> Option<(f32, f32)> {
-        let (px, py) = (px as f32, py as f32);
+    fn find(&self, object: u32, (x, y): (usize, usize), target: Vec3, max_distance: f32) -> Option<(f32, f32)> {
+        let (px, py) = (x as f32, y as f32);
         let (mut qx, mut qy) = (px, py);
         let (wmax, hmax) = ((self.w - 1) as f32, (self.h - 1) as f32);
         // |r − target| below this chord: within half the tolerance.
         let converged = (0.5 * TOLERANCE) * (0.5 * TOLERANCE);
         for iteration in 0..ITERATIONS {
-            // At the start, q is p's centre: r is p's own sample.
-            let r = if iteration == 0 {
-                self.samples[py as usize * self.w + px as usize].r
-            } else {
-                self.direction(object, qx, qy)?
-            };
+            // At the start, q is p's centre: r is p's own sample, the Jacobian p's own.
+            let r = if iteration == 0 { self.samples[y * self.w + x].r } else { self.direction(object, qx, qy)? };
             let e = target - r;
             if e.length_squared() < converged {
                 break;
             }
-            let (jx, jy) = self.jacobian(object, qx, qy)?;
+            let (jx, jy) =
+                if iteration == 0 { self.jacobian_at(object, x, y)? } else { self.jacobian(object, qx, qy)? };
             // The normal equations of the 3×2 system J·Δ = e.
             let (a, b, c) = (jx.dot(jx) + 1e-9, jx.dot(jy), jy.dot(jy) + 1e-9);
             let (gx, gy) = (jx.dot(e), jy.dot(e));
