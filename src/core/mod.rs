@@ -5,6 +5,8 @@
 //! per-id [`environments`] from them ([`diffuse`] on [`qp`] and [`sh`], [`reflection`] maps),
 //! and [`recomposite`] (with [`transport`]) turns environments plus an edited normal buffer
 //! back into an image. [`edit`] makes edited normal buffers; [`preview`] draws environments.
+//! [`matcap`] (thesis chapter 4) decomposes an artist's lit sphere into two environments
+//! of the same kind and renders normal buffers from them.
 
 pub mod balance;
 pub mod diffuse;
@@ -13,6 +15,7 @@ pub mod environments;
 pub mod error;
 pub mod inputs;
 pub(crate) mod lane_math;
+pub mod matcap;
 pub mod preview;
 pub mod recomposite;
 pub mod reconstruct;

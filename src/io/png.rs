@@ -1,4 +1,4 @@
-//! 8-bit sRGB PNG previews of linear images.
+//! 8-bit sRGB PNG previews of linear images, and PNG images read as linear (MatCaps).
 //!
 //! Colour: the first three channels are linear Rec.709 RGB, encoded with the sRGB OETF
 //! (linear segment below 0.0031308) after clamping to [0, 1]; NaN reads as 0. A one-channel
@@ -7,6 +7,10 @@
 //!
 //! Normals ([`write_normals_png`]) are shown the usual way, `(n + 1) / 2` per component,
 //! without the OETF; zero normals (no surface) are black.
+//!
+//! Reading ([`read_png`]): 8- or 16-bit grey, grey + alpha, RGB, RGBA or palette PNGs are
+//! decoded to linear RGB by the sRGB EOTF (every PNG a MatCap comes as is display-referred;
+//! a file tagged with a gAMA other than sRGB's is still read as sRGB), alpha dropped.
 
 use crate::core::error::{Error, Result};
 use crate::core::image::Image;
@@ -22,6 +26,52 @@ pub fn linear_to_srgb(v: f32) -> f32 {
     } else {
         1.055 * v.powf(1.0 / 2.4) - 0.055
     }
+}
+
+/// The sRGB EOTF: a display value in [0, 1] to linear.
+#[inline]
+pub fn srgb_to_linear(v: f32) -> f32 {
+    if v <= 0.040_45 {
+        v / 12.92
+    } else {
+        ((v + 0.055) / 1.055).powf(2.4)
+    }
+}
+
+/// Reads a PNG as a linear, 3-channel image (see the module documentation).
+pub fn read_png(path: impl AsRef<Path>) -> Result<Image> {
+    let path = path.as_ref();
+    let err = |e: &dyn std::fmt::Display| Error::io(path.display(), format!("reading PNG failed: {e}"));
+    let file = std::fs::File::open(path).map_err(|e| Error::io(path.display(), e))?;
+    let mut decoder = ::png::Decoder::new(std::io::BufReader::new(file));
+    decoder.set_transformations(::png::Transformations::EXPAND);
+    let mut reader = decoder.read_info().map_err(|e| err(&e))?;
+    let mut buf = vec![0u8; reader.output_buffer_size().ok_or_else(|| err(&"image too large"))?];
+    let info = reader.next_frame(&mut buf).map_err(|e| err(&e))?;
+    let (w, h) = (info.width as usize, info.height as usize);
+    let channels = match info.color_type {
+        ::png::ColorType::Grayscale => 1,
+        ::png::ColorType::GrayscaleAlpha => 2,
+        ::png::ColorType::Rgb => 3,
+        ::png::ColorType::Rgba => 4,
+        ::png::ColorType::Indexed => return Err(err(&"palette not expanded")),
+    };
+    let wide = info.bit_depth == ::png::BitDepth::Sixteen;
+    let sample = |i: usize| -> f32 {
+        if wide {
+            f32::from(u16::from_be_bytes([buf[2 * i], buf[2 * i + 1]])) / 65535.0
+        } else {
+            f32::from(buf[i]) / 255.0
+        }
+    };
+    let mut data = Vec::with_capacity(w * h * 3);
+    for p in 0..w * h {
+        for c in 0..3 {
+            let src = if channels < 3 { 0 } else { c };
+            data.push(srgb_to_linear(sample(p * channels + src)));
+        }
+    }
+    Image::from_vec(&path.display().to_string(), data, w, h, 3)
 }
 
 /// [`linear_to_srgb`] quantized to 8 bits (round to nearest).
@@ -130,6 +180,27 @@ pub fn write_before_after(path: impl AsRef<Path>, before: &Image, after: &Image)
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_written_png_reads_back_linear() {
+        let dir = std::env::temp_dir().join(format!("shapecomp-png-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("roundtrip.png");
+        let img = Image::from_vec("img", vec![0.0, 0.2, 1.0, 0.5, 0.05, 0.8], 2, 1, 3).unwrap();
+        write_png(&path, &img).unwrap();
+        let back = read_png(&path).unwrap();
+        assert_eq!((back.width, back.height, back.channels), (2, 1, 3));
+        for (a, b) in img.data.iter().zip(&back.data) {
+            // 8-bit sRGB steps are at most 1/255 of display value: < 0.005 linear here.
+            assert!((a - b).abs() < 0.005, "{a} read back as {b}");
+        }
+        let e = read_png(dir.join("missing.png")).unwrap_err().to_string();
+        assert!(e.contains("missing.png"), "{e}");
+        std::fs::write(dir.join("bad.png"), b"not a png").unwrap();
+        let e = read_png(dir.join("bad.png")).unwrap_err().to_string();
+        assert!(e.contains("bad.png") && e.contains("PNG"), "{e}");
+        std::fs::remove_dir_all(&dir).ok();
+    }
 
     #[test]
     fn srgb_oetf_known_values() {
