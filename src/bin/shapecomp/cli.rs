@@ -45,6 +45,9 @@ pub enum Command {
     Preview(PreviewArgs),
     /// Edit the normal pass (emboss, bump, smooth) into an EXR for `recomposite --modified`.
     Edit(EditArgs),
+    /// MatCaps (lit-sphere images): decompose one into two environments, or shade a normal
+    /// buffer with one, its lighting rotated and its material edited.
+    Matcap(MatcapArgs),
 }
 
 #[derive(Debug, Args)]
@@ -432,4 +435,136 @@ pub struct SmoothArgs {
     /// as --map depth=LAYER).
     #[arg(long, value_name = "LAYER")]
     pub depth_layer: Option<String>,
+}
+
+#[derive(Debug, Args)]
+pub struct MatcapArgs {
+    #[command(subcommand)]
+    pub command: MatcapCommand,
+}
+
+#[derive(Debug, Subcommand)]
+pub enum MatcapCommand {
+    /// Split a MatCap into low- and high-frequency components, estimate each one's base colour,
+    /// material variance and warp slope, and save the two environments (EXR).
+    Decompose(MatcapDecomposeArgs),
+    /// Shade a normal buffer with a MatCap (or a saved decomposition), with edits.
+    Render(Box<MatcapRenderArgs>),
+}
+
+/// How a MatCap is decomposed.
+#[derive(Debug, Args, Clone, Default)]
+pub struct MatcapEstimateArgs {
+    /// Region of interest for the high component's material variance, pixels of the MatCap:
+    /// X0,Y0,X1,Y1 (half-open). Default: found automatically (the sharpest feature).
+    #[arg(long, value_name = "X0,Y0,X1,Y1", value_delimiter = ',', num_args = 1)]
+    pub roi: Option<Vec<usize>>,
+    /// Estimate the variance from the image (`intensity`: sharp point or line lights) or from
+    /// its derivative across the sphere (`derivative`: sharp-edged lights).
+    #[arg(long, value_enum, default_value_t = MatcapSignal::Intensity)]
+    pub signal: MatcapSignal,
+    /// The low component's material variance (rad^2) instead of estimating it.
+    #[arg(long, value_name = "NU")]
+    pub low_variance: Option<f32>,
+    /// The high component's material variance (rad^2) instead of estimating it.
+    #[arg(long, value_name = "NU")]
+    pub high_variance: Option<f32>,
+    /// Texels per face of both maps (default: matched to the MatCap's resolution).
+    #[arg(long, value_name = "N")]
+    pub map_size: Option<usize>,
+    /// Side of the coarse sphere the low/high separation runs on (default 64).
+    #[arg(long, value_name = "N")]
+    pub grid: Option<usize>,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, ValueEnum)]
+pub enum MatcapSignal {
+    #[default]
+    Intensity,
+    Derivative,
+}
+
+#[derive(Debug, Args)]
+pub struct MatcapDecomposeArgs {
+    /// The MatCap: a square PNG (sRGB, decoded to linear) or EXR (R, G, B; linear).
+    pub matcap: String,
+    /// Output EXR holding both environments and their parameters.
+    #[arg(short, long, value_name = "OUT.exr")]
+    pub output: String,
+    /// Also write a PNG: the MatCap with the region used, the two components, and the two
+    /// maps (front and back faces) times their base colours.
+    #[arg(long, value_name = "PREVIEW.png")]
+    pub preview: Option<String>,
+    #[command(flatten)]
+    pub estimate: MatcapEstimateArgs,
+}
+
+#[derive(Debug, Args, Clone, Default)]
+pub struct MatcapRenderArgs {
+    /// The MatCap (PNG or EXR, decomposed on the fly) or a decomposition saved by `matcap
+    /// decompose` (EXR).
+    #[arg(long, value_name = "FILE")]
+    pub matcap: String,
+    /// The high component from another MatCap or decomposition (mixing two MatCaps).
+    #[arg(long, value_name = "FILE")]
+    pub high_from: Option<String>,
+    /// Another material for the pixels of one id: ID=FILE (repeatable; with --ids-layer). The
+    /// material edits apply to every material.
+    #[arg(long = "material", value_name = "ID=FILE")]
+    pub materials: Vec<String>,
+    /// EXR holding the normals (camera space, or world space with a camera).
+    #[arg(long, value_name = "NORMALS.exr")]
+    pub normals: String,
+    /// Layer (or channels) of the normals (default: the file's normal pass).
+    #[arg(long, value_name = "LAYER")]
+    pub normal_layer: Option<String>,
+    /// Channel (or one-channel layer) of the normals file holding the ids for --material.
+    #[arg(long, value_name = "CHANNEL")]
+    pub ids_layer: Option<String>,
+    /// Channel (or one-channel layer) of the normals file holding ambient occlusion, which
+    /// multiplies both components.
+    #[arg(long, value_name = "CHANNEL")]
+    pub ao_layer: Option<String>,
+    /// A colour texture (PNG or EXR, the size of the normals) multiplying the low component.
+    #[arg(long, value_name = "FILE")]
+    pub texture: Option<String>,
+    /// A colour texture multiplying the high component.
+    #[arg(long, value_name = "FILE")]
+    pub high_texture: Option<String>,
+    /// Output image: EXR (linear, R G B) or PNG (sRGB).
+    #[arg(short, long, value_name = "OUT")]
+    pub output: String,
+    /// Rotate the lighting: degrees about the screen's vertical axis (yaw), horizontal axis
+    /// (pitch) and view axis (roll), applied in that order.
+    #[arg(long, value_name = "YAW,PITCH,ROLL", value_delimiter = ',', num_args = 1, allow_negative_numbers = true)]
+    pub rotate: Option<Vec<f32>>,
+    /// Variance added to the high component (rad^2): > 0 rougher (blur, flatter warp), < 0
+    /// shinier (steeper warp only).
+    #[arg(long, value_name = "DNU", allow_negative_numbers = true, default_value_t = 0.0)]
+    pub rougher: f32,
+    /// Variance added to the low component (rad^2).
+    #[arg(long, value_name = "DNU", allow_negative_numbers = true, default_value_t = 0.0)]
+    pub low_rougher: f32,
+    /// Intensity of the low component, relative to the MatCap's.
+    #[arg(long, value_name = "G", default_value_t = 1.0)]
+    pub low_gain: f32,
+    /// Intensity of the high component.
+    #[arg(long, value_name = "G", default_value_t = 1.0)]
+    pub high_gain: f32,
+    /// Base colour edits, HUE(degrees),SATURATION(factor),VALUE(factor), of the low component.
+    #[arg(long, value_name = "H,S,V", value_delimiter = ',', num_args = 1, allow_negative_numbers = true)]
+    pub low_hsv: Option<Vec<f32>>,
+    /// The same for the high component.
+    #[arg(long, value_name = "H,S,V", value_delimiter = ',', num_args = 1, allow_negative_numbers = true)]
+    pub high_hsv: Option<Vec<f32>>,
+    /// Silhouette boost of the low component: THETA0(degrees),ALPHA1,M1.
+    #[arg(long, value_name = "T0,A1,M1", value_delimiter = ',', num_args = 1, allow_negative_numbers = true)]
+    pub low_silhouette: Option<Vec<f32>>,
+    /// Silhouette boost of the high component.
+    #[arg(long, value_name = "T0,A1,M1", value_delimiter = ',', num_args = 1, allow_negative_numbers = true)]
+    pub high_silhouette: Option<Vec<f32>>,
+    #[command(flatten)]
+    pub estimate: MatcapEstimateArgs,
+    #[command(flatten)]
+    pub camera: CameraArgs,
 }

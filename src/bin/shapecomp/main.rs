@@ -1,6 +1,7 @@
 //! The `shapecomp` command line: multilayer EXR in, EXR (+ PNG previews) out.
 //!
-//! Subcommands: `info`, `reconstruct`, `recomposite`, `demo`, `preview`, `edit` (see `--help`).
+//! Subcommands: `info`, `reconstruct`, `recomposite`, `demo`, `preview`, `edit`, `matcap` (see
+//! `--help`).
 //! Exit status: 0 on success, 1 on an error (one line on stderr, `shapecomp: error: ...`,
 //! naming the file, buffer or channel), 2 on a usage error (from clap).
 #![forbid(unsafe_code)]
@@ -10,6 +11,7 @@ mod common;
 mod demo;
 mod edit;
 mod info;
+mod matcap;
 mod preview;
 mod recomposite;
 mod reconstruct;
@@ -44,6 +46,7 @@ fn main() -> ExitCode {
         Command::Demo(a) => demo::run(a),
         Command::Preview(a) => preview::run(a),
         Command::Edit(a) => edit::run(a),
+        Command::Matcap(a) => matcap::run(a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -431,6 +431,19 @@ pub fn sphere_normals(size: usize) -> Image {
     img
 }
 
+/// A component's map laid out as stored (front face left, back face right, `2s × s`, ghost
+/// texels included), times `colour`: what the component shows in each direction.
+pub fn map_image(map: &ComponentMap, colour: Vec3) -> Image {
+    let s = map.map.size();
+    let mut img = Image::filled(2 * s, s, 3, 0.0);
+    for (t, v) in map.map.texels().iter().enumerate() {
+        let (face, i, j) = map.map.geometry().texel(t);
+        let x = face as usize * s + i;
+        img.data[(j * 2 * s + x) * 3..][..3].copy_from_slice(&(*v * colour).to_array());
+    }
+    img
+}
+
 /// [`prepare`] both components of `d` with no edit.
 pub fn unedited(d: &Decomposition) -> Result<Material> {
     Ok(Material {

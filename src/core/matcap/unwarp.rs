@@ -30,7 +30,7 @@
 use super::MatCap;
 use crate::core::error::{Error, Result};
 use crate::core::reflection::holefill::{fill_holes, HoleFillOptions};
-use crate::core::reflection::map::{MapGeometry, SphereMap, MARGIN, MAX_SIZE};
+use crate::core::reflection::map::{MapGeometry, SphereMap, MARGIN};
 use glam::Vec3;
 use rayon::prelude::*;
 
@@ -46,11 +46,17 @@ pub struct ComponentMap {
 
 /// The map size that matches a `matcap_size` MatCap at slope `μ`: a MatCap pixel spans
 /// `2/size` rad of normal at the centre, `(1 + μ)` times that of environment, and a face
-/// texel about `4/map_size` rad, so `map_size ≈ 2·matcap_size / (1 + μ)` (even, clamped to
-/// the map limits).
+/// texel about `4/map_size` rad, so `map_size ≈ 2·matcap_size / (1 + μ)`, taken to the
+/// nearest power of two (in ratio) in [32, 2048] — the sizes the hole filler's pyramid
+/// nests on (some sizes between them make it diverge, see
+/// [`crate::core::reflection::holefill`]).
 pub fn matched_map_size(matcap_size: usize, slope: f32) -> usize {
-    let s = (2.0 * matcap_size as f32 / (1.0 + slope.clamp(0.0, 1.0))).round() as usize;
-    (s + (s & 1)).clamp(16, MAX_SIZE)
+    let target = 2.0 * matcap_size as f64 / (1.0 + f64::from(slope.clamp(0.0, 1.0)));
+    let mut size = 32usize;
+    while size < 2048 && (size * 2) as f64 <= target * std::f64::consts::SQRT_2 {
+        size *= 2;
+    }
+    size
 }
 
 /// Unwarps a white-balanced component (see the module documentation) into a map of

@@ -704,12 +704,17 @@ pub fn material_variance(m: &MatCap, roi: Roi, opts: &VarianceOptions) -> Result
     Ok(MaterialVariance { nu: e.variance, pixel, window: e.window, case: e.case, used, discarded, roi })
 }
 
+/// Share of the brightest pixel's luminance below which a ridge is not a candidate feature
+/// of [`find_roi`] (intensity signal).
+pub const FEATURE_SHARE: f32 = 0.25;
+
 /// Candidates per MatCap diameter of the search of [`find_roi`].
 const ROI_GRID: usize = 32;
 
 /// An automatic region of interest: the square of half-width `half_size` (clipped to the
 /// image) around the sharpest feature — of the signal's ridges along θ reached from a
-/// coarse grid of candidates, the one of smallest image variance. Errors when `opts` do not
+/// coarse grid of candidates, the one of smallest image variance among those at least
+/// [`FEATURE_SHARE`] as bright as the brightest pixel (intensity signal). Errors when `opts` do not
 /// validate or when no candidate has a usable signature.
 pub fn find_roi(m: &MatCap, half_size: usize, opts: &VarianceOptions) -> Result<Roi> {
     let eps = windows_for(m, opts)?;
@@ -724,6 +729,20 @@ pub fn find_roi(m: &MatCap, half_size: usize, opts: &VarianceOptions) -> Result<
         grid.par_iter().filter_map(|&(x, y)| ridge_pixel(&lum, x, y, opts.signal)).collect();
     ridges.sort_unstable_by_key(|&(x, y)| (y, x));
     ridges.dedup();
+    // A feature is a light, not the unevenness of a dark region: the sharpest of the
+    // ridges at least FEATURE_SHARE as bright as the brightest pixel (painted MatCaps'
+    // brush noise and 8-bit steps in a high component's dark part are sharper than any
+    // highlight and would otherwise win).
+    if opts.signal == Signal::Intensity {
+        let peak = lum
+            .lum
+            .iter()
+            .enumerate()
+            .filter(|(i, _)| m.normal_at(i % size, i / size).is_some())
+            .map(|(_, v)| *v)
+            .fold(0.0f32, f32::max);
+        ridges.retain(|&(x, y)| lum.lum[y * size + x] >= FEATURE_SHARE * peak);
+    }
     let Some(((x, y), _)) = smallest(&estimates(&lum, &ridges, opts, &eps)) else {
         return Err(Error::invalid_buffer(
             "matcap",

@@ -292,6 +292,11 @@ const RING_PARALLEL: usize = 4096;
 /// Coarsening stops at the first grid whose disk spans fewer texels.
 const COARSEST_DISK: usize = 16;
 
+/// A last V-cycle that still changes a texel by more than this share of the largest known
+/// value has diverged (a converging solve's change falls below the tolerance, 1e-3 by
+/// default, within a few cycles).
+const DIVERGED: f32 = 1.0;
+
 /// The grids and ghost tables of hole filling for one map size, reusable for any number of
 /// maps and masks of that size.
 #[derive(Debug, Clone)]
@@ -360,6 +365,20 @@ impl HoleFiller {
         let x = self.solve(take_texels(map), known0, scale, opts, &mut report);
         *map = SphereMap::from_texels(g, x)?;
         map.update_ghosts_with(&self.ghosts);
+        if !report.converged && (report.change.is_nan() || report.change > DIVERGED) {
+            // The V-cycles grew the iterate instead of settling it (seen on some map sizes
+            // whose pyramid has several odd disk sizes in a row, e.g. 264 or 328 texels, with
+            // a hole covering most of a face; never on the power-of-two sizes reconstruction
+            // picks). Garbage must not pass for a filled map.
+            return Err(Error::Solver(format!(
+                "hole filling diverged on a {}-texel map ({} unknown texels; last change {:.3e} of the largest known \
+                 value after {} V-cycles); a power-of-two map size avoids it",
+                g.size(),
+                report.unknowns,
+                report.change,
+                report.iterations
+            )));
+        }
         Ok(report)
     }
 
@@ -971,6 +990,37 @@ mod tests {
     fn direction(g: &MapGeometry, p: usize) -> Vec3 {
         let (f, i, j) = g.texel(p);
         g.texel_direction(f, i, j)
+    }
+
+    #[test]
+    fn a_cap_hole_is_filled_within_its_boundary_values_or_refused_never_garbage() {
+        // A hole covering most of the back face; on some sizes off the powers of two the
+        // V-cycles diverge: the fill must then fail, not return a wild map.
+        for size in [64, 128, 256, 264, 300, 328, 512] {
+            let (mut map, known) = problem(size, |d| d.z > -0.3, |d| 0.2 + 0.6 * d.y.max(0.0));
+            match fill_holes(&mut map, &known, &HoleFillOptions::default()) {
+                Ok(r) => {
+                    let g = *map.geometry();
+                    let worst = (0..g.len()).filter(|&p| owned(&g, p)).map(|p| map.texels()[p]).fold(0.5f32, |w, v| {
+                        if (v - 0.5).abs() > (w - 0.5).abs() {
+                            v
+                        } else {
+                            w
+                        }
+                    });
+                    assert!(
+                        (0.199..=0.801).contains(&worst),
+                        "size {size}: {r:?}, a filled value {worst} outside [0.2, 0.8]"
+                    );
+                    assert!(r.converged, "size {size}: {r:?}");
+                }
+                Err(e) => {
+                    assert!(matches!(e, Error::Solver(_)), "size {size}: {e}");
+                    assert!(e.to_string().contains(&format!("{size}-texel")), "{e}");
+                    assert!(![64, 128, 256, 512].contains(&size), "a power-of-two size failed: {e}");
+                }
+            }
+        }
     }
 
     /// A scalar map whose known texels hold `value(d)` where `is_known(d)`.
