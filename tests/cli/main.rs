@@ -3,5 +3,6 @@
 
 mod commands;
 mod edit;
+mod matcap;
 mod preview;
 mod sample_run;

@@ -193,6 +193,9 @@ fn one_channel(path: &str, name: &str, size: (usize, usize)) -> CliResult<Image>
 }
 
 fn run_render(a: &MatcapRenderArgs) -> CliResult<()> {
+    if !a.materials.is_empty() && a.ids_layer.is_none() {
+        return Err(CliError("--material needs --ids-layer (which pixels get which)".into()));
+    }
     let mut normals = in_file(&a.normals, read_modified_normals(&a.normals, a.normal_layer.as_deref(), None))?;
     let size = (normals.width, normals.height);
     match a.camera.camera(None, size.0, size.1)? {

@@ -29,7 +29,7 @@
 //! reaching `α1` at 90° with slope `m1` (per radian), added to every channel.
 
 use super::separate::{separate, SeparateOptions, Separation};
-use super::unwarp::{blur, matched_map_size, unwarp, ComponentMap};
+use super::unwarp::{blur, map_size_for, unwarp, ComponentMap};
 use super::variance::{base_colour, find_roi, material_variance, MaterialVariance, Roi, VarianceOptions};
 use super::{from_angles, luminance, slope_of_variance, MatCap};
 use crate::core::error::{Error, Result};
@@ -47,7 +47,8 @@ pub struct DecomposeOptions {
     pub roi: Option<Roi>,
     /// Material variances (rad²) given instead of estimated: `[low, high]`.
     pub variances: [Option<f32>; 2],
-    /// Texels per face of both maps; [`matched_map_size`] of each component when `None`.
+    /// Texels per face of both maps; when `None`, each component's [`map_size_for`] its
+    /// resolution and variance.
     pub map_size: Option<usize>,
 }
 
@@ -122,7 +123,7 @@ fn component(c: &MatCap, opts: &DecomposeOptions, which: usize, roi: Option<Roi>
         }
     }
     let balanced = MatCap::new("white-balanced component", &balanced)?;
-    let size = opts.map_size.unwrap_or_else(|| matched_map_size(c.size(), slope));
+    let size = opts.map_size.unwrap_or_else(|| map_size_for(c.size(), slope, variance));
     let map = unwarp(&balanced, slope, size)?;
     Ok(Component { map, base_colour: alpha, base_pixel, variance, estimate })
 }
@@ -224,8 +225,15 @@ pub fn prepare(c: &Component, edit: &ComponentEdit, which: &str) -> Result<Prepa
 /// The environment direction component `c` shows at normal `n` (unit), before rotation.
 #[inline]
 pub fn warp(n: Vec3, slope: f32) -> Vec3 {
-    let (theta, phi) = super::angles(n);
-    from_angles(theta * (1.0 + slope), phi)
+    // ω keeps n's azimuth (the unit vector n_xy / |n_xy|) at angle (1 + μ)θ: one atan2 and
+    // one sin_cos instead of the angles' acos, atan2 and two sin_cos.
+    let s = (n.x * n.x + n.y * n.y).sqrt();
+    if s <= 1e-12 {
+        return if n.z >= 0.0 { Vec3::Z } else { from_angles(std::f32::consts::PI * (1.0 + slope), 0.0) };
+    }
+    let theta = s.atan2(n.z);
+    let (sk, ck) = (theta * (1.0 + slope)).sin_cos();
+    Vec3::new(n.x / s * sk, n.y / s * sk, ck)
 }
 
 /// A material: two prepared components rendered together.

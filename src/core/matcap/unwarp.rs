@@ -59,6 +59,24 @@ pub fn matched_map_size(matcap_size: usize, slope: f32) -> usize {
     size
 }
 
+/// The map size a component of material variance `nu` (rad²) needs: its content is blurred
+/// by a filter of standard deviation `σ = √ν`, so texels `σ/2.5` apart at the face centre
+/// (about `10/σ` texels per face) hold it, and no finer than the MatCap resolves
+/// ([`matched_map_size`]). A low component (ν ≈ 0.5) gets 32 texels instead of a MatCap's
+/// thousand; a mirror's keeps the MatCap's resolution.
+pub fn map_size_for(matcap_size: usize, slope: f32, nu: f32) -> usize {
+    let matched = matched_map_size(matcap_size, slope);
+    if !(nu > 0.0) {
+        return matched;
+    }
+    let target = 10.0 / f64::from(nu).sqrt();
+    let mut size = 32usize;
+    while size < matched && (size as f64) < target {
+        size *= 2;
+    }
+    size
+}
+
 /// Unwarps a white-balanced component (see the module documentation) into a map of
 /// `map_size` texels per face.
 pub fn unwarp(component: &MatCap, slope: f32, map_size: usize) -> Result<ComponentMap> {

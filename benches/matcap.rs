@@ -1,0 +1,147 @@
+//! MatCaps (thesis chapter 4): decomposing an 800×800 MatCap stage by stage, estimating a
+//! region's material variance, and rendering a 1920×1080 normal buffer against a
+//! memory-streaming floor (read the normals, write RGB) measured in the same run.
+//!
+//! Run: `cargo bench --bench matcap -- --bench`. Prints markdown rows for docs/matcap.md and
+//! BENCHMARKS.md.
+
+mod common;
+
+use common::{machine, streaming_floor, time_ms, Rng};
+use glam::{Quat, Vec3};
+use shapecomp::core::image::Image;
+use shapecomp::core::matcap::render::{
+    decompose, prepare, render, unedited, ComponentEdit, DecomposeOptions, Material, Modulation,
+};
+use shapecomp::core::matcap::separate::{separate, SeparateOptions};
+use shapecomp::core::matcap::unwarp::{matched_map_size, unwarp};
+use shapecomp::core::matcap::variance::{find_roi, material_variance, Roi, VarianceOptions};
+use shapecomp::core::matcap::{pixel_normal, MatCap};
+
+const SIZE: usize = 800;
+const W: usize = 1920;
+const H: usize = 1080;
+
+/// A painted-looking MatCap: a wrapped key light, a rim, a highlight, brush unevenness.
+fn matcap(size: usize) -> MatCap {
+    let key = Vec3::new(-0.5, 0.6, 0.65).normalize();
+    let mut rng = Rng(3);
+    let bumps: Vec<(Vec3, f32)> = (0..6)
+        .map(|_| (Vec3::new(rng.next_f32() - 0.5, rng.next_f32() - 0.5, 1.0).normalize(), 0.05 * rng.next_f32()))
+        .collect();
+    let mut img = Image::filled(size, size, 3, 0.0);
+    for y in 0..size {
+        for x in 0..size {
+            let Some(n) = pixel_normal(size, x, y) else { continue };
+            let wrap = ((n.dot(key) + 0.3) / 1.3).clamp(0.0, 1.0).powf(1.4);
+            let rim = (1.0 - n.z).powi(3);
+            let r = 2.0 * n.z * n - Vec3::Z;
+            let spot = (-(1.0 - r.dot(key)) / 0.012).exp();
+            let brush: f32 = 1.0 + bumps.iter().map(|(c, a)| a * (-(1.0 - n.dot(*c)) / 0.05).exp()).sum::<f32>();
+            let c = (Vec3::new(0.72, 0.38, 0.28) * (0.12 + 0.95 * wrap) + Vec3::new(0.1, 0.13, 0.18) * rim) * brush
+                + Vec3::splat(0.45 * spot);
+            img.data[(y * size + x) * 3..][..3].copy_from_slice(&c.min(Vec3::ONE).to_array());
+        }
+    }
+    MatCap::new("matcap", &img).expect("a valid MatCap")
+}
+
+/// Camera-space normals of a frame: a grid of bumpy spheres over a tilted floor.
+fn normals() -> Image {
+    let mut img = Image::filled(W, H, 3, 0.0);
+    for y in 0..H {
+        for x in 0..W {
+            let (u, v) = ((x % 240) as f32 / 120.0 - 1.0, (y % 240) as f32 / 120.0 - 1.0);
+            let r2 = u * u + v * v;
+            let n = if r2 < 1.0 {
+                Vec3::new(u + 0.05 * (x as f32 * 0.3).sin(), -v, (1.0 - r2).sqrt()).normalize()
+            } else {
+                Vec3::new(0.0, 0.6, 0.8)
+            };
+            img.data[(y * W + x) * 3..][..3].copy_from_slice(&n.to_array());
+        }
+    }
+    img
+}
+
+fn main() {
+    println!("machine: {}", machine());
+    let m = matcap(SIZE);
+    let opts = DecomposeOptions::default();
+    let runs = 7;
+    let (t_sep, _) = time_ms(runs, || {
+        separate(&m, &SeparateOptions::default()).expect("separate");
+    });
+    let parts = separate(&m, &SeparateOptions::default()).expect("separate");
+    let high = MatCap::new("high", &parts.high).expect("high");
+    let vopts = VarianceOptions::default();
+    let (t_roi, _) = time_ms(runs, || {
+        find_roi(&high, 12, &vopts).expect("roi");
+    });
+    let roi = find_roi(&high, 12, &vopts).expect("roi");
+    let manual = Roi { x0: roi.x0, y0: roi.y0, x1: (roi.x0 + 16).min(SIZE), y1: (roi.y0 + 16).min(SIZE) };
+    let (t_est, _) = time_ms(runs, || {
+        material_variance(&high, manual, &vopts).expect("estimate");
+    });
+    let (t_unwarp, _) = time_ms(runs, || {
+        unwarp(&high, 1.0, matched_map_size(SIZE, 1.0)).expect("unwarp");
+    });
+    let (t_all, _) = time_ms(runs, || {
+        decompose(&m, &opts).expect("decompose");
+    });
+    let d = decompose(&m, &opts).expect("decompose");
+    println!("| MatCap step ({SIZE}x{SIZE}) | median ms |");
+    println!("|---|---:|");
+    println!("| low/high separation (opening on a {}-pixel grid) | {t_sep:.1} |", SeparateOptions::default().grid);
+    println!("| automatic region of interest (high component) | {t_roi:.1} |");
+    println!("| material variance of a 16x16 region | {t_est:.2} |");
+    println!("| unwarp of the high component ({} texels/face) | {t_unwarp:.1} |", matched_map_size(SIZE, 1.0));
+    println!(
+        "| whole decomposition (maps {} and {}, {} blind texels filled) | {t_all:.1} |",
+        d.low.map.map.size(),
+        d.high.map.map.size(),
+        d.low.map.blind_texels + d.high.map.blind_texels
+    );
+
+    let normals = normals();
+    let material = unedited(&d).expect("material");
+    let rough = Material {
+        low: material.low.clone(),
+        high: prepare(&d.high, &ComponentEdit { variance_change: 0.02, ..Default::default() }, "high").expect("rough"),
+    };
+    let (t_prep, _) = time_ms(runs, || {
+        prepare(&d.high, &ComponentEdit { variance_change: 0.02, ..Default::default() }, "high").expect("prepare");
+    });
+    let rotation = Quat::from_rotation_y(0.5);
+    let mut floor_out = Image::filled(W, H, 3, 0.0);
+    let (mut floor, mut ours, mut rotated) = (Vec::new(), Vec::new(), Vec::new());
+    // Alternate the three so that the machine's drift hits them alike.
+    for _ in 0..if common::full_run() { 5 } else { 1 } {
+        floor.push(time_ms(3, || streaming_floor(&[&normals], &mut floor_out)).0);
+        ours.push(
+            time_ms(3, || {
+                render(normals.view(), None, &[(0.0, &material)], Quat::IDENTITY, &Modulation::default())
+                    .expect("render");
+            })
+            .0,
+        );
+        rotated.push(
+            time_ms(3, || {
+                render(normals.view(), None, &[(0.0, &rough)], rotation, &Modulation::default()).expect("render");
+            })
+            .0,
+        );
+    }
+    for v in [&mut floor, &mut ours, &mut rotated] {
+        v.sort_by(f64::total_cmp);
+    }
+    let (f, o, r) = (floor[floor.len() / 2], ours[ours.len() / 2], rotated[rotated.len() / 2]);
+    let mb = (W * H * 6 * 4) as f64 / 1e6;
+    println!("| rougher high component: prepare (blur by 0.02 rad^2) | {t_prep:.1} |");
+    println!();
+    println!("| MatCap render ({W}x{H}) | median ms | GB/s | ratio to floor |");
+    println!("|---|---:|---:|---:|");
+    println!("| streaming floor (read 3 + write 3 floats/pixel) | {f:.2} | {:.1} | 1.00 |", mb / f);
+    println!("| render, no edit | {o:.2} | {:.1} | {:.2} |", mb / o, o / f);
+    println!("| render, lighting rotated, rougher | {r:.2} | {:.1} | {:.2} |", mb / r, r / f);
+}
