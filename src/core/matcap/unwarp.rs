@@ -66,7 +66,7 @@ pub fn matched_map_size(matcap_size: usize, slope: f32) -> usize {
 /// thousand; a mirror's keeps the MatCap's resolution.
 pub fn map_size_for(matcap_size: usize, slope: f32, nu: f32) -> usize {
     let matched = matched_map_size(matcap_size, slope);
-    if !(nu > 0.0) {
+    if nu.is_nan() || nu <= 0.0 {
         return matched;
     }
     let target = 10.0 / f64::from(nu).sqrt();
