@@ -22,6 +22,16 @@
 #define SHAPECOMP_MAX_CHANNELS 1024
 
 /**
+ * Largest MatCap side `shapecomp_matcap_decompose` accepts, pixels (the smallest is 8).
+ */
+#define SHAPECOMP_MATCAP_MAX_SIZE 16384
+
+/**
+ * Largest `ShapecompMatcapOptions.grid`: the separation costs `O(min(grid, size)^4)`.
+ */
+#define SHAPECOMP_MATCAP_MAX_GRID 1024
+
+/**
  * Version of the C interface declared by this header.
  */
 #define SHAPECOMP_ABI_VERSION 1
@@ -30,6 +40,16 @@
  * The reconstructed environments of one frame (opaque; immutable and thread-safe).
  */
 typedef struct ShapecompEnvironments ShapecompEnvironments;
+
+/**
+ * A decomposed MatCap (opaque; immutable and thread-safe).
+ */
+typedef struct ShapecompMatcap ShapecompMatcap;
+
+/**
+ * A prepared material: two edited components (opaque; immutable and thread-safe).
+ */
+typedef struct ShapecompMatcapMaterial ShapecompMatcapMaterial;
 
 /**
  * The result of a fallible call: one of the `SHAPECOMP_STATUS_*` numbers.
@@ -338,9 +358,254 @@ typedef struct ShapecompObjectInfo {
 } ShapecompObjectInfo;
 
 /**
- * What `shapecomp_environments_preview` renders (one of the `SHAPECOMP_PREVIEW_*` values).
+ * Which 1D signal the material variance is measured on (one of the
+ * `SHAPECOMP_MATCAP_SIGNAL_*` values).
  */
-typedef uint32_t ShapecompPreviewKind;
+typedef uint32_t ShapecompMatcapSignal;
+
+/**
+ * Options of `shapecomp_matcap_decompose`. Initialize with
+ * `shapecomp_matcap_options_default`, then change fields.
+ */
+typedef struct ShapecompMatcapOptions {
+    /**
+     * `sizeof(ShapecompMatcapOptions)`, set by the `_default` function.
+     */
+    uint32_t struct_size;
+    /**
+     * Side in pixels of the coarse sphere the low/high separation (a morphological opening)
+     * runs on, 8 to `SHAPECOMP_MATCAP_MAX_GRID` (default 64); a grid at least the MatCap's
+     * side is the exact opening, `O(size^4)`.
+     */
+    uint32_t grid;
+    /**
+     * A `SHAPECOMP_MATCAP_SIGNAL_*` value (default intensity).
+     */
+    ShapecompMatcapSignal signal;
+    /**
+     * Window sizes of each variance signature, 4 to 1024 (default 48).
+     */
+    uint32_t windows;
+    /**
+     * Smallest window half-width, MatCap pixels, ≥ 1 (default 2).
+     */
+    float min_window_pixels;
+    /**
+     * Region of interest of the high component's variance, the half-open pixel rectangle
+     * `[roi_x0, roi_x1) × [roi_y0, roi_y1)` inside the MatCap; all four 0 (the default) =
+     * found automatically around the sharpest feature. The low component's region is
+     * always automatic.
+     */
+    uint32_t roi_x0;
+    uint32_t roi_y0;
+    uint32_t roi_x1;
+    uint32_t roi_y1;
+    /**
+     * Material variance ν of the low component, rad², finite and ≥ 0; NaN (the default) =
+     * estimated.
+     */
+    float low_variance;
+    /**
+     * Material variance ν of the high component, rad², finite and ≥ 0; NaN (the default) =
+     * estimated.
+     */
+    float high_variance;
+    /**
+     * Texels per face side of both components' maps, 8 to 4096; 0 (the default) = matched
+     * to the MatCap's resolution per component (about `2 * size / (1 + μ)`).
+     */
+    uint32_t map_size;
+} ShapecompMatcapOptions;
+
+/**
+ * Where a component's material variance ν came from (one of the
+ * `SHAPECOMP_MATCAP_VARIANCE_*` values).
+ */
+typedef uint32_t ShapecompMatcapVarianceSource;
+
+/**
+ * Which rule of the thesis' Figure 4.4 chose the window of an estimate (one of the
+ * `SHAPECOMP_MATCAP_SIGNATURE_*` values).
+ */
+typedef uint32_t ShapecompMatcapSignatureCase;
+
+/**
+ * One component of `ShapecompMatcapInfo`.
+ */
+typedef struct ShapecompMatcapComponentInfo {
+    /**
+     * α0: the component's colour at its brightest disk pixel (its map is divided by it).
+     */
+    float base_color[3];
+    /**
+     * `{x, y}` of that pixel.
+     */
+    uint32_t base_pixel[2];
+    /**
+     * ν, rad².
+     */
+    float variance;
+    /**
+     * μ(ν) = 1 − 0.3ν − 1.1ν², clamped to [0, 1] (1 a mirror, 0 a Lambertian).
+     */
+    float slope;
+    /**
+     * Texels per face side of its dual-paraboloid map.
+     */
+    uint32_t map_size;
+    /**
+     * A `SHAPECOMP_MATCAP_VARIANCE_*` value.
+     */
+    ShapecompMatcapVarianceSource variance_source;
+    /**
+     * A `SHAPECOMP_MATCAP_SIGNATURE_*` value: the rule that chose the estimate's window
+     * (`SHAPECOMP_MATCAP_SIGNATURE_NONE` unless estimated).
+     */
+    ShapecompMatcapSignatureCase signature_case;
+    /**
+     * The region the estimate searched, `{x0, y0, x1, y1}` half-open (zeros unless
+     * estimated).
+     */
+    uint32_t estimate_roi[4];
+    /**
+     * `{x, y}` of the pixel whose image variance is ν (zeros unless estimated).
+     */
+    uint32_t estimate_pixel[2];
+    /**
+     * Its window half-width ε*, radians (0 unless estimated).
+     */
+    float estimate_window;
+    /**
+     * Owned map texels no MatCap pixel sees (the back face's blind spot), filled smoothly.
+     */
+    uint64_t blind_texels;
+    /**
+     * Disk pixels of the region with a usable signature (0 unless estimated).
+     */
+    uint64_t estimate_used_pixels;
+    /**
+     * Disk pixels of the region whose signature was degenerate (0 unless estimated).
+     */
+    uint64_t estimate_discarded_pixels;
+} ShapecompMatcapComponentInfo;
+
+/**
+ * What `shapecomp_matcap_info` reports of a decomposed MatCap.
+ */
+typedef struct ShapecompMatcapInfo {
+    /**
+     * Side of the decomposed MatCap, pixels.
+     */
+    uint32_t matcap_size;
+    struct ShapecompMatcapComponentInfo low;
+    struct ShapecompMatcapComponentInfo high;
+} ShapecompMatcapInfo;
+
+/**
+ * A component of a decomposed MatCap (one of the `SHAPECOMP_MATCAP_COMPONENT_*` values).
+ */
+typedef uint32_t ShapecompMatcapComponent;
+
+/**
+ * The edits of one component of a material; the default changes nothing. Initialize with
+ * `shapecomp_matcap_edit_default`, then change fields.
+ */
+typedef struct ShapecompMatcapEdit {
+    /**
+     * `sizeof(ShapecompMatcapEdit)`, set by the `_default` function.
+     */
+    uint32_t struct_size;
+    /**
+     * Intensity relative to the MatCap's, finite and ≥ 0 (default 1).
+     */
+    float gain;
+    /**
+     * Hue rotation of the base colour, degrees, finite (default 0).
+     */
+    float hue_degrees;
+    /**
+     * Saturation factor of the base colour, finite and ≥ 0 (default 1).
+     */
+    float saturation;
+    /**
+     * Value (brightness) factor of the base colour, finite and ≥ 0 (default 1).
+     */
+    float value;
+    /**
+     * Δν, rad², finite: > 0 rougher (the map is blurred by that variance and the warp
+     * flattens), < 0 shinier (the warp steepens; a map cannot be sharpened — paint lights
+     * instead), 0 (default) unchanged.
+     */
+    float variance_change;
+    /**
+     * Non-zero: add the silhouette term of the thesis' Figure 4.2 to every channel of the
+     * base colour, 0 up to `silhouette_theta0_radians` from the view, reaching
+     * `silhouette_alpha1` at 90° with slope `silhouette_m1` per radian. 0 (default): none;
+     * the three fields below are then not read.
+     */
+    uint32_t silhouette;
+    /**
+     * Where the boost starts, radians from the view, in [0, π/2).
+     */
+    float silhouette_theta0_radians;
+    /**
+     * The boost at the silhouette, finite.
+     */
+    float silhouette_alpha1;
+    /**
+     * The slope at the silhouette, per radian, finite.
+     */
+    float silhouette_m1;
+} ShapecompMatcapEdit;
+
+/**
+ * Parameters of `shapecomp_matcap_render`. Initialize with
+ * `shapecomp_matcap_render_params_default`, then change fields.
+ */
+typedef struct ShapecompMatcapRenderParams {
+    /**
+     * `sizeof(ShapecompMatcapRenderParams)`, set by the `_default` function.
+     */
+    uint32_t struct_size;
+    /**
+     * The lighting rotation R as a quaternion `{x, y, z, w}` in screen space (x right, y
+     * up, z toward the viewer); default `{0, 0, 0, 1}`, none. The environment turns by R:
+     * a normal shows the lighting the unrotated MatCap shows at `R⁻¹` of its direction.
+     * Finite, not all zero; normalized by the library. (A rotation by angle `a` about the
+     * unit axis `k` is `{k·sin(a/2), cos(a/2)}`.)
+     */
+    float rotation[4];
+    /**
+     * Ambient occlusion, first channel, multiplies both components; the normals' size.
+     * All-zero descriptor (the default) = absent (1).
+     */
+    struct ShapecompImage ao;
+    /**
+     * Colour texture, RGB, multiplies the low component; the normals' size. All-zero
+     * descriptor (the default) = absent (1).
+     */
+    struct ShapecompImage low_texture;
+    /**
+     * Colour texture, RGB, multiplies the high component; the normals' size. All-zero
+     * descriptor (the default) = absent (1).
+     */
+    struct ShapecompImage high_texture;
+} ShapecompMatcapRenderParams;
+
+/**
+ * One id's material in `shapecomp_matcap_render`.
+ */
+typedef struct ShapecompMatcapBinding {
+    /**
+     * The prepared material (`shapecomp_matcap_prepare`).
+     */
+    const struct ShapecompMatcapMaterial *material;
+    /**
+     * The id value its pixels hold in the first channel of `ids`, matched exactly; finite,
+     * each id once in an array (checked even when the render has no `ids`).
+     */
+    float id;
+} ShapecompMatcapBinding;
 
 /**
  * A writable image in caller memory; same fields and rules as `ShapecompImage`.
@@ -371,6 +636,26 @@ typedef struct ShapecompMutImage {
      */
     ShapecompFormat format;
 } ShapecompMutImage;
+
+/**
+ * What `shapecomp_matcap_render` did, in pixels.
+ */
+typedef struct ShapecompMatcapRenderReport {
+    /**
+     * Pixels shaded.
+     */
+    uint64_t shaded;
+    /**
+     * Pixels with a zero, non-finite or missing normal, an id without a material, or a
+     * non-finite result: RGB 0.
+     */
+    uint64_t skipped;
+} ShapecompMatcapRenderReport;
+
+/**
+ * What `shapecomp_environments_preview` renders (one of the `SHAPECOMP_PREVIEW_*` values).
+ */
+typedef uint32_t ShapecompPreviewKind;
 
 /**
  * How reshaded terms are combined with the beauty (one of the `SHAPECOMP_COMPOSITION_*`
@@ -557,6 +842,67 @@ typedef struct ShapecompRecompositeReport {
  * 32-bit IEEE float samples (`float`), the only format of this ABI version.
  */
 #define SHAPECOMP_FORMAT_F32 0
+
+/**
+ * The luminance itself: the MatCap's sharp features are point or line lights (default).
+ */
+#define SHAPECOMP_MATCAP_SIGNAL_INTENSITY 0
+
+/**
+ * The luminance's derivative across the sphere: the sharp features are edges of lights.
+ */
+#define SHAPECOMP_MATCAP_SIGNAL_DERIVATIVE 1
+
+/**
+ * The low-frequency (diffuse-like) component.
+ */
+#define SHAPECOMP_MATCAP_COMPONENT_LOW 0
+
+/**
+ * The high-frequency (specular-like) component.
+ */
+#define SHAPECOMP_MATCAP_COMPONENT_HIGH 1
+
+/**
+ * Estimated from the image (thesis Eq. 4.5–4.6); the `estimate_*` fields say where.
+ */
+#define SHAPECOMP_MATCAP_VARIANCE_ESTIMATED 0
+
+/**
+ * Given in `ShapecompMatcapOptions`.
+ */
+#define SHAPECOMP_MATCAP_VARIANCE_GIVEN 1
+
+/**
+ * Nothing sharp to measure (a flat or black component, or a low component whose estimate
+ * failed): ν = π²/12, a Lambertian's, which warps nothing.
+ */
+#define SHAPECOMP_MATCAP_VARIANCE_LAMBERTIAN 2
+
+/**
+ * Not estimated (the variance was given, or Lambertian).
+ */
+#define SHAPECOMP_MATCAP_SIGNATURE_NONE 0
+
+/**
+ * (a) The first local minimum after the signature's second inflection.
+ */
+#define SHAPECOMP_MATCAP_SIGNATURE_MINIMUM 1
+
+/**
+ * (b) The second inflection itself, no minimum following it.
+ */
+#define SHAPECOMP_MATCAP_SIGNATURE_INFLECTION 2
+
+/**
+ * (c) No second inflection: the widest window, π/2.
+ */
+#define SHAPECOMP_MATCAP_SIGNATURE_WIDEST 3
+
+/**
+ * (d) A degenerate signature (never the one a reported estimate comes from).
+ */
+#define SHAPECOMP_MATCAP_SIGNATURE_DEGENERATE 4
 
 /**
  * LitSphere of the diffuse environment, D(n): a square image of any side.
@@ -855,6 +1201,188 @@ ShapecompStatus shapecomp_last_error(char *buf, size_t len, size_t *needed);
  * `ShapecompFrame`.
  */
 ShapecompStatus shapecomp_frame_default(struct ShapecompFrame *out);
+
+/**
+ * Writes the default decomposition options to `out`.
+ *
+ * # Safety
+ * `out` must be NULL (→ `SHAPECOMP_STATUS_NULL_ARGUMENT`) or point to a writable
+ * `ShapecompMatcapOptions`.
+ */
+ShapecompStatus shapecomp_matcap_options_default(struct ShapecompMatcapOptions *out);
+
+/**
+ * Decomposes the MatCap image `matcap` (thesis 4.1–4.2) and writes a new handle to `*out`
+ * (only on success; free it with `shapecomp_matcap_free`).
+ *
+ * `matcap` is square, 8 to `SHAPECOMP_MATCAP_MAX_SIZE` pixels, with at least 3 channels
+ * (RGB; the rest are ignored), finite inside the inscribed disk (the background is not
+ * read), any row stride. `options` NULL means the defaults.
+ *
+ * Failures: a MatCap that is not square, too small or too large
+ * (`SHAPECOMP_STATUS_INVALID_BUFFER`), fewer than 3 channels
+ * (`SHAPECOMP_STATUS_TOO_FEW_CHANNELS`), a non-finite disk pixel
+ * (`SHAPECOMP_STATUS_NON_FINITE`, with the pixel), an option out of range
+ * (`SHAPECOMP_STATUS_INVALID_PARAMETER` naming `options.<field>`, also when a given region
+ * of interest holds no sphere pixel or only degenerate signatures), an unknown
+ * `options.signal` (`SHAPECOMP_STATUS_UNKNOWN_ENUM`), a high component that is not flat
+ * but has no feature the estimate can measure (`SHAPECOMP_STATUS_INVALID_BUFFER` or
+ * `SHAPECOMP_STATUS_INVALID_PARAMETER` naming `matcap`: give `options.high_variance`
+ * then; a flat or black component is taken as Lambertian instead), and the descriptor
+ * errors of the image.
+ *
+ * # Safety
+ * `matcap` must be NULL or point to a readable descriptor of readable memory; `options`
+ * must be NULL or point to a readable struct of the `struct_size` it declares; `out` must
+ * be NULL or point to a writable pointer. The image may not be written by another thread
+ * during the call.
+ */
+ShapecompStatus shapecomp_matcap_decompose(const struct ShapecompImage *matcap,
+                                           const struct ShapecompMatcapOptions *options,
+                                           struct ShapecompMatcap **out);
+
+/**
+ * Writes what a decomposed MatCap holds to `*out`.
+ *
+ * # Safety
+ * `matcap` is any pointer (NULL, freed and foreign handles are detected); `out` must be
+ * NULL or point to a writable `ShapecompMatcapInfo`.
+ */
+ShapecompStatus shapecomp_matcap_info(const struct ShapecompMatcap *matcap,
+                                      struct ShapecompMatcapInfo *out);
+
+/**
+ * Adds a light to one component of `matcap` (thesis 4.3.1) and writes the result as a
+ * new handle to `*out` (only on success); `matcap` itself is unchanged — handles are
+ * immutable — and both are freed with `shapecomp_matcap_free`.
+ *
+ * The light is a Gaussian on the component's environment, centred on the direction the
+ * MatCap's sphere shows at the screen-space `normal` (3 floats, finite, not zero;
+ * normalized), of angular standard deviation `sqrt(size² + ν)` (`size` in radians, finite
+ * and ≥ 0: the brush blurred by the material), with peak `color` (3 finite floats, in the
+ * MatCap's units) where it is painted.
+ *
+ * Failures: an unknown `component` (`SHAPECOMP_STATUS_UNKNOWN_ENUM`), a NULL `normal`,
+ * `color` or `out` (`SHAPECOMP_STATUS_NULL_ARGUMENT`), a zero or non-finite `normal`, a
+ * negative or non-finite `size`, a non-finite `color` (`SHAPECOMP_STATUS_INVALID_PARAMETER`).
+ *
+ * # Safety
+ * `matcap` is any pointer (NULL, freed and foreign handles are detected); `normal` and
+ * `color` must be NULL or point to 3 readable floats; `out` must be NULL or point to a
+ * writable pointer.
+ */
+ShapecompStatus shapecomp_matcap_paint_light(const struct ShapecompMatcap *matcap,
+                                             ShapecompMatcapComponent component,
+                                             const float *normal,
+                                             float size,
+                                             const float *color,
+                                             struct ShapecompMatcap **out);
+
+/**
+ * Releases a `ShapecompMatcap` handle. NULL is a no-op; materials prepared from it stay
+ * valid (they hold their own copy). A pointer that is not a live handle is detected and
+ * changes nothing; the message is left for `shapecomp_last_error`.
+ *
+ * # Safety
+ * None beyond the function's own: `matcap` is never dereferenced.
+ */
+void shapecomp_matcap_free(struct ShapecompMatcap *matcap);
+
+/**
+ * Writes the default (identity) component edit to `out`.
+ *
+ * # Safety
+ * `out` must be NULL (→ `SHAPECOMP_STATUS_NULL_ARGUMENT`) or point to a writable
+ * `ShapecompMatcapEdit`.
+ */
+ShapecompStatus shapecomp_matcap_edit_default(struct ShapecompMatcapEdit *out);
+
+/**
+ * Prepares a material from the low component of `low_matcap` edited by `low_edit` and the
+ * high component of `high_matcap` edited by `high_edit`, and writes a new handle to `*out`
+ * (only on success; free it with `shapecomp_matcap_material_free`). The two MatCaps may
+ * be the same handle or two different ones (mixing MatCaps); an edit NULL means none.
+ *
+ * Rougher edits blur the component's map here: measured 0.1–0.5 s per component for
+ * 96² to 512² MatCaps at Δν = 0.002–0.01 (2 cores), against 0.3–0.4 s to render a 1080p
+ * normal buffer; an unedited component takes about a millisecond. Prepare once per edit
+ * and render many times. The material holds its own copy: the MatCap handles may be freed
+ * after this call.
+ *
+ * Failures: an edit field out of range (`SHAPECOMP_STATUS_INVALID_PARAMETER` naming
+ * `low_edit.<field>` or `high_edit.<field>`), a wrong `struct_size`, and the handle errors.
+ *
+ * # Safety
+ * `low_matcap` and `high_matcap` are any pointers (NULL, freed and foreign handles are
+ * detected); `low_edit` and `high_edit` must be NULL or point to readable structs of the
+ * `struct_size` they declare; `out` must be NULL or point to a writable pointer.
+ */
+ShapecompStatus shapecomp_matcap_prepare(const struct ShapecompMatcap *low_matcap,
+                                         const struct ShapecompMatcapEdit *low_edit,
+                                         const struct ShapecompMatcap *high_matcap,
+                                         const struct ShapecompMatcapEdit *high_edit,
+                                         struct ShapecompMatcapMaterial **out);
+
+/**
+ * Releases a `ShapecompMatcapMaterial` handle. NULL is a no-op. A pointer that is not a
+ * live handle is detected and changes nothing; the message is left for
+ * `shapecomp_last_error`.
+ *
+ * # Safety
+ * None beyond the function's own: `material` is never dereferenced.
+ */
+void shapecomp_matcap_material_free(struct ShapecompMatcapMaterial *material);
+
+/**
+ * Writes the default render parameters (no rotation, no modulation) to `out`.
+ *
+ * # Safety
+ * `out` must be NULL (→ `SHAPECOMP_STATUS_NULL_ARGUMENT`) or point to a writable
+ * `ShapecompMatcapRenderParams`.
+ */
+ShapecompStatus shapecomp_matcap_render_params_default(struct ShapecompMatcapRenderParams *out);
+
+/**
+ * Shades the screen-space `normals` with MatCap materials into `out` (thesis 4.2–4.3).
+ *
+ * Each pixel takes the material whose binding id equals the first channel of `ids`
+ * (exactly); without `ids` (NULL or an all-zero descriptor) every pixel takes
+ * `materials[0]` and the other bindings are only validated. `normals` (xyz in the first 3
+ * channels, normalized when read) is required; pixels with a zero or non-finite normal, or
+ * an id no binding has, are skipped: RGB 0, counted in `report`. `params` NULL means no
+ * rotation and no modulation.
+ *
+ * `out` must be the normals' size with at least 3 channels, any row stride (negative for
+ * bottom-up), and must not overlap any input image (→ `SHAPECOMP_STATUS_ALIASED_BUFFER`).
+ * RGB is written; channels past RGB and row padding are not. `ids`, `params->ao`,
+ * `params->low_texture` and `params->high_texture` must be the normals' size with at
+ * least 1, 1, 3 and 3 channels. Every argument is validated before `out` is written: on
+ * any failure except `SHAPECOMP_STATUS_PANIC` the output is untouched. Runs in parallel;
+ * the result does not depend on the thread count.
+ *
+ * Failures: `material_count` 0, a non-finite or repeated `materials[i].id`, an invalid
+ * `params.rotation`, a wrong `struct_size` (`SHAPECOMP_STATUS_INVALID_PARAMETER`); a
+ * NULL, freed or foreign `materials[i].material` (`SHAPECOMP_STATUS_NULL_ARGUMENT` /
+ * `SHAPECOMP_STATUS_INVALID_PARAMETER`); sizes (`SHAPECOMP_STATUS_SIZE_MISMATCH`),
+ * channels (`SHAPECOMP_STATUS_TOO_FEW_CHANNELS`), and the descriptor errors of every image.
+ *
+ * # Safety
+ * `materials` must be NULL or point to `material_count` readable bindings (whose
+ * `material` fields are any pointers: NULL, freed and foreign handles are detected);
+ * `normals` and `ids` must be NULL or point to readable descriptors of readable memory, as
+ * must the images of `params`, which must be NULL or point to a readable struct of the
+ * `struct_size` it declares; `out` must point to a readable descriptor of memory that is
+ * writable for its whole extent; `report` must be NULL or point to a writable
+ * `ShapecompMatcapRenderReport`. No buffer may be accessed by another thread during the
+ * call except for reading the inputs.
+ */
+ShapecompStatus shapecomp_matcap_render(const struct ShapecompMatcapBinding *materials,
+                                        size_t material_count,
+                                        const struct ShapecompImage *normals,
+                                        const struct ShapecompImage *ids,
+                                        const struct ShapecompMatcapRenderParams *params,
+                                        const struct ShapecompMutImage *out,
+                                        struct ShapecompMatcapRenderReport *report);
 
 /**
  * Writes to `*out_size` the texels per face side of the reflection map of object `id`

@@ -7,6 +7,9 @@
  * stored bottom-up (negative row stride, as OpenFX hosts do), and checks that
  *   - every pixel outside the edit equals the beauty bit for bit, and
  *   - edited pixels follow the known light for the edited normals.
+ * Then it decomposes a MatCap (the image of a lit sphere: a red lobe and a white highlight),
+ * prepares it as a material and renders it back on the MatCap's own sphere normals, unrotated
+ * (which must give the MatCap back within a few percent) and with the lighting rotated.
  * Returns 0 on success, 1 on any failure.
  *
  * Build (after `cargo build`; tests/abi/c_example.rs does this):
@@ -53,6 +56,141 @@ static int report_failure(const char *call, ShapecompStatus status) {
     shapecomp_last_error(message, sizeof message, NULL); /* truncates if longer */
     fprintf(stderr, "%s failed: %s: %s\n", call, shapecomp_status_name(status), message);
     return 1;
+}
+
+enum { M = 64 }; /* MatCap side, pixels */
+
+/* The MatCap: a red diffuse lobe plus a white highlight (a Gaussian of std 0.1 rad about
+ * the mirror direction of the light), on the sphere whose pixel (x, y) has the normal
+ * (u, v, sqrt(1 - u^2 - v^2)), u = 2(x + 0.5)/M - 1, v = 1 - 2(y + 0.5)/M. */
+static void red_plastic(const float n[3], float rgb[3]) {
+    const float len = sqrtf(0.16f + 0.25f + 0.5929f);
+    const float l[3] = {-0.4f / len, 0.5f / len, 0.77f / len};
+    float r[3], d = n[0] * l[0] + n[1] * l[1] + n[2] * l[2], c, g, h;
+    r[0] = 2.0f * n[2] * n[0], r[1] = 2.0f * n[2] * n[1], r[2] = 2.0f * n[2] * n[2] - 1.0f;
+    c = r[0] * l[0] + r[1] * l[1] + r[2] * l[2];
+    g = acosf(c > 1.0f ? 1.0f : (c < -1.0f ? -1.0f : c));
+    h = 0.9f * expf(-g * g / (2.0f * 0.1f * 0.1f));
+    d = d > 0.0f ? d : 0.0f;
+    rgb[0] = 0.8f * d + 0.03f + h;
+    rgb[1] = 0.15f * d + 0.03f + h;
+    rgb[2] = 0.1f * d + 0.03f + h;
+}
+
+static ShapecompImage square(const float *data, uint32_t side, uint32_t channels) {
+    ShapecompImage img;
+    img.data = data;
+    img.width = side;
+    img.height = side;
+    img.row_stride_bytes = (int64_t)(side * channels * sizeof(float));
+    img.channels = channels;
+    img.format = SHAPECOMP_FORMAT_F32;
+    return img;
+}
+
+/* Decomposes the MatCap, renders it back (unrotated and rotated) and checks it; returns 1
+ * when the checks pass. */
+static int matcap_round_trip(void) {
+    float *matcap = calloc((size_t)M * M * 3, sizeof(float));
+    float *normals = calloc((size_t)M * M * 3, sizeof(float)); /* zero = background, skipped */
+    float *shaded = calloc((size_t)M * M * 3, sizeof(float));
+    float *rotated = calloc((size_t)M * M * 3, sizeof(float));
+    ShapecompMatcap *decomposed = NULL;
+    ShapecompMatcapMaterial *material = NULL;
+    ShapecompMatcapInfo info;
+    ShapecompMatcapRenderParams params;
+    ShapecompMatcapRenderReport report;
+    ShapecompMatcapBinding binding;
+    ShapecompImage matcap_img, normals_img;
+    ShapecompMutImage out;
+    ShapecompStatus status;
+    float worst = 0.0f, peak = 0.0f, moved = 0.0f;
+    int x, y, c, ok = 0;
+    if (!matcap || !normals || !shaded || !rotated) {
+        fprintf(stderr, "out of memory\n");
+        goto done;
+    }
+    for (y = 0; y < M; y++) {
+        for (x = 0; x < M; x++) {
+            float u = 2.0f * ((float)x + 0.5f) / M - 1.0f, v = 1.0f - 2.0f * ((float)y + 0.5f) / M;
+            float *n = normals + 3 * ((size_t)y * M + x);
+            if (u * u + v * v < 1.0f) {
+                n[0] = u, n[1] = v, n[2] = sqrtf(1.0f - u * u - v * v);
+                red_plastic(n, matcap + 3 * ((size_t)y * M + x));
+            }
+        }
+    }
+    matcap_img = square(matcap, M, 3);
+    normals_img = square(normals, M, 3);
+
+    /* Decompose with the default options (NULL), then prepare both components unedited. */
+    status = shapecomp_matcap_decompose(&matcap_img, NULL, &decomposed);
+    if (status != SHAPECOMP_STATUS_OK) {
+        report_failure("shapecomp_matcap_decompose", status);
+        goto done;
+    }
+    shapecomp_matcap_info(decomposed, &info);
+    status = shapecomp_matcap_prepare(decomposed, NULL, decomposed, NULL, &material);
+    if (status != SHAPECOMP_STATUS_OK) {
+        report_failure("shapecomp_matcap_prepare", status);
+        goto done;
+    }
+
+    /* Render on the MatCap's own sphere: one material, no ids, default parameters. */
+    binding.material = material;
+    binding.id = 0.0f;
+    shapecomp_matcap_render_params_default(&params);
+    out.data = shaded;
+    out.width = M;
+    out.height = M;
+    out.row_stride_bytes = (int64_t)(M * 3 * sizeof(float));
+    out.channels = 3;
+    out.format = SHAPECOMP_FORMAT_F32;
+    status = shapecomp_matcap_render(&binding, 1, &normals_img, NULL, &params, &out, &report);
+    if (status != SHAPECOMP_STATUS_OK) {
+        report_failure("shapecomp_matcap_render", status);
+        goto done;
+    }
+    /* The lighting turned by 30 degrees about y: the quaternion {0, sin 15deg, 0, cos 15deg}. */
+    params.rotation[1] = sinf(0.2618f);
+    params.rotation[3] = cosf(0.2618f);
+    out.data = rotated;
+    status = shapecomp_matcap_render(&binding, 1, &normals_img, NULL, &params, &out, NULL);
+    if (status != SHAPECOMP_STATUS_OK) {
+        report_failure("shapecomp_matcap_render (rotated)", status);
+        goto done;
+    }
+
+    /* Compare within 80 degrees of the view (n_z > cos 80deg). */
+    for (y = 0; y < M; y++) {
+        for (x = 0; x < M; x++) {
+            size_t i = 3 * ((size_t)y * M + x);
+            if (normals[i + 2] <= 0.1736f) continue;
+            for (c = 0; c < 3; c++) {
+                float e = fabsf(shaded[i + c] - matcap[i + c]), m = fabsf(rotated[i + c] - shaded[i + c]);
+                if (e > worst) worst = e;
+                if (m > moved) moved = m;
+                if (matcap[i + c] > peak) peak = matcap[i + c];
+            }
+        }
+    }
+    ok = worst < 0.05f * peak && moved > 0.2f * peak && info.high.slope > 0.95f &&
+         info.low.base_color[0] > 2.0f * info.low.base_color[1];
+    printf("matcap: low colour %.3f %.3f %.3f, high slope %.4f, high variance %.5f rad^2\n",
+           info.low.base_color[0], info.low.base_color[1], info.low.base_color[2], info.high.slope,
+           info.high.variance);
+    printf("matcap round trip: largest error %.4f of peak %.4f over %llu shaded pixels; "
+           "rotated lighting moves it by up to %.4f\n",
+           worst, peak, (unsigned long long)report.shaded, moved);
+
+done:
+    shapecomp_matcap_material_free(material);
+    shapecomp_matcap_free(decomposed);
+    free(rotated);
+    free(shaded);
+    free(normals);
+    free(matcap);
+    return ok;
 }
 
 int main(void) {
@@ -156,6 +294,9 @@ int main(void) {
     printf("untouched pixels differing from the beauty: %d\n", differing);
     printf("largest error of reshaded pixels against the known light: %.2e\n", max_error);
     printf("in-place call refused as expected: %s: %s\n", shapecomp_status_name(status), message);
+
+    /* 6. MatCaps. */
+    ok = matcap_round_trip() && ok;
     printf("%s\n", ok ? "OK" : "FAILED");
 
     shapecomp_environments_free(envs);

@@ -41,6 +41,7 @@ pub mod error;
 pub mod frame;
 pub mod handle;
 pub mod image;
+pub mod matcap;
 pub mod preview;
 pub mod recomposite;
 pub mod status;
@@ -54,6 +55,7 @@ pub use frame::{
     SHAPECOMP_NORMAL_SPACE_WORLD, SHAPECOMP_SHADING_FORM_SPLIT, SHAPECOMP_SHADING_FORM_TOTAL,
 };
 pub use image::{ShapecompFormat, ShapecompImage, ShapecompMutImage, SHAPECOMP_FORMAT_F32};
+pub use matcap::*;
 pub use preview::*;
 pub use recomposite::*;
 pub use status::*;

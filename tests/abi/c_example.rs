@@ -121,6 +121,7 @@ fn c99_example_builds_and_runs() {
     assert_ok(&out, "examples/c/recomposite_sphere");
     let stdout = String::from_utf8_lossy(&out.stdout);
     assert!(stdout.contains("untouched pixels differing from the beauty: 0"), "{stdout}");
+    assert!(stdout.contains("matcap round trip: largest error"), "{stdout}");
     assert!(stdout.trim_end().ends_with("OK"), "{stdout}");
 }
 
@@ -240,6 +241,51 @@ fn layouts() -> Vec<Layout> {
             diffuse_fallback,
             reflection_fallback
         }),
+        layout!(ShapecompMatcapOptions {
+            struct_size,
+            grid,
+            signal,
+            windows,
+            min_window_pixels,
+            roi_x0,
+            roi_y0,
+            roi_x1,
+            roi_y1,
+            low_variance,
+            high_variance,
+            map_size
+        }),
+        layout!(ShapecompMatcapEdit {
+            struct_size,
+            gain,
+            hue_degrees,
+            saturation,
+            value,
+            variance_change,
+            silhouette,
+            silhouette_theta0_radians,
+            silhouette_alpha1,
+            silhouette_m1
+        }),
+        layout!(ShapecompMatcapRenderParams { struct_size, rotation, ao, low_texture, high_texture }),
+        layout!(ShapecompMatcapBinding { material, id }),
+        layout!(ShapecompMatcapComponentInfo {
+            base_color,
+            base_pixel,
+            variance,
+            slope,
+            map_size,
+            variance_source,
+            signature_case,
+            estimate_roi,
+            estimate_pixel,
+            estimate_window,
+            blind_texels,
+            estimate_used_pixels,
+            estimate_discarded_pixels
+        }),
+        layout!(ShapecompMatcapInfo { matcap_size, low, high }),
+        layout!(ShapecompMatcapRenderReport { shaded, skipped }),
     ]
 }
 
@@ -271,6 +317,20 @@ fn constants() -> Vec<(&'static str, u64)> {
         SHAPECOMP_DIFFUSE_FIT_UPPER_ENVELOPE,
         SHAPECOMP_DIFFUSE_OCCLUSION_AMBIENT,
         SHAPECOMP_DIFFUSE_OCCLUSION_FIT_VISIBILITY,
+        SHAPECOMP_MATCAP_SIGNAL_INTENSITY,
+        SHAPECOMP_MATCAP_SIGNAL_DERIVATIVE,
+        SHAPECOMP_MATCAP_COMPONENT_LOW,
+        SHAPECOMP_MATCAP_COMPONENT_HIGH,
+        SHAPECOMP_MATCAP_VARIANCE_ESTIMATED,
+        SHAPECOMP_MATCAP_VARIANCE_GIVEN,
+        SHAPECOMP_MATCAP_VARIANCE_LAMBERTIAN,
+        SHAPECOMP_MATCAP_SIGNATURE_NONE,
+        SHAPECOMP_MATCAP_SIGNATURE_MINIMUM,
+        SHAPECOMP_MATCAP_SIGNATURE_INFLECTION,
+        SHAPECOMP_MATCAP_SIGNATURE_WIDEST,
+        SHAPECOMP_MATCAP_SIGNATURE_DEGENERATE,
+        SHAPECOMP_MATCAP_MAX_SIZE,
+        SHAPECOMP_MATCAP_MAX_GRID,
         SHAPECOMP_STATUS_OK,
         SHAPECOMP_STATUS_NULL_ARGUMENT,
         SHAPECOMP_STATUS_INVALID_BUFFER,
@@ -335,6 +395,20 @@ fn header_compiles_as_cpp11() {
          \x20   ShapecompStatus s = shapecomp_frame_default(&frame);\n\
          \x20   ShapecompEnvironments* envs = nullptr;\n\
          \x20   shapecomp_environments_free(envs);\n\
+         \x20   ShapecompMatcapOptions options;\n\
+         \x20   ShapecompMatcapEdit edit;\n\
+         \x20   ShapecompMatcapRenderParams params;\n\
+         \x20   s = shapecomp_matcap_options_default(&options);\n\
+         \x20   s = shapecomp_matcap_edit_default(&edit);\n\
+         \x20   s = shapecomp_matcap_render_params_default(&params);\n\
+         \x20   ShapecompMatcap* matcap = nullptr;\n\
+         \x20   ShapecompMatcapMaterial* material = nullptr;\n\
+         \x20   ShapecompMatcapBinding binding = {material, 1.0f};\n\
+         \x20   ShapecompMatcapInfo info;\n\
+         \x20   (void)binding;\n\
+         \x20   (void)shapecomp_matcap_info(matcap, &info);\n\
+         \x20   shapecomp_matcap_material_free(material);\n\
+         \x20   shapecomp_matcap_free(matcap);\n\
          \x20   return s == SHAPECOMP_STATUS_OK ? 0 : 1;\n\
          }\n",
     )

@@ -5,5 +5,6 @@
 mod c_example;
 mod c_header;
 mod calls;
+mod matcap;
 mod options;
 mod preview;
