@@ -29,7 +29,7 @@
 /**
  * Largest `ShapecompMatcapOptions.grid`: the separation costs `O(min(grid, size)^4)`.
  */
-#define SHAPECOMP_MATCAP_MAX_GRID 1024
+#define SHAPECOMP_MATCAP_MAX_GRID 256
 
 /**
  * Version of the C interface declared by this header.

@@ -93,7 +93,7 @@ pub const SHAPECOMP_MATCAP_SIGNATURE_DEGENERATE: ShapecompMatcapSignatureCase = 
 pub const SHAPECOMP_MATCAP_MAX_SIZE: u32 = 16384;
 
 /// Largest `ShapecompMatcapOptions.grid`: the separation costs `O(min(grid, size)^4)`.
-pub const SHAPECOMP_MATCAP_MAX_GRID: u32 = 1024;
+pub const SHAPECOMP_MATCAP_MAX_GRID: u32 = 256;
 
 /// Options of `shapecomp_matcap_decompose`. Initialize with
 /// `shapecomp_matcap_options_default`, then change fields.

@@ -42,6 +42,10 @@ use crate::core::image::Image;
 use glam::Vec3;
 use rayon::prelude::*;
 
+/// Largest coarse grid: the opening costs `O(grid⁴)` (256: 2.6·10⁹ products per operator,
+/// seconds on 2 cores; the default 64 takes tens of milliseconds).
+pub const MAX_GRID: usize = 256;
+
 /// Options of the separation.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct SeparateOptions {
@@ -58,10 +62,10 @@ impl Default for SeparateOptions {
 }
 
 impl SeparateOptions {
-    /// Errors for a grid below 8 pixels.
+    /// Errors for a grid outside `[8, MAX_GRID]` pixels.
     pub fn validate(&self) -> Result<()> {
-        if self.grid < 8 {
-            return Err(Error::invalid_parameter("grid", format!("must be at least 8 pixels, got {}", self.grid)));
+        if !(8..=MAX_GRID).contains(&self.grid) {
+            return Err(Error::invalid_parameter("grid", format!("must be 8 to {MAX_GRID} pixels, got {}", self.grid)));
         }
         Ok(())
     }
@@ -334,9 +338,11 @@ mod tests {
     }
 
     #[test]
-    fn a_grid_below_eight_is_refused() {
+    fn a_grid_outside_its_range_is_refused() {
         let m = matcap_of(16, diffuse);
         let e = separate(&m, &SeparateOptions { grid: 4 }).unwrap_err().to_string();
         assert!(e.contains("grid") && e.contains("8"), "{e}");
+        let e = separate(&m, &SeparateOptions { grid: MAX_GRID + 1 }).unwrap_err().to_string();
+        assert!(e.contains("grid") && e.contains("256"), "{e}");
     }
 }
