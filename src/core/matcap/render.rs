@@ -207,6 +207,59 @@ pub struct PreparedComponent {
     pub map: ComponentMap,
     pub colour: Vec3,
     pub silhouette: Option<Silhouette>,
+    /// [`warp`] at `map.slope` tabulated over `n_z` (see [`WarpTable`]).
+    warp: WarpTable,
+}
+
+impl PreparedComponent {
+    /// The environment direction this component shows at unit normal `n`.
+    #[inline]
+    pub fn direction(&self, n: Vec3) -> Vec3 {
+        self.warp.at(n, self.map.slope)
+    }
+}
+
+/// [`warp`] as a function of `n_z` alone: `ω = (n_xy · a(n_z), b(n_z))` with
+/// `a = sin(kθ)/sin θ`, `b = cos(kθ)`, `k = 1 + μ`, `θ = acos n_z`. Both are smooth in `n_z`
+/// (`a` is even in `θ`, so a function of `θ²`, which is analytic in `n_z` at 1), so a table of
+/// [`WARP_ENTRIES`] linearly interpolated stays within 2·10⁻⁵ of the exact warp for
+/// `n_z ≥ −0.9` (asserted); below, where `a` grows like `1/sin θ`, the exact form is used.
+#[derive(Debug, Clone, PartialEq)]
+struct WarpTable {
+    slope: f32,
+    ab: Vec<[f32; 2]>,
+}
+
+/// Entries of a [`WarpTable`] over `n_z ∈ [−1, 1]`.
+pub const WARP_ENTRIES: usize = 2048;
+
+impl WarpTable {
+    fn new(slope: f32) -> WarpTable {
+        let ab = (0..WARP_ENTRIES)
+            .map(|i| {
+                let c = -1.0 + 2.0 * i as f64 / (WARP_ENTRIES - 1) as f64;
+                let theta = c.clamp(-1.0, 1.0).acos();
+                let k = 1.0 + f64::from(slope);
+                let a = if theta < 1e-6 { k } else { (k * theta).sin() / theta.sin().max(1e-12) };
+                [a as f32, (k * theta).cos() as f32]
+            })
+            .collect();
+        WarpTable { slope, ab }
+    }
+
+    #[inline]
+    fn at(&self, n: Vec3, slope: f32) -> Vec3 {
+        if n.z < -0.9 || slope != self.slope {
+            return warp(n, slope);
+        }
+        let t = (n.z.min(1.0) + 1.0) * 0.5 * (WARP_ENTRIES - 1) as f32;
+        let i = (t as usize).min(WARP_ENTRIES - 2);
+        let f = t - i as f32;
+        let (p, q) = (self.ab[i], self.ab[i + 1]);
+        let a = p[0] + (q[0] - p[0]) * f;
+        let b = p[1] + (q[1] - p[1]) * f;
+        Vec3::new(n.x * a, n.y * a, b)
+    }
 }
 
 /// Applies `edit` to `c`.
@@ -219,7 +272,8 @@ pub fn prepare(c: &Component, edit: &ComponentEdit, which: &str) -> Result<Prepa
     }
     map.slope = if edit.variance_change == 0.0 { c.map.slope } else { slope_of_variance(nu) };
     let colour = hsv_edit(c.base_colour, edit.hue, edit.saturation, edit.value) * edit.gain;
-    Ok(PreparedComponent { map, colour, silhouette: edit.silhouette })
+    let warp = WarpTable::new(map.slope);
+    Ok(PreparedComponent { map, colour, silhouette: edit.silhouette, warp })
 }
 
 /// The environment direction component `c` shows at normal `n` (unit), before rotation.
@@ -319,12 +373,11 @@ pub fn render(
 /// One pixel's colour (see the module documentation).
 #[inline]
 fn shade(m: &Material, n: Vec3, inverse: Quat, modulation: &Modulation, x: usize, y: usize) -> Option<Vec3> {
-    let theta = n.z.clamp(-1.0, 1.0).acos();
     let ao = modulation.ao.map_or(1.0, |v| v.pixel(x, y)[0]);
     let texture = |t: &Option<ImageView>| t.map_or(Vec3::ONE, |v| Vec3::from_slice(&v.pixel(x, y)[..3]));
     let one = |c: &PreparedComponent, t: Vec3| {
-        let w = inverse * warp(n, c.map.slope);
-        let colour = c.colour + Vec3::splat(c.silhouette.map_or(0.0, |s| s.at(theta)));
+        let w = inverse * c.direction(n);
+        let colour = c.colour + Vec3::splat(c.silhouette.map_or(0.0, |s| s.at(n.z.clamp(-1.0, 1.0).acos())));
         colour * c.map.map.sample(w) * t
     };
     let v = (one(&m.low, texture(&modulation.low_texture)) + one(&m.high, texture(&modulation.high_texture))) * ao;
@@ -572,6 +625,23 @@ mod tests {
         let shiny = prepare(&d.high, &ComponentEdit { variance_change: -1.0, ..Default::default() }, "high").unwrap();
         assert_eq!(shiny.map.slope, 1.0, "ν clamps at 0: a mirror's slope");
         assert_eq!(shiny.map.map, base.map.map, "a shinier look cannot sharpen the map");
+    }
+
+    #[test]
+    fn the_tabulated_warp_matches_the_exact_one() {
+        for slope in [0.0f32, 0.3, 0.7, 1.0] {
+            let t = WarpTable::new(slope);
+            let mut worst = 0.0f32;
+            for k in 0..4000 {
+                let z = -0.9 + 1.9 * k as f32 / 3999.0;
+                let phi = k as f32 * 0.37;
+                let s = (1.0 - z * z).max(0.0).sqrt();
+                let n = Vec3::new(s * phi.cos(), s * phi.sin(), z);
+                worst = worst.max((t.at(n, slope) - warp(n, slope)).abs().max_element());
+            }
+            let bound = if slope == 0.0 || slope == 1.0 { 2e-6 } else { 2e-5 };
+            assert!(worst < bound, "slope {slope}: {worst}");
+        }
     }
 
     #[test]
