@@ -9,7 +9,7 @@ shape (a rectangular softbox, an elongated window, a round spot), and low-freque
 "brush" unevenness; values clipped to [0, 1] like any LDR painting. A mirror-like one
 reflects a painted studio (horizon, floor, softboxes) with a slight blur.
 
-    python3 tools/matcaps.py --out tests/data/matcaps        # needs numpy and Pillow-free PNG writing
+    python3 tools/matcaps.py --out tests/data/matcaps        # needs numpy only (PNGs written by zlib)
 
 Deterministic (fixed seeds); writes clay.png, chrome.png, jade.png at 256x256.
 """
