@@ -6,6 +6,7 @@ mod caps;
 mod diffuse_validation;
 mod fuzz;
 mod hard_cases;
+mod matcap_validation;
 mod qp_solver;
 mod recomposite;
 mod reflection_validation;
