@@ -2,7 +2,7 @@
 //! `OfxGetPlugin` and (OFX 1.5, optional for hosts) `OfxSetHost`.
 
 use super::bindings::*;
-use super::{bump, dispatch, emboss, recomposite, reconstruct, smooth, suites};
+use super::{bump, dispatch, emboss, matcap, recomposite, reconstruct, smooth, suites};
 use std::ffi::{c_char, c_int, c_void, CStr};
 
 unsafe extern "C" fn set_host(host: *mut OfxHost) {
@@ -59,8 +59,18 @@ unsafe extern "C" fn smooth_main(
     unsafe { dispatch::main_entry::<smooth::Smooth>(action, handle, in_args, out_args) }
 }
 
+unsafe extern "C" fn matcap_main(
+    action: *const c_char,
+    handle: *const c_void,
+    in_args: OfxPropertySetHandle,
+    out_args: OfxPropertySetHandle,
+) -> OfxStatus {
+    // SAFETY: forwarded as the host passed them.
+    unsafe { dispatch::main_entry::<matcap::MatCapNode>(action, handle, in_args, out_args) }
+}
+
 /// The plugin table; `OfxPlugin` holds raw pointers (to static strings), hence the wrapper.
-struct Plugins([OfxPlugin; 5]);
+struct Plugins([OfxPlugin; 6]);
 
 // SAFETY: the table is immutable and points only at static data and functions.
 unsafe impl Sync for Plugins {}
@@ -84,6 +94,7 @@ static PLUGINS: Plugins = Plugins([
     plugin(emboss::IDENTIFIER, emboss_main),
     plugin(bump::IDENTIFIER, bump_main),
     plugin(smooth::IDENTIFIER, smooth_main),
+    plugin(matcap::IDENTIFIER, matcap_main),
 ]);
 
 /// Number of plugins in this binary (ofxCore.h).

@@ -7,7 +7,8 @@
 //! - [`image`]: host images (signed row bytes, bottom-up) as the library's views;
 //! - [`passes`]: the pass clips, frame, cache and reconstruction Reconstruct and Recomposite
 //!   share; [`atlas`]: the environments as an image; [`views`]: what Recomposite shows;
-//! - one file per node: [`reconstruct`], [`recomposite`], [`emboss`], [`bump`], [`smooth`];
+//! - one file per node: [`reconstruct`], [`recomposite`], [`emboss`], [`bump`], [`smooth`],
+//!   [`matcap`];
 //! - `entry`: the plugin table and the exported symbols.
 //!
 //! `unsafe` is allowed only in the modules that meet the C API: bindings, suites,
@@ -30,6 +31,7 @@ pub mod emboss;
 mod entry;
 #[allow(unsafe_code)]
 pub mod image;
+pub mod matcap;
 pub mod passes;
 pub mod recomposite;
 pub mod reconstruct;
