@@ -93,6 +93,20 @@ impl MatCap {
         Ok(MatCap { rgb })
     }
 
+    /// The MatCap of `size` pixels whose sphere pixel of normal `n` holds `shade(n)`
+    /// (background 0): analytic MatCaps for tests, benches and examples.
+    pub fn from_fn(size: usize, shade: impl Fn(Vec3) -> Vec3) -> Result<MatCap> {
+        let mut img = Image::filled(size, size, 3, 0.0);
+        for y in 0..size {
+            for x in 0..size {
+                if let Some(n) = pixel_normal(size, x, y) {
+                    img.data[(y * size + x) * 3..][..3].copy_from_slice(&shade(n).to_array());
+                }
+            }
+        }
+        MatCap::new("matcap", &img)
+    }
+
     /// Side of the square image, pixels.
     pub fn size(&self) -> usize {
         self.rgb.width

@@ -222,15 +222,7 @@ mod tests {
     use crate::core::matcap::{pixel_normal, MatCap};
 
     fn matcap_of(size: usize, f: impl Fn(Vec3) -> Vec3) -> MatCap {
-        let mut img = Image::filled(size, size, 3, 0.0);
-        for y in 0..size {
-            for x in 0..size {
-                if let Some(n) = pixel_normal(size, x, y) {
-                    img.data[(y * size + x) * 3..][..3].copy_from_slice(&f(n).to_array());
-                }
-            }
-        }
-        MatCap::new("matcap", &img).unwrap()
+        MatCap::from_fn(size, f).unwrap()
     }
 
     fn light() -> Vec3 {

@@ -229,19 +229,10 @@ fn box_downsample(map: &SphereMap<Vec3>, size: usize) -> Result<SphereMap<Vec3>>
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::core::image::Image;
-    use crate::core::matcap::{from_angles, pixel_normal};
+    use crate::core::matcap::from_angles;
 
     fn matcap_of(size: usize, f: impl Fn(Vec3) -> Vec3) -> MatCap {
-        let mut img = Image::filled(size, size, 3, 0.0);
-        for y in 0..size {
-            for x in 0..size {
-                if let Some(n) = pixel_normal(size, x, y) {
-                    img.data[(y * size + x) * 3..][..3].copy_from_slice(&f(n).to_array());
-                }
-            }
-        }
-        MatCap::new("matcap", &img).unwrap()
+        MatCap::from_fn(size, f).unwrap()
     }
 
     /// A mirror sphere of an environment `env(ω)`: `n` shows `ω = 2(n·z)n − z`.
