@@ -13,7 +13,7 @@ use shapecomp::core::image::Image;
 use shapecomp::core::matcap::render::{
     decompose, prepare, render, unedited, ComponentEdit, DecomposeOptions, Material, Modulation,
 };
-use shapecomp::core::matcap::separate::{separate, SeparateOptions};
+use shapecomp::core::matcap::separate::{exact_opening, separate, SeparateOptions};
 use shapecomp::core::matcap::unwarp::{matched_map_size, unwarp};
 use shapecomp::core::matcap::variance::{find_roi, material_variance, Roi, VarianceOptions};
 use shapecomp::core::matcap::{pixel_normal, MatCap};
@@ -95,13 +95,18 @@ fn main() {
     println!("| low/high separation (opening on a {}-pixel grid) | {t_sep:.1} |", SeparateOptions::default().grid);
     println!("| automatic region of interest (high component) | {t_roi:.1} |");
     println!("| material variance of a 16x16 region | {t_est:.2} |");
-    println!("| unwarp of the high component ({} texels/face) | {t_unwarp:.1} |", matched_map_size(SIZE, 1.0));
+    println!(
+        "| unwarp of the high component at the MatCap's full resolution ({} texels/face) | {t_unwarp:.1} |",
+        matched_map_size(SIZE, 1.0)
+    );
     println!(
         "| whole decomposition (maps {} and {}, {} blind texels filled) | {t_all:.1} |",
         d.low.map.map.size(),
         d.high.map.map.size(),
         d.low.map.blind_texels + d.high.map.blind_texels
     );
+
+    grid_sweep(&m);
 
     let normals = normals();
     let material = unedited(&d).expect("material");
@@ -144,4 +149,34 @@ fn main() {
     println!("| streaming floor (read 3 + write 3 floats/pixel) | {f:.2} | {:.1} | 1.00 |", mb / f);
     println!("| render, no edit | {o:.2} | {:.1} | {:.2} |", mb / o, o / f);
     println!("| render, lighting rotated, rougher | {r:.2} | {:.1} | {:.2} |", mb / r, r / f);
+}
+
+/// Speed against error of the separation's grid: time on the 800² MatCap, and the largest
+/// error of the low component against the exact opening on a 160² copy (the exact one is
+/// O(N²)), relative to the MatCap's peak.
+fn grid_sweep(big: &MatCap) {
+    let small = matcap(160);
+    let exact = exact_opening(&small);
+    let peak = small.image().data.iter().cloned().fold(0.0f32, f32::max);
+    println!();
+    println!(
+        "| separation grid | ms, 800² | largest error of low against the exact opening (160², share of the peak) |"
+    );
+    println!("|---:|---:|---:|");
+    for grid in [32, 48, 64, 96, 128] {
+        let opts = SeparateOptions { grid };
+        let (t, _) = time_ms(5, || {
+            separate(big, &opts).expect("separate");
+        });
+        let s = separate(&small, &opts).expect("separate");
+        let mut worst = 0.0f32;
+        for (i, (l, e)) in s.low.data.iter().zip(&exact.data).enumerate() {
+            let (x, y) = ((i / 3) % 160, (i / 3) / 160);
+            if pixel_normal(160, x, y).is_some() {
+                worst = worst.max((l - e.min(small.image().data[i])).abs());
+            }
+        }
+        println!("| {grid} | {t:.1} | {:.4} |", worst / peak);
+    }
+    println!();
 }
