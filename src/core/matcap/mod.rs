@@ -41,6 +41,7 @@ pub mod variance;
 use super::error::{Error, Result};
 use super::image::Image;
 use glam::{Vec2, Vec3};
+use rayon::prelude::*;
 
 /// Smallest MatCap side the estimators can work with.
 pub const MIN_SIZE: usize = 8;
@@ -78,17 +79,34 @@ impl MatCap {
         if image.channels < 3 {
             return Err(Error::TooFewChannels { buffer: buffer.to_string(), needed: 3, found: image.channels });
         }
-        let size = image.width;
+        let (size, ch) = (image.width, image.channels);
         let mut rgb = Image::filled(size, size, 3, 0.0);
-        for y in 0..size {
-            for x in 0..size {
-                let (sx, sy) = nearest_inside(size, x, y);
-                let src = &image.data[(sy * size + sx) * image.channels..][..3];
-                if let Some(c) = src.iter().position(|v| !v.is_finite()) {
-                    return Err(Error::NonFinite { buffer: buffer.to_string(), x: sx, y: sy, channel: c });
+        // Rows in parallel: the disk's span of a row is copied (and checked) as it is, the
+        // pixels on either side take their rim pixel (checked when it is copied).
+        let bad = rgb
+            .data
+            .par_chunks_mut(size * 3)
+            .enumerate()
+            .map(|(y, row)| {
+                let (x0, x1) = disk_span(size, y);
+                for x in (0..x0).chain(x1..size) {
+                    let (sx, sy) = nearest_inside(size, x, y);
+                    row[x * 3..x * 3 + 3].copy_from_slice(&image.data[(sy * size + sx) * ch..][..3]);
                 }
-                rgb.data[(y * size + x) * 3..][..3].copy_from_slice(src);
-            }
+                let src = &image.data[y * size * ch..(y + 1) * size * ch];
+                let mut first_bad = None;
+                for x in x0..x1 {
+                    let p = &src[x * ch..x * ch + 3];
+                    if first_bad.is_none() {
+                        first_bad = p.iter().position(|v| !v.is_finite()).map(|c| (x, y, c));
+                    }
+                    row[x * 3..x * 3 + 3].copy_from_slice(p);
+                }
+                first_bad
+            })
+            .collect::<Vec<_>>();
+        if let Some((x, y, c)) = bad.into_iter().flatten().next() {
+            return Err(Error::NonFinite { buffer: buffer.to_string(), x, y, channel: c });
         }
         Ok(MatCap { rgb })
     }
@@ -164,6 +182,16 @@ pub fn pixel_normal(size: usize, x: usize, y: usize) -> Option<Vec3> {
     let uv = pixel_uv(size, x, y);
     let r2 = uv.length_squared();
     (r2 < 1.0).then(|| Vec3::new(uv.x, uv.y, (1.0 - r2).sqrt()))
+}
+
+/// The pixels `[x0, x1)` of row `y` whose centres lie in the disk (empty when none do).
+fn disk_span(size: usize, y: usize) -> (usize, usize) {
+    let x0 = (0..size).find(|&x| pixel_normal(size, x, y).is_some());
+    match x0 {
+        // The disk is symmetric about the vertical axis through the image centre.
+        Some(x0) => (x0, size - x0),
+        None => (0, 0),
+    }
 }
 
 /// The pixel of the disk nearest to `(x, y)` along its radius (itself when inside).
