@@ -32,9 +32,11 @@
 //! Full multigrid over a pyramid of dual-paraboloid grids whose disks span
 //! `D_{l+1} = ⌈D_l / 2⌉` texels (`D_0 = size − 2·MARGIN`); levels nest exactly while `D_l` is
 //! even (the coarse texel is the 2×2 block of fine ones). Transfers go through `(u, v)`:
-//! restriction samples the fine grid bilinearly at the coarse texel centre (the 2×2 average
-//! when nested), prolongation samples the coarse grid bilinearly at the fine centre; both
-//! read ghosts, so they are seamless. Known sets are pulled to coarse grids ("any child
+//! the residual is restricted by the 2×2 block average when nested, else by the mean of four
+//! bilinear lookups a quarter of a coarse texel around the coarse texel's centre (one lookup
+//! at the centre, an injection, let the V-cycles diverge on pyramids with odd disks, e.g.
+//! 264 or 328 texels with a face-sized hole); prolongation samples the coarse grid
+//! bilinearly at the fine centre; both read ghosts, so they are seamless. Known sets are pulled to coarse grids ("any child
 //! known": a coarse texel is known if a fine known texel has weight in its restriction, its
 //! value the weighted average of those), so coarse problems are the same Laplace problem
 //! with a slightly dilated known set. Smoother: red-black Gauss–Seidel, bands of rows of
@@ -366,13 +368,13 @@ impl HoleFiller {
         *map = SphereMap::from_texels(g, x)?;
         map.update_ghosts_with(&self.ghosts);
         if !report.converged && (report.change.is_nan() || report.change > DIVERGED) {
-            // The V-cycles grew the iterate instead of settling it (seen on some map sizes
-            // whose pyramid has several odd disk sizes in a row, e.g. 264 or 328 texels, with
-            // a hole covering most of a face; never on the power-of-two sizes reconstruction
-            // picks). Garbage must not pass for a filled map.
+            // The V-cycles grew the iterate instead of settling it. Not seen since the
+            // restriction to non-nested levels averages four lookups (one lookup diverged on
+            // some sizes, e.g. 264 and 328 texels with a face-sized hole); kept so that
+            // garbage can never pass for a filled map.
             return Err(Error::Solver(format!(
                 "hole filling diverged on a {}-texel map ({} unknown texels; last change {:.3e} of the largest known \
-                 value after {} V-cycles); a power-of-two map size avoids it",
+                 value after {} V-cycles); please report the map size and hole",
                 g.size(),
                 report.unknowns,
                 report.change,
@@ -648,7 +650,13 @@ impl HoleFiller {
                         let p = face as usize * gf.face_len() + (2 * j - 2) * sf + 2 * i - 2;
                         (r[p] + r[p + 1] + r[p + sf] + r[p + sf + 1]) * (0.25 * scale)
                     } else {
-                        sample(&gf, r, face, gc.uv(i, j)) * scale
+                        // The mean of four lookups a quarter of a coarse texel off its centre:
+                        // about the 2×2 block average of the nested case. One lookup at the
+                        // centre (injection) made the V-cycles diverge on some sizes.
+                        let c = gc.uv(i, j);
+                        let q = 0.25 * gc.spacing();
+                        let taps = [Vec2::new(-q, -q), Vec2::new(q, -q), Vec2::new(-q, q), Vec2::new(q, q)];
+                        taps.iter().fold(T::default(), |acc, &d| acc + sample(&gf, r, face, c + d)) * (0.25 * scale)
                     };
                 }
             });
@@ -993,33 +1001,25 @@ mod tests {
     }
 
     #[test]
-    fn a_cap_hole_is_filled_within_its_boundary_values_or_refused_never_garbage() {
-        // A hole covering most of the back face; on some sizes off the powers of two the
-        // V-cycles diverge: the fill must then fail, not return a wild map.
-        for size in [64, 128, 256, 264, 300, 328, 512] {
+    fn a_cap_hole_converges_within_its_boundary_values_at_any_size() {
+        // A hole covering most of the back face, on sizes whose pyramids nest and sizes whose
+        // disks go odd (264: 260 → 130 → 65 → 33 → 17 → 9). Restricting the residual by one
+        // lookup at each coarse texel's centre made the latter diverge (values of 1e22 after
+        // 50 V-cycles at 264 and 328 texels); the four-lookup mean converges in 2–3.
+        for size in [64, 100, 130, 200, 256, 264, 300, 328, 330, 512] {
             let (mut map, known) = problem(size, |d| d.z > -0.3, |d| 0.2 + 0.6 * d.y.max(0.0));
-            match fill_holes(&mut map, &known, &HoleFillOptions::default()) {
-                Ok(r) => {
-                    let g = *map.geometry();
-                    let worst = (0..g.len()).filter(|&p| owned(&g, p)).map(|p| map.texels()[p]).fold(0.5f32, |w, v| {
-                        if (v - 0.5).abs() > (w - 0.5).abs() {
-                            v
-                        } else {
-                            w
-                        }
-                    });
-                    assert!(
-                        (0.199..=0.801).contains(&worst),
-                        "size {size}: {r:?}, a filled value {worst} outside [0.2, 0.8]"
-                    );
-                    assert!(r.converged, "size {size}: {r:?}");
-                }
-                Err(e) => {
-                    assert!(matches!(e, Error::Solver(_)), "size {size}: {e}");
-                    assert!(e.to_string().contains(&format!("{size}-texel")), "{e}");
-                    assert!(![64, 128, 256, 512].contains(&size), "a power-of-two size failed: {e}");
-                }
-            }
+            let r = fill_holes(&mut map, &known, &HoleFillOptions::default())
+                .unwrap_or_else(|e| panic!("size {size}: {e}"));
+            assert!(r.converged && r.iterations <= 5, "size {size}: {r:?}");
+            let g = *map.geometry();
+            let (lo, hi) = (0..g.len())
+                .filter(|&p| owned(&g, p))
+                .map(|p| map.texels()[p])
+                .fold((1f32, 0f32), |(lo, hi), v| (lo.min(v), hi.max(v)));
+            assert!(
+                lo >= 0.199 && hi <= 0.801,
+                "size {size}: filled values span [{lo}, {hi}], outside the known [0.2, 0.8]"
+            );
         }
     }
 
