@@ -47,9 +47,8 @@ pub struct ComponentMap {
 /// The map size that matches a `matcap_size` MatCap at slope `μ`: a MatCap pixel spans
 /// `2/size` rad of normal at the centre, `(1 + μ)` times that of environment, and a face
 /// texel about `4/map_size` rad, so `map_size ≈ 2·matcap_size / (1 + μ)`, taken to the
-/// nearest power of two (in ratio) in [32, 2048] — the sizes the hole filler's pyramid
-/// nests on (some sizes between them make it diverge, see
-/// [`crate::core::reflection::holefill`]).
+/// nearest power of two (in ratio) in [32, 2048], like the reflection maps' footprint sizes
+/// (the hole filler's pyramid nests longest on them).
 pub fn matched_map_size(matcap_size: usize, slope: f32) -> usize {
     let target = 2.0 * matcap_size as f64 / (1.0 + f64::from(slope.clamp(0.0, 1.0)));
     let mut size = 32usize;
