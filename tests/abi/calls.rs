@@ -5,6 +5,7 @@
 // Structs are built the way C callers build them: `_default`, then set fields.
 #![allow(clippy::field_reassign_with_default)]
 
+use crate::expect;
 use shapecomp::abi::*;
 use std::mem::size_of;
 use std::ptr::{null, null_mut};
@@ -132,16 +133,6 @@ impl OutBuf {
 
 fn message() -> String {
     last_error_message()
-}
-
-/// Asserts a status and that the last error mentions every `needle`.
-#[track_caller]
-fn expect(status: ShapecompStatus, want: ShapecompStatus, needles: &[&str]) {
-    let m = message();
-    assert_eq!(status, want, "got status {status}, want {want}; last error: {m}");
-    for n in needles {
-        assert!(m.contains(n), "last error {m:?} does not mention {n:?}");
-    }
 }
 
 fn reconstruct(

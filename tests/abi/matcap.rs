@@ -4,6 +4,7 @@
 //! painted lights and edits; and every bad argument with its status, a message naming it,
 //! the out-parameters and the output untouched.
 
+use crate::expect;
 use glam::{Quat, Vec3};
 use shapecomp::abi::*;
 use std::mem::size_of;
@@ -80,16 +81,6 @@ fn out_img(data: &mut [f32], width: u32, height: u32, channels: u32) -> Shapecom
         row_stride_bytes: i64::from(width * channels * 4),
         channels,
         format: SHAPECOMP_FORMAT_F32,
-    }
-}
-
-/// Asserts a status and that the last error mentions every `needle`.
-#[track_caller]
-fn expect(status: ShapecompStatus, want: ShapecompStatus, needles: &[&str]) {
-    let m = last_error_message();
-    assert_eq!(status, want, "got status {status}, want {want}; last error: {m}");
-    for n in needles {
-        assert!(m.contains(n), "last error {m:?} does not mention {n:?}");
     }
 }
 

@@ -2,6 +2,7 @@
 //! equal the Rust API's images bit for bit (any stride, any channel count ≥ 3), and every
 //! bad argument gets its status and a message naming it, with the output untouched.
 
+use crate::expect;
 use glam::Vec3;
 use shapecomp::abi::handle::ArcHandle;
 use shapecomp::abi::*;
@@ -130,15 +131,6 @@ impl Buf {
             }
         }
         assert!(self.padding_untouched());
-    }
-}
-
-#[track_caller]
-fn expect(status: ShapecompStatus, want: ShapecompStatus, needles: &[&str]) {
-    let m = last_error_message();
-    assert_eq!(status, want, "got status {status}, want {want}; last error: {m}");
-    for n in needles {
-        assert!(m.contains(n), "last error {m:?} does not mention {n:?}");
     }
 }
 

@@ -57,6 +57,15 @@ pub fn warn(msg: &str) {
     eprintln!("shapecomp: warning: {msg}");
 }
 
+/// Rotates the xyz of every pixel by `m` (zero normals stay zero).
+pub fn rotate(img: &mut Image, m: glam::Mat3) {
+    let c = img.channels;
+    img.data.chunks_exact_mut(c).for_each(|p| {
+        let v = m * glam::Vec3::new(p[0], p[1], p[2]);
+        p[..3].copy_from_slice(&v.to_array());
+    });
+}
+
 pub fn note(msg: &str) {
     eprintln!("shapecomp: note: {msg}");
 }

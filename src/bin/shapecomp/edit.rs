@@ -5,22 +5,12 @@
 //! camera space, edited and rotated back, so the output is in the space of the input.
 
 use crate::cli::{EditArgs, EditTool, SmoothArgs};
-use crate::common::{in_file, load_passes, CliError, CliResult};
-use glam::{Mat3, Vec3};
+use crate::common::{in_file, load_passes, rotate, CliError, CliResult};
 use shapecomp::core::edit::{bump, emboss, ripple, smooth};
 use shapecomp::core::frame::NormalSpace;
 use shapecomp::core::image::Image;
 use shapecomp::io::exr::{split_channel_name, write_layers, OutputLayer, Precision};
 use shapecomp::io::presets::{MapSpec, Role};
-
-/// Rotates the xyz of every pixel by `m` (zero normals stay zero).
-fn rotate(img: &mut Image, m: Mat3) {
-    let c = img.channels;
-    img.data.chunks_exact_mut(c).for_each(|p| {
-        let v = m * Vec3::new(p[0], p[1], p[2]);
-        p[..3].copy_from_slice(&v.to_array());
-    });
-}
 
 pub fn run(edit: &EditArgs) -> CliResult<()> {
     let args = edit.tool.common();

@@ -2,8 +2,8 @@
 //! with one (thesis chapter 4), its lighting rotated and its material edited.
 
 use crate::cli::{MatcapArgs, MatcapCommand, MatcapDecomposeArgs, MatcapEstimateArgs, MatcapRenderArgs, MatcapSignal};
-use crate::common::{in_file, note, CliError, CliResult};
-use glam::{Mat3, Quat, Vec3};
+use crate::common::{in_file, note, rotate, CliError, CliResult};
+use glam::{Quat, Vec3};
 use shapecomp::core::frame::NormalSpace;
 use shapecomp::core::image::Image;
 use shapecomp::core::matcap::render::{
@@ -199,14 +199,7 @@ fn run_render(a: &MatcapRenderArgs) -> CliResult<()> {
     let mut normals = in_file(&a.normals, read_modified_normals(&a.normals, a.normal_layer.as_deref(), None))?;
     let size = (normals.width, normals.height);
     match a.camera.camera(None, size.0, size.1)? {
-        Some(cam) if a.camera.space() == NormalSpace::World => {
-            let m: Mat3 = cam.world_to_camera();
-            let c = normals.channels;
-            normals.data.chunks_exact_mut(c).for_each(|p| {
-                let v = m * Vec3::new(p[0], p[1], p[2]);
-                p[..3].copy_from_slice(&v.to_array());
-            });
-        }
+        Some(cam) if a.camera.space() == NormalSpace::World => rotate(&mut normals, cam.world_to_camera()),
         _ => note(
             "normals taken as camera space (x right, y up, z toward the viewer); give --camera for world-space normals",
         ),
