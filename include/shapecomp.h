@@ -95,6 +95,74 @@ typedef struct ShapecompCamera {
 } ShapecompCamera;
 
 /**
+ * Sample format of an image descriptor (one of the `SHAPECOMP_FORMAT_*` values).
+ */
+typedef uint32_t ShapecompFormat;
+
+/**
+ * A read-only image in caller memory.
+ */
+typedef struct ShapecompImage {
+    /**
+     * First sample of row 0 (the top row). NULL (with every other field zero) = absent.
+     */
+    const float *data;
+    /**
+     * Pixels per row.
+     */
+    uint32_t width;
+    /**
+     * Rows.
+     */
+    uint32_t height;
+    /**
+     * Bytes from the start of row y to the start of row y + 1; negative for bottom-up
+     * images (then `data` is the highest row in memory). A multiple of 4.
+     */
+    int64_t row_stride_bytes;
+    /**
+     * Interleaved samples per pixel, 1 to 1024 (a descriptor may point into an interleaved
+     * multilayer frame; more is refused as damaged).
+     */
+    uint32_t channels;
+    /**
+     * `SHAPECOMP_FORMAT_F32`; other values are rejected with
+     * `SHAPECOMP_STATUS_UNKNOWN_ENUM`.
+     */
+    ShapecompFormat format;
+} ShapecompImage;
+
+/**
+ * A writable image in caller memory; same fields and rules as `ShapecompImage`.
+ */
+typedef struct ShapecompMutImage {
+    /**
+     * First sample of row 0 (the top row).
+     */
+    float *data;
+    /**
+     * Pixels per row.
+     */
+    uint32_t width;
+    /**
+     * Rows.
+     */
+    uint32_t height;
+    /**
+     * Bytes from row y to row y + 1; negative for bottom-up images. A multiple of 4.
+     */
+    int64_t row_stride_bytes;
+    /**
+     * Interleaved samples per pixel.
+     */
+    uint32_t channels;
+    /**
+     * `SHAPECOMP_FORMAT_F32`.
+     */
+    ShapecompFormat format;
+} ShapecompMutImage;
+
+/**
  * Which surface ids to reconstruct (one of the `SHAPECOMP_IDS_*` values).
  */
 typedef uint32_t ShapecompIdSelection;
@@ -216,44 +284,6 @@ typedef uint32_t ShapecompShadingForm;
  * Space the normal buffers are in (one of the `SHAPECOMP_NORMAL_SPACE_*` values).
  */
 typedef uint32_t ShapecompNormalSpace;
-
-/**
- * Sample format of an image descriptor (one of the `SHAPECOMP_FORMAT_*` values).
- */
-typedef uint32_t ShapecompFormat;
-
-/**
- * A read-only image in caller memory.
- */
-typedef struct ShapecompImage {
-    /**
-     * First sample of row 0 (the top row). NULL (with every other field zero) = absent.
-     */
-    const float *data;
-    /**
-     * Pixels per row.
-     */
-    uint32_t width;
-    /**
-     * Rows.
-     */
-    uint32_t height;
-    /**
-     * Bytes from the start of row y to the start of row y + 1; negative for bottom-up
-     * images (then `data` is the highest row in memory). A multiple of 4.
-     */
-    int64_t row_stride_bytes;
-    /**
-     * Interleaved samples per pixel, 1 to 1024 (a descriptor may point into an interleaved
-     * multilayer frame; more is refused as damaged).
-     */
-    uint32_t channels;
-    /**
-     * `SHAPECOMP_FORMAT_F32`; other values are rejected with
-     * `SHAPECOMP_STATUS_UNKNOWN_ENUM`.
-     */
-    ShapecompFormat format;
-} ShapecompImage;
 
 /**
  * One frame's passes. Initialize with `shapecomp_frame_default` (every buffer absent),
@@ -606,36 +636,6 @@ typedef struct ShapecompMatcapBinding {
      */
     float id;
 } ShapecompMatcapBinding;
-
-/**
- * A writable image in caller memory; same fields and rules as `ShapecompImage`.
- */
-typedef struct ShapecompMutImage {
-    /**
-     * First sample of row 0 (the top row).
-     */
-    float *data;
-    /**
-     * Pixels per row.
-     */
-    uint32_t width;
-    /**
-     * Rows.
-     */
-    uint32_t height;
-    /**
-     * Bytes from row y to row y + 1; negative for bottom-up images. A multiple of 4.
-     */
-    int64_t row_stride_bytes;
-    /**
-     * Interleaved samples per pixel.
-     */
-    uint32_t channels;
-    /**
-     * `SHAPECOMP_FORMAT_F32`.
-     */
-    ShapecompFormat format;
-} ShapecompMutImage;
 
 /**
  * What `shapecomp_matcap_render` did, in pixels.
@@ -1107,6 +1107,68 @@ extern "C" {
  * `ShapecompCamera`.
  */
 ShapecompStatus shapecomp_camera_default(struct ShapecompCamera *out);
+
+/**
+ * Embosses `normal` into `out`: `n_z ← beta·n_z`, renormalized, with `beta` in (0, 1]
+ * (smaller deepens the relief; 1 copies the input bit for bit).
+ *
+ * Failures: NULL `normal` or `out` (`SHAPECOMP_STATUS_NULL_ARGUMENT`), `beta` outside
+ * (0, 1] (`SHAPECOMP_STATUS_INVALID_PARAMETER`), fewer than 3 channels in `normal` or
+ * `out` (`SHAPECOMP_STATUS_TOO_FEW_CHANNELS`), a `mask` or `out` of another size
+ * (`SHAPECOMP_STATUS_SIZE_MISMATCH`), `out` overlapping an input
+ * (`SHAPECOMP_STATUS_ALIASED_BUFFER`), and the descriptor errors of every image. On any
+ * failure except `SHAPECOMP_STATUS_PANIC` the output is untouched.
+ *
+ * # Safety
+ * `normal` and `out` must be NULL or point to readable descriptors, `mask` NULL or a
+ * readable descriptor; input memory readable and `out`'s writable for their whole extent,
+ * `out`'s not accessed by another thread during the call.
+ */
+ShapecompStatus shapecomp_edit_emboss(const struct ShapecompImage *normal,
+                                      float beta,
+                                      const struct ShapecompImage *mask,
+                                      const struct ShapecompMutImage *out);
+
+/**
+ * Bump-maps `normal` into `out` by the gradient of `height` (its first channel, in pixels
+ * times `strength`): `n' = normalize(n − strength·(∂h/∂x, −∂h/∂y, 0))`, central
+ * differences clamped at the borders (pixel y grows downward, camera y upward). For the
+ * plane facing the camera this is exactly the normal of `z = strength·h(x, y)`.
+ *
+ * Failures: those of `shapecomp_edit_emboss`, with a NULL or absent `height`
+ * (`SHAPECOMP_STATUS_NULL_ARGUMENT` / `SHAPECOMP_STATUS_MISSING_BUFFER`), a `height` of
+ * another size (`SHAPECOMP_STATUS_SIZE_MISMATCH`) and a non-finite `strength`
+ * (`SHAPECOMP_STATUS_INVALID_PARAMETER`).
+ *
+ * # Safety
+ * As `shapecomp_edit_emboss`, `height` as `normal`.
+ */
+ShapecompStatus shapecomp_edit_bump(const struct ShapecompImage *normal,
+                                    const struct ShapecompImage *height,
+                                    float strength,
+                                    const struct ShapecompImage *mask,
+                                    const struct ShapecompMutImage *out);
+
+/**
+ * Smooths `normal` into `out` by a cross-bilateral filter guided by `depth` (its first
+ * channel): the projected normals of the surface pixels within a square window of radius
+ * `radius_px` are averaged with weights `exp(−d²/(2·sigma_space²)) ·
+ * exp(−((z_q − z_p)/z_p)²/(2·sigma_depth²))`, so that pixels across a contour (a relative
+ * depth step) do not mix; `n_z` is recovered with the sign of the centre pixel's.
+ *
+ * Failures: those of `shapecomp_edit_emboss` (no mask here), with a NULL or absent
+ * `depth`, a `depth` of another size, and `sigma_space` or `sigma_depth` not positive
+ * and finite (`SHAPECOMP_STATUS_INVALID_PARAMETER`).
+ *
+ * # Safety
+ * As `shapecomp_edit_emboss`, `depth` as `normal`.
+ */
+ShapecompStatus shapecomp_edit_smooth(const struct ShapecompImage *normal,
+                                      const struct ShapecompImage *depth,
+                                      uint32_t radius_px,
+                                      float sigma_space,
+                                      float sigma_depth,
+                                      const struct ShapecompMutImage *out);
 
 /**
  * Writes the default reconstruction options to `out`.

@@ -36,6 +36,7 @@
 
 pub mod boundary;
 pub mod camera;
+pub mod edit;
 pub mod environments;
 pub mod error;
 pub mod frame;
@@ -49,6 +50,7 @@ pub mod status;
 pub mod version;
 
 pub use camera::*;
+pub use edit::*;
 pub use environments::*;
 pub use error::{last_error_message, shapecomp_last_error, AbiError, AbiResult};
 pub use frame::{

@@ -5,6 +5,7 @@
 mod c_example;
 mod c_header;
 mod calls;
+mod edit;
 mod matcap;
 mod options;
 mod preview;
