@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # The whole test suite: formatting, lints, then every test (unit, integration, the C
 # example and header checks, the benches' quick checks) in release mode, then the
-# ground-truth harness and the farm template's check. Each stage prints its wall time.
+# ground-truth harness, the Python package's tests and the farm template's check. Each stage prints its wall time.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 stage() {
@@ -21,8 +21,10 @@ case "$target" in /*) ;; *) target="$(pwd)/$target" ;; esac
 lib="$target/release/deps/libshapecomp.so"
 if [ -f "$lib" ]; then
   stage env SHAPECOMP_LIB="$lib" bash tools/harness.sh
+  stage env SHAPECOMP_LIB="$lib" SHAPECOMP_CLI="$target/release/shapecomp" bash tools/harness.sh --package-tests
 else
   stage bash tools/harness.sh
+  stage env SHAPECOMP_CLI="$target/release/shapecomp" bash tools/harness.sh --package-tests
 fi
 # The shot's Open Job Description template, validated and run through the OpenJD CLI on the
 # binary the test stage built.

@@ -1,6 +1,6 @@
 #!/usr/bin/env python3
 """Ground-truth harness: reshades the scenes of tests/data/scenes through libshapecomp's C
-interface (ctypes, see shapecomp_ctypes.py) and compares four methods with the bumped
+interface (the Python package of python/, `shapecomp.abi`) and compares four methods with the bumped
 render's Combined pass:
 
 (a) nothing    -- the unbumped beauty as rendered;
@@ -67,8 +67,7 @@ import time
 import numpy as np
 import OpenImageIO as oiio
 
-sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-import shapecomp_ctypes as sc  # noqa: E402
+from shapecomp import abi as sc  # the package of python/, installed by tools/harness.sh
 
 ROOT = os.path.abspath(os.path.join(os.path.dirname(__file__), "..", ".."))
 METHODS = ("nothing", "naive", "thesis", "ours")
@@ -509,7 +508,7 @@ def tweaked(p, tweak):
     fields = {f for f, _ in p._fields_}
     for k, v in tweak.items():
         if k not in fields:  # ctypes would silently add a Python attribute
-            raise KeyError(f"{type(p).__name__} has no field {k!r} (update shapecomp_ctypes.py)")
+            raise KeyError(f"{type(p).__name__} has no field {k!r} (the package's header is older than the library's: reinstall python/)")
         setattr(p, k, v)
     return p
 

@@ -42,7 +42,7 @@ import numpy as np
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 import run as H  # noqa: E402
-import shapecomp_ctypes as sc  # noqa: E402
+from shapecomp import abi as sc  # noqa: E402
 
 HEAD = "## Speed against error on the ground-truth scenes"
 DEFAULT = ("default", "defaults", ())
