@@ -9,6 +9,7 @@
 //! of the same kind and renders normal buffers from them.
 
 pub mod balance;
+pub mod coverage;
 pub mod diffuse;
 pub mod edit;
 pub mod environments;

@@ -828,6 +828,58 @@ fn recomposite_relights_the_sample_with_a_turned_tinted_rougher_lighting() {
 }
 
 #[test]
+fn cryptomatte_edge_pixels_blend_their_objects_changes_by_coverage() {
+    let dir = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/data/cryptomatte");
+    let d = tmp("coverage_blend");
+    let (passes, bumped, camera) =
+        (format!("{dir}/passes.exr"), format!("{dir}/bumped.exr"), format!("{dir}/camera.json"));
+    let base = ["recomposite", passes.as_str(), "--modified", bumped.as_str(), "--camera", camera.as_str()];
+    let (blend, plain) = (d.join("blend.exr"), d.join("plain.exr"));
+    let mut args = base.to_vec();
+    args.extend(["--cryptomatte", "CryptoObject", "-o", s(&blend)]);
+    let printed = stdout(&ok(&args));
+    assert!(printed.contains("mixed,") && printed.contains("blended by their objects' coverages"), "{printed}");
+    let mut args = base.to_vec();
+    args.extend(["--cryptomatte", "CryptoObject", "--no-coverage-blend", "-o", s(&plain)]);
+    ok(&args);
+
+    let src = ChannelSet::read(&passes).unwrap();
+    let truth = ChannelSet::read(&bumped).unwrap();
+    let coverage = src.get("ViewLayer.CryptoObject00.g").unwrap();
+    let (n0, n1) = (src.get("ViewLayer.Normal.X").unwrap(), truth.get("ViewLayer.Normal.X").unwrap());
+    let (blend, plain) = (read_rgba(&blend), read_rgba(&plain));
+    let srgb = |v: f32| {
+        let v = v.clamp(0.0, 1.0);
+        if v <= 0.0031308 {
+            12.92 * v
+        } else {
+            1.055 * v.powf(1.0 / 2.4) - 0.055
+        }
+    };
+    let (mut err_blend, mut err_plain, mut mixed_edited, mut changed) = (0.0f64, 0.0f64, 0, 0);
+    for i in 0..coverage.len() {
+        let pure = coverage[i] >= 0.99 || coverage[i] <= 0.0;
+        for ch in ["R", "G", "B"] {
+            let (b, p) = (blend.get(ch).unwrap()[i], plain.get(ch).unwrap()[i]);
+            if pure {
+                assert_eq!(b.to_bits(), p.to_bits(), "pixel {i} is not mixed and must not change");
+            }
+            changed += usize::from(b.to_bits() != p.to_bits());
+            if !pure && n0[i] != n1[i] {
+                let t = truth.get(&format!("ViewLayer.Combined.{ch}")).unwrap()[i];
+                err_blend += f64::from(srgb(b) - srgb(t)).powi(2);
+                err_plain += f64::from(srgb(p) - srgb(t)).powi(2);
+            }
+        }
+        mixed_edited += usize::from(!pure && n0[i] != n1[i]);
+    }
+    assert!(mixed_edited > 300 && changed > 300, "{mixed_edited} mixed edited pixels, {changed} samples changed");
+    // On the mixed edited pixels the blend is closer to the re-render (RMSE of display
+    // values 0.0187 against 0.0190 when measured).
+    assert!(err_blend < 0.995 * err_plain, "squared error with the blend {err_blend}, without {err_plain}");
+}
+
+#[test]
 fn cryptomatte_ids_select_objects_by_name_and_reshade_as_the_object_index_does() {
     // The sample's scene rendered by Blender with Cryptomatte passes (tools/cryptomatte_sample.py).
     let dir = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/data/cryptomatte");
@@ -837,7 +889,7 @@ fn cryptomatte_ids_select_objects_by_name_and_reshade_as_the_object_index_does()
     let base = ["recomposite", passes.as_str(), "--modified", bumped.as_str(), "--camera", camera.as_str()];
     let (by_name, by_index) = (d.join("by_name.exr"), d.join("by_index.exr"));
     let mut args = base.to_vec();
-    args.extend(["--cryptomatte", "CryptoObject", "--ids", "S*,Torus", "-o", s(&by_name)]);
+    args.extend(["--cryptomatte", "CryptoObject", "--ids", "S*,Torus", "--no-coverage-blend", "-o", s(&by_name)]);
     let o = ok(&args);
     let printed = stdout(&o);
     for name in [
@@ -851,8 +903,8 @@ fn cryptomatte_ids_select_objects_by_name_and_reshade_as_the_object_index_does()
     let mut args = base.to_vec();
     args.extend(["--ids", "1,2,3", "-o", s(&by_index)]);
     ok(&args);
-    // Interior pixels carry the same object in both id passes, and edge pixels are kept as
-    // rendered either way: the same bytes.
+    // Without the coverage blend, interior pixels carry the same object in both id passes,
+    // and edge pixels are shaded as their first object either way: the same bytes.
     assert!(same_pixels(&read_rgba(&by_name), &read_rgba(&by_index)), "Cryptomatte and Object Index ids differ");
 
     // What cannot be read is refused by name.

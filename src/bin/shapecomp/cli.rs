@@ -295,6 +295,11 @@ pub struct RecompositeArgs {
     /// (Fresnel, the default).
     #[arg(long)]
     pub no_fresnel: bool,
+    /// With --cryptomatte: leave edge pixels shared by several objects as recompositing
+    /// shades them (as their highest-ranked object), instead of the blend of each object's
+    /// change weighted by its coverage (the default).
+    #[arg(long)]
+    pub no_coverage_blend: bool,
     /// What scales the reshaded diffuse change: `ao` (the thesis' Eq. 5.3: the ambient
     /// occlusion pass) or `fit-visibility` (the pixel's visibility of the fitted lighting,
     /// min(1, L0 / D(n)); the AO pass is not read). Default: the library's.

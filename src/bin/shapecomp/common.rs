@@ -5,6 +5,7 @@ use crate::cli::{CameraArgs, CameraType, DiffuseFitArg, FitArgs, FrameArgs, Mapp
 use glam::DMat4;
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 use shapecomp::core::camera::{Camera, Projection};
+use shapecomp::core::coverage::Rank;
 use shapecomp::core::diffuse::{DiffuseFitForm, DiffuseOptions};
 use shapecomp::core::frame::NormalSpace;
 use shapecomp::core::image::Image;
@@ -105,7 +106,7 @@ pub fn load_passes(
     path: &str,
     mapping: &MappingArgs,
     modified_layer: Option<&str>,
-) -> CliResult<(PassSet, Option<Image>, Option<Cryptomatte>)> {
+) -> CliResult<(PassSet, Option<Image>, Option<Matte>)> {
     let opts = mapping.options();
     let mut resolved = None;
     let mut crypto = None;
@@ -130,12 +131,22 @@ pub fn load_passes(
     let modified = modified_layer.map(|layer| modified_normals(&set, Some(layer), m.preset));
     let crypto_ids = crypto.as_ref().map(|c| c.id_pass(&set)).transpose();
     let crypto_ids = in_file(path, crypto_ids)?;
+    let ranks = match &crypto {
+        Some(c) => in_file(path, (0..c.ranks.len()).map(|k| c.rank(&set, k)).collect::<Result<Vec<_>, _>>())?,
+        None => Vec::new(),
+    };
     let mut passes = in_file(path, PassSet::from_owned_channels(set, &m))?;
     if crypto_ids.is_some() {
         passes.id = crypto_ids;
     }
     let modified = modified.map(|r| in_file(path, r)).transpose()?;
-    Ok((passes, modified, crypto))
+    Ok((passes, modified, crypto.map(|cryptomatte| Matte { cryptomatte, ranks })))
+}
+
+/// A Cryptomatte type of the passes file and its ranks' (id, coverage) images, rank order.
+pub struct Matte {
+    pub cryptomatte: Cryptomatte,
+    pub ranks: Vec<(Image, Image)>,
 }
 
 /// The ids `--ids` lists: numbers as they are, anything else a name or glob of the
@@ -439,6 +450,15 @@ pub struct Frame {
     pub camera: Option<Camera>,
     /// The Cryptomatte the ids come from (`--cryptomatte`), for selecting by name.
     pub cryptomatte: Option<Cryptomatte>,
+    /// Its ranks, for blending mixed edge pixels by coverage (empty without one).
+    pub matte: Vec<(Image, Image)>,
+}
+
+impl Frame {
+    /// The matte's ranks as the library reads them.
+    pub fn ranks(&self) -> Vec<Rank<'_>> {
+        self.matte.iter().map(|(id, coverage)| Rank { id: id.view(), coverage: coverage.view() }).collect()
+    }
 }
 
 /// Loads a frame: passes, modified normals (if asked for) and camera. Mapping warnings
@@ -453,7 +473,11 @@ pub fn load_frame(
 ) -> CliResult<Frame> {
     let passes_path = at(passes_pattern, frame)?;
     let layer = if modified.modified.is_none() { modified.modified_layer.as_deref() } else { None };
-    let (passes, layer_normals, cryptomatte) = load_passes(&passes_path, mapping, layer)?;
+    let (passes, layer_normals, matte) = load_passes(&passes_path, mapping, layer)?;
+    let (cryptomatte, matte) = match matte {
+        Some(m) => (Some(m.cryptomatte), m.ranks),
+        None => (None, Vec::new()),
+    };
     if verbose {
         for w in &passes.warnings {
             warn(&format!("{passes_path}: {w}"));
@@ -465,7 +489,7 @@ pub fn load_frame(
         None => load_modified(modified, frame, &passes, preset)?,
     };
     let camera = camera.camera(frame, passes.width, passes.height)?;
-    Ok(Frame { passes_path, passes, modified, camera, cryptomatte })
+    Ok(Frame { passes_path, passes, modified, camera, cryptomatte, matte })
 }
 
 /// The input files of a frame that must exist.

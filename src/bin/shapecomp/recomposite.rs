@@ -7,7 +7,10 @@ use crate::common::{
 use crate::report;
 use glam::{Quat, Vec3};
 use shapecomp::core::camera::screen_turn;
+use shapecomp::core::coverage::blend_by_coverage;
+use shapecomp::core::frame::FrameInputs;
 use shapecomp::core::image::Image;
+use shapecomp::core::image::ImageViewMut;
 use shapecomp::core::recomposite::{
     recomposite, Composition, DiffuseOcclusion, RecompositeParams, ReflectionOcclusion,
 };
@@ -118,14 +121,23 @@ fn one_frame(args: &RecompositeArgs, frame: Option<u32>, verbose: bool) -> CliRe
     };
     let (w, h) = (f.passes.width, f.passes.height);
     let mut result = Image::filled(w, h, 4, 0.0);
-    let rep = if edit.is_identity() {
-        in_file(&f.passes_path, recomposite(&inputs, &modified.view(), &envs, &params(args), &mut result.view_mut()))?
-    } else {
-        let lighting = EditedLighting::new(&envs, &edit)?;
-        let relit = relight(&inputs, &modified.view(), &envs, &lighting, &params(args), &mut result.view_mut());
-        in_file(&f.passes_path, relit)?
+    let lighting = if edit.is_identity() { None } else { Some(EditedLighting::new(&envs, &edit)?) };
+    let params = params(args);
+    let shade = |frame: &FrameInputs, out: &mut ImageViewMut| match &lighting {
+        None => recomposite(frame, &modified.view(), &envs, &params, out),
+        Some(l) => relight(frame, &modified.view(), &envs, l, &params, out),
     };
+    let rep = in_file(&f.passes_path, shade(&inputs, &mut result.view_mut()))?;
     report::recomposite(&mut out, &rep, report::IdNames(f.cryptomatte.as_ref()));
+    if !f.matte.is_empty() && !args.no_coverage_blend {
+        let blend = blend_by_coverage(&inputs, &f.ranks(), &envs, &mut result.view_mut(), shade);
+        let c = in_file(&f.passes_path, blend)?;
+        let _ = writeln!(
+            out,
+            "  edge pixels shared by objects: {} mixed, {} blended by their objects' coverages ({} more rank(s) shaded)",
+            c.mixed, c.blended, c.ranks_shaded
+        );
+    }
     // The passes are done with: free them before the output is encoded.
     drop(f.passes);
     drop(f.modified);

@@ -189,6 +189,11 @@ impl<'a> ImageViewMut<'a> {
         self.layout.channels
     }
 
+    /// A read-only view of the same pixels, for as long as this one is not written.
+    pub fn as_view(&self) -> ImageView<'_> {
+        ImageView { data: self.data, layout: self.layout }
+    }
+
     /// Row `y` (top = 0), mutable.
     #[inline]
     pub fn row_mut(&mut self, y: usize) -> &mut [f32] {
