@@ -828,6 +828,110 @@ fn recomposite_relights_the_sample_with_a_turned_tinted_rougher_lighting() {
 }
 
 #[test]
+fn a_v_ray_file_s_normals_are_read_in_camera_space() {
+    // The sample renamed as V-Ray names its render elements, its normals (and the bumped
+    // ones) turned into camera space as VRayNormals holds them: recompositing it with the
+    // camera reads them as camera space without --normal-space, and gives the Blender file's
+    // result up to the rounding of the rotation.
+    let dir = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/data/sample");
+    let d = tmp("vray_space");
+    let camera = format!("{dir}/camera.json");
+    let cam = shapecomp::core::camera::Camera::from_json(&std::fs::read_to_string(&camera).unwrap()).unwrap();
+    let to_camera = cam.world_to_camera();
+    let src = ChannelSet::read(format!("{dir}/passes.exr")).unwrap();
+    let bumped = ChannelSet::read(format!("{dir}/bumped.exr")).unwrap();
+    let get = |set: &ChannelSet, n: &str| set.get(&format!("ViewLayer.{n}")).unwrap().to_vec();
+    let camera_normals = |set: &ChannelSet| {
+        let (x, y, z) = (get(set, "Normal.X"), get(set, "Normal.Y"), get(set, "Normal.Z"));
+        let mut out = [Vec::new(), Vec::new(), Vec::new()];
+        for i in 0..x.len() {
+            let n = to_camera * glam::Vec3::new(x[i], y[i], z[i]);
+            for (o, v) in out.iter_mut().zip(n.to_array()) {
+                o.push(v);
+            }
+        }
+        out
+    };
+    let mut vray = ChannelSet::new(src.width, src.height, "vray");
+    let add = |v: &mut ChannelSet, name: &str, data: Vec<f32>| v.insert(name, data, SampleKind::Float).unwrap();
+    for c in ["R", "G", "B", "A"] {
+        add(&mut vray, c, get(&src, &format!("Combined.{c}")));
+    }
+    for (element, passes) in [
+        ("VRayRawLighting", &["Diffuse Direct"][..]),
+        ("VRayRawGlobalIllumination", &["Diffuse Indirect"]),
+        ("VRayDiffuseFilter", &["Diffuse Color"]),
+        ("VRayRawReflection", &["Glossy Direct", "Glossy Indirect"]),
+        ("VRayReflectionFilter", &["Glossy Color"]),
+    ] {
+        for c in ["R", "G", "B"] {
+            let mut sum = get(&src, &format!("{}.{c}", passes[0]));
+            for p in &passes[1..] {
+                sum.iter_mut().zip(get(&src, &format!("{p}.{c}"))).for_each(|(s, v)| *s += v);
+            }
+            add(&mut vray, &format!("{element}.{c}"), sum);
+        }
+    }
+    for (c, data) in ["R", "G", "B"].into_iter().zip(camera_normals(&src)) {
+        add(&mut vray, &format!("VRayNormals.{c}"), data);
+    }
+    add(&mut vray, "VRayRenderID.R", get(&src, "Object Index.X"));
+    add(&mut vray, "VRayZDepth.R", get(&src, "Depth.Z"));
+    let mut modified = ChannelSet::new(src.width, src.height, "vray bumped");
+    for (c, data) in ["R", "G", "B"].into_iter().zip(camera_normals(&bumped)) {
+        add(&mut modified, &format!("VRayNormals.{c}"), data);
+    }
+    let (vray_path, modified_path) = (d.join("vray.exr"), d.join("vray_bumped.exr"));
+    write_channels(&vray_path, &vray, Precision::Float).unwrap();
+    write_channels(&modified_path, &modified, Precision::Float).unwrap();
+
+    let (from_vray, from_blender) = (d.join("from_vray.exr"), d.join("from_blender.exr"));
+    let printed = stdout(&ok(&[
+        "recomposite",
+        s(&vray_path),
+        "--modified",
+        s(&modified_path),
+        "--camera",
+        &camera,
+        "--ids",
+        "1,3",
+        "-o",
+        s(&from_vray),
+    ]));
+    assert!(printed.contains("vray"), "{printed}");
+    let (passes, bumped) = (format!("{dir}/passes.exr"), format!("{dir}/bumped.exr"));
+    ok(&["recomposite", &passes, "--modified", &bumped, "--camera", &camera, "--ids", "1,3", "-o", s(&from_blender)]);
+    let (a, b) = (read_rgba(&from_vray), read_rgba(&from_blender));
+    let beauty = get(&src, "Combined.R");
+    let (mut worst, mut changed) = (0.0f32, 0);
+    for (i, (x, y)) in a.get("R").unwrap().iter().zip(b.get("R").unwrap()).enumerate() {
+        worst = worst.max((x - y).abs() / (1.0 + y.abs()));
+        changed += usize::from(*y != beauty[i]);
+    }
+    assert!(changed > 5000, "{changed} pixels reshaded");
+    assert!(worst < 2e-3, "the V-Ray file's result differs from the Blender file's by {worst}");
+    // Read as world space (what --normal-space world forces), the same file is far off.
+    let forced = d.join("forced.exr");
+    ok(&[
+        "recomposite",
+        s(&vray_path),
+        "--modified",
+        s(&modified_path),
+        "--camera",
+        &camera,
+        "--ids",
+        "1,3",
+        "--normal-space",
+        "world",
+        "-o",
+        s(&forced),
+    ]);
+    let f = read_rgba(&forced);
+    let off = f.get("R").unwrap().iter().zip(b.get("R").unwrap()).map(|(x, y)| (x - y).abs()).fold(0.0, f32::max);
+    assert!(off > 0.05, "world-space reading differs by only {off}");
+}
+
+#[test]
 fn cryptomatte_edge_pixels_blend_their_objects_changes_by_coverage() {
     let dir = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/data/cryptomatte");
     let d = tmp("coverage_blend");

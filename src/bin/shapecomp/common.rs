@@ -244,13 +244,21 @@ impl CameraArgs {
             || self.camera_to_world.is_some()
     }
 
-    /// The normal space the frames are read in.
+    /// The normal space the frames are read in, before the file's preset is known.
     pub fn space(&self) -> NormalSpace {
-        match self.normal_space {
-            Some(Space::World) => NormalSpace::World,
-            Some(Space::Camera) => NormalSpace::Camera,
-            None if self.camera.is_some() || self.has_flags() => NormalSpace::World,
-            None => NormalSpace::Camera,
+        self.space_for(None)
+    }
+
+    /// The normal space a file of `preset` is read in: `--normal-space`, else the space the
+    /// preset's renderer fixes (V-Ray: camera), else world with a camera and camera without.
+    pub fn space_for(&self, preset: Option<&str>) -> NormalSpace {
+        let fixed = preset.and_then(|p| shapecomp::io::presets::preset(p).ok()).and_then(|p| p.normal_space);
+        match (self.normal_space, fixed) {
+            (Some(Space::World), _) => NormalSpace::World,
+            (Some(Space::Camera), _) => NormalSpace::Camera,
+            (None, Some(space)) => space,
+            (None, None) if self.camera.is_some() || self.has_flags() => NormalSpace::World,
+            (None, None) => NormalSpace::Camera,
         }
     }
 

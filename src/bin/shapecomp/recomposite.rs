@@ -98,7 +98,7 @@ fn one_frame(args: &RecompositeArgs, frame: Option<u32>, verbose: bool) -> CliRe
             ))
         }
     };
-    let inputs = f.passes.frame_inputs(f.camera, args.camera.space());
+    let inputs = f.passes.frame_inputs(f.camera, args.camera.space_for(f.passes.mapping.preset));
     let mut out = String::new();
     let label = frame.map_or(String::new(), |n| format!("frame {n}: "));
     let _ = writeln!(out, "{label}{}", f.passes_path);

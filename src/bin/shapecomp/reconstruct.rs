@@ -24,7 +24,7 @@ pub fn run(args: &ReconstructArgs) -> CliResult<()> {
 
 fn one_frame(args: &ReconstructArgs, frame: Option<u32>, verbose: bool) -> CliResult<String> {
     let f = load_frame(&args.passes, &args.modified, &args.camera, &args.mapping, frame, verbose)?;
-    let inputs = f.passes.frame_inputs(f.camera, args.camera.space());
+    let inputs = f.passes.frame_inputs(f.camera, args.camera.space_for(f.passes.mapping.preset));
     let opts = args.fit.options(f.modified.is_some(), f.cryptomatte.as_ref())?;
     let modified = f.modified.as_ref().map(|m| m.view());
     let (envs, rep) = in_file(&f.passes_path, reconstruct(&inputs, modified.as_ref(), &opts, &mut |_, _| {}))?;

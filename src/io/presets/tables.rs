@@ -31,6 +31,10 @@ pub struct Preset {
     pub name: &'static str,
     pub description: &'static str,
     pub roles: &'static [(Role, &'static [Source<'static>])],
+    /// The space of the normal pass where the renderer fixes it and it is not the one a
+    /// reader would assume (world with a camera): V-Ray's `VRayNormals` are camera space.
+    /// `None`: the reader's rule (`--normal-space`, else world with a camera).
+    pub normal_space: Option<NormalSpace>,
 }
 
 impl Preset {
@@ -40,6 +44,7 @@ impl Preset {
     }
 }
 
+use crate::core::frame::NormalSpace;
 use Source::{Channel as C, Layer as L};
 
 /// Blender Cycles: short pass names (compositor File Output, `DiffDir`) and the long names
@@ -63,6 +68,7 @@ pub static BLENDER: Preset = Preset {
         (Role::Depth, &[L("Depth")]),
         (Role::Position, &[L("Position")]),
     ],
+    normal_space: None,
 };
 
 /// Arnold AOV names: `diffuse` and `specular` are total contributions (albedo included),
@@ -84,6 +90,7 @@ pub static ARNOLD: Preset = Preset {
         (Role::Depth, &[L("Z")]),
         (Role::Position, &[L("P")]),
     ],
+    normal_space: None,
 };
 
 /// V-Ray render elements, 3ds Max names (`VRayRawLighting`) and Maya's (`rawLight`): the
@@ -108,6 +115,7 @@ pub static VRAY: Preset = Preset {
         (Role::Depth, &[L("VRayZDepth"), L("zDepth")]),
         (Role::Position, &[L("VRaySamplerInfo"), L("samplerInfo")]),
     ],
+    normal_space: Some(NormalSpace::Camera),
 };
 
 /// RenderMan's LPE display channels: totals (the BSDF colour included) written as direct and
@@ -129,6 +137,7 @@ pub static RENDERMAN: Preset = Preset {
         (Role::Depth, &[L("z"), L("z_depth"), L("__depth")]),
         (Role::Position, &[L("P"), L("Pworld"), L("__Pworld")]),
     ],
+    normal_space: None,
 };
 
 /// Redshift AOVs: the raw diffuse lighting and GI over the diffuse filter, the raw
@@ -153,6 +162,7 @@ pub static REDSHIFT: Preset = Preset {
         (Role::Depth, &[L("Z")]),
         (Role::Position, &[L("P")]),
     ],
+    normal_space: None,
 };
 
 /// Karma (Houdini Solaris) render vars: combined (total) diffuse and glossy reflection, the
@@ -174,6 +184,7 @@ pub static KARMA: Preset = Preset {
         (Role::Depth, &[L("depth")]),
         (Role::Position, &[L("P")]),
     ],
+    normal_space: None,
 };
 
 /// Octane render passes (as OctaneBlender names them): the diffuse and reflection totals,
@@ -195,6 +206,7 @@ pub static OCTANE: Preset = Preset {
         (Role::Depth, &[L("OctZDepth")]),
         (Role::Position, &[L("OctPosition")]),
     ],
+    normal_space: None,
 };
 
 /// Every built-in preset, in detection priority order.
