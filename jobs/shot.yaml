@@ -18,7 +18,11 @@ parameterDefinitions:
     description: The edited normals of each frame, a frame pattern (their Normal pass is read).
   - name: Camera
     type: STRING
-    description: The camera JSON (one file for the shot, or a frame pattern).
+    default: ""
+    description: >
+      The camera JSON (one file for the shot, or a frame pattern). Empty for none: the
+      normals are then camera space and the view orthographic (V-Ray's VRayNormals are
+      camera space; Blender's world-space normals need the camera).
   - name: Environments
     type: STRING
     description: Where each frame's environments go, a frame pattern (env.####.exr).

@@ -828,6 +828,18 @@ fn recomposite_relights_the_sample_with_a_turned_tinted_rougher_lighting() {
 }
 
 #[test]
+fn an_empty_camera_is_no_camera() {
+    // Job templates pass every argument: `--camera ""` must mean what leaving it out does.
+    let dir = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/data/sample");
+    let d = tmp("empty_camera");
+    let (passes, bumped) = (format!("{dir}/passes.exr"), format!("{dir}/bumped.exr"));
+    let (a, b) = (d.join("empty.exr"), d.join("none.exr"));
+    ok(&["recomposite", &passes, "--modified", &bumped, "--camera", "", "-o", s(&a)]);
+    ok(&["recomposite", &passes, "--modified", &bumped, "-o", s(&b)]);
+    assert_eq!(std::fs::read(&a).unwrap(), std::fs::read(&b).unwrap());
+}
+
+#[test]
 fn a_v_ray_file_s_normals_are_read_in_camera_space() {
     // The sample renamed as V-Ray names its render elements, its normals (and the bumped
     // ones) turned into camera space as VRayNormals holds them: recompositing it with the

@@ -102,7 +102,8 @@ pub enum Space {
 #[derive(Debug, Args, Clone, Default)]
 pub struct CameraArgs {
     /// Camera JSON ({"type", "width", "height", "fov_x_deg" | "focal_mm"+"sensor_width_mm" |
-    /// "ortho_scale", "camera_to_world": 16 numbers row-major}); may hold a frame pattern.
+    /// "ortho_scale", "camera_to_world": 16 numbers row-major}); may hold a frame pattern. An
+    /// empty value is no camera (for job templates, whose arguments are fixed).
     #[arg(long, value_name = "CAM.json", conflicts_with_all = ["camera_type", "fov_x", "focal_mm", "ortho_scale"])]
     pub camera: Option<String>,
     /// Camera type when given by flags.

@@ -244,6 +244,11 @@ impl CameraArgs {
             || self.camera_to_world.is_some()
     }
 
+    /// The camera file or pattern, if one is given (an empty `--camera` is none).
+    pub fn camera_file(&self) -> Option<&str> {
+        self.camera.as_deref().filter(|c| !c.is_empty())
+    }
+
     /// The normal space the frames are read in, before the file's preset is known.
     pub fn space(&self) -> NormalSpace {
         self.space_for(None)
@@ -257,14 +262,14 @@ impl CameraArgs {
             (Some(Space::World), _) => NormalSpace::World,
             (Some(Space::Camera), _) => NormalSpace::Camera,
             (None, Some(space)) => space,
-            (None, None) if self.camera.is_some() || self.has_flags() => NormalSpace::World,
+            (None, None) if self.camera_file().is_some() || self.has_flags() => NormalSpace::World,
             (None, None) => NormalSpace::Camera,
         }
     }
 
     /// Checks the flags once and tells the user what is assumed.
     pub fn announce(&self) -> CliResult<()> {
-        if self.camera.is_none() && !self.has_flags() {
+        if self.camera_file().is_none() && !self.has_flags() {
             if self.space() == NormalSpace::World {
                 return Err(CliError(
                     "world-space normals need a camera: give --camera CAM.json or camera flags (--camera-type, \
@@ -279,7 +284,7 @@ impl CameraArgs {
 
     /// The camera of a frame of `width × height` pixels (`None` without camera options).
     pub fn camera(&self, frame: Option<u32>, width: usize, height: usize) -> CliResult<Option<Camera>> {
-        if let Some(pattern) = &self.camera {
+        if let Some(pattern) = self.camera_file() {
             let path = at(pattern, frame)?;
             let text = std::fs::read_to_string(&path).map_err(|e| CliError(format!("{path}: {e}")))?;
             return Ok(Some(in_file(&path, Camera::from_json(&text))?));
@@ -508,7 +513,8 @@ pub fn frame_inputs(
     frame: Option<u32>,
 ) -> CliResult<Vec<String>> {
     let mut v = vec![at(passes, frame)?];
-    for p in std::iter::once(&modified.modified).chain(extra.iter().copied()).flatten() {
+    // An empty value (an empty `--camera`) names no file.
+    for p in std::iter::once(&modified.modified).chain(extra.iter().copied()).flatten().filter(|p| !p.is_empty()) {
         v.push(at(p, frame)?);
     }
     Ok(v)
