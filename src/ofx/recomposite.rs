@@ -386,7 +386,8 @@ impl Plugin for Recomposite {
         define_reconstruct_params(
             ps,
             "ids to edit",
-            "Empty: the ids whose normals were edited; 'all'; or a list like '1 3'",
+            "Empty: the ids whose normals were edited; 'all'; or a list like '1 3', or Cryptomatte names \
+             ('Sphere, \"Green vase\"') when the ID clip holds a Cryptomatte's rank-0 ids",
             "",
         )?;
         define_choice(

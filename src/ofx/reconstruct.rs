@@ -114,7 +114,13 @@ impl Plugin for Reconstruct {
         out.set_int(kOfxImageEffectPropSupportsTilesClip, 0, 0)?;
         define_pass_clips(effect)?;
         let ps = effect.params()?;
-        define_reconstruct_params(ps, "ids", "Empty or 'all': every id of the frame; or a list like '1 3'", "all")?;
+        define_reconstruct_params(
+            ps,
+            "ids",
+            "Empty or 'all': every id of the frame; or a list like '1 3', or Cryptomatte names ('Sphere, \"Green \
+             vase\"') when the ID clip holds a Cryptomatte's rank-0 ids",
+            "all",
+        )?;
         define_choice(
             ps,
             P_MAP_SIZE,

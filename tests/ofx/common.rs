@@ -205,8 +205,13 @@ fn total(s: &ShadingInput, w: usize, h: usize) -> (Image, Image) {
 }
 
 pub fn load_scene() -> Scene {
-    let passes = PassSet::read(format!("{DIR}/passes.exr"), &MappingOptions::default()).unwrap();
-    let bumped = ChannelSet::read(format!("{DIR}/bumped.exr")).unwrap();
+    load_scene_from(DIR)
+}
+
+/// The scene of another directory holding `passes.exr`, `bumped.exr` and `camera.json`.
+pub fn load_scene_from(dir: &str) -> Scene {
+    let passes = PassSet::read(format!("{dir}/passes.exr"), &MappingOptions::default()).unwrap();
+    let bumped = ChannelSet::read(format!("{dir}/bumped.exr")).unwrap();
     let modified = modified_normals(&bumped, None, None).unwrap();
     let (w, h) = (passes.width, passes.height);
     let (d, albedo) = total(&passes.diffuse.input(), w, h);
@@ -225,7 +230,7 @@ pub fn load_scene() -> Scene {
         ("ReflOcc", first_channel(passes.reflection_occlusion.as_ref().unwrap())),
         ("Depth", first_channel(passes.depth.as_ref().unwrap())),
     ];
-    Scene { w, h, clips, camera_json: std::fs::read_to_string(format!("{DIR}/camera.json")).unwrap() }
+    Scene { w, h, clips, camera_json: std::fs::read_to_string(format!("{dir}/camera.json")).unwrap() }
 }
 
 impl Scene {

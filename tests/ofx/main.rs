@@ -10,6 +10,7 @@ mod common;
 mod host;
 
 mod camera;
+mod cryptomatte;
 mod edit;
 mod edit_behaviour;
 mod labels;

@@ -164,7 +164,10 @@ pub fn frame<'a>(fetched: &'a Fetched, params: &ReconstructParams) -> OfxResult<
 /// ids on the pixels between them: new ids, each reconstructed as an object of its own (on
 /// the sample at render scale 0.5, 13 objects instead of 4). Such a clip is told by its ids:
 /// mostly integers, as renderers write them, with some that are not. Ids that are not
-/// integers by design (hashes) are nearly all non-integer, and are read as they are.
+/// integers by design (hashes, a Cryptomatte's rank-0 ids) are nearly all non-integer, and
+/// are read as they are. Id 0 (the background of an Object Index pass, and what a
+/// Cryptomatte writes where nothing covers a pixel) is not counted, so that a wide
+/// background does not make hash ids look like integers.
 pub fn check_unfiltered_ids(frame: &FrameInputs) -> OfxResult<()> {
     if frame.id.is_none() {
         return Ok(());
@@ -179,6 +182,9 @@ pub fn check_unfiltered_ids(frame: &FrameInputs) -> OfxResult<()> {
             let (mut with_id, mut fractional, mut first) = (0, 0, None);
             for x in 0..frame.width() {
                 let Some(id) = ids.at(x) else { continue };
+                if id == 0.0 {
+                    continue;
+                }
                 with_id += 1;
                 if id.fract() != 0.0 {
                     fractional += 1;

@@ -180,11 +180,54 @@ pub fn parse_ids(s: &str) -> OfxResult<IdSelection> {
     if s.eq_ignore_ascii_case("all") {
         return Ok(IdSelection::All);
     }
-    s.split(|c: char| c == ',' || c.is_whitespace())
-        .filter(|t| !t.is_empty())
-        .map(|t| t.parse::<f32>().map_err(|_| OfxError::failed(format!("ids: '{t}' is not a number"))))
-        .collect::<OfxResult<Vec<f32>>>()
-        .map(IdSelection::List)
+    id_tokens(s)?.iter().map(id_of).collect::<OfxResult<Vec<f32>>>().map(IdSelection::List)
+}
+
+/// The tokens of an ids string: separated by commas or spaces, a double-quoted token keeping
+/// its spaces (`"Green vase"`) and read as a name.
+fn id_tokens(s: &str) -> OfxResult<Vec<(String, bool)>> {
+    let (mut tokens, mut chars) = (Vec::new(), s.chars().peekable());
+    while let Some(&c) = chars.peek() {
+        if c == ',' || c.is_whitespace() {
+            chars.next();
+        } else if c == '"' {
+            chars.next();
+            let name: String = chars.by_ref().take_while(|&c| c != '"').collect();
+            if name.is_empty() {
+                return Err(OfxError::failed("ids: an empty quoted name"));
+            }
+            tokens.push((name, true));
+        } else {
+            let mut t = String::new();
+            while let Some(&c) = chars.peek() {
+                if c == ',' || c.is_whitespace() {
+                    break;
+                }
+                t.push(c);
+                chars.next();
+            }
+            tokens.push((t, false));
+        }
+    }
+    Ok(tokens)
+}
+
+/// The id of a token: a number as it is, or a name (quoted, or not a number) as a Cryptomatte
+/// id, the float of the MurmurHash3 of the name (the ID clip then holds a Cryptomatte's
+/// rank-0 ids). Globs need the manifest, which a clip does not carry.
+fn id_of((token, quoted): &(String, bool)) -> OfxResult<f32> {
+    if !quoted {
+        if let Ok(v) = token.parse::<f32>() {
+            return Ok(v);
+        }
+    }
+    if token.contains(['*', '?', '[']) {
+        return Err(OfxError::failed(format!(
+            "ids: '{token}' is a glob; the node gets no Cryptomatte manifest through its clips, so list the names \
+             (or use the CLI's --cryptomatte, which reads the manifest from the file)"
+        )));
+    }
+    Ok(crate::io::cryptomatte::name_id(token))
 }
 
 /// kOfxActionInstanceChanged of a node with the reconstruction parameters: a changed ids

@@ -8,7 +8,16 @@ fn ids_parse() {
     assert_eq!(parse_ids(" ").unwrap(), IdSelection::Edited);
     assert_eq!(parse_ids("ALL").unwrap(), IdSelection::All);
     assert_eq!(parse_ids("1, 3 4").unwrap(), IdSelection::List(vec![1.0, 3.0, 4.0]));
-    assert!(parse_ids("1 x").is_err());
+    // Names are Cryptomatte ids (the specification's examples), quoted ones keep spaces.
+    let ids = |s| match parse_ids(s).unwrap() {
+        IdSelection::List(v) => v.iter().map(|f| f.to_bits()).collect::<Vec<_>>(),
+        other => panic!("{other:?}"),
+    };
+    assert_eq!(ids("bunny, 2"), vec![0x13851a76, 2f32.to_bits()]);
+    assert_eq!(ids("\"bunny\" default"), vec![0x13851a76, 0x42c9679f]);
+    assert_eq!(ids("\"a b\""), vec![crate::io::cryptomatte::name_id("a b").to_bits()]);
+    assert!(parse_ids("kettle*").unwrap_err().message.contains("manifest"));
+    assert!(parse_ids("\"\"").is_err());
 }
 
 #[test]
@@ -135,4 +144,10 @@ fn a_filtered_id_clip_is_refused_with_where_and_what_to_do() {
         *v = 0.123 + (k % 3) as f32 * 0.5;
     }
     assert!(check(&hashes).is_ok(), "hash ids");
+    // A Cryptomatte's rank-0 ids over a wide background of id 0: read as they are.
+    let mut matte = Image::filled(w, h, 1, 0.0);
+    for x in 0..2 {
+        matte.pixel_mut(x, 0)[0] = crate::io::cryptomatte::name_id("bunny");
+    }
+    assert!(check(&matte).is_ok(), "Cryptomatte ids on a background");
 }
