@@ -203,6 +203,15 @@ def _reconstruct_options(lib: Library, options: Dict[str, Any], keep: List[Any])
     return _set_fields(o, options, "ReconstructOptions")
 
 
+def _optional_normals(modified_normal: Any, keep: List[Any]) -> Any:
+    """The descriptor of optional modified normals (kept alive in `keep`), or None."""
+    if modified_normal is None:
+        return None
+    m = _float_image(modified_normal, "modified_normal", 3)
+    keep.append(m)
+    return abi.image(m, "modified_normal")
+
+
 def reconstruct(passes: Passes, modified_normal: Any = None, **options: Any) -> Environments:
     """Reconstructs the lighting of the objects of `passes` (by default those whose
     `modified_normal` differs from ``passes.normal``; ``ids=[...]`` names them).
@@ -212,11 +221,7 @@ def reconstruct(passes: Passes, modified_normal: Any = None, **options: Any) -> 
     """
     lib = library()
     frame, keep = passes.frame(lib)
-    mod = None
-    if modified_normal is not None:
-        m = _float_image(modified_normal, "modified_normal", 3)
-        keep.append(m)
-        mod = abi.image(m, "modified_normal")
+    mod = _optional_normals(modified_normal, keep)
     opts = _reconstruct_options(lib, dict(options), keep)
     return lib.reconstruct(frame, mod, opts)
 
@@ -255,11 +260,7 @@ def relight(envs: Environments, passes: Passes, modified_normal: Any = None, *,
     it equals :func:`recomposite` bit for bit."""
     lib = library()
     frame, keep = passes.frame(lib)
-    mod = None
-    if modified_normal is not None:
-        m = _float_image(modified_normal, "modified_normal", 3)
-        keep.append(m)
-        mod = abi.image(m, "modified_normal")
+    mod = _optional_normals(modified_normal, keep)
     edit = lib.lighting_edit_default()
     for i, v in enumerate(rotation):
         edit.rotation[i] = float(v)

@@ -898,18 +898,8 @@ fn a_v_ray_file_s_normals_are_read_in_camera_space() {
     write_channels(&modified_path, &modified, Precision::Float).unwrap();
 
     let (from_vray, from_blender) = (d.join("from_vray.exr"), d.join("from_blender.exr"));
-    let printed = stdout(&ok(&[
-        "recomposite",
-        s(&vray_path),
-        "--modified",
-        s(&modified_path),
-        "--camera",
-        &camera,
-        "--ids",
-        "1,3",
-        "-o",
-        s(&from_vray),
-    ]));
+    let vray_run = ["recomposite", s(&vray_path), "--modified", s(&modified_path), "--camera", &camera, "--ids", "1,3"];
+    let printed = stdout(&ok(&[&vray_run[..], &["-o", s(&from_vray)]].concat()));
     assert!(printed.contains("vray"), "{printed}");
     let (passes, bumped) = (format!("{dir}/passes.exr"), format!("{dir}/bumped.exr"));
     ok(&["recomposite", &passes, "--modified", &bumped, "--camera", &camera, "--ids", "1,3", "-o", s(&from_blender)]);
@@ -924,31 +914,23 @@ fn a_v_ray_file_s_normals_are_read_in_camera_space() {
     assert!(worst < 2e-3, "the V-Ray file's result differs from the Blender file's by {worst}");
     // Read as world space (what --normal-space world forces), the same file is far off.
     let forced = d.join("forced.exr");
-    ok(&[
-        "recomposite",
-        s(&vray_path),
-        "--modified",
-        s(&modified_path),
-        "--camera",
-        &camera,
-        "--ids",
-        "1,3",
-        "--normal-space",
-        "world",
-        "-o",
-        s(&forced),
-    ]);
+    ok(&[&vray_run[..], &["--normal-space", "world", "-o", s(&forced)]].concat());
     let f = read_rgba(&forced);
     let off = f.get("R").unwrap().iter().zip(b.get("R").unwrap()).map(|(x, y)| (x - y).abs()).fold(0.0, f32::max);
     assert!(off > 0.05, "world-space reading differs by only {off}");
 }
 
+/// The passes, bumped twin and camera of the sample's scene rendered by Blender with
+/// Cryptomatte passes (tools/cryptomatte_sample.py).
+fn cryptomatte_scene() -> (String, String, String) {
+    let dir = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/data/cryptomatte");
+    (format!("{dir}/passes.exr"), format!("{dir}/bumped.exr"), format!("{dir}/camera.json"))
+}
+
 #[test]
 fn cryptomatte_edge_pixels_blend_their_objects_changes_by_coverage() {
-    let dir = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/data/cryptomatte");
     let d = tmp("coverage_blend");
-    let (passes, bumped, camera) =
-        (format!("{dir}/passes.exr"), format!("{dir}/bumped.exr"), format!("{dir}/camera.json"));
+    let (passes, bumped, camera) = cryptomatte_scene();
     let base = ["recomposite", passes.as_str(), "--modified", bumped.as_str(), "--camera", camera.as_str()];
     let (blend, plain) = (d.join("blend.exr"), d.join("plain.exr"));
     let mut args = base.to_vec();
@@ -997,11 +979,8 @@ fn cryptomatte_edge_pixels_blend_their_objects_changes_by_coverage() {
 
 #[test]
 fn cryptomatte_ids_select_objects_by_name_and_reshade_as_the_object_index_does() {
-    // The sample's scene rendered by Blender with Cryptomatte passes (tools/cryptomatte_sample.py).
-    let dir = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/data/cryptomatte");
     let d = tmp("cryptomatte");
-    let (passes, bumped, camera) =
-        (format!("{dir}/passes.exr"), format!("{dir}/bumped.exr"), format!("{dir}/camera.json"));
+    let (passes, bumped, camera) = cryptomatte_scene();
     let base = ["recomposite", passes.as_str(), "--modified", bumped.as_str(), "--camera", camera.as_str()];
     let (by_name, by_index) = (d.join("by_name.exr"), d.join("by_index.exr"));
     let mut args = base.to_vec();
