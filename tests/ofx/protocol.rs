@@ -272,11 +272,11 @@ fn recomposite_node_in_a_test_host_matches_the_library() {
     assert_eq!(st, kOfxStatFailed);
     assert!(last_error().contains("Normal") && last_error().contains("required"), "{}", last_error());
 
-    // A bad ids value is reported when changed.
-    *inst.param("ids").unwrap().value.lock().unwrap() = Value::Str(vec![CString::new("1 x").unwrap()]);
+    // A bad ids value (a glob, which needs a Cryptomatte manifest) is reported when changed.
+    *inst.param("ids").unwrap().value.lock().unwrap() = Value::Str(vec![CString::new("1 x*").unwrap()]);
     ch.set_str(kOfxPropName, &["ids"]);
     assert_eq!(p.call(kOfxActionInstanceChanged, inst.handle(), Some(&ch), None), kOfxStatFailed);
-    assert!(last_error().contains("'x' is not a number"), "{}", last_error());
+    assert!(last_error().contains("'x*' is a glob"), "{}", last_error());
     assert!(MESSAGES.lock().unwrap().iter().all(|m| m.0 == kOfxMessageError));
 
     // An unknown action is not trapped; a NULL handle is an error, not a crash.
