@@ -828,6 +828,27 @@ fn recomposite_relights_the_sample_with_a_turned_tinted_rougher_lighting() {
 }
 
 #[test]
+fn passes_the_settings_do_not_read_are_not_decoded_and_change_nothing() {
+    let dir = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/data/sample");
+    let d = tmp("unread_passes");
+    let (passes, bumped, camera) =
+        (format!("{dir}/passes.exr"), format!("{dir}/bumped.exr"), format!("{dir}/camera.json"));
+    let base = ["recomposite", passes.as_str(), "--modified", bumped.as_str(), "--camera", camera.as_str()];
+    let (skipped, read) = (d.join("skipped.exr"), d.join("read.exr"));
+    let printed = stdout(&ok(&[&base[..], &["-o", s(&skipped)]].concat()));
+    assert!(printed.contains("not read: ao, reflection occlusion"), "{printed}");
+    // Mapped explicitly, the two passes are read: the same bytes.
+    let explicit = ["--map", "ao=Ambient Occlusion", "--map", "reflection_occlusion=ReflOcc", "-o", s(&read)];
+    let printed = stdout(&ok(&[&base[..], &explicit].concat()));
+    assert!(printed.contains("optional passes: id, ao, reflection occlusion, alpha") && !printed.contains("not read"));
+    assert_eq!(std::fs::read(&skipped).unwrap(), std::fs::read(&read).unwrap());
+    // The forms that read them read them.
+    let blend = ["--reflection-occlusion", "blend", "--diffuse-occlusion", "ao", "-o", s(&read)];
+    let printed = stdout(&ok(&[&base[..], &blend].concat()));
+    assert!(printed.contains("optional passes: id, ao, reflection occlusion, alpha"), "{printed}");
+}
+
+#[test]
 fn an_empty_camera_is_no_camera() {
     // Job templates pass every argument: `--camera ""` must mean what leaving it out does.
     let dir = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/data/sample");

@@ -14,6 +14,7 @@ use shapecomp::core::reflection::environment::ReflectionOptions;
 use shapecomp::io::cryptomatte::Cryptomatte;
 use shapecomp::io::exr::ChannelSet;
 use shapecomp::io::passes::{modified_binding, modified_normals, read_modified_normals, MappingOptions, PassSet};
+use shapecomp::io::presets::{MapSpec, Role};
 use shapecomp::io::sequence::{frame_path, has_pattern, parse_frames};
 use std::fmt;
 use std::io::IsTerminal;
@@ -95,6 +96,16 @@ pub fn note(msg: &str) {
 impl MappingArgs {
     pub fn options(&self) -> MappingOptions {
         MappingOptions { preset: self.preset.clone(), overrides: self.map.clone() }
+    }
+
+    /// These arguments with `roles` not read (mapped to none) unless the user mapped them:
+    /// passes the run's forms do not use are neither decoded nor held. Returns the roles
+    /// left out, for the report.
+    pub fn skipping(&self, roles: &[Role]) -> (MappingArgs, Vec<Role>) {
+        let mut args = self.clone();
+        let skipped: Vec<Role> = roles.iter().copied().filter(|r| !self.map.iter().any(|m| m.role == *r)).collect();
+        args.map.extend(skipped.iter().map(|&role| MapSpec { role, target: "none".into() }));
+        (args, skipped)
     }
 }
 

@@ -19,6 +19,7 @@ use shapecomp::core::relight::{relight, EditedLighting, LightingEdit};
 use shapecomp::io::envfile;
 use shapecomp::io::exr::{write_layers, OutputLayer, Precision};
 use shapecomp::io::png::Rgb8;
+use shapecomp::io::presets::Role;
 use std::fmt::Write;
 
 pub fn run(args: &RecompositeArgs) -> CliResult<()> {
@@ -84,8 +85,26 @@ pub fn lighting_edit(a: &LightingArgs) -> CliResult<LightingEdit> {
     Ok(edit)
 }
 
+/// The optional passes this run does not read: the AO pass unless the diffuse change is
+/// scaled by it, the reflection occlusion unless the reflection form reads it or the
+/// reconstruction drops occluded pixels by it.
+fn unread_passes(args: &RecompositeArgs, params: &RecompositeParams) -> Vec<Role> {
+    let mut unread = Vec::new();
+    if params.diffuse_occlusion != DiffuseOcclusion::AmbientOcclusion {
+        unread.push(Role::Ao);
+    }
+    let reconstruction_reads =
+        args.environments.is_none() && args.fit.min_reflection_visibility.is_some_and(|v| v > 0.0);
+    if !params.reflection_occlusion.reads_occlusion() && !reconstruction_reads {
+        unread.push(Role::ReflectionOcclusion);
+    }
+    unread
+}
+
 fn one_frame(args: &RecompositeArgs, frame: Option<u32>, verbose: bool) -> CliResult<String> {
-    let f = load_frame(&args.passes, &args.modified, &args.camera, &args.mapping, frame, verbose)?;
+    let params = params(args);
+    let (mapping, unread) = args.mapping.skipping(&unread_passes(args, &params));
+    let f = load_frame(&args.passes, &args.modified, &args.camera, &mapping, frame, verbose)?;
     let edit = lighting_edit(&args.lighting)?;
     let modified = match (&f.modified, edit.is_identity()) {
         (Some(m), _) => m,
@@ -102,7 +121,7 @@ fn one_frame(args: &RecompositeArgs, frame: Option<u32>, verbose: bool) -> CliRe
     let mut out = String::new();
     let label = frame.map_or(String::new(), |n| format!("frame {n}: "));
     let _ = writeln!(out, "{label}{}", f.passes_path);
-    report::passes(&mut out, &f.passes);
+    report::passes(&mut out, &f.passes, &unread);
     let envs = match &args.environments {
         Some(pattern) => {
             let path = at(pattern, frame)?;
@@ -122,7 +141,6 @@ fn one_frame(args: &RecompositeArgs, frame: Option<u32>, verbose: bool) -> CliRe
     let (w, h) = (f.passes.width, f.passes.height);
     let mut result = Image::filled(w, h, 4, 0.0);
     let lighting = if edit.is_identity() { None } else { Some(EditedLighting::new(&envs, &edit)?) };
-    let params = params(args);
     let shade = |frame: &FrameInputs, out: &mut ImageViewMut| match &lighting {
         None => recomposite(frame, &modified.view(), &envs, &params, out),
         Some(l) => relight(frame, &modified.view(), &envs, l, &params, out),

@@ -5,6 +5,7 @@ use crate::common::{at, for_each_frame, frame_inputs, in_file, load_frame, note,
 use crate::report;
 use shapecomp::core::reconstruct::reconstruct;
 use shapecomp::io::envfile;
+use shapecomp::io::presets::Role;
 use std::fmt::Write;
 
 pub fn run(args: &ReconstructArgs) -> CliResult<()> {
@@ -23,7 +24,14 @@ pub fn run(args: &ReconstructArgs) -> CliResult<()> {
 }
 
 fn one_frame(args: &ReconstructArgs, frame: Option<u32>, verbose: bool) -> CliResult<String> {
-    let f = load_frame(&args.passes, &args.modified, &args.camera, &args.mapping, frame, verbose)?;
+    // Reconstruction never reads the AO pass, and the reflection occlusion only to drop
+    // occluded pixels (--min-reflection-visibility above 0).
+    let mut unread = vec![Role::Ao];
+    if args.fit.min_reflection_visibility.is_none_or(|v| v <= 0.0) {
+        unread.push(Role::ReflectionOcclusion);
+    }
+    let (mapping, unread) = args.mapping.skipping(&unread);
+    let f = load_frame(&args.passes, &args.modified, &args.camera, &mapping, frame, verbose)?;
     let inputs = f.passes.frame_inputs(f.camera, args.camera.space_for(f.passes.mapping.preset));
     let opts = args.fit.options(f.modified.is_some(), f.cryptomatte.as_ref())?;
     let modified = f.modified.as_ref().map(|m| m.view());
@@ -33,7 +41,7 @@ fn one_frame(args: &ReconstructArgs, frame: Option<u32>, verbose: bool) -> CliRe
     let mut out = String::new();
     let label = frame.map_or(String::new(), |n| format!("frame {n}: "));
     let _ = writeln!(out, "{label}{}", f.passes_path);
-    report::passes(&mut out, &f.passes);
+    report::passes(&mut out, &f.passes, &unread);
     report::reconstruction(&mut out, &rep, report::IdNames(f.cryptomatte.as_ref()));
     let _ = writeln!(out, "  wrote {out_path} ({} id(s), SH order {})", envs.len(), opts.diffuse.order);
     Ok(out)

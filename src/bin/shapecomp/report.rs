@@ -6,6 +6,7 @@ use shapecomp::core::reconstruct::ReconstructReport;
 use shapecomp::core::reflection::environment::NoReflection;
 use shapecomp::io::cryptomatte::Cryptomatte;
 use shapecomp::io::passes::PassSet;
+use shapecomp::io::presets::Role;
 use std::fmt::Write;
 
 /// An id value as people write it: `3` for integral values, else the shortest float.
@@ -43,24 +44,34 @@ impl IdNames<'_> {
 }
 
 /// Which passes the frame was read with.
-pub fn passes(out: &mut String, p: &PassSet) {
+/// The passes found; `unread`: roles left out because the run's forms do not read them.
+pub fn passes(out: &mut String, p: &PassSet, unread: &[Role]) {
     let _ = writeln!(out, "  size: {}x{}", p.width, p.height);
     let _ = writeln!(out, "  preset: {}", p.mapping.preset.unwrap_or("none"));
     let _ = writeln!(out, "  diffuse: {}", p.diffuse.form());
     let _ = writeln!(out, "  reflection pass: {}", p.reflection.as_ref().map_or("none", |r| r.form()));
     let optional = [
-        ("id", p.id.is_some()),
-        ("ao", p.ao.is_some()),
-        ("reflection occlusion", p.reflection_occlusion.is_some()),
-        ("alpha", p.alpha.is_some()),
+        ("id", p.id.is_some(), Role::Id),
+        ("ao", p.ao.is_some(), Role::Ao),
+        ("reflection occlusion", p.reflection_occlusion.is_some(), Role::ReflectionOcclusion),
+        ("alpha", p.alpha.is_some(), Role::Alpha),
     ];
-    let have: Vec<&str> = optional.iter().filter(|o| o.1).map(|o| o.0).collect();
-    let lack: Vec<&str> = optional.iter().filter(|o| !o.1).map(|o| o.0).collect();
+    let names = |keep: &dyn Fn(&(&str, bool, Role)) -> bool| -> Vec<&str> {
+        optional.iter().filter(|o| keep(o)).map(|o| o.0).collect()
+    };
+    let have = names(&|o| o.1);
+    let lack = names(&|o| !o.1 && !unread.contains(&o.2));
+    let skipped = names(&|o| !o.1 && unread.contains(&o.2));
     let _ = writeln!(
         out,
-        "  optional passes: {}{}",
+        "  optional passes: {}{}{}",
         if have.is_empty() { "none".to_string() } else { have.join(", ") },
-        if lack.is_empty() { String::new() } else { format!(" (absent: {}, defaults used)", lack.join(", ")) }
+        if lack.is_empty() { String::new() } else { format!(" (absent: {}, defaults used)", lack.join(", ")) },
+        if skipped.is_empty() {
+            String::new()
+        } else {
+            format!(" (not read: {}, which these settings do not use)", skipped.join(", "))
+        }
     );
 }
 
