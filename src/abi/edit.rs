@@ -12,33 +12,29 @@
 
 use super::boundary::ffi_boundary;
 use super::error::AbiResult;
+use super::frame::Regions;
 use super::handle::{try_opt_ref, try_ref};
-use super::image::{Region, ShapecompImage, ShapecompMutImage};
+use super::image::{ShapecompImage, ShapecompMutImage};
 use super::status::ShapecompStatus;
 use crate::core::edit::{bump, emboss, smooth};
 use crate::core::image::ImageView;
-use crate::Error;
 
-/// Views a required input image (NULL or all-zero is a missing buffer).
+/// What a missing normal buffer is, in messages.
+const NORMALS: &str = "the camera-space normals to edit";
+
+/// An optional input image: a NULL pointer or an all-zero descriptor is none.
 ///
 /// # Safety
 /// `ptr` is NULL or points to a readable descriptor whose memory is readable for the call.
-unsafe fn required<'a>(ptr: *const ShapecompImage, name: &'static str) -> AbiResult<(ImageView<'a>, Region)> {
-    // SAFETY: forwarded contract.
-    let desc = unsafe { try_ref(ptr, name) }?;
-    // SAFETY: forwarded contract.
-    unsafe { desc.view(name) }?.ok_or_else(|| Error::missing(name, "a required input image").into())
-}
-
-/// Views an optional input image: NULL and the all-zero descriptor are `None`.
-///
-/// # Safety
-/// As [`required`].
-unsafe fn optional<'a>(ptr: *const ShapecompImage, name: &'static str) -> AbiResult<Option<(ImageView<'a>, Region)>> {
+unsafe fn optional<'a>(
+    inputs: &mut Regions,
+    ptr: *const ShapecompImage,
+    name: &'static str,
+) -> AbiResult<Option<ImageView<'a>>> {
     // SAFETY: forwarded contract.
     match unsafe { try_opt_ref(ptr, name) }? {
         // SAFETY: forwarded contract.
-        Some(desc) => unsafe { desc.view(name) },
+        Some(desc) => unsafe { inputs.opt(desc, name) },
         None => Ok(None),
     }
 }
@@ -65,17 +61,14 @@ pub unsafe extern "C" fn shapecomp_edit_emboss(
     out: *const ShapecompMutImage,
 ) -> ShapecompStatus {
     ffi_boundary(|| {
+        let mut inputs = Regions::new();
         // SAFETY: the caller's contract.
-        let (normal, normal_region) = unsafe { required(normal, "normal") }?;
+        let normal = unsafe { inputs.req(try_ref(normal, "normal")?, "normal", NORMALS) }?;
         // SAFETY: the caller's contract.
-        let mask = unsafe { optional(mask, "mask") }?;
+        let mask = unsafe { optional(&mut inputs, mask, "mask") }?;
         // SAFETY: the caller's contract.
-        let out_desc = unsafe { try_ref(out, "out") }?;
-        let mut inputs = vec![("normal", normal_region)];
-        inputs.extend(mask.as_ref().map(|(_, r)| ("mask", *r)));
-        // SAFETY: the caller's contract.
-        let mut view = unsafe { out_desc.view_mut("out", &inputs) }?;
-        emboss(&normal, beta, mask.as_ref().map(|(v, _)| v), &mut view)?;
+        let mut view = unsafe { try_ref(out, "out")?.view_mut("out", &inputs.0) }?;
+        emboss(&normal, beta, mask.as_ref(), &mut view)?;
         Ok(())
     })
 }
@@ -101,19 +94,16 @@ pub unsafe extern "C" fn shapecomp_edit_bump(
     out: *const ShapecompMutImage,
 ) -> ShapecompStatus {
     ffi_boundary(|| {
+        let mut inputs = Regions::new();
         // SAFETY: the caller's contract.
-        let (normal, normal_region) = unsafe { required(normal, "normal") }?;
+        let normal = unsafe { inputs.req(try_ref(normal, "normal")?, "normal", NORMALS) }?;
         // SAFETY: the caller's contract.
-        let (height, height_region) = unsafe { required(height, "height") }?;
+        let height = unsafe { inputs.req(try_ref(height, "height")?, "height", "the height field") }?;
         // SAFETY: the caller's contract.
-        let mask = unsafe { optional(mask, "mask") }?;
+        let mask = unsafe { optional(&mut inputs, mask, "mask") }?;
         // SAFETY: the caller's contract.
-        let out_desc = unsafe { try_ref(out, "out") }?;
-        let mut inputs = vec![("normal", normal_region), ("height", height_region)];
-        inputs.extend(mask.as_ref().map(|(_, r)| ("mask", *r)));
-        // SAFETY: the caller's contract.
-        let mut view = unsafe { out_desc.view_mut("out", &inputs) }?;
-        bump(&normal, &height, strength, mask.as_ref().map(|(v, _)| v), &mut view)?;
+        let mut view = unsafe { try_ref(out, "out")?.view_mut("out", &inputs.0) }?;
+        bump(&normal, &height, strength, mask.as_ref(), &mut view)?;
         Ok(())
     })
 }
@@ -140,15 +130,13 @@ pub unsafe extern "C" fn shapecomp_edit_smooth(
     out: *const ShapecompMutImage,
 ) -> ShapecompStatus {
     ffi_boundary(|| {
+        let mut inputs = Regions::new();
         // SAFETY: the caller's contract.
-        let (normal, normal_region) = unsafe { required(normal, "normal") }?;
+        let normal = unsafe { inputs.req(try_ref(normal, "normal")?, "normal", NORMALS) }?;
         // SAFETY: the caller's contract.
-        let (depth, depth_region) = unsafe { required(depth, "depth") }?;
+        let depth = unsafe { inputs.req(try_ref(depth, "depth")?, "depth", "the depth guiding the filter") }?;
         // SAFETY: the caller's contract.
-        let out_desc = unsafe { try_ref(out, "out") }?;
-        let inputs = [("normal", normal_region), ("depth", depth_region)];
-        // SAFETY: the caller's contract.
-        let mut view = unsafe { out_desc.view_mut("out", &inputs) }?;
+        let mut view = unsafe { try_ref(out, "out")?.view_mut("out", &inputs.0) }?;
         smooth(&normal, &depth, radius_px as usize, sigma_space, sigma_depth, &mut view)?;
         Ok(())
     })

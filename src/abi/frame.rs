@@ -148,7 +148,7 @@ impl<'a> Frame<'a> {
     /// # Safety
     /// As [`Frame::from_ptr`], for a descriptor already read.
     pub unsafe fn from_desc(d: &ShapecompFrame) -> AbiResult<Frame<'a>> {
-        let mut regions = Regions(Vec::new());
+        let mut regions = Regions::new();
         // SAFETY: the caller guarantees the memory `d.beauty` describes (this function's contract).
         let beauty = unsafe { regions.req(&d.beauty, "beauty", "the image to edit") }?;
         let size = (beauty.width(), beauty.height());
@@ -236,13 +236,22 @@ impl<'a> Frame<'a> {
     }
 }
 
-/// Views of a frame's buffers, remembering the memory each covers.
-struct Regions(Vec<(&'static str, Region)>);
+/// Views of a call's input buffers, remembering the memory each covers (for the output's
+/// overlap check).
+pub(super) struct Regions(pub(super) Vec<(&'static str, Region)>);
 
 impl Regions {
+    pub(super) fn new() -> Regions {
+        Regions(Vec::new())
+    }
+
     /// # Safety
     /// As [`ShapecompImage::view`].
-    unsafe fn opt<'a>(&mut self, d: &ShapecompImage, name: &'static str) -> AbiResult<Option<ImageView<'a>>> {
+    pub(super) unsafe fn opt<'a>(
+        &mut self,
+        d: &ShapecompImage,
+        name: &'static str,
+    ) -> AbiResult<Option<ImageView<'a>>> {
         // SAFETY: forwarded contract.
         Ok(unsafe { d.view(name) }?.map(|(view, region)| {
             self.0.push((name, region));
@@ -252,7 +261,12 @@ impl Regions {
 
     /// # Safety
     /// As [`ShapecompImage::view`].
-    unsafe fn req<'a>(&mut self, d: &ShapecompImage, name: &'static str, hint: &str) -> AbiResult<ImageView<'a>> {
+    pub(super) unsafe fn req<'a>(
+        &mut self,
+        d: &ShapecompImage,
+        name: &'static str,
+        hint: &str,
+    ) -> AbiResult<ImageView<'a>> {
         // SAFETY: forwarded contract.
         unsafe { self.opt(d, name) }?.ok_or_else(|| Error::missing(name, hint).into())
     }

@@ -28,9 +28,9 @@
 
 use super::boundary::ffi_boundary;
 use super::error::{AbiError, AbiResult};
-use super::frame::check_geometry;
+use super::frame::{check_geometry, Regions};
 use super::handle::{read_versioned, try_opt_ref, try_ref, ArcHandle, Out, Registry, Versioned};
-use super::image::{Region, ShapecompImage, ShapecompMutImage};
+use super::image::{ShapecompImage, ShapecompMutImage};
 use super::status::ShapecompStatus;
 use crate::core::image::{Image, ImageView};
 use crate::core::matcap::render::{
@@ -915,22 +915,6 @@ unsafe fn read_bindings<'a>(
     Ok(unsafe { std::slice::from_raw_parts(ptr, count) })
 }
 
-/// Views an optional input image (NULL pointer or all-zero descriptor = absent).
-///
-/// # Safety
-/// As [`ShapecompImage::view`], for `desc`.
-unsafe fn optional_view<'a>(
-    desc: &ShapecompImage,
-    name: &'static str,
-    regions: &mut Vec<(&'static str, Region)>,
-) -> AbiResult<Option<ImageView<'a>>> {
-    // SAFETY: forwarded contract.
-    Ok(unsafe { desc.view(name) }?.map(|(view, region)| {
-        regions.push((name, region));
-        view
-    }))
-}
-
 /// Shades the screen-space `normals` with MatCap materials into `out` (thesis 4.2–4.3).
 ///
 /// Each pixel takes the material whose binding id equals the first channel of `ids`
@@ -1004,14 +988,14 @@ pub unsafe extern "C" fn shapecomp_matcap_render(
         }
         // SAFETY: NULL or a readable descriptor (this function's contract).
         let normals_desc = unsafe { try_ref(normals, "normals") }?;
-        let mut regions = Vec::new();
+        let mut regions = Regions::new();
         // SAFETY: the caller guarantees the memory the descriptor covers.
-        let normals = unsafe { optional_view(normals_desc, "normals", &mut regions) }?
+        let normals = unsafe { regions.opt(normals_desc, "normals") }?
             .ok_or_else(|| Error::missing("normals", "the screen-space normals to shade"))?;
         // SAFETY: NULL or a readable descriptor (this function's contract).
         let ids = match unsafe { try_opt_ref(ids, "ids") }? {
             // SAFETY: the caller guarantees the memory the descriptor covers.
-            Some(d) => unsafe { optional_view(d, "ids", &mut regions) }?,
+            Some(d) => unsafe { regions.opt(d, "ids") }?,
             None => None,
         };
         // SAFETY: NULL or a readable, versioned struct (this function's contract).
@@ -1020,9 +1004,9 @@ pub unsafe extern "C" fn shapecomp_matcap_render(
         // SAFETY: the caller guarantees the memory each descriptor covers.
         let modulation = unsafe {
             Modulation {
-                ao: optional_view(&params.ao, "ao", &mut regions)?,
-                low_texture: optional_view(&params.low_texture, "low_texture", &mut regions)?,
-                high_texture: optional_view(&params.high_texture, "high_texture", &mut regions)?,
+                ao: regions.opt(&params.ao, "ao")?,
+                low_texture: regions.opt(&params.low_texture, "low_texture")?,
+                high_texture: regions.opt(&params.high_texture, "high_texture")?,
             }
         };
         // SAFETY: NULL or a readable descriptor (this function's contract).
@@ -1030,7 +1014,7 @@ pub unsafe extern "C" fn shapecomp_matcap_render(
         let report = Out::optional(report, "report")?;
         // SAFETY: the caller guarantees the memory `out` describes, not shared with any
         // input (checked against their regions).
-        let mut view = unsafe { out_desc.view_mut("out", &regions) }?;
+        let mut view = unsafe { out_desc.view_mut("out", &regions.0) }?;
         check_geometry("out", (view.width(), view.height()), view.channels(), (normals.width(), normals.height()), 3)?;
         let materials: Vec<(f32, &Material)> = held.iter().map(|(id, m)| (*id, &**m)).collect();
         let (image, counts) = render(normals, ids, &materials, rotation, &modulation)?;
