@@ -29,7 +29,7 @@ use super::environments::Environments;
 use super::error::{Error, Result};
 use super::frame::FrameInputs;
 use super::image::{Image, ImageView, ImageViewMut};
-use super::recomposite::RecompositeReport;
+use super::recomposite::{light_floor, RecompositeReport};
 use rayon::prelude::*;
 
 /// Rank-0 coverage from which a pixel is a whole-surface sample of its object.
@@ -167,15 +167,7 @@ pub fn blend_by_coverage(
             continue;
         }
         let b = rgb(&beauty, i);
-        let value: [f32; 3] = std::array::from_fn(|c| {
-            let floor = if b[c] < 0.0 { b[c] } else { 0.0 };
-            let v = b[c] + sum[c];
-            if v < floor {
-                floor
-            } else {
-                v
-            }
-        });
+        let value: [f32; 3] = std::array::from_fn(|c| light_floor(b[c], b[c] + sum[c]));
         if value.iter().all(|v| v.is_finite()) {
             let row = out.row_mut(i / w);
             row[(i % w) * oc..(i % w) * oc + 3].copy_from_slice(&value);

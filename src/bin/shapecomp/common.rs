@@ -203,6 +203,12 @@ pub fn load_modified(
 impl FitArgs {
     /// Reconstruction options; `has_modified` picks the default id selection, `names`
     /// resolves the ids given as names or globs.
+    /// Whether reconstruction reads the reflection occlusion pass: only to drop occluded
+    /// pixels, with --min-reflection-visibility above 0.
+    pub fn reads_reflection_occlusion(&self) -> bool {
+        self.min_reflection_visibility.is_some_and(|v| v > 0.0)
+    }
+
     pub fn options(&self, has_modified: bool, names: Option<&Cryptomatte>) -> CliResult<ReconstructOptions> {
         let d = DiffuseOptions::default();
         let diffuse = DiffuseOptions {

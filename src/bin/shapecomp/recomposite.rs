@@ -93,8 +93,7 @@ fn unread_passes(args: &RecompositeArgs, params: &RecompositeParams) -> Vec<Role
     if params.diffuse_occlusion != DiffuseOcclusion::AmbientOcclusion {
         unread.push(Role::Ao);
     }
-    let reconstruction_reads =
-        args.environments.is_none() && args.fit.min_reflection_visibility.is_some_and(|v| v > 0.0);
+    let reconstruction_reads = args.environments.is_none() && args.fit.reads_reflection_occlusion();
     if !params.reflection_occlusion.reads_occlusion() && !reconstruction_reads {
         unread.push(Role::ReflectionOcclusion);
     }

@@ -24,10 +24,9 @@ pub fn run(args: &ReconstructArgs) -> CliResult<()> {
 }
 
 fn one_frame(args: &ReconstructArgs, frame: Option<u32>, verbose: bool) -> CliResult<String> {
-    // Reconstruction never reads the AO pass, and the reflection occlusion only to drop
-    // occluded pixels (--min-reflection-visibility above 0).
+    // Reconstruction never reads the AO pass.
     let mut unread = vec![Role::Ao];
-    if args.fit.min_reflection_visibility.is_none_or(|v| v <= 0.0) {
+    if !args.fit.reads_reflection_occlusion() {
         unread.push(Role::ReflectionOcclusion);
     }
     let (mapping, unread) = args.mapping.skipping(&unread);

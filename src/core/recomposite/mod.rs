@@ -61,8 +61,9 @@ mod prefetch;
 mod tests;
 
 use formulas::*;
-// The per-pixel formulas, also for relighting (`super::relight`).
-pub(crate) use formulas::{compose, reflection_fit_visibility, visible_colour};
+// The per-pixel formulas, also for relighting (`super::relight`) and the coverage blend
+// (`super::coverage`).
+pub(crate) use formulas::{compose, light_floor, reflection_fit_visibility, visible_colour};
 use kernel::*;
 use lanes::*;
 use prefetch::*;
