@@ -123,36 +123,36 @@ impl Rgb8 {
     pub fn side_by_side(parts: &[&Rgb8], gap: usize) -> Rgb8 {
         let height = parts.iter().map(|p| p.height).max().unwrap_or(0);
         let width = parts.iter().map(|p| p.width).sum::<usize>() + gap * parts.len().saturating_sub(1);
-        let mut data = vec![0u8; width * height * 3];
+        let mut out = Rgb8 { width, height, data: vec![0u8; width * height * 3] };
         let mut x0 = 0;
         for p in parts {
-            for y in 0..p.height {
-                // A raster whose data is shorter than its size (fields are public) is
-                // drawn as far as it goes.
-                let Some(src) = p.data.get(y * p.width * 3..(y + 1) * p.width * 3) else { break };
-                let dst = (y * width + x0) * 3;
-                data[dst..dst + src.len()].copy_from_slice(src);
-            }
+            out.paste(p, x0, 0);
             x0 += p.width + gap;
         }
-        Rgb8 { width, height, data }
+        out
     }
 
     /// `parts` one below the other, left-aligned, `gap` black rows between them.
     pub fn stacked(parts: &[&Rgb8], gap: usize) -> Rgb8 {
         let width = parts.iter().map(|p| p.width).max().unwrap_or(0);
         let height = parts.iter().map(|p| p.height).sum::<usize>() + gap * parts.len().saturating_sub(1);
-        let mut data = vec![0u8; width * height * 3];
+        let mut out = Rgb8 { width, height, data: vec![0u8; width * height * 3] };
         let mut y0 = 0;
         for p in parts {
-            for y in 0..p.height {
-                let Some(src) = p.data.get(y * p.width * 3..(y + 1) * p.width * 3) else { break };
-                let dst = ((y0 + y) * width) * 3;
-                data[dst..dst + src.len()].copy_from_slice(src);
-            }
+            out.paste(p, 0, y0);
             y0 += p.height + gap;
         }
-        Rgb8 { width, height, data }
+        out
+    }
+
+    /// Copies `p` with its top-left corner at (x0, y0); `p` must fit. A raster whose data is
+    /// shorter than its size (fields are public) is drawn as far as it goes.
+    fn paste(&mut self, p: &Rgb8, x0: usize, y0: usize) {
+        for y in 0..p.height {
+            let Some(src) = p.data.get(y * p.width * 3..(y + 1) * p.width * 3) else { break };
+            let dst = ((y0 + y) * self.width + x0) * 3;
+            self.data[dst..dst + src.len()].copy_from_slice(src);
+        }
     }
 
     /// `lines` of text, white on black, in the 8×8 font of the `font8x8` crate drawn
