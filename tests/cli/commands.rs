@@ -849,6 +849,25 @@ fn passes_the_settings_do_not_read_are_not_decoded_and_change_nothing() {
 }
 
 #[test]
+fn the_depth_pass_is_not_decoded_when_the_environments_come_from_a_file() {
+    // Only reconstruction reads the depth (its seams); a ground-truth scene has one.
+    let dir = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/data/scenes/small");
+    let d = tmp("unread_depth");
+    let (passes, bumped, camera) =
+        (format!("{dir}/passes.exr"), format!("{dir}/bumped.exr"), format!("{dir}/camera.json"));
+    let envs = d.join("envs.exr");
+    ok(&["reconstruct", &passes, "--modified", &bumped, "--camera", &camera, "-o", s(&envs)]);
+    let base = ["recomposite", passes.as_str(), "--modified", bumped.as_str(), "--camera", camera.as_str()];
+    let base = [&base[..], &["--environments", s(&envs)]].concat();
+    let (skipped, read) = (d.join("skipped.exr"), d.join("read.exr"));
+    let printed = stdout(&ok(&[&base[..], &["-o", s(&skipped)]].concat()));
+    assert!(printed.contains("not read: ao, reflection occlusion, depth"), "{printed}");
+    let printed = stdout(&ok(&[&base[..], &["--map", "depth=Depth", "-o", s(&read)]].concat()));
+    assert!(printed.contains("not read: ao, reflection occlusion,") && !printed.contains("depth,"), "{printed}");
+    assert_eq!(std::fs::read(&skipped).unwrap(), std::fs::read(&read).unwrap());
+}
+
+#[test]
 fn an_empty_camera_is_no_camera() {
     // Job templates pass every argument: `--camera ""` must mean what leaving it out does.
     let dir = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/data/sample");

@@ -4,8 +4,9 @@
 //! `--help`).
 //! Exit status: 0 on success, 1 on an error (one line on stderr, `shapecomp: error: ...`,
 //! naming the file, buffer or channel), 2 on a usage error (from clap).
-#![forbid(unsafe_code)]
+#![deny(unsafe_code)] // one call into the C library, in `allocator`
 
+mod allocator;
 mod cli;
 mod common;
 mod demo;
@@ -22,6 +23,8 @@ use cli::{Cli, Command};
 use std::process::ExitCode;
 
 fn main() -> ExitCode {
+    // Before any thread starts, and before the first frame's buffers.
+    allocator::return_freed_blocks();
     let cli = Cli::parse();
     if let Some(n) = cli.max_samples {
         // Read by every EXR read of this process (`shapecomp::io::exr::max_samples`); set

@@ -87,11 +87,15 @@ pub fn lighting_edit(a: &LightingArgs) -> CliResult<LightingEdit> {
 
 /// The optional passes this run does not read: the AO pass unless the diffuse change is
 /// scaled by it, the reflection occlusion unless the reflection form reads it or the
-/// reconstruction drops occluded pixels by it.
+/// reconstruction drops occluded pixels by it, the depth when the environments come from a
+/// file (only reconstruction reads it).
 fn unread_passes(args: &RecompositeArgs, params: &RecompositeParams) -> Vec<Role> {
     let mut unread = Vec::new();
     if params.diffuse_occlusion != DiffuseOcclusion::AmbientOcclusion {
         unread.push(Role::Ao);
+    }
+    if args.environments.is_some() {
+        unread.push(Role::Depth);
     }
     let reconstruction_reads = args.environments.is_none() && args.fit.reads_reflection_occlusion();
     if !params.reflection_occlusion.reads_occlusion() && !reconstruction_reads {
@@ -103,7 +107,7 @@ fn unread_passes(args: &RecompositeArgs, params: &RecompositeParams) -> Vec<Role
 fn one_frame(args: &RecompositeArgs, frame: Option<u32>, verbose: bool) -> CliResult<String> {
     let params = params(args);
     let (mapping, unread) = args.mapping.skipping(&unread_passes(args, &params));
-    let f = load_frame(&args.passes, &args.modified, &args.camera, &mapping, frame, verbose)?;
+    let mut f = load_frame(&args.passes, &args.modified, &args.camera, &mapping, frame, verbose)?;
     let edit = lighting_edit(&args.lighting)?;
     let modified = match (&f.modified, edit.is_identity()) {
         (Some(m), _) => m,
@@ -116,7 +120,7 @@ fn one_frame(args: &RecompositeArgs, frame: Option<u32>, verbose: bool) -> CliRe
             ))
         }
     };
-    let inputs = f.passes.frame_inputs(f.camera, args.camera.space_for(f.passes.mapping.preset));
+    let space = args.camera.space_for(f.passes.mapping.preset);
     let mut out = String::new();
     let label = frame.map_or(String::new(), |n| format!("frame {n}: "));
     let _ = writeln!(out, "{label}{}", f.passes_path);
@@ -132,11 +136,15 @@ fn one_frame(args: &RecompositeArgs, frame: Option<u32>, verbose: bool) -> CliRe
             let opts = args.fit.options(f.modified.is_some(), f.cryptomatte.as_ref())?;
             // Without modified normals (a relight alone) the ids come from the options.
             let edited = f.modified.as_ref().map(|m| m.view());
+            let inputs = f.passes.frame_inputs(f.camera, space);
             let (envs, rep) = in_file(&f.passes_path, reconstruct(&inputs, edited.as_ref(), &opts, &mut |_, _| {}))?;
             report::reconstruction(&mut out, &rep, report::IdNames(f.cryptomatte.as_ref()));
             envs
         }
     };
+    // Only reconstruction reads the depth pass: free it before the output is allocated.
+    f.passes.depth = None;
+    let inputs = f.passes.frame_inputs(f.camera, space);
     let (w, h) = (f.passes.width, f.passes.height);
     let mut result = Image::filled(w, h, 4, 0.0);
     let lighting = if edit.is_identity() { None } else { Some(EditedLighting::new(&envs, &edit)?) };

@@ -55,6 +55,7 @@ pub fn passes(out: &mut String, p: &PassSet, unread: &[Role]) {
         ("ao", p.ao.is_some(), Role::Ao),
         ("reflection occlusion", p.reflection_occlusion.is_some(), Role::ReflectionOcclusion),
         ("alpha", p.alpha.is_some(), Role::Alpha),
+        ("depth", p.depth.is_some(), Role::Depth),
     ];
     let names = |keep: &dyn Fn(&(&str, bool, Role)) -> bool| -> Vec<&str> {
         optional.iter().filter(|o| keep(o)).map(|o| o.0).collect()
