@@ -205,6 +205,12 @@ pub fn reconstruct_reflection(
     }
     let Some(mut px) = gather_object(frame, id, &opts.partial)? else { return Ok(Err(NoReflection::NoCoverage)) };
     reject_fireflies(&mut px);
+    // A polygon needs three corners: with fewer, no texel can be known. Said before the
+    // map's buffers are allocated (an object of a million pixels, every one a silhouette,
+    // would get a 1024² map of nothing).
+    if px.report.corners < 3 {
+        return Ok(Err(NoReflection::NoCoverage));
+    }
     let size = opts.map_size.unwrap_or_else(|| map_size_for_footprint(px.report.pixels));
     let geometry = MapGeometry::new(size)?;
     let mut partial = partial_reconstruction(&px, geometry, &opts.partial)?;

@@ -106,8 +106,10 @@ impl ObjectPixels {
             width,
             height,
             rectified: rayon::iter::repeat_n(None, n).collect(),
-            normal: rayon::iter::repeat_n(Vec3::ZERO, n).collect(),
-            value: rayon::iter::repeat_n(Vec3::ZERO, n).collect(),
+            // Zeroed allocations: pages of the box no pixel of the object falls in are
+            // never touched (resident).
+            normal: bytemuck::zeroed_vec(n),
+            value: bytemuck::zeroed_vec(n),
             depth: rayon::iter::repeat_n(1.0f32, n).collect(),
             report: PartialReport::default(),
         }

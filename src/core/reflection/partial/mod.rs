@@ -1396,8 +1396,10 @@ pub fn partial_reconstruction(px: &ObjectPixels, geometry: MapGeometry, opts: &P
     }
 
     let n = g.face_len();
-    let mut values: Vec<Vec3> = rayon::iter::repeat_n(Vec3::ZERO, g.len()).collect();
-    let mut positions: Vec<Vec2> = rayon::iter::repeat_n(Vec2::ZERO, g.len()).collect();
+    // Zeroed allocations: the pages of texels no polygon covers are not touched (resident)
+    // until hole filling writes them, and not at all for an object that covers none.
+    let mut values: Vec<Vec3> = bytemuck::zeroed_vec(g.len());
+    let mut positions: Vec<Vec2> = bytemuck::zeroed_vec(g.len());
     let mut known = vec![false; g.len()];
     let (front_values, back_values) = values.split_at_mut(n);
     let (front_positions, back_positions) = positions.split_at_mut(n);
