@@ -135,6 +135,7 @@ fn main() {
     frame.alpha = Some(p.alpha.view());
     let modified = p.modified.view();
     let params = RecompositeParams::default();
+    let unshadowed = RecompositeParams { bump_shadowing: false, ..params };
     let mut out = Image::filled(W, H, 4, 0.0);
     let mut floor_out = Image::filled(W, H, 4, 0.0);
 
@@ -143,6 +144,7 @@ fn main() {
     let mut floor = Vec::new();
     let mut ours = Vec::new();
     let mut curves = Vec::new();
+    let mut plain = Vec::new();
     // Interleave the two measurements so both see the same machine state.
     for _ in 0..if common::full_run() { 3 } else { 1 } {
         floor.push(time_ms(runs, || streaming_floor(&inputs, &mut floor_out)).0);
@@ -158,11 +160,18 @@ fn main() {
             })
             .0,
         );
+        plain.push(
+            time_ms(runs, || {
+                recomposite(&frame, &modified, &envs, &unshadowed, &mut out.view_mut()).expect("recomposite");
+            })
+            .0,
+        );
     }
-    for v in [&mut floor, &mut ours, &mut curves] {
+    for v in [&mut floor, &mut ours, &mut curves, &mut plain] {
         v.sort_by(f64::total_cmp);
     }
     let (f, o, c) = (floor[floor.len() / 2], ours[ours.len() / 2], curves[curves.len() / 2]);
+    let u = plain[plain.len() / 2];
     let floats_in: usize = 4 + 3 + 3 + 3 + 3 + 3 + 3 + 1 + 1 + 1 + 1;
     let mb = (W * H * (floats_in + 4) * 4) as f64 / 1e6;
     println!("machine: {}", machine());
@@ -174,5 +183,10 @@ fn main() {
         "| the same with a Fresnel curve of the diffuse colour on every object | {c:.2} | {:.1} | {:.2} |",
         mb / c,
         c / f
+    );
+    println!(
+        "| the same without bump shadowing (one SH evaluation less per pixel) | {u:.2} | {:.1} | {:.2} |",
+        mb / u,
+        u / f
     );
 }

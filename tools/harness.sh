@@ -44,6 +44,8 @@ else
   cargo build --release --lib
   lib="$target/release/libshapecomp.so"
 fi
+# Absolute: the package's build runs in its own directory.
+lib="$(realpath "$lib")"
 # The package on this library (no build isolation: setuptools is in the venv already).
 SHAPECOMP_LIB="$lib" "$venv/bin/python" -m pip install --quiet --disable-pip-version-check --no-deps \
   --no-build-isolation --force-reinstall ./python

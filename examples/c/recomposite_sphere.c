@@ -6,7 +6,9 @@
  * would), reconstructs the sphere's lighting, recomposites the edit into its own buffer
  * stored bottom-up (negative row stride, as OpenFX hosts do), and checks that
  *   - every pixel outside the edit equals the beauty bit for bit, and
- *   - edited pixels follow the known light for the edited normals.
+ *   - edited pixels follow the known light for the edited normals, less the share of it
+ *     that comes from below the sphere's own surface (bump shadowing: the edited normal is
+ *     a shading normal, and the geometry is where it was).
  * Then it decomposes a MatCap (the image of a lit sphere: a red lobe and a white highlight),
  * prepares it as a material and renders it back on the MatCap's own sphere normals, unrotated
  * (which must give the MatCap back within a few percent) and with the lighting rotated.
@@ -37,6 +39,14 @@ static void shade(const float n[3], float rgb[3]) {
 }
 
 static int in_edit(int x, int y) { return x >= 24 && x < 36 && y >= 16 && y < 28; }
+
+/* The share of a uniform environment's light on the edited normal m that comes from above
+ * the surface of normal n: (1 + n.m)/2, written as 1 - |m - n|^2/4 (the library's bump
+ * shadowing, on by default). */
+static float bump_shadowing(const float n[3], const float m[3]) {
+    float dx = m[0] - n[0], dy = m[1] - n[1], dz = m[2] - n[2];
+    return 1.0f - 0.25f * (dx * dx + dy * dy + dz * dz);
+}
 
 /* A tightly packed, top-down image descriptor. */
 static ShapecompImage image(const float *data, uint32_t channels) {
@@ -268,9 +278,10 @@ int main(void) {
             } else {
                 float want[3];
                 int c;
+                float kept = bump_shadowing(normal + 3 * i, modified + 3 * i);
                 shade(modified + 3 * i, want);
                 for (c = 0; c < 3; c++) {
-                    float e = fabsf(o[c] - want[c]);
+                    float e = fabsf(o[c] - kept * want[c]);
                     if (e > max_error) max_error = e;
                 }
             }

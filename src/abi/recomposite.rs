@@ -101,7 +101,18 @@ pub struct ShapecompRecompositeParams {
     /// colours as rendered (the thesis). Added after `transport_distance`: a caller whose
     /// `struct_size` ends there gets the default.
     pub fresnel: u32,
+    /// Nonzero (the default): bump shadowing. The edited normal is a shading normal on the
+    /// rendered surface, whose tangent plane still blocks the light from below it: the
+    /// diffuse change uses `c·D(ñ)` with `c = 1 − |ñ − n|²/4 = (1 + n·ñ)/2`, the share of a
+    /// uniform environment's light on ñ that comes from above the surface. 0 uses `D(ñ)`
+    /// (the thesis). Added after `fresnel`: a caller whose `struct_size` ends there gets the
+    /// default.
+    pub bump_shadowing: u32,
 }
+
+/// `struct_size` of the fourth version of [`ShapecompRecompositeParams`], which ended at
+/// `fresnel` (44 bytes): still accepted, with `bump_shadowing` at its default.
+pub const RECOMPOSITE_PARAMS_V4_SIZE: usize = std::mem::offset_of!(ShapecompRecompositeParams, bump_shadowing);
 
 /// `struct_size` of the third version of [`ShapecompRecompositeParams`], which ended at
 /// `transport_distance` (40 bytes): still accepted, with `fresnel` at its default.
@@ -153,6 +164,7 @@ impl Default for ShapecompRecompositeParams {
             residual_share: d.residual_share,
             transport_distance: d.transport_distance,
             fresnel: d.fresnel as u32,
+            bump_shadowing: d.bump_shadowing as u32,
         }
     }
 }
@@ -210,6 +222,7 @@ impl ShapecompRecompositeParams {
             residual_share: self.residual_share,
             transport_distance: self.transport_distance,
             fresnel: self.fresnel != 0,
+            bump_shadowing: self.bump_shadowing != 0,
             ..RecompositeParams::default()
         };
         p.validate()?;
@@ -252,6 +265,7 @@ pub(super) unsafe fn read_params(params: *const ShapecompRecompositeParams) -> A
         OlderVersion { size: RECOMPOSITE_PARAMS_V1_SIZE, fields: RECOMPOSITE_PARAMS_V1_SIZE },
         OlderVersion { size: RECOMPOSITE_PARAMS_V2_SIZE, fields: RECOMPOSITE_PARAMS_V2_SIZE },
         OlderVersion { size: RECOMPOSITE_PARAMS_V3_SIZE, fields: RECOMPOSITE_PARAMS_V3_SIZE },
+        OlderVersion { size: RECOMPOSITE_PARAMS_V4_SIZE, fields: RECOMPOSITE_PARAMS_V4_SIZE },
     ];
     // SAFETY: `params` is null or a valid, versioned parameter struct (this function's contract).
     match unsafe { read_versioned_or_older(params, "params", &older) }? {

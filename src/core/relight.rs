@@ -47,8 +47,8 @@ use super::frame::{Channels, FrameInputs, NormalDecoder, ShadingRow, WeightRow};
 use super::image::{ImageView, ImageViewMut};
 use super::matcap::unwarp::blur;
 use super::recomposite::{
-    compose, recomposite, reflection_fit_visibility, visible_colour, DiffuseOcclusion, IdFallback, RecompositeParams,
-    RecompositeReport, ReflectionOcclusion,
+    bump_loss, compose, recomposite, reflection_fit_visibility, visible_colour, DiffuseOcclusion, IdFallback,
+    RecompositeParams, RecompositeReport, ReflectionOcclusion,
 };
 use super::reflection::SphereMap;
 use glam::{Quat, Vec3};
@@ -306,7 +306,7 @@ impl Context<'_, '_> {
     fn shade(&self, k: usize, n: Vec3, m: Vec3, px: &Rendered, iv: Vec3, a: f32) -> (Vec3, [usize; 3]) {
         let env = &self.envs.objects()[k];
         let (edit, inverse, p) = (&self.lighting.edit, self.lighting.inverse, self.params);
-        let (mut d_tilde, c_d) = edited_diffuse(env, p, inverse * m, n, px);
+        let (mut d_tilde, c_d) = edited_diffuse(env, p, inverse * m, m, n, px);
         let mut c_r = 1.0;
         let mut r_pair = px.reflection.map(|(r0, _)| (r0, r0));
         if let (Some(renv), Some((r0, s))) = (&env.reflection, px.reflection) {
@@ -347,9 +347,17 @@ impl Context<'_, '_> {
     }
 }
 
-/// D~ and cD of a pixel of rendered normal `n` whose edited normal, turned back by the
-/// lighting's rotation, is `w`.
-fn edited_diffuse(env: &ObjectEnvironment, p: &RecompositeParams, w: Vec3, n: Vec3, px: &Rendered) -> (Vec3, f32) {
+/// D~ and cD of a pixel of rendered normal `n` whose edited normal is `m`, and `w` turned
+/// back by the lighting's rotation (the bump shadowing reads the angle between `m` and `n`,
+/// which the lighting does not turn).
+fn edited_diffuse(
+    env: &ObjectEnvironment,
+    p: &RecompositeParams,
+    w: Vec3,
+    m: Vec3,
+    n: Vec3,
+    px: &Rendered,
+) -> (Vec3, f32) {
     let c_d = env.normal_distance.as_ref().map_or(1.0, |nd| p.confidence.diffuse.at(nd.sample(w)));
     if c_d <= 0.0 {
         return (px.d0, c_d);
@@ -362,7 +370,9 @@ fn edited_diffuse(env: &ObjectEnvironment, p: &RecompositeParams, w: Vec3, n: Ve
             (c_d, Vec3::new(v(0), v(1), v(2)))
         }
     };
-    let delta = (env.diffuse.eval(w) - lit) * scale;
+    let at_w = env.diffuse.eval(w);
+    let lost = if p.bump_shadowing { bump_loss(m, n) * at_w } else { Vec3::ZERO };
+    let delta = (at_w - lit - lost) * scale;
     // Not below 0, nor below D0 where the passes hold it negative: an unchanged pixel stays
     // as rendered.
     (px.d0 + weight * ((px.d0 + delta).max(px.d0.min(Vec3::ZERO)) - px.d0), c_d)

@@ -98,6 +98,7 @@ pub const P_REFLECTION_FORM: &str = "reflectionForm";
 pub const P_DIFFUSE_SCALE: &str = "diffuseScale";
 pub const P_TRANSPORT_DISTANCE: &str = "transportDistance";
 pub const P_FRESNEL: &str = "fresnel";
+pub const P_BUMP_SHADOWING: &str = "bumpShadowing";
 pub const P_LIGHTING_YAW: &str = "lightingYaw";
 pub const P_LIGHTING_PITCH: &str = "lightingPitch";
 pub const P_LIGHTING_ROLL: &str = "lightingRoll";
@@ -109,6 +110,11 @@ pub const P_REFLECTION_TINT: &str = "reflectionTint";
 /// curves over the angle to the view ([`RecompositeParams::fresnel`]).
 pub const FRESNEL_CHOICES: [(&str, bool); 2] =
     [("Fitted to the colour passes (default)", true), ("Off: colours as rendered (thesis)", false)];
+
+/// The choices of the bump-shadowing parameter, in order
+/// ([`RecompositeParams::bump_shadowing`]).
+pub const BUMP_SHADOWING_CHOICES: [(&str, bool); 2] =
+    [("Light from above the surface only (default)", true), ("Off: the edited normal alone (thesis)", false)];
 
 /// The choices of the reflection-form parameter, in order, and the forms they select.
 pub const REFLECTION_FORMS: [(&str, ReflectionOcclusion); 5] = [
@@ -169,6 +175,7 @@ fn read_params(effect: Effect, time: f64, scale: f64) -> OfxResult<Params> {
         transport_distance: ((ps.param(P_TRANSPORT_DISTANCE)?.double(time)? * scale) as f32)
             .clamp(0.0, MAX_TRANSPORT_DISTANCE),
         fresnel: chosen(P_FRESNEL, &FRESNEL_CHOICES, ps.param(P_FRESNEL)?.int(time)?)?,
+        bump_shadowing: chosen(P_BUMP_SHADOWING, &BUMP_SHADOWING_CHOICES, ps.param(P_BUMP_SHADOWING)?.int(time)?)?,
         ..RecompositeParams::default()
     };
     let map_size = match ps.param(P_MAP_SIZE)?.int(time)? {
@@ -372,6 +379,15 @@ impl Plugin for Recomposite {
             "fresnel",
             "Whether an edited pixel's specular and diffuse colours follow each object's curve of the colour passes over the angle to the view (a dielectric reflects more towards grazing), or stay as rendered",
             &fresnel,
+            0,
+        )?;
+        let shadowing: Vec<&str> = BUMP_SHADOWING_CHOICES.iter().map(|c| c.0).collect();
+        define_choice(
+            ps,
+            P_BUMP_SHADOWING,
+            "bump shadowing",
+            "Whether an edited normal takes the diffuse light from above the rendered surface only (the surface still blocks what comes from below it), or all the light its own direction faces",
+            &shadowing,
             0,
         )?;
         let scales: Vec<&str> = DIFFUSE_SCALES.iter().map(|c| c.0).collect();

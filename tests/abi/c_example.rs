@@ -230,7 +230,8 @@ fn layouts() -> Vec<Layout> {
             diffuse_occlusion,
             residual_share,
             transport_distance,
-            fresnel
+            fresnel,
+            bump_shadowing
         }),
         layout!(ShapecompRecompositeReport {
             recomposited,

@@ -184,7 +184,8 @@ fn struct_sizes_are_fixed() {
     assert_eq!(size_of::<ShapecompFrame>(), 376);
     assert_eq!(size_of::<ShapecompReconstructOptions>(), 96);
     assert_eq!(size_of::<ShapecompObjectInfo>(), 56);
-    assert_eq!(size_of::<ShapecompRecompositeParams>(), 44);
+    assert_eq!(size_of::<ShapecompRecompositeParams>(), 48);
+    assert_eq!(RECOMPOSITE_PARAMS_V4_SIZE, 44);
     assert_eq!(RECOMPOSITE_PARAMS_V3_SIZE, 40);
     assert_eq!(RECOMPOSITE_PARAMS_V2_SIZE, 36);
     assert_eq!(RECOMPOSITE_PARAMS_V1_SIZE, 24);
@@ -722,7 +723,8 @@ fn negative_stride_output_and_input_equal_positive_stride() {
     let c: Vec<u32> = again.packed(4).iter().map(|v| v.to_bits()).collect();
     assert_eq!(a, c);
 
-    // Reshaded pixels follow the analytic shading of the edited normals; others are exact.
+    // Reshaded pixels follow the analytic shading of the edited normals, less its share
+    // from below the surface (bump shadowing, `1 − |m − n|²/4`); others are exact.
     let got = top_down.packed(4);
     let mut max_err = 0f32;
     for y in 0..H {
@@ -730,9 +732,11 @@ fn negative_stride_output_and_input_equal_positive_stride() {
             let i = (y * W + x) as usize;
             if in_square(x, y) && s.normal[i * 3 + 2] > 0.0 {
                 let m = [s.modified[i * 3], s.modified[i * 3 + 1], s.modified[i * 3 + 2]];
+                let n = [s.normal[i * 3], s.normal[i * 3 + 1], s.normal[i * 3 + 2]];
+                let kept = 1.0 - 0.25 * (0..3).map(|c| (m[c] - n[c]).powi(2)).sum::<f32>();
                 let want = shade(m);
                 for c in 0..3 {
-                    max_err = max_err.max((got[i * 4 + c] - want[c]).abs());
+                    max_err = max_err.max((got[i * 4 + c] - kept * want[c]).abs());
                 }
             } else {
                 for c in 0..4 {
@@ -937,9 +941,10 @@ fn defaults_match_the_library() {
         residual_share: -1.0,
         transport_distance: -1.0,
         fresnel: 9,
+        bump_shadowing: 9,
     };
     unsafe { assert_eq!(shapecomp_recomposite_params_default(&mut p), SHAPECOMP_STATUS_OK) };
-    assert_eq!((p.transport_distance, p.fresnel), (8.0, 1));
+    assert_eq!((p.transport_distance, p.fresnel, p.bump_shadowing), (8.0, 1, 1));
     assert_eq!(
         (p.struct_size as usize, p.k_diffuse, p.k_reflection, p.composition, p.epsilon),
         (size_of::<ShapecompRecompositeParams>(), 1.0, 1.0, SHAPECOMP_COMPOSITION_LINEAR, 0.005 * std::f32::consts::PI)

@@ -155,8 +155,15 @@ impl Scene {
             Naming::ArnoldTotals => ("", "", "", "diffuse_albedo", "", "", "", "N", "ID", "RGBA"),
         };
         let rgb = ["R", "G", "B"];
+        // A bumped pixel keeps the share of its light from above the rendered surface,
+        // (1 + n·ñ)/2 = 1 − |ñ − n|²/4 (the bump shadowing of the library's defaults; exact
+        // for a uniform environment).
         let light = |x: usize, y: usize, c: usize| -> f32 {
-            self.pixel(x, y, bumped).map_or(0.0, |(k, p)| self.light(k).eval(glam::Vec3::from_array(p.n))[c])
+            self.pixel(x, y, bumped).map_or(0.0, |(k, p)| {
+                let m = glam::Vec3::from_array(p.n);
+                let n = self.pixel(x, y, false).map_or(m, |(_, q)| glam::Vec3::from_array(q.n));
+                (1.0 - 0.25 * (m - n).length_squared()) * self.light(k).eval(m)[c]
+            })
         };
         let albedo = |x: usize, y: usize, c: usize| self.pixel(x, y, false).map_or(0.0, |(k, _)| Scene::albedo(k)[c]);
         let gloss = |x: usize, y: usize, c: usize| self.pixel(x, y, false).map_or(0.0, |_| 0.05 + 0.01 * c as f32);

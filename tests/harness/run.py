@@ -276,6 +276,7 @@ def run_methods(lib, s):
     pb.reflection_occlusion = sc.REFLECTION_OCCLUSION_IGNORE
     pb.transport_distance = 0.0
     pb.fresnel = 0
+    pb.bump_shadowing = 0
     no_diffuse, _ = recomposite(lib, envs, frame_b, mod, pb, s.beauty.shape)
     no_diffuse = no_diffuse[..., :3].astype(np.float64) - (lifted[..., :3].astype(np.float64) - s.beauty[..., :3])
     rot = s.c2w[:3, :3]
@@ -316,6 +317,7 @@ def run_methods(lib, s):
         pc.diffuse_occlusion = sc.DIFFUSE_OCCLUSION_AMBIENT
         pc.transport_distance = 0.0
         pc.fresnel = 0
+        pc.bump_shadowing = 0
         thesis, _ = recomposite(lib, envs_c, frame_c, mod, pc, s.beauty.shape)
     results["thesis"] = np.power(np.maximum(thesis[..., :3], 0.0), gamma)
     del keep, keep_b, keep_c
@@ -451,16 +453,19 @@ VARIANTS = (
     # Eq. 5.4 with the reflection occlusion.
     ("thesis_occl", {}, THESIS_FIT,
      {"reflection_occlusion": sc.REFLECTION_OCCLUSION_BLEND, "diffuse_occlusion": sc.DIFFUSE_OCCLUSION_AMBIENT,
-      "transport_distance": 0.0, "fresnel": 0}),
+      "transport_distance": 0.0, "fresnel": 0, "bump_shadowing": 0}),
     # Reflection occlusion left out (the CLI's --map reflection_occlusion=none), the thesis' forms.
     ("occl_off", {"reflection_occlusion": False}, {"diffuse_fit": sc.DIFFUSE_FIT_UPPER_ENVELOPE, "beauty_balance": 0},
      {"reflection_occlusion": sc.REFLECTION_OCCLUSION_BLEND, "diffuse_occlusion": sc.DIFFUSE_OCCLUSION_AMBIENT,
-      "transport_distance": 0.0, "fresnel": 0}),
+      "transport_distance": 0.0, "fresnel": 0, "bump_shadowing": 0}),
     # One choice of the defaults changed at a time.
     ("no_transport", {}, {}, {"transport_distance": 0.0}),
     # The specular and diffuse colours kept as rendered (the thesis) instead of following the
     # fitted Fresnel curves.
     ("no_fresnel", {}, {}, {"fresnel": 0}),
+    # An edited normal's diffuse light taken whole (the thesis), not only from above the
+    # rendered surface's tangent plane.
+    ("no_bump_shadowing", {}, {}, {"bump_shadowing": 0}),
     # Reflection maps for objects of 256 pixels or more (1,024 by default).
     ("maps_from_256px", {}, {"min_reflection_pixels": 256}, {}),
     ("diffuse_envelope", {}, {"diffuse_fit": sc.DIFFUSE_FIT_UPPER_ENVELOPE}, {}),
@@ -479,7 +484,7 @@ VARIANTS = (
     # (ReflVis, where the scene has it) instead of AO about r.
     ("thesis_lobe", {"reflection_occlusion": "lobe"}, THESIS_FIT,
      {"reflection_occlusion": sc.REFLECTION_OCCLUSION_BLEND, "diffuse_occlusion": sc.DIFFUSE_OCCLUSION_AMBIENT,
-      "transport_distance": 0.0, "fresnel": 0}),
+      "transport_distance": 0.0, "fresnel": 0, "bump_shadowing": 0}),
     ("refl_blend_lobe", {"reflection_occlusion": "lobe"}, {}, {"reflection_occlusion": sc.REFLECTION_OCCLUSION_BLEND}),
     # The residual's change weighted by the reflection occlusion, in either convention.
     ("res_visible_lobe", {"reflection_occlusion": "lobe"}, {},

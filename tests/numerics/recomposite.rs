@@ -182,11 +182,14 @@ fn reshading_matches_the_analytic_answer() {
                     assert_eq!(out.pixel(x, y), s.beauty.pixel(x, y), "unedited pixel ({x}, {y}) changed");
                     continue;
                 }
-                // No occlusion residual in this scene, so D~ = D(ñ)·albedo up to the AO blend.
+                // No occlusion residual in this scene, so D~ = c·D(ñ)·albedo up to the AO
+                // blend, c = 1 − |ñ − n|²/4 the bump shadowing (the light from above the
+                // rendered surface).
                 let albedo = Vec3::from_slice(s.color.pixel(x, y));
                 let d0 = env.eval(n) * albedo;
                 let a_d = if with_ao { s.ao.pixel(x, y)[0] } else { 1.0 };
-                let d_tilde = d0 + a_d * (env.eval(nt) * albedo - d0);
+                let c = 1.0 - 0.25 * (nt - n).length_squared();
+                let d_tilde = d0 + a_d * (c * env.eval(nt) * albedo - d0);
                 let expected = Vec3::from_slice(&s.beauty.pixel(x, y)[..3]) - d0 + d_tilde;
                 let got = Vec3::from_slice(&out.pixel(x, y)[..3]);
                 worst = worst.max(((got - expected) / expected).abs().max_element());
@@ -313,8 +316,11 @@ fn colours_follow_their_fresnel_curves_to_the_analytic_answer() {
     let (s_curve, d_curve) = (sphere.specular_curve.unwrap(), sphere.diffuse_curve.unwrap());
     assert!((s_curve.f0 - 0.04).abs() < 1e-3 && (s_curve.f90 - 1.0).abs() < 1e-2, "{s_curve:?}");
     assert!((d_curve.f0 - 0.768).abs() < 1e-3 && d_curve.f90.abs() < 1e-2, "{d_curve:?}");
-    let with = run(&f, &modified, &envs, &RecompositeParams::default());
-    let without = run(&f, &modified, &envs, &RecompositeParams { fresnel: false, ..Default::default() });
+    // The truth is the shading of the edited normal as if the surface had that normal, so
+    // the bump shadowing (the light from below the rendered surface kept out) is off.
+    let unshadowed = RecompositeParams { bump_shadowing: false, ..Default::default() };
+    let with = run(&f, &modified, &envs, &unshadowed);
+    let without = run(&f, &modified, &envs, &RecompositeParams { fresnel: false, ..unshadowed });
     let (mut err_with, mut err_without, mut count) = (0.0f32, 0.0f32, 0);
     for k in 0..n_px {
         let (x, y) = (k % W, k / W);

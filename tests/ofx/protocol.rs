@@ -132,6 +132,7 @@ fn recomposite_node_in_a_test_host_matches_the_library() {
         "epsilon",
         "transportDistance",
         "fresnel",
+        "bumpShadowing",
         "composition",
         "gamma",
         "normalSpace",

@@ -199,6 +199,16 @@ fn reconstruct_node_feeds_recomposite_through_an_atlas() {
     assert_same("fresnel off vs library", &no_fresnel, &samples(&lib_nf));
     assert_ne!(samples(&lib_nf), samples(&lib), "the colour curves change the sample's edit");
     set_param(&comp, "fresnel", Value::Int(vec![0]));
+    // Bump shadowing off: the edited normal's own light, as in the library.
+    set_param(&comp, "bumpShadowing", Value::Int(vec![1]));
+    let (st, no_shadowing) = render(&cp, &comp, w, h, 1.0, false);
+    assert_eq!(st, kOfxStatOK, "{}", last_error());
+    let mut lib_ns = Image::filled(w, h, 4, 0.0);
+    recomposite(&f, &modified, &want, &RecompositeParams { bump_shadowing: false, ..params() }, &mut lib_ns.view_mut())
+        .unwrap();
+    assert_same("bump shadowing off vs library", &no_shadowing, &samples(&lib_ns));
+    assert_ne!(samples(&lib_ns), samples(&lib), "bump shadowing changes the sample's edit");
+    set_param(&comp, "bumpShadowing", Value::Int(vec![0]));
 
     // Environments reported connected with nothing behind it (no region of definition):
     // the regions of interest of the passes are still given.

@@ -296,6 +296,11 @@ pub struct RecompositeArgs {
     /// (Fresnel, the default).
     #[arg(long)]
     pub no_fresnel: bool,
+    /// Let an edited normal catch light from below the rendered surface, instead of taking
+    /// the diffuse light it would receive from above the surface's tangent plane only (bump
+    /// shadowing, the default: `(1 + n·ñ)/2` of a uniform environment).
+    #[arg(long)]
+    pub no_bump_shadowing: bool,
     /// With --cryptomatte: leave edge pixels shared by several objects as recompositing
     /// shades them (as their highest-ranked object), instead of the blend of each object's
     /// change weighted by its coverage (the default).

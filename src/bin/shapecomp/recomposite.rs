@@ -64,6 +64,7 @@ fn params(args: &RecompositeArgs) -> RecompositeParams {
         residual_share: args.residual_share.unwrap_or(RecompositeParams::default().residual_share),
         transport_distance: args.transport_distance.unwrap_or(RecompositeParams::default().transport_distance),
         fresnel: !args.no_fresnel,
+        bump_shadowing: !args.no_bump_shadowing,
         ..RecompositeParams::default()
     }
 }

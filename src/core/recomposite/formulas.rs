@@ -22,6 +22,15 @@ pub(crate) fn reflection_fit_visibility(r0: f32, looked_up: f32) -> f32 {
     }
 }
 
+/// `1 − c` of [`RecompositeParams::bump_shadowing`] for unit normals `m` (edited) and `n`
+/// (rendered): `|m − n|²/4`, which is `(1 − m·n)/2` and exactly 0 where `m = n`.
+///
+/// [`RecompositeParams::bump_shadowing`]: super::RecompositeParams::bump_shadowing
+#[inline(always)]
+pub(crate) fn bump_loss(m: Vec3, n: Vec3) -> f32 {
+    0.25 * (m - n).length_squared()
+}
+
 /// ρ·V of [`DiffuseOcclusion::FitVisibility`] for one channel: `min(ρ, D0 / D(n))` (D0 = ρ·L0,
 /// so `D0 / D(n) = ρ·L0 / D(n)`), not below 0; ρ where the fit is not positive.
 #[inline(always)]

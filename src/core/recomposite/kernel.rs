@@ -589,7 +589,7 @@ fn read_texels(
             }
         }
         let nd = t.normal_distance.map(|_| &*nd_values);
-        lanes.diffuse(k0, k1, t.diffuse, nd, params.confidence.diffuse, params.diffuse_occlusion);
+        lanes.diffuse(k0, k1, t.diffuse, nd, params);
         if let (Some(map), true) = (t.reflection, any_reflection) {
             for k in k0..k1 {
                 let v = map.sample_footprint(lanes.reflection.get(k));

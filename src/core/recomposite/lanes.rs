@@ -91,6 +91,8 @@ pub(super) struct Lanes {
     pub(super) c_d: [f32; CHUNK],
     pub(super) d_tilde: [[f32; CHUNK]; 3],
     pub(super) d_lit: [[f32; CHUNK]; 3],
+    /// `1 − c` of the bump shadowing ([`super::formulas::bump_loss`]).
+    pub(super) bump: [f32; CHUNK],
     /// The beauty I and the coverage α.
     pub(super) beauty: [[f32; CHUNK]; 3],
     pub(super) alpha: [f32; CHUNK],
@@ -134,6 +136,7 @@ impl Lanes {
             c_d: [0.0; CHUNK],
             d_tilde: [[0.0; CHUNK]; 3],
             d_lit: [[0.0; CHUNK]; 3],
+            bump: [0.0; CHUNK],
             beauty: [[0.0; CHUNK]; 3],
             alpha: [0.0; CHUNK],
             r0: [[0.0; CHUNK]; 3],
@@ -184,9 +187,11 @@ impl Lanes {
     }
 
     /// cD and D~ of lanes `k0..k1`, all of one object with diffuse environment `sh`; `nd` is
-    /// the normal-distance texel of each lane, `None` where the object has no such map.
+    /// the normal-distance texel of each lane, `None` where the object has no such map; the
+    /// diffuse confidence's falloff, the diffuse form and the bump shadowing from `params`.
     /// Operation for operation the per-pixel `D(ñ) − D(n)` ([`ShRgb::eval_difference`]),
-    /// `ρ·` and the Eq. 5.3 blend, channel by channel.
+    /// less `(1 − c)·D(ñ)` with `bump_shadowing` ([`super::formulas::bump_loss`]), `ρ·` and
+    /// the Eq. 5.3 blend, channel by channel.
     #[allow(clippy::needless_range_loop)]
     #[inline(always)]
     pub(super) fn diffuse(
@@ -195,9 +200,10 @@ impl Lanes {
         k1: usize,
         sh: &ShRgb,
         nd: Option<&[f32; CHUNK]>,
-        falloff: Falloff,
-        occlusion: DiffuseOcclusion,
+        params: &RecompositeParams,
     ) {
+        let (falloff, occlusion, bump_shadowing) =
+            (params.confidence.diffuse, params.diffuse_occlusion, params.bump_shadowing);
         let k1 = k1.min(CHUNK);
         let k0 = k0.min(k1);
         match nd {
@@ -209,6 +215,14 @@ impl Lanes {
             None => self.c_d[k0..k1].fill(1.0),
         }
         let visibility = occlusion == DiffuseOcclusion::FitVisibility;
+        if bump_shadowing {
+            for k in k0..k1 {
+                // `bump_loss`, operation for operation.
+                let (dx, dy, dz) =
+                    (self.m[0][k] - self.n[0][k], self.m[1][k] - self.n[1][k], self.m[2][k] - self.n[2][k]);
+                self.bump[k] = 0.25 * (dx * dx + dy * dy + dz * dz);
+            }
+        }
         match sh.order2_premultiplied() {
             Some(p) => {
                 let (a, b) = (&self.m, &self.n);
@@ -226,6 +240,22 @@ impl Lanes {
                             + q[6] * (3.0 * (az * az - bz * bz))
                             + q[7] * (ax * az - bx * bz)
                             + q[8] * ((ax * ax - ay * ay) - (bx * bx - by * by));
+                    }
+                    if bump_shadowing {
+                        for k in k0..k1 {
+                            // D(ñ), as `ShRgb::eval` evaluates it.
+                            let (x, y, z) = (a[0][k], a[1][k], a[2][k]);
+                            let at_m = q[0]
+                                + q[1] * y
+                                + q[2] * z
+                                + q[3] * x
+                                + q[4] * (x * y)
+                                + q[5] * (y * z)
+                                + q[6] * (3.0 * z * z - 1.0)
+                                + q[7] * (x * z)
+                                + q[8] * (x * x - y * y);
+                            out[k] -= self.bump[k] * at_m;
+                        }
                     }
                     if visibility {
                         let lit = &mut self.d_lit[c];
@@ -246,7 +276,10 @@ impl Lanes {
             }
             None => {
                 for k in k0..k1 {
-                    let d = sh.eval_difference(self.m(k), self.n(k));
+                    let mut d = sh.eval_difference(self.m(k), self.n(k));
+                    if bump_shadowing {
+                        d -= self.bump[k] * sh.eval(self.m(k));
+                    }
                     (self.d_tilde[0][k], self.d_tilde[1][k], self.d_tilde[2][k]) = (d.x, d.y, d.z);
                     if visibility {
                         let l = sh.eval(self.n(k));

@@ -7,7 +7,7 @@
 //! r~ = reflect(v, ñ):
 //!
 //! ```text
-//! D~ = D0 + cD·αD · (max(0, D0 + ρ·(D(ñ) − D(n))) − D0)      Eq. 5.3, rearranged
+//! D~ = D0 + cD·αD · (max(0, D0 + ρ·(c·D(ñ) − D(n))) − D0)    Eq. 5.3, rearranged
 //! R~ = R0 + cR·ν·αR · (S·R(r~) − R0),  ν = min(1, ∠(r, r~)/ε)  Eq. 5.4, rearranged
 //!    or R0 + cR·ν · (S·R(r~) − R0)                             αR ignored
 //!    or max(0, R0 + cR·(S·(R(r~) − R(r)) − (1 − κ)·(R0 − S·R(r))))  residual form
@@ -16,6 +16,11 @@
 //! out = max(min(I, 0), I + α · ((kD·D~ − D0) + (kR·R~ − R0)))  linear (delta) form
 //! out = α · max(0, kD·D~ + kR·R~)^(1/γ) + (1 − α) · I         the thesis' Eq. 5.5
 //! ```
+//!
+//! c = 1 − |ñ − n|²/4 = (1 + n·ñ)/2 is the bump shadowing ([`RecompositeParams::bump_shadowing`],
+//! the default; 1 in the thesis): ñ shades the rendered surface, whose tangent plane still
+//! blocks the light from below it, and c is the share of a uniform environment's light on ñ
+//! that comes from above that plane.
 //!
 //! With [`RecompositeParams::fresnel`] (the default), D~ and R~ are then multiplied by
 //! gD = Cρ(ñ·v) / Cρ(n·v) and gS = CS(ñ·v) / CS(n·v), the ratios of the object's curves of
@@ -63,7 +68,7 @@ mod tests;
 use formulas::*;
 // The per-pixel formulas, also for relighting (`super::relight`) and the coverage blend
 // (`super::coverage`).
-pub(crate) use formulas::{compose, light_floor, reflection_fit_visibility, visible_colour};
+pub(crate) use formulas::{bump_loss, compose, light_floor, reflection_fit_visibility, visible_colour};
 use kernel::*;
 use lanes::*;
 use prefetch::*;
@@ -244,6 +249,13 @@ pub struct RecompositeParams {
     /// the whole R~ and D~ of the pixel, what the maps and the transport reshade and what
     /// they keep. Objects without curves keep their colours. Default on.
     pub fresnel: bool,
+    /// Bump shadowing: the edited normal ñ is a shading normal on the rendered surface, whose
+    /// own tangent plane (normal n) still blocks the light from below it. Of a uniform
+    /// environment's light on ñ, the part from above that plane is `(1 + n·ñ)/2`; the
+    /// diffuse change uses `c·D(ñ)` with `c = 1 − |ñ − n|²/4` (the same for unit vectors, and
+    /// exactly 1 where ñ = n), so `D~ = D0 + ρ·V·(c·D(ñ) − D(n))` (docs/accuracy.md). Off,
+    /// the thesis' `D(ñ)`. Default on.
+    pub bump_shadowing: bool,
 }
 
 impl Default for RecompositeParams {
@@ -260,6 +272,7 @@ impl Default for RecompositeParams {
             residual_share: 1.0,
             transport_distance: DEFAULT_MAX_DISTANCE,
             fresnel: true,
+            bump_shadowing: true,
         }
     }
 }

@@ -140,7 +140,11 @@ fn reference_diffuse(
             (c_d, Vec3::new(v(0), v(1), v(2)))
         }
     };
-    let delta = env.diffuse.eval_difference(m, n) * scale;
+    let mut change = env.diffuse.eval_difference(m, n);
+    if params.bump_shadowing {
+        change -= super::formulas::bump_loss(m, n) * env.diffuse.eval(m);
+    }
+    let delta = change * scale;
     d0 + weight * ((d0 + delta).max(Vec3::ZERO) - d0)
 }
 
@@ -581,4 +585,35 @@ fn the_transport_runs_only_for_objects_whose_reflection_is_reshaded() {
         .map(|o| ObjectEnvironment { no_reflection: Some(NoReflection::TooFewPixels { pixels: 100 }), ..o })
         .collect();
     assert!(run(&Environments::new(small)).is_some(), "objects too small for a map are transported");
+}
+
+/// The bump shadowing's factor is the share of a uniform environment's light on ñ that comes
+/// from above the surface of normal n: `∫ max(0, ñ·l)·[n·l > 0] dl / ∫ max(0, ñ·l) dl`, by
+/// quadrature over the sphere, against `1 − bump_loss(ñ, n)` for tilts from 0° to 180°.
+#[test]
+fn bump_shadowing_keeps_the_light_from_above_the_surface() {
+    let n = Vec3::Z;
+    let (rows, cols) = (400, 800);
+    for tilt_deg in [0.0f32, 5.0, 20.0, 45.0, 70.0, 90.0, 120.0, 180.0] {
+        let t = tilt_deg.to_radians();
+        let m = Vec3::new(t.sin(), 0.0, t.cos());
+        let (mut above, mut all) = (0.0f64, 0.0f64);
+        for i in 0..rows {
+            let theta = (i as f64 + 0.5) / rows as f64 * std::f64::consts::PI;
+            for j in 0..cols {
+                let phi = (j as f64 + 0.5) / cols as f64 * std::f64::consts::TAU;
+                let l = glam::DVec3::new(theta.sin() * phi.cos(), theta.sin() * phi.sin(), theta.cos());
+                let lit = m.as_dvec3().dot(l).max(0.0) * theta.sin();
+                all += lit;
+                if n.as_dvec3().dot(l) > 0.0 {
+                    above += lit;
+                }
+            }
+        }
+        let kept = 1.0 - super::formulas::bump_loss(m, n);
+        assert!((kept as f64 - above / all).abs() < 2e-3, "tilt {tilt_deg}°: {kept} against {}", above / all);
+    }
+    // Exactly 1 where the normal is not edited.
+    let u = Vec3::new(0.36, -0.48, 0.8);
+    assert_eq!(super::formulas::bump_loss(u, u), 0.0);
 }
