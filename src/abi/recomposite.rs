@@ -104,8 +104,10 @@ pub struct ShapecompRecompositeParams {
     /// Nonzero (the default): bump shadowing. The edited normal is a shading normal on the
     /// rendered surface, whose tangent plane still blocks the light from below it: the
     /// diffuse change uses `c·D(ñ)` with `c = 1 − |ñ − n|²/4 = (1 + n·ñ)/2`, the share of a
-    /// uniform environment's light on ñ that comes from above the surface. 0 uses `D(ñ)`
-    /// (the thesis). Added after `fresnel`: a caller whose `struct_size` ends there gets the
+    /// uniform environment's light on ñ that comes from above the surface; on objects with a
+    /// reflection map, the reflection is scaled down where the edited reflected direction
+    /// sinks below the surface (it meets the surface, not the environment). 0 uses `D(ñ)`
+    /// and the reflection as reshaded (the thesis). Added after `fresnel`: a caller whose `struct_size` ends there gets the
     /// default.
     pub bump_shadowing: u32,
 }

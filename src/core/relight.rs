@@ -47,8 +47,8 @@ use super::frame::{Channels, FrameInputs, NormalDecoder, ShadingRow, WeightRow};
 use super::image::{ImageView, ImageViewMut};
 use super::matcap::unwarp::blur;
 use super::recomposite::{
-    bump_loss, compose, recomposite, reflection_fit_visibility, visible_colour, DiffuseOcclusion, IdFallback,
-    RecompositeParams, RecompositeReport, ReflectionOcclusion,
+    bump_loss, compose, horizon_gain, recomposite, reflection_fit_visibility, visible_colour, DiffuseOcclusion,
+    IdFallback, RecompositeParams, RecompositeReport, ReflectionOcclusion,
 };
 use super::reflection::SphereMap;
 use glam::{Quat, Vec3};
@@ -329,6 +329,13 @@ impl Context<'_, '_> {
             let change = visible * (s * (turned - rendered));
             let dropped = (1.0 - p.residual_share) * (r0 - looked_up);
             r_pair = Some((r0, (r0 + c_r * (change - dropped)).max(Vec3::ZERO)));
+            if p.bump_shadowing {
+                // The edited reflected ray below the rendered surface meets the surface.
+                let gain = horizon_gain(n.dot(r), n.dot(r_new));
+                if gain != 1.0 {
+                    r_pair = r_pair.map(|(r0, r_tilde)| (r0, gain * r_tilde));
+                }
+            }
         }
         if p.fresnel && m != n {
             let (mu_n, mu_m) = (n.dot(px.view), m.dot(px.view));

@@ -297,8 +297,9 @@ pub struct RecompositeArgs {
     #[arg(long)]
     pub no_fresnel: bool,
     /// Let an edited normal catch light from below the rendered surface, instead of taking
-    /// the diffuse light it would receive from above the surface's tangent plane only (bump
-    /// shadowing, the default: `(1 + n·ñ)/2` of a uniform environment).
+    /// the diffuse light it would receive from above the surface's tangent plane only, and
+    /// darkening a reflection whose edited direction sinks below that plane (bump shadowing,
+    /// the default: `(1 + n·ñ)/2` of a uniform environment's diffuse light).
     #[arg(long)]
     pub no_bump_shadowing: bool,
     /// With --cryptomatte: leave edge pixels shared by several objects as recompositing

@@ -31,6 +31,33 @@ pub(crate) fn bump_loss(m: Vec3, n: Vec3) -> f32 {
     0.25 * (m - n).length_squared()
 }
 
+/// Half-width, in cosine to the rendered surface's tangent plane, of the reflection lobe
+/// [`horizon_gain`] assumes (about 3°).
+pub const HORIZON_WIDTH: f32 = 0.05;
+
+/// The share of a reflection lobe about a direction at cosine `c` to the rendered surface's
+/// normal that lies above the surface's tangent plane: `clamp(c / HORIZON_WIDTH + 1/2, 0, 1)`.
+#[inline(always)]
+fn above_horizon(c: f32) -> f32 {
+    (c / HORIZON_WIDTH + 0.5).clamp(0.0, 1.0)
+}
+
+/// The reflection's side of [`RecompositeParams::bump_shadowing`]: a reflected ray below the
+/// rendered surface's tangent plane meets the surface, not the environment. `n_dot_r` and
+/// `n_dot_r_new` are the cosines of the rendered and edited reflected directions to the
+/// rendered normal; R~ is scaled by `min(1, f(n·r~) / f(n·r))` with f [`above_horizon`] (the
+/// rendered R0 already lost `f(n·r)`), and left alone where the rendered lobe was itself
+/// mostly below (`f(n·r) ≤ 0.05`). Exactly 1 where r~ = r.
+#[inline(always)]
+pub(crate) fn horizon_gain(n_dot_r: f32, n_dot_r_new: f32) -> f32 {
+    let (before, after) = (above_horizon(n_dot_r), above_horizon(n_dot_r_new));
+    if before > 0.05 && after < before {
+        after / before
+    } else {
+        1.0
+    }
+}
+
 /// ρ·V of [`DiffuseOcclusion::FitVisibility`] for one channel: `min(ρ, D0 / D(n))` (D0 = ρ·L0,
 /// so `D0 / D(n) = ρ·L0 / D(n)`), not below 0; ρ where the fit is not positive.
 #[inline(always)]

@@ -527,6 +527,13 @@ fn shade_chunk(
     if let Some(t) = transport {
         lanes.transport(np, &pending[..np], y, t);
     }
+    if params.bump_shadowing && frame.reflection.is_some() {
+        for &(k0, k1, object) in runs {
+            if objects[object].reflection.is_some() {
+                lanes.horizon(k0, k1);
+            }
+        }
+    }
     for &(k0, k1, object) in runs {
         let t = &objects[object];
         let specular = t.specular_curve.filter(|_| frame.reflection.is_some());

@@ -439,6 +439,27 @@ impl Lanes {
         }
     }
 
+    /// R~ of lanes `k0..k1`, all of one object with a reflection map, scaled by the horizon
+    /// gain ([`super::formulas::horizon_gain`]) of r (in `r_dir`) and r~ (in `v`) to the
+    /// rendered normal; R~ = R0 where it was not reshaded.
+    #[inline(always)]
+    pub(super) fn horizon(&mut self, k0: usize, k1: usize) {
+        let k1 = k1.min(CHUNK);
+        for k in k0.min(k1)..k1 {
+            let (nx, ny, nz) = (self.n[0][k], self.n[1][k], self.n[2][k]);
+            let n_dot_r = (nx * self.r_dir[0][k] + ny * self.r_dir[1][k]) + nz * self.r_dir[2][k];
+            let n_dot_r_new = (nx * self.v[0][k] + ny * self.v[1][k]) + nz * self.v[2][k];
+            let gain = horizon_gain(n_dot_r, n_dot_r_new);
+            if gain != 1.0 {
+                for c in 0..3 {
+                    let r = if self.blend_r[k] { self.r_tilde[c][k] } else { self.r0[c][k] };
+                    self.r_tilde[c][k] = gain * r;
+                }
+                self.blend_r[k] = true;
+            }
+        }
+    }
+
     /// n·v and ñ·v of lanes `..np`, before [`Self::reflect`] overwrites v.
     #[inline(always)]
     pub(super) fn view_cosines(&mut self, np: usize) {

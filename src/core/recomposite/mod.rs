@@ -20,7 +20,9 @@
 //! c = 1 − |ñ − n|²/4 = (1 + n·ñ)/2 is the bump shadowing ([`RecompositeParams::bump_shadowing`],
 //! the default; 1 in the thesis): ñ shades the rendered surface, whose tangent plane still
 //! blocks the light from below it, and c is the share of a uniform environment's light on ñ
-//! that comes from above that plane.
+//! that comes from above that plane. On objects with a reflection map, R~ is then scaled by
+//! the horizon gain `min(1, f(n·r~)/f(n·r))` (`formulas::horizon_gain`): the share of a
+//! narrow lobe about r~ above that plane, relative to the rendered one.
 //!
 //! With [`RecompositeParams::fresnel`] (the default), D~ and R~ are then multiplied by
 //! gD = Cρ(ñ·v) / Cρ(n·v) and gS = CS(ñ·v) / CS(n·v), the ratios of the object's curves of
@@ -68,7 +70,7 @@ mod tests;
 use formulas::*;
 // The per-pixel formulas, also for relighting (`super::relight`) and the coverage blend
 // (`super::coverage`).
-pub(crate) use formulas::{bump_loss, compose, light_floor, reflection_fit_visibility, visible_colour};
+pub(crate) use formulas::{bump_loss, compose, horizon_gain, light_floor, reflection_fit_visibility, visible_colour};
 use kernel::*;
 use lanes::*;
 use prefetch::*;
@@ -253,8 +255,10 @@ pub struct RecompositeParams {
     /// own tangent plane (normal n) still blocks the light from below it. Of a uniform
     /// environment's light on ñ, the part from above that plane is `(1 + n·ñ)/2`; the
     /// diffuse change uses `c·D(ñ)` with `c = 1 − |ñ − n|²/4` (the same for unit vectors, and
-    /// exactly 1 where ñ = n), so `D~ = D0 + ρ·V·(c·D(ñ) − D(n))` (docs/accuracy.md). Off,
-    /// the thesis' `D(ñ)`. Default on.
+    /// exactly 1 where ñ = n), so `D~ = D0 + ρ·V·(c·D(ñ) − D(n))` (docs/occlusion.md). On
+    /// objects with a reflection map, R~ is scaled by the horizon gain (a reflected ray below
+    /// the plane meets the surface, `formulas::horizon_gain`). Off, the thesis' `D(ñ)` and
+    /// R~. Default on.
     pub bump_shadowing: bool,
 }
 

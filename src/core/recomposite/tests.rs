@@ -87,6 +87,15 @@ fn reference(
                             let r0 = rrow.total(x);
                             r_pair = Some((r0, (r0 + rrow.color(x) * Vec3::from_array(change)).max(Vec3::ZERO)));
                         }
+                        if let (true, Some(_), Some(rrow)) = (params.bump_shadowing, &env.reflection, &reflection) {
+                            let v = views.at(x, y);
+                            let (r, r_new) = (reflect_view(n, v), reflect_view(m, v));
+                            let gain = super::formulas::horizon_gain(n.dot(r), n.dot(r_new));
+                            if gain != 1.0 {
+                                let r0 = rrow.total(x);
+                                r_pair = Some((r0, gain * r_pair.map_or(r0, |p| p.1)));
+                            }
+                        }
                         if params.fresnel {
                             let v = views.at(x, y);
                             let (mu_n, mu_m) = (n.dot(v), m.dot(v));
@@ -616,4 +625,22 @@ fn bump_shadowing_keeps_the_light_from_above_the_surface() {
     // Exactly 1 where the normal is not edited.
     let u = Vec3::new(0.36, -0.48, 0.8);
     assert_eq!(super::formulas::bump_loss(u, u), 0.0);
+}
+
+/// The horizon gain: 1 where the edited reflected direction is the rendered one or rises,
+/// the lobe share above the tangent plane relative to the rendered one where it sinks, 0
+/// once the lobe is wholly below, and 1 where the rendered lobe was itself mostly below.
+#[test]
+fn the_horizon_gain_follows_the_lobe_above_the_surface() {
+    use super::formulas::{horizon_gain, HORIZON_WIDTH};
+    for c in [-0.5f32, 0.0, 0.01, 0.3, 1.0] {
+        assert_eq!(horizon_gain(c, c), 1.0, "unchanged at {c}");
+    }
+    assert_eq!(horizon_gain(0.3, 0.6), 1.0, "rising");
+    assert_eq!(horizon_gain(0.3, 0.0), 0.5, "half the lobe below");
+    assert_eq!(horizon_gain(0.3, -HORIZON_WIDTH), 0.0, "wholly below");
+    assert_eq!(horizon_gain(-0.3, -0.6), 1.0, "the rendered lobe was below already");
+    // f(0) = 1/2 and f(−0.01) = 0.3: the gain is their ratio.
+    let g = horizon_gain(0.0, -0.01);
+    assert!((g - 0.6).abs() < 1e-6, "{g}");
 }
