@@ -243,33 +243,13 @@ impl Lanes {
                     }
                     if bump_shadowing {
                         for k in k0..k1 {
-                            // D(ñ), as `ShRgb::eval` evaluates it.
-                            let (x, y, z) = (a[0][k], a[1][k], a[2][k]);
-                            let at_m = q[0]
-                                + q[1] * y
-                                + q[2] * z
-                                + q[3] * x
-                                + q[4] * (x * y)
-                                + q[5] * (y * z)
-                                + q[6] * (3.0 * z * z - 1.0)
-                                + q[7] * (x * z)
-                                + q[8] * (x * x - y * y);
-                            out[k] -= self.bump[k] * at_m;
+                            out[k] -= self.bump[k] * eval_order2(&q, a[0][k], a[1][k], a[2][k]);
                         }
                     }
                     if visibility {
                         let lit = &mut self.d_lit[c];
                         for k in k0..k1 {
-                            let (x, y, z) = (b[0][k], b[1][k], b[2][k]);
-                            lit[k] = q[0]
-                                + q[1] * y
-                                + q[2] * z
-                                + q[3] * x
-                                + q[4] * (x * y)
-                                + q[5] * (y * z)
-                                + q[6] * (3.0 * z * z - 1.0)
-                                + q[7] * (x * z)
-                                + q[8] * (x * x - y * y);
+                            lit[k] = eval_order2(&q, b[0][k], b[1][k], b[2][k]);
                         }
                     }
                 }
@@ -602,4 +582,19 @@ impl Batch {
         self.any_reflection = has_map;
         true
     }
+}
+
+/// One channel of an order-2 environment at unit direction (x, y, z), from its premultiplied
+/// coefficients `q` ([`ShRgb::order2_premultiplied`]), operation for operation as
+/// [`ShRgb::eval`] evaluates it.
+#[inline(always)]
+fn eval_order2(q: &[f32; 9], x: f32, y: f32, z: f32) -> f32 {
+    q[0] + q[1] * y
+        + q[2] * z
+        + q[3] * x
+        + q[4] * (x * y)
+        + q[5] * (y * z)
+        + q[6] * (3.0 * z * z - 1.0)
+        + q[7] * (x * z)
+        + q[8] * (x * x - y * y)
 }
