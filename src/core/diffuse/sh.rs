@@ -381,17 +381,7 @@ impl ShRgb {
     #[must_use]
     pub fn eval(&self, dir: Vec3) -> Vec3 {
         if let Some(p) = &self.fast2 {
-            let (x, y, z) = (dir.x, dir.y, dir.z);
-            let v = p[0]
-                + p[1] * y
-                + p[2] * z
-                + p[3] * x
-                + p[4] * (x * y)
-                + p[5] * (y * z)
-                + p[6] * (3.0 * z * z - 1.0)
-                + p[7] * (x * z)
-                + p[8] * (x * x - y * y);
-            return v.truncate();
+            return eval_order2(p, dir.x, dir.y, dir.z).truncate();
         }
         let mut y = [0.0f32; 25];
         eval_basis_f32(self.order, dir, &mut y);
@@ -474,6 +464,24 @@ impl ShRgb {
             *o = self.eval(*d);
         }
     }
+}
+
+/// An order-2 environment at unit direction (x, y, z) from its premultiplied coefficients
+/// ([`ShRgb::order2_premultiplied`]): all channels at once (`Vec4`) or one channel (`f32`),
+/// with the same operations in the same order either way.
+#[inline(always)]
+pub(crate) fn eval_order2<T>(p: &[T; 9], x: f32, y: f32, z: f32) -> T
+where
+    T: Copy + std::ops::Add<Output = T> + std::ops::Mul<f32, Output = T>,
+{
+    p[0] + p[1] * y
+        + p[2] * z
+        + p[3] * x
+        + p[4] * (x * y)
+        + p[5] * (y * z)
+        + p[6] * (3.0 * z * z - 1.0)
+        + p[7] * (x * z)
+        + p[8] * (x * x - y * y)
 }
 
 fn check_order(order: usize) -> Result<()> {

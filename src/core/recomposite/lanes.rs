@@ -3,6 +3,7 @@
 //! composition).
 
 use super::*;
+use crate::core::sh::eval_order2;
 
 /// The constants of a map's bilinear footprints (see [`MapGeometry::footprint`]).
 #[derive(Debug, Clone, Copy)]
@@ -582,19 +583,4 @@ impl Batch {
         self.any_reflection = has_map;
         true
     }
-}
-
-/// One channel of an order-2 environment at unit direction (x, y, z), from its premultiplied
-/// coefficients `q` ([`ShRgb::order2_premultiplied`]), operation for operation as
-/// [`ShRgb::eval`] evaluates it.
-#[inline(always)]
-fn eval_order2(q: &[f32; 9], x: f32, y: f32, z: f32) -> f32 {
-    q[0] + q[1] * y
-        + q[2] * z
-        + q[3] * x
-        + q[4] * (x * y)
-        + q[5] * (y * z)
-        + q[6] * (3.0 * z * z - 1.0)
-        + q[7] * (x * z)
-        + q[8] * (x * x - y * y)
 }
