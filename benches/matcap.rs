@@ -11,9 +11,10 @@ use common::{machine, streaming_floor, time_ms, Rng};
 use glam::{Quat, Vec3};
 use shapecomp::core::image::Image;
 use shapecomp::core::matcap::render::{
-    decompose, prepare, render, unedited, ComponentEdit, DecomposeOptions, Material, Modulation,
+    decompose, prepare, render_tables, render_with, unedited, ComponentEdit, DecomposeOptions, Material, Modulation,
 };
 use shapecomp::core::matcap::separate::{exact_opening, separate, SeparateOptions};
+use shapecomp::core::matcap::table::{Lookup, ShadingTable};
 use shapecomp::core::matcap::unwarp::{matched_map_size, unwarp};
 use shapecomp::core::matcap::variance::{find_roi, material_variance, Roi, VarianceOptions};
 use shapecomp::core::matcap::{pixel_normal, MatCap};
@@ -68,11 +69,87 @@ fn main() {
     println!("machine: {}", machine());
     let m = matcap(SIZE);
     let opts = DecomposeOptions::default();
+    // `-- --bench render` times the renders alone.
+    if !std::env::args().any(|a| a == "render") {
+        decomposition(&m, &opts);
+    }
+    let d = decompose(&m, &opts).expect("decompose");
+    let runs = 7;
+    let normals = normals();
+    let material = unedited(&d).expect("material");
+    let rough = Material {
+        low: material.low.clone(),
+        high: prepare(&d.high, &ComponentEdit { variance_change: 0.02, ..Default::default() }, "high").expect("rough"),
+    };
+    let (t_prep, _) = time_ms(runs, || {
+        prepare(&d.high, &ComponentEdit { variance_change: 0.02, ..Default::default() }, "high").expect("prepare");
+    });
+    let rotation = Quat::from_rotation_y(0.5);
+    let none = Modulation::default();
+    let exact = |m: &Material, r: Quat| render_with(normals.view(), None, &[(0.0, m)], r, &none, Lookup::Exact);
+    let (exact_plain, _) = exact(&material, Quat::IDENTITY).expect("render");
+    let (exact_edit, _) = exact(&rough, rotation).expect("render");
+    let peak = exact_plain.data.iter().chain(&exact_edit.data).cloned().fold(0.0f32, f32::max);
+    let sides = [256usize, 512, 1024, 2048];
+    let tables: Vec<ShadingTable> =
+        sides.iter().map(|&s| ShadingTable::build(&rough, rotation.inverse(), s, false)).collect();
+    let mut floor_out = Image::filled(W, H, 3, 0.0);
+    let (mut floor, mut ours, mut rotated) = (Vec::new(), Vec::new(), Vec::new());
+    let mut looked: Vec<Vec<f64>> = vec![Vec::new(); sides.len()];
+    let mut built: Vec<Vec<f64>> = vec![Vec::new(); sides.len()];
+    for _ in 0..if common::full_run() { 5 } else { 1 } {
+        floor.push(time_ms(3, || streaming_floor(&[&normals], &mut floor_out)).0);
+        ours.push(time_ms(3, || drop(exact(&material, Quat::IDENTITY).expect("render"))).0);
+        rotated.push(time_ms(3, || drop(exact(&rough, rotation).expect("render"))).0);
+        for (k, t) in tables.iter().enumerate() {
+            looked[k].push(time_ms(3, || drop(render_tables(normals.view(), None, &[(0.0, t)], &none))).0);
+            built[k].push(time_ms(3, || drop(ShadingTable::build(&rough, rotation.inverse(), sides[k], false))).0);
+        }
+    }
+    let median = |v: &mut Vec<f64>| {
+        v.sort_by(f64::total_cmp);
+        v[v.len() / 2]
+    };
+    let (f, o, r) = (median(&mut floor), median(&mut ours), median(&mut rotated));
+    let mb = (W * H * 6 * 4) as f64 / 1e6;
+    println!("| rougher high component: prepare (blur by 0.02 rad^2) | {t_prep:.1} |");
+    println!();
+    println!("| MatCap render ({W}x{H}) | median ms | GB/s | ratio to floor |");
+    println!("|---|---:|---:|---:|");
+    println!("| streaming floor (read 3 + write 3 floats/pixel) | {f:.2} | {:.1} | 1.00 |", mb / f);
+    println!("| exact, no edit | {o:.2} | {:.1} | {:.2} |", mb / o, o / f);
+    println!("| exact, lighting rotated, rougher | {r:.2} | {:.1} | {:.2} |", mb / r, r / f);
+    println!();
+    println!(
+        "| shading table (lighting rotated, rougher) | build ms | render ms | ratio to floor | build + render / exact | \
+         largest / mean error, % of the peak |"
+    );
+    println!("|---|---:|---:|---:|---:|---:|");
+    for (k, t) in tables.iter().enumerate() {
+        let (img, _) = render_tables(normals.view(), None, &[(0.0, t)], &none).expect("render");
+        let diff = img.data.iter().zip(&exact_edit.data).map(|(a, b)| (a - b).abs());
+        let (worst, sum) = diff.fold((0.0f32, 0.0f64), |(w, s), d| (w.max(d), s + f64::from(d)));
+        let mean = sum / img.data.len() as f64;
+        let (b, l) = (median(&mut built[k]), median(&mut looked[k]));
+        println!(
+            "| {side}² texels ({mb_t:.1} MB) | {b:.2} | {l:.2} | {:.2} | {:.2} | {:.3} / {:.4} |",
+            l / f,
+            (b + l) / r,
+            100.0 * worst / peak,
+            100.0 * mean / f64::from(peak),
+            side = sides[k],
+            mb_t = (sides[k] * sides[k] * 12) as f64 / 1e6,
+        );
+    }
+}
+
+/// The decomposition's steps, timed, and the separation grid's speed against error.
+fn decomposition(m: &MatCap, opts: &DecomposeOptions) {
     let runs = 7;
     let (t_sep, _) = time_ms(runs, || {
-        separate(&m, &SeparateOptions::default()).expect("separate");
+        separate(m, &SeparateOptions::default()).expect("separate");
     });
-    let parts = separate(&m, &SeparateOptions::default()).expect("separate");
+    let parts = separate(m, &SeparateOptions::default()).expect("separate");
     let high = MatCap::new("high", &parts.high).expect("high");
     let vopts = VarianceOptions::default();
     let (t_roi, _) = time_ms(runs, || {
@@ -87,9 +164,9 @@ fn main() {
         unwarp(&high, 1.0, matched_map_size(SIZE, 1.0)).expect("unwarp");
     });
     let (t_all, _) = time_ms(runs, || {
-        decompose(&m, &opts).expect("decompose");
+        decompose(m, opts).expect("decompose");
     });
-    let d = decompose(&m, &opts).expect("decompose");
+    let d = decompose(m, opts).expect("decompose");
     println!("| MatCap step ({SIZE}x{SIZE}) | median ms |");
     println!("|---|---:|");
     println!("| low/high separation (opening on a {}-pixel grid) | {t_sep:.1} |", SeparateOptions::default().grid);
@@ -106,54 +183,9 @@ fn main() {
         d.low.map.blind_texels + d.high.map.blind_texels
     );
 
-    grid_sweep(&m);
-
-    let normals = normals();
-    let material = unedited(&d).expect("material");
-    let rough = Material {
-        low: material.low.clone(),
-        high: prepare(&d.high, &ComponentEdit { variance_change: 0.02, ..Default::default() }, "high").expect("rough"),
-    };
-    let (t_prep, _) = time_ms(runs, || {
-        prepare(&d.high, &ComponentEdit { variance_change: 0.02, ..Default::default() }, "high").expect("prepare");
-    });
-    let rotation = Quat::from_rotation_y(0.5);
-    let mut floor_out = Image::filled(W, H, 3, 0.0);
-    let (mut floor, mut ours, mut rotated) = (Vec::new(), Vec::new(), Vec::new());
-    // Alternate the three so that the machine's drift hits them alike.
-    for _ in 0..if common::full_run() { 5 } else { 1 } {
-        floor.push(time_ms(3, || streaming_floor(&[&normals], &mut floor_out)).0);
-        ours.push(
-            time_ms(3, || {
-                render(normals.view(), None, &[(0.0, &material)], Quat::IDENTITY, &Modulation::default())
-                    .expect("render");
-            })
-            .0,
-        );
-        rotated.push(
-            time_ms(3, || {
-                render(normals.view(), None, &[(0.0, &rough)], rotation, &Modulation::default()).expect("render");
-            })
-            .0,
-        );
-    }
-    for v in [&mut floor, &mut ours, &mut rotated] {
-        v.sort_by(f64::total_cmp);
-    }
-    let (f, o, r) = (floor[floor.len() / 2], ours[ours.len() / 2], rotated[rotated.len() / 2]);
-    let mb = (W * H * 6 * 4) as f64 / 1e6;
-    println!("| rougher high component: prepare (blur by 0.02 rad^2) | {t_prep:.1} |");
-    println!();
-    println!("| MatCap render ({W}x{H}) | median ms | GB/s | ratio to floor |");
-    println!("|---|---:|---:|---:|");
-    println!("| streaming floor (read 3 + write 3 floats/pixel) | {f:.2} | {:.1} | 1.00 |", mb / f);
-    println!("| render, no edit | {o:.2} | {:.1} | {:.2} |", mb / o, o / f);
-    println!("| render, lighting rotated, rougher | {r:.2} | {:.1} | {:.2} |", mb / r, r / f);
+    grid_sweep(m);
 }
 
-/// Speed against error of the separation's grid: time on the 800² MatCap, and the largest
-/// error of the low component against the exact opening on a 160² copy (the exact one is
-/// O(N²)), relative to the MatCap's peak.
 fn grid_sweep(big: &MatCap) {
     let small = matcap(160);
     let exact = exact_opening(&small);

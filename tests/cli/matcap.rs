@@ -98,3 +98,38 @@ fn bad_matcap_input_fails_with_a_message() {
         assert!(last.contains(wanted) && last.starts_with("shapecomp: error:"), "{args:?}: {err}");
     }
 }
+
+#[test]
+fn a_large_buffer_is_shaded_from_a_table_within_a_percent_of_the_exact_shading() {
+    use shapecomp::core::image::Image;
+    use shapecomp::io::exr::{write_layers, ChannelSet, OutputLayer, Precision};
+    let d = tmp("matcap-table");
+    // 600 × 450 normals (more pixels than the 512² table has texels): spheres in tiles.
+    let (w, h) = (600, 450);
+    let mut normals = Image::filled(w, h, 3, 0.0);
+    for y in 0..h {
+        for x in 0..w {
+            let (u, v) = ((x % 150) as f32 / 75.0 - 1.0, 1.0 - (y % 150) as f32 / 75.0);
+            let z = (1.0 - u * u - v * v).max(0.0).sqrt();
+            normals.pixel_mut(x, y).copy_from_slice(&[u, v, z]);
+        }
+    }
+    let file = d.join("normals.exr");
+    let layer = OutputLayer { name: "N", image: &normals, channels: &["X", "Y", "Z"] };
+    write_layers(&file, w, h, &[layer], Precision::Float).unwrap();
+    let clay = format!("{MATCAPS}/clay.png");
+    let render = |name: &str, extra: &[&str]| {
+        let out = d.join(name);
+        let mut args = vec!["matcap", "render", "--matcap", &clay, "--normals", s(&file), "--normal-layer", "N"];
+        args.extend_from_slice(&["-o", s(&out)]);
+        args.extend_from_slice(extra);
+        ok(&args);
+        ChannelSet::read(&out).unwrap().get("R").unwrap().to_vec()
+    };
+    let (table, exact) = (render("table.exr", &[]), render("exact.exr", &["--exact"]));
+    let peak = exact.iter().cloned().fold(0.0f32, f32::max);
+    let worst = table.iter().zip(&exact).map(|(a, b)| (a - b).abs()).fold(0.0f32, f32::max);
+    assert!(peak > 0.2, "the render is lit: peak {peak}");
+    assert!(worst < 0.015 * peak, "table against exact: {worst} of {peak}");
+    assert!(table != exact, "the default read the table (a bitwise match would mean it did not)");
+}

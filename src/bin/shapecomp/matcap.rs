@@ -8,10 +8,11 @@ use shapecomp::core::camera::screen_turn;
 use shapecomp::core::frame::NormalSpace;
 use shapecomp::core::image::Image;
 use shapecomp::core::matcap::render::{
-    decompose, map_image, prepare, render, ComponentEdit, DecomposeOptions, Decomposition, Material, Modulation,
+    decompose, map_image, prepare, render_with, ComponentEdit, DecomposeOptions, Decomposition, Material, Modulation,
     Silhouette,
 };
 use shapecomp::core::matcap::separate::{separate, SeparateOptions};
+use shapecomp::core::matcap::table::Lookup;
 use shapecomp::core::matcap::variance::{Roi, Signal, VarianceOptions};
 use shapecomp::core::matcap::MatCap;
 use shapecomp::io::exr::{split_channel_name, write_layers, ChannelSet, OutputLayer, Precision};
@@ -281,8 +282,11 @@ fn run_render(a: &MatcapRenderArgs) -> CliResult<()> {
         low_texture: low_texture.as_ref().map(|i| i.view()),
         high_texture: high_texture.as_ref().map(|i| i.view()),
     };
-    let (out, report) =
-        in_file(&a.normals, render(normals.view(), ids.as_ref().map(|i| i.view()), &materials, rotation, &modulation))?;
+    let lookup = if a.exact { Lookup::Exact } else { Lookup::Auto };
+    let (out, report) = in_file(
+        &a.normals,
+        render_with(normals.view(), ids.as_ref().map(|i| i.view()), &materials, rotation, &modulation, lookup),
+    )?;
     if is_png(&a.output) {
         in_file(&a.output, write_png(&a.output, &out))?;
     } else {

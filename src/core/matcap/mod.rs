@@ -27,7 +27,8 @@
 //!    (the maps of [`super::reflection::map`]); the back face's blind spot filled
 //!    harmonically.
 //! 4. [`render`]: any normal buffer shaded from the maps, with the edits of 4.3 — lighting
-//!    rotation, rougher and shinier looks, colour per component, silhouette, modulation.
+//!    rotation, rougher and shinier looks, colour per component, silhouette, modulation;
+//!    large buffers read from a [`table`] of each material's shading over the normals.
 //!
 //! Values are whatever the MatCap holds (usually display-referred LDR in [0, 1]); the
 //! decomposition is linear in them, so a MatCap read from an sRGB file is decoded to linear
@@ -35,6 +36,7 @@
 
 pub mod render;
 pub mod separate;
+pub mod table;
 pub mod unwarp;
 pub mod variance;
 

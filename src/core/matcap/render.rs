@@ -29,6 +29,7 @@
 //! reaching `α1` at 90° with slope `m1` (per radian), added to every channel.
 
 use super::separate::{separate, SeparateOptions, Separation};
+use super::table::{Lookup, ShadingTable};
 use super::unwarp::{blur, map_size_for, unwarp, ComponentMap};
 use super::variance::{base_colour, find_roi, material_variance, MaterialVariance, Roi, VarianceOptions};
 use super::{from_angles, luminance, slope_of_variance, MatCap};
@@ -319,7 +320,8 @@ pub struct RenderReport {
 
 /// Shades `normals` (screen space, 3+ channels) into a 3-channel image: each pixel with the
 /// material of its id (`ids` first channel, matched exactly against `materials`), or the
-/// first material when `ids` is `None`. `rotation` turns the lighting.
+/// first material when `ids` is `None`. `rotation` turns the lighting. Large buffers are
+/// read from a [`ShadingTable`] of each material ([`Lookup::Auto`]; [`render_with`] chooses).
 pub fn render(
     normals: ImageView,
     ids: Option<ImageView>,
@@ -327,9 +329,83 @@ pub fn render(
     rotation: Quat,
     modulation: &Modulation,
 ) -> Result<(Image, RenderReport)> {
-    check_render_inputs(&normals, ids.as_ref(), materials, modulation)?;
-    let (w, h) = (normals.width(), normals.height());
+    render_with(normals, ids, materials, rotation, modulation, Lookup::Auto)
+}
+
+/// [`render`] with the evaluation chosen: every pixel from the maps ([`Lookup::Exact`]) or
+/// from a table of each material built for the call ([`Lookup::Table`]; the module
+/// documentation of [`super::table`] has its error).
+pub fn render_with(
+    normals: ImageView,
+    ids: Option<ImageView>,
+    materials: &[(f32, &Material)],
+    rotation: Quat,
+    modulation: &Modulation,
+    lookup: Lookup,
+) -> Result<(Image, RenderReport)> {
+    check_render_inputs(&normals, ids.as_ref(), materials.len(), modulation)?;
     let inverse = rotation.normalize().inverse();
+    let split = modulation.low_texture.is_some() || modulation.high_texture.is_some();
+    let keys: Vec<f32> = materials.iter().map(|(id, _)| *id).collect();
+    match lookup.table_side(normals.width() * normals.height(), materials.len()) {
+        Some(side) => {
+            let tables: Vec<ShadingTable> =
+                materials.iter().map(|(_, m)| ShadingTable::build(m, inverse, side, split)).collect();
+            let with_ids: Vec<(f32, &ShadingTable)> = keys.iter().copied().zip(&tables).collect();
+            render_tables(normals, ids, &with_ids, modulation)
+        }
+        None => Ok(shade_rows(normals, ids, &keys, |k, n, x, y| {
+            shade(materials[k].1, n.normalize(), inverse, modulation, x, y)
+        })),
+    }
+}
+
+/// [`render`] from tables built beforehand ([`ShadingTable::build`], each with the lighting
+/// rotation it was built for): what a host that renders many buffers with one edit calls,
+/// building the tables once. A table built without `split` ignores the textures.
+pub fn render_tables(
+    normals: ImageView,
+    ids: Option<ImageView>,
+    tables: &[(f32, &ShadingTable)],
+    modulation: &Modulation,
+) -> Result<(Image, RenderReport)> {
+    check_render_inputs(&normals, ids.as_ref(), tables.len(), modulation)?;
+    let plain = ids.is_none()
+        && modulation.ao.is_none()
+        && modulation.low_texture.is_none()
+        && modulation.high_texture.is_none();
+    if plain {
+        return Ok(table_rows(normals, tables[0].1));
+    }
+    let keys: Vec<f32> = tables.iter().map(|(id, _)| *id).collect();
+    Ok(shade_rows(normals, ids, &keys, |k, n, x, y| shade_from_table(tables[k].1, n, modulation, x, y)))
+}
+
+/// The rows of a render from one table, without ids or modulation.
+fn table_rows(normals: ImageView, table: &ShadingTable) -> (Image, RenderReport) {
+    let (w, h) = (normals.width(), normals.height());
+    let mut out = Image::filled(w, h, 3, 0.0);
+    let counts: Vec<(usize, usize)> = out
+        .data
+        .par_chunks_mut(w * 3)
+        .enumerate()
+        .map(|(y, row)| table.shade_row(&normals.row(y)[..w * normals.channels()], normals.channels(), row))
+        .collect();
+    let report = counts
+        .iter()
+        .fold(RenderReport::default(), |r, c| RenderReport { shaded: r.shaded + c.0, skipped: r.skipped + c.1 });
+    (out, report)
+}
+
+/// The row loop of the renders: each pixel's material (the index in `keys` of its id, the
+/// first without ids) and normal, shaded by `shade(material, normal, x, y)` where the
+/// normal is finite and non-zero and the id has a material.
+fn shade_rows<F>(normals: ImageView, ids: Option<ImageView>, keys: &[f32], shade: F) -> (Image, RenderReport)
+where
+    F: Fn(usize, Vec3, usize, usize) -> Option<Vec3> + Sync,
+{
+    let (w, h) = (normals.width(), normals.height());
+    let c = normals.channels();
     let mut out = Image::filled(w, h, 3, 0.0);
     let counts: Vec<(usize, usize)> = out
         .data
@@ -337,25 +413,22 @@ pub fn render(
         .enumerate()
         .map(|(y, row)| {
             let mut count = (0, 0);
+            let normal_row = normals.row(y);
+            let id_row = ids.as_ref().map(|v| (v.row(y), v.channels()));
             for x in 0..w {
-                let material = match &ids {
-                    None => Some(materials[0].1),
-                    Some(ids) => {
-                        let id = ids.pixel(x, y)[0];
-                        materials.iter().find(|(m, _)| *m == id).map(|(_, m)| *m)
-                    }
+                let material = match id_row {
+                    None => Some(0),
+                    Some((r, ic)) => keys.iter().position(|m| *m == r[x * ic]),
                 };
-                let p = normals.pixel(x, y);
+                let p = &normal_row[x * c..x * c + 3];
                 let n = Vec3::new(p[0], p[1], p[2]);
                 let shaded = match material {
-                    Some(m) if n.is_finite() && n.length_squared() > 1e-12 => {
-                        shade(m, n.normalize(), inverse, modulation, x, y)
-                    }
+                    Some(k) if n.is_finite() && n.length_squared() > 1e-12 => shade(k, n, x, y),
                     _ => None,
                 };
                 match shaded {
-                    Some(c) => {
-                        row[x * 3..x * 3 + 3].copy_from_slice(&c.to_array());
+                    Some(v) => {
+                        row[x * 3..x * 3 + 3].copy_from_slice(&v.to_array());
                         count.0 += 1;
                     }
                     None => count.1 += 1,
@@ -367,7 +440,15 @@ pub fn render(
     let report = counts
         .iter()
         .fold(RenderReport::default(), |r, c| RenderReport { shaded: r.shaded + c.0, skipped: r.skipped + c.1 });
-    Ok((out, report))
+    (out, report)
+}
+
+/// Component `c`'s term at unit normal `n` before modulation: `(α + h(θ)) · M(R⁻¹ ω(n))`.
+#[inline]
+pub(super) fn component_value(c: &PreparedComponent, n: Vec3, inverse: Quat) -> Vec3 {
+    let w = inverse * c.direction(n);
+    let colour = c.colour + Vec3::splat(c.silhouette.map_or(0.0, |s| s.at(n.z.clamp(-1.0, 1.0).acos())));
+    colour * c.map.map.sample(w)
 }
 
 /// One pixel's colour (see the module documentation).
@@ -375,25 +456,26 @@ pub fn render(
 fn shade(m: &Material, n: Vec3, inverse: Quat, modulation: &Modulation, x: usize, y: usize) -> Option<Vec3> {
     let ao = modulation.ao.map_or(1.0, |v| v.pixel(x, y)[0]);
     let texture = |t: &Option<ImageView>| t.map_or(Vec3::ONE, |v| Vec3::from_slice(&v.pixel(x, y)[..3]));
-    let one = |c: &PreparedComponent, t: Vec3| {
-        let w = inverse * c.direction(n);
-        let colour = c.colour + Vec3::splat(c.silhouette.map_or(0.0, |s| s.at(n.z.clamp(-1.0, 1.0).acos())));
-        colour * c.map.map.sample(w) * t
-    };
-    let v = (one(&m.low, texture(&modulation.low_texture)) + one(&m.high, texture(&modulation.high_texture))) * ao;
+    let v = (component_value(&m.low, n, inverse) * texture(&modulation.low_texture)
+        + component_value(&m.high, n, inverse) * texture(&modulation.high_texture))
+        * ao;
     v.is_finite().then_some(v)
 }
 
-fn check_render_inputs(
-    normals: &ImageView,
-    ids: Option<&ImageView>,
-    materials: &[(f32, &Material)],
-    m: &Modulation,
-) -> Result<()> {
+/// One pixel's colour read from its material's table.
+#[inline(always)]
+fn shade_from_table(t: &ShadingTable, n: Vec3, modulation: &Modulation, x: usize, y: usize) -> Option<Vec3> {
+    let ao = modulation.ao.map_or(1.0, |v| v.pixel(x, y)[0]);
+    let texture = |t: &Option<ImageView>| t.map_or(Vec3::ONE, |v| Vec3::from_slice(&v.pixel(x, y)[..3]));
+    let v = t.shade(n, texture(&modulation.low_texture), texture(&modulation.high_texture)) * ao;
+    v.is_finite().then_some(v)
+}
+
+fn check_render_inputs(normals: &ImageView, ids: Option<&ImageView>, materials: usize, m: &Modulation) -> Result<()> {
     if normals.channels() < 3 {
         return Err(Error::TooFewChannels { buffer: "normals".into(), needed: 3, found: normals.channels() });
     }
-    if materials.is_empty() {
+    if materials == 0 {
         return Err(Error::invalid_parameter("materials", "at least one material is needed"));
     }
     let size = (normals.width(), normals.height());
@@ -558,6 +640,81 @@ mod tests {
         // Measured 0.050 of a 1.48 peak, at the highlight (σ 2.5 map texels): two bilinear
         // resamplings, MatCap to map and map to image, soften it by 3.4 %.
         assert!(worst < 0.05 * peak, "round trip through the maps: {worst} of {peak}");
+    }
+
+    /// Normals of every direction (the back hemisphere too), the AO, a colour texture and
+    /// two ids of a `w × h` buffer.
+    fn busy_buffers(w: usize, h: usize) -> (Image, Image, Image, Image) {
+        let (mut n, mut ao, mut tex, mut ids) = (
+            Image::filled(w, h, 3, 0.0),
+            Image::filled(w, h, 1, 0.0),
+            Image::filled(w, h, 3, 0.0),
+            Image::filled(w, h, 1, 0.0),
+        );
+        for y in 0..h {
+            for x in 0..w {
+                let i = y * w + x;
+                let theta = (y as f32 + 0.5) / h as f32 * std::f32::consts::PI;
+                let phi = (x as f32 + 0.5) / w as f32 * std::f32::consts::TAU;
+                let d = Vec3::new(theta.sin() * phi.cos(), theta.sin() * phi.sin(), theta.cos());
+                n.data[i * 3..i * 3 + 3].copy_from_slice(&(d * 0.8).to_array());
+                ao.data[i] = 0.5 + 0.5 * (x as f32 * 0.1).sin().abs();
+                tex.data[i * 3..i * 3 + 3].copy_from_slice(&[0.9, 0.5 + 0.4 * (y as f32 * 0.07).cos(), 0.3]);
+                ids.data[i] = if x < w / 2 { 1.0 } else { 2.0 };
+            }
+        }
+        (n, ao, tex, ids)
+    }
+
+    #[test]
+    fn a_table_render_matches_the_exact_render() {
+        let m = matcap_of(128, plastic);
+        let d = decompose(&m, &DecomposeOptions::default()).unwrap();
+        let plain = unedited(&d).unwrap();
+        let edited = Material {
+            low: prepare(&d.low, &ComponentEdit { hue: 40.0, ..Default::default() }, "low").unwrap(),
+            high: prepare(&d.high, &ComponentEdit { variance_change: 0.01, ..Default::default() }, "high").unwrap(),
+        };
+        let materials = [(1.0, &plain), (2.0, &edited)];
+        let (n, ao, tex, ids) = busy_buffers(360, 180);
+        let rotation = Quat::from_rotation_y(0.4) * Quat::from_rotation_x(-0.2);
+        let peak = m.image().data.iter().cloned().fold(0.0f32, f32::max);
+        let plain_mod = Modulation::default();
+        let textured = Modulation { ao: Some(ao.view()), high_texture: Some(tex.view()), ..Default::default() };
+        for modulation in [plain_mod, textured] {
+            let run =
+                |lookup| render_with(n.view(), Some(ids.view()), &materials, rotation, &modulation, lookup).unwrap();
+            let (exact, re) = run(Lookup::Exact);
+            let (table, rt) = run(Lookup::Table(512));
+            assert_eq!(re, rt);
+            assert_eq!(re.shaded, 360 * 180);
+            // Behind the sphere (n_z < −0.9, 2 % of these normals) the warp turns a small cap
+            // about −z into a circle: the exact shading jumps there and a table cannot follow.
+            let diff: Vec<f32> = (0..exact.data.len())
+                .filter(|i| n.data[i / 3 * 3 + 2] >= -0.9 * 0.8)
+                .map(|i| (exact.data[i] - table.data[i]).abs())
+                .collect();
+            let worst = diff.iter().cloned().fold(0.0f32, f32::max);
+            let mean = diff.iter().sum::<f32>() / diff.len() as f32;
+            // Measured on this buffer at 512² texels: worst 0.54 % of the peak, mean 0.001 %.
+            assert!(worst < 0.015 * peak && mean < 1e-4 * peak, "table against exact: worst {worst}, mean {mean}");
+        }
+    }
+
+    #[test]
+    fn tables_built_once_render_what_a_table_lookup_renders() {
+        let m = matcap_of(64, plastic);
+        let d = decompose(&m, &DecomposeOptions::default()).unwrap();
+        let material = unedited(&d).unwrap();
+        let (n, ao, _, _) = busy_buffers(90, 45);
+        let rotation = Quat::from_rotation_z(0.3);
+        let modulation = Modulation { ao: Some(ao.view()), ..Default::default() };
+        let (direct, _) =
+            render_with(n.view(), None, &[(0.0, &material)], rotation, &modulation, Lookup::Table(128)).unwrap();
+        let table = ShadingTable::build(&material, rotation.inverse(), 128, false);
+        let (cached, _) = render_tables(n.view(), None, &[(0.0, &table)], &modulation).unwrap();
+        assert_eq!(direct.data, cached.data);
+        assert!(!table.is_split() && table.side() == 128);
     }
 
     #[test]
