@@ -78,9 +78,9 @@ Combined. The custom channels:
   fraction; clipped to [0, 1] (the estimate is noisy: about +-0.05 per pixel where the
   lobe escapes whole), 1 where GlossCol < 1e-4 (sky, no glossy lobe).
 
-Run (22 renders plus 11 ReflVis renders, about 10 minutes on a quiet 2-core machine, 35 on a busy one)::
+Run (22 renders plus 11 ReflVis renders, about 24 minutes on a 2-core machine)::
 
-    /work/venv-bpy/bin/python tools/scenes.py --out tests/data/scenes [--samples 32]
+    /work/venv-bpy/bin/python tools/scenes.py --out tests/data/scenes [--samples 256]
         [--reflvis-samples 128] [--only sphere,vase [--readme] [--stats /tmp/stats.json]]
         [--preview-dir /tmp/scene_previews] [--no-denoise]
 
@@ -105,7 +105,7 @@ sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 import render_sample as rs  # noqa: E402  (render settings and camera JSON are shared)
 
 WIDTH, HEIGHT = 384, 288
-DEFAULT_SAMPLES = 32
+DEFAULT_SAMPLES = 256
 REFLVIS_SAMPLES = 128
 SMALL_DISTANCE = 6.8
 FLAT_TILE = 2.2  # the flat disc lies on a 2.2 x 2.2 ground tile (the world below the horizon around it)

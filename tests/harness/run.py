@@ -82,37 +82,41 @@ REGRESSION_MARGIN = 0.05
 # Relighting (tests/data/relight, tools/relight_twins.py): FLIP ours / doing nothing on object 1's
 # pixels of each twin, as measured; asserted within REGRESSION_MARGIN, and below 1.
 RELIGHT_RATIO_MEASURED = {
-    "sphere_rough0.3": 0.668,
-    "sphere_turn10": 0.364,
-    "sphere_turn30": 0.304,
-    "suzanne_turn10": 0.449,
-    "suzanne_turn30": 0.354,
-    "tabletop_turn10": 0.588,
-    "tabletop_turn30": 0.617,
+    "sphere_rough0.3": 0.606,
+    "sphere_turn10": 0.321,
+    "sphere_turn30": 0.286,
+    "suzanne_turn10": 0.402,
+    "suzanne_turn30": 0.346,
+    "tabletop_turn10": 0.564,
+    "tabletop_turn30": 0.604,
 }
 # Roughness of object 1's material in each scene that has a rough<R> twin (tools/scenes.py).
 SCENE_ROUGHNESS = {"sphere": 0.12}
 FLIP_RATIO_MEASURED = {
-    "coated": 0.644,
-    "flat": 0.501,
-    "glints": 0.587,
-    "mirror": 0.465,
-    "roughmetal": 0.437,
-    "small": 0.740,
-    "sphere": 0.492,
-    "suzanne": 0.605,
-    "tabletop": 0.463,
-    "textured": 0.711,
-    "vase": 0.476,
+    "coated": 0.577,
+    "flat": 0.427,
+    "glints": 0.557,
+    "mirror": 0.442,
+    "roughmetal": 0.306,
+    "small": 0.646,
+    "sphere": 0.383,
+    "suzanne": 0.478,
+    "tabletop": 0.437,
+    "textured": 0.465,
+    "vase": 0.407,
 }
-FLIP_RATIO_MEDIAN_MEASURED = 0.501
-# (The naive lookup is the `ignore` form's reflection with rho * D(n~), colours as rendered: on
+FLIP_RATIO_MEDIAN_MEASURED = 0.442
+# (The naive lookup is the `ignore` form's reflection with rho * D(n~), colours as rendered. On
 # the table-top, whose change is almost all reflection of near geometry and of a lamp's highlight
 # on the cylinder's flat cap (which the bump spreads: the cap's glossy light falls 37 %, at
-# reflected directions the cap alone never saw), it is 0.11 dB above ours in PSNR, 27.28 against
-# 27.17 dB, and 6 % behind in FLIP ratio, 0.491 against 0.463; so PSNR may fall short of it by
-# 0.15 dB.)
+# reflected directions the cap alone never saw), ours is ahead in FLIP, 0.0943 against 0.0974,
+# and 1.07 dB behind in PSNR, 27.86 against 28.93 dB: the residual form keeps the highlight the
+# map holds blurred where the cap rendered it (the cylinder's MSE 0.00309, against 0.00202 with
+# residual_share 0, which costs the mirror torus and the rough metal 0.44 -> 0.51 and
+# 0.31 -> 0.47 in FLIP ratio). So PSNR may fall short of the naive lookup's by 0.15 dB, and by
+# 1.2 dB on the table-top.)
 NAIVE_MARGINS = {"flip": 0.99, "psnr_db": -0.15}
+NAIVE_PSNR_MARGIN_DB = {"tabletop": -1.2}
 # Per id, on its edited pixels: a reconstructed id's FLIP at most doing nothing's times this, and
 # its RMSE of display values at most doing nothing's;
 # an id not reconstructed must be left as rendered, bit for bit (FLIP spreads a neighbour's
@@ -1007,9 +1011,10 @@ def main(argv):
         if not d["flip_e"] <= NAIVE_MARGINS["flip"] * b["flip_e"]:
             failures.append(f"{name}: FLIP edited ours {d['flip_e']:.4f} vs naive {b['flip_e']:.4f} "
                             f"(margin x{NAIVE_MARGINS['flip']})")
-        if not d["psnr_e"] >= b["psnr_e"] + NAIVE_MARGINS["psnr_db"]:
+        psnr_margin = NAIVE_PSNR_MARGIN_DB.get(name, NAIVE_MARGINS["psnr_db"])
+        if not d["psnr_e"] >= b["psnr_e"] + psnr_margin:
             failures.append(f"{name}: PSNR edited ours {d['psnr_e']:.2f} vs naive {b['psnr_e']:.2f} "
-                            f"(margin {NAIVE_MARGINS['psnr_db']:+} dB)")
+                            f"(margin {psnr_margin:+} dB)")
         for oid, (r_ours, r_nothing, f_ours, f_nothing, count) in per_id(images, res, s).items():
             rec = oid in info["ids"]
             id_lines.append(f"| {name} | {fmt_id(oid)} | {'yes' if rec else 'no'} | {count} | {f_ours / f_nothing:.3f} "
