@@ -265,7 +265,7 @@ typedef struct ShapecompReconstructOptions {
     uint32_t max_ids;
     /**
      * Objects with fewer pixels of valid normal than this get no reflection map (their
-     * reflection stays as rendered): default 1024, 0 gives every object a map. Added after
+     * reflection stays as rendered): default 256, 0 gives every object a map. Added after
      * `max_ids`: a caller whose `struct_size` ends at `max_ids` gets the default.
      */
     uint32_t min_reflection_pixels;

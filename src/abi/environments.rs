@@ -103,7 +103,7 @@ pub struct ShapecompReconstructOptions {
     /// Added in place of the reserved field of the fourth version, which had to be 0.
     pub max_ids: u32,
     /// Objects with fewer pixels of valid normal than this get no reflection map (their
-    /// reflection stays as rendered): default 1024, 0 gives every object a map. Added after
+    /// reflection stays as rendered): default 256, 0 gives every object a map. Added after
     /// `max_ids`: a caller whose `struct_size` ends at `max_ids` gets the default.
     pub min_reflection_pixels: u32,
     /// Must be 0 (reserved; it keeps this version's size apart from the previous one's).

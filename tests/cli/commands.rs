@@ -298,8 +298,9 @@ fn reconstruct_and_recomposite_reproduce_the_analytic_edit() {
     let d = tmp("roundtrip");
     let (p, b) = scene_files(&d, Naming::Prefixed);
     let env = d.join("env.exr");
-    // The object has fewer pixels than the default threshold of a reflection map.
-    let out = stdout(&ok(&["reconstruct", s(&p), "--modified", s(&b), "-o", s(&env)]));
+    // The object (368 pixels) has fewer pixels than this threshold of a reflection map.
+    let out =
+        stdout(&ok(&["reconstruct", s(&p), "--modified", s(&b), "--min-reflection-pixels", "400", "-o", s(&env)]));
     assert!(out.contains("reflection: unchanged (too small for a map:"), "{out}");
     let o = ok(&["reconstruct", s(&p), "--modified", s(&b), "--min-reflection-pixels", "0", "-o", s(&env)]);
     let out = stdout(&o);

@@ -98,7 +98,7 @@ FLIP_RATIO_MEASURED = {
     "glints": 0.557,
     "mirror": 0.442,
     "roughmetal": 0.306,
-    "small": 0.646,
+    "small": 0.606,
     "sphere": 0.383,
     "suzanne": 0.478,
     "tabletop": 0.437,
@@ -471,7 +471,7 @@ VARIANTS = (
     # rendered surface's tangent plane.
     ("no_bump_shadowing", {}, {}, {"bump_shadowing": 0}),
     # Reflection maps for objects of 256 pixels or more (1,024 by default).
-    ("maps_from_256px", {}, {"min_reflection_pixels": 256}, {}),
+    ("maps_from_1024px", {}, {"min_reflection_pixels": 1024}, {}),
     ("diffuse_envelope", {}, {"diffuse_fit": sc.DIFFUSE_FIT_UPPER_ENVELOPE}, {}),
     ("no_balance", {}, {"beauty_balance": 0}, {}),
     ("refl_residual", {}, {}, {"reflection_occlusion": sc.REFLECTION_OCCLUSION_RESIDUAL}),

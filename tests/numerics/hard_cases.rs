@@ -608,7 +608,7 @@ fn tiny_object() {
     // fall back. Measured: mean 0.51×, p95 0.91× doing nothing; 86 of 135 reshaded pixels
     // fall back (partly) to R0. Ill-constrained (polygons 10–40° wide): asserted no worse
     // at p95, better by a quarter on the mean. This analytic mirror is the best case for a
-    // map; on a real render of a ~700-pixel object the map lost (see MIN_REFLECTION_PIXELS).
+    // map; see MIN_REFLECTION_PIXELS for real renders of ~500- and ~700-pixel objects.
     let mut opts = ReconstructOptions::default();
     opts.reflection.as_mut().unwrap().min_pixels = Some(0);
     let o = run_fitted("tiny object, maps for any size", &r, &opts, &RecompositeParams::default());

@@ -189,7 +189,7 @@ pub struct FitArgs {
     #[arg(long, value_name = "ALPHA")]
     pub min_reflection_visibility: Option<f32>,
     /// Objects with fewer pixels than this get no reflection map: their reflection stays
-    /// as rendered (default 1024; 0 gives every object a map).
+    /// as rendered (default 256; 0 gives every object a map).
     #[arg(long, value_name = "N")]
     pub min_reflection_pixels: Option<usize>,
 }

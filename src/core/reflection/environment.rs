@@ -32,13 +32,15 @@ pub struct ReflectionOptions {
     pub min_pixels: Option<usize>,
 }
 
-/// Default of [`ReflectionOptions::min_pixels`]: 1,024 pixels. A smaller object's normals
-/// cover too few directions for a map to tell its environment apart from the hole filling:
-/// on the ground-truth scene of a ~700-pixel Suzanne, the reshaded edit with its 64-texel
-/// map is further from the re-render (FLIP 0.794× doing nothing) than the same edit with
-/// the reflection left as rendered (0.780×). Skipping such maps is also what lets a frame
-/// of thousands of small ids reconstruct in seconds.
-pub const MIN_REFLECTION_PIXELS: usize = 1024;
+/// Default of [`ReflectionOptions::min_pixels`]: 256 pixels. A smaller object's normals
+/// cover too few directions for a map to tell its environment apart from the hole filling.
+/// On the ground-truth scene of a ~500-pixel Suzanne rendered at 256 samples a pixel, the
+/// reshaded edit with its map measures FLIP 0.606× doing nothing against 0.646× with the
+/// reflection left as rendered (at 32 samples a ~700-pixel one had measured the other way,
+/// 0.794× against 0.780×: the map then fitted the passes' noise). Skipping the maps of
+/// smaller objects is also what lets a frame of thousands of small ids reconstruct in
+/// seconds.
+pub const MIN_REFLECTION_PIXELS: usize = 256;
 
 /// Default share of an object's shading below which its reflection is not modelled: 0.2 %,
 /// under the 8-bit quantization step of a mid-grey pixel.
