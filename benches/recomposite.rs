@@ -96,14 +96,16 @@ fn passes() -> Passes {
     }
 }
 
-fn environments() -> Environments {
+/// Diffuse-only environments of every object, SH of `order`.
+fn environments(order: usize) -> Environments {
     let mut rng = Rng(7);
     let objects = (1..=OBJECTS)
         .map(|i| {
-            let coeffs: Vec<[f32; 3]> = (0..9).map(|_| [rng.next_f32(), rng.next_f32(), rng.next_f32()]).collect();
+            let coeffs: Vec<[f32; 3]> =
+                (0..(order + 1) * (order + 1)).map(|_| [rng.next_f32(), rng.next_f32(), rng.next_f32()]).collect();
             ObjectEnvironment::diffuse_only(
                 i as f32,
-                ShRgb::from_coeffs(2, coeffs).expect("coefficients"),
+                ShRgb::from_coeffs(order, coeffs).expect("coefficients"),
                 FitStats::default(),
             )
         })
@@ -113,7 +115,8 @@ fn environments() -> Environments {
 
 fn main() {
     let p = passes();
-    let envs = environments();
+    let envs = environments(2);
+    let envs4 = environments(4);
     // The same with a diffuse-colour curve over the angle to the view on every object (as a
     // Cycles render's layered materials get): the view vectors and cosines are computed too.
     let with_curves = Environments::new(
@@ -145,6 +148,7 @@ fn main() {
     let mut ours = Vec::new();
     let mut curves = Vec::new();
     let mut plain = Vec::new();
+    let mut order4 = Vec::new();
     // Interleave the two measurements so both see the same machine state.
     for _ in 0..if common::full_run() { 3 } else { 1 } {
         floor.push(time_ms(runs, || streaming_floor(&inputs, &mut floor_out)).0);
@@ -166,12 +170,19 @@ fn main() {
             })
             .0,
         );
+        order4.push(
+            time_ms(runs, || {
+                recomposite(&frame, &modified, &envs4, &params, &mut out.view_mut()).expect("recomposite");
+            })
+            .0,
+        );
     }
-    for v in [&mut floor, &mut ours, &mut curves, &mut plain] {
+    for v in [&mut floor, &mut ours, &mut curves, &mut plain, &mut order4] {
         v.sort_by(f64::total_cmp);
     }
     let (f, o, c) = (floor[floor.len() / 2], ours[ours.len() / 2], curves[curves.len() / 2]);
     let u = plain[plain.len() / 2];
+    let o4 = order4[order4.len() / 2];
     let floats_in: usize = 4 + 3 + 3 + 3 + 3 + 3 + 3 + 1 + 1 + 1 + 1;
     let mb = (W * H * (floats_in + 4) * 4) as f64 / 1e6;
     println!("machine: {}", machine());
@@ -189,4 +200,5 @@ fn main() {
         mb / u,
         u / f
     );
+    println!("| the same with SH of order 4 (25 coefficients a channel) | {o4:.2} | {:.1} | {:.2} |", mb / o4, o4 / f);
 }

@@ -29,6 +29,9 @@ use glam::{DVec3, Vec3, Vec4};
 /// Highest supported SH order (band index).
 pub const MAX_ORDER: usize = 4;
 
+/// Coefficients of an order-[`MAX_ORDER`] function: `(MAX_ORDER + 1)²`.
+pub const NUM_COEFFS_MAX: usize = (MAX_ORDER + 1) * (MAX_ORDER + 1);
+
 /// Number of coefficients of an order-`order` expansion, `(order+1)²`.
 #[must_use]
 pub const fn num_coeffs(order: usize) -> usize {
@@ -182,6 +185,7 @@ pub fn eval_basis(order: usize, dir: DVec3, out: &mut [f64]) {
 }
 
 /// `f32` version of [`eval_basis`] for per-pixel streaming (same polynomials).
+#[inline(always)]
 pub fn eval_basis_f32(order: usize, dir: Vec3, out: &mut [f32]) {
     basis_body!(f32, order, dir, out)
 }
@@ -411,7 +415,16 @@ impl ShRgb {
                 + p[8] * ((a.x * a.x - a.y * a.y) - (b.x * b.x - b.y * b.y));
             return v.truncate();
         }
-        self.eval(a) - self.eval(b)
+        // The basis differences first, coefficient by coefficient (as recompositing's lanes
+        // sum them).
+        let (mut ya, mut yb) = ([0.0f32; NUM_COEFFS_MAX], [0.0f32; NUM_COEFFS_MAX]);
+        eval_basis_f32(self.order, a, &mut ya);
+        eval_basis_f32(self.order, b, &mut yb);
+        let mut acc = Vec3::ZERO;
+        for (i, ci) in self.coeffs.iter().enumerate().skip(1) {
+            acc += Vec3::from_array(*ci) * (ya[i] - yb[i]);
+        }
+        acc
     }
 }
 

@@ -3,7 +3,7 @@
 //! composition).
 
 use super::*;
-use crate::core::sh::eval_order2;
+use crate::core::sh::{eval_basis_f32, eval_order2, NUM_COEFFS_MAX};
 
 /// The constants of a map's bilinear footprints (see [`MapGeometry::footprint`]).
 #[derive(Debug, Clone, Copy)]
@@ -94,6 +94,9 @@ pub(super) struct Lanes {
     pub(super) d_lit: [[f32; CHUNK]; 3],
     /// `1 − c` of the bump shadowing ([`super::formulas::bump_loss`]).
     pub(super) bump: [f32; CHUNK],
+    /// The SH basis at ñ and at n, coefficient by coefficient (orders other than 2).
+    pub(super) basis_m: [[f32; CHUNK]; NUM_COEFFS_MAX],
+    pub(super) basis_n: [[f32; CHUNK]; NUM_COEFFS_MAX],
     /// The beauty I and the coverage α.
     pub(super) beauty: [[f32; CHUNK]; 3],
     pub(super) alpha: [f32; CHUNK],
@@ -138,6 +141,8 @@ impl Lanes {
             d_tilde: [[0.0; CHUNK]; 3],
             d_lit: [[0.0; CHUNK]; 3],
             bump: [0.0; CHUNK],
+            basis_m: [[0.0; CHUNK]; NUM_COEFFS_MAX],
+            basis_n: [[0.0; CHUNK]; NUM_COEFFS_MAX],
             beauty: [[0.0; CHUNK]; 3],
             alpha: [0.0; CHUNK],
             r0: [[0.0; CHUNK]; 3],
@@ -256,15 +261,53 @@ impl Lanes {
                 }
             }
             None => {
+                // Other orders: the basis of each lane at ñ and n once, then per channel the
+                // sums of `ShRgb::eval_difference` and `ShRgb::eval`, term for term.
+                let order = sh.order();
+                let coeffs = sh.coeffs();
+                let mut y = [0.0f32; NUM_COEFFS_MAX];
                 for k in k0..k1 {
-                    let mut d = sh.eval_difference(self.m(k), self.n(k));
-                    if bump_shadowing {
-                        d -= self.bump[k] * sh.eval(self.m(k));
+                    eval_basis_f32(order, self.m(k), &mut y);
+                    for (i, v) in y.iter().enumerate().take(coeffs.len()) {
+                        self.basis_m[i][k] = *v;
                     }
-                    (self.d_tilde[0][k], self.d_tilde[1][k], self.d_tilde[2][k]) = (d.x, d.y, d.z);
+                    eval_basis_f32(order, self.n(k), &mut y);
+                    for (i, v) in y.iter().enumerate().take(coeffs.len()) {
+                        self.basis_n[i][k] = *v;
+                    }
+                }
+                let (ym, yn) = (&self.basis_m, &self.basis_n);
+                for c in 0..3 {
+                    let out = &mut self.d_tilde[c];
+                    out[k0..k1].fill(0.0);
+                    for (i, q) in coeffs.iter().enumerate().skip(1) {
+                        let q = q[c];
+                        for k in k0..k1 {
+                            out[k] += q * (ym[i][k] - yn[i][k]);
+                        }
+                    }
+                    if bump_shadowing {
+                        let lit = &mut self.d_lit[c];
+                        lit[k0..k1].fill(0.0);
+                        for (i, q) in coeffs.iter().enumerate() {
+                            let q = q[c];
+                            for k in k0..k1 {
+                                lit[k] += q * ym[i][k];
+                            }
+                        }
+                        for k in k0..k1 {
+                            out[k] -= self.bump[k] * lit[k];
+                        }
+                    }
                     if visibility {
-                        let l = sh.eval(self.n(k));
-                        (self.d_lit[0][k], self.d_lit[1][k], self.d_lit[2][k]) = (l.x, l.y, l.z);
+                        let lit = &mut self.d_lit[c];
+                        lit[k0..k1].fill(0.0);
+                        for (i, q) in coeffs.iter().enumerate() {
+                            let q = q[c];
+                            for k in k0..k1 {
+                                lit[k] += q * yn[i][k];
+                            }
+                        }
                     }
                 }
             }

@@ -224,14 +224,24 @@ fn reflection_env(rng: &mut Rng, size: usize) -> ReflectionEnvironment {
 }
 
 /// Ids 1–4 reconstructed (1: diffuse only; 2: with a normal-distance map; 3: with a
-/// reflection map; 4: with both, of another size, and colour curves); ids 5
-/// and 0 are not.
+/// reflection map; 4: with both, of another size, and colour curves; the diffuse harmonics
+/// of order 2, but 3 on id 2 and 4 on id 3); ids 5 and 0 are not.
 fn environments(rng: &mut Rng) -> Environments {
     let objects = (1..=4)
         .map(|id| {
-            let coeffs = (0..9).map(|_| [rng.range(-1.0, 1.0), rng.range(-1.0, 1.0), rng.range(-1.0, 1.0)]).collect();
-            let mut o =
-                ObjectEnvironment::diffuse_only(id as f32, ShRgb::from_coeffs(2, coeffs).unwrap(), FitStats::default());
+            let order = match id {
+                2 => 3,
+                3 => 4,
+                _ => 2,
+            };
+            let coeffs = (0..(order + 1) * (order + 1))
+                .map(|_| [rng.range(-1.0, 1.0), rng.range(-1.0, 1.0), rng.range(-1.0, 1.0)])
+                .collect();
+            let mut o = ObjectEnvironment::diffuse_only(
+                id as f32,
+                ShRgb::from_coeffs(order, coeffs).unwrap(),
+                FitStats::default(),
+            );
             // Ids 2 and 4: the diffuse colour varies with the angle to the view; ids 2 (no
             // map) and 4 (a map): the specular colour too.
             if id % 2 == 0 {
