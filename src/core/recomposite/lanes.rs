@@ -288,26 +288,13 @@ impl Lanes {
                     }
                     if bump_shadowing {
                         let lit = &mut self.d_lit[c];
-                        lit[k0..k1].fill(0.0);
-                        for (i, q) in coeffs.iter().enumerate() {
-                            let q = q[c];
-                            for k in k0..k1 {
-                                lit[k] += q * ym[i][k];
-                            }
-                        }
+                        channel_sum(lit, ym, coeffs, c, k0, k1);
                         for k in k0..k1 {
                             out[k] -= self.bump[k] * lit[k];
                         }
                     }
                     if visibility {
-                        let lit = &mut self.d_lit[c];
-                        lit[k0..k1].fill(0.0);
-                        for (i, q) in coeffs.iter().enumerate() {
-                            let q = q[c];
-                            for k in k0..k1 {
-                                lit[k] += q * yn[i][k];
-                            }
-                        }
+                        channel_sum(&mut self.d_lit[c], yn, coeffs, c, k0, k1);
                     }
                 }
             }
@@ -524,6 +511,26 @@ impl Lanes {
                 (self.v[0][k], self.v[1][k], self.v[2][k]) = (s.x, s.y, s.z);
                 (self.r_dir[0][k], self.r_dir[1][k], self.r_dir[2][k]) = (r.x, r.y, r.z);
             }
+        }
+    }
+}
+
+/// `out[k] = Σ_i coeffs[i][c] · basis[i][k]` over lanes `k0..k1`, summed from `i = 0` up as
+/// [`ShRgb::eval`] sums them.
+#[inline(always)]
+fn channel_sum(
+    out: &mut [f32; CHUNK],
+    basis: &[[f32; CHUNK]; NUM_COEFFS_MAX],
+    coeffs: &[[f32; 3]],
+    c: usize,
+    k0: usize,
+    k1: usize,
+) {
+    out[k0..k1].fill(0.0);
+    for (i, q) in coeffs.iter().enumerate() {
+        let q = q[c];
+        for k in k0..k1 {
+            out[k] += q * basis[i][k];
         }
     }
 }
