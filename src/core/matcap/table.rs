@@ -174,6 +174,27 @@ impl ShadingTable {
     /// or modulation. Pixels whose normal is zero or not finite get 0 and are counted in the
     /// second number returned; the first counts the others.
     pub fn shade_row(&self, normals: &[f32], channels: usize, out: &mut [f32]) -> (usize, usize) {
+        // Compiled for the machine's widest vector unit (as recompositing's row kernel is):
+        // the same operations, so the same bytes, on every one.
+        struct Row<'t, 'n, 'o> {
+            table: &'t ShadingTable,
+            normals: &'n [f32],
+            channels: usize,
+            out: &'o mut [f32],
+        }
+        impl pulp::WithSimd for Row<'_, '_, '_> {
+            type Output = (usize, usize);
+            #[inline(always)]
+            fn with_simd<S: pulp::Simd>(self, _: S) -> Self::Output {
+                self.table.shade_row_body(self.normals, self.channels, self.out)
+            }
+        }
+        pulp::Arch::new().dispatch(Row { table: self, normals, channels, out })
+    }
+
+    /// [`Self::shade_row`]'s body.
+    #[inline(always)]
+    fn shade_row_body(&self, normals: &[f32], channels: usize, out: &mut [f32]) -> (usize, usize) {
         const LANES: usize = 64;
         let Texels::Sum(t) = &self.texels else {
             let mut counts = (0, 0);
@@ -194,16 +215,19 @@ impl ShadingTable {
         let max_corner = (self.side - 2) as i32;
         let mut counts = (0, 0);
         let (mut index, mut tx, mut ty, mut valid) = ([0u32; LANES], [0f32; LANES], [0f32; LANES], [false; LANES]);
+        let mut xyz = [[0f32; LANES]; 3];
         for (pixels, outs) in normals.chunks(LANES * channels).zip(out.chunks_mut(LANES * 3)) {
             let m = outs.len() / 3;
+            for (k, p) in pixels.chunks_exact(channels).enumerate().take(m) {
+                (xyz[0][k], xyz[1][k], xyz[2][k]) = (p[0], p[1], p[2]);
+            }
             // The octahedral coordinates, the corner texel and the weights of each lane.
             for k in 0..m {
-                let p = &pixels[k * channels..k * channels + 3];
-                let (x, y, z) = (p[0], p[1], p[2]);
-                let s = x.abs() + y.abs() + z.abs();
-                // Finite and non-zero; NaN fails both comparisons.
-                valid[k] = s > 1e-6 && s < f32::INFINITY;
-                let inv = 1.0 / s;
+                let (x, y, z) = (xyz[0][k], xyz[1][k], xyz[2][k]);
+                // Finite and non-zero, as the exact path asks (NaN fails both comparisons).
+                let l2 = x * x + y * y + z * z;
+                valid[k] = l2 > 1e-12 && l2 < f32::INFINITY;
+                let inv = 1.0 / (x.abs() + y.abs() + z.abs());
                 let (u, v) = (x * inv, y * inv);
                 let (u, v) = if z >= 0.0 { (u, v) } else { ((1.0 - v.abs()).copysign(u), (1.0 - u.abs()).copysign(v)) };
                 let fx = ((u + 1.0) * half - 0.5).max(0.0).min(last);
