@@ -144,45 +144,29 @@ fn main() {
 
     let inputs = p.floor_inputs();
     let runs = 31;
+    // The kernels measured, each beside the floor: the defaults, the colour curves, no bump
+    // shadowing, order-4 harmonics.
+    let variants = [(&envs, &params), (&with_curves, &params), (&envs, &unshadowed), (&envs4, &params)];
     let mut floor = Vec::new();
-    let mut ours = Vec::new();
-    let mut curves = Vec::new();
-    let mut plain = Vec::new();
-    let mut order4 = Vec::new();
-    // Interleave the two measurements so both see the same machine state.
+    let mut times = vec![Vec::new(); variants.len()];
+    // Interleave the measurements so that all see the same machine state.
     for _ in 0..if common::full_run() { 3 } else { 1 } {
         floor.push(time_ms(runs, || streaming_floor(&inputs, &mut floor_out)).0);
-        ours.push(
-            time_ms(runs, || {
-                recomposite(&frame, &modified, &envs, &params, &mut out.view_mut()).expect("recomposite");
-            })
-            .0,
-        );
-        curves.push(
-            time_ms(runs, || {
-                recomposite(&frame, &modified, &with_curves, &params, &mut out.view_mut()).expect("recomposite");
-            })
-            .0,
-        );
-        plain.push(
-            time_ms(runs, || {
-                recomposite(&frame, &modified, &envs, &unshadowed, &mut out.view_mut()).expect("recomposite");
-            })
-            .0,
-        );
-        order4.push(
-            time_ms(runs, || {
-                recomposite(&frame, &modified, &envs4, &params, &mut out.view_mut()).expect("recomposite");
-            })
-            .0,
-        );
+        for ((e, p), t) in variants.iter().zip(&mut times) {
+            t.push(
+                time_ms(runs, || {
+                    recomposite(&frame, &modified, e, p, &mut out.view_mut()).expect("recomposite");
+                })
+                .0,
+            );
+        }
     }
-    for v in [&mut floor, &mut ours, &mut curves, &mut plain, &mut order4] {
+    let median = |v: &mut Vec<f64>| {
         v.sort_by(f64::total_cmp);
-    }
-    let (f, o, c) = (floor[floor.len() / 2], ours[ours.len() / 2], curves[curves.len() / 2]);
-    let u = plain[plain.len() / 2];
-    let o4 = order4[order4.len() / 2];
+        v[v.len() / 2]
+    };
+    let f = median(&mut floor);
+    let [o, c, u, o4] = [0, 1, 2, 3].map(|k| median(&mut times[k]));
     let floats_in: usize = 4 + 3 + 3 + 3 + 3 + 3 + 3 + 1 + 1 + 1 + 1;
     let mb = (W * H * (floats_in + 4) * 4) as f64 / 1e6;
     println!("machine: {}", machine());

@@ -189,26 +189,32 @@ fn reconstruct_node_feeds_recomposite_through_an_atlas() {
     assert_same("transportDistance 0 vs library", &no_transport, &samples(&lib_nt));
     assert_ne!(samples(&lib_nt), samples(&lib), "the transport changes the sample's edit");
     set_param(&comp, "transportDistance", Value::Dbl(vec![f64::from(RecompositeParams::default().transport_distance)]));
+    // A choice turned off (index 1) renders what the library renders with `off`, and differs
+    // from the defaults.
+    let off_is_the_library = |param: &str, off: RecompositeParams, what: &str, changes: &str| {
+        set_param(&comp, param, Value::Int(vec![1]));
+        let (st, rendered) = render(&cp, &comp, w, h, 1.0, false);
+        assert_eq!(st, kOfxStatOK, "{}", last_error());
+        let mut lib_off = Image::filled(w, h, 4, 0.0);
+        recomposite(&f, &modified, &want, &off, &mut lib_off.view_mut()).unwrap();
+        assert_same(what, &rendered, &samples(&lib_off));
+        assert_ne!(samples(&lib_off), samples(&lib), "{changes}");
+        set_param(&comp, param, Value::Int(vec![0]));
+    };
     // Fresnel off: the colours as rendered, as in the library.
-    set_param(&comp, "fresnel", Value::Int(vec![1]));
-    let (st, no_fresnel) = render(&cp, &comp, w, h, 1.0, false);
-    assert_eq!(st, kOfxStatOK, "{}", last_error());
-    let mut lib_nf = Image::filled(w, h, 4, 0.0);
-    recomposite(&f, &modified, &want, &RecompositeParams { fresnel: false, ..params() }, &mut lib_nf.view_mut())
-        .unwrap();
-    assert_same("fresnel off vs library", &no_fresnel, &samples(&lib_nf));
-    assert_ne!(samples(&lib_nf), samples(&lib), "the colour curves change the sample's edit");
-    set_param(&comp, "fresnel", Value::Int(vec![0]));
+    off_is_the_library(
+        "fresnel",
+        RecompositeParams { fresnel: false, ..params() },
+        "fresnel off vs library",
+        "the colour curves change the sample's edit",
+    );
     // Bump shadowing off: the edited normal's own light, as in the library.
-    set_param(&comp, "bumpShadowing", Value::Int(vec![1]));
-    let (st, no_shadowing) = render(&cp, &comp, w, h, 1.0, false);
-    assert_eq!(st, kOfxStatOK, "{}", last_error());
-    let mut lib_ns = Image::filled(w, h, 4, 0.0);
-    recomposite(&f, &modified, &want, &RecompositeParams { bump_shadowing: false, ..params() }, &mut lib_ns.view_mut())
-        .unwrap();
-    assert_same("bump shadowing off vs library", &no_shadowing, &samples(&lib_ns));
-    assert_ne!(samples(&lib_ns), samples(&lib), "bump shadowing changes the sample's edit");
-    set_param(&comp, "bumpShadowing", Value::Int(vec![0]));
+    off_is_the_library(
+        "bumpShadowing",
+        RecompositeParams { bump_shadowing: false, ..params() },
+        "bump shadowing off vs library",
+        "bump shadowing changes the sample's edit",
+    );
 
     // Environments reported connected with nothing behind it (no region of definition):
     // the regions of interest of the passes are still given.

@@ -69,8 +69,8 @@ pub struct DiffuseOptions {
     /// SH order (0..=4); the thesis and the product use 2 (9 coefficients per channel).
     /// On the ground-truth scenes (256 samples a pixel) order 4 measured better on 8 of 11
     /// (the median FLIP ratio 0.442 → 0.435; the textured ellipsoid 0.465 → 0.432) and worse
-    /// on one by 0.002, but recompositing the diffuse term of a 1080p frame costs 5.5× as much
-    /// (`benches/recomposite.rs`: 1.44× → 7.96× the floor): 2 stays the default.
+    /// on one by 0.002, but recompositing the diffuse term of a 1080p frame costs 6.5× as much
+    /// (`benches/recomposite.rs`: 1.46× → 9.54× the floor): 2 stays the default.
     pub order: usize,
     /// Smoothness regularisation `λ` (see module docs); 0 disables it.
     pub regularization: f64,

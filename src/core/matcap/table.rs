@@ -149,10 +149,12 @@ impl ShadingTable {
         let p = encode(n);
         let half = self.side as f32 * 0.5;
         let last = (self.side - 1) as f32;
-        let fx = ((p.x + 1.0) * half - 0.5).clamp(0.0, last);
-        let fy = ((p.y + 1.0) * half - 0.5).clamp(0.0, last);
-        let (x0, y0) = ((fx as usize).min(self.side - 2), (fy as usize).min(self.side - 2));
-        (y0 * self.side + x0, fx - x0 as f32, fy - y0 as f32)
+        let fx = ((p.x + 1.0) * half - 0.5).max(0.0).min(last);
+        let fy = ((p.y + 1.0) * half - 0.5).max(0.0).min(last);
+        // fx, fy ≥ 0: truncation is the floor (and needs no libm call).
+        let max_corner = (self.side - 2) as i32;
+        let (x0, y0) = ((fx as i32).min(max_corner), (fy as i32).min(max_corner));
+        ((y0 * self.side as i32 + x0) as usize, fx - x0 as f32, fy - y0 as f32)
     }
 
     /// The shading at normal `n` (any non-zero length), each component multiplied by its
@@ -210,9 +212,6 @@ impl ShadingTable {
             }
             return counts;
         };
-        let half = self.side as f32 * 0.5;
-        let last = (self.side - 1) as f32;
-        let max_corner = (self.side - 2) as i32;
         let mut counts = (0, 0);
         let (mut index, mut tx, mut ty, mut valid) = ([0u32; LANES], [0f32; LANES], [0f32; LANES], [false; LANES]);
         let mut xyz = [[0f32; LANES]; 3];
@@ -227,16 +226,8 @@ impl ShadingTable {
                 // Finite and non-zero, as the exact path asks (NaN fails both comparisons).
                 let l2 = x * x + y * y + z * z;
                 valid[k] = l2 > 1e-12 && l2 < f32::INFINITY;
-                let inv = 1.0 / (x.abs() + y.abs() + z.abs());
-                let (u, v) = (x * inv, y * inv);
-                let (u, v) = if z >= 0.0 { (u, v) } else { ((1.0 - v.abs()).copysign(u), (1.0 - u.abs()).copysign(v)) };
-                let fx = ((u + 1.0) * half - 0.5).max(0.0).min(last);
-                let fy = ((v + 1.0) * half - 0.5).max(0.0).min(last);
-                // fx, fy ≥ 0: truncation is the floor (and needs no libm call).
-                let (x0, y0) = ((fx as i32).min(max_corner), (fy as i32).min(max_corner));
-                tx[k] = fx - x0 as f32;
-                ty[k] = fy - y0 as f32;
-                index[k] = (y0 * self.side as i32 + x0) as u32;
+                let (i, fx, fy) = self.taps(Vec3::new(x, y, z));
+                (index[k], tx[k], ty[k]) = (i as u32, fx, fy);
             }
             for k in 0..m {
                 let o = &mut outs[k * 3..k * 3 + 3];
