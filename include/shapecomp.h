@@ -13,6 +13,17 @@
 #include <stdint.h>
 
 /**
+ * [`ShapecompReconstructOptions::directional_light`]: fit a directional light beside the SH
+ * where it lowers the fit's truncated loss by a tenth or more (the default).
+ */
+#define SHAPECOMP_DIRECTIONAL_LIGHT_FIT 0
+
+/**
+ * [`ShapecompReconstructOptions::directional_light`]: SH only (the thesis).
+ */
+#define SHAPECOMP_DIRECTIONAL_LIGHT_NONE 1
+
+/**
  * Most channels a pixel an image descriptor may claim. A host may point several
  * descriptors into one interleaved multilayer frame (a descriptor's channels are then the
  * frame's, of which the pass reads its first 1–4), and production frames hold up to a few
@@ -270,9 +281,12 @@ typedef struct ShapecompReconstructOptions {
      */
     uint32_t min_reflection_pixels;
     /**
-     * Must be 0 (reserved; it keeps this version's size apart from the previous one's).
+     * A `SHAPECOMP_DIRECTIONAL_LIGHT_*` value: whether the diffuse fit separates a
+     * directional light (a sun) from the SH where it pays (default
+     * `SHAPECOMP_DIRECTIONAL_LIGHT_FIT`, 0). Added in place of the reserved field of the
+     * fifth version, which had to be 0.
      */
-    uint32_t reserved;
+    uint32_t directional_light;
 } ShapecompReconstructOptions;
 
 /**

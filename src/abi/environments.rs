@@ -106,9 +106,18 @@ pub struct ShapecompReconstructOptions {
     /// reflection stays as rendered): default 256, 0 gives every object a map. Added after
     /// `max_ids`: a caller whose `struct_size` ends at `max_ids` gets the default.
     pub min_reflection_pixels: u32,
-    /// Must be 0 (reserved; it keeps this version's size apart from the previous one's).
-    pub reserved: u32,
+    /// A `SHAPECOMP_DIRECTIONAL_LIGHT_*` value: whether the diffuse fit separates a
+    /// directional light (a sun) from the SH where it pays (default
+    /// `SHAPECOMP_DIRECTIONAL_LIGHT_FIT`, 0). Added in place of the reserved field of the
+    /// fifth version, which had to be 0.
+    pub directional_light: u32,
 }
+
+/// [`ShapecompReconstructOptions::directional_light`]: fit a directional light beside the SH
+/// where it lowers the fit's truncated loss by a tenth or more (the default).
+pub const SHAPECOMP_DIRECTIONAL_LIGHT_FIT: u32 = 0;
+/// [`ShapecompReconstructOptions::directional_light`]: SH only (the thesis).
+pub const SHAPECOMP_DIRECTIONAL_LIGHT_NONE: u32 = 1;
 
 /// `struct_size` of the first version of [`ShapecompReconstructOptions`], which ended at
 /// `hole_fill_tolerance` (64 on 64-bit targets): still accepted, with the later fields at
@@ -181,7 +190,11 @@ impl Default for ShapecompReconstructOptions {
             max_ids: 0,
             min_reflection_pixels: u32::try_from(crate::core::reflection::environment::MIN_REFLECTION_PIXELS)
                 .unwrap_or(u32::MAX),
-            reserved: 0,
+            directional_light: if d.diffuse.directional_light {
+                SHAPECOMP_DIRECTIONAL_LIGHT_FIT
+            } else {
+                SHAPECOMP_DIRECTIONAL_LIGHT_NONE
+            },
         }
     }
 }
@@ -231,15 +244,25 @@ impl ShapecompReconstructOptions {
                 })
             }
         };
-        if self.reserved != 0 {
-            return Err(AbiError::invalid_parameter("options.reserved", format!("is {} but must be 0", self.reserved)));
-        }
+        let directional_light = match self.directional_light {
+            SHAPECOMP_DIRECTIONAL_LIGHT_FIT => true,
+            SHAPECOMP_DIRECTIONAL_LIGHT_NONE => false,
+            other => {
+                return Err(AbiError::invalid_parameter(
+                    "options.directional_light",
+                    format!(
+                    "is {other}: expected SHAPECOMP_DIRECTIONAL_LIGHT_FIT = 0 or SHAPECOMP_DIRECTIONAL_LIGHT_NONE = 1"
+                ),
+                ))
+            }
+        };
         Ok(ReconstructOptions {
             diffuse: DiffuseOptions {
                 order: self.sh_order as usize,
                 regularization: self.regularization,
                 tolerance: self.tolerance,
                 form,
+                directional_light,
             },
             ids,
             min_fit_normal_length: self.min_fit_normal_length,

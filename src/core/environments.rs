@@ -9,10 +9,12 @@
 //! see [`super::reflection`]); objects without one (no reflection pass, a negligible
 //! reflection, no usable pixels) keep R~ = R0.
 
+use super::diffuse::sun::DirectionalLight;
 use super::reflection::environment::{NoReflection, ReflectionEnvironment};
 use super::reflection::view_angle::AngleCurve;
 use super::reflection::SphereMap;
 use super::sh::ShRgb;
+use glam::Vec3;
 
 /// How well an object's diffuse environment fits its pixels.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
@@ -50,6 +52,11 @@ pub struct ObjectEnvironment {
     /// The same for the specular colour S (its Fresnel factor): `None` where it does not
     /// vary (a metal), there is no colour pass or the reflection is not reconstructed.
     pub specular_curve: Option<AngleCurve>,
+    /// A directional light (a sun) the diffuse fit separated from the SH
+    /// ([`crate::core::diffuse::sun`]): `diffuse` holds the SH of the whole light, this light's
+    /// band-limited lobe included; the light says what the SH leaves out, for recompositing.
+    /// `None`: the SH is the whole model.
+    pub sun: Option<DirectionalLight>,
 }
 
 impl ObjectEnvironment {
@@ -64,6 +71,23 @@ impl ObjectEnvironment {
             no_reflection: None,
             diffuse_curve: None,
             specular_curve: None,
+            sun: None,
+        }
+    }
+
+    /// The diffuse light the object's model gives a normal `n` (unit, camera space): the SH,
+    /// plus what it leaves out of the directional light's sharp lobe where there is one.
+    #[must_use]
+    pub fn diffuse_light(&self, n: Vec3) -> Vec3 {
+        let sh = self.diffuse.eval(n);
+        match &self.sun {
+            Some(light) => {
+                let weights = DirectionalLight::band_limit_weights(self.diffuse.order());
+                let t = n.dot(light.direction);
+                let detail = t.max(0.0) - DirectionalLight::band_limit(&weights, t);
+                sh + Vec3::from_array(light.colour) * detail
+            }
+            None => sh,
         }
     }
 

@@ -128,9 +128,9 @@ impl Shader<'_> {
         let reflection =
             |n: Vec3| self.env.reflection.as_ref().map_or(Vec3::ZERO, |r| r.sample(reflect_view(n, Vec3::Z)));
         match self.kind {
-            PreviewKind::Diffuse => self.env.diffuse.eval(n),
+            PreviewKind::Diffuse => self.env.diffuse_light(n),
             PreviewKind::Reflection => reflection(n),
-            PreviewKind::Combined => self.env.diffuse.eval(n) + reflection(n),
+            PreviewKind::Combined => self.env.diffuse_light(n) + reflection(n),
         }
     }
 }

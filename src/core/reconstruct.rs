@@ -11,7 +11,8 @@
 //! fitted coefficients.
 
 use super::balance::{BalanceReport, BalancedPasses};
-use super::diffuse::{fit_diffuse_form, DiffuseOptions};
+use super::diffuse::sun::{fit_directional, DirectionalLight};
+use super::diffuse::{fit_diffuse_form, regularizer, DiffuseFitForm, DiffuseOptions};
 use super::environments::{Environments, FitStats, ObjectEnvironment};
 use super::error::{Error, Result};
 use super::frame::{Channels, FrameInputs, MaskReport, NormalDefect};
@@ -20,6 +21,7 @@ use super::reflection::confidence::distance_to_known;
 use super::reflection::environment::{reconstruct_reflection, NoReflection, ReflectionOptions, ReflectionStats};
 use super::reflection::view_angle::AngleSums;
 use super::reflection::{MapGeometry, SphereMap};
+use super::sh::ShRgb;
 use glam::Vec3;
 use rayon::prelude::*;
 use std::collections::{BTreeMap, BTreeSet};
@@ -101,6 +103,9 @@ pub struct ObjectReport {
     pub stats: FitStats,
     /// The reflection environment's statistics, or why there is none.
     pub reflection: std::result::Result<ReflectionStats, NoReflection>,
+    /// The directional light the diffuse fit separated, if any, and its truncated loss over
+    /// the SH alone's ([`super::diffuse::sun`]).
+    pub directional_light: Option<(DirectionalLight, f64)>,
 }
 
 /// What reconstruction did for a frame.
@@ -488,6 +493,16 @@ fn reconstruct_object(
         rms_residual: fit.rms_residual,
     };
     let mut env = ObjectEnvironment::diffuse_only(id, fit.sh, stats);
+    let mut directional_light = None;
+    if opts.diffuse.directional_light && opts.diffuse.form == DiffuseFitForm::LeastSquares {
+        let reg = regularizer(diffuse_opts.order, s.normals.len(), diffuse_opts.regularization);
+        if let Some(d) = fit_directional(&s.normals, &s.light, diffuse_opts.order, &reg) {
+            directional_light = Some((d.light, d.loss_ratio));
+            let channels: [Vec<f64>; 3] = [0, 1, 2].map(|c| d.sh.iter().map(|v| v[c]).collect());
+            env.diffuse = ShRgb::from_channels(diffuse_opts.order, [&channels[0], &channels[1], &channels[2]])?;
+            env.sun = Some(d.light);
+        }
+    }
     env.normal_distance = Some(normal_distance_map(&s.normals)?);
     env.diffuse_curve = s.diffuse_colour.fit();
     env.specular_curve = s.specular_colour.fit();
@@ -518,6 +533,7 @@ fn reconstruct_object(
         regularization: diffuse_opts.regularization,
         stats,
         reflection: reflection_report,
+        directional_light,
     };
     Ok(Some((env, report)))
 }

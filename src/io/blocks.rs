@@ -19,6 +19,7 @@
 //! where the object has none, and the reflection statistics as one table of named fields
 //! ([`REFLECTION_STATS`]) in the order the atlas stores them.
 
+use crate::core::diffuse::sun::DirectionalLight;
 use crate::core::environments::ObjectEnvironment;
 use crate::core::reflection::environment::ReflectionStats;
 use crate::core::reflection::holefill::HoleFillReport;
@@ -166,6 +167,31 @@ pub fn curve_from_ends([f0, f90]: [f32; 2], what: &str, id: f32) -> Result<Optio
     } else {
         Err(format!("id {id}: the {what} colour curve ({f0}, {f90}) is not usable"))
     }
+}
+
+/// A directional light as six stored numbers, direction then colour; none is six zeros.
+pub fn light_values(l: Option<&DirectionalLight>) -> [f32; 6] {
+    l.map_or([0.0; 6], |l| {
+        let (d, c) = (l.direction, l.colour);
+        [d.x, d.y, d.z, c[0], c[1], c[2]]
+    })
+}
+
+/// The directional light of six stored numbers ([`light_values`]): six zeros are none;
+/// otherwise the direction must be a unit vector (to 1e-3) and the colour finite and ≥ 0.
+pub fn light_from_values(v: [f32; 6], id: f32) -> Result<Option<DirectionalLight>, String> {
+    if v == [0.0; 6] {
+        return Ok(None);
+    }
+    let direction = glam::Vec3::new(v[0], v[1], v[2]);
+    let colour = [v[3], v[4], v[5]];
+    if !(direction.is_finite() && (direction.length() - 1.0).abs() <= 1e-3) {
+        return Err(format!("id {id}: the directional light's direction {direction} is not a unit vector"));
+    }
+    if !colour.iter().all(|c| c.is_finite() && *c >= 0.0) {
+        return Err(format!("id {id}: the directional light's colour {colour:?} is not finite and ≥ 0"));
+    }
+    Ok(Some(DirectionalLight { direction, colour }))
 }
 
 /// How a reflection statistic is stored.

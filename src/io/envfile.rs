@@ -33,7 +33,7 @@
 //! | `shapecomp.ids` | string | per row, the id's `f32` bit pattern as 8 hex digits, space separated (exact) |
 //! | `shapecomp.idValues` | string | per row, the id in decimal (for people; not read) |
 //! | `shapecomp.fitStats` | string | JSON array, per row `{"pixels", "active_constraints": [r,g,b], "max_violation", "rms_residual": [r,g,b]}`; non-finite floats are `null` |
-//! | `shapecomp.blocks` | string | JSON array, per object `{"row", "normal_distance_size", "reflection_size", "no_reflection", "reflection_stats", "specular_curve", "diffuse_curve"}` (sizes 0 when absent; `reflection_stats` holds the fields of `io::blocks::REFLECTION_STATS` by key; each curve `[f0, f90]` of `core::reflection::view_angle`, or `null`; files without the curve keys read as `null`) |
+//! | `shapecomp.blocks` | string | JSON array, per object `{"row", "normal_distance_size", "reflection_size", "no_reflection", "reflection_stats", "specular_curve", "diffuse_curve", "directional_light"}` (sizes 0 when absent; `reflection_stats` holds the fields of `io::blocks::REFLECTION_STATS` by key; each curve `[f0, f90]` of `core::reflection::view_angle`, or `null`; `directional_light` `[x, y, z, r, g, b]` of `core::diffuse::sun` (unit direction toward the light, camera space; colour), or `null`; files without these keys read as `null`) |
 //! | `shapecomp.reflection` | string | per object, what its reflection term does (informational) |
 //!
 //! Coefficients and ids round-trip bit for bit; fit statistics round-trip exactly when
@@ -41,6 +41,7 @@
 
 use super::blocks::{self, MapSizes, StatKind, REFLECTION_STATS};
 use super::exr::{encode_channels, ChannelSet, Precision, SampleKind};
+use crate::core::diffuse::sun::DirectionalLight;
 use crate::core::environments::{Environments, FitStats, ObjectEnvironment};
 use crate::core::error::{Error, Result};
 use crate::core::reflection::environment::{NoReflection, ReflectionEnvironment, ReflectionStats};
@@ -176,6 +177,19 @@ fn parse_curve(v: Option<&Value>, what: &str, id: f32) -> std::result::Result<Op
     }
 }
 
+/// The directional light of a block: absent (files written before it) or null is `None`;
+/// six numbers are checked as [`blocks::light_from_values`] checks them.
+fn parse_light(v: Option<&Value>, id: f32) -> std::result::Result<Option<DirectionalLight>, String> {
+    match v {
+        None | Some(Value::Null) => Ok(None),
+        Some(Value::Array(a)) if a.len() == 6 && a.iter().all(Value::is_number) => {
+            let v: [f32; 6] = std::array::from_fn(|i| a[i].as_f64().unwrap_or(f64::NAN) as f32);
+            blocks::light_from_values(v, id)
+        }
+        Some(_) => Err(format!("id {id}: the directional light is not six numbers")),
+    }
+}
+
 fn text_attr(s: &str) -> Result<AttributeValue> {
     Text::new_or_none(s)
         .map(AttributeValue::Text)
@@ -226,6 +240,9 @@ pub fn encode(envs: &Environments, file: &str) -> Result<Vec<u8>> {
             "reflection_stats": o.reflection.as_ref().map_or(Value::Null, |r| reflection_stats_json(&r.stats)),
             "specular_curve": curve_json(o.specular_curve),
             "diffuse_curve": curve_json(o.diffuse_curve),
+            "directional_light": o.sun.as_ref().map_or(Value::Null, |l| {
+                json!(blocks::light_values(Some(l)).map(f64::from))
+            }),
         }));
         row += sizes.rows();
     }
@@ -424,6 +441,7 @@ pub fn decode(bytes: &[u8], file: &str) -> Result<Environments> {
         o.diffuse_curve = parse_curve(block.get("diffuse_curve"), "diffuse", id).map_err(|e| Error::io(file, e))?;
         o.specular_curve = parse_curve(block.get("specular_curve"), "specular", id).map_err(|e| Error::io(file, e))?;
         o.no_reflection = block.get("no_reflection").and_then(parse_no_reflection).ok_or_else(malformed)?;
+        o.sun = parse_light(block.get("directional_light"), id).map_err(|e| Error::io(file, e))?;
         objects.push(o);
     }
     if expected_row.max(1) != height {

@@ -25,6 +25,8 @@
 //! | 1 + k | 3 | rms residual (RGB) | | | |
 //! | 1 + k | 4–8 | reflection statistics: [`REFLECTION_STATS`](crate::io::blocks::REFLECTION_STATS) in order, channel by channel | | | |
 //! | 1 + k | 9 | specular curve f0 | specular curve f90 | diffuse curve f0 | diffuse curve f90 |
+//! | 1 + k | 10 | directional light: direction x | y | z | 0 |
+//! | 1 + k | 11 | directional light: colour R | G | B | 0 |
 //! | `b_k` | i | SH coefficient `i = l(l+1)+m` of the diffuse environment (RGB) | | | 0 |
 //! | `b_k + 1` … `+ d` | | normal-distance map, front face `x < d`, back face `d ≤ x < 2d` | 0 | 0 | 0 | angle (rad) |
 //! | `b_k + 1 + d` … `+ s` | | reflection map, front `x < s`, back `s ≤ x < 2s`, ghosts included | R | G | B | angle to the nearest covered texel (rad) |
@@ -37,7 +39,9 @@
 //! is at column `face·size + i` of the map's row `j`, as in the file.
 //!
 //! The colour curves are those of `core::reflection::view_angle`; a curve's two values are 0
-//! where the object has none. Version 1 (without them) still decodes, with no curves.
+//! where the object has none. Version 1 (without them) still decodes, with no curves. The
+//! directional light (`core::diffuse::sun`) is six zeros where the object has none, so an
+//! atlas written before it decodes with none.
 //!
 //! [`decode`] checks every field (magic, version, sizes against the image, slot flags,
 //! ids in increasing order, finite coefficients and maps) and says which one is wrong.
@@ -59,6 +63,8 @@ pub const VERSION: f32 = 2.0;
 pub const OLDEST_VERSION: f32 = 1.0;
 /// Descriptor pixel of the colour curves.
 const CURVES_PIXEL: usize = 9;
+/// Row `1 + k`'s pixels of the directional light: direction, then colour.
+const LIGHT_PIXEL: usize = 10;
 /// Largest count stored exactly.
 const MAX_EXACT: f32 = 16_777_216.0;
 
@@ -156,6 +162,9 @@ pub fn encode(envs: &Environments, map_size: usize, slots: usize) -> Result<Imag
         }
         let ([s0, s90], [d0, d90]) = (blocks::curve_ends(o.specular_curve), blocks::curve_ends(o.diffuse_curve));
         img.pixel_mut(CURVES_PIXEL, 1 + k).copy_from_slice(&[s0, s90, d0, d90]);
+        let l = blocks::light_values(o.sun.as_ref());
+        img.pixel_mut(LIGHT_PIXEL, 1 + k).copy_from_slice(&[l[0], l[1], l[2], 0.0]);
+        img.pixel_mut(LIGHT_PIXEL + 1, 1 + k).copy_from_slice(&[l[3], l[4], l[5], 0.0]);
         blocks::write(&mut img, first_row(slots, map_size, k), o);
     }
     Ok(img)
@@ -283,6 +292,8 @@ pub fn decode(v: &ImageView) -> Result<Environments> {
         let curves = if has_curves { d(CURVES_PIXEL) } else { &[0.0; 4] };
         o.specular_curve = blocks::curve_from_ends([curves[0], curves[1]], "specular", id).map_err(malformed)?;
         o.diffuse_curve = blocks::curve_from_ends([curves[2], curves[3]], "diffuse", id).map_err(malformed)?;
+        let (l0, l1) = (d(LIGHT_PIXEL), d(LIGHT_PIXEL + 1));
+        o.sun = blocks::light_from_values([l0[0], l0[1], l0[2], l1[0], l1[1], l1[2]], id).map_err(malformed)?;
         o.no_reflection = no_reflection(d(1), id)?;
         if let Some(texels) = block.reflection {
             let values = std::array::from_fn(|i| f64::from(d(STATS_PIXEL + i / 4)[i % 4]));
@@ -297,6 +308,7 @@ pub fn decode(v: &ImageView) -> Result<Environments> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::core::diffuse::sun::DirectionalLight;
     use crate::core::reflection::environment::ReflectionStats;
     use crate::core::reflection::holefill::HoleFillReport;
     use crate::core::reflection::partial::PartialReport;
@@ -361,6 +373,12 @@ mod tests {
                     o.no_reflection =
                         Some(if k == 0 { NoReflection::Negligible { share: 0.001 } } else { NoReflection::NoPass });
                 }
+                if k != 1 {
+                    o.sun = Some(DirectionalLight {
+                        direction: glam::Vec3::new(-0.44, -0.62, 0.65).normalize(),
+                        colour: [0.7, 0.68, 0.1 * k as f32],
+                    });
+                }
                 o
             })
             .collect();
@@ -400,6 +418,12 @@ mod tests {
         let mut bad = good.clone();
         bad.pixel_mut(5, row + 1 + 64 + 2)[0] = f32::INFINITY;
         assert!(err(&bad).contains("reflection map"), "{}", err(&bad));
+        let mut bad = good.clone();
+        bad.pixel_mut(LIGHT_PIXEL, 1)[0] = 2.0;
+        assert!(err(&bad).contains("directional light"), "{}", err(&bad));
+        let mut bad = good.clone();
+        bad.pixel_mut(LIGHT_PIXEL + 1, 1)[2] = -1.0;
+        assert!(err(&bad).contains("directional light"), "{}", err(&bad));
         let small = Image::filled(128, 10, 4, 0.0);
         assert!(err(&small).contains("magic"), "{}", err(&small));
     }

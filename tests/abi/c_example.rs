@@ -216,7 +216,7 @@ fn layouts() -> Vec<Layout> {
             beauty_balance,
             max_ids,
             min_reflection_pixels,
-            reserved,
+            directional_light,
         }),
         layout!(ShapecompObjectInfo { id, sh_order, pixels, active_constraints, max_violation, rms_residual }),
         layout!(ShapecompRecompositeParams {

@@ -208,7 +208,7 @@ fn defaults_are_the_library_defaults() {
     assert_eq!((o.eta, o.seam_blur_sigma), (200.0, 1.5));
     assert_eq!(o.min_reflection_visibility, r.partial.min_reflection_visibility);
     assert_eq!(o.diffuse_fit, SHAPECOMP_DIFFUSE_FIT_LEAST_SQUARES);
-    assert_eq!((o.beauty_balance, o.max_ids, o.reserved), (1, 0, 0));
+    assert_eq!((o.beauty_balance, o.max_ids, o.directional_light), (1, 0, 0));
     assert_eq!(o.min_reflection_pixels as usize, r.min_pixels());
 }
 
@@ -300,9 +300,9 @@ fn the_beauty_balance_reaches_the_library() {
     assert_eq!(as_given, bits(&s.library_with(ReflectionOptions::default(), false)));
     assert_eq!(balanced, bits(&s.library_with(ReflectionOptions::default(), true)));
     let mut o = defaults();
-    o.reserved = 1;
+    o.directional_light = 2;
     assert_eq!(s.abi(&o).unwrap_err(), SHAPECOMP_STATUS_INVALID_PARAMETER);
-    assert!(last_error_message().contains("reserved"), "{}", last_error_message());
+    assert!(last_error_message().contains("directional_light"), "{}", last_error_message());
 }
 
 #[test]
@@ -312,7 +312,7 @@ fn the_fourth_version_of_the_struct_gets_the_defaults() {
     let mut o = defaults();
     o.struct_size = RECONSTRUCT_OPTIONS_V4_SIZE as u32;
     o.min_reflection_pixels = 0;
-    o.reserved = 7;
+    o.directional_light = 7;
     assert_eq!(bits(&s.abi(&o).unwrap()), default);
     // Its own fields are still read.
     o.map_size = 16;
@@ -326,7 +326,7 @@ fn the_third_version_of_the_struct_gets_the_defaults() {
     let mut o = defaults();
     o.struct_size = RECONSTRUCT_OPTIONS_V3_SIZE as u32;
     o.beauty_balance = 0;
-    o.reserved = 7;
+    o.directional_light = 7;
     assert_eq!(bits(&s.abi(&o).unwrap()), default);
     // Its own fields are still read.
     o.map_size = 16;
@@ -343,7 +343,7 @@ fn the_second_version_of_the_struct_gets_the_defaults() {
     o.struct_size = RECONSTRUCT_OPTIONS_V2_SIZE as u32;
     o.min_reflection_visibility = f32::NAN;
     o.diffuse_fit = 7;
-    o.reserved = 7;
+    o.directional_light = 7;
     assert_eq!(bits(&s.abi(&o).unwrap()), default);
     // Its own last field is still read.
     o.seam_blur_sigma = 0.0;
@@ -391,7 +391,7 @@ fn the_first_version_of_the_struct_gets_the_defaults() {
     o.seam_blur_sigma = f32::NAN;
     o.min_reflection_visibility = f32::NAN;
     o.diffuse_fit = 7;
-    o.reserved = 7;
+    o.directional_light = 7;
     assert_eq!(bits(&s.abi(&o).unwrap()), default);
     // Its other fields are still read.
     o.map_size = 16;

@@ -470,8 +470,10 @@ VARIANTS = (
     # An edited normal's diffuse light taken whole (the thesis), not only from above the
     # rendered surface's tangent plane.
     ("no_bump_shadowing", {}, {}, {"bump_shadowing": 0}),
-    # Reflection maps for objects of 256 pixels or more (1,024 by default).
+    # Reflection maps for objects of 1,024 pixels or more (256 by default).
     ("maps_from_1024px", {}, {"min_reflection_pixels": 1024}, {}),
+    # The diffuse light fitted by the SH alone (the thesis), without a directional light beside it.
+    ("no_directional_light", {}, {"directional_light": sc.DIRECTIONAL_LIGHT_NONE}, {}),
     ("diffuse_envelope", {}, {"diffuse_fit": sc.DIFFUSE_FIT_UPPER_ENVELOPE}, {}),
     ("no_balance", {}, {"beauty_balance": 0}, {}),
     ("refl_residual", {}, {}, {"reflection_occlusion": sc.REFLECTION_OCCLUSION_RESIDUAL}),

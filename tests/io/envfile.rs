@@ -1,6 +1,7 @@
 //! Environments files: bit-exact round trip over a grid of ids and orders, the documented
 //! header layout, and validation of foreign or damaged files.
 
+use shapecomp::core::diffuse::sun::DirectionalLight;
 use shapecomp::core::environments::{Environments, FitStats, ObjectEnvironment};
 use shapecomp::core::sh::{num_coeffs, ShRgb};
 use shapecomp::io::envfile::{decode, encode, load, save, FORMAT, SH_CONVENTION, VERSION};
@@ -188,6 +189,8 @@ fn maps_round_trip_bit_for_bit_in_the_atlas() {
     );
     e[1].specular_curve = Some(AngleCurve { f0: 0.04, f90: 1.0 / 3.0 });
     e[1].diffuse_curve = Some(AngleCurve { f0: 0.8, f90: -0.1 });
+    e[1].sun =
+        Some(DirectionalLight { direction: Vec3::new(-0.44, -0.62, 0.65).normalize(), colour: [0.7, 0.68, 0.66] });
     // A curve without a map (an object too small for one).
     e[2].specular_curve = Some(AngleCurve { f0: 0.05, f90: 0.5 });
     e[2].no_reflection = Some(NoReflection::Negligible { share: 0.001 });
@@ -213,9 +216,11 @@ fn maps_round_trip_bit_for_bit_in_the_atlas() {
         }
         assert_eq!(a.no_reflection, b.no_reflection);
         assert_eq!((a.diffuse_curve, a.specular_curve), (b.diffuse_curve, b.specular_curve));
+        assert_eq!(a.sun, b.sun);
     }
     let o = back.objects();
     assert!(o[1].diffuse_curve.is_some() && o[1].specular_curve.is_some() && o[2].specular_curve.is_some());
+    assert!(o[1].sun.is_some() && o[0].sun.is_none());
     // A file written before the curves (no curve keys) reads without them.
     let mut old = set.clone();
     let blocks = match old.attributes.get("shapecomp.blocks") {
@@ -227,13 +232,14 @@ fn maps_round_trip_bit_for_bit_in_the_atlas() {
         let b = b.as_object_mut().unwrap();
         b.remove("specular_curve");
         b.remove("diffuse_curve");
+        b.remove("directional_light");
     }
     old.attributes.insert(
         "shapecomp.blocks".into(),
         exr::prelude::AttributeValue::Text(exr::prelude::Text::from(parsed.to_string().as_str())),
     );
     let back = decode(&encode_channels("old.exr", &old, Precision::Float).unwrap(), "old.exr").unwrap();
-    assert!(back.objects().iter().all(|o| o.diffuse_curve.is_none() && o.specular_curve.is_none()));
+    assert!(back.objects().iter().all(|o| o.diffuse_curve.is_none() && o.specular_curve.is_none() && o.sun.is_none()));
     // A block that does not fit is refused with the reason.
     let mut bad = set.clone();
     let blocks = match bad.attributes.get("shapecomp.blocks") {

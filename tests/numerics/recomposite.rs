@@ -3,6 +3,7 @@
 //! determinism across thread counts.
 
 use glam::Vec3;
+use shapecomp::core::diffuse::DiffuseOptions;
 use shapecomp::core::environments::Environments;
 use shapecomp::core::frame::{FrameInputs, ShadingInput};
 use shapecomp::core::image::{Image, ImageViewMut};
@@ -50,6 +51,11 @@ fn sphere_normal(x: usize, y: usize) -> Option<(usize, Vec3)> {
 
 fn scene() -> Scene {
     let env = lighting();
+    scene_lit(&|n| env.eval(n))
+}
+
+/// The spheres lit by `light(n)` (albedo-free).
+fn scene_lit(light: &dyn Fn(Vec3) -> Vec3) -> Scene {
     let mut s = Scene {
         beauty: Image::filled(W, H, 4, 0.0),
         light: Image::filled(W, H, 3, 0.0),
@@ -67,7 +73,7 @@ fn scene() -> Scene {
             b.copy_from_slice(&[0.2, 0.3, 0.5, 1.0]);
             let Some((obj, n)) = sphere_normal(x, y) else { continue };
             let albedo = if obj == 1 { Vec3::new(0.8, 0.5, 0.3) } else { Vec3::new(0.3, 0.6, 0.9) };
-            let light = env.eval(n);
+            let light = light(n);
             let refl = Vec3::splat(0.05 + 0.02 * ((x + 2 * y) % 5) as f32);
             let emission = Vec3::new(0.01, 0.0, 0.02);
             let beauty = light * albedo + refl + emission;
@@ -197,6 +203,66 @@ fn reshading_matches_the_analytic_answer() {
         }
         assert!(worst < 1e-4, "AO form {with_ao}: worst relative error {worst}");
     }
+}
+
+/// The sun of [`a_sun_changes_the_light_where_it_reaches_the_surface`]: toward the light
+/// (camera space) and its colour.
+fn sun() -> (Vec3, Vec3) {
+    (Vec3::new(-0.5, 0.45, 0.6).normalize(), Vec3::new(1.6, 1.4, 1.1))
+}
+
+#[test]
+fn a_sun_changes_the_light_where_it_reaches_the_surface() {
+    // The sky of `lighting()` plus a sun's clamped cosine: the fit separates the sun, and an
+    // edit changes the light by the sun's lobe where the rendered surface faces it and by the
+    // sky alone on its unlit side, as a re-render would (the SH alone spreads the sun's
+    // change over both sides).
+    let (dir, colour) = sun();
+    let sky = lighting();
+    let s = scene_lit(&|n| sky.eval(n) + colour * n.dot(dir).max(0.0));
+    let f = frame(&s);
+    let m = bumped(&s);
+    let opts = ReconstructOptions { reflection: None, beauty_balance: false, ..Default::default() };
+    let (envs, _) = reconstruct(&f, Some(&m.view()), &opts, &mut |_, _| {}).unwrap();
+    let light = envs.objects()[0].sun.expect("the fit found no directional light");
+    let angle = light.direction.angle_between(dir).to_degrees();
+    assert!(angle < 0.5, "direction off by {angle}°");
+    let err = (Vec3::from_array(light.colour) - colour).abs().max_element() / colour.max_element();
+    assert!(err < 0.01, "colour {:?} against {colour}", light.colour);
+    let without = ReconstructOptions {
+        diffuse: DiffuseOptions { directional_light: false, ..Default::default() },
+        ..opts.clone()
+    };
+    let (sh_only, _) = reconstruct(&f, Some(&m.view()), &without, &mut |_, _| {}).unwrap();
+    assert!(sh_only.objects()[0].sun.is_none());
+    let params = RecompositeParams { transport_distance: 0.0, ..Default::default() };
+    let worst = |envs: &Environments| {
+        let out = run(&f, &m, envs, &params);
+        let mut worst = 0.0f32;
+        let mut edited = 0;
+        for y in 0..H {
+            for x in 0..W {
+                let (n, nt) = (Vec3::from_slice(s.normal.pixel(x, y)), Vec3::from_slice(m.pixel(x, y)));
+                if n == nt {
+                    continue;
+                }
+                edited += 1;
+                let albedo = Vec3::from_slice(s.color.pixel(x, y));
+                let c = 1.0 - 0.25 * (nt - n).length_squared();
+                let lobe = |v: Vec3| v.dot(dir).max(0.0);
+                let sun_after = if n.dot(dir) > 0.0 { lobe(nt) } else { 0.0 };
+                let change = c * sky.eval(nt) - sky.eval(n) + colour * (sun_after - lobe(n));
+                let expected = Vec3::from_slice(&s.beauty.pixel(x, y)[..3]) + change * albedo;
+                let got = Vec3::from_slice(&out.pixel(x, y)[..3]);
+                worst = worst.max(((got - expected) / expected).abs().max_element());
+            }
+        }
+        assert!(edited > 100);
+        worst
+    };
+    let (with_sun, sh_alone) = (worst(&envs), worst(&sh_only));
+    assert!(with_sun < 1e-4, "worst relative error {with_sun} with the directional light");
+    assert!(sh_alone > 100.0 * with_sun, "the SH alone ({sh_alone}) is not worse than with the light ({with_sun})");
 }
 
 #[test]

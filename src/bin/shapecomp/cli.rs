@@ -165,6 +165,11 @@ pub struct FitArgs {
     /// library's (`least-squares`).
     #[arg(long, value_enum, value_name = "FORM")]
     pub diffuse_fit: Option<DiffuseFitArg>,
+    /// Fit the diffuse light with the SH alone (the thesis), never with a directional light
+    /// (a sun) beside it. By default an object whose light one direction dominates gets the
+    /// light, and its edits change where the light reaches it and not in its shadow.
+    #[arg(long)]
+    pub no_directional_light: bool,
     /// Fit the passes as given, not balanced to the beauty (by default each id whose passes
     /// add up to its beauty is fitted on passes scaled per pixel by beauty / (diffuse +
     /// reflection): a denoised beauty's correction shared out over noisy passes).

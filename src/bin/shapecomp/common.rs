@@ -220,6 +220,7 @@ impl FitArgs {
                 Some(DiffuseFitArg::LeastSquares) => DiffuseFitForm::LeastSquares,
                 Some(DiffuseFitArg::Envelope) => DiffuseFitForm::UpperEnvelope,
             },
+            directional_light: !self.no_directional_light,
         };
         let ids = if self.all_ids {
             IdSelection::All

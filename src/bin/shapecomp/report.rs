@@ -99,6 +99,15 @@ pub fn reconstruction(out: &mut String, r: &ReconstructReport, names: IdNames) {
             s.rms_residual[2],
             s.max_violation
         );
+        if let Some((l, ratio)) = &o.directional_light {
+            let (d, c) = (l.direction, l.colour);
+            let _ = writeln!(
+                out,
+                "    directional light: toward ({:.3}, {:.3}, {:.3}) camera space, colour {:.3} {:.3} {:.3}; \
+                 fit loss {:.2}x the SH alone's",
+                d.x, d.y, d.z, c[0], c[1], c[2], ratio
+            );
+        }
         let _ = match &o.reflection {
             Ok(rs) => {
                 let p = &rs.partial;

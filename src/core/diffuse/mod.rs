@@ -38,6 +38,7 @@
 
 pub mod qp;
 pub mod sh;
+pub mod sun;
 
 use super::error::{Error, Result};
 use glam::Vec3;
@@ -78,6 +79,10 @@ pub struct DiffuseOptions {
     pub tolerance: f64,
     /// Least squares or the thesis' upper envelope.
     pub form: DiffuseFitForm,
+    /// Fit a directional light (a sun) beside the SH where it pays ([`sun::fit_directional`]):
+    /// recompositing then changes the diffuse light where the light reaches the surface and
+    /// not in its shadow. Least-squares form only. Default on (docs/accuracy.md).
+    pub directional_light: bool,
 }
 
 impl DiffuseOptions {
@@ -104,7 +109,13 @@ impl DiffuseOptions {
 
 impl Default for DiffuseOptions {
     fn default() -> Self {
-        DiffuseOptions { order: 2, regularization: 1e-6, tolerance: 1e-5, form: DiffuseFitForm::default() }
+        DiffuseOptions {
+            order: 2,
+            regularization: 1e-6,
+            tolerance: 1e-5,
+            form: DiffuseFitForm::default(),
+            directional_light: true,
+        }
     }
 }
 

@@ -1,6 +1,7 @@
 //! The per-pixel formulas of recompositing that the lanes and the reference both follow.
 
 use super::*;
+use crate::core::diffuse::sun::DirectionalLight;
 
 /// V of [`ReflectionOcclusion::ResidualFit`] for one channel: `min(1, R0 / (S·R(r)))` with
 /// `looked_up` = S·R(r), not below 0; 1 where the lookup is not positive.
@@ -56,6 +57,85 @@ pub(crate) fn horizon_gain(n_dot_r: f32, n_dot_r_new: f32) -> f32 {
     } else {
         1.0
     }
+}
+
+/// A directional light as recompositing reads it: direction, colour and the weights of its
+/// band limit ([`DirectionalLight::band_limit_weights`] of the object's SH order).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(crate) struct LightLanes {
+    pub direction: Vec3,
+    pub colour: [f32; 3],
+    pub weights: [f32; crate::core::sh::MAX_ORDER + 1],
+}
+
+impl LightLanes {
+    pub(crate) fn of(light: &DirectionalLight, order: usize) -> Self {
+        LightLanes {
+            direction: light.direction,
+            colour: light.colour,
+            weights: DirectionalLight::band_limit_weights(order),
+        }
+    }
+
+    /// `(max(0, n·s), lobe at m, Z(n·s), Z(m·s))` for unit normals `n` (rendered) and `m`
+    /// (edited): with `bump_shadowing` the edited normal gets no direct light where the
+    /// rendered surface faces away from it (`n·s ≤ 0`: the surface's own plane blocks it).
+    #[inline(always)]
+    pub(crate) fn lobes(&self, n: [f32; 3], m: [f32; 3], bump_shadowing: bool) -> [f32; 4] {
+        let s = self.direction;
+        let t_n = n[0] * s.x + n[1] * s.y + n[2] * s.z;
+        let t_m = m[0] * s.x + m[1] * s.y + m[2] * s.z;
+        let lobe_n = if t_n > 0.0 { t_n } else { 0.0 };
+        let lobe_m = if t_m > 0.0 && (t_n > 0.0 || !bump_shadowing) { t_m } else { 0.0 };
+        [
+            lobe_n,
+            lobe_m,
+            DirectionalLight::band_limit(&self.weights, t_n),
+            DirectionalLight::band_limit(&self.weights, t_m),
+        ]
+    }
+}
+
+/// `v` clamped to [0, 1], NaN to 0.
+#[inline(always)]
+fn unit_interval(v: f32) -> f32 {
+    if v > 0.0 {
+        if v < 1.0 {
+            v
+        } else {
+            1.0
+        }
+    } else {
+        0.0
+    }
+}
+
+/// `D~ − D0` of one channel of an object with a directional light, before the confidence
+/// blend (docs/occlusion.md, "Directional light"). The model splits the SH `lit_*` of the whole
+/// light into sky `lit − a·Z(·)` and the light's sharp lobe `a·max(0, ·)`; the pixel's own
+/// light `L0 = D0/ρ` says how much of each reaches it: the directional light's visibility
+/// `v = (L0 − sky(n)) / lobe(n)` (0 in its cast shadow), the sky's `V = (L0 − v·lobe(n)) /
+/// sky(n)`, both in [0, 1] (computed premultiplied by ρ: no division by it). Then
+/// `D~ − D0 = ρ·(V·(keep·sky(m) − sky(n)) + v·a·(lobe(m) − lobe(n)))` with `keep` the bump
+/// shadowing's `c` (1 without it).
+#[allow(clippy::too_many_arguments)]
+#[inline(always)]
+pub(crate) fn directional_change(
+    d0: f32,
+    rho: f32,
+    lit_m: f32,
+    lit_n: f32,
+    colour: f32,
+    lobes: [f32; 4],
+    keep: f32,
+) -> f32 {
+    let [lobe_n, lobe_m, z_n, z_m] = lobes;
+    let sky_n = rho * (lit_n - colour * z_n);
+    let sky_m = rho * (lit_m - colour * z_m);
+    let direct_n = rho * colour * lobe_n;
+    let v = if direct_n > 0.0 { unit_interval((d0 - sky_n) / direct_n) } else { 0.0 };
+    let v_sky = if sky_n > 0.0 { unit_interval((d0 - v * direct_n) / sky_n) } else { 1.0 };
+    v_sky * (keep * sky_m - sky_n) + v * (rho * colour * lobe_m - direct_n)
 }
 
 /// ρ·V of [`DiffuseOcclusion::FitVisibility`] for one channel: `min(ρ, D0 / D(n))` (D0 = ρ·L0,

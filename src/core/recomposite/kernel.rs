@@ -45,6 +45,8 @@ impl RowCounts {
 /// What the pixel loop needs of one object, hoisted out of it.
 pub(super) struct ObjectTables<'a> {
     pub(super) diffuse: &'a ShRgb,
+    /// The object's directional light, where the fit separated one.
+    pub(super) light: Option<LightLanes>,
     pub(super) normal_distance: Option<&'a SphereMap<f32>>,
     /// R in `xyz`, the distance to covered directions in `w`.
     pub(super) reflection: Option<&'a SphereMap<Vec4>>,
@@ -66,6 +68,7 @@ impl<'a> ObjectTables<'a> {
             |g: Option<&MapGeometry>| g.map_or(GridConstants { h: 1.0, c: 0.0, max: 0.0, size: 0 }, GridConstants::of);
         ObjectTables {
             diffuse: &o.diffuse,
+            light: o.sun.as_ref().map(|l| LightLanes::of(l, o.diffuse.order())),
             normal_distance,
             reflection,
             specular_curve: o.specular_curve.filter(|_| params.fresnel),
@@ -596,7 +599,7 @@ fn read_texels(
             }
         }
         let nd = t.normal_distance.map(|_| &*nd_values);
-        lanes.diffuse(k0, k1, t.diffuse, nd, params);
+        lanes.diffuse(k0, k1, t.diffuse, t.light.as_ref(), nd, params);
         if let (Some(map), true) = (t.reflection, any_reflection) {
             for k in k0..k1 {
                 let v = map.sample_footprint(lanes.reflection.get(k));

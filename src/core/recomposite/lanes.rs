@@ -92,6 +92,9 @@ pub(super) struct Lanes {
     pub(super) c_d: [f32; CHUNK],
     pub(super) d_tilde: [[f32; CHUNK]; 3],
     pub(super) d_lit: [[f32; CHUNK]; 3],
+    /// The directional light's `[max(0, n·s), lobe at ñ, Z(n·s), Z(ñ·s)]`
+    /// ([`LightLanes::lobes`]).
+    pub(super) lobes: [[f32; CHUNK]; 4],
     /// `1 − c` of the bump shadowing ([`super::formulas::bump_loss`]).
     pub(super) bump: [f32; CHUNK],
     /// The SH basis at ñ and at n, coefficient by coefficient (orders other than 2).
@@ -140,6 +143,7 @@ impl Lanes {
             c_d: [0.0; CHUNK],
             d_tilde: [[0.0; CHUNK]; 3],
             d_lit: [[0.0; CHUNK]; 3],
+            lobes: [[0.0; CHUNK]; 4],
             bump: [0.0; CHUNK],
             basis_m: [[0.0; CHUNK]; NUM_COEFFS_MAX],
             basis_n: [[0.0; CHUNK]; NUM_COEFFS_MAX],
@@ -205,11 +209,13 @@ impl Lanes {
         k0: usize,
         k1: usize,
         sh: &ShRgb,
+        light: Option<&LightLanes>,
         nd: Option<&[f32; CHUNK]>,
         params: &RecompositeParams,
     ) {
         let (falloff, occlusion, bump_shadowing) =
             (params.confidence.diffuse, params.diffuse_occlusion, params.bump_shadowing);
+        let light = light.filter(|_| occlusion == DiffuseOcclusion::FitVisibility);
         let k1 = k1.min(CHUNK);
         let k0 = k0.min(k1);
         match nd {
@@ -228,6 +234,10 @@ impl Lanes {
                     (self.m[0][k] - self.n[0][k], self.m[1][k] - self.n[1][k], self.m[2][k] - self.n[2][k]);
                 self.bump[k] = 0.25 * (dx * dx + dy * dy + dz * dz);
             }
+        }
+        if let Some(light) = light {
+            self.directional(k0, k1, sh, light, bump_shadowing);
+            return;
         }
         match sh.order2_premultiplied() {
             Some(p) => {
@@ -312,6 +322,73 @@ impl Lanes {
                 let sum = d0 + delta;
                 let clamped = if sum > 0.0 { sum } else { 0.0 };
                 let blended = d0 + weight * (clamped - d0);
+                self.d_tilde[c][k] = if self.c_d[k] > 0.0 { blended } else { d0 };
+            }
+        }
+    }
+
+    /// [`Self::diffuse`] of an object with a directional light: the SH of the whole light at
+    /// ñ and n per channel (as [`ShRgb::eval`] sums it), then [`directional_change`] and the
+    /// confidence blend, operation for operation the reference's.
+    #[allow(clippy::needless_range_loop)]
+    #[inline(always)]
+    fn directional(&mut self, k0: usize, k1: usize, sh: &ShRgb, light: &LightLanes, bump_shadowing: bool) {
+        for k in k0..k1 {
+            let n = [self.n[0][k], self.n[1][k], self.n[2][k]];
+            let m = [self.m[0][k], self.m[1][k], self.m[2][k]];
+            let l = light.lobes(n, m, bump_shadowing);
+            for (j, v) in l.into_iter().enumerate() {
+                self.lobes[j][k] = v;
+            }
+        }
+        match sh.order2_premultiplied() {
+            Some(p) => {
+                let (a, b) = (&self.m, &self.n);
+                for c in 0..3 {
+                    let q: [f32; 9] = std::array::from_fn(|i| p[i][c]);
+                    for k in k0..k1 {
+                        self.d_tilde[c][k] = eval_order2(&q, a[0][k], a[1][k], a[2][k]);
+                        self.d_lit[c][k] = eval_order2(&q, b[0][k], b[1][k], b[2][k]);
+                    }
+                }
+            }
+            None => {
+                let order = sh.order();
+                let coeffs = sh.coeffs();
+                let mut y = [0.0f32; NUM_COEFFS_MAX];
+                for k in k0..k1 {
+                    eval_basis_f32(order, self.m(k), &mut y);
+                    for (i, v) in y.iter().enumerate().take(coeffs.len()) {
+                        self.basis_m[i][k] = *v;
+                    }
+                    eval_basis_f32(order, self.n(k), &mut y);
+                    for (i, v) in y.iter().enumerate().take(coeffs.len()) {
+                        self.basis_n[i][k] = *v;
+                    }
+                }
+                for c in 0..3 {
+                    channel_sum(&mut self.d_tilde[c], &self.basis_m, coeffs, c, k0, k1);
+                    channel_sum(&mut self.d_lit[c], &self.basis_n, coeffs, c, k0, k1);
+                }
+            }
+        }
+        for c in 0..3 {
+            for k in k0..k1 {
+                let d0 = self.d0[c][k];
+                let keep = if bump_shadowing { 1.0 - self.bump[k] } else { 1.0 };
+                let lobes = [self.lobes[0][k], self.lobes[1][k], self.lobes[2][k], self.lobes[3][k]];
+                let delta = directional_change(
+                    d0,
+                    self.rho[c][k],
+                    self.d_tilde[c][k],
+                    self.d_lit[c][k],
+                    light.colour[c],
+                    lobes,
+                    keep,
+                );
+                let sum = d0 + delta;
+                let clamped = if sum > 0.0 { sum } else { 0.0 };
+                let blended = d0 + self.c_d[k] * (clamped - d0);
                 self.d_tilde[c][k] = if self.c_d[k] > 0.0 { blended } else { d0 };
             }
         }

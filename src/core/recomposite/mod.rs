@@ -70,7 +70,10 @@ mod tests;
 use formulas::*;
 // The per-pixel formulas, also for relighting (`super::relight`) and the coverage blend
 // (`super::coverage`).
-pub(crate) use formulas::{bump_loss, compose, horizon_gain, light_floor, reflection_fit_visibility, visible_colour};
+pub(crate) use formulas::{
+    bump_loss, compose, directional_change, horizon_gain, light_floor, reflection_fit_visibility, visible_colour,
+    LightLanes,
+};
 use kernel::*;
 use lanes::*;
 use prefetch::*;

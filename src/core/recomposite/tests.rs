@@ -1,5 +1,6 @@
 use super::*;
 use crate::core::camera::{Camera, Projection};
+use crate::core::diffuse::sun::DirectionalLight;
 use crate::core::environments::FitStats;
 use crate::core::frame::{NormalSpace, ShadingInput};
 use crate::core::image::Image;
@@ -141,6 +142,16 @@ fn reference_diffuse(
     if c_d <= 0.0 {
         return d0;
     }
+    if let (Some(light), DiffuseOcclusion::FitVisibility) = (&env.sun, params.diffuse_occlusion) {
+        let light = LightLanes::of(light, env.diffuse.order());
+        let lobes = light.lobes(n.to_array(), m.to_array(), params.bump_shadowing);
+        let (lit_m, lit_n) = (env.diffuse.eval(m), env.diffuse.eval(n));
+        let keep = if params.bump_shadowing { 1.0 - super::formulas::bump_loss(m, n) } else { 1.0 };
+        let delta = Vec3::from_array(std::array::from_fn(|c| {
+            directional_change(d0[c], rho[c], lit_m[c], lit_n[c], light.colour[c], lobes, keep)
+        }));
+        return d0 + c_d * ((d0 + delta).max(Vec3::ZERO) - d0);
+    }
     let (weight, scale) = match params.diffuse_occlusion {
         DiffuseOcclusion::AmbientOcclusion => (c_d * ao, rho),
         DiffuseOcclusion::FitVisibility => {
@@ -225,7 +236,8 @@ fn reflection_env(rng: &mut Rng, size: usize) -> ReflectionEnvironment {
 
 /// Ids 1–4 reconstructed (1: diffuse only; 2: with a normal-distance map; 3: with a
 /// reflection map; 4: with both, of another size, and colour curves; the diffuse harmonics
-/// of order 2, but 3 on id 2 and 4 on id 3); ids 5 and 0 are not.
+/// of order 2, but 3 on id 2 and 4 on id 3; ids 3 and 4 with a directional light); ids 5
+/// and 0 are not.
 fn environments(rng: &mut Rng) -> Environments {
     let objects = (1..=4)
         .map(|id| {
@@ -252,6 +264,11 @@ fn environments(rng: &mut Rng) -> Environments {
                     Some(SphereMap::from_texels(g, (0..g.len()).map(|_| rng.range(0.0, 1.0)).collect()).unwrap());
             }
             if id >= 3 {
+                // Ids 3 (order 4) and 4 (order 2): a directional light beside the SH.
+                o.sun = Some(DirectionalLight {
+                    direction: Vec3::new(0.3, 0.8 - 0.2 * id as f32, 0.5).normalize(),
+                    colour: [0.7, 0.5, 0.9],
+                });
                 // Id 4's specular colour varies with the angle to the view.
                 o.reflection = Some(reflection_env(rng, if id == 3 { 32 } else { 20 }));
             }
