@@ -402,6 +402,26 @@ typedef struct ShapecompObjectInfo {
 } ShapecompObjectInfo;
 
 /**
+ * The directional light (a sun) the diffuse fit separated from an object's SH, if any:
+ * albedo-free light `colour·max(0, n·direction)` beside the SH, whose coefficients
+ * (`shapecomp_environments_diffuse_sh`) hold the whole light, this lobe band-limited.
+ */
+typedef struct ShapecompDirectionalLight {
+    /**
+     * 1 when the object has a directional light, 0 when not (the rest is then 0).
+     */
+    uint32_t present;
+    /**
+     * Unit vector toward the light, camera space (x right, y up, z toward the viewer).
+     */
+    float direction[3];
+    /**
+     * Linear RGB, ≥ 0: the light a normal facing it receives.
+     */
+    float colour[3];
+} ShapecompDirectionalLight;
+
+/**
  * Which 1D signal the material variance is measured on (one of the
  * `SHAPECOMP_MATCAP_SIGNAL_*` values).
  */
@@ -1256,6 +1276,17 @@ ShapecompStatus shapecomp_environments_id(const struct ShapecompEnvironments *en
 ShapecompStatus shapecomp_environments_object_info(const struct ShapecompEnvironments *envs,
                                                    size_t index,
                                                    struct ShapecompObjectInfo *out);
+
+/**
+ * Writes the directional light of object `index` to `*out` (`present` 0 where it has none).
+ *
+ * # Safety
+ * `envs` is any pointer (NULL, freed and foreign handles are detected); `out` must be NULL or point to a writable
+ * `ShapecompDirectionalLight`.
+ */
+ShapecompStatus shapecomp_environments_directional_light(const struct ShapecompEnvironments *envs,
+                                                         size_t index,
+                                                         struct ShapecompDirectionalLight *out);
 
 /**
  * Copies the diffuse SH coefficients of object `index` into `coeffs`: `needed` floats,

@@ -47,6 +47,7 @@ RecompositeParams: Any
 RecompositeReport: Any
 LightingEdit: Any
 ObjectInfo: Any
+DirectionalLight: Any
 
 
 class ShapecompError(RuntimeError):
@@ -203,6 +204,16 @@ class Environments:
         self.lib.check(self.lib.raw.shapecomp_environments_object_info(self._live(), index, C.byref(info)),
                        "object_info")
         return info
+
+    def directional_light(self, index: int) -> Optional[Tuple[Tuple[float, float, float], Tuple[float, float, float]]]:
+        """The directional light the diffuse fit separated, as (direction toward the light in
+        camera space, RGB colour), or None."""
+        light = DirectionalLight()
+        self.lib.check(self.lib.raw.shapecomp_environments_directional_light(self._live(), index, C.byref(light)),
+                       "directional_light")
+        if not light.present:
+            return None
+        return tuple(light.direction), tuple(light.colour)
 
     def diffuse_sh(self, index: int) -> List[Tuple[float, float, float]]:
         """SH coefficients as a list of (R, G, B) per SH index i = l(l+1) + m."""

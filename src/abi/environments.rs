@@ -326,6 +326,20 @@ pub struct ShapecompObjectInfo {
     pub rms_residual: [f32; 3],
 }
 
+/// The directional light (a sun) the diffuse fit separated from an object's SH, if any:
+/// albedo-free light `colour·max(0, n·direction)` beside the SH, whose coefficients
+/// (`shapecomp_environments_diffuse_sh`) hold the whole light, this lobe band-limited.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct ShapecompDirectionalLight {
+    /// 1 when the object has a directional light, 0 when not (the rest is then 0).
+    pub present: u32,
+    /// Unit vector toward the light, camera space (x right, y up, z toward the viewer).
+    pub direction: [f32; 3],
+    /// Linear RGB, ≥ 0: the light a normal facing it receives.
+    pub colour: [f32; 3],
+}
+
 /// Writes the default reconstruction options to `out`.
 ///
 /// # Safety
@@ -496,6 +510,35 @@ pub unsafe extern "C" fn shapecomp_environments_object_info(
         };
         // SAFETY: checked non-NULL and aligned; writable per the contract.
         unsafe { out.write(info) };
+        Ok(())
+    })
+}
+
+/// Writes the directional light of object `index` to `*out` (`present` 0 where it has none).
+///
+/// # Safety
+/// `envs` is any pointer (NULL, freed and foreign handles are detected); `out` must be NULL or point to a writable
+/// `ShapecompDirectionalLight`.
+#[no_mangle]
+pub unsafe extern "C" fn shapecomp_environments_directional_light(
+    envs: *const ShapecompEnvironments,
+    index: usize,
+    out: *mut ShapecompDirectionalLight,
+) -> ShapecompStatus {
+    ffi_boundary(|| {
+        // SAFETY: the caller's contract.
+        // The call holds its own reference: a free elsewhere cannot pull it away.
+        let held = unsafe { ShapecompEnvironments::try_borrow(envs, "envs") }?;
+        let envs: &Environments = &held;
+        let out = Out::required(out, "out")?;
+        let o = object(envs, index)?;
+        let light = o.sun.map_or(ShapecompDirectionalLight::default(), |l| ShapecompDirectionalLight {
+            present: 1,
+            direction: l.direction.to_array(),
+            colour: l.colour,
+        });
+        // SAFETY: checked non-NULL and aligned; writable per the contract.
+        unsafe { out.write(light) };
         Ok(())
     })
 }

@@ -47,8 +47,8 @@ use super::frame::{Channels, FrameInputs, NormalDecoder, ShadingRow, WeightRow};
 use super::image::{ImageView, ImageViewMut};
 use super::matcap::unwarp::blur;
 use super::recomposite::{
-    bump_loss, compose, horizon_gain, recomposite, reflection_fit_visibility, visible_colour, DiffuseOcclusion,
-    IdFallback, RecompositeParams, RecompositeReport, ReflectionOcclusion,
+    bump_loss, compose, directional_change, horizon_gain, recomposite, reflection_fit_visibility, visible_colour,
+    DiffuseOcclusion, IdFallback, LightLanes, RecompositeParams, RecompositeReport, ReflectionOcclusion,
 };
 use super::reflection::SphereMap;
 use glam::{Quat, Vec3};
@@ -306,7 +306,7 @@ impl Context<'_, '_> {
     fn shade(&self, k: usize, n: Vec3, m: Vec3, px: &Rendered, iv: Vec3, a: f32) -> (Vec3, [usize; 3]) {
         let env = &self.envs.objects()[k];
         let (edit, inverse, p) = (&self.lighting.edit, self.lighting.inverse, self.params);
-        let (mut d_tilde, c_d) = edited_diffuse(env, p, inverse * m, m, n, px);
+        let (mut d_tilde, c_d) = edited_diffuse(env, p, inverse * m, m, inverse * n, n, px);
         let mut c_r = 1.0;
         let mut r_pair = px.reflection.map(|(r0, _)| (r0, r0));
         if let (Some(renv), Some((r0, s))) = (&env.reflection, px.reflection) {
@@ -356,18 +356,36 @@ impl Context<'_, '_> {
 
 /// D~ and cD of a pixel of rendered normal `n` whose edited normal is `m`, and `w` turned
 /// back by the lighting's rotation (the bump shadowing reads the angle between `m` and `n`,
-/// which the lighting does not turn).
+/// which the lighting does not turn); `n_turned` is `n` turned back the same way. An object
+/// with a directional light turns it with the SH ([`directional_change`], its lobe at `w` and
+/// the rendered surface's plane against the turned light); its cast shadows stay.
 fn edited_diffuse(
     env: &ObjectEnvironment,
     p: &RecompositeParams,
     w: Vec3,
     m: Vec3,
+    n_turned: Vec3,
     n: Vec3,
     px: &Rendered,
 ) -> (Vec3, f32) {
     let c_d = env.normal_distance.as_ref().map_or(1.0, |nd| p.confidence.diffuse.at(nd.sample(w)));
     if c_d <= 0.0 {
         return (px.d0, c_d);
+    }
+    if let (Some(light), DiffuseOcclusion::FitVisibility) = (&env.sun, p.diffuse_occlusion) {
+        let light = LightLanes::of(light, env.diffuse.order());
+        let lobes = light.lobes_of(
+            light.dot(n.to_array()),
+            light.dot(n_turned.to_array()),
+            light.dot(w.to_array()),
+            p.bump_shadowing,
+        );
+        let (lit_w, lit_n) = (env.diffuse.eval(w), env.diffuse.eval(n));
+        let keep = if p.bump_shadowing { 1.0 - bump_loss(m, n) } else { 1.0 };
+        let delta = Vec3::from_array(std::array::from_fn(|c| {
+            directional_change(px.d0[c], px.rho[c], lit_w[c], lit_n[c], light.colour[c], lobes, keep)
+        }));
+        return (px.d0 + c_d * ((px.d0 + delta).max(px.d0.min(Vec3::ZERO)) - px.d0), c_d);
     }
     let lit = env.diffuse.eval(n);
     let (weight, scale) = match p.diffuse_occlusion {

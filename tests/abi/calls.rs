@@ -296,6 +296,12 @@ fn null_pointers_everywhere() {
         expect(shapecomp_environments_count(null(), &mut n), SHAPECOMP_STATUS_NULL_ARGUMENT, &["'envs'"]);
         expect(shapecomp_environments_id(null(), 0, &mut id), SHAPECOMP_STATUS_NULL_ARGUMENT, &["'envs'"]);
         expect(shapecomp_environments_object_info(null(), 0, &mut info), SHAPECOMP_STATUS_NULL_ARGUMENT, &["'envs'"]);
+        let mut light = ShapecompDirectionalLight::default();
+        expect(
+            shapecomp_environments_directional_light(null(), 0, &mut light),
+            SHAPECOMP_STATUS_NULL_ARGUMENT,
+            &["'envs'"],
+        );
         expect(
             shapecomp_environments_diffuse_sh(null(), 0, null_mut(), 0, null_mut()),
             SHAPECOMP_STATUS_NULL_ARGUMENT,
@@ -835,6 +841,20 @@ fn environment_accessors() {
         expect(shapecomp_environments_object_info(envs, 0, &mut info), SHAPECOMP_STATUS_OK, &[]);
         assert_eq!((info.id, info.sh_order), (0.0, 2));
         assert!(info.pixels > 200, "{info:?}");
+        // This scene's light is the SH's own: no directional light.
+        let mut light = ShapecompDirectionalLight { present: 7, direction: [1.0; 3], colour: [1.0; 3] };
+        expect(shapecomp_environments_directional_light(envs, 0, &mut light), SHAPECOMP_STATUS_OK, &[]);
+        assert_eq!(light, ShapecompDirectionalLight::default());
+        expect(
+            shapecomp_environments_directional_light(envs, 0, null_mut()),
+            SHAPECOMP_STATUS_NULL_ARGUMENT,
+            &["'out'"],
+        );
+        expect(
+            shapecomp_environments_directional_light(envs, 1, &mut light),
+            SHAPECOMP_STATUS_INVALID_PARAMETER,
+            &["'index'", "1 is out of range"],
+        );
 
         let mut needed = 0usize;
         expect(

@@ -83,29 +83,37 @@ REGRESSION_MARGIN = 0.05
 # pixels of each twin, as measured; asserted within REGRESSION_MARGIN, and below 1.
 RELIGHT_RATIO_MEASURED = {
     "sphere_rough0.3": 0.606,
-    "sphere_turn10": 0.321,
-    "sphere_turn30": 0.286,
-    "suzanne_turn10": 0.402,
-    "suzanne_turn30": 0.346,
+    "sphere_turn10": 0.238,
+    "sphere_turn30": 0.210,
+    "suzanne_turn10": 0.382,
+    "suzanne_turn30": 0.322,
     "tabletop_turn10": 0.564,
     "tabletop_turn30": 0.604,
 }
+# The scenes' sun (tools/scenes.py: SUN_ELEV_DEG, SUN_AZ_DEG), world space toward the light. On
+# these scenes the diffuse fit of object 1 separates a directional light, asserted within
+# SUN_TOLERANCE_DEG of it (the flat disc, whose normals cannot place a terminator, and the metals,
+# without diffuse light, keep the SH alone).
+SUN_WORLD = (math.cos(math.radians(42.0)) * math.cos(math.radians(235.0)),
+             math.cos(math.radians(42.0)) * math.sin(math.radians(235.0)), math.sin(math.radians(42.0)))
+SUN_SCENES = ("coated", "glints", "small", "sphere", "suzanne", "textured", "vase")
+SUN_TOLERANCE_DEG = 5.0
 # Roughness of object 1's material in each scene that has a rough<R> twin (tools/scenes.py).
 SCENE_ROUGHNESS = {"sphere": 0.12}
 FLIP_RATIO_MEASURED = {
-    "coated": 0.577,
+    "coated": 0.560,
     "flat": 0.427,
-    "glints": 0.557,
+    "glints": 0.544,
     "mirror": 0.442,
     "roughmetal": 0.306,
-    "small": 0.606,
-    "sphere": 0.383,
-    "suzanne": 0.478,
-    "tabletop": 0.437,
-    "textured": 0.465,
-    "vase": 0.407,
+    "small": 0.590,
+    "sphere": 0.345,
+    "suzanne": 0.463,
+    "tabletop": 0.433,
+    "textured": 0.387,
+    "vase": 0.347,
 }
-FLIP_RATIO_MEDIAN_MEASURED = 0.442
+FLIP_RATIO_MEDIAN_MEASURED = 0.433
 # (The naive lookup is the `ignore` form's reflection with rho * D(n~), colours as rendered. On
 # the table-top, whose change is almost all reflection of near geometry and of a lamp's highlight
 # on the cylinder's flat cap (which the bump spreads: the cap's glossy light falls 37 %, at
@@ -265,6 +273,15 @@ def run_methods(lib, s):
     info["report"] = {k: getattr(rep, k) for k, _ in rep._fields_}
     info["ours_rgba"] = ours
     results["ours"] = ours[..., :3]
+    # Each object's directional light: its angle to the scenes' sun (camera space).
+    sun_cam = np.linalg.inv(s.c2w[:3, :3]) @ np.array(SUN_WORLD)
+    info["lights"] = {}
+    for i in range(envs.count()):
+        light = envs.directional_light(i)
+        if light is not None:
+            d = np.array(light[0], np.float64)
+            angle = math.degrees(math.acos(np.clip(d @ sun_cam / np.linalg.norm(d), -1, 1)))
+            info["lights"][envs.id(i)] = (angle, light[1])
 
     # (b) naive lookup. Its reflection half comes from a recomposite with kD = 0, whose output
     # I - a D0 + a (R~ - R0) the library floors at 0 (a denoised beauty can lie below its
@@ -991,6 +1008,13 @@ def main(argv):
             print(f"[harness] {name}: attribution {atts[name]['time_s']:.2f} s "
                   f"({atts[name]['reconstructions']} more reconstructions)", flush=True)
 
+        lights = info["lights"]
+        print(f"[harness] {name}: directional lights " + (", ".join(
+            f"id {fmt_id(k)} {a:.1f}° from the sun, colour {c[0]:.3f} {c[1]:.3f} {c[2]:.3f}"
+            for k, (a, c) in sorted(lights.items())) or "none"), flush=True)
+        if name in SUN_SCENES and not (1.0 in lights and lights[1.0][0] <= SUN_TOLERANCE_DEG):
+            failures.append(f"{name}: object 1 has no directional light within {SUN_TOLERANCE_DEG}° of the sun "
+                            f"({lights.get(1.0)})")
         # Unedited pixels must come back bit for bit (all four channels).
         ours = info["ours_rgba"]
         same = np.array_equal(ours[~s.edited].view(np.uint32), s.beauty[~s.edited].view(np.uint32))

@@ -82,11 +82,24 @@ impl LightLanes {
     /// rendered surface faces away from it (`n·s ≤ 0`: the surface's own plane blocks it).
     #[inline(always)]
     pub(crate) fn lobes(&self, n: [f32; 3], m: [f32; 3], bump_shadowing: bool) -> [f32; 4] {
+        let t_n = self.dot(n);
+        self.lobes_of(t_n, t_n, self.dot(m), bump_shadowing)
+    }
+
+    /// `n·s` for a unit `n`.
+    #[inline(always)]
+    pub(crate) fn dot(&self, n: [f32; 3]) -> f32 {
         let s = self.direction;
-        let t_n = n[0] * s.x + n[1] * s.y + n[2] * s.z;
-        let t_m = m[0] * s.x + m[1] * s.y + m[2] * s.z;
+        n[0] * s.x + n[1] * s.y + n[2] * s.z
+    }
+
+    /// [`Self::lobes`] from the cosines: `t_n` of the rendered normal, `t_plane` of the rendered
+    /// surface's normal with the light that reaches the edited one (the same light unless it
+    /// was turned), `t_m` of the edited normal.
+    #[inline(always)]
+    pub(crate) fn lobes_of(&self, t_n: f32, t_plane: f32, t_m: f32, bump_shadowing: bool) -> [f32; 4] {
         let lobe_n = if t_n > 0.0 { t_n } else { 0.0 };
-        let lobe_m = if t_m > 0.0 && (t_n > 0.0 || !bump_shadowing) { t_m } else { 0.0 };
+        let lobe_m = if t_m > 0.0 && (t_plane > 0.0 || !bump_shadowing) { t_m } else { 0.0 };
         [
             lobe_n,
             lobe_m,
@@ -114,7 +127,8 @@ fn unit_interval(v: f32) -> f32 {
 /// blend (docs/occlusion.md, "Directional light"). The model splits the SH `lit_*` of the whole
 /// light into sky `lit − a·Z(·)` and the light's sharp lobe `a·max(0, ·)`; the pixel's own
 /// light `L0 = D0/ρ` says how much of each reaches it: the directional light's visibility
-/// `v = (L0 − sky(n)) / lobe(n)` (0 in its cast shadow), the sky's `V = (L0 − v·lobe(n)) /
+/// `v = (L0 − sky(n)) / lobe(n)` (0 in its cast shadow; 1 where the rendered normal faces
+/// away from the light, which says nothing of it), the sky's `V = (L0 − v·lobe(n)) /
 /// sky(n)`, both in [0, 1] (computed premultiplied by ρ: no division by it). Then
 /// `D~ − D0 = ρ·(V·(keep·sky(m) − sky(n)) + v·a·(lobe(m) − lobe(n)))` with `keep` the bump
 /// shadowing's `c` (1 without it).
@@ -133,7 +147,7 @@ pub(crate) fn directional_change(
     let sky_n = rho * (lit_n - colour * z_n);
     let sky_m = rho * (lit_m - colour * z_m);
     let direct_n = rho * colour * lobe_n;
-    let v = if direct_n > 0.0 { unit_interval((d0 - sky_n) / direct_n) } else { 0.0 };
+    let v = if direct_n > 0.0 { unit_interval((d0 - sky_n) / direct_n) } else { 1.0 };
     let v_sky = if sky_n > 0.0 { unit_interval((d0 - v * direct_n) / sky_n) } else { 1.0 };
     v_sky * (keep * sky_m - sky_n) + v * (rho * colour * lobe_m - direct_n)
 }
