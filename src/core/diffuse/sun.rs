@@ -25,8 +25,8 @@
 //! [`COARSE_DIRECTIONS`] Fibonacci directions, then [`REFINEMENTS`] rounds of a 5 × 5 grid
 //! around the best, each a 2.5th of the last. `max(0, t)` and `max(0, −t)` differ by `t`,
 //! which the SH's linear band absorbs, so the loss cannot tell `s` from `−s`: the light is on
-//! the side the fitted light is brighter. The colour is then fitted on every pixel, per
-//! channel, three times, each time leaving out the pixels more than 2τ below the model (in
+//! the side the fitted light is brighter. The colour is then fitted on at most
+//! [`FIT_PIXELS`] pixels (every k-th), per channel, three times, each time leaving out the pixels more than 2τ below the model (in
 //! the light's cast shadow). The light is kept only where it pays: all of `a` positive and
 //! the truncated loss at most [`MAX_LOSS_RATIO`] of the same fit without it, and the SH alone
 //! missing the light by more than [`HELD_BY_SH`] of τ (a near-flat object, whose normals
@@ -43,6 +43,8 @@ use rayon::prelude::*;
 
 /// Most pixels the direction search reads (every k-th of the object's).
 pub const SEARCH_PIXELS: usize = 2048;
+/// Most pixels the colour fit reads (every k-th of the object's).
+pub const FIT_PIXELS: usize = 16384;
 /// Fits per candidate direction in the search: all pixels, then those not more than 2τ
 /// below the model (the light's cast shadow left out, as in the colour fit).
 pub const SEARCH_TRIMS: usize = 2;
@@ -201,37 +203,101 @@ fn basis_rows(normals: &[DVec3], order: usize, s: Option<DVec3>) -> Vec<f64> {
     rows
 }
 
-/// Truncated loss of the luminance fit at direction `s` on the search sample.
-fn search_loss(normals: &[DVec3], sky_rows: &[f64], lum: &[f64], order: usize, reg: &[f64], s: DVec3, tau: f64) -> f64 {
-    let k0 = num_coeffs(order);
-    let k = k0 + 1;
-    let mut rows = vec![0.0; normals.len() * k];
-    let mut lit = 0.0f64;
-    for ((n, row), sky) in normals.iter().zip(rows.chunks_exact_mut(k)).zip(sky_rows.chunks_exact(k0)) {
-        row[..k0].copy_from_slice(sky);
-        row[k0] = n.dot(s).max(0.0);
-        lit = lit.max(row[k0]);
+/// The search sample with what does not depend on the candidate direction: the SH rows, the
+/// luminance, and the SH block of the normal equations (regularised) with its right side.
+struct Search<'a> {
+    normals: &'a [DVec3],
+    sky_rows: Vec<f64>,
+    lum: &'a [f64],
+    k0: usize,
+    gram: Vec<f64>,
+    rhs: Vec<f64>,
+    tau: f64,
+}
+
+impl<'a> Search<'a> {
+    fn new(normals: &'a [DVec3], lum: &'a [f64], order: usize, reg: &[f64], tau: f64) -> Self {
+        let k0 = num_coeffs(order);
+        let sky_rows = basis_rows(normals, order, None);
+        let mut gram = vec![0.0; k0 * k0];
+        let mut rhs = vec![0.0; k0];
+        for (row, y) in sky_rows.chunks_exact(k0).zip(lum) {
+            for i in 0..k0 {
+                for j in i..k0 {
+                    gram[i * k0 + j] += row[i] * row[j];
+                }
+                rhs[i] += row[i] * y;
+            }
+        }
+        for i in 0..k0 {
+            for j in 0..i {
+                gram[i * k0 + j] = gram[j * k0 + i];
+            }
+            gram[i * k0 + i] += reg.get(i).copied().unwrap_or(0.0);
+        }
+        Search { normals, sky_rows, lum, k0, gram, rhs, tau }
     }
-    if lit < 0.2 {
-        return f64::INFINITY;
-    }
-    let mut weights = vec![1.0; normals.len()];
-    let mut loss = f64::INFINITY;
-    for trim in 0..SEARCH_TRIMS {
-        let Some(c) = least_squares(&rows, k, &weights, &[lum], reg) else { return f64::INFINITY };
-        let c = &c[0];
-        if c[k0] <= 0.0 && trim + 1 == SEARCH_TRIMS {
-            // A light that darkens: an edge in the data (a cast shadow's), not a light.
+
+    /// Truncated loss of the luminance fit at direction `s`: the fit on every pixel, then
+    /// ([`SEARCH_TRIMS`] − 1 times) without the pixels more than 2τ below the model, their
+    /// rows taken out of the normal equations.
+    fn loss(&self, s: DVec3) -> f64 {
+        let (k0, tau) = (self.k0, self.tau);
+        let k = k0 + 1;
+        let lobe: Vec<f64> = self.normals.iter().map(|n| n.dot(s).max(0.0)).collect();
+        if lobe.iter().fold(0.0f64, |m, v| m.max(*v)) < 0.2 {
             return f64::INFINITY;
         }
-        loss = 0.0;
-        for ((row, y), w) in rows.chunks_exact(k).zip(lum).zip(weights.iter_mut()) {
-            let r = y - row.iter().zip(c).map(|(b, x)| b * x).sum::<f64>();
-            *w = if r > -2.0 * tau { 1.0 } else { 0.0 };
-            loss += (r * r).min(tau * tau);
+        // The normal equations with the lobe's column.
+        let mut a = vec![0.0; k * k];
+        let mut rhs = vec![0.0; k];
+        for i in 0..k0 {
+            a[i * k..i * k + k0].copy_from_slice(&self.gram[i * k0..(i + 1) * k0]);
+            rhs[i] = self.rhs[i];
         }
+        for ((row, b), y) in self.sky_rows.chunks_exact(k0).zip(&lobe).zip(self.lum) {
+            for i in 0..k0 {
+                a[i * k + k0] += row[i] * b;
+            }
+            a[k0 * k + k0] += b * b;
+            rhs[k0] += b * y;
+        }
+        for i in 0..k0 {
+            a[k0 * k + i] = a[i * k + k0];
+        }
+        let mut kept = vec![true; lobe.len()];
+        let mut loss = f64::INFINITY;
+        for trim in 0..SEARCH_TRIMS {
+            let mut jittered = a.clone();
+            for i in 0..k {
+                jittered[i * k + i] += 1e-12 * (1.0 + a[i * k + i]);
+            }
+            let Some(c) = solve(jittered, rhs.clone(), k) else { return f64::INFINITY };
+            if c[k0] <= 0.0 && trim + 1 == SEARCH_TRIMS {
+                // A light that darkens: an edge in the data (a cast shadow's), not a light.
+                return f64::INFINITY;
+            }
+            loss = 0.0;
+            for (p, (row, b)) in self.sky_rows.chunks_exact(k0).zip(&lobe).enumerate() {
+                let y = self.lum[p];
+                let r = y - row.iter().zip(&c).map(|(v, x)| v * x).sum::<f64>() - b * c[k0];
+                loss += (r * r).min(tau * tau);
+                let keep = r > -2.0 * tau;
+                if kept[p] && !keep && trim + 1 < SEARCH_TRIMS {
+                    // Out of the next fit: its row leaves the normal equations.
+                    let full = |i: usize| if i < k0 { row[i] } else { *b };
+                    for i in 0..k {
+                        for j in 0..k {
+                            a[i * k + j] -= full(i) * full(j);
+                        }
+                        rhs[i] -= full(i) * y;
+                    }
+                    kept[p] = false;
+                }
+            }
+        }
+        loss
     }
-    loss
 }
 
 /// The Fibonacci sphere of `count` directions.
@@ -260,13 +326,19 @@ fn best_of(candidates: &[DVec3], loss: impl Fn(DVec3) -> f64 + Sync) -> Option<(
 /// module docs) or the inputs cannot place it.
 #[must_use]
 pub fn fit_directional(normals: &[Vec3], light: &[[f32; 3]], order: usize, reg: &[f64]) -> Option<DirectionalFit> {
-    let n = normals.len().min(light.len());
     let k0 = num_coeffs(order);
-    if n < 4 * (k0 + 1) || reg.len() != k0 {
+    let total = normals.len().min(light.len());
+    if total < 4 * (k0 + 1) || reg.len() != k0 {
         return None;
     }
-    let all: Vec<DVec3> = normals[..n].iter().map(|v| v.as_dvec3()).collect();
-    let lum_all: Vec<f64> = light[..n].iter().map(luminance).collect();
+    // The fit's sample: every k-th pixel, at most FIT_PIXELS, its regulariser scaled to it.
+    let fit_stride = total.div_ceil(FIT_PIXELS);
+    let all: Vec<DVec3> = normals[..total].iter().step_by(fit_stride).map(|v| v.as_dvec3()).collect();
+    let light: Vec<[f32; 3]> = light[..total].iter().step_by(fit_stride).copied().collect();
+    let n = all.len();
+    let reg: Vec<f64> = reg.iter().map(|r| r * n as f64 / total as f64).collect();
+    let reg = &reg[..];
+    let lum_all: Vec<f64> = light.iter().map(luminance).collect();
     let mean = lum_all.iter().map(|v| v.abs()).sum::<f64>() / n as f64;
     let tau = TRUNCATION * mean;
     if !(tau > 0.0 && tau.is_finite()) {
@@ -277,8 +349,8 @@ pub fn fit_directional(normals: &[Vec3], light: &[[f32; 3]], order: usize, reg: 
     let sample: Vec<DVec3> = all.iter().step_by(stride).copied().collect();
     let lum: Vec<f64> = lum_all.iter().step_by(stride).copied().collect();
     let sample_reg: Vec<f64> = reg.iter().map(|r| r * sample.len() as f64 / n as f64).collect();
-    let sky_rows = basis_rows(&sample, order, None);
-    let loss = |s: DVec3| search_loss(&sample, &sky_rows, &lum, order, &sample_reg, s, tau);
+    let search = Search::new(&sample, &lum, order, &sample_reg, tau);
+    let loss = |s: DVec3| search.loss(s);
     let (mut best, _) = best_of(&fibonacci(COARSE_DIRECTIONS), loss)?;
     let mut spread = 0.1;
     for _ in 0..REFINEMENTS {
@@ -297,8 +369,8 @@ pub fn fit_directional(normals: &[Vec3], light: &[[f32; 3]], order: usize, reg: 
         spread /= 2.5;
     }
 
-    // The colour on every pixel, trimmed of the light's cast shadow.
-    let channels: [Vec<f64>; 3] = [0, 1, 2].map(|c| light[..n].iter().map(|v| f64::from(v[c])).collect());
+    // The colour on the fit sample, trimmed of the light's cast shadow.
+    let channels: [Vec<f64>; 3] = [0, 1, 2].map(|c| light.iter().map(|v| f64::from(v[c])).collect());
     let targets: [&[f64]; 3] = [&channels[0], &channels[1], &channels[2]];
     let fit = |s: Option<DVec3>| -> Option<(Vec<Vec<f64>>, f64)> {
         let k = k0 + usize::from(s.is_some());
