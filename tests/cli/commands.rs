@@ -1063,3 +1063,37 @@ fn cryptomatte_ids_select_objects_by_name_and_reshade_as_the_object_index_does()
         assert!(!o.status.success() && stderr(&o).contains(needle), "{flags:?}: {}", stderr(&o));
     }
 }
+
+#[test]
+fn the_directional_light_is_reported_saved_and_turned_off_by_its_flag() {
+    // The small Suzanne of the ground-truth suite is sunlit: its diffuse fit separates the
+    // sun. The environments file carries it (recompositing from the file gives the bytes of
+    // reconstructing in place), and --no-directional-light fits the SH alone.
+    let dir = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/data/scenes/small");
+    let d = tmp("directional_light");
+    let (passes, bumped, camera) =
+        (format!("{dir}/passes.exr"), format!("{dir}/bumped.exr"), format!("{dir}/camera.json"));
+    let (envs, sh_envs) = (d.join("envs.exr"), d.join("sh.exr"));
+    let with = stdout(&ok(&["reconstruct", &passes, "--modified", &bumped, "--camera", &camera, "-o", s(&envs)]));
+    assert!(with.contains("directional light: toward ("), "{with}");
+    let without = stdout(&ok(&[
+        "reconstruct",
+        &passes,
+        "--modified",
+        &bumped,
+        "--camera",
+        &camera,
+        "--no-directional-light",
+        "-o",
+        s(&sh_envs),
+    ]));
+    assert!(!without.contains("directional light"), "{without}");
+    let base = ["recomposite", passes.as_str(), "--modified", bumped.as_str(), "--camera", camera.as_str()];
+    let (in_place, from_file, from_sh) = (d.join("in_place.exr"), d.join("from_file.exr"), d.join("from_sh.exr"));
+    ok(&[&base[..], &["-o", s(&in_place)]].concat());
+    ok(&[&base[..], &["--environments", s(&envs), "-o", s(&from_file)]].concat());
+    ok(&[&base[..], &["--environments", s(&sh_envs), "-o", s(&from_sh)]].concat());
+    let (a, b, c) = (read_rgba(&in_place), read_rgba(&from_file), read_rgba(&from_sh));
+    assert!(same_pixels(&a, &b), "the environments file lost the light");
+    assert!(!same_pixels(&a, &c), "the flag changed nothing");
+}
