@@ -7,6 +7,7 @@ mod common;
 
 use common::{machine, streaming_floor, time_ms, Rng};
 use glam::Vec3;
+use shapecomp::core::diffuse::sun::DirectionalLight;
 use shapecomp::core::environments::{Environments, FitStats, ObjectEnvironment};
 use shapecomp::core::frame::{FrameInputs, NormalSpace, ShadingInput};
 use shapecomp::core::image::Image;
@@ -125,6 +126,19 @@ fn main() {
             .map(|o| ObjectEnvironment { diffuse_curve: Some(AngleCurve { f0: 0.8, f90: 0.05 }), ..o.clone() })
             .collect(),
     );
+    // The same with a directional light beside the SH on every object (a sunlit frame).
+    let with_lights = Environments::new(
+        envs.objects()
+            .iter()
+            .map(|o| ObjectEnvironment {
+                sun: Some(DirectionalLight {
+                    direction: Vec3::new(-0.4, 0.6, 0.7).normalize(),
+                    colour: [0.7, 0.68, 0.66],
+                }),
+                ..o.clone()
+            })
+            .collect(),
+    );
     let mut frame = FrameInputs::new(
         p.beauty.view(),
         ShadingInput::Split { light: p.diffuse_light.view(), color: p.diffuse_color.view() },
@@ -145,8 +159,9 @@ fn main() {
     let inputs = p.floor_inputs();
     let runs = 31;
     // The kernels measured, each beside the floor: the defaults, the colour curves, no bump
-    // shadowing, order-4 harmonics.
-    let variants = [(&envs, &params), (&with_curves, &params), (&envs, &unshadowed), (&envs4, &params)];
+    // shadowing, order-4 harmonics, a directional light.
+    let variants =
+        [(&envs, &params), (&with_curves, &params), (&envs, &unshadowed), (&envs4, &params), (&with_lights, &params)];
     let mut floor = Vec::new();
     let mut times = vec![Vec::new(); variants.len()];
     // Interleave the measurements so that all see the same machine state.
@@ -166,7 +181,7 @@ fn main() {
         v[v.len() / 2]
     };
     let f = median(&mut floor);
-    let [o, c, u, o4] = [0, 1, 2, 3].map(|k| median(&mut times[k]));
+    let [o, c, u, o4, l] = [0, 1, 2, 3, 4].map(|k| median(&mut times[k]));
     let floats_in: usize = 4 + 3 + 3 + 3 + 3 + 3 + 3 + 1 + 1 + 1 + 1;
     let mb = (W * H * (floats_in + 4) * 4) as f64 / 1e6;
     println!("machine: {}", machine());
@@ -185,4 +200,9 @@ fn main() {
         u / f
     );
     println!("| the same with SH of order 4 (25 coefficients a channel) | {o4:.2} | {:.1} | {:.2} |", mb / o4, o4 / f);
+    println!(
+        "| the same with a directional light beside the SH on every object | {l:.2} | {:.1} | {:.2} |",
+        mb / l,
+        l / f
+    );
 }

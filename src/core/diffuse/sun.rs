@@ -87,31 +87,34 @@ impl DirectionalLight {
             .collect()
     }
 
-    /// The weights `k_l = Â_l (2l+1)/(4π)` of `Z(t) = Σ_l k_l P_l(t)`, the SH band limit of
-    /// `max(0, t)` to `order` (entries past `order` are 0).
+    /// `Z(t) = Σ_l k_l P_l(t)` with `k_l = Â_l (2l+1)/(4π)`, the SH band limit of `max(0, t)` to
+    /// `order`, as the coefficients of `1, t, t², t³, t⁴` (computed in f64 from the Legendre
+    /// polynomials; bands past `order` contribute 0).
     #[must_use]
     pub fn band_limit_weights(order: usize) -> [f32; sh::MAX_ORDER + 1] {
-        std::array::from_fn(|l| {
-            if l <= order {
-                (clamped_cosine_zonal(l) * (2 * l + 1) as f64 / (4.0 * std::f64::consts::PI)) as f32
-            } else {
-                0.0
+        // P_0..P_4 in monomials.
+        const LEGENDRE: [[f64; 5]; 5] = [
+            [1.0, 0.0, 0.0, 0.0, 0.0],
+            [0.0, 1.0, 0.0, 0.0, 0.0],
+            [-0.5, 0.0, 1.5, 0.0, 0.0],
+            [0.0, -1.5, 0.0, 2.5, 0.0],
+            [0.375, 0.0, -3.75, 0.0, 4.375],
+        ];
+        let mut poly = [0.0f64; 5];
+        for (l, p) in LEGENDRE.iter().enumerate().take(order.min(sh::MAX_ORDER) + 1) {
+            let k = clamped_cosine_zonal(l) * (2 * l + 1) as f64 / (4.0 * std::f64::consts::PI);
+            for (q, c) in poly.iter_mut().zip(p) {
+                *q += k * c;
             }
-        })
+        }
+        poly.map(|q| q as f32)
     }
 
-    /// `Z(t)` from [`Self::band_limit_weights`]: Legendre polynomials by their recurrence.
+    /// `Z(t)` from [`Self::band_limit_weights`], by Horner's rule.
     #[inline(always)]
     #[must_use]
-    pub fn band_limit(weights: &[f32; sh::MAX_ORDER + 1], t: f32) -> f32 {
-        let (mut p_prev, mut p) = (1.0f32, t);
-        let mut sum = weights[0] + weights[1] * t;
-        for l in 2..=sh::MAX_ORDER {
-            let next = ((2 * l - 1) as f32 * t * p - (l - 1) as f32 * p_prev) / l as f32;
-            sum += weights[l] * next;
-            (p_prev, p) = (p, next);
-        }
-        sum
+    pub fn band_limit(poly: &[f32; sh::MAX_ORDER + 1], t: f32) -> f32 {
+        (((poly[4] * t + poly[3]) * t + poly[2]) * t + poly[1]) * t + poly[0]
     }
 }
 
