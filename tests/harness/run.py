@@ -83,8 +83,8 @@ REGRESSION_MARGIN = 0.05
 # pixels of each twin, as measured; asserted within REGRESSION_MARGIN, and below 1.
 RELIGHT_RATIO_MEASURED = {
     "sphere_rough0.3": 0.606,
-    "sphere_turn10": 0.238,
-    "sphere_turn30": 0.210,
+    "sphere_turn10": 0.236,
+    "sphere_turn30": 0.208,
     "suzanne_turn10": 0.382,
     "suzanne_turn30": 0.322,
     "tabletop_turn10": 0.564,
@@ -107,10 +107,10 @@ FLIP_RATIO_MEASURED = {
     "mirror": 0.442,
     "roughmetal": 0.306,
     "small": 0.590,
-    "sphere": 0.345,
+    "sphere": 0.346,
     "suzanne": 0.463,
     "tabletop": 0.433,
-    "textured": 0.387,
+    "textured": 0.386,
     "vase": 0.347,
 }
 FLIP_RATIO_MEDIAN_MEASURED = 0.433

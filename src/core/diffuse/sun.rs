@@ -429,15 +429,6 @@ mod tests {
     use super::*;
     use crate::core::test_rng::Rng;
 
-    fn unit(rng: &mut Rng) -> Vec3 {
-        loop {
-            let v = Vec3::new(rng.range(-1.0, 1.0), rng.range(-1.0, 1.0), rng.range(-1.0, 1.0));
-            if (0.01..1.0).contains(&v.length_squared()) {
-                return v.normalize();
-            }
-        }
-    }
-
     /// Normals of the visible hemisphere (n_z ≥ `min_z`) on a grid.
     fn hemisphere(min_z: f32) -> Vec<Vec3> {
         let mut out = Vec::new();
@@ -467,9 +458,9 @@ mod tests {
         for order in 0..=sh::MAX_ORDER {
             let w = DirectionalLight::band_limit_weights(order);
             for _ in 0..50 {
-                let light = DirectionalLight { direction: unit(&mut rng), colour: [1.0, 2.0, 0.5] };
+                let light = DirectionalLight { direction: rng.direction(), colour: [1.0, 2.0, 0.5] };
                 let coeffs = light.band_limited_coeffs(order);
-                let n = unit(&mut rng);
+                let n = rng.direction();
                 let mut y = vec![0.0; num_coeffs(order)];
                 eval_basis(order, n.as_dvec3(), &mut y);
                 let projected: f64 = y.iter().zip(&coeffs).map(|(b, c)| b * c[1]).sum();

@@ -273,19 +273,8 @@ impl Lanes {
             None => {
                 // Other orders: the basis of each lane at ñ and n once, then per channel the
                 // sums of `ShRgb::eval_difference` and `ShRgb::eval`, term for term.
-                let order = sh.order();
                 let coeffs = sh.coeffs();
-                let mut y = [0.0f32; NUM_COEFFS_MAX];
-                for k in k0..k1 {
-                    eval_basis_f32(order, self.m(k), &mut y);
-                    for (i, v) in y.iter().enumerate().take(coeffs.len()) {
-                        self.basis_m[i][k] = *v;
-                    }
-                    eval_basis_f32(order, self.n(k), &mut y);
-                    for (i, v) in y.iter().enumerate().take(coeffs.len()) {
-                        self.basis_n[i][k] = *v;
-                    }
-                }
+                self.bases(k0, k1, sh);
                 let (ym, yn) = (&self.basis_m, &self.basis_n);
                 for c in 0..3 {
                     let out = &mut self.d_tilde[c];
@@ -327,6 +316,23 @@ impl Lanes {
         }
     }
 
+    /// The SH basis (`sh`'s order) of lanes `k0..k1` at ñ (`basis_m`) and at n (`basis_n`).
+    #[inline(always)]
+    fn bases(&mut self, k0: usize, k1: usize, sh: &ShRgb) {
+        let (order, count) = (sh.order(), sh.coeffs().len());
+        let mut y = [0.0f32; NUM_COEFFS_MAX];
+        for k in k0..k1 {
+            eval_basis_f32(order, self.m(k), &mut y);
+            for (i, v) in y.iter().enumerate().take(count) {
+                self.basis_m[i][k] = *v;
+            }
+            eval_basis_f32(order, self.n(k), &mut y);
+            for (i, v) in y.iter().enumerate().take(count) {
+                self.basis_n[i][k] = *v;
+            }
+        }
+    }
+
     /// [`Self::diffuse`] of an object with a directional light: the SH of the whole light at
     /// ñ and n per channel (as [`ShRgb::eval`] sums it), then [`directional_change`] and the
     /// confidence blend, operation for operation the reference's.
@@ -353,19 +359,8 @@ impl Lanes {
                 }
             }
             None => {
-                let order = sh.order();
                 let coeffs = sh.coeffs();
-                let mut y = [0.0f32; NUM_COEFFS_MAX];
-                for k in k0..k1 {
-                    eval_basis_f32(order, self.m(k), &mut y);
-                    for (i, v) in y.iter().enumerate().take(coeffs.len()) {
-                        self.basis_m[i][k] = *v;
-                    }
-                    eval_basis_f32(order, self.n(k), &mut y);
-                    for (i, v) in y.iter().enumerate().take(coeffs.len()) {
-                        self.basis_n[i][k] = *v;
-                    }
-                }
+                self.bases(k0, k1, sh);
                 for c in 0..3 {
                     channel_sum(&mut self.d_tilde[c], &self.basis_m, coeffs, c, k0, k1);
                     channel_sum(&mut self.d_lit[c], &self.basis_n, coeffs, c, k0, k1);

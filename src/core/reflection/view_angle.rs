@@ -142,22 +142,13 @@ mod tests {
     use super::*;
     use crate::core::test_rng::Rng;
 
-    fn unit(rng: &mut Rng) -> Vec3 {
-        loop {
-            let v = Vec3::new(rng.range(-1.0, 1.0), rng.range(-1.0, 1.0), rng.range(-1.0, 1.0));
-            if (0.01..1.0).contains(&v.length_squared()) {
-                return v.normalize();
-            }
-        }
-    }
-
     #[test]
     fn the_fit_recovers_a_schlick_curve_and_its_ratio() {
         let truth = AngleCurve { f0: 0.08, f90: 0.9 };
         let mut rng = Rng(7);
         let mut sums = AngleSums::default();
         for _ in 0..5000 {
-            let n = unit(&mut rng);
+            let n = rng.direction();
             let s = truth.at(n.z);
             sums.add(n, Vec3::Z, Vec3::new(s * 0.9, s, s * 1.1));
         }
@@ -181,16 +172,16 @@ mod tests {
         let mut rng = Rng(3);
         let (mut constant, mut one_angle, mut few, mut noise) = Default::default();
         for _ in 0..1000 {
-            AngleSums::add(&mut constant, unit(&mut rng), Vec3::Z, Vec3::splat(0.8));
+            AngleSums::add(&mut constant, rng.direction(), Vec3::Z, Vec3::splat(0.8));
             // Every normal at the same angle to the view: nothing tells the slope.
             let phi = rng.range(0.0, std::f32::consts::TAU);
             let n = Vec3::new(0.6 * phi.cos(), 0.6 * phi.sin(), 0.8);
             AngleSums::add(&mut one_angle, n, Vec3::Z, Vec3::splat(0.05 + 0.01 * rng.unit()));
             // A colour that does not depend on the angle: a texture.
-            AngleSums::add(&mut noise, unit(&mut rng), Vec3::Z, Vec3::splat(0.2 + 0.1 * rng.unit()));
+            AngleSums::add(&mut noise, rng.direction(), Vec3::Z, Vec3::splat(0.2 + 0.1 * rng.unit()));
         }
         for _ in 0..10 {
-            AngleSums::add(&mut few, unit(&mut rng), Vec3::Z, Vec3::splat(rng.unit()));
+            AngleSums::add(&mut few, rng.direction(), Vec3::Z, Vec3::splat(rng.unit()));
         }
         assert_eq!(constant.fit(), None);
         assert_eq!(one_angle.fit(), None);
