@@ -494,7 +494,10 @@ fn reconstruct_object(
     };
     let mut env = ObjectEnvironment::diffuse_only(id, fit.sh, stats);
     let mut directional_light = None;
-    if opts.diffuse.directional_light && opts.diffuse.form == DiffuseFitForm::LeastSquares {
+    if opts.diffuse.directional_light
+        && opts.diffuse.form == DiffuseFitForm::LeastSquares
+        && coverage >= crate::core::diffuse::sun::MIN_COVERAGE
+    {
         let reg = regularizer(diffuse_opts.order, s.normals.len(), diffuse_opts.regularization);
         if let Some(d) = fit_directional(&s.normals, &s.light, diffuse_opts.order, &reg) {
             directional_light = Some((d.light, d.loss_ratio));

@@ -83,10 +83,10 @@ REGRESSION_MARGIN = 0.05
 # pixels of each twin, as measured; asserted within REGRESSION_MARGIN, and below 1.
 RELIGHT_RATIO_MEASURED = {
     "sphere_rough0.3": 0.606,
-    "sphere_turn10": 0.236,
-    "sphere_turn30": 0.208,
-    "suzanne_turn10": 0.382,
-    "suzanne_turn30": 0.322,
+    "sphere_turn10": 0.237,
+    "sphere_turn30": 0.212,
+    "suzanne_turn10": 0.381,
+    "suzanne_turn30": 0.321,
     "tabletop_turn10": 0.564,
     "tabletop_turn30": 0.604,
 }
@@ -106,12 +106,12 @@ FLIP_RATIO_MEASURED = {
     "glints": 0.544,
     "mirror": 0.442,
     "roughmetal": 0.306,
-    "small": 0.590,
-    "sphere": 0.346,
+    "small": 0.591,
+    "sphere": 0.345,
     "suzanne": 0.463,
     "tabletop": 0.433,
     "textured": 0.386,
-    "vase": 0.347,
+    "vase": 0.346,
 }
 FLIP_RATIO_MEDIAN_MEASURED = 0.433
 # (The naive lookup is the `ignore` form's reflection with rho * D(n~), colours as rendered. On

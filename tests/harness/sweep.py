@@ -52,6 +52,9 @@ def settings(max_map):
     """(group, label, ((option, value), ...)) in report order; the first is the default."""
     out = [DEFAULT]
     out += [("SH order", str(k), (("sh_order", k),)) for k in (1, 3, 4)]
+    out += [("directional light", "none (the SH alone)", (("directional_light", sc.DIRECTIONAL_LIGHT_NONE),)),
+            ("directional light", "none, SH order 4",
+             (("directional_light", sc.DIRECTIONAL_LIGHT_NONE), ("sh_order", 4)))]
     sizes = [s for s in (128, 256, 512, 1024, 2048) if s <= max_map]
     out += [("map size", str(s), (("map_size", s),)) for s in sizes]
     out += [("hole-fill tolerance", f"{t:g}", (("hole_fill_tolerance", t),)) for t in (1e-2, 1e-4)]
@@ -65,7 +68,8 @@ def settings(max_map):
 
 
 # (The quick scene's footprint default is 128: the fixed size differs from it.)
-QUICK = [DEFAULT, ("SH order", "1", (("sh_order", 1),)), ("map size", "256", (("map_size", 256),)),
+QUICK = [DEFAULT, ("SH order", "1", (("sh_order", 1),)),
+         ("directional light", "none (the SH alone)", (("directional_light", sc.DIRECTIONAL_LIGHT_NONE),)), ("map size", "256", (("map_size", 256),)),
          ("hole-fill tolerance", "1e-2 at map 256", (("map_size", 256), ("hole_fill_tolerance", 1e-2))),
          ("seam blur", "sigma 0", (("seam_blur_sigma", 0.0),)), ("eta", "25", (("eta", 25.0),))]
 
@@ -313,7 +317,8 @@ def write_scene_report(path, lib, results, args):
 
 GROUP_STYLE = {"default": ("k", "*"), "SH order": ("tab:blue", "o"), "map size": ("tab:orange", "s"),
                "hole-fill tolerance": ("tab:green", "^"), "seam blur": ("tab:red", "v"),
-               "eta": ("tab:purple", "D"), "reflection": ("tab:gray", "X")}
+               "eta": ("tab:purple", "D"), "reflection": ("tab:gray", "X"),
+               "directional light": ("tab:brown", "P")}
 
 
 def plot(results, out_dir):

@@ -17,7 +17,8 @@
 //! as before; the light stored beside it says what the SH leaves out, the sharp lobe less its
 //! band limit `Z(n·s)` ([`DirectionalLight::band_limit`]).
 //!
-//! **Fit** ([`fit_directional`]): `s` enters non-linearly, `c` and `a` linearly. On the
+//! **Fit** ([`fit_directional`], called for objects whose normals cover at least
+//! [`MIN_COVERAGE`] of the sphere): `s` enters non-linearly, `c` and `a` linearly. On the
 //! luminance of at most [`SEARCH_PIXELS`] pixels (every k-th), each candidate `s` gets the
 //! least-squares `(c, a)` ([`SEARCH_TRIMS`] fits, the later ones without the pixels more than
 //! 2τ below the model) and a truncated loss `Σ min(r², τ²)` (τ = [`TRUNCATION`] × the mean
@@ -42,16 +43,16 @@ use glam::{DVec3, Vec3};
 use rayon::prelude::*;
 
 /// Most pixels the direction search reads (every k-th of the object's).
-pub const SEARCH_PIXELS: usize = 2048;
+pub const SEARCH_PIXELS: usize = 1024;
 /// Most pixels the colour fit reads (every k-th of the object's).
 pub const FIT_PIXELS: usize = 16384;
 /// Fits per candidate direction in the search: all pixels, then those not more than 2τ
 /// below the model (the light's cast shadow left out, as in the colour fit).
 pub const SEARCH_TRIMS: usize = 2;
 /// Fibonacci directions of the coarse search.
-pub const COARSE_DIRECTIONS: usize = 512;
+pub const COARSE_DIRECTIONS: usize = 256;
 /// Rounds of local refinement after the coarse search.
-pub const REFINEMENTS: usize = 3;
+pub const REFINEMENTS: usize = 4;
 /// τ of the truncated loss, relative to the mean luminance of the object's light.
 pub const TRUNCATION: f64 = 0.15;
 /// Largest ratio of the truncated loss with the light to that without it at which the light
@@ -60,6 +61,10 @@ pub const MAX_LOSS_RATIO: f64 = 0.9;
 /// RMS misfit of the SH alone, relative to τ, below which the SH holds the light (no
 /// directional light is fitted): 1 % of τ, 0.15 % of the mean light.
 pub const HELD_BY_SH: f64 = 0.01;
+/// Least share of the sphere of directions an object's normals must cover
+/// ([`crate::core::reconstruct::normal_coverage`]) for the search to run: 5 %, a cap of about
+/// 26°. Fewer normals (a flat face, a box's few) cannot place a terminator.
+pub const MIN_COVERAGE: f64 = 0.05;
 /// Rec. 709 luminance weights.
 const LUMINANCE: [f64; 3] = [0.2126, 0.7152, 0.0722];
 
