@@ -47,7 +47,7 @@ use super::frame::{Channels, FrameInputs, NormalDecoder, ShadingRow, WeightRow};
 use super::image::{ImageView, ImageViewMut};
 use super::matcap::unwarp::blur;
 use super::recomposite::{
-    bump_loss, compose, directional_change, horizon_gain, recomposite, reflection_fit_visibility, visible_colour,
+    bump_loss, compose, directional_change_rgb, horizon_gain, recomposite, reflection_fit_visibility, visible_colour,
     DiffuseOcclusion, IdFallback, LightLanes, RecompositeParams, RecompositeReport, ReflectionOcclusion,
 };
 use super::reflection::SphereMap;
@@ -115,6 +115,8 @@ pub struct EditedLighting {
     /// Per object, in the order of [`Environments::objects`]: its reflection map blurred by
     /// the edit's variance (`None` without a map, or when the edit adds none).
     blurred: Vec<Option<SphereMap<Vec3>>>,
+    /// Per object, the same order: its directional light as recompositing reads it.
+    lights: Vec<Option<LightLanes>>,
 }
 
 impl EditedLighting {
@@ -132,7 +134,9 @@ impl EditedLighting {
                 _ => Ok(None),
             })
             .collect::<Result<Vec<_>>>()?;
-        Ok(EditedLighting { edit: *edit, inverse: edit.rotation.normalize().inverse(), blurred })
+        let lights =
+            envs.objects().iter().map(|o| o.sun.as_ref().map(|l| LightLanes::of(l, o.diffuse.order()))).collect();
+        Ok(EditedLighting { edit: *edit, inverse: edit.rotation.normalize().inverse(), blurred, lights })
     }
 
     pub fn edit(&self) -> &LightingEdit {
@@ -306,7 +310,8 @@ impl Context<'_, '_> {
     fn shade(&self, k: usize, n: Vec3, m: Vec3, px: &Rendered, iv: Vec3, a: f32) -> (Vec3, [usize; 3]) {
         let env = &self.envs.objects()[k];
         let (edit, inverse, p) = (&self.lighting.edit, self.lighting.inverse, self.params);
-        let (mut d_tilde, c_d) = edited_diffuse(env, p, inverse * m, m, inverse * n, n, px);
+        let light = self.lighting.lights[k].as_ref();
+        let (mut d_tilde, c_d) = edited_diffuse(env, light, p, inverse * m, m, inverse * n, n, px);
         let mut c_r = 1.0;
         let mut r_pair = px.reflection.map(|(r0, _)| (r0, r0));
         if let (Some(renv), Some((r0, s))) = (&env.reflection, px.reflection) {
@@ -357,10 +362,12 @@ impl Context<'_, '_> {
 /// D~ and cD of a pixel of rendered normal `n` whose edited normal is `m`, and `w` turned
 /// back by the lighting's rotation (the bump shadowing reads the angle between `m` and `n`,
 /// which the lighting does not turn); `n_turned` is `n` turned back the same way. An object
-/// with a directional light turns it with the SH ([`directional_change`], its lobe at `w` and
+/// with a directional light turns it with the SH ([`directional_change_rgb`], its lobe at `w` and
 /// the rendered surface's plane against the turned light); its cast shadows stay.
+#[allow(clippy::too_many_arguments)]
 fn edited_diffuse(
     env: &ObjectEnvironment,
+    light: Option<&LightLanes>,
     p: &RecompositeParams,
     w: Vec3,
     m: Vec3,
@@ -372,8 +379,7 @@ fn edited_diffuse(
     if c_d <= 0.0 {
         return (px.d0, c_d);
     }
-    if let (Some(light), DiffuseOcclusion::FitVisibility) = (&env.sun, p.diffuse_occlusion) {
-        let light = LightLanes::of(light, env.diffuse.order());
+    if let (Some(light), DiffuseOcclusion::FitVisibility) = (light, p.diffuse_occlusion) {
         let lobes = light.lobes_of(
             light.dot(n.to_array()),
             light.dot(n_turned.to_array()),
@@ -382,9 +388,7 @@ fn edited_diffuse(
         );
         let (lit_w, lit_n) = (env.diffuse.eval(w), env.diffuse.eval(n));
         let keep = if p.bump_shadowing { 1.0 - bump_loss(m, n) } else { 1.0 };
-        let delta = Vec3::from_array(std::array::from_fn(|c| {
-            directional_change(px.d0[c], px.rho[c], lit_w[c], lit_n[c], light.colour[c], lobes, keep)
-        }));
+        let delta = directional_change_rgb(light, px.d0, px.rho, lit_w, lit_n, lobes, keep);
         return (px.d0 + c_d * ((px.d0 + delta).max(px.d0.min(Vec3::ZERO)) - px.d0), c_d);
     }
     let lit = env.diffuse.eval(n);

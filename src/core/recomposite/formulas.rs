@@ -152,6 +152,23 @@ pub(crate) fn directional_change(
     v_sky * (keep * sky_m - sky_n) + v * (rho * colour * lobe_m - direct_n)
 }
 
+/// [`directional_change`] of the three channels: `lit_m`, `lit_n` the SH of the whole light at
+/// the edited and the rendered normal.
+#[inline(always)]
+pub(crate) fn directional_change_rgb(
+    light: &LightLanes,
+    d0: Vec3,
+    rho: Vec3,
+    lit_m: Vec3,
+    lit_n: Vec3,
+    lobes: [f32; 4],
+    keep: f32,
+) -> Vec3 {
+    Vec3::from_array(std::array::from_fn(|c| {
+        directional_change(d0[c], rho[c], lit_m[c], lit_n[c], light.colour[c], lobes, keep)
+    }))
+}
+
 /// ρ·V of [`DiffuseOcclusion::FitVisibility`] for one channel: `min(ρ, D0 / D(n))` (D0 = ρ·L0,
 /// so `D0 / D(n) = ρ·L0 / D(n)`), not below 0; ρ where the fit is not positive.
 #[inline(always)]

@@ -71,8 +71,8 @@ use formulas::*;
 // The per-pixel formulas, also for relighting (`super::relight`) and the coverage blend
 // (`super::coverage`).
 pub(crate) use formulas::{
-    bump_loss, compose, directional_change, horizon_gain, light_floor, reflection_fit_visibility, visible_colour,
-    LightLanes,
+    bump_loss, compose, directional_change, directional_change_rgb, horizon_gain, light_floor,
+    reflection_fit_visibility, visible_colour, LightLanes,
 };
 use kernel::*;
 use lanes::*;

@@ -147,9 +147,7 @@ fn reference_diffuse(
         let lobes = light.lobes(n.to_array(), m.to_array(), params.bump_shadowing);
         let (lit_m, lit_n) = (env.diffuse.eval(m), env.diffuse.eval(n));
         let keep = if params.bump_shadowing { 1.0 - super::formulas::bump_loss(m, n) } else { 1.0 };
-        let delta = Vec3::from_array(std::array::from_fn(|c| {
-            directional_change(d0[c], rho[c], lit_m[c], lit_n[c], light.colour[c], lobes, keep)
-        }));
+        let delta = directional_change_rgb(&light, d0, rho, lit_m, lit_n, lobes, keep);
         return d0 + c_d * ((d0 + delta).max(Vec3::ZERO) - d0);
     }
     let (weight, scale) = match params.diffuse_occlusion {
