@@ -13,6 +13,18 @@
 #include <stdint.h>
 
 /**
+ * [`ShapecompReconstructOptions::shared_reflection`]: objects lend each other the
+ * directions they saw unoccluded (the default).
+ */
+#define SHAPECOMP_SHARED_REFLECTION_LEND 0
+
+/**
+ * [`ShapecompReconstructOptions::shared_reflection`]: each object's map from its own
+ * pixels only (the thesis).
+ */
+#define SHAPECOMP_SHARED_REFLECTION_NONE 1
+
+/**
  * [`ShapecompReconstructOptions::directional_light`]: fit a directional light beside the SH
  * where it lowers the fit's truncated loss by a tenth or more (the default).
  */
@@ -287,6 +299,18 @@ typedef struct ShapecompReconstructOptions {
      * fifth version, which had to be 0.
      */
     uint32_t directional_light;
+    /**
+     * A `SHAPECOMP_SHARED_REFLECTION_*` value: whether the directions an object's pixels
+     * did not reflect take, before hole filling, what the frame's other reconstructed
+     * objects reflected there unoccluded (default `SHAPECOMP_SHARED_REFLECTION_LEND`, 0;
+     * needs a `reflection_occlusion` pass). Added after `directional_light`: a caller whose
+     * `struct_size` ends there gets the default.
+     */
+    uint32_t shared_reflection;
+    /**
+     * Must be 0.
+     */
+    uint32_t reserved;
 } ShapecompReconstructOptions;
 
 /**

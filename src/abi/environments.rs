@@ -111,7 +111,22 @@ pub struct ShapecompReconstructOptions {
     /// `SHAPECOMP_DIRECTIONAL_LIGHT_FIT`, 0). Added in place of the reserved field of the
     /// fifth version, which had to be 0.
     pub directional_light: u32,
+    /// A `SHAPECOMP_SHARED_REFLECTION_*` value: whether the directions an object's pixels
+    /// did not reflect take, before hole filling, what the frame's other reconstructed
+    /// objects reflected there unoccluded (default `SHAPECOMP_SHARED_REFLECTION_LEND`, 0;
+    /// needs a `reflection_occlusion` pass). Added after `directional_light`: a caller whose
+    /// `struct_size` ends there gets the default.
+    pub shared_reflection: u32,
+    /// Must be 0.
+    pub reserved: u32,
 }
+
+/// [`ShapecompReconstructOptions::shared_reflection`]: objects lend each other the
+/// directions they saw unoccluded (the default).
+pub const SHAPECOMP_SHARED_REFLECTION_LEND: u32 = 0;
+/// [`ShapecompReconstructOptions::shared_reflection`]: each object's map from its own
+/// pixels only (the thesis).
+pub const SHAPECOMP_SHARED_REFLECTION_NONE: u32 = 1;
 
 /// [`ShapecompReconstructOptions::directional_light`]: fit a directional light beside the SH
 /// where it lowers the fit's truncated loss by a tenth or more (the default).
@@ -140,8 +155,13 @@ pub const RECONSTRUCT_OPTIONS_V3_SIZE: usize = std::mem::offset_of!(ShapecompRec
 pub const RECONSTRUCT_OPTIONS_V4_SIZE: usize = std::mem::offset_of!(ShapecompReconstructOptions, min_reflection_pixels)
     .next_multiple_of(std::mem::align_of::<ShapecompReconstructOptions>());
 
+/// `struct_size` of the sixth version, which ended at `directional_light` (96 on 64-bit
+/// targets).
+pub const RECONSTRUCT_OPTIONS_V6_SIZE: usize = std::mem::offset_of!(ShapecompReconstructOptions, shared_reflection)
+    .next_multiple_of(std::mem::align_of::<ShapecompReconstructOptions>());
+
 /// The older versions of [`ShapecompReconstructOptions`] still accepted.
-const RECONSTRUCT_OPTIONS_OLDER: [OlderVersion; 4] = [
+const RECONSTRUCT_OPTIONS_OLDER: [OlderVersion; 5] = [
     OlderVersion { size: RECONSTRUCT_OPTIONS_V1_SIZE, fields: std::mem::offset_of!(ShapecompReconstructOptions, eta) },
     OlderVersion {
         size: RECONSTRUCT_OPTIONS_V2_SIZE,
@@ -154,6 +174,10 @@ const RECONSTRUCT_OPTIONS_OLDER: [OlderVersion; 4] = [
     OlderVersion {
         size: RECONSTRUCT_OPTIONS_V4_SIZE,
         fields: std::mem::offset_of!(ShapecompReconstructOptions, min_reflection_pixels),
+    },
+    OlderVersion {
+        size: RECONSTRUCT_OPTIONS_V6_SIZE,
+        fields: std::mem::offset_of!(ShapecompReconstructOptions, shared_reflection),
     },
 ];
 
@@ -195,6 +219,12 @@ impl Default for ShapecompReconstructOptions {
             } else {
                 SHAPECOMP_DIRECTIONAL_LIGHT_NONE
             },
+            shared_reflection: if d.reflection.as_ref().is_none_or(|r| r.lend_between_objects) {
+                SHAPECOMP_SHARED_REFLECTION_LEND
+            } else {
+                SHAPECOMP_SHARED_REFLECTION_NONE
+            },
+            reserved: 0,
         }
     }
 }
@@ -256,6 +286,21 @@ impl ShapecompReconstructOptions {
                 ))
             }
         };
+        let lend_between_objects = match self.shared_reflection {
+            SHAPECOMP_SHARED_REFLECTION_LEND => true,
+            SHAPECOMP_SHARED_REFLECTION_NONE => false,
+            other => {
+                return Err(AbiError::invalid_parameter(
+                    "options.shared_reflection",
+                    format!(
+                    "is {other}: expected SHAPECOMP_SHARED_REFLECTION_LEND = 0 or SHAPECOMP_SHARED_REFLECTION_NONE = 1"
+                ),
+                ))
+            }
+        };
+        if self.reserved != 0 {
+            return Err(AbiError::invalid_parameter("options.reserved", format!("is {}: must be 0", self.reserved)));
+        }
         Ok(ReconstructOptions {
             diffuse: DiffuseOptions {
                 order: self.sh_order as usize,
@@ -276,6 +321,7 @@ impl ShapecompReconstructOptions {
                 r.regularize.max_sigma = self.seam_blur_sigma;
                 r.partial.min_reflection_visibility = self.min_reflection_visibility;
                 r.min_pixels = Some(self.min_reflection_pixels as usize);
+                r.lend_between_objects = lend_between_objects;
                 r
             }),
             beauty_balance: self.beauty_balance != 0,

@@ -18,7 +18,10 @@ use super::error::{Error, Result};
 use super::frame::{Channels, FrameInputs, MaskReport, NormalDefect};
 use super::image::ImageView;
 use super::reflection::confidence::distance_to_known;
-use super::reflection::environment::{reconstruct_reflection, NoReflection, ReflectionOptions, ReflectionStats};
+use super::reflection::environment::{
+    reconstruct_reflection_in_frame, NoReflection, ReflectionOptions, ReflectionStats,
+};
+use super::reflection::shared::{Borrowed, SharedReflection};
 use super::reflection::view_angle::AngleSums;
 use super::reflection::{MapGeometry, SphereMap};
 use super::sh::ShRgb;
@@ -106,6 +109,9 @@ pub struct ObjectReport {
     /// The directional light the diffuse fit separated, if any, and its truncated loss over
     /// the SH alone's ([`super::diffuse::sun`]).
     pub directional_light: Option<(DirectionalLight, f64)>,
+    /// What the reflection map took from the frame's other objects (see
+    /// [`super::reflection::shared`]).
+    pub borrowed: Borrowed,
 }
 
 /// What reconstruction did for a frame.
@@ -266,6 +272,21 @@ pub fn reconstruct(
     opts: &ReconstructOptions,
     progress: &mut dyn FnMut(usize, usize),
 ) -> Result<(Environments, ReconstructReport)> {
+    let done = reconstruct_until(frame, modified, opts, &mut |done, total| {
+        progress(done, total);
+        true
+    })?;
+    done.ok_or_else(|| Error::Solver("reconstruction stopped although never asked to".into()))
+}
+
+/// [`reconstruct`], stopped when `progress` returns false: then `Ok(None)`, after the batch
+/// of objects it was called for (a host's abort).
+pub fn reconstruct_until(
+    frame: &FrameInputs,
+    modified: Option<&ImageView>,
+    opts: &ReconstructOptions,
+    progress: &mut dyn FnMut(usize, usize) -> bool,
+) -> Result<Option<(Environments, ReconstructReport)>> {
     frame.validate()?;
     opts.diffuse.validate()?;
     if !(opts.min_fit_normal_length.is_finite() && (0.0..=1.0).contains(&opts.min_fit_normal_length)) {
@@ -292,6 +313,18 @@ pub fn reconstruct(
             ),
         ));
     }
+    // What the objects reconstructed saw unoccluded of the distant environment, lent to
+    // each other's unseen directions (reflection::shared): those that get a map, the
+    // MAX_LENDERS largest. Only objects reconstructed lend (one not asked for costs
+    // nothing): on the ground-truth scenes the grounds, rough and not edited, lending too
+    // made the near-flat disc's edit worse (FLIP 0.456× doing nothing against 0.425×) and
+    // the glossy sphere's (0.351× against 0.345×).
+    let shared = match &opts.reflection {
+        Some(r) if r.lend_between_objects => {
+            SharedReflection::gather(frame, &lenders(&objects, r.min_pixels()), &r.partial)?
+        }
+        _ => SharedReflection::default(),
+    };
     let mut envs = Vec::with_capacity(total);
     // Objects go by batches of one per thread, each object's reconstruction in parallel
     // itself: the serial stretches of one (its reflection map's faces are filled one per
@@ -304,8 +337,10 @@ pub fn reconstruct(
     let mut done = 0;
     while objects.peek().is_some() {
         let group: Vec<(u32, Samples)> = objects.by_ref().take(batch).collect();
-        let outcomes: Vec<Result<Option<(ObjectEnvironment, ObjectReport)>>> =
-            group.into_par_iter().map(|(key, s)| reconstruct_object(frame, f32::from_bits(key), s, opts)).collect();
+        let outcomes: Vec<Result<Option<(ObjectEnvironment, ObjectReport)>>> = group
+            .into_par_iter()
+            .map(|(key, s)| reconstruct_object(frame, f32::from_bits(key), s, opts, &shared))
+            .collect();
         for outcome in outcomes {
             // `None`: nothing to fit; the id is listed with the skipped ones below.
             if let Some((env, object_report)) = outcome? {
@@ -313,19 +348,21 @@ pub fn reconstruct(
                 envs.push(env);
             }
             done += 1;
-            progress(done, total);
+            if !progress(done, total) {
+                return Ok(None);
+            }
         }
     }
     let reconstructed: BTreeSet<u32> = envs.iter().map(|e| e.id.to_bits()).collect();
-    report.skipped_ids.extend(present.iter().filter(|k| !reconstructed.contains(k)).map(|&k| f32::from_bits(k)));
+    report.skipped_ids.extend(present.keys().filter(|k| !reconstructed.contains(k)).map(|&k| f32::from_bits(k)));
     report.skipped_ids.sort_by(f32::total_cmp);
     report.skipped_ids.dedup_by(|a, b| a.to_bits() == b.to_bits());
     if let Some(w) = &wanted {
         if matches!(opts.ids, IdSelection::List(_)) {
-            report.missing_ids = w.iter().filter(|k| !present.contains(k)).map(|&k| f32::from_bits(k)).collect();
+            report.missing_ids = w.iter().filter(|k| !present.contains_key(k)).map(|&k| f32::from_bits(k)).collect();
         }
     }
-    Ok((Environments::new(envs), report))
+    Ok(Some((Environments::new(envs), report)))
 }
 
 /// The ids `opts.ids` selects, as bit patterns; `None` for every id of the frame.
@@ -350,12 +387,12 @@ fn wanted_ids(
 
 /// One pass over the frame's rows: the masks, the fit samples of each selected id (its
 /// normals and albedo-free light; its colours' sums over the angle to the view), and every
-/// id present.
+/// id present with its pixels of valid normal.
 fn fit_samples(
     frame: &FrameInputs,
     wanted: Option<&BTreeSet<u32>>,
     opts: &ReconstructOptions,
-) -> (MaskReport, BTreeMap<u32, Samples>, BTreeSet<u32>) {
+) -> (MaskReport, BTreeMap<u32, Samples>, BTreeMap<u32, usize>) {
     let decoder = frame.normal_decoder();
     let min_len = opts.min_fit_normal_length;
     let views = frame.view_vectors();
@@ -431,7 +468,7 @@ fn fit_samples(
 
     let mut masks = MaskReport::default();
     let mut objects: BTreeMap<u32, Samples> = BTreeMap::new();
-    let mut present: BTreeSet<u32> = BTreeSet::new();
+    let mut present: BTreeMap<u32, usize> = BTreeMap::new();
     for (m, samples, colour_runs) in rows {
         masks.merge(&m);
         for (key, [d, s]) in colour_runs {
@@ -440,7 +477,7 @@ fn fit_samples(
             o.specular_colour.merge(&s);
         }
         for (key, sample) in samples {
-            present.insert(key);
+            *present.entry(key).or_default() += 1;
             if wanted.is_some_and(|w| !w.contains(&key)) {
                 continue;
             }
@@ -461,6 +498,23 @@ fn fit_samples(
     (masks, objects, present)
 }
 
+/// Most objects that lend their unoccluded reflections to the others' maps
+/// ([`super::reflection::shared`]): the largest of the frame.
+pub const MAX_LENDERS: usize = 16;
+
+/// The ids that lend their reflections: of the objects reconstructed, those with at least
+/// `min_pixels` fit pixels (the objects that get a map), the [`MAX_LENDERS`] largest (ties
+/// to the lower id), in id order.
+fn lenders(objects: &BTreeMap<u32, Samples>, min_pixels: usize) -> Vec<f32> {
+    let mut by_size: Vec<(usize, u32)> =
+        objects.iter().map(|(&k, s)| (s.normals.len(), k)).filter(|&(n, _)| n >= min_pixels).collect();
+    by_size.sort_by(|a, b| b.0.cmp(&a.0).then_with(|| f32::from_bits(a.1).total_cmp(&f32::from_bits(b.1))));
+    by_size.truncate(MAX_LENDERS);
+    let mut ids: Vec<f32> = by_size.into_iter().map(|(_, k)| f32::from_bits(k)).collect();
+    ids.sort_by(f32::total_cmp);
+    ids
+}
+
 /// How many objects [`reconstruct`] reconstructs side by side: one per thread of the pool.
 pub fn objects_side_by_side() -> usize {
     rayon::current_num_threads().max(1)
@@ -473,6 +527,7 @@ fn reconstruct_object(
     id: f32,
     s: Samples,
     opts: &ReconstructOptions,
+    shared: &SharedReflection,
 ) -> Result<Option<(ObjectEnvironment, ObjectReport)>> {
     if s.normals.is_empty() {
         return Ok(None);
@@ -515,13 +570,15 @@ fn reconstruct_object(
     drop(s);
     let reflection = match &opts.reflection {
         Some(r) if s_fit_pixels < r.min_pixels() => Err(NoReflection::TooFewPixels { pixels: s_fit_pixels }),
-        Some(r) => reconstruct_reflection(frame, id, r)?,
+        Some(r) => reconstruct_reflection_in_frame(frame, id, r, shared)?,
         None => Err(NoReflection::NoPass),
     };
+    let mut borrowed = Borrowed::default();
     let reflection_report = match reflection {
-        Ok(r) => {
+        Ok((r, b)) => {
             let stats = r.stats;
             env.reflection = Some(r);
+            borrowed = b;
             Ok(stats)
         }
         Err(why) => {
@@ -537,6 +594,7 @@ fn reconstruct_object(
         stats,
         reflection: reflection_report,
         directional_light,
+        borrowed,
     };
     Ok(Some((env, report)))
 }

@@ -217,6 +217,8 @@ fn layouts() -> Vec<Layout> {
             max_ids,
             min_reflection_pixels,
             directional_light,
+            shared_reflection,
+            reserved,
         }),
         layout!(ShapecompObjectInfo { id, sh_order, pixels, active_constraints, max_violation, rms_residual }),
         layout!(ShapecompRecompositeParams {

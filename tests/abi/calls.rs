@@ -182,7 +182,7 @@ fn struct_sizes_are_fixed() {
     assert_eq!(size_of::<ShapecompMutImage>(), 32);
     assert_eq!(size_of::<ShapecompCamera>(), 160);
     assert_eq!(size_of::<ShapecompFrame>(), 376);
-    assert_eq!(size_of::<ShapecompReconstructOptions>(), 96);
+    assert_eq!(size_of::<ShapecompReconstructOptions>(), 104);
     assert_eq!(size_of::<ShapecompObjectInfo>(), 56);
     assert_eq!(size_of::<ShapecompRecompositeParams>(), 48);
     assert_eq!(RECOMPOSITE_PARAMS_V4_SIZE, 44);

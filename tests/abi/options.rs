@@ -192,7 +192,8 @@ fn defaults() -> ShapecompReconstructOptions {
 #[test]
 #[cfg(target_pointer_width = "64")]
 fn sizes_of_every_version() {
-    assert_eq!(size_of::<ShapecompReconstructOptions>(), 96);
+    assert_eq!(size_of::<ShapecompReconstructOptions>(), 104);
+    assert_eq!(RECONSTRUCT_OPTIONS_V6_SIZE, 96);
     assert_eq!(RECONSTRUCT_OPTIONS_V4_SIZE, 88);
     assert_eq!(RECONSTRUCT_OPTIONS_V1_SIZE, 64);
     assert_eq!(RECONSTRUCT_OPTIONS_V2_SIZE, 72);
@@ -209,6 +210,8 @@ fn defaults_are_the_library_defaults() {
     assert_eq!(o.min_reflection_visibility, r.partial.min_reflection_visibility);
     assert_eq!(o.diffuse_fit, SHAPECOMP_DIFFUSE_FIT_LEAST_SQUARES);
     assert_eq!((o.beauty_balance, o.max_ids, o.directional_light), (1, 0, 0));
+    assert_eq!((o.shared_reflection, o.reserved), (SHAPECOMP_SHARED_REFLECTION_LEND, 0));
+    assert!(r.lend_between_objects);
     assert_eq!(o.min_reflection_pixels as usize, r.min_pixels());
 }
 
@@ -303,6 +306,27 @@ fn the_beauty_balance_reaches_the_library() {
     o.directional_light = 2;
     assert_eq!(s.abi(&o).unwrap_err(), SHAPECOMP_STATUS_INVALID_PARAMETER);
     assert!(last_error_message().contains("directional_light"), "{}", last_error_message());
+}
+
+#[test]
+fn the_sixth_version_of_the_struct_gets_the_defaults_and_bad_sharing_values_are_refused() {
+    let s = Scene::new();
+    let default = bits(&s.abi(&defaults()).unwrap());
+    let mut o = defaults();
+    o.struct_size = RECONSTRUCT_OPTIONS_V6_SIZE as u32;
+    o.shared_reflection = 7;
+    o.reserved = 3;
+    assert_eq!(bits(&s.abi(&o).unwrap()), default);
+    let mut o = defaults();
+    o.shared_reflection = SHAPECOMP_SHARED_REFLECTION_NONE;
+    assert!(s.abi(&o).is_ok());
+    o.shared_reflection = 2;
+    assert_eq!(s.abi(&o).unwrap_err(), SHAPECOMP_STATUS_INVALID_PARAMETER);
+    assert!(last_error_message().contains("shared_reflection"), "{}", last_error_message());
+    let mut o = defaults();
+    o.reserved = 1;
+    assert_eq!(s.abi(&o).unwrap_err(), SHAPECOMP_STATUS_INVALID_PARAMETER);
+    assert!(last_error_message().contains("reserved"), "{}", last_error_message());
 }
 
 #[test]

@@ -841,7 +841,12 @@ fn passes_the_settings_do_not_read_are_not_decoded_and_change_nothing() {
     let d = tmp("unread_passes");
     let (passes, bumped, camera) =
         (format!("{dir}/passes.exr"), format!("{dir}/bumped.exr"), format!("{dir}/camera.json"));
-    let base = ["recomposite", passes.as_str(), "--modified", bumped.as_str(), "--camera", camera.as_str()];
+    // By default reconstruction reads the reflection occlusion (the objects share what they
+    // reflect unoccluded); without the sharing nothing here reads it.
+    let default = ["recomposite", passes.as_str(), "--modified", bumped.as_str(), "--camera", camera.as_str()];
+    let printed = stdout(&ok(&[&default[..], &["-o", s(&d.join("default.exr"))]].concat()));
+    assert!(printed.contains("not read: ao,") && !printed.contains("not read: ao, reflection occlusion"), "{printed}");
+    let base = [&default[..], &["--no-shared-reflection"]].concat();
     let (skipped, read) = (d.join("skipped.exr"), d.join("read.exr"));
     let printed = stdout(&ok(&[&base[..], &["-o", s(&skipped)]].concat()));
     assert!(printed.contains("not read: ao, reflection occlusion"), "{printed}");
@@ -950,7 +955,21 @@ fn a_v_ray_file_s_normals_are_read_in_camera_space() {
     let printed = stdout(&ok(&[&vray_run[..], &["-o", s(&from_vray)]].concat()));
     assert!(printed.contains("vray"), "{printed}");
     let (passes, bumped) = (format!("{dir}/passes.exr"), format!("{dir}/bumped.exr"));
-    ok(&["recomposite", &passes, "--modified", &bumped, "--camera", &camera, "--ids", "1,3", "-o", s(&from_blender)]);
+    // The V-Ray file has no reflection occlusion pass, so nothing is shared between its
+    // objects' maps: neither in the Blender file's run.
+    ok(&[
+        "recomposite",
+        &passes,
+        "--modified",
+        &bumped,
+        "--camera",
+        &camera,
+        "--ids",
+        "1,3",
+        "--no-shared-reflection",
+        "-o",
+        s(&from_blender),
+    ]);
     let (a, b) = (read_rgba(&from_vray), read_rgba(&from_blender));
     let beauty = get(&src, "Combined.R");
     let (mut worst, mut changed) = (0.0f32, 0);

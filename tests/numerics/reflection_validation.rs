@@ -334,3 +334,78 @@ fn the_map_is_the_same_whatever_the_thread_count() {
     // E itself is what the map approximates: a spot check that it is not trivially flat.
     assert!(environment(DVec3::new(0.35, 0.45, 0.82)).x > 20.0);
 }
+
+#[test]
+fn an_object_borrows_the_directions_another_object_of_the_frame_saw() {
+    // A cap whose normals stay within 15° of one direction (it reflects a 30° cap of the
+    // environment) beside a whole sphere, both mirrors of one environment, nothing occluded.
+    let axis = DVec3::new(0.15, 0.2, 1.0);
+    let objects: [(f32, Shape); 2] = [
+        (ID, sphere_cap(DVec3::new(-0.6, 0.0, -3.0), 0.5, axis, 15f64.to_radians())),
+        (2.0, sphere(DVec3::new(0.6, 0.0, -3.0), 0.5)),
+    ];
+    let s = Scene::render(320, 160, Lens::Orthographic { pixel: 2.4 / 320.0 }, &objects, DVec3::splat(0.1));
+    let visible = Image::filled(s.width, s.height, 1, 1.0);
+    let frame = || {
+        let mut f = s.frame(true);
+        f.reflection_occlusion = Some(visible.view());
+        f
+    };
+    let opts = |lend| ReconstructOptions {
+        reflection: Some(ReflectionOptions { lend_between_objects: lend, ..Default::default() }),
+        ..all_ids()
+    };
+    let (shared, report) = reconstruct(&frame(), None, &opts(true), &mut |_, _| {}).unwrap();
+    let (alone, alone_report) = reconstruct(&frame(), None, &opts(false), &mut |_, _| {}).unwrap();
+    let lent = report.objects.iter().find(|o| o.id == ID).unwrap().borrowed;
+    assert_eq!(lent.lenders, 1, "{lent:?}");
+    assert!(alone_report.objects.iter().all(|o| o.borrowed.texels == 0));
+    let (a, b) =
+        (alone.get(ID).unwrap().reflection.clone().unwrap(), shared.get(ID).unwrap().reflection.clone().unwrap());
+    assert_eq!(a.geometry(), b.geometry());
+
+    // Over the directions the cap did not see, 10° or more from its own, that it borrowed:
+    // the map against E, borrowed and hole-filled.
+    let g = *b.geometry();
+    let range = environment_range();
+    let (mut borrowed, mut filled, mut n) = (0.0, 0.0, 0usize);
+    for k in 0..g.len() {
+        let (face, i, j) = g.texel(k);
+        if !g.is_owned(i, j) || a.texel_distance(k) < 10f32.to_radians() || b.texel_distance(k) != 0.0 {
+            continue;
+        }
+        let e = environment(g.texel_direction(face, i, j).as_dvec3());
+        borrowed += (b.value(k).as_dvec3() - e).abs().max_element() / range;
+        filled += (a.value(k).as_dvec3() - e).abs().max_element() / range;
+        n += 1;
+    }
+    let (borrowed, filled) = (borrowed / n.max(1) as f64, filled / n.max(1) as f64);
+    eprintln!(
+        "borrowed directions: {} texels lent, {n} of them 10° or more from the cap's own; map vs E there: borrowed \
+         mean {borrowed:.2e}, hole-filled {filled:.2e}",
+        lent.texels
+    );
+    assert!(n > 500, "only {n} borrowed texels far from the cap's own directions");
+    assert!(lent.texels >= n);
+    assert!(borrowed < 0.02, "borrowed texels: mean error {borrowed:e}");
+    assert!(borrowed < 0.2 * filled, "borrowed {borrowed:e} against hole-filled {filled:e}");
+    // The directions the cap saw keep its own values (but where the seam blur, which reads
+    // the neighbours, reached borrowed ones).
+    let own: Vec<usize> =
+        crate::scenes::owned_texels(&a).iter().map(|t| t.0).filter(|&k| a.texel_distance(k) == 0.0).collect();
+    let same = own.iter().filter(|&&k| a.value(k) == b.value(k)).count();
+    assert!(same as f64 >= 0.99 * own.len() as f64, "{same} of the cap's {} own texels kept", own.len());
+
+    // Reshading a strong emboss of the cap: the borrowed map against E(r~), where the
+    // hole-filled one fell back to the rendered reflection. Measured: map error where
+    // borrowed 3.5e-3 of E's range against 3.1e-2 hole-filled; the emboss 6.3e-3 against
+    // 8.9e-3 (most of its r~ stay within the cap's own directions).
+    let modified = s.embossed(0.7);
+    let edited_cap = |envs: &Environments| {
+        let (out, _) = recomposited(&s, true, &modified, envs);
+        reshade_error(&s, &modified, &out, ID, None).all
+    };
+    let (with, without) = (edited_cap(&shared), edited_cap(&alone));
+    eprintln!("embossed cap vs E(r~): mean {:.2e} borrowing, {:.2e} without", with.mean, without.mean);
+    assert!(with.mean < 0.8 * without.mean, "borrowing {:e} against {:e}", with.mean, without.mean);
+}

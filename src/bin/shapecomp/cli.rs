@@ -170,6 +170,12 @@ pub struct FitArgs {
     /// light, and its edits change where the light reaches it and not in its shadow.
     #[arg(long)]
     pub no_directional_light: bool,
+    /// Build each object's reflection map from its own pixels only (the thesis). By default
+    /// the directions an object did not reflect take what the frame's other reconstructed
+    /// objects reflected there unoccluded (read from the reflection occlusion pass; without
+    /// that pass nothing is shared).
+    #[arg(long)]
+    pub no_shared_reflection: bool,
     /// Fit the passes as given, not balanced to the beauty (by default each id whose passes
     /// add up to its beauty is fitted on passes scaled per pixel by beauty / (diffuse +
     /// reflection): a denoised beauty's correction shared out over noisy passes).

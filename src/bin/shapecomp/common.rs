@@ -203,10 +203,11 @@ pub fn load_modified(
 impl FitArgs {
     /// Reconstruction options; `has_modified` picks the default id selection, `names`
     /// resolves the ids given as names or globs.
-    /// Whether reconstruction reads the reflection occlusion pass: only to drop occluded
-    /// pixels, with --min-reflection-visibility above 0.
+    /// Whether reconstruction reads the reflection occlusion pass: to share the objects'
+    /// unoccluded reflections (the default), or to drop occluded pixels, with
+    /// --min-reflection-visibility above 0.
     pub fn reads_reflection_occlusion(&self) -> bool {
-        self.min_reflection_visibility.is_some_and(|v| v > 0.0)
+        !self.no_reflection && (!self.no_shared_reflection || self.min_reflection_visibility.is_some_and(|v| v > 0.0))
     }
 
     pub fn options(&self, has_modified: bool, names: Option<&Cryptomatte>) -> CliResult<ReconstructOptions> {
@@ -240,6 +241,7 @@ impl FitArgs {
                 r.partial.min_reflection_visibility = v;
             }
             r.min_pixels = self.min_reflection_pixels;
+            r.lend_between_objects = !self.no_shared_reflection;
             r
         });
         Ok(ReconstructOptions {

@@ -116,7 +116,7 @@ pub fn reconstruction(out: &mut String, r: &ReconstructReport, names: IdNames) {
                     out,
                     "    reflection: {} polygons ({} quads), {:.1} % of directions covered; dropped corners: {} \
                      occluded, {} silhouette, {} edge; hole filling {} texels in {} cycles (residual {:.1e}{}); \
-                     {} texels blurred at seams",
+                     {} texels blurred at seams{}",
                     p.quads + p.triangles,
                     p.quads,
                     100.0 * rs.coverage,
@@ -127,7 +127,16 @@ pub fn reconstruction(out: &mut String, r: &ReconstructReport, names: IdNames) {
                     h.iterations,
                     h.residual,
                     if h.converged { "" } else { ", NOT converged" },
-                    rs.blurred_texels
+                    rs.blurred_texels,
+                    match o.borrowed {
+                        b if b.texels > 0 => format!(
+                            "; {} texels taken from {} other object{}",
+                            b.texels,
+                            b.lenders,
+                            if b.lenders == 1 { "" } else { "s" }
+                        ),
+                        _ => String::new(),
+                    }
                 )
             }
             Err(NoReflection::NoPass) => writeln!(out, "    reflection: unchanged (no reflection pass)"),

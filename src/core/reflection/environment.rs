@@ -7,20 +7,21 @@ use super::confidence::distance_to_known;
 use super::despeckle::reject_fireflies;
 use super::holefill::{fill_holes, HoleFillOptions, HoleFillReport};
 use super::map::{MapGeometry, SphereMap};
-use super::partial::{gather_object, map_size_for_footprint, partial_reconstruction, PartialOptions, PartialReport};
+use super::partial::{gather_object, map_size_for_pixels, partial_reconstruction, PartialOptions, PartialReport};
 use super::regularize::{regularize, RegularizeOptions};
+use super::shared::{Borrowed, SharedReflection};
 use crate::core::error::{Error, Result};
 use crate::core::frame::FrameInputs;
 use glam::{Vec3, Vec4};
 
 /// Options of reflection reconstruction.
-#[derive(Debug, Clone, PartialEq, Default)]
+#[derive(Debug, Clone, PartialEq)]
 pub struct ReflectionOptions {
     pub partial: PartialOptions,
     pub hole_fill: HoleFillOptions,
     pub regularize: RegularizeOptions,
-    /// Texels per face side; `None` chooses it from the object's footprint
-    /// ([`map_size_for_footprint`]).
+    /// Texels per face side; `None` chooses it from the object's pixels
+    /// ([`map_size_for_pixels`]).
     pub map_size: Option<usize>,
     /// An object whose reflection pass carries less than this share of its shading
     /// (Σ R0 / Σ (D0 + R0), luminance, over its pixels) gets no reflection map: its R~ is R0.
@@ -30,6 +31,10 @@ pub struct ReflectionOptions {
     /// [`crate::core::reconstruct::reconstruct`]: its R~ is R0. `None`: the default
     /// [`MIN_REFLECTION_PIXELS`].
     pub min_pixels: Option<usize>,
+    /// Whether the directions an object did not see take, before hole filling, what the
+    /// frame's other reconstructed objects saw of them unoccluded (see [`super::shared`]).
+    /// Default on; off, each object's map is built from its own pixels only (the thesis).
+    pub lend_between_objects: bool,
 }
 
 /// Default of [`ReflectionOptions::min_pixels`]: 256 pixels. A smaller object's normals
@@ -45,6 +50,20 @@ pub const MIN_REFLECTION_PIXELS: usize = 256;
 /// Default share of an object's shading below which its reflection is not modelled: 0.2 %,
 /// under the 8-bit quantization step of a mid-grey pixel.
 pub const NEGLIGIBLE_REFLECTION_SHARE: f32 = 0.002;
+
+impl Default for ReflectionOptions {
+    fn default() -> Self {
+        ReflectionOptions {
+            partial: PartialOptions::default(),
+            hole_fill: HoleFillOptions::default(),
+            regularize: RegularizeOptions::default(),
+            map_size: None,
+            negligible_share: None,
+            min_pixels: None,
+            lend_between_objects: true,
+        }
+    }
+}
 
 impl ReflectionOptions {
     pub fn validate(&self) -> Result<()> {
@@ -199,6 +218,18 @@ pub fn reconstruct_reflection(
     id: f32,
     opts: &ReflectionOptions,
 ) -> Result<std::result::Result<ReflectionEnvironment, NoReflection>> {
+    Ok(reconstruct_reflection_in_frame(frame, id, opts, &SharedReflection::default())?.map(|(env, _)| env))
+}
+
+/// [`reconstruct_reflection`], with the directions the object did not see taken, before
+/// hole filling, from what the frame's other objects saw of them (`shared`, see
+/// [`super::shared`]); also says what was borrowed.
+pub fn reconstruct_reflection_in_frame(
+    frame: &FrameInputs,
+    id: f32,
+    opts: &ReflectionOptions,
+    shared: &SharedReflection,
+) -> Result<std::result::Result<(ReflectionEnvironment, Borrowed), NoReflection>> {
     opts.validate()?;
     let Some(reflection) = frame.reflection.as_ref() else { return Ok(Err(NoReflection::NoPass)) };
     let share = reflection_share(frame, reflection, id);
@@ -213,7 +244,7 @@ pub fn reconstruct_reflection(
     if px.report.corners < 3 {
         return Ok(Err(NoReflection::NoCoverage));
     }
-    let size = opts.map_size.unwrap_or_else(|| map_size_for_footprint(px.report.pixels));
+    let size = opts.map_size.unwrap_or_else(|| map_size_for_pixels(&px));
     let geometry = MapGeometry::new(size)?;
     let mut partial = partial_reconstruction(&px, geometry, &opts.partial)?;
     // The object's pixels are not needed past this point: free them before hole filling.
@@ -221,15 +252,19 @@ pub fn reconstruct_reflection(
     if partial.report.known_texels == 0 {
         return Ok(Err(NoReflection::NoCoverage));
     }
-    let hole_fill = fill_holes(&mut partial.values, &partial.known, &opts.hole_fill)
+    // Borrowed texels count as known for hole filling and the confidence; the seam blur
+    // reads the image positions of the object's own texels only.
+    let mut known = partial.known.clone();
+    let borrowed = shared.lend(id, &mut partial.values, &mut known);
+    let hole_fill = fill_holes(&mut partial.values, &known, &opts.hole_fill)
         .map_err(|e| Error::Solver(format!("id {id}: reflection hole filling: {e}")))?;
     // The seam blur leaves the ghosts up to date.
     let blur = regularize(&mut partial.values, &partial.positions, &partial.known, &opts.regularize)?;
     // Ghost texels hold the distance of their own direction.
-    let distance = distance_to_known(&geometry, &partial.known);
+    let distance = distance_to_known(&geometry, &known);
     let coverage = partial.report.known_texels as f32 / partial.report.owned_texels.max(1) as f32;
     let stats = ReflectionStats { partial: partial.report, hole_fill, blurred_texels: blur.blurred_texels, coverage };
-    Ok(Ok(ReflectionEnvironment::new(&partial.values, &distance, stats)?))
+    Ok(Ok((ReflectionEnvironment::new(&partial.values, &distance, stats)?, borrowed)))
 }
 
 /// Share of the object's shading (luminance) that its reflection pass carries.

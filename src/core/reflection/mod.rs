@@ -15,6 +15,7 @@ pub mod partial;
 mod partial_reference;
 pub mod pixels;
 pub mod regularize;
+pub mod shared;
 pub mod view_angle;
 
 pub use map::{Face, MapGeometry, SphereMap};

@@ -3,10 +3,10 @@
 //! and abort.
 
 use super::*;
-use crate::core::environments::{Environments, ObjectEnvironment};
+use crate::core::environments::Environments;
 use crate::core::frame::FrameInputs;
 use crate::core::image::ImageView;
-use crate::core::reconstruct::{objects_side_by_side, reconstruct, IdSelection};
+use crate::core::reconstruct::{reconstruct_until, IdSelection};
 use crate::ofx::suites::{Effect, OfxResult, Progress};
 use std::sync::{Arc, Mutex};
 
@@ -220,8 +220,10 @@ impl<'a> ReconstructionKey<'a> {
     }
 }
 
-/// Reconstructs `ids`, a batch of one per thread at a time, with a progress bar; `Ok(None)`
-/// when the host asked to stop.
+/// Reconstructs `ids` with a progress bar that advances once per id; `Ok(None)` when the
+/// host asked to stop (checked after each batch of objects the library reconstructs side by
+/// side). One call of the library for all of them, so that each object's map can borrow
+/// from the others' (`reflection::shared`) exactly as the library and the CLI do.
 pub fn reconstruct_ids(
     effect: Effect,
     frame: &FrameInputs,
@@ -229,29 +231,21 @@ pub fn reconstruct_ids(
     params: &ReconstructParams,
 ) -> OfxResult<Option<Environments>> {
     let progress = Progress::start(effect, "Shapecomp: reconstructing lighting");
-    let mut objects: Vec<ObjectEnvironment> = Vec::with_capacity(ids.len());
-    let total = ids.len().max(1) as f64;
     if !progress.update(0.0) || effect.aborted() {
         return Ok(None);
     }
-    // As many ids at a time as the library reconstructs side by side, so that the host can
-    // stop the render between batches; the progress bar advances once per id.
-    let batch = objects_side_by_side();
-    let mut done = 0;
-    for group in ids.chunks(batch) {
-        let opts = params.options(IdSelection::List(group.to_vec()));
-        let (envs, _report) = reconstruct(frame, None, &opts, &mut |_, _| {})?;
-        // In the order of `ids`.
-        for id in group {
-            objects.extend(envs.objects().iter().find(|o| o.id.to_bits() == id.to_bits()).cloned());
-            done += 1;
-            if !progress.update(done as f64 / total) {
-                return Ok(None);
-            }
-        }
-        if effect.aborted() {
-            return Ok(None);
-        }
+    let opts = params.options(IdSelection::List(ids.to_vec()));
+    let mut updated = false;
+    let done = reconstruct_until(frame, None, &opts, &mut |done, total| {
+        updated = true;
+        progress.update(done as f64 / total.max(1) as f64) && !effect.aborted()
+    })?;
+    let Some((envs, _report)) = done else { return Ok(None) };
+    if !updated && !progress.update(1.0) {
+        return Ok(None);
     }
+    // In the order of `ids`.
+    let objects =
+        ids.iter().filter_map(|id| envs.objects().iter().find(|o| o.id.to_bits() == id.to_bits()).cloned()).collect();
     Ok(Some(Environments::new(objects)))
 }

@@ -1548,6 +1548,52 @@ pub fn map_size_for_footprint(pixels: usize) -> usize {
     footprint_size(pixels, 64, 1024)
 }
 
+/// Share of an object's corner pixels, at least, that must crowd into less than a quarter
+/// of a texel of [`map_size_for_footprint`]'s map for [`map_size_for_pixels`] to make it
+/// finer (see there).
+pub const CROWDED_SHARE: f64 = 0.05;
+
+/// How much finer [`map_size_for_pixels`] makes a map whose pixels crowd.
+pub const CROWDED_REFINEMENT: usize = 4;
+
+/// The map size of an object: [`map_size_for_footprint`], unless at least [`CROWDED_SHARE`]
+/// of its corner pixels (and 64 of them) reflect within a quarter of that map's texel of
+/// their right or lower neighbour — a flat face, such as a cylinder's cap, whose pixels the
+/// footprint rule (made for curved surfaces) would crowd a hundred to a texel. Those get a
+/// map [`CROWDED_REFINEMENT`] times finer (at most 1,024): a bump on a flat glossy face
+/// tilts its reflections across what its lobe resolves, which the coarser map has blurred
+/// away. On the ground-truth table-top, the teal cylinder's cap (13 % of its pixels)
+/// measured FLIP 1.00× doing nothing with the 64-texel map and 0.66× with a 256-texel one;
+/// no object of the other scenes has more than 2 % such pixels.
+pub fn map_size_for_pixels(px: &ObjectPixels) -> usize {
+    let base = map_size_for_footprint(px.report.pixels);
+    // A texel spans 2·h in reflected direction at the face's centre (h in (u, v)); two
+    // rectified normals a angle apart reflect 2·a apart: crowded below h/4 between normals.
+    let h = 2.0 / (base - 2 * super::map::MARGIN) as f32;
+    let cos_limit = (h / 4.0).cos();
+    let (w, rows) = (px.width, px.height);
+    let crowded: usize = (0..rows)
+        .into_par_iter()
+        .map(|y| {
+            let row = &px.rectified[y * w..(y + 1) * w];
+            let below = (y + 1 < rows).then(|| &px.rectified[(y + 1) * w..(y + 2) * w]);
+            (0..w)
+                .filter(|&x| {
+                    let Some(a) = row[x] else { return false };
+                    let close = |b: Option<Vec3>| b.is_some_and(|b| a.dot(b) > cos_limit);
+                    close(row.get(x + 1).copied().flatten()) || below.is_some_and(|r| close(r[x]))
+                })
+                .count()
+        })
+        .sum();
+    let corners = px.report.corners;
+    if corners > 0 && crowded >= 64 && crowded as f64 >= CROWDED_SHARE * corners as f64 {
+        (base * CROWDED_REFINEMENT).min(1024)
+    } else {
+        base
+    }
+}
+
 /// The power of two nearest to `0.8·√pixels` (nearest in ratio: below √2 times it), in
 /// `[min, max]` (powers of two): about a texel per pixel of an object of `pixels` pixels.
 pub fn footprint_size(pixels: usize, min: usize, max: usize) -> usize {

@@ -73,6 +73,42 @@ fn footprint_sizes_are_powers_of_two_in_range() {
     assert_eq!(map_size_for_footprint(100_000_000), 1024);
 }
 
+/// Pixels of a `w × h` box whose rectified normals are `n(x, y)` (every pixel a corner).
+fn pixels_of(w: usize, h: usize, n: impl Fn(usize, usize) -> Vec3) -> ObjectPixels {
+    let mut px = ObjectPixels::empty(0, 0, w, h);
+    for y in 0..h {
+        for x in 0..w {
+            px.rectified[y * w + x] = Some(n(x, y).normalize());
+        }
+    }
+    px.report.pixels = w * h;
+    px.report.corners = w * h;
+    px
+}
+
+#[test]
+fn maps_of_crowded_flat_faces_are_made_finer() {
+    // 100 × 100 pixels: the footprint rule's 64-texel map, about 3.8° a texel.
+    // Normals 0.03 apart per pixel in the gnomonic plane: ≥ 0.56° apart, above a quarter texel.
+    let curved = |x: usize, y: usize| Vec3::new((x as f32 - 50.0) * 0.03, (y as f32 - 50.0) * 0.03, 1.0);
+    assert_eq!(map_size_for_pixels(&pixels_of(100, 100, curved)), 64);
+    // The same with a flat face of one normal on 10 % of the rows: 4× finer.
+    let with_face = |x: usize, y: usize| if y < 10 { Vec3::new(0.3, 0.6, 1.0) } else { curved(x, y) };
+    assert_eq!(map_size_for_pixels(&pixels_of(100, 100, with_face)), 256);
+    // On 3 % of the rows (under CROWDED_SHARE): unchanged.
+    let small_face = |x: usize, y: usize| if y < 3 { Vec3::new(0.3, 0.6, 1.0) } else { curved(x, y) };
+    assert_eq!(map_size_for_pixels(&pixels_of(100, 100, small_face)), 64);
+    // A flat object of 60 pixels (under 64 crowded pixels): unchanged.
+    assert_eq!(map_size_for_pixels(&pixels_of(10, 6, |_, _| Vec3::Z)), 64);
+    // Pixels that are not corners do not count, and sizes stop at 1024.
+    let mut px = pixels_of(100, 100, with_face);
+    px.rectified[..1000].iter_mut().for_each(|r| *r = None);
+    assert_eq!(map_size_for_pixels(&px), 64);
+    let plane = pixels_of(700, 600, |_, _| Vec3::Z);
+    assert_eq!(map_size_for_footprint(plane.report.pixels), 512);
+    assert_eq!(map_size_for_pixels(&plane), 1024);
+}
+
 /// An orthographic sphere of radius `radius` px reflecting `env`: its frame buffers.
 pub(crate) fn sphere_frame(size: usize, radius: f32, env: impl Fn(Vec3) -> Vec3) -> (Vec<f32>, Vec<f32>) {
     let mut normal = vec![0.0f32; size * size * 3];
