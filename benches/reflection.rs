@@ -269,19 +269,25 @@ fn recompositing() {
     let t = Instant::now();
     let (envs, _) = reconstruct(&frame, Some(&f.modified.view()), &all_ids(), &mut |_, _| {}).expect("reconstruct");
     let t_reconstruct = t.elapsed().as_secs_f64() * 1e3;
-    // Warm, both ways in turn (three rounds, medians): the defaults, and the SH alone without
-    // the directional-light search.
+    // Warm, three ways in turn (three rounds, medians): the defaults, the SH alone without
+    // the directional-light search, and each object's map from its own pixels only (no
+    // coarse maps gathered to share).
     let sh_alone =
         ReconstructOptions { diffuse: DiffuseOptions { directional_light: false, ..Default::default() }, ..all_ids() };
-    let (mut with_search, mut without) = (Vec::new(), Vec::new());
+    let unshared = ReconstructOptions {
+        reflection: Some(ReflectionOptions { lend_between_objects: false, ..Default::default() }),
+        ..all_ids()
+    };
+    let (mut with_search, mut without, mut own_only) = (Vec::new(), Vec::new(), Vec::new());
     for _ in 0..3 {
-        for (opts, times) in [(&sh_alone, &mut without), (&all_ids(), &mut with_search)] {
+        for (opts, times) in [(&sh_alone, &mut without), (&unshared, &mut own_only), (&all_ids(), &mut with_search)] {
             let t = Instant::now();
             let _ = reconstruct(&frame, Some(&f.modified.view()), opts, &mut |_, _| {}).expect("reconstruct");
             times.push(t.elapsed().as_secs_f64() * 1e3);
         }
     }
-    let (t_warm, t_sh_alone) = (Quartiles::of(with_search).median, Quartiles::of(without).median);
+    let (t_warm, t_sh_alone, t_own) =
+        (Quartiles::of(with_search).median, Quartiles::of(without).median, Quartiles::of(own_only).median);
     let lights = envs.objects().iter().filter(|o| o.sun.is_some()).count();
     let maps: Vec<String> =
         envs.objects().iter().map(|o| o.reflection.as_ref().map_or(0, |r| r.size()).to_string()).collect();
@@ -379,7 +385,8 @@ fn recompositing() {
     let fallback: usize = report.per_id.iter().map(|p| p.reflection_fallback).sum();
     println!(
         "\n### Recompositing 1920×1080, 4 objects with reflection maps ({} texels per face; reconstructed in {t_reconstruct:.0} ms, \
-         warm {t_warm:.0} ms, {t_sh_alone:.0} ms without the directional-light search; {lights} of the objects with a light), every pixel edited\n",
+         warm {t_warm:.0} ms, {t_sh_alone:.0} ms without the directional-light search, {t_own:.0} ms without the shared reflection; \
+         {lights} of the objects with a light), every pixel edited\n",
         maps.join(", ")
     );
     println!(

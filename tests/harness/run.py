@@ -101,19 +101,19 @@ SUN_TOLERANCE_DEG = 5.0
 # Roughness of object 1's material in each scene that has a rough<R> twin (tools/scenes.py).
 SCENE_ROUGHNESS = {"sphere": 0.12}
 FLIP_RATIO_MEASURED = {
-    "coated": 0.560,
-    "flat": 0.427,
+    "coated": 0.552,
+    "flat": 0.425,
     "glints": 0.544,
     "mirror": 0.442,
     "roughmetal": 0.306,
     "small": 0.591,
     "sphere": 0.345,
     "suzanne": 0.463,
-    "tabletop": 0.433,
+    "tabletop": 0.395,
     "textured": 0.386,
-    "vase": 0.346,
+    "vase": 0.347,
 }
-FLIP_RATIO_MEDIAN_MEASURED = 0.433
+FLIP_RATIO_MEDIAN_MEASURED = 0.425
 # (The naive lookup is the `ignore` form's reflection with rho * D(n~), colours as rendered. On
 # the table-top, whose change is almost all reflection of near geometry and of a lamp's highlight
 # on the cylinder's flat cap (which the bump spreads: the cap's glossy light falls 37 %, at
@@ -491,6 +491,9 @@ VARIANTS = (
     ("maps_from_1024px", {}, {"min_reflection_pixels": 1024}, {}),
     # The diffuse light fitted by the SH alone (the thesis), without a directional light beside it.
     ("no_directional_light", {}, {"directional_light": sc.DIRECTIONAL_LIGHT_NONE}, {}),
+    # Each object's reflection map from its own pixels only (the thesis), the directions it did
+    # not see left to hole filling instead of taken from the other reconstructed objects'.
+    ("no_shared_reflection", {}, {"shared_reflection": sc.SHARED_REFLECTION_NONE}, {}),
     ("diffuse_envelope", {}, {"diffuse_fit": sc.DIFFUSE_FIT_UPPER_ENVELOPE}, {}),
     ("no_balance", {}, {"beauty_balance": 0}, {}),
     ("refl_residual", {}, {}, {"reflection_occlusion": sc.REFLECTION_OCCLUSION_RESIDUAL}),

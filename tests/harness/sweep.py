@@ -63,6 +63,8 @@ def settings(max_map):
                 for t in (1e-2, 1e-4)]
     out += [("seam blur", f"sigma {s:g}", (("seam_blur_sigma", s),)) for s in (0.0, 3.0)]
     out += [("eta", f"{e:g}", (("eta", e),)) for e in (0.0, 25.0, 100.0, 400.0, 1000.0)]
+    out += [("shared reflection", "none (each object's own pixels)",
+             (("shared_reflection", sc.SHARED_REFLECTION_NONE),))]
     out += [("reflection", "off (diffuse only)", (("reflection", 0),))]
     return out
 
@@ -318,7 +320,7 @@ def write_scene_report(path, lib, results, args):
 GROUP_STYLE = {"default": ("k", "*"), "SH order": ("tab:blue", "o"), "map size": ("tab:orange", "s"),
                "hole-fill tolerance": ("tab:green", "^"), "seam blur": ("tab:red", "v"),
                "eta": ("tab:purple", "D"), "reflection": ("tab:gray", "X"),
-               "directional light": ("tab:brown", "P")}
+               "directional light": ("tab:brown", "P"), "shared reflection": ("tab:olive", "h")}
 
 
 def plot(results, out_dir):

@@ -28,7 +28,7 @@
 use super::despeckle::reject_fireflies;
 use super::gather::gather_object;
 use super::map::{MapGeometry, SphereMap};
-use super::partial::{partial_reconstruction, PartialOptions};
+use super::partial::{partial_reconstruction, ObjectPixels, PartialOptions};
 use crate::core::error::Result;
 use crate::core::frame::FrameInputs;
 use glam::{DVec3, Vec3};
@@ -49,9 +49,39 @@ pub const LENDER_MIN_VISIBILITY: f32 = 0.5;
 /// when the reflection pass has no colour (the scale between their maps is fitted there).
 pub const MIN_OVERLAP: usize = 8;
 
+/// A lender's pixels are thinned to about this many corners (every k-th pixel of every k-th
+/// row) before its coarse map is built: some three a texel of the 64-texel map's face. On the
+/// benchmarks' strip frame (four objects of 518,400 pixels) firefly rejection and the
+/// coarse map took 50 of each lender's 70 ms before.
+pub const LENDER_SAMPLES: usize = 16_384;
+
 /// A lookup in a lender's map counts only where the known taps carry at least this share
 /// of the bilinear weight.
 const MIN_KNOWN_WEIGHT: f32 = 0.5;
+
+/// Every k-th pixel of every k-th row of `px`, k chosen to leave about [`LENDER_SAMPLES`]
+/// corners, as a box of its own (its image positions are in units of the sub-grid: a coarse
+/// map reads only the values and the normals' connectivity).
+fn thinned(px: ObjectPixels) -> ObjectPixels {
+    let k = ((px.report.corners as f64 / LENDER_SAMPLES as f64).sqrt() as usize).max(1);
+    if k == 1 {
+        return px;
+    }
+    let (w, h) = (px.width.div_ceil(k), px.height.div_ceil(k));
+    let mut out = ObjectPixels::empty(0, 0, w, h);
+    for y in 0..h {
+        for x in 0..w {
+            let (src, dst) = ((y * k) * px.width + x * k, y * w + x);
+            out.rectified[dst] = px.rectified[src];
+            out.normal[dst] = px.normal[src];
+            out.value[dst] = px.value[src];
+            out.depth[dst] = px.depth[src];
+        }
+    }
+    out.report.corners = out.rectified.iter().filter(|r| r.is_some()).count();
+    out.report.pixels = out.report.corners;
+    out
+}
 
 /// One object's coarse map of what it reflects unoccluded.
 #[derive(Debug, Clone)]
@@ -111,7 +141,8 @@ impl SharedReflection {
         let lenders: Vec<Option<Lender>> = ids
             .par_iter()
             .map(|&id| -> Result<Option<Lender>> {
-                let Some(mut px) = gather_object(frame, id, &opts)? else { return Ok(None) };
+                let Some(px) = gather_object(frame, id, &opts)? else { return Ok(None) };
+                let mut px = thinned(px);
                 reject_fireflies(&mut px);
                 if px.report.corners < 3 {
                     return Ok(None);
@@ -216,6 +247,43 @@ mod tests {
     fn lender(id: f32, f: impl Fn(Vec3) -> Option<Vec3>) -> Lender {
         let (values, known) = map_of(LENDER_MAP_SIZE, f);
         Lender { id, values, known }
+    }
+
+    #[test]
+    fn a_thinned_lender_gives_the_coarse_map_of_all_its_pixels() {
+        use crate::core::frame::ShadingInput;
+        use crate::core::image::ImageView;
+        use crate::core::reflection::partial::tests::sphere_frame;
+        // An orthographic sphere of about 280,000 pixels: thinned by 4 to about 17,500.
+        let size = 600;
+        let (normal, refl) = sphere_frame(size, 298.0, sky);
+        let nv = ImageView::packed("normal", &normal, size, size, 3).unwrap();
+        let rv = ImageView::packed("reflection", &refl, size, size, 3).unwrap();
+        let mut frame = FrameInputs::new(rv, ShadingInput::Total { shading: rv, color: None }, nv);
+        frame.reflection = Some(ShadingInput::Total { shading: rv, color: None });
+        let opts = PartialOptions::default();
+        let px = gather_object(&frame, 0.0, &opts).unwrap().unwrap();
+        let g = MapGeometry::new(LENDER_MAP_SIZE).unwrap();
+        let all = partial_reconstruction(&px, g, &opts).unwrap();
+        let thin = thinned(px.clone());
+        assert!(thin.report.corners < px.report.corners / 10, "{} of {}", thin.report.corners, px.report.corners);
+        assert!(thin.report.corners > LENDER_SAMPLES / 2, "{}", thin.report.corners);
+        let thin = partial_reconstruction(&thin, g, &opts).unwrap();
+        let known_all = all.known.iter().filter(|&&k| k).count();
+        let both = all.known.iter().zip(&thin.known).filter(|(a, b)| **a && **b).count();
+        let extra = all.known.iter().zip(&thin.known).filter(|(a, b)| !**a && **b).count();
+        assert!(both as f64 > 0.98 * known_all as f64, "{both} of {known_all}");
+        assert_eq!(extra, 0, "the thinned pixels saw directions the whole object did not");
+        // Absolute differences (sky spans 0 to 3): the silhouette's grazing polygons, coarser
+        // on the sub-grid, are where they are largest.
+        let mut diffs: Vec<f32> = (0..g.len())
+            .filter(|&k| all.known[k] && thin.known[k])
+            .map(|k| (all.values.texels()[k] - thin.values.texels()[k]).abs().max_element())
+            .collect();
+        diffs.sort_by(f32::total_cmp);
+        let mean = diffs.iter().sum::<f32>() / diffs.len() as f32;
+        let p99 = diffs[diffs.len() * 99 / 100];
+        assert!(mean < 0.01 && p99 < 0.05, "thinned values differ by {mean} on average, {p99} at the 99th percentile");
     }
 
     fn sky(d: Vec3) -> Vec3 {

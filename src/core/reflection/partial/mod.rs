@@ -1606,4 +1606,4 @@ pub fn footprint_size(pixels: usize, min: usize, max: usize) -> usize {
 }
 
 #[cfg(test)]
-mod tests;
+pub(crate) mod tests;
