@@ -468,6 +468,39 @@ fn arnold_style_total_passes_recomposite() {
 }
 
 #[test]
+fn a_sequence_whose_passes_repeat_reconstructs_once() {
+    // A held frame with an edit: frames 1 and 2 the same passes and bumped normals, frame 3
+    // the same passes with their own normals (nothing edited, so other ids to reconstruct).
+    let dir = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/data/sample");
+    let d = tmp("held_passes");
+    let (passes, bumped, camera) =
+        (format!("{dir}/passes.exr"), format!("{dir}/bumped.exr"), format!("{dir}/camera.json"));
+    for f in 1..=3 {
+        std::fs::copy(&passes, d.join(format!("passes.{f:04}.exr"))).unwrap();
+        std::fs::copy(if f < 3 { &bumped } else { &passes }, d.join(format!("bumped.{f:04}.exr"))).unwrap();
+    }
+    let (pp, bp, op) = (d.join("passes.####.exr"), d.join("bumped.####.exr"), d.join("out.####.exr"));
+    let o = ok(&["recomposite", s(&pp), "--modified", s(&bp), "--camera", &camera, "-o", s(&op), "--frames", "1-3"]);
+    let text = stdout(&o);
+    let reused = "reconstruction of frame 1 reused: the passes and the ids to reconstruct are unchanged";
+    // The report of frame n: from its "frame n: " line to the next frame's.
+    let frame = |n: u32| {
+        let start = text.find(&format!("frame {n}: ")).unwrap_or_else(|| panic!("no frame {n}: {text}"));
+        let rest = &text[start..];
+        rest.find(&format!("frame {}: ", n + 1)).map_or(rest, |e| &rest[..e])
+    };
+    assert!(!frame(1).contains("reused") && frame(1).contains("reconstructed: 2 id(s)"), "{}", frame(1));
+    assert!(frame(2).contains(reused) && !frame(2).contains("reconstructed:"), "{text}");
+    assert!(!frame(3).contains("reused"), "{text}");
+    // The reused frame is the one reconstructed afresh, and both the single frame's run.
+    let single = d.join("single.exr");
+    ok(&["recomposite", &passes, "--modified", &bumped, "--camera", &camera, "-o", s(&single)]);
+    let bytes = |p: &std::path::Path| std::fs::read(p).unwrap();
+    assert_eq!(bytes(&d.join("out.0001.exr")), bytes(&single));
+    assert_eq!(bytes(&d.join("out.0002.exr")), bytes(&single));
+}
+
+#[test]
 fn frame_sequence_with_a_pattern() {
     let d = tmp("seq");
     let gains = [0.8f32, 1.0, 1.3];

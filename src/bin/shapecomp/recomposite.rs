@@ -8,19 +8,22 @@ use crate::report;
 use glam::{Quat, Vec3};
 use shapecomp::core::camera::screen_turn;
 use shapecomp::core::coverage::blend_by_coverage;
+use shapecomp::core::environments::Environments;
 use shapecomp::core::frame::FrameInputs;
 use shapecomp::core::image::Image;
 use shapecomp::core::image::ImageViewMut;
 use shapecomp::core::recomposite::{
     recomposite, Composition, DiffuseOcclusion, RecompositeParams, ReflectionOcclusion,
 };
-use shapecomp::core::reconstruct::reconstruct;
+use shapecomp::core::reconstruct::{edited_ids, reconstruct, IdSelection};
 use shapecomp::core::relight::{relight, EditedLighting, LightingEdit};
 use shapecomp::io::envfile;
 use shapecomp::io::exr::{write_layers, OutputLayer, Precision};
 use shapecomp::io::png::Rgb8;
 use shapecomp::io::presets::Role;
+use std::collections::hash_map::DefaultHasher;
 use std::fmt::Write;
+use std::hash::{Hash, Hasher};
 
 pub fn run(args: &RecompositeArgs) -> CliResult<()> {
     let mut outputs = vec![("-o", args.output.as_str())];
@@ -34,12 +37,23 @@ pub fn run(args: &RecompositeArgs) -> CliResult<()> {
     if !edit.is_identity() && args.modified.modified.is_none() && args.modified.modified_layer.is_none() {
         note("relighting without modified normals: the frame's own normals are reshaded");
     }
+    // In a sequence, a frame whose passes and selected ids repeat the previous frame's
+    // reuses its reconstruction (a held frame with an animated edit).
+    let mut previous = (frames.len() > 1).then(Reconstruction::default);
     for_each_frame(
         &args.frames,
         &frames,
         |frame| frame_inputs(&args.passes, &args.modified, &[&args.camera.camera, &args.environments], frame),
-        |frame, first| one_frame(args, frame, first),
+        |frame, first| one_frame(args, frame, first, previous.as_mut()),
     )
+}
+
+/// The last frame's reconstruction, by the hash of what it read.
+#[derive(Default)]
+struct Reconstruction {
+    key: Option<u64>,
+    frame: Option<u32>,
+    envs: Option<Environments>,
 }
 
 fn params(args: &RecompositeArgs) -> RecompositeParams {
@@ -105,7 +119,12 @@ fn unread_passes(args: &RecompositeArgs, params: &RecompositeParams) -> Vec<Role
     unread
 }
 
-fn one_frame(args: &RecompositeArgs, frame: Option<u32>, verbose: bool) -> CliResult<String> {
+fn one_frame(
+    args: &RecompositeArgs,
+    frame: Option<u32>,
+    verbose: bool,
+    previous: Option<&mut Reconstruction>,
+) -> CliResult<String> {
     let params = params(args);
     let (mapping, unread) = args.mapping.skipping(&unread_passes(args, &params));
     let mut f = load_frame(&args.passes, &args.modified, &args.camera, &mapping, frame, verbose)?;
@@ -134,13 +153,47 @@ fn one_frame(args: &RecompositeArgs, frame: Option<u32>, verbose: bool) -> CliRe
             envs
         }
         None => {
-            let opts = args.fit.options(f.modified.is_some(), f.cryptomatte.as_ref())?;
+            let mut opts = args.fit.options(f.modified.is_some(), f.cryptomatte.as_ref())?;
             // Without modified normals (a relight alone) the ids come from the options.
             let edited = f.modified.as_ref().map(|m| m.view());
             let inputs = f.passes.frame_inputs(f.camera, space);
-            let (envs, rep) = in_file(&f.passes_path, reconstruct(&inputs, edited.as_ref(), &opts, &mut |_, _| {}))?;
-            report::reconstruction(&mut out, &rep, report::IdNames(f.cryptomatte.as_ref()));
-            envs
+            match previous {
+                None => {
+                    let (envs, rep) =
+                        in_file(&f.passes_path, reconstruct(&inputs, edited.as_ref(), &opts, &mut |_, _| {}))?;
+                    report::reconstruction(&mut out, &rep, report::IdNames(f.cryptomatte.as_ref()));
+                    envs
+                }
+                Some(previous) => {
+                    // The edited ids, found once here, key the reconstruction with the passes.
+                    if let (IdSelection::Edited, Some(m)) = (&opts.ids, edited.as_ref()) {
+                        opts.ids = IdSelection::List(in_file(&f.passes_path, edited_ids(&inputs, m))?);
+                    }
+                    let key = {
+                        let mut h = DefaultHasher::new();
+                        inputs.content_hash().hash(&mut h);
+                        format!("{opts:?}").hash(&mut h);
+                        h.finish()
+                    };
+                    match (&previous.envs, previous.key == Some(key)) {
+                        (Some(envs), true) => {
+                            let from = previous.frame.map_or(String::new(), |n| format!(" of frame {n}"));
+                            let _ = writeln!(
+                                out,
+                                "  reconstruction{from} reused: the passes and the ids to reconstruct are unchanged"
+                            );
+                            envs.clone()
+                        }
+                        _ => {
+                            let (envs, rep) =
+                                in_file(&f.passes_path, reconstruct(&inputs, None, &opts, &mut |_, _| {}))?;
+                            report::reconstruction(&mut out, &rep, report::IdNames(f.cryptomatte.as_ref()));
+                            *previous = Reconstruction { key: Some(key), frame, envs: Some(envs.clone()) };
+                            envs
+                        }
+                    }
+                }
+            }
         }
     };
     // Only reconstruction reads the depth pass: free it before the output is allocated.

@@ -459,6 +459,43 @@ impl<'a> FrameInputs<'a> {
         }
     }
 
+    /// A 64-bit hash of everything the frame holds: every buffer's samples
+    /// ([`crate::core::image::hash_view`]), which buffers are given and in which form, the
+    /// normal space, the alpha channel and the camera. Two frames with the same hash
+    /// reconstruct the same environments (with the same options); not cryptographic.
+    pub fn content_hash(&self) -> u64 {
+        use crate::core::image::hash_view;
+        let mut h: u64 = 0xCBF2_9CE4_8422_2325;
+        let mut add = |x: u64| h = (h ^ x).wrapping_mul(0x1000_0000_01B3).rotate_left(27);
+        let mut view = |tag: u64, v: Option<&ImageView>| {
+            add(tag);
+            if let Some(v) = v {
+                add(hash_view(v));
+            }
+        };
+        let shading = |s: Option<&ShadingInput<'a>>| match s {
+            None => (0, None, None),
+            Some(ShadingInput::Total { shading, color }) => (1, Some(*shading), *color),
+            Some(ShadingInput::Split { light, color }) => (2, Some(*light), Some(*color)),
+        };
+        let (df, d0, d1) = shading(Some(&self.diffuse));
+        let (rf, r0, r1) = shading(self.reflection.as_ref());
+        view(1, Some(&self.beauty));
+        view(2 + df, d0.as_ref());
+        view(5, d1.as_ref());
+        view(6 + rf, r0.as_ref());
+        view(9, r1.as_ref());
+        view(10, Some(&self.normal));
+        view(11, self.id.as_ref());
+        view(12, self.ao.as_ref());
+        view(13, self.reflection_occlusion.as_ref());
+        view(14, self.alpha.as_ref());
+        view(15, self.depth.as_ref());
+        let settings = format!("{:?} {} {:?}", self.normal_space, self.alpha_channel, self.camera);
+        settings.bytes().for_each(|b| add(u64::from(b)));
+        h
+    }
+
     pub fn width(&self) -> usize {
         self.beauty.width()
     }
@@ -704,6 +741,57 @@ mod tests {
     use crate::core::camera::Camera;
     use crate::core::image::Image;
     use glam::DMat4;
+
+    #[test]
+    fn the_content_hash_tells_frames_apart_by_any_sample_buffer_form_or_camera() {
+        let (w, h) = (6, 5);
+        let img = |c: usize, v: f32| Image::filled(w, h, c, v);
+        let (beauty, light, colour, normal, id, occ) =
+            (img(4, 0.5), img(3, 0.2), img(3, 0.7), img(3, 0.1), img(1, 1.0), img(1, 0.9));
+        let frame = || {
+            let mut f = FrameInputs::new(
+                beauty.view(),
+                ShadingInput::Split { light: light.view(), color: colour.view() },
+                normal.view(),
+            );
+            f.reflection = Some(ShadingInput::Split { light: light.view(), color: colour.view() });
+            f.id = Some(id.view());
+            f
+        };
+        let base = frame().content_hash();
+        assert_eq!(frame().content_hash(), base);
+        let one_thread = rayon::ThreadPoolBuilder::new().num_threads(1).build().unwrap();
+        assert_eq!(one_thread.install(|| frame().content_hash()), base);
+        // One sample of one buffer.
+        let mut changed = normal.clone();
+        changed.pixel_mut(3, 4)[2] = 0.1000001;
+        let mut f = frame();
+        f.normal = changed.view();
+        assert_ne!(f.content_hash(), base);
+        // A buffer more, the same buffer in another role, another form, another camera.
+        let mut f = frame();
+        f.reflection_occlusion = Some(occ.view());
+        assert_ne!(f.content_hash(), base);
+        let mut f = frame();
+        (f.id, f.ao) = (None, Some(id.view()));
+        assert_ne!(f.content_hash(), base);
+        let mut f = frame();
+        f.diffuse = ShadingInput::Total { shading: light.view(), color: Some(colour.view()) };
+        assert_ne!(f.content_hash(), base);
+        let mut f = frame();
+        f.camera = Some(
+            Camera::new(crate::core::camera::Projection::Perspective { fov_x: 0.8 }, DMat4::IDENTITY, w, h).unwrap(),
+        );
+        assert_ne!(f.content_hash(), base);
+        f.camera = Some(
+            Camera::new(crate::core::camera::Projection::Perspective { fov_x: 0.81 }, DMat4::IDENTITY, w, h).unwrap(),
+        );
+        let other = f.content_hash();
+        f.camera = Some(
+            Camera::new(crate::core::camera::Projection::Perspective { fov_x: 0.8 }, DMat4::IDENTITY, w, h).unwrap(),
+        );
+        assert_ne!(f.content_hash(), other);
+    }
 
     fn frame_images(w: usize, h: usize) -> (Image, Image, Image) {
         (Image::filled(w, h, 4, 0.5), Image::filled(w, h, 3, 0.25), Image::filled(w, h, 3, 0.0))

@@ -5,7 +5,6 @@
 use super::*;
 use crate::core::environments::Environments;
 use crate::core::frame::FrameInputs;
-use crate::core::image::ImageView;
 use crate::core::reconstruct::{reconstruct_until, IdSelection};
 use crate::ofx::suites::{Effect, OfxResult, Progress};
 use std::sync::{Arc, Mutex};
@@ -83,36 +82,7 @@ fn unclaimed(cache: &mut [CacheEntry], labels: Option<u64>) -> Option<u64> {
 
 // ---- cache key -------------------------------------------------------------------------
 
-/// Independent hash states per row of [`hash_view`]: the multiplications of one state wait
-/// on each other, those of different states overlap, so that hashing runs at memory speed
-/// (one state hashed a 1080p frame's passes at ~4 GB/s; docs/speed.md).
-const HASH_LANES: usize = 8;
-
-/// A 64-bit hash of sample bits: rows hashed in parallel, combined in row order (the same
-/// value whatever the thread count). Each row is hashed in `HASH_LANES` states, two
-/// samples per step; every step of a state is a bijection, so that changing one sample
-/// changes its state. Not cryptographic: it tells frames apart.
-pub fn hash_view(v: &ImageView) -> u64 {
-    const K: u64 = 0x9E37_79B9_7F4A_7C15;
-    let step = |h: u64, x: u64| (h ^ x).wrapping_mul(K).rotate_left(29);
-    let rows: Vec<u64> = (0..v.height())
-        .into_par_iter()
-        .map(|y| {
-            let mut h: [u64; HASH_LANES] =
-                std::array::from_fn(|l| ((y * HASH_LANES + l) as u64).wrapping_mul(K) ^ 0x51_7CC1_B727_220A);
-            let row = v.row(y);
-            let mut pairs = row.chunks_exact(2 * HASH_LANES);
-            for c in &mut pairs {
-                for (l, h) in h.iter_mut().enumerate() {
-                    *h = step(*h, u64::from(c[2 * l].to_bits()) | (u64::from(c[2 * l + 1].to_bits()) << 32));
-                }
-            }
-            let rest = pairs.remainder().iter().fold(h[0], |h, s| step(h, u64::from(s.to_bits())));
-            h[1..].iter().fold(step(rest, row.len() as u64), |a, &h| step(a, h))
-        })
-        .collect();
-    rows.iter().fold(v.width() as u64 ^ ((v.channels() as u64) << 32), |h, r| (h ^ r).wrapping_mul(K).rotate_left(31))
-}
+pub use crate::core::image::hash_view;
 
 /// A cache key under construction.
 pub struct Key(pub u64);
