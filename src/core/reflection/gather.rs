@@ -33,6 +33,33 @@ const GATHER_LANES: usize = 64;
 /// (`object_box`); the second decodes every pixel of each row's span once, in parallel rows
 /// written in place.
 pub fn gather_object(frame: &FrameInputs, id: f32, opts: &PartialOptions) -> Result<Option<ObjectPixels>> {
+    Ok(gather_rows(frame, id, opts, |_| 1)?.map(|(px, _)| px))
+}
+
+/// [`gather_object`] on every k-th row of the object's box only (from its first), k the
+/// largest whole number with k² × `samples` at most the pixels of the rows' spans, so that
+/// taking every k-th pixel of those rows leaves about `samples`; also returns k. The box of
+/// the result has one row per row gathered (its image positions are those of a box k times
+/// shorter). What a map far coarser than the pixels needs, at 1/k of the memory and time.
+pub fn gather_object_sparse(
+    frame: &FrameInputs,
+    id: f32,
+    opts: &PartialOptions,
+    samples: usize,
+) -> Result<Option<(ObjectPixels, usize)>> {
+    gather_rows(frame, id, opts, |spans| {
+        let pixels: usize = spans.iter().flatten().map(|&(a, b)| b + 1 - a).sum();
+        ((pixels as f64 / samples.max(1) as f64).sqrt() as usize).max(1)
+    })
+}
+
+/// Gathers every `step(spans)`-th row of the object's box (see [`gather_object`]).
+fn gather_rows(
+    frame: &FrameInputs,
+    id: f32,
+    opts: &PartialOptions,
+    step: impl FnOnce(&[Option<(usize, usize)>]) -> usize,
+) -> Result<Option<(ObjectPixels, usize)>> {
     frame.validate()?;
     opts.validate()?;
     if frame.reflection.is_none() {
@@ -41,9 +68,10 @@ pub fn gather_object(frame: &FrameInputs, id: f32, opts: &PartialOptions) -> Res
     let decoder = frame.normal_decoder();
     let id_bits = id.to_bits();
     let Some(ObjectBox { spans, x0, y0, width: bw, height: bh }) = object_box(frame, id) else { return Ok(None) };
+    let k = step(&spans).max(1);
     let task = RowTask { frame, decoder, views: frame.view_vectors(), id_bits, opts, x0 };
 
-    let mut out = ObjectPixels::empty(x0, y0, bw, bh);
+    let mut out = ObjectPixels::empty(x0, y0, bw, bh.div_ceil(k));
     let reports: Vec<PartialReport> = out
         .rectified
         .par_chunks_mut(bw)
@@ -54,14 +82,14 @@ pub fn gather_object(frame: &FrameInputs, id: f32, opts: &PartialOptions) -> Res
         .map_init(
             || Box::new(Lanes::default()),
             |lanes, (row, (((rectified, normal), value), depth))| {
-                let y = y0 + row;
+                let y = y0 + row * k;
                 let Some(span) = spans[y] else { return PartialReport::default() };
                 task.row(lanes, y, span, RowOut { rectified, normal, value, depth })
             },
         )
         .collect();
     reports.iter().for_each(|r| out.report.add_pixel_counts(r));
-    Ok(Some(out))
+    Ok(Some((out, k)))
 }
 
 /// The rows' spans of an object's pixels (first and last column, `None` for a row without

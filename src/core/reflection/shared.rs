@@ -26,7 +26,7 @@
 //! values are smoother than the borrower's would be.
 
 use super::despeckle::reject_fireflies;
-use super::gather::gather_object;
+use super::gather::gather_object_sparse;
 use super::map::{MapGeometry, SphereMap};
 use super::partial::{partial_reconstruction, ObjectPixels, PartialOptions};
 use crate::core::error::Result;
@@ -49,29 +49,29 @@ pub const LENDER_MIN_VISIBILITY: f32 = 0.5;
 /// when the reflection pass has no colour (the scale between their maps is fitted there).
 pub const MIN_OVERLAP: usize = 8;
 
-/// A lender's pixels are thinned to about this many corners (every k-th pixel of every k-th
-/// row) before its coarse map is built: some three a texel of the 64-texel map's face. On the
-/// benchmarks' strip frame (four objects of 518,400 pixels) firefly rejection and the
-/// coarse map took 50 of each lender's 70 ms before.
+/// A lender's pixels are thinned to about this many (every k-th pixel of every k-th row,
+/// gathered so): some three a texel of the 64-texel map's face. On the benchmarks' strip
+/// frame (four objects of 518,400 pixels) gathering, firefly rejection and the coarse map of
+/// every pixel took about 70 ms a lender; on the 10-object frame of `tools/peak_memory.sh`
+/// the ground's whole box (1920×594) raised the CLI's peak by 22 MB.
 pub const LENDER_SAMPLES: usize = 16_384;
 
 /// A lookup in a lender's map counts only where the known taps carry at least this share
 /// of the bilinear weight.
 const MIN_KNOWN_WEIGHT: f32 = 0.5;
 
-/// Every k-th pixel of every k-th row of `px`, k chosen to leave about [`LENDER_SAMPLES`]
-/// corners, as a box of its own (its image positions are in units of the sub-grid: a coarse
-/// map reads only the values and the normals' connectivity).
-fn thinned(px: ObjectPixels) -> ObjectPixels {
-    let k = ((px.report.corners as f64 / LENDER_SAMPLES as f64).sqrt() as usize).max(1);
-    if k == 1 {
+/// Every k-th pixel of each row of `px` (rows [`gather_object_sparse`] gathered every k-th
+/// of), as a box of its own: image positions in units of the sub-grid (a coarse map reads
+/// only the values and the normals' connectivity).
+fn every_kth_column(px: ObjectPixels, k: usize) -> ObjectPixels {
+    if k <= 1 {
         return px;
     }
-    let (w, h) = (px.width.div_ceil(k), px.height.div_ceil(k));
+    let (w, h) = (px.width.div_ceil(k), px.height);
     let mut out = ObjectPixels::empty(0, 0, w, h);
     for y in 0..h {
         for x in 0..w {
-            let (src, dst) = ((y * k) * px.width + x * k, y * w + x);
+            let (src, dst) = (y * px.width + x * k, y * w + x);
             out.rectified[dst] = px.rectified[src];
             out.normal[dst] = px.normal[src];
             out.value[dst] = px.value[src];
@@ -141,8 +141,10 @@ impl SharedReflection {
         let lenders: Vec<Option<Lender>> = ids
             .par_iter()
             .map(|&id| -> Result<Option<Lender>> {
-                let Some(px) = gather_object(frame, id, &opts)? else { return Ok(None) };
-                let mut px = thinned(px);
+                let Some((px, k)) = gather_object_sparse(frame, id, &opts, LENDER_SAMPLES)? else {
+                    return Ok(None);
+                };
+                let mut px = every_kth_column(px, k);
                 reject_fireflies(&mut px);
                 if px.report.corners < 3 {
                     return Ok(None);
@@ -262,10 +264,12 @@ mod tests {
         let mut frame = FrameInputs::new(rv, ShadingInput::Total { shading: rv, color: None }, nv);
         frame.reflection = Some(ShadingInput::Total { shading: rv, color: None });
         let opts = PartialOptions::default();
-        let px = gather_object(&frame, 0.0, &opts).unwrap().unwrap();
+        let px = crate::core::reflection::gather::gather_object(&frame, 0.0, &opts).unwrap().unwrap();
         let g = MapGeometry::new(LENDER_MAP_SIZE).unwrap();
         let all = partial_reconstruction(&px, g, &opts).unwrap();
-        let thin = thinned(px.clone());
+        let (sparse, k) = gather_object_sparse(&frame, 0.0, &opts, LENDER_SAMPLES).unwrap().unwrap();
+        assert_eq!(k, 4);
+        let thin = every_kth_column(sparse, k);
         assert!(thin.report.corners < px.report.corners / 10, "{} of {}", thin.report.corners, px.report.corners);
         assert!(thin.report.corners > LENDER_SAMPLES / 2, "{}", thin.report.corners);
         let thin = partial_reconstruction(&thin, g, &opts).unwrap();
