@@ -363,6 +363,16 @@ fn an_object_borrows_the_directions_another_object_of_the_frame_saw() {
     let (a, b) =
         (alone.get(ID).unwrap().reflection.clone().unwrap(), shared.get(ID).unwrap().reflection.clone().unwrap());
     assert_eq!(a.geometry(), b.geometry());
+    // The same maps with one thread.
+    let pool = rayon::ThreadPoolBuilder::new().num_threads(1).build().unwrap();
+    let (one_thread, _) = pool.install(|| reconstruct(&frame(), None, &opts(true), &mut |_, _| {})).unwrap();
+    for o in shared.objects() {
+        let bits = |e: &Environments| {
+            let r = e.get(o.id).unwrap().reflection.clone().unwrap();
+            r.packed().texels().iter().flat_map(|t| t.to_array()).map(f32::to_bits).collect::<Vec<_>>()
+        };
+        assert!(bits(&one_thread) == bits(&shared), "id {}: the map depends on the thread count", o.id);
+    }
 
     // Over the directions the cap did not see, 10° or more from its own, that it borrowed:
     // the map against E, borrowed and hole-filled.

@@ -176,28 +176,43 @@ impl SharedReflection {
             return Borrowed::default();
         }
         let g = *values.geometry();
-        let mut used = vec![false; scales.len()];
-        let mut texels = 0;
-        for (k, (v, kn)) in values.texels_mut().iter_mut().zip(known.iter_mut()).enumerate() {
-            let (face, i, j) = g.texel(k);
-            if *kn || !g.is_owned(i, j) {
-                continue;
-            }
-            let d = g.texel_direction(face, i, j);
-            let (mut sum, mut n) = (Vec3::ZERO, 0u32);
-            for (u, (l, s)) in used.iter_mut().zip(&scales) {
-                if let Some(x) = l.sample(d) {
-                    sum += x * *s;
-                    n += 1;
-                    *u = true;
+        // Rows of texels in parallel (each texel reads only the lenders): per row, the texels
+        // lent and which lenders lent, merged in row order.
+        let size = g.size();
+        let (texels, used) = values
+            .texels_mut()
+            .par_chunks_mut(size)
+            .zip(known.par_chunks_mut(size))
+            .enumerate()
+            .map(|(row, (vs, kns))| {
+                let mut used = vec![false; scales.len()];
+                let mut texels = 0usize;
+                for (c, (v, kn)) in vs.iter_mut().zip(kns.iter_mut()).enumerate() {
+                    let (face, i, j) = g.texel(row * size + c);
+                    if *kn || !g.is_owned(i, j) {
+                        continue;
+                    }
+                    let d = g.texel_direction(face, i, j);
+                    let (mut sum, mut n) = (Vec3::ZERO, 0u32);
+                    for (u, (l, s)) in used.iter_mut().zip(&scales) {
+                        if let Some(x) = l.sample(d) {
+                            sum += x * *s;
+                            n += 1;
+                            *u = true;
+                        }
+                    }
+                    if n > 0 {
+                        *v = sum / n as f32;
+                        *kn = true;
+                        texels += 1;
+                    }
                 }
-            }
-            if n > 0 {
-                *v = sum / n as f32;
-                *kn = true;
-                texels += 1;
-            }
-        }
+                (texels, used)
+            })
+            .reduce(
+                || (0, vec![false; scales.len()]),
+                |(ta, ua), (tb, ub)| (ta + tb, ua.iter().zip(&ub).map(|(a, b)| *a || *b).collect()),
+            );
         Borrowed { texels, lenders: used.iter().filter(|&&u| u).count() }
     }
 
