@@ -354,12 +354,12 @@ pub fn reconstruct_until(
         }
     }
     let reconstructed: BTreeSet<u32> = envs.iter().map(|e| e.id.to_bits()).collect();
-    report.skipped_ids.extend(present.keys().filter(|k| !reconstructed.contains(k)).map(|&k| f32::from_bits(k)));
+    report.skipped_ids.extend(present.iter().filter(|k| !reconstructed.contains(k)).map(|&k| f32::from_bits(k)));
     report.skipped_ids.sort_by(f32::total_cmp);
     report.skipped_ids.dedup_by(|a, b| a.to_bits() == b.to_bits());
     if let Some(w) = &wanted {
         if matches!(opts.ids, IdSelection::List(_)) {
-            report.missing_ids = w.iter().filter(|k| !present.contains_key(k)).map(|&k| f32::from_bits(k)).collect();
+            report.missing_ids = w.iter().filter(|k| !present.contains(k)).map(|&k| f32::from_bits(k)).collect();
         }
     }
     Ok(Some((Environments::new(envs), report)))
@@ -387,12 +387,12 @@ fn wanted_ids(
 
 /// One pass over the frame's rows: the masks, the fit samples of each selected id (its
 /// normals and albedo-free light; its colours' sums over the angle to the view), and every
-/// id present with its pixels of valid normal.
+/// id present.
 fn fit_samples(
     frame: &FrameInputs,
     wanted: Option<&BTreeSet<u32>>,
     opts: &ReconstructOptions,
-) -> (MaskReport, BTreeMap<u32, Samples>, BTreeMap<u32, usize>) {
+) -> (MaskReport, BTreeMap<u32, Samples>, BTreeSet<u32>) {
     let decoder = frame.normal_decoder();
     let min_len = opts.min_fit_normal_length;
     let views = frame.view_vectors();
@@ -468,7 +468,7 @@ fn fit_samples(
 
     let mut masks = MaskReport::default();
     let mut objects: BTreeMap<u32, Samples> = BTreeMap::new();
-    let mut present: BTreeMap<u32, usize> = BTreeMap::new();
+    let mut present: BTreeSet<u32> = BTreeSet::new();
     for (m, samples, colour_runs) in rows {
         masks.merge(&m);
         for (key, [d, s]) in colour_runs {
@@ -477,7 +477,7 @@ fn fit_samples(
             o.specular_colour.merge(&s);
         }
         for (key, sample) in samples {
-            *present.entry(key).or_default() += 1;
+            present.insert(key);
             if wanted.is_some_and(|w| !w.contains(&key)) {
                 continue;
             }
